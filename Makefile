@@ -1,0 +1,42 @@
+# Two commands on a fresh machine with Python 3.11 and pip:
+#   make run    - a short tutored Breakout training that ends with the accuracy report
+#   make test   - the test suite (unit tests + bounded learning checks), ruff and mypy
+# Both create .venv and install the project into it first.
+
+PYTHON ?= python3.11
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed-stamp
+# One torch/BLAS thread per process: small networks are fastest that way, and two threads
+# on a core another process holds collapse 3-10x (docs/benchmarks.md). Tests run 2 workers.
+export OMP_NUM_THREADS ?= 1
+export MKL_NUM_THREADS ?= 1
+
+RUN_DIR ?= runs/quickstart
+RUN_STEPS ?= 20000
+
+.PHONY: install run test lint clean
+
+$(STAMP): pyproject.toml
+	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 1; }
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --disable-pip-version-check -e '.[dev]'
+	@touch $(STAMP)
+
+install: $(STAMP)
+
+run: $(STAMP)
+	$(BIN)/knowfn train --env breakout --rules rules/breakout.yaml --steps $(RUN_STEPS) --out $(RUN_DIR)
+	$(BIN)/knowfn report $(RUN_DIR)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -n 2 -q
+	$(BIN)/ruff check .
+	$(BIN)/mypy
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/mypy
+
+clean:
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

@@ -1,0 +1,1 @@
+"""A pluggable PyTorch DQN that learns with a tutor."""

@@ -1,0 +1,1 @@
+"""The paper's Breakout: env factory, frame parsing, features, knowledge."""

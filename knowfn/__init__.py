@@ -1,0 +1,1 @@
+"""Knowledge functions for reinforcement learning (Tutor4RL)."""

@@ -1,0 +1,1 @@
+"""Sub-commands of the ``knowfn`` CLI (see :mod:`knowfn.cli`)."""

@@ -1,0 +1,16 @@
+"""`knowfn eval` (not implemented yet)."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "(not implemented yet)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    del parser
+
+
+def run(args: argparse.Namespace) -> int:
+    del args
+    raise NotImplementedError("knowfn eval is not implemented yet")

@@ -1,0 +1,313 @@
+"""Knowledge functions and features: the decorators and the immutable objects they make.
+
+A decorated function becomes a frozen :class:`KnowledgeFunction` (or :class:`Feature`) that
+keeps everything the tutor and the report need — name, kind, prior weight, declared actions,
+the names it reads, where it was defined — and is still callable like the plain function.
+Like Snorkel's ``LabelingFunction``, it is a value: decorating registers nothing globally
+(use :class:`knowfn.Registry` for that), so redefining a function in a notebook or two modules
+with a ``ball_x`` feature never clash.
+"""
+
+from __future__ import annotations
+
+import enum
+import importlib
+import inspect
+import math
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, overload
+
+from knowfn.errors import DefinitionError
+
+#: Parameter names that are not features: the raw observation and the env's info mapping.
+RESERVED_PARAMS: frozenset[str] = frozenset({"obs", "info"})
+
+
+class Kind(str, enum.Enum):
+    """What a knowledge function does."""
+
+    GUIDE = "guide"
+    """Says which action(s) look right in a state."""
+    CONSTRAIN = "constrain"
+    """Says which actions are forbidden in a state."""
+
+    def __str__(self) -> str:
+        return self.value
+
+
+@dataclass(frozen=True, slots=True)
+class SourceLocation:
+    """Where a function, feature or rule was defined (1-based line and column)."""
+
+    file: str
+    line: int | None = None
+    column: int | None = None
+
+    def __str__(self) -> str:
+        parts = [self.file]
+        if self.line is not None:
+            parts.append(str(self.line))
+            if self.column is not None:
+                parts.append(str(self.column))
+        return ":".join(parts)
+
+    @classmethod
+    def of(cls, fn: Callable[..., Any]) -> SourceLocation | None:
+        """The file and first line of a Python function, or None for builtins."""
+        try:
+            file = inspect.getsourcefile(fn) or inspect.getfile(fn)
+        except TypeError:
+            return None
+        code = getattr(fn, "__code__", None)
+        return cls(file, code.co_firstlineno if code is not None else None)
+
+
+def _params_of(fn: Callable[..., Any], what: str) -> tuple[tuple[str, ...], bool]:
+    """The names ``fn`` reads, and whether they can all be passed positionally."""
+    try:
+        sig = inspect.signature(fn)
+    except (TypeError, ValueError) as exc:
+        raise DefinitionError(f"{what}: cannot read the parameters of {fn!r} ({exc})") from None
+    names: list[str] = []
+    positional = True
+    for p in sig.parameters.values():
+        if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
+            raise DefinitionError(
+                f"{what}: parameters are resolved by name (obs, info or a feature), so "
+                f"*{p.name}/**{p.name} cannot be filled; list the features you read explicitly"
+            )
+        if p.kind is p.POSITIONAL_ONLY:
+            raise DefinitionError(f"{what}: parameter {p.name!r} is positional-only; drop the '/'")
+        if p.kind is p.KEYWORD_ONLY:
+            positional = False
+        names.append(p.name)
+    return tuple(names), positional
+
+
+def _import_object(module: str, qualname: str) -> Any:
+    """Unpickling helper: fetch a module-level object by reference."""
+    obj: Any = importlib.import_module(module)
+    for part in qualname.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def _reference(obj: Any, fn: Callable[..., Any]) -> tuple[str, str] | None:
+    """(module, qualname) if ``obj`` is reachable there, so it can pickle by reference."""
+    module, qualname = getattr(fn, "__module__", None), getattr(fn, "__qualname__", None)
+    if not module or not qualname or "<locals>" in qualname:
+        return None
+    try:
+        found = _import_object(module, qualname)
+    except Exception:  # noqa: BLE001 - any failure just means "not by reference"
+        return None
+    return (module, qualname) if found is obj else None
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Feature:
+    """A named state feature: computed at most once per state, ``None`` when undefined.
+
+    ``params`` are the names it reads: ``obs``, ``info`` or other features.
+    """
+
+    name: str
+    fn: Callable[..., Any] = field(repr=False)
+    params: tuple[str, ...] = ()
+    description: str = ""
+    source: SourceLocation | None = None
+    positional: bool = field(default=True, repr=False)
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        return self.fn(*args, **kwargs)
+
+    def __repr__(self) -> str:
+        return f"Feature({self.name!r}, reads={list(self.params)})"
+
+    def __reduce__(self) -> Any:
+        ref = _reference(self, self.fn)
+        if ref is not None:
+            return (_import_object, ref)
+        return (Feature, (self.name, self.fn, self.params, self.description, self.source,
+                          self.positional))
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class KnowledgeFunction:
+    """A guide or constrain function with everything the tutor and the report need.
+
+    ``actions`` are the action names it was written for (None: it uses the tutor's);
+    ``weight`` is its prior weight in the ensemble; ``params`` the names it reads;
+    ``features`` Feature objects it carries with it (rules loaded from YAML carry theirs,
+    so a plain list of rules works in a Tutor).
+    """
+
+    name: str
+    kind: Kind
+    fn: Callable[..., Any] = field(repr=False)
+    actions: tuple[str, ...] | None = None
+    weight: float = 1.0
+    params: tuple[str, ...] = ()
+    description: str = ""
+    source: SourceLocation | None = None
+    features: tuple[Feature, ...] = field(default=(), repr=False)
+    tags: tuple[str, ...] = ()
+    positional: bool = field(default=True, repr=False)
+
+    def __post_init__(self) -> None:
+        what = f"{self.kind} {self.name!r}"
+        if not isinstance(self.weight, (int, float)) or isinstance(self.weight, bool):
+            raise DefinitionError(f"{what}: weight must be a number, got {self.weight!r}")
+        if not math.isfinite(self.weight) or self.weight < 0:
+            raise DefinitionError(f"{what}: weight must be finite and >= 0, got {self.weight!r}")
+        if self.actions is not None:
+            if len(self.actions) == 0 or len(set(self.actions)) != len(self.actions):
+                raise DefinitionError(
+                    f"{what}: actions must be a non-empty list of unique names, got "
+                    f"{list(self.actions)!r}"
+                )
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        return self.fn(*args, **kwargs)
+
+    def __repr__(self) -> str:
+        where = f" at {self.source}" if self.source else ""
+        return (f"KnowledgeFunction({self.name!r}, kind={self.kind.value}, "
+                f"weight={self.weight:g}, reads={list(self.params)}{where})")
+
+    @property
+    def is_guide(self) -> bool:
+        return self.kind is Kind.GUIDE
+
+    def __reduce__(self) -> Any:
+        ref = _reference(self, self.fn)
+        if ref is not None:
+            return (_import_object, ref)
+        return (KnowledgeFunction, (self.name, self.kind, self.fn, self.actions, self.weight,
+                                    self.params, self.description, self.source, self.features,
+                                    self.tags, self.positional))
+
+
+def _doc(fn: Callable[..., Any]) -> str:
+    return inspect.cleandoc(fn.__doc__).split("\n\n")[0] if fn.__doc__ else ""
+
+
+def _check_actions(actions: Iterable[str] | None, what: str) -> tuple[str, ...] | None:
+    if actions is None:
+        return None
+    if isinstance(actions, str):
+        raise DefinitionError(f"{what}: actions must be a list of names, got the string "
+                              f"{actions!r}; write actions=[{actions!r}, ...]")
+    out = tuple(actions)
+    bad = [a for a in out if not isinstance(a, str) or not a]
+    if bad:
+        raise DefinitionError(f"{what}: action names must be non-empty strings, got {bad!r}")
+    return out
+
+
+def make_function(
+    fn: Callable[..., Any],
+    kind: Kind,
+    *,
+    name: str | None = None,
+    actions: Sequence[str] | None = None,
+    weight: float = 1.0,
+    description: str | None = None,
+    tags: Sequence[str] = (),
+) -> KnowledgeFunction:
+    """Build a KnowledgeFunction from a plain function (what the decorators call)."""
+    if isinstance(fn, (KnowledgeFunction, Feature)):
+        raise DefinitionError(f"{fn!r} is already decorated; decorate the plain function once")
+    if not callable(fn):
+        raise DefinitionError(f"@knowfn.{kind.value} expects a function, got {fn!r}")
+    fname = name or getattr(fn, "__name__", None)
+    if not fname or fname == "<lambda>":
+        raise DefinitionError(f"@knowfn.{kind.value}: give a lambda a name=...")
+    what = f"{kind.value} {fname!r}"
+    params, positional = _params_of(fn, what)
+    return KnowledgeFunction(
+        name=fname, kind=kind, fn=fn, actions=_check_actions(actions, what), weight=weight,
+        params=params, description=_doc(fn) if description is None else description,
+        source=SourceLocation.of(fn), tags=tuple(tags), positional=positional,
+    )
+
+
+def make_feature(fn: Callable[..., Any], *, name: str | None = None,
+                 description: str | None = None) -> Feature:
+    """Build a Feature from a plain function (what ``@knowfn.feature`` calls)."""
+    if isinstance(fn, (KnowledgeFunction, Feature)):
+        raise DefinitionError(f"{fn!r} is already decorated; decorate the plain function once")
+    if not callable(fn):
+        raise DefinitionError(f"@knowfn.feature expects a function, got {fn!r}")
+    fname = name or getattr(fn, "__name__", None)
+    if not fname or fname == "<lambda>":
+        raise DefinitionError("@knowfn.feature: give a lambda a name=...")
+    if fname in RESERVED_PARAMS:
+        raise DefinitionError(f"feature {fname!r}: 'obs' and 'info' are reserved names")
+    params, positional = _params_of(fn, f"feature {fname!r}")
+    return Feature(fname, fn, params, _doc(fn) if description is None else description,
+                   SourceLocation.of(fn), positional)
+
+
+Decorator = Callable[[Callable[..., Any]], KnowledgeFunction]
+
+
+def _decorator(kind: Kind) -> Any:
+    @overload
+    def deco(fn: Callable[..., Any], /) -> KnowledgeFunction: ...
+    @overload
+    def deco(*, name: str | None = ..., actions: Sequence[str] | None = ...,
+             weight: float = ..., description: str | None = ...,
+             tags: Sequence[str] = ...) -> Decorator: ...
+
+    def deco(fn: Callable[..., Any] | None = None, /, *, name: str | None = None,
+             actions: Sequence[str] | None = None, weight: float = 1.0,
+             description: str | None = None, tags: Sequence[str] = ()) -> Any:
+        if fn is not None:
+            # Bare ``@knowfn.guide``: fine, the function uses the tutor's actions.
+            if not callable(fn) or isinstance(fn, (str, list, tuple)):
+                raise DefinitionError(
+                    f"@knowfn.{kind.value}: options are keyword-only; write "
+                    f"@knowfn.{kind.value}(actions=[...]) — got {fn!r} as a positional argument"
+                )
+            return make_function(fn, kind)
+
+        def wrap(f: Callable[..., Any]) -> KnowledgeFunction:
+            return make_function(f, kind, name=name, actions=actions, weight=weight,
+                                 description=description, tags=tags)
+        return wrap
+
+    deco.__name__ = kind.value
+    deco.__qualname__ = kind.value
+    deco.__doc__ = (
+        f"Decorate a function as a {kind.value} knowledge function.\n\n"
+        f"Use as ``@knowfn.{kind.value}`` or ``@knowfn.{kind.value}(actions=[...], weight=1.0)``."
+        " Parameters are resolved by name: ``obs``, ``info`` or any feature."
+    )
+    return deco
+
+
+guide = _decorator(Kind.GUIDE)
+constrain = _decorator(Kind.CONSTRAIN)
+
+
+@overload
+def feature(fn: Callable[..., Any], /) -> Feature: ...
+@overload
+def feature(*, name: str | None = ..., description: str | None = ...
+            ) -> Callable[[Callable[..., Any]], Feature]: ...
+
+
+def feature(fn: Callable[..., Any] | None = None, /, *, name: str | None = None,
+            description: str | None = None) -> Any:
+    """Decorate a function as a named state feature (``@knowfn.feature`` or with options).
+
+    Its parameters name ``obs``, ``info`` or other features; return ``None`` where the
+    feature is undefined (no ball on screen).
+    """
+    if fn is not None:
+        if not callable(fn):
+            raise DefinitionError(f"@knowfn.feature: options are keyword-only, got {fn!r}")
+        return make_feature(fn)
+    return lambda f: make_feature(f, name=name, description=description)

@@ -1,0 +1,49 @@
+"""Environments by name, for the CLI: ``breakout`` or any Gymnasium id (``CartPole-v1``).
+
+Imports gymnasium (and the Breakout package) lazily so that the rest of knowfn stays light.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+#: Short names → "module:factory". The factory takes ``seed=`` and keyword options.
+FACTORIES: dict[str, str] = {"breakout": "envs_breakout:make_env"}
+
+
+def make(name: str, *, seed: int | None = None, **kwargs: Any) -> Any:
+    """Build the env called ``name``; unknown Gymnasium ids raise a clear KnowfnError."""
+    from knowfn.errors import KnowfnError
+
+    target = FACTORIES.get(name.lower())
+    if target is not None:
+        module, attr = target.split(":")
+        factory = getattr(importlib.import_module(module), attr)
+        return factory(seed=seed, **kwargs)
+    import gymnasium as gym
+
+    if name.startswith("ALE/"):
+        import ale_py
+
+        gym.register_envs(ale_py)
+    try:
+        env = gym.make(name, **kwargs)
+    except gym.error.Error as exc:
+        known = ", ".join(sorted(FACTORIES))
+        raise KnowfnError(f"unknown environment {name!r} ({exc}); use {known} or a "
+                          f"Gymnasium id such as CartPole-v1") from None
+    if seed is not None:
+        env.reset(seed=seed)
+        env.action_space.seed(seed)
+    return env
+
+
+def action_names(env: Any) -> tuple[str, ...]:
+    """The env's action names: ALE's meanings where it has them, else "0", "1", ..."""
+    base = getattr(env, "unwrapped", env)
+    get = getattr(base, "get_action_meanings", None)
+    if callable(get):
+        return tuple(str(a) for a in get())
+    n = int(env.action_space.n)
+    return tuple(str(i) for i in range(n))

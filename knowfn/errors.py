@@ -1,0 +1,39 @@
+"""Exceptions and warnings of knowfn. Every message names the function, rule or file at fault."""
+
+from __future__ import annotations
+
+
+class KnowfnError(Exception):
+    """Base class of every error knowfn raises on purpose."""
+
+
+class DefinitionError(KnowfnError, TypeError):
+    """A knowledge function or feature is declared wrongly (bad decorator use, bad weight...)."""
+
+
+class ResolutionError(KnowfnError, LookupError):
+    """A tutor cannot be built: unknown feature, cycle, clashing names or actions."""
+
+
+class RegistryError(KnowfnError, KeyError):
+    """A name is defined twice in one registry, or looked up and missing."""
+
+    def __str__(self) -> str:  # KeyError quotes its argument; we want the plain message
+        return str(self.args[0]) if self.args else ""
+
+
+class KnowledgeFault(KnowfnError, ValueError):
+    """A knowledge function raised or returned something malformed (raised in strict mode)."""
+
+
+class Undefined(Exception):  # noqa: N818 - a signal, not an error
+    """Raise inside a knowledge function to say "I cannot be evaluated in this state".
+
+    The tutor treats it as an abstention and counts it as ``undefined`` in the report (rules
+    compiled from YAML raise it when their condition reads a ``None`` feature or divides by
+    zero). It is not a fault.
+    """
+
+
+class KnowfnWarning(UserWarning):
+    """Warned once per function and problem: faults, all-forbidding masks."""

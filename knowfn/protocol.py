@@ -1,0 +1,101 @@
+"""The small interface between a tutor and an agent.
+
+An agent (``agents.DQN`` or your own) knows a tutor only through :class:`TutorProtocol`:
+it asks for :class:`Advice` in a state, tells the tutor what it learned about that state
+through :meth:`TutorProtocol.feedback`, and can ask for a report at the end. This module
+imports nothing heavier than numpy so that any agent can depend on it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+import numpy.typing as npt
+
+# Status codes recorded per function and state (``Advice.status``). Non-negative codes mean the
+# function expressed an opinion: for a guide, the index of its top action; for a constrain, the
+# number of actions it forbade (0 = it ran and allowed everything).
+ABSTAIN = -1
+"""The function returned ``None``: no opinion in this state."""
+UNDEFINED = -2
+"""The function could not be evaluated here (it raised :class:`knowfn.Undefined`, e.g. a rule
+whose condition reads a feature that is ``None``)."""
+FAULT = -3
+"""The function raised or returned something malformed; it abstains and is counted."""
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Advice:
+    """What the tutor says about one state.
+
+    ``action`` is the index of the best allowed action under the combined vote, or ``None``
+    when every guide abstained (or every voted action is forbidden). ``weights`` is the
+    combined, weighted vote (length n_actions, not masked). ``mask`` is the AND of all
+    constrains (True = allowed); it never forbids everything (the tutor falls back to
+    all-allowed and counts it). ``votes`` maps each guide that voted to its normalised vote
+    (sums to 1) and ``forbidden`` each constrain that forbade something to the forbidden
+    action indices. ``status`` holds one code per function of the tutor, in the tutor's
+    order (see the module constants); analysis objects consume it.
+    """
+
+    action: int | None
+    weights: npt.NDArray[np.float64]
+    mask: npt.NDArray[np.bool_]
+    votes: Mapping[str, tuple[float, ...]]
+    forbidden: Mapping[str, tuple[int, ...]]
+    status: tuple[int, ...]
+
+
+@runtime_checkable
+class ReportLike(Protocol):
+    """Anything with the report's record form (see :class:`knowfn.AccuracyReport`)."""
+
+    def to_records(self) -> list[dict[str, Any]]: ...
+
+
+@runtime_checkable
+class TutorProtocol(Protocol):
+    """The interface an agent uses. Three methods; ``actions`` names the action space.
+
+    * ``advise(obs, info)`` → :class:`Advice` for the current state.
+    * ``feedback(advice, action=..., q_values=..., followed=..., td_advantage=...)`` tells the
+      tutor what the agent knows about the state the advice was for. Pass ``q_values=None``
+      while the agent's Q-function is still untrained (its warm-up): such calls count what
+      was followed and blocked but give no accuracy evidence. ``td_advantage`` is a one-step
+      estimate of the advantage of ``action`` (``r + γ·V(s') − V(s)``) when the agent has it.
+      It must be cheap: it is called on every step.
+    * ``report()`` → the accuracy report.
+    """
+
+    @property
+    def actions(self) -> tuple[str, ...]: ...
+
+    def advise(self, obs: Any, info: Mapping[str, Any] | None = None) -> Advice: ...
+
+    def feedback(
+        self,
+        advice: Advice,
+        *,
+        action: int,
+        q_values: Sequence[float] | npt.NDArray[np.floating[Any]] | None = None,
+        followed: bool = False,
+        td_advantage: float | None = None,
+    ) -> None: ...
+
+    def report(self) -> ReportLike: ...
+
+
+@runtime_checkable
+class StatefulTutor(Protocol):
+    """Optional: a tutor whose learned state can be checkpointed and resumed.
+
+    ``state_dict()`` returns JSON-compatible values and numpy arrays only, so agents can
+    store it without pickle.
+    """
+
+    def state_dict(self) -> dict[str, Any]: ...
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None: ...

@@ -1,0 +1,16 @@
+"""Test-wide settings: one torch thread per worker (tests run as 2 xdist workers on 2 cores)."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+
+try:  # torch is only needed by the agent tests; the knowfn core never imports it
+    import torch
+
+    torch.set_num_threads(1)
+    torch.set_num_interop_threads(1)
+except ImportError:  # pragma: no cover
+    pass
