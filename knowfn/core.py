@@ -24,7 +24,7 @@ from knowfn.errors import DefinitionError
 RESERVED_PARAMS: frozenset[str] = frozenset({"obs", "info"})
 
 
-class Kind(str, enum.Enum):
+class Kind(enum.StrEnum):
     """What a knowledge function does."""
 
     GUIDE = "guide"
@@ -161,12 +161,10 @@ class KnowledgeFunction:
             raise DefinitionError(f"{what}: weight must be a number, got {self.weight!r}")
         if not math.isfinite(self.weight) or self.weight < 0:
             raise DefinitionError(f"{what}: weight must be finite and >= 0, got {self.weight!r}")
-        if self.actions is not None:
-            if len(self.actions) == 0 or len(set(self.actions)) != len(self.actions):
-                raise DefinitionError(
-                    f"{what}: actions must be a non-empty list of unique names, got "
-                    f"{list(self.actions)!r}"
-                )
+        if self.actions is not None and (
+                len(self.actions) == 0 or len(set(self.actions)) != len(self.actions)):
+            raise DefinitionError(f"{what}: actions must be a non-empty list of unique names, "
+                                  f"got {list(self.actions)!r}")
 
     def __call__(self, *args: Any, **kwargs: Any) -> Any:
         return self.fn(*args, **kwargs)

@@ -26,7 +26,7 @@ class KnowledgeFault(KnowfnError, ValueError):
     """A knowledge function raised or returned something malformed (raised in strict mode)."""
 
 
-class Undefined(Exception):  # noqa: N818 - a signal, not an error
+class Undefined(Exception):
     """Raise inside a knowledge function to say "I cannot be evaluated in this state".
 
     The tutor treats it as an abstention and counts it as ``undefined`` in the report (rules

@@ -1,0 +1,278 @@
+"""The agent's configuration: one frozen dataclass, a docstring per field, and presets.
+
+``DQNConfig()`` is a small classic-control preset (CartPole learns in a few thousand steps);
+``DQNConfig.paper()`` is Table 1 of the Tutor4RL paper, with Keras-RL's defaults (the library
+the paper used, its ``dqn_atari.py`` example) for everything the paper does not state;
+``DQNConfig.atari()`` is the usual Nature-DQN / CleanRL Atari setting. Every preset is a plain
+value: derive variants with :meth:`DQNConfig.replace` or ``--set name=value`` on the CLI.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+from agents.errors import ConfigError
+
+#: Where each preset comes from (recorded in the run folder's config.json).
+PRESETS: tuple[str, ...] = ("classic", "paper", "atari")
+
+
+@dataclass(frozen=True, slots=True)
+class DQNConfig:
+    """Everything a DQN run needs besides the env, the tutor and the network.
+
+    Schedules are defined in env steps of the whole run (a resumed run continues them).
+    """
+
+    # --- run length and seed -------------------------------------------------------------
+    total_steps: int = 20_000
+    """Env steps ``agent.learn()`` runs when called without ``steps``."""
+    seed: int = 0
+    """Seeds network init, action selection, replay sampling and env resets (episode ``i``
+    is reset with a seed derived from ``(seed, i)``, which is what lets a resumed run replay
+    an uninterrupted one exactly)."""
+
+    # --- replay and updates ----------------------------------------------------------------
+    learning_starts: int = 1_000
+    """Warm-up: env steps before the first update. Before it the Q-function is untrained, so
+    the tutor gets ``q_values=None`` in its feedback (no accuracy evidence)."""
+    buffer_size: int = 50_000
+    """Replay capacity in transitions."""
+    batch_size: int = 64
+    """Transitions per gradient update."""
+    train_freq: int = 1
+    """One gradient update every ``train_freq`` env steps."""
+    target_update_interval: int = 500
+    """Env steps between hard copies of the online network into the target network."""
+    gamma: float = 0.99
+    """Discount factor."""
+    lr: float = 1e-3
+    """Adam learning rate."""
+    adam_eps: float = 1e-7
+    """Adam epsilon (1e-7 is the Keras default the paper's Keras-RL used)."""
+    double_dqn: bool = True
+    """Double DQN target: the online net picks argmax a' (masked), the target net values it."""
+    dueling: bool = False
+    """Dueling head (value + mean-centred advantage) in the default networks."""
+    loss: str = "huber"
+    """``"huber"`` (smooth L1 with ``huber_delta``) or ``"mse"``."""
+    huber_delta: float = 1.0
+    """Huber loss delta (Keras-RL's ``delta_clip``)."""
+    max_grad_norm: float | None = 10.0
+    """Clip the global gradient norm to this value; ``None`` disables clipping."""
+    clip_rewards: bool = False
+    """Clip rewards to [-1, 1] for learning (episode returns always report raw scores)."""
+    terminal_on_life_loss: bool = False
+    """Atari: treat a lost life (``info["lives"]`` decreases) as terminal in the TD target,
+    without resetting the game."""
+    mlp_hidden: tuple[int, ...] = (128, 128)
+    """Hidden layer sizes of the default MLP (vector observations)."""
+
+    # --- exploration -----------------------------------------------------------------------
+    epsilon_schedule: str = "linear"
+    """Schedule kind for epsilon: ``linear``, ``exponential`` or ``constant``
+    (see :mod:`agents.schedules`; more can be registered)."""
+    epsilon_start: float = 1.0
+    """Epsilon at step 0."""
+    epsilon_end: float = 0.05
+    """Epsilon after ``epsilon_decay_steps``."""
+    epsilon_decay_steps: int = 10_000
+    """Steps over which epsilon goes from start to end."""
+
+    # --- the tutor (Listing 2) -------------------------------------------------------------
+    tau_schedule: str = "linear"
+    """Schedule kind for tau, the probability of taking the tutor's action."""
+    tau_start: float = 1.0
+    """Tau at step 0."""
+    tau_end: float = 0.0
+    """Tau after ``tau_decay_steps``."""
+    tau_decay_steps: int = 10_000
+    """Steps over which tau goes from start to end."""
+    advise: str = "always"
+    """When to ask the tutor: ``"always"`` (every step while a tutor is present, so its
+    constrain masks always apply and its accuracy tracker keeps getting feedback) or
+    ``"while_tau"`` (only while tau > 0 — cheaper once the tutor is no longer followed, but
+    masks and feedback stop with it)."""
+    use_masks: bool = True
+    """Apply the tutor's constrain masks to every action taken and to the TD target's max."""
+
+    # --- evaluation and bookkeeping --------------------------------------------------------
+    eval_epsilon: float = 0.05
+    """Epsilon of ``agent.evaluate()`` (the paper's test epsilon)."""
+    checkpoint_interval: int = 10_000
+    """Run folders: write a checkpoint at the first episode end after every this many steps
+    (and always at the end of a run)."""
+    log_interval: int = 1_000
+    """Run folders: write a metrics line every this many steps (episodes are always logged)."""
+
+    preset: str = field(default="classic")
+    """Which preset these values started from (informational)."""
+
+    def __post_init__(self) -> None:
+        positive = ("total_steps", "buffer_size", "batch_size", "train_freq",
+                    "target_update_interval", "checkpoint_interval", "log_interval")
+        for name in positive:
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("learning_starts", "epsilon_decay_steps", "tau_decay_steps"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        for name in ("epsilon_start", "epsilon_end", "tau_start", "tau_end", "eval_epsilon"):
+            v = getattr(self, name)
+            if not 0.0 <= v <= 1.0:
+                raise ConfigError(f"{name} is a probability: expected 0..1, got {v!r}")
+        if not 0.0 <= self.gamma <= 1.0:
+            raise ConfigError(f"gamma must be in 0..1, got {self.gamma!r}")
+        if not (self.lr > 0 and math.isfinite(self.lr)):
+            raise ConfigError(f"lr must be a positive finite number, got {self.lr!r}")
+        if self.loss not in ("huber", "mse"):
+            raise ConfigError(f"loss must be 'huber' or 'mse', got {self.loss!r}")
+        if self.advise not in ("always", "while_tau"):
+            raise ConfigError(f"advise must be 'always' or 'while_tau', got {self.advise!r}")
+        if self.max_grad_norm is not None and self.max_grad_norm <= 0:
+            raise ConfigError(f"max_grad_norm must be > 0 or None, got {self.max_grad_norm!r}")
+        if self.batch_size > self.buffer_size:
+            raise ConfigError(f"batch_size ({self.batch_size}) exceeds buffer_size "
+                              f"({self.buffer_size})")
+
+    # --- presets ---------------------------------------------------------------------------
+    @classmethod
+    def classic(cls, **overrides: Any) -> DQNConfig:
+        """Small vector-observation tasks (CartPole): the defaults."""
+        return cls(**overrides)
+
+    @classmethod
+    def paper(cls, **overrides: Any) -> DQNConfig:
+        """Table 1 of Tutor4RL (AAAI-MAKE 2020) for Breakout.
+
+        From the paper: epsilon 0.3 → 0.1 linearly over 1.75M steps, gamma 0.99, 50,000
+        warm-up steps, Adam lr 0.00025, tau 1 → 0 linearly over 1.5M steps, 1.75M steps.
+        From Keras-RL (``DQNAgent`` defaults and its ``examples/dqn_atari.py``, which the paper
+        modified): replay 1M, batch 32, train every 4 steps, hard target update every 10,000
+        steps, Double DQN on (Keras-RL's default), no dueling, Huber loss with delta 1
+        (``delta_clip=1``), rewards clipped to [-1, 1] (``AtariProcessor``), Adam epsilon 1e-7
+        (Keras), no gradient clipping, no life-loss signal, test epsilon 0.05.
+        """
+        values: dict[str, Any] = dict(
+            total_steps=1_750_000, learning_starts=50_000, buffer_size=1_000_000,
+            batch_size=32, train_freq=4, target_update_interval=10_000, gamma=0.99,
+            lr=0.00025, adam_eps=1e-7, double_dqn=True, dueling=False, loss="huber",
+            huber_delta=1.0, max_grad_norm=None, clip_rewards=True,
+            terminal_on_life_loss=False,
+            epsilon_schedule="linear", epsilon_start=0.3, epsilon_end=0.1,
+            epsilon_decay_steps=1_750_000,
+            tau_schedule="linear", tau_start=1.0, tau_end=0.0, tau_decay_steps=1_500_000,
+            eval_epsilon=0.05, checkpoint_interval=50_000, log_interval=10_000,
+            preset="paper",
+        )
+        values.update(overrides)
+        return cls(**values)
+
+    @classmethod
+    def atari(cls, **overrides: Any) -> DQNConfig:
+        """The common Atari DQN setting (Mnih et al. 2015 as in CleanRL's ``dqn_atari.py``):
+        epsilon 1 → 0.01 over 10% of 10M steps, 80k warm-up, lr 1e-4, target every 1,000
+        steps, life loss as terminal; tau 1 → 0 over the first 10% of the run."""
+        values: dict[str, Any] = dict(
+            total_steps=10_000_000, learning_starts=80_000, buffer_size=1_000_000,
+            batch_size=32, train_freq=4, target_update_interval=1_000, gamma=0.99, lr=1e-4,
+            adam_eps=1e-8, double_dqn=False, loss="huber", max_grad_norm=10.0,
+            clip_rewards=True, terminal_on_life_loss=True,
+            epsilon_start=1.0, epsilon_end=0.01, epsilon_decay_steps=1_000_000,
+            tau_start=1.0, tau_end=0.0, tau_decay_steps=1_000_000,
+            checkpoint_interval=50_000, log_interval=10_000, preset="atari",
+        )
+        values.update(overrides)
+        return cls(**values)
+
+    @classmethod
+    def preset_named(cls, name: str, **overrides: Any) -> DQNConfig:
+        """``classic``, ``paper`` or ``atari``."""
+        if name not in PRESETS:
+            raise ConfigError(f"unknown preset {name!r}; expected one of {', '.join(PRESETS)}")
+        factory = getattr(cls, name)
+        result: DQNConfig = factory(**overrides)
+        return result
+
+    # --- conversions -----------------------------------------------------------------------
+    def replace(self, **changes: Any) -> DQNConfig:
+        """A copy with some fields changed (validated like the constructor)."""
+        unknown = sorted(set(changes) - set(self.field_names()))
+        if unknown:
+            raise ConfigError(_unknown_message(unknown))
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+    def to_dict(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        out["mlp_hidden"] = list(self.mlp_hidden)
+        return out
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> DQNConfig:
+        unknown = sorted(set(data) - set(cls.field_names()))
+        if unknown:
+            raise ConfigError(_unknown_message(unknown))
+        values = dict(data)
+        if "mlp_hidden" in values:
+            values["mlp_hidden"] = tuple(int(x) for x in values["mlp_hidden"])
+        return cls(**values)
+
+    def with_overrides(self, assignments: list[str]) -> DQNConfig:
+        """Apply ``name=value`` strings (the CLI's ``--set``), parsed by the field's type."""
+        hints = typing.get_type_hints(DQNConfig)
+        changes: dict[str, Any] = {}
+        for text in assignments:
+            name, sep, raw = text.partition("=")
+            name = name.strip()
+            if not sep or not name:
+                raise ConfigError(f"--set expects name=value, got {text!r} (e.g. lr=1e-3)")
+            if name not in hints:
+                raise ConfigError(_unknown_message([name]))
+            changes[name] = _parse_value(name, hints[name], raw.strip())
+        return self.replace(**changes)
+
+
+def _unknown_message(names: list[str]) -> str:
+    import difflib
+
+    known = DQNConfig.field_names()
+    parts = []
+    for n in names:
+        close = difflib.get_close_matches(n, known, n=1)
+        parts.append(f"{n!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
+    return f"unknown config field {', '.join(parts)}; fields are: {', '.join(known)}"
+
+
+def _parse_value(name: str, hint: Any, raw: str) -> Any:
+    text = str(hint)
+    try:
+        if raw.lower() in ("none", "null") and "None" in text:
+            return None
+        if hint is bool:
+            if raw.lower() in ("1", "true", "yes", "on"):
+                return True
+            if raw.lower() in ("0", "false", "no", "off"):
+                return False
+            raise ValueError(raw)
+        if hint is int:
+            return int(float(raw)) if "e" in raw.lower() else int(raw)
+        if hint is float or "float" in text:
+            return float(raw)
+        if "tuple" in text:
+            return tuple(int(x) for x in raw.replace("(", "").replace(")", "").split(",") if x)
+        return raw
+    except ValueError:
+        raise ConfigError(f"--set {name}={raw}: expected a value of type {text}") from None

@@ -1,0 +1,108 @@
+"""Q-networks: an MLP for vector observations, the Nature CNN for image stacks.
+
+The one injection point is a factory ``(obs_space, n_actions) -> nn.Module`` whose module maps
+a batch of observations (as the env gives them, converted by ``torch.as_tensor``: float32 for
+vectors, uint8 for images) to ``(batch, n_actions)`` Q-values. Pass it as
+``agents.DQN(env, q_network=factory)``; the default, :func:`default_q_network`, picks by the
+observation space.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from agents.errors import EnvError
+
+QNetworkFactory = Callable[[Any, int], nn.Module]
+
+
+class DuelingHead(nn.Module):
+    """``Q = V + A − mean(A)`` (Wang et al. 2016) on top of a feature vector."""
+
+    def __init__(self, in_features: int, n_actions: int, hidden: int) -> None:
+        super().__init__()
+        self.value = nn.Sequential(nn.Linear(in_features, hidden), nn.ReLU(),
+                                   nn.Linear(hidden, 1))
+        self.advantage = nn.Sequential(nn.Linear(in_features, hidden), nn.ReLU(),
+                                       nn.Linear(hidden, n_actions))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        a = self.advantage(x)
+        out: torch.Tensor = self.value(x) + a - a.mean(dim=1, keepdim=True)
+        return out
+
+
+class MLP(nn.Module):
+    """Flatten → ReLU hidden layers → Q-values (or a dueling head)."""
+
+    def __init__(self, obs_dim: int, n_actions: int, hidden: Sequence[int] = (128, 128),
+                 dueling: bool = False) -> None:
+        super().__init__()
+        layers: list[nn.Module] = [nn.Flatten()]
+        width = obs_dim
+        body_hidden = list(hidden[:-1]) if dueling and len(hidden) > 1 else list(hidden)
+        for h in body_hidden:
+            layers += [nn.Linear(width, h), nn.ReLU()]
+            width = h
+        self.body = nn.Sequential(*layers)
+        self.head: nn.Module = (DuelingHead(width, n_actions, hidden[-1] if hidden else 64)
+                                if dueling else nn.Linear(width, n_actions))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out: torch.Tensor = self.head(self.body(x.float()))
+        return out
+
+
+class NatureCNN(nn.Module):
+    """Mnih et al. (2015): 3 conv layers, 512 hidden units. Input (B, C, H, W) uint8 in
+    0..255 (scaled to 0..1 inside); any H, W large enough for the convolutions."""
+
+    def __init__(self, in_shape: Sequence[int], n_actions: int, dueling: bool = False) -> None:
+        super().__init__()
+        c, h, w = (int(s) for s in in_shape)
+        self.features = nn.Sequential(
+            nn.Conv2d(c, 32, 8, stride=4), nn.ReLU(),
+            nn.Conv2d(32, 64, 4, stride=2), nn.ReLU(),
+            nn.Conv2d(64, 64, 3, stride=1), nn.ReLU(),
+            nn.Flatten(),
+        )
+        with torch.no_grad():
+            n_flat = int(self.features(torch.zeros(1, c, h, w)).shape[1])
+        self.head: nn.Module = (DuelingHead(n_flat, n_actions, 512) if dueling else
+                                nn.Sequential(nn.Linear(n_flat, 512), nn.ReLU(),
+                                              nn.Linear(512, n_actions)))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out: torch.Tensor = self.head(self.features(x.float() / 255.0))
+        return out
+
+
+def is_image_space(obs_space: Any) -> bool:
+    """A uint8 Box of rank 3, channels first (C, H, W): a frame stack."""
+    shape = getattr(obs_space, "shape", None)
+    return (shape is not None and len(shape) == 3
+            and np.dtype(getattr(obs_space, "dtype", np.float32)) == np.uint8)
+
+
+def default_q_network(obs_space: Any, n_actions: int, *, dueling: bool = False,
+                      mlp_hidden: Sequence[int] = (128, 128)) -> nn.Module:
+    """The Nature CNN for (C, H, W) uint8 stacks, an MLP for everything else with a shape."""
+    shape = getattr(obs_space, "shape", None)
+    if not shape:
+        raise EnvError(f"the default networks need a Box observation space with a shape, got "
+                       f"{obs_space!r}; pass q_network=(obs_space, n_actions) -> nn.Module")
+    if is_image_space(obs_space):
+        c, h, w = shape
+        if c > 16 and w <= 4:
+            raise EnvError(f"image observations must be channels-first (C, H, W), got shape "
+                           f"{tuple(shape)}; stack frames with gymnasium's "
+                           f"FrameStackObservation over a grayscale frame")
+        if h < 36 or w < 36:
+            raise EnvError(f"the Nature CNN needs frames of at least 36×36, got {tuple(shape)}")
+        return NatureCNN(shape, n_actions, dueling=dueling)
+    return MLP(int(np.prod(shape)), n_actions, hidden=tuple(mlp_hidden), dueling=dueling)

@@ -1,0 +1,171 @@
+"""Schedules for tau (how often to follow the tutor) and epsilon (how often to explore).
+
+One small interface: a :class:`Schedule` is called once per env step with the agent's
+:class:`AgentState` — the global step, the episode count, recent episode returns (with the
+share of tutor actions in each) and the Q-values of the current state (``None`` before the
+warm-up ends) — and returns a value in [0, 1]. Schedules that learn something (an adaptive
+gate) keep it in ``state_dict()`` (JSON values only) so a resumed run continues them.
+
+Built in: :class:`Linear` (the paper's), :class:`Exponential`, :class:`Constant`. New kinds
+register a factory under a name with :func:`register` and become available to
+``DQNConfig.tau_schedule`` / ``epsilon_schedule`` and the CLI without touching the loop::
+
+    @register("gap")
+    def _gap(start, end, decay_steps):
+        return MyGapSchedule(start, end, decay_steps)
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from agents.errors import ConfigError
+
+
+@dataclass(slots=True)
+class AgentState:
+    """What a schedule may look at. One object per agent, updated in place every step
+    (read it, don't keep references to its mutable fields)."""
+
+    step: int = 0
+    """Global env step (0 at the first step of a run; continues across resumes)."""
+    episode: int = 0
+    """Episodes finished so far."""
+    total_steps: int = 0
+    """The config's run length."""
+    learning_starts: int = 0
+    """The config's warm-up length."""
+    q_values: npt.NDArray[np.float32] | None = None
+    """Q-values of the current state (masked actions included), ``None`` during warm-up."""
+    mask: npt.NDArray[np.bool_] | None = None
+    """The tutor's constrain mask for the current state (None without a tutor)."""
+    tutor_action: int | None = None
+    """The tutor's proposed action for the current state (None: no advice)."""
+    recent_returns: deque[float] = field(default_factory=lambda: deque(maxlen=100))
+    """Returns of the last (up to 100) finished episodes, oldest first."""
+    recent_tutor_share: deque[float] = field(default_factory=lambda: deque(maxlen=100))
+    """For the same episodes, the fraction of steps that took the tutor's action."""
+
+
+class Schedule:
+    """Base class: override :meth:`value`; optionally ``state_dict``/``load_state_dict``."""
+
+    def value(self, state: AgentState) -> float:
+        raise NotImplementedError
+
+    def __call__(self, state: AgentState) -> float:
+        return self.value(state)
+
+    @property
+    def needs_q_values(self) -> bool:
+        """True if the schedule reads ``state.q_values`` (the agent then computes them
+        before asking it, even on steps it would not otherwise need them)."""
+        return False
+
+    def state_dict(self) -> dict[str, Any]:
+        """Learned state, JSON values only (the built-in schedules have none)."""
+        return {}
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        del state
+
+    def describe(self) -> dict[str, Any]:
+        """Kind and parameters, recorded in the run folder."""
+        return {"kind": type(self).__name__}
+
+
+class Linear(Schedule):
+    """``start`` → ``end`` linearly over ``decay_steps`` steps, then ``end`` (the paper's)."""
+
+    def __init__(self, start: float, end: float, decay_steps: int) -> None:
+        self.start, self.end, self.decay_steps = float(start), float(end), int(decay_steps)
+
+    def value(self, state: AgentState) -> float:
+        if self.decay_steps <= 0 or state.step >= self.decay_steps:
+            return self.end
+        return self.start + (self.end - self.start) * (state.step / self.decay_steps)
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "linear", "start": self.start, "end": self.end,
+                "decay_steps": self.decay_steps}
+
+
+class Exponential(Schedule):
+    """``end + (start − end) · exp(−rate · step / decay_steps)``: fast early decay, a long tail.
+
+    With the default ``rate=5`` the gap to ``end`` is below 1% of ``start − end`` after
+    ``decay_steps``; from then on the value is exactly ``end`` (so tau really reaches 0).
+    """
+
+    def __init__(self, start: float, end: float, decay_steps: int, rate: float = 5.0) -> None:
+        self.start, self.end, self.decay_steps = float(start), float(end), int(decay_steps)
+        self.rate = float(rate)
+
+    def value(self, state: AgentState) -> float:
+        if self.decay_steps <= 0 or state.step >= self.decay_steps:
+            return self.end
+        gap = self.start - self.end
+        return self.end + gap * math.exp(-self.rate * state.step / self.decay_steps)
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "exponential", "start": self.start, "end": self.end,
+                "decay_steps": self.decay_steps, "rate": self.rate}
+
+
+class Constant(Schedule):
+    """Always ``start`` (``end`` and ``decay_steps`` are ignored)."""
+
+    def __init__(self, start: float, end: float = 0.0, decay_steps: int = 0) -> None:
+        del end, decay_steps
+        self.start = float(start)
+
+    def value(self, state: AgentState) -> float:
+        return self.start
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "constant", "value": self.start}
+
+
+ScheduleFactory = Callable[[float, float, int], Schedule]
+
+_REGISTRY: dict[str, ScheduleFactory] = {
+    "linear": Linear,
+    "exponential": Exponential,
+    "constant": Constant,
+}
+
+
+def register(name: str) -> Callable[[ScheduleFactory], ScheduleFactory]:
+    """Register a schedule factory ``(start, end, decay_steps) -> Schedule`` under ``name``."""
+
+    def deco(factory: ScheduleFactory) -> ScheduleFactory:
+        if name in _REGISTRY and _REGISTRY[name] is not factory:
+            raise ConfigError(f"a schedule named {name!r} is already registered")
+        _REGISTRY[name] = factory
+        return factory
+
+    return deco
+
+
+def names() -> tuple[str, ...]:
+    return tuple(sorted(_REGISTRY))
+
+
+def make(name: str, start: float, end: float, decay_steps: int) -> Schedule:
+    """Build the schedule registered as ``name``."""
+    factory = _REGISTRY.get(name)
+    if factory is None:
+        raise ConfigError(f"unknown schedule {name!r}; expected one of {', '.join(names())} "
+                          f"(or register your own with agents.schedules.register)")
+    schedule = factory(start, end, decay_steps)
+    if not isinstance(schedule, Schedule):
+        raise ConfigError(f"schedule factory {name!r} returned {schedule!r}, expected an "
+                          f"agents.schedules.Schedule")
+    return schedule

@@ -1,0 +1,134 @@
+"""The accuracy report: one row per knowledge function, the same columns in every format.
+
+Columns (DESIGN.md): ``coverage``, ``overlaps`` and ``conflicts`` are fractions 0..1 of
+advised states; ``undefined``, ``faults``, ``followed`` and ``blocked`` are counts;
+``policy_agreement`` is the fraction of evidence states where the guide's top action was
+the agent's greedy action; ``advantage`` the mean advantage of its vote under the agent's Q
+(Q units; > 0 = better than the average allowed action); ``weight`` the effective weight
+(``prior`` × learned accuracy factor); ``evidence`` the number of states with Q-values that
+informed it. Columns that do not apply to a kind are empty (None).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from knowfn.errors import KnowfnError
+
+COLUMNS: tuple[str, ...] = (
+    "name", "kind", "coverage", "overlaps", "conflicts", "undefined", "faults", "followed",
+    "policy_agreement", "advantage", "weight", "blocked", "prior", "evidence",
+)
+_FRACTIONS = {"coverage", "overlaps", "conflicts", "policy_agreement"}
+
+
+def _cell(key: str, value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            return str(value)
+        return f"{value:.3f}" if key in _FRACTIONS else f"{value:.4g}"
+    return str(value)
+
+
+@dataclass(frozen=True)
+class AccuracyReport:
+    """Rows (dicts keyed by :data:`COLUMNS`) plus run-level facts in ``meta``."""
+
+    rows: tuple[dict[str, Any], ...]
+    meta: Mapping[str, Any] = field(default_factory=dict)
+
+    def to_records(self) -> list[dict[str, Any]]:
+        return [dict(r) for r in self.rows]
+
+    def to_json(self, indent: int | None = 2) -> str:
+        return json.dumps({"columns": list(COLUMNS), "meta": dict(self.meta),
+                           "rows": self.to_records()}, indent=indent)
+
+    def to_csv(self) -> str:
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=list(COLUMNS), lineterminator="\n")
+        w.writeheader()
+        for r in self.rows:
+            w.writerow({k: "" if r.get(k) is None else r.get(k) for k in COLUMNS})
+        return buf.getvalue()
+
+    def _grid(self) -> list[list[str]]:
+        return [list(COLUMNS)] + [[_cell(k, r.get(k)) for k in COLUMNS] for r in self.rows]
+
+    def _meta_line(self) -> str:
+        return ", ".join(f"{k}={v}" for k, v in self.meta.items() if not isinstance(v, dict))
+
+    def to_markdown(self) -> str:
+        grid = self._grid()
+        lines = ["| " + " | ".join(grid[0]) + " |",
+                 "|" + "|".join("---" if i < 2 else "---:" for i in range(len(COLUMNS))) + "|"]
+        lines += ["| " + " | ".join(row) + " |" for row in grid[1:]]
+        if self.meta:
+            lines += ["", self._meta_line()]
+        return "\n".join(lines) + "\n"
+
+    def __str__(self) -> str:
+        grid = self._grid()
+        widths = [max(len(row[i]) for row in grid) for i in range(len(COLUMNS))]
+        out = []
+        for n, row in enumerate(grid):
+            cells = [c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in
+                     enumerate(zip(row, widths, strict=True))]
+            out.append("  ".join(cells).rstrip())
+            if n == 0:
+                out.append("  ".join("-" * w for w in widths))
+        if self.meta:
+            out.append(self._meta_line())
+        return "\n".join(out)
+
+    def row(self, name: str) -> dict[str, Any]:
+        for r in self.rows:
+            if r["name"] == name:
+                return dict(r)
+        raise KeyError(f"no row {name!r}; the report has {[r['name'] for r in self.rows]}")
+
+    def format(self, fmt: str) -> str:
+        """``table`` | ``markdown`` | ``json`` | ``csv``."""
+        render = {"table": lambda: str(self) + "\n", "markdown": self.to_markdown,
+                  "json": lambda: self.to_json() + "\n", "csv": self.to_csv}
+        if fmt not in render:
+            raise KnowfnError(f"unknown report format {fmt!r}; use one of {sorted(render)}")
+        return render[fmt]()
+
+    @classmethod
+    def from_records(cls, rows: Sequence[Mapping[str, Any]],
+                     meta: Mapping[str, Any] | None = None) -> AccuracyReport:
+        return cls(tuple({k: r.get(k) for k in COLUMNS} for r in rows), dict(meta or {}))
+
+    @classmethod
+    def from_json(cls, text: str, *, source: str = "<json>") -> AccuracyReport:
+        try:
+            data = json.loads(text)
+            rows, meta = data["rows"], data.get("meta", {})
+            if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
+                raise TypeError("'rows' must be a list of objects")
+        except (ValueError, KeyError, TypeError) as exc:
+            raise KnowfnError(f"{source}: not a knowfn report ({exc}); expected the JSON "
+                              f"written by AccuracyReport.to_json()") from None
+        return cls.from_records(rows, meta)
+
+    @classmethod
+    def load(cls, path: str | Path) -> AccuracyReport:
+        p = Path(path)
+        return cls.from_json(p.read_text(encoding="utf-8"), source=str(p))
+
+    def save(self, path: str | Path) -> None:
+        """Write JSON atomically (temp file + rename) so a crash never leaves half a report."""
+        p = Path(path)
+        tmp = p.with_name(p.name + ".tmp")
+        tmp.write_text(self.to_json() + "\n", encoding="utf-8")
+        tmp.replace(p)
