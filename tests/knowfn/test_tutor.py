@@ -1,0 +1,284 @@
+"""The tutor ensemble: resolution, return forms, faults, masks, ties, pickling, state."""
+
+from __future__ import annotations
+
+import pickle
+import warnings
+from typing import Any
+
+import numpy as np
+import pytest
+
+import knowfn
+from knowfn.errors import KnowfnWarning, KnowledgeFault, ResolutionError, Undefined
+from knowfn.protocol import ABSTAIN, FAULT, UNDEFINED, StatefulTutor, TutorProtocol
+from tests.knowfn import kf_module
+
+A = ["NOOP", "FIRE", "RIGHT", "LEFT"]
+
+
+def returning(value: Any, *, kind: str = "guide", name: str = "f") -> knowfn.KnowledgeFunction:
+    def fn(obs):
+        return value
+    deco = knowfn.guide if kind == "guide" else knowfn.constrain
+    return deco(actions=A, name=name)(fn)
+
+
+@pytest.mark.parametrize(
+    ("ret", "action", "vote"),
+    [
+        ("LEFT", 3, (0, 0, 0, 1)),
+        (2, 2, (0, 0, 1, 0)),
+        (np.int64(1), 1, (0, 1, 0, 0)),
+        ([0, 0, 3, 1], 2, (0, 0, 0.75, 0.25)),
+        (np.array([1.0, 0, 0, 0]), 0, (1, 0, 0, 0)),
+        ({"RIGHT": 1, "LEFT": 3}, 3, (0, 0, 0.25, 0.75)),
+        (["FIRE", "LEFT"], None, (0, 0.5, 0, 0.5)),  # a tie, broken by the seeded RNG
+    ],
+)
+def test_guide_return_forms(ret: Any, action: int | None, vote: tuple[float, ...]) -> None:
+    advice = knowfn.Tutor([returning(ret)]).advise(None)
+    assert advice.votes["f"] == pytest.approx(vote)
+    if action is not None:
+        assert advice.action == action
+    else:
+        assert advice.action in (1, 3)
+    assert advice.weights.shape == (4,) and advice.mask.all()
+
+
+@pytest.mark.parametrize(
+    ("ret", "detail"),
+    [
+        (7, "out of range"),
+        (-1, "out of range"),
+        ("JUMP", "not an action"),
+        ([1, 0, 0], "length 4"),
+        ([float("nan"), 0, 0, 1], "finite"),
+        ([-1, 0, 0, 2], ">= 0"),
+        (True, "bool"),
+        ({"UP": 1.0}, "not an action"),
+        (3.5, "float"),
+        (object(), "object"),
+    ],
+)
+def test_malformed_guide_returns_are_counted_faults_naming_the_function(ret: Any,
+                                                                         detail: str) -> None:
+    t = knowfn.Tutor([returning(ret, name="bad_guide")])
+    with pytest.warns(KnowfnWarning, match=rf"guide 'bad_guide'.*{detail}"):
+        advice = t.advise(None)
+    assert advice.action is None and advice.status == (FAULT,) and not advice.votes
+    row = t.report().row("bad_guide")
+    assert row["faults"] == 1 and row["coverage"] == 0.0
+    with pytest.raises(KnowledgeFault, match="bad_guide"):
+        knowfn.Tutor([returning(ret, name="bad_guide")], strict=True).advise(None)
+
+
+@pytest.mark.parametrize("ret", [[0, 1, 1], [0, 2, 1, 1], 5, "JUMP", {"LEFT"} | {3}])
+def test_malformed_constrain_returns_are_faults(ret: Any) -> None:
+    t = knowfn.Tutor([returning("FIRE"), returning(ret, kind="constrain", name="bad_mask")])
+    with pytest.warns(KnowfnWarning, match="constrain 'bad_mask'"):
+        advice = t.advise(None)
+    assert advice.mask.all() and advice.action == 1 and advice.status[1] == FAULT
+
+
+def test_raising_function_abstains_and_is_counted_once_warned() -> None:
+    @knowfn.guide(actions=A)
+    def explodes(obs):
+        raise RuntimeError("boom")
+
+    t = knowfn.Tutor([explodes, returning("FIRE")])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for _ in range(5):
+            assert t.advise(None).action == 1
+    assert len([w for w in caught if "explodes" in str(w.message)]) == 1
+    assert t.report().row("explodes")["faults"] == 5
+    with pytest.raises(KnowledgeFault, match="explodes.*boom"):
+        knowfn.Tutor([explodes], strict=True).advise(None)
+
+
+def test_undefined_is_counted_apart_from_faults() -> None:
+    @knowfn.guide(actions=A)
+    def not_here(obs):
+        raise Undefined
+
+    t = knowfn.Tutor([not_here])
+    assert t.advise(None).status == (UNDEFINED,)
+    row = t.report().row("not_here")
+    assert row["undefined"] == 1 and row["faults"] == 0
+
+
+def test_constrain_forms_and_mask_is_and_of_all() -> None:
+    t = knowfn.Tutor([
+        returning(["RIGHT", "LEFT", "FIRE", "NOOP"], name="g"),
+        returning("LEFT", kind="constrain", name="c1"),
+        returning([1, 1, 0, 1], kind="constrain", name="c2"),
+        returning(np.array([True, True, True, True]), kind="constrain", name="c3"),
+        returning(None, kind="constrain", name="c4"),
+    ])
+    advice = t.advise(None)
+    assert advice.mask.tolist() == [True, True, False, False]
+    assert advice.forbidden == {"c1": (3,), "c2": (2,)}
+    assert advice.status[1:] == (1, 1, 0, ABSTAIN)
+    assert advice.action in (0, 1)
+
+
+def test_never_returns_a_forbidden_action_and_none_when_all_votes_are_forbidden() -> None:
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        vote = rng.integers(0, 3, size=4).tolist()
+        forbid = rng.integers(0, 2, size=4).tolist()
+        t = knowfn.Tutor([returning(vote), returning(forbid, kind="constrain", name="c")])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", KnowfnWarning)
+            advice = t.advise(None)
+        if advice.action is not None:
+            assert advice.mask[advice.action]
+            assert vote[advice.action] == max(v for v, ok in zip(vote, advice.mask) if ok)
+        else:
+            assert all(v == 0 for v, ok in zip(vote, advice.mask) if ok)
+
+
+def test_mask_forbidding_everything_falls_back_to_all_allowed_counted_and_warned_once() -> None:
+    t = knowfn.Tutor([returning("FIRE"), returning(A, kind="constrain", name="all")])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for _ in range(3):
+            advice = t.advise(None)
+            assert advice.mask.all() and advice.action == 1
+    assert len([w for w in caught if "forbid every action" in str(w.message)]) == 1
+    assert t.report().meta["all_forbidden"] == 3
+
+
+def test_ties_are_deterministic_under_a_seed() -> None:
+    def run(seed: int) -> list[int | None]:
+        t = knowfn.Tutor([returning(["RIGHT", "LEFT"])], seed=seed)
+        return [t.advise(None).action for _ in range(40)]
+
+    assert run(1) == run(1)
+    assert set(run(1)) == {2, 3}
+    assert run(1) != run(2)
+
+
+def test_weighted_vote_combines_priors() -> None:
+    strong = knowfn.guide(actions=A, name="strong", weight=2.0)(lambda obs: "LEFT")
+    weak1 = knowfn.guide(actions=A, name="weak1")(lambda obs: "RIGHT")
+    weak2 = knowfn.guide(actions=A, name="weak2", weight=0.5)(lambda obs: "RIGHT")
+    advice = knowfn.Tutor([strong, weak1, weak2]).advise(None)
+    assert advice.action == 3 and advice.weights.tolist() == [0, 0, 1.5, 2.0]
+    assert knowfn.Tutor([weak1, weak2]).advise(None).weights.tolist() == [0, 0, 1.5, 0]
+
+
+def test_every_guide_abstaining_gives_no_action() -> None:
+    advice = knowfn.Tutor([returning(None), returning([0, 0, 0, 0], name="zeros")]).advise(None)
+    assert advice.action is None and advice.status == (ABSTAIN, ABSTAIN)
+
+
+def test_features_resolve_by_name_once_per_state_with_dependencies() -> None:
+    calls = {"base": 0, "derived": 0}
+
+    @knowfn.feature
+    def base(obs):
+        calls["base"] += 1
+        return obs * 2
+
+    @knowfn.feature
+    def derived(base, info):
+        calls["derived"] += 1
+        return base + info["k"]
+
+    g1 = knowfn.guide(actions=A, name="g1")(lambda base, derived: int(derived > base))
+    g2 = knowfn.guide(actions=A, name="g2")(lambda derived: 2)
+    c = knowfn.constrain(actions=A, name="c")(lambda base: None)
+    t = knowfn.Tutor([g1, g2, c], features=[derived, base])
+    t.advise(1, {"k": 1})
+    t.advise(2, {"k": 0})
+    assert calls == {"base": 2, "derived": 2}
+
+
+def test_unknown_feature_is_an_error_naming_function_and_feature_with_suggestion() -> None:
+    @knowfn.guide(actions=A)
+    def chase(bal_x):
+        return 0
+
+    with pytest.raises(ResolutionError, match=r"guide 'chase' reads 'bal_x'.*did you mean 'ball_x'"):
+        knowfn.Tutor([chase], features=[knowfn.feature(name="ball_x")(lambda obs: 1)])
+
+
+def test_feature_cycle_is_an_error_naming_the_cycle() -> None:
+    @knowfn.feature
+    def a(b):
+        return b
+
+    @knowfn.feature
+    def b(a):
+        return a
+
+    g = knowfn.guide(actions=A, name="g")(lambda a: 0)
+    with pytest.raises(ResolutionError, match="cycle: a -> b -> a"):
+        knowfn.Tutor([g], features=[a, b])
+
+
+def test_features_are_found_in_the_functions_module() -> None:
+    t = knowfn.Tutor([kf_module.push_under, kf_module.stay_on_track])
+    assert t.advise([0.0, 0.0, -0.1, 0.0]).action == 0
+    advice = t.advise([2.5, 0.0, 0.1, 0.0])
+    assert advice.mask.tolist() == [True, False] and advice.action is None
+
+
+def test_a_faulting_feature_is_none_and_counted() -> None:
+    @knowfn.feature
+    def broken(obs):
+        return 1 / 0
+
+    g = knowfn.guide(actions=A, name="g")(lambda broken: "FIRE" if broken is None else "LEFT")
+    t = knowfn.Tutor([g], features=[broken])
+    with pytest.warns(KnowfnWarning, match="feature 'broken'"):
+        assert t.advise(None).action == 1
+    assert t.report().meta["feature_faults"] == {"broken": 1}
+
+
+def test_construction_errors() -> None:
+    g = returning("FIRE")
+    with pytest.raises(ResolutionError, match="two functions are called 'f'"):
+        knowfn.Tutor([g, returning("LEFT")])
+    with pytest.raises(ResolutionError, match="written for actions"):
+        knowfn.Tutor([g, knowfn.guide(actions=["x", "y"], name="h")(lambda obs: 0)])
+    with pytest.raises(ResolutionError, match="pass actions="):
+        knowfn.Tutor([knowfn.guide(kf_module.plain)])
+    with pytest.raises(ResolutionError, match="at least one"):
+        knowfn.Tutor([])
+    with pytest.raises(ResolutionError, match="got 3"):
+        knowfn.Tutor([3])  # type: ignore[list-item]
+
+
+def test_tutor_implements_the_protocols() -> None:
+    t = knowfn.Tutor([returning("FIRE")])
+    assert isinstance(t, TutorProtocol) and isinstance(t, StatefulTutor)
+
+
+def test_pickle_round_trip_keeps_learned_state() -> None:
+    t = knowfn.Tutor([kf_module.push_under, kf_module.stay_on_track], seed=3)
+    obs = [0.0, 0.0, 0.1, 0.0]
+    for _ in range(50):
+        t.feedback(t.advise(obs), action=1, q_values=[0.0, 1.0], followed=True)
+    back = pickle.loads(pickle.dumps(t))
+    assert back.weights() == t.weights()
+    assert back.report().to_records() == t.report().to_records()
+    assert back.advise(obs).action == t.advise(obs).action == 1
+
+
+def test_state_dict_round_trip_continues_identically() -> None:
+    def make() -> knowfn.Tutor:
+        return knowfn.Tutor([returning(["RIGHT", "LEFT"]), returning("FIRE", name="g")], seed=5)
+
+    a = make()
+    for i in range(30):
+        a.feedback(a.advise(None), action=i % 4, q_values=[0.0, 1.0, 0.5, 0.2])
+    b = make()
+    b.load_state_dict(a.state_dict())
+    assert [a.advise(None).action for _ in range(20)] == [b.advise(None).action for _ in range(20)]
+    assert a.report().to_records() == b.report().to_records()
+    other = knowfn.Tutor([returning("FIRE", name="zz")])
+    with pytest.raises(ValueError, match="same rules"):
+        other.load_state_dict(a.state_dict())
