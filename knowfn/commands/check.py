@@ -1,16 +1,66 @@
-"""`knowfn check` (not implemented yet)."""
+"""`knowfn check FILE...`: validate rule files, one ``FILE:LINE:COL: ...`` line per problem.
+
+Exit 0 when every file loads, 1 otherwise. A folder argument checks every ``*.yaml`` /
+``*.yml`` file in it. Problems go to stderr in the ``FILE:LINE:COL`` form editors and CI
+annotators understand; never a traceback.
+"""
 
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
-HELP = "(not implemented yet)"
+HELP = "validate rule files (exit 1 with FILE:LINE:COL errors if any is bad)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    del parser
+    parser.add_argument("files", nargs="+", metavar="FILE",
+                        help="rule files, or folders of *.yaml / *.yml rule files")
+    parser.add_argument("-q", "--quiet", action="store_true",
+                        help="print nothing for valid files")
+
+
+def expand(args: list[str]) -> list[tuple[str, str | None]]:
+    """(file, problem) pairs: folders expand to their rule files; missing paths are problems."""
+    out: list[tuple[str, str | None]] = []
+    for a in args:
+        p = Path(a)
+        if p.is_dir():
+            found = sorted(q for q in p.iterdir()
+                           if q.suffix in (".yaml", ".yml") and q.is_file())
+            if not found:
+                out.append((a, f"{a}:1:1: folder holds no *.yaml or *.yml rule files"))
+            out.extend((str(q), None) for q in found)
+        elif not p.exists():
+            out.append((a, f"{a}:1:1: no such file"))
+        else:
+            out.append((a, None))
+    return out
+
+
+def _n(count: int, noun: str) -> str:
+    return f"{count} {noun}{'' if count == 1 else 's'}"
 
 
 def run(args: argparse.Namespace) -> int:
-    del args
-    raise NotImplementedError("knowfn check is not implemented yet")
+    from knowfn.rules import RuleError, load_rules
+
+    status = 0
+    for file, problem in expand(args.files):
+        if problem is not None:
+            print(problem, file=sys.stderr)
+            status = 1
+            continue
+        try:
+            rules = load_rules(file)
+        except RuleError as exc:
+            for p in exc.problems:
+                print(p, file=sys.stderr)
+            status = 1
+            continue
+        if not args.quiet:
+            extra = f", {len(rules.disabled)} disabled" if rules.disabled else ""
+            print(f"{file}: ok ({_n(len(rules), 'rule')}{extra}, "
+                  f"{_n(len(rules.features), 'feature')}, {_n(len(rules.actions), 'action')})")
+    return status

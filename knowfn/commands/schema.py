@@ -1,16 +1,25 @@
-"""`knowfn schema` (not implemented yet)."""
+"""`knowfn schema`: the JSON Schema of the rule file format (for editor validation)."""
 
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
 
-HELP = "(not implemented yet)"
+HELP = "print the JSON Schema of the rule file format"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    del parser
+    parser.add_argument("-o", "--output", metavar="FILE",
+                        help="write the schema to FILE instead of stdout")
 
 
 def run(args: argparse.Namespace) -> int:
-    del args
-    raise NotImplementedError("knowfn schema is not implemented yet")
+    from knowfn.rules import rule_schema
+
+    text = json.dumps(rule_schema(), indent=2) + "\n"
+    if args.output:
+        Path(args.output).write_text(text, encoding="utf-8")
+    else:
+        print(text, end="")
+    return 0

@@ -37,7 +37,7 @@ def test_register_module_collects_module_level_objects() -> None:
 
 def test_registry_errors_are_clear() -> None:
     reg = knowfn.Registry()
-    with pytest.raises(RegistryError, match="cannot import module 'no.such.mod'"):
+    with pytest.raises(RegistryError, match=r"cannot import module 'no\.such\.mod'"):
         reg.register("no.such.mod")
     with pytest.raises(RegistryError, match="nothing called 'x'"):
         reg.get("x")

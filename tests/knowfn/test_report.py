@@ -68,5 +68,5 @@ def test_json_round_trip_and_load(report: AccuracyReport, tmp_path) -> None:
 def test_bad_report_json_is_a_clear_error(tmp_path) -> None:
     bad = tmp_path / "report.json"
     bad.write_text('{"rows": 3}')
-    with pytest.raises(KnowfnError, match="report.json: not a knowfn report"):
+    with pytest.raises(KnowfnError, match=r"report\.json: not a knowfn report"):
         AccuracyReport.load(bad)

@@ -93,7 +93,7 @@ def test_raising_function_abstains_and_is_counted_once_warned() -> None:
             assert t.advise(None).action == 1
     assert len([w for w in caught if "explodes" in str(w.message)]) == 1
     assert t.report().row("explodes")["faults"] == 5
-    with pytest.raises(KnowledgeFault, match="explodes.*boom"):
+    with pytest.raises(KnowledgeFault, match=r"explodes.*boom"):
         knowfn.Tutor([explodes], strict=True).advise(None)
 
 
@@ -134,9 +134,10 @@ def test_never_returns_a_forbidden_action_and_none_when_all_votes_are_forbidden(
             advice = t.advise(None)
         if advice.action is not None:
             assert advice.mask[advice.action]
-            assert vote[advice.action] == max(v for v, ok in zip(vote, advice.mask) if ok)
+            allowed = [v for v, ok in zip(vote, advice.mask, strict=True) if ok]
+            assert vote[advice.action] == max(allowed)
         else:
-            assert all(v == 0 for v, ok in zip(vote, advice.mask) if ok)
+            assert all(v == 0 for v, ok in zip(vote, advice.mask, strict=True) if ok)
 
 
 def test_mask_forbidding_everything_falls_back_to_all_allowed_counted_and_warned_once() -> None:
@@ -201,7 +202,8 @@ def test_unknown_feature_is_an_error_naming_function_and_feature_with_suggestion
     def chase(bal_x):
         return 0
 
-    with pytest.raises(ResolutionError, match=r"guide 'chase' reads 'bal_x'.*did you mean 'ball_x'"):
+    with pytest.raises(ResolutionError,
+                       match=r"guide 'chase' reads 'bal_x'.*did you mean 'ball_x'"):
         knowfn.Tutor([chase], features=[knowfn.feature(name="ball_x")(lambda obs: 1)])
 
 

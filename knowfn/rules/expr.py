@@ -1,0 +1,424 @@
+"""The safe expression language of rule files: parse, check against an allow-list, generate code.
+
+A ``when`` condition or an inline feature is parsed with :func:`ast.parse`, walked once to
+check every node against a small allow-list (and bounds on size, depth and exponents), and then
+turned into Python *source text* built only from the checked nodes. That text is compiled once,
+at load time, into an ordinary function whose parameters are the feature names it reads, so
+evaluating a rule costs what the hand-written Python would (no interpretation per node, no
+``eval`` of the user's text: the generated text contains nothing the checker did not allow).
+
+Why generated code and not closures: a closure per node costs a Python call per node on every
+state; generated code costs one call per rule. The runtime guards that matter (a ``None``
+feature in arithmetic, division by zero, an index off the end of ``obs``) come from Python
+itself raising ``TypeError``/``ZeroDivisionError``/``IndexError``, which the caller turns into
+:class:`knowfn.errors.Undefined` with one ``try`` around the whole body.
+"""
+
+from __future__ import annotations
+
+import ast
+import difflib
+import math
+from collections.abc import Callable, Collection
+from dataclasses import dataclass
+from typing import Any
+
+#: Bounds on one expression. They keep load time and evaluation time small whatever the text.
+MAX_SOURCE = 500
+MAX_NODES = 400
+MAX_DEPTH = 32
+MAX_EXPONENT = 16
+"""``x ** k`` needs a constant ``k`` with ``|k| <= MAX_EXPONENT``."""
+MAX_POWER_PRODUCT = 256
+"""Nested powers multiply: ``(x ** 16) ** 16`` is ``x ** 256``, the most allowed."""
+MAX_INT_DIGITS = 18
+MAX_STRING = 200
+SAFE_INT_FACTOR = 10_000
+"""``x * k`` with a constant ``|k| <= SAFE_INT_FACTOR`` is emitted directly; any other product
+goes through a helper that refuses to repeat strings or sequences (``"a" * 10**9``)."""
+
+#: Functions an expression may call, with the argument counts each accepts.
+FUNCTIONS: dict[str, tuple[int, int]] = {
+    "abs": (1, 1), "min": (2, 8), "max": (2, 8), "round": (1, 2), "sqrt": (1, 1),
+    "clip": (3, 3),
+}
+RESERVED = frozenset({"obs", "info", "True", "False", "None"})
+HELPER_PREFIX = "__kf_"
+
+#: What Python raises when an expression cannot be evaluated in a state; mapped to Undefined.
+RUNTIME_ERRORS: tuple[type[BaseException], ...] = (
+    TypeError, ArithmeticError, ValueError, IndexError, KeyError,
+)
+
+_BINOPS: dict[type[ast.operator], str] = {
+    ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.FloorDiv: "//",
+    ast.Mod: "%", ast.Pow: "**",
+}
+_CMPOPS: dict[type[ast.cmpop], str] = {
+    ast.Eq: "==", ast.NotEq: "!=", ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=",
+    ast.Is: "is", ast.IsNot: "is not",
+}
+_FORBIDDEN_OPS: dict[type[ast.AST], str] = {
+    ast.BitAnd: "'&' (use 'and')", ast.BitOr: "'|' (use 'or')", ast.BitXor: "'^'",
+    ast.LShift: "'<<'", ast.RShift: "'>>'", ast.MatMult: "'@'", ast.Invert: "'~' (use 'not')",
+    ast.In: "'in' (write x == a or x == b)", ast.NotIn: "'not in' (write x != a and x != b)",
+}
+_NODE_NAMES: dict[type[ast.AST], str] = {
+    ast.Attribute: "attribute access (x.y)",
+    ast.Lambda: "lambda", ast.ListComp: "a comprehension", ast.SetComp: "a comprehension",
+    ast.DictComp: "a comprehension", ast.GeneratorExp: "a generator expression",
+    ast.JoinedStr: "an f-string", ast.FormattedValue: "an f-string", ast.NamedExpr: "':=' (walrus)",
+    ast.Starred: "'*' unpacking", ast.List: "a list", ast.Tuple: "a tuple", ast.Set: "a set",
+    ast.Dict: "a dict", ast.Slice: "a slice", ast.Await: "await", ast.Yield: "yield",
+    ast.YieldFrom: "yield",
+}
+
+
+class ExprError(Exception):
+    """An expression is not in the language. ``offset`` is a 0-based character offset."""
+
+    def __init__(self, message: str, offset: int = 0) -> None:
+        super().__init__(message)
+        self.message = message
+        self.offset = max(0, offset)
+
+
+@dataclass(frozen=True, slots=True)
+class Checked:
+    """A checked expression: the Python code to emit and the names it reads (first use order)."""
+
+    source: str
+    code: str
+    params: tuple[str, ...]
+    constant: bool
+
+
+def _char_offset(source: str, node: ast.AST) -> int:
+    """ast column offsets count UTF-8 bytes; positions in the file count characters."""
+    line = getattr(node, "lineno", 1)
+    col = getattr(node, "col_offset", 0)
+    lines = source.split("\n")
+    before = sum(len(ln) + 1 for ln in lines[: line - 1])
+    here = lines[line - 1] if line - 1 < len(lines) else ""
+    return before + len(here.encode("utf-8")[:col].decode("utf-8", "ignore"))
+
+
+def _suggest(name: str, choices: Collection[str]) -> str:
+    close = difflib.get_close_matches(name, sorted(choices), n=1)
+    return f" — did you mean {close[0]!r}?" if close else ""
+
+
+def _parse(source: str) -> tuple[ast.Expression, str, int]:
+    """The tree, the text it was parsed from, and how many leading characters were dropped."""
+    if len(source) > MAX_SOURCE:
+        raise ExprError(f"expression is {len(source)} characters long, the limit is "
+                        f"{MAX_SOURCE}; split it into inline features", 0)
+    if not source.strip():
+        raise ExprError("empty expression; write a condition such as 'ball_x < paddle_left'")
+    # Newlines become spaces (same length, so offsets still match) so that long conditions can
+    # use YAML block scalars without parentheses.
+    text = source.replace("\r", " ").replace("\n", " ").replace("\t", " ")
+    body = text.lstrip()
+    lead = len(text) - len(body)
+    try:
+        return ast.parse(body, mode="eval"), body, lead
+    except SyntaxError as exc:
+        offset = lead + (exc.offset or 1) - 1
+        msg = exc.msg or "invalid syntax"
+        if "=" in body and "==" not in body and "Maybe" not in msg:
+            msg += " (to compare, write '==')"
+        elif "&&" in body or "||" in body:
+            msg += " (write 'and' / 'or')"
+        raise ExprError(f"invalid expression: {msg}", offset) from None
+    except (MemoryError, RecursionError, ValueError, OverflowError) as exc:
+        raise ExprError(f"expression cannot be parsed ({type(exc).__name__}: {exc}); "
+                        f"simplify it", 0) from None
+
+
+class _Checker:
+    """Walks an expression once, checking it and building the code to emit."""
+
+    def __init__(self, source: str, known: Collection[str], lead: int = 0) -> None:
+        self.source = source
+        self.lead = lead
+        self.known = known
+        self.params: dict[str, None] = {}
+        self.nodes = 0
+
+    def fail(self, node: ast.AST, message: str) -> ExprError:
+        return ExprError(message, self.lead + _char_offset(self.source, node))
+
+    def check(self, tree: ast.Expression) -> str:
+        # Depth first, iteratively, so a pathological tree cannot hit the recursion limit.
+        stack: list[tuple[ast.AST, int]] = [(tree.body, 1)]
+        while stack:
+            node, depth = stack.pop()
+            self.nodes += 1
+            if self.nodes > MAX_NODES:
+                raise self.fail(node, f"expression has more than {MAX_NODES} parts; split it "
+                                      f"into inline features")
+            if depth > MAX_DEPTH:
+                raise self.fail(node, f"expression is nested more than {MAX_DEPTH} deep; "
+                                      f"simplify it")
+            stack.extend((child, depth + 1) for child in ast.iter_child_nodes(node))
+        return self.emit(tree.body)
+
+    # -- code generation (each method also checks its node) ------------------------------------
+    def emit(self, node: ast.AST) -> str:
+        if isinstance(node, ast.Constant):
+            return self.constant(node)
+        if isinstance(node, ast.Name):
+            return self.name(node)
+        if isinstance(node, ast.BinOp):
+            return self.binop(node)
+        if isinstance(node, ast.UnaryOp):
+            if isinstance(node.op, ast.Invert):
+                raise self.fail(node, f"operator {_FORBIDDEN_OPS[ast.Invert]} is not allowed")
+            op = {ast.USub: "-", ast.UAdd: "+", ast.Not: "not "}[type(node.op)]
+            return f"({op}{self.emit(node.operand)})"
+        if isinstance(node, ast.BoolOp):
+            op = " and " if isinstance(node.op, ast.And) else " or "
+            return "(" + op.join(self.emit(v) for v in node.values) + ")"
+        if isinstance(node, ast.Compare):
+            return self.compare(node)
+        if isinstance(node, ast.IfExp):
+            return (f"({self.emit(node.body)} if {self.emit(node.test)} "
+                    f"else {self.emit(node.orelse)})")
+        if isinstance(node, ast.Call):
+            return self.call(node)
+        if isinstance(node, ast.Subscript):
+            return self.subscript(node)
+        what = _NODE_NAMES.get(type(node), type(node).__name__)
+        raise self.fail(node, f"{what} is not allowed in rule expressions (allowed: numbers, "
+                              f"features, obs[i], arithmetic, comparisons, and/or/not, "
+                              f"x if c else y, {', '.join(FUNCTIONS)})")
+
+    def constant(self, node: ast.Constant) -> str:
+        v = node.value
+        if v is None or isinstance(v, bool):
+            return repr(v)
+        if isinstance(v, int):
+            if len(str(abs(v))) > MAX_INT_DIGITS:
+                raise self.fail(node, f"integer constant has more than {MAX_INT_DIGITS} digits")
+            return repr(v)
+        if isinstance(v, float):
+            if not math.isfinite(v):
+                raise self.fail(node, "constant is not a finite number")
+            return repr(v)
+        if isinstance(v, str):
+            if len(v) > MAX_STRING:
+                raise self.fail(node, f"string constant longer than {MAX_STRING} characters")
+            return repr(v)
+        raise self.fail(node, f"{type(v).__name__} constants are not allowed")
+
+    def name(self, node: ast.Name) -> str:
+        n = node.id
+        if n == "info":
+            raise self.fail(node, "'info' cannot be read in rule expressions; compute what you "
+                                  "need from it in a Python @knowfn.feature")
+        if n.startswith(HELPER_PREFIX):
+            raise self.fail(node, f"names starting with {HELPER_PREFIX!r} are reserved")
+        if n == "obs" or n in self.known:
+            self.params.setdefault(n, None)
+            return n
+        if n in FUNCTIONS:
+            raise self.fail(node, f"{n!r} is a function; call it: {n}(...)")
+        choices = {*self.known, "obs", "True", "False", "None"}
+        raise self.fail(node, f"unknown feature {n!r}{_suggest(n, choices)} (known: "
+                              f"{', '.join(sorted({*self.known, 'obs'})) or 'obs'})")
+
+    @staticmethod
+    def _number(node: ast.AST) -> float | int | None:
+        """The value of a numeric constant (optionally negated), else None."""
+        sign = 1
+        while isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
+            sign = -sign if isinstance(node.op, ast.USub) else sign
+            node = node.operand
+        if (isinstance(node, ast.Constant) and isinstance(node.value, (int, float))
+                and not isinstance(node.value, bool)):
+            return sign * node.value
+        return None
+
+    @staticmethod
+    def _is_str(node: ast.AST) -> bool:
+        return isinstance(node, ast.Constant) and isinstance(node.value, str)
+
+    def _power(self, node: ast.AST) -> float:
+        """The product of constant exponents along nested powers in ``node``'s bases."""
+        if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Pow):
+            k = self._number(node.right)
+            return abs(k or 1) * self._power(node.left) if k is not None else 1.0
+        best = 1.0
+        for child in ast.iter_child_nodes(node):
+            best = max(best, self._power(child))
+        return best
+
+    def binop(self, node: ast.BinOp) -> str:
+        op = type(node.op)
+        if op not in _BINOPS:
+            raise self.fail(node, f"operator {_FORBIDDEN_OPS.get(op, op.__name__)} is not "
+                                  f"allowed")
+        if (self._is_str(node.left) or self._is_str(node.right)) and op is not ast.Add:
+            raise self.fail(node, "arithmetic on strings is not allowed (only comparisons)")
+        left, right = self.emit(node.left), self.emit(node.right)
+        k = self._number(node.right)
+        if op is ast.Pow:
+            if k is None:
+                raise self.fail(node.right, f"the exponent of '**' must be a constant number "
+                                            f"between -{MAX_EXPONENT} and {MAX_EXPONENT}, got "
+                                            f"'{ast.unparse(node.right)}'")
+            if abs(k) > MAX_EXPONENT:
+                raise self.fail(node.right, f"exponent {k} is too large (at most "
+                                            f"{MAX_EXPONENT} in absolute value)")
+            if self._power(node) > MAX_POWER_PRODUCT:
+                raise self.fail(node, f"nested powers multiply to more than "
+                                      f"x**{MAX_POWER_PRODUCT}; simplify")
+            return f"({left} ** {right})"
+        if op in (ast.Div, ast.FloorDiv, ast.Mod) and k is not None and k == 0:
+            raise self.fail(node.right, "division by the constant zero")
+        if op is ast.Mod:
+            return f"{HELPER_PREFIX}mod({left}, {right})"
+        if op in (ast.Div, ast.FloorDiv) and k is None:
+            return f"{HELPER_PREFIX}{'div' if op is ast.Div else 'floordiv'}({left}, {right})"
+        if op is ast.Mult:
+            kl = self._number(node.left)
+            safe = [x for x in (k, kl) if x is not None
+                    and (isinstance(x, float) or abs(x) <= SAFE_INT_FACTOR)]
+            if not safe:
+                return f"{HELPER_PREFIX}mul({left}, {right})"
+        return f"({left} {_BINOPS[op]} {right})"
+
+    def compare(self, node: ast.Compare) -> str:
+        parts = [self.emit(node.left)]
+        operands = [node.left, *node.comparators]
+        for i, (op, right) in enumerate(zip(node.ops, node.comparators, strict=True)):
+            t = type(op)
+            if t not in _CMPOPS:
+                raise self.fail(node, f"operator {_FORBIDDEN_OPS.get(t, t.__name__)} is not "
+                                      f"allowed")
+            if t in (ast.Is, ast.IsNot):
+                left = operands[i]
+                nones = [isinstance(x, ast.Constant) and x.value is None for x in (left, right)]
+                literal = [isinstance(x, ast.Constant) for x in (left, right)]
+                if not any(nones) or (literal[0] and literal[1] and not all(nones)):
+                    raise self.fail(node, "'is' / 'is not' only compare with None; use '==' "
+                                          "or '!=' for values")
+            parts.append(f"{_CMPOPS[t]} {self.emit(right)}")
+        return "(" + " ".join(parts) + ")"
+
+    def call(self, node: ast.Call) -> str:
+        if not isinstance(node.func, ast.Name):
+            self.emit(node.func)  # a lambda or attribute gets its own message
+            raise self.fail(node, "only the functions " + ", ".join(FUNCTIONS) + " can be "
+                                  "called (no methods or attribute access)")
+        fname = node.func.id
+        if fname not in FUNCTIONS:
+            raise self.fail(node, f"unknown function {fname!r}{_suggest(fname, FUNCTIONS)} "
+                                  f"(allowed: {', '.join(FUNCTIONS)})")
+        if node.keywords:
+            raise self.fail(node, f"{fname}() takes positional arguments only")
+        for arg in node.args:
+            if isinstance(arg, ast.Starred):
+                raise self.fail(arg, f"{_NODE_NAMES[ast.Starred]} is not allowed")
+        lo, hi = FUNCTIONS[fname]
+        n = len(node.args)
+        if not lo <= n <= hi:
+            want = str(lo) if lo == hi else f"{lo} to {hi}"
+            raise self.fail(node, f"{fname}() takes {want} arguments, got {n}")
+        if fname == "round" and n == 2:
+            digits = self._number(node.args[1])
+            if not isinstance(digits, int) or abs(digits) > 15:
+                raise self.fail(node.args[1], "round(x, n) needs a constant integer n between "
+                                              "-15 and 15")
+        args = ", ".join(self.emit(a) for a in node.args)
+        return f"{HELPER_PREFIX}{fname}({args})"
+
+    def subscript(self, node: ast.Subscript) -> str:
+        base = node
+        indices: list[str] = []
+        while isinstance(base, ast.Subscript):
+            k = self._number(base.slice)
+            if not isinstance(k, int):
+                raise self.fail(base.slice, "obs can only be indexed with constant integers: "
+                                            "obs[0], obs[1][2]")
+            indices.append(str(k))
+            base = base.value  # type: ignore[assignment]
+        if not (isinstance(base, ast.Name) and base.id == "obs"):
+            raise self.fail(node, "only obs can be indexed (obs[0], obs[1][2]); features are "
+                                  "plain values")
+        if len(indices) > 4:
+            raise self.fail(node, "obs can be indexed at most 4 levels deep")
+        self.params.setdefault("obs", None)
+        return "obs" + "".join(f"[{i}]" for i in reversed(indices))
+
+
+def check(source: str, known: Collection[str]) -> Checked:
+    """Parse and check ``source``; ``known`` are the feature names it may read (besides obs).
+
+    Raises :class:`ExprError` (with a character offset into ``source``) when the text is not in
+    the language. Never raises anything else, and never runs the expression.
+    """
+    if not isinstance(source, str):
+        raise ExprError(f"expected an expression string, got {source!r}")
+    tree, body, lead = _parse(source)
+    checker = _Checker(body, known, lead)
+    try:
+        code = checker.check(tree)
+    except RecursionError:
+        raise ExprError("expression is nested too deeply; simplify it", 0) from None
+    return Checked(source, code, tuple(checker.params), not checker.params)
+
+
+# -- helpers available to generated code --------------------------------------------------------
+_SEQUENCES = (str, bytes, bytearray, list, tuple)
+
+
+def _div(a: Any, b: Any) -> Any:
+    if b == 0:  # numpy would return inf/nan with a warning; rules want "undefined"
+        raise ZeroDivisionError("division by zero")
+    return a / b
+
+
+def _floordiv(a: Any, b: Any) -> Any:
+    if b == 0:
+        raise ZeroDivisionError("division by zero")
+    return a // b
+
+
+def _mod(a: Any, b: Any) -> Any:
+    if isinstance(a, _SEQUENCES):
+        raise TypeError("'%' on strings is not allowed")
+    if b == 0:
+        raise ZeroDivisionError("modulo by zero")
+    return a % b
+
+
+def _mul(a: Any, b: Any) -> Any:
+    if isinstance(a, _SEQUENCES) or isinstance(b, _SEQUENCES):
+        raise TypeError("repeating strings or sequences is not allowed")
+    return a * b
+
+
+def _clip(x: Any, lo: Any, hi: Any) -> Any:
+    if x < lo:
+        return lo
+    if x > hi:
+        return hi
+    return x
+
+
+def _sqrt(x: Any) -> float:
+    return math.sqrt(x)
+
+
+HELPERS: dict[str, Callable[..., Any]] = {
+    "abs": abs, "min": min, "max": max, "round": round, "sqrt": _sqrt, "clip": _clip,
+    "div": _div, "floordiv": _floordiv, "mod": _mod, "mul": _mul,
+}
+
+
+def namespace() -> dict[str, Any]:
+    """Globals for generated code: the helpers and nothing else (no builtins)."""
+    ns: dict[str, Any] = {"__builtins__": {}}
+    ns.update({HELPER_PREFIX + k: v for k, v in HELPERS.items()})
+    return ns

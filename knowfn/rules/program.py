@@ -1,0 +1,110 @@
+"""Compiled rule bodies: fast generated functions that pickle by recompiling from source.
+
+A :class:`Program` turns one checked expression into one real Python function (generated
+source, ``compile()``-d once), so the tutor calls a rule exactly as it calls a hand-written
+function: ``program.run`` is a bound method whose underlying function has the rule's feature
+names as parameters. Generated functions cannot be pickled by reference, so a Program pickles
+as its *recipe* (mode, expression text, parameter names, result) and recompiles on load; a
+bound method pickles as ``getattr(program, "run")``, so the KnowledgeFunction that holds
+``program.run`` pickles too.
+"""
+
+from __future__ import annotations
+
+import keyword
+import warnings
+from types import MethodType
+from typing import Any, Literal
+
+from knowfn.errors import Undefined
+from knowfn.rules.expr import HELPER_PREFIX, RUNTIME_ERRORS, check, namespace
+
+Mode = Literal["feature", "guide", "constrain"]
+_P = HELPER_PREFIX
+
+
+def _literal(value: Any) -> str:
+    """Python source for a result: an action name, a list of names or a name → weight dict."""
+    if isinstance(value, str):
+        return repr(value)
+    if isinstance(value, (list, tuple)):
+        if not all(isinstance(v, str) for v in value):
+            raise TypeError(f"result list must hold action names, got {value!r}")
+        return "[" + ", ".join(repr(v) for v in value) + "]"
+    if isinstance(value, dict):
+        items = []
+        for k, v in value.items():
+            if not isinstance(k, str) or isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise TypeError(f"result mapping must be name → number, got {value!r}")
+            items.append(f"{k!r}: {float(v)!r}")
+        return "{" + ", ".join(items) + "}"
+    if value is None:
+        return "None"
+    raise TypeError(f"unsupported rule result {value!r}")
+
+
+def generate(mode: Mode, code: str | None, params: tuple[str, ...], result: Any) -> str:
+    """The source text of ``run``. ``code`` is checked expression code (or None: always)."""
+    args = ", ".join((f"{_P}self", *params))
+    head = f"def run({args}):\n"
+    if mode == "feature":
+        if code is None:
+            raise ValueError("a feature needs an expression")
+        return (head + f"    try:\n        return {code}\n"
+                f"    except {_P}errors:\n        return None\n")
+    value = _literal(result)
+    if code is None:
+        return head + f"    return {value}\n"
+    return (head + f"    try:\n        if {code}:\n            return {value}\n"
+            f"    except {_P}errors as {_P}e:\n"
+            f"        raise {_P}Undefined({_P}label + {_P}str({_P}e)) from None\n"
+            f"    return None\n")
+
+
+class Program:
+    """One compiled rule or inline feature; call ``program.run(*values)``.
+
+    A feature program returns the expression's value, or ``None`` where it cannot be
+    evaluated (features are None when undefined). A guide/constrain program returns
+    ``result`` where the condition holds, ``None`` where it does not, and raises
+    :class:`~knowfn.errors.Undefined` where the condition cannot be evaluated.
+    """
+
+    __slots__ = ("label", "mode", "params", "result", "run", "source", "text")
+
+    def __init__(self, mode: Mode, source: str | None, params: tuple[str, ...], result: Any,
+                 label: str) -> None:
+        self.mode: Mode = mode
+        self.source = source
+        self.params = tuple(params)
+        self.result = result
+        self.label = label
+        bad = [p for p in self.params
+               if not p.isidentifier() or keyword.iskeyword(p) or p.startswith(_P)]
+        if bad or len(set(self.params)) != len(self.params):
+            raise ValueError(f"parameters must be distinct identifiers, got {self.params!r}")
+        code = None
+        if source is not None:
+            known = {p for p in self.params if p != "obs"}
+            checked = check(source, known)  # re-checked on every compile, unpickling included
+            extra = set(checked.params) - set(self.params)
+            if extra:
+                raise ValueError(f"expression reads {sorted(extra)} beyond its parameters")
+            code = checked.code
+        self.text = generate(mode, code, self.params, result)
+        ns = namespace()
+        ns[f"{_P}Undefined"] = Undefined
+        ns[f"{_P}errors"] = RUNTIME_ERRORS
+        ns[f"{_P}label"] = label
+        ns[f"{_P}str"] = str
+        with warnings.catch_warnings():  # e.g. SyntaxWarning for "None is not 's'"
+            warnings.simplefilter("ignore")
+            code_obj = compile(self.text, f"<knowfn {label}>", "exec")
+        exec(code_obj, ns)  # only checked code is generated
+        self.run = MethodType(ns["run"], self)
+
+    def __reduce__(self) -> tuple[type[Program], tuple[Any, ...]]:
+        return (Program, (self.mode, self.source, self.params, self.result, self.label))
+
+    def __repr__(self) -> str:
+        return f"Program({self.mode}, {self.source!r}, params={list(self.params)})"

@@ -1,0 +1,254 @@
+"""The rule file format as pydantic v2 models, and pydantic errors mapped back to YAML positions.
+
+The models are the single source of truth for the format: :func:`rule_schema` derives the
+JSON Schema from them (``knowfn schema``, for editor validation and completion), and the
+loader validates every document with them. They are strict (no ``"1"`` → 1 coercion) and
+``extra="forbid"`` (a misspelt ``wieght:`` is an error, not a silently ignored key). Checks
+that need more than types — known actions, known features, expressions — happen after
+validation, in :mod:`knowfn.rules.compile`.
+"""
+
+from __future__ import annotations
+
+import difflib
+import re
+from collections import defaultdict
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from knowfn.rules.loader import DataPath, Document
+from knowfn.rules.problems import Problem
+
+FORMAT_VERSION = 1
+
+Name = Annotated[str, Field(min_length=1, max_length=100)]
+Weight = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Expression = Annotated[str, Field(min_length=1, description="An expression (see the docs)")]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, populate_by_name=True,
+                              frozen=True)
+
+
+class FeaturesSpec(_Strict):
+    """Where the features a file's expressions read come from."""
+
+    import_: list[Name] = Field(
+        default_factory=list, alias="import",
+        description="Modules whose module-level knowfn.Feature objects become visible "
+                    "('pkg.mod'), or one feature ('pkg.mod:name').")
+    define: dict[Name, Expression | int | float] = Field(
+        default_factory=dict,
+        description="Inline features: name → expression over obs and other features.")
+
+
+class FunctionsSpec(_Strict):
+    """Python knowledge functions to include in the rule set."""
+
+    import_: list[Name] = Field(
+        default_factory=list, alias="import",
+        description="Modules whose module-level KnowledgeFunction objects join the rule set "
+                    "('pkg.mod'), or one function ('pkg.mod:name').")
+
+
+class RuleSpec(_Strict):
+    """One rule: a guide (``prefer``) or a constrain (``forbid`` / ``allow``)."""
+
+    model_config = ConfigDict(json_schema_extra={"oneOf": [
+        {"required": ["prefer"]}, {"required": ["forbid"]}, {"required": ["allow"]}]})
+
+    name: Name = Field(description="Unique within the file; names the rule in reports.")
+    when: Expression | bool | None = Field(
+        default=None, description="Condition; the rule applies only where it holds. "
+                                  "Omitted: always.")
+    prefer: Name | list[Name] | dict[Name, Weight] | None = Field(
+        default=None, description="Guide: an action, a list of actions (equal weights) or "
+                                  "{action: weight}.")
+    forbid: list[Name] | None = Field(default=None,
+                                      description="Constrain: actions forbidden when 'when' "
+                                                  "holds.")
+    allow: list[Name] | None = Field(default=None,
+                                     description="Constrain: only these actions are allowed "
+                                                 "when 'when' holds.")
+    weight: Weight = Field(default=1.0, description="Prior weight in the ensemble.")
+    description: str = ""
+    tags: list[Name] = Field(default_factory=list)
+    enabled: bool = Field(default=True, description="false: validated but left out.")
+
+
+class RuleFile(_Strict):
+    """A knowfn rule file (version 1)."""
+
+    model_config = ConfigDict(title="knowfn rule file")
+
+    knowfn: Literal[1] = Field(description="Version of the rule format; must be 1.")
+    name: Name | None = Field(default=None, description="Defaults to the file's stem.")
+    description: str = ""
+    actions: Annotated[list[Name], Field(min_length=1)] = Field(
+        description="Action names; an action's index is its position.")
+    features: FeaturesSpec = Field(default_factory=FeaturesSpec)
+    functions: FunctionsSpec = Field(default_factory=FunctionsSpec)
+    rules: list[RuleSpec] = Field(default_factory=list)
+
+
+def rule_schema() -> dict[str, Any]:
+    """The JSON Schema (draft 2020-12) of the rule file format, from the models."""
+    schema = RuleFile.model_json_schema(by_alias=True)
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema",
+            "$id": "https://knowfn.dev/schema/rules-v1.json", **schema}
+
+
+# -- pydantic errors → positioned problems --------------------------------------------------------
+
+_MODEL_AT: dict[str, type[BaseModel]] = {"": RuleFile, "features": FeaturesSpec,
+                                          "functions": FunctionsSpec, "rules": RuleSpec}
+_MAPPING_OF = {
+    "RuleSpec": "a mapping (name: ..., when: ..., prefer/forbid/allow: ...)",
+    "FeaturesSpec": "a mapping (import: [...], define: {...})",
+    "FunctionsSpec": "a mapping (import: [...])",
+    "RuleFile": "a mapping",
+}
+_UNION_EXPECTED = {
+    "prefer": "an action name, a list of action names, or a mapping {action: weight}",
+    "when": "an expression (text such as 'ball_x < paddle_left')",
+    "define": "an expression (text) or a number",
+}
+
+
+def _model_at(path: DataPath) -> type[BaseModel] | None:
+    if not path:
+        return RuleFile
+    if len(path) == 1 and isinstance(path[0], str) and path[0] in ("features", "functions"):
+        return _MODEL_AT[path[0]]
+    if len(path) == 2 and path[0] == "rules" and isinstance(path[1], int):
+        return RuleSpec
+    return None
+
+
+def _fields(model: type[BaseModel]) -> list[str]:
+    return [f.alias or n for n, f in model.model_fields.items()]
+
+
+def _walk(loc: tuple[str | int, ...], data: Any,
+          missing: bool = False) -> tuple[DataPath, bool, int | None]:
+    """The part of ``loc`` that exists in ``data``; whether it ends at a mapping key; and
+    the index in ``loc`` of the first union-branch tag skipped (None: no union involved)."""
+    path: list[str | int] = []
+    cur = data
+    union_at: int | None = None
+    is_key = False
+    for i, part in enumerate(loc):
+        if part == "[key]":
+            is_key = True
+            break
+        in_dict = isinstance(cur, dict) and part in cur
+        if in_dict or (isinstance(cur, list) and isinstance(part, int) and 0 <= part < len(cur)):
+            cur = cur[part]
+            path.append(part)
+        elif union_at is None and not (missing and i == len(loc) - 1):
+            union_at = len(path)  # a union member tag like 'str' or 'list[str]'
+        else:
+            break
+    return tuple(path), is_key, union_at
+
+
+def _label(path: DataPath, rule: bool) -> str:
+    parts = path[2:] if rule else path
+    out = ""
+    for p in parts:
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
+    return out
+
+
+def _got(value: Any) -> str:
+    text = repr(value)
+    if len(text) > 60:
+        text = text[:57] + "..."
+    return f"{text} ({type(value).__name__})" if value is not None else "null"
+
+
+def rule_name(doc: Document, path: DataPath) -> str | None:
+    """The name of the rule that ``path`` is inside, or None outside rules."""
+    if len(path) < 2 or path[0] != "rules" or not isinstance(path[1], int):
+        return None
+    rules = doc.data.get("rules") if isinstance(doc.data, dict) else None
+    if not isinstance(rules, list) or path[1] >= len(rules):
+        return None
+    rule = rules[path[1]]
+    name = rule.get("name") if isinstance(rule, dict) else None
+    return name if isinstance(name, str) and name else f"#{path[1] + 1}"
+
+
+def _one(doc: Document, err: dict[str, Any]) -> Problem:
+    loc = tuple(err["loc"])
+    path, is_key, _ = _walk(loc, doc.data, err["type"] == "missing")
+    rule = rule_name(doc, path)
+    in_rule = rule is not None
+    kind = err["type"]
+    if kind == "missing":
+        field = str(loc[-1])
+        parent = path
+        if field == "knowfn" and not parent:
+            return doc.problem((), "missing 'knowfn: 1' (the version of the rule format); add "
+                                   "it as the first line", rule=rule)
+        what = {"name": " (every rule needs a unique name)",
+                "actions": " (the action names, e.g. actions: [NOOP, FIRE, RIGHT, LEFT])"}
+        return doc.problem(parent, f"missing required field {field!r}{what.get(field, '')}",
+                           rule=rule)
+    if kind == "extra_forbidden":
+        field = str(loc[-1])
+        model = _model_at(path[:-1])
+        allowed = _fields(model) if model else []
+        close = difflib.get_close_matches(field, allowed, n=1)
+        hint = f" — did you mean {close[0]!r}?" if close else ""
+        return doc.problem(path, f"unknown field {field!r}{hint} (expected one of: "
+                                 f"{', '.join(allowed)})", key=True, rule=rule)
+    if kind == "literal_error" and path == ("knowfn",):
+        return doc.problem(path, f"unsupported format version {_got(err['input'])}: this "
+                                 f"knowfn reads version {FORMAT_VERSION} files (knowfn: 1)")
+    label = _label(path, in_rule) or ("rule" if in_rule else "document")
+    if kind == "too_short":
+        n = err.get("ctx", {}).get("min_length", 1)
+        return doc.problem(path, f"{label}: expected at least {n} item(s), got an empty list",
+                           rule=rule)
+    msg = str(err["msg"])
+    msg = ("expected " + msg[len("Input should be "):]) if msg.startswith("Input should be") \
+        else msg[:1].lower() + msg[1:]
+    msg = re.sub(r"a valid dictionary or instance of (\w+)",
+                 lambda m: _MAPPING_OF.get(m[1], "a mapping"), msg)
+    if is_key:
+        return doc.problem((*path, loc[len(path)]) if len(loc) > len(path) else path,
+                           f"{label}: key {_got(err['input'])}: {msg}", key=True, rule=rule)
+    return doc.problem(path, f"{label}: {msg}, got {_got(err['input'])}", rule=rule)
+
+
+def validation_problems(doc: Document, error: ValidationError) -> list[Problem]:
+    """One positioned problem per pydantic error; union alternatives collapse into one."""
+    groups: dict[DataPath, list[dict[str, Any]]] = defaultdict(list)
+    singles: list[dict[str, Any]] = []
+    for err in error.errors():
+        path, _, union_at = _walk(tuple(err["loc"]), doc.data, err["type"] == "missing")
+        if union_at is None:
+            singles.append(dict(err))
+        else:
+            groups[path[:union_at]].append(dict(err))
+    out = [_one(doc, e) for e in singles]
+    for field_path, errs in groups.items():
+        deepest = max(errs, key=lambda e: len(_walk(tuple(e["loc"]), doc.data)[0]))
+        if len(_walk(tuple(deepest["loc"]), doc.data)[0]) > len(field_path) or len(errs) == 1:
+            out.append(_one(doc, deepest))
+            continue
+        rule = rule_name(doc, field_path)
+        if len(field_path) >= 2 and field_path[-2] == "define":
+            expected = _UNION_EXPECTED["define"]
+        else:
+            expected = _UNION_EXPECTED.get(str(field_path[-1]), "a value of another type")
+        label = _label(field_path, rule is not None)
+        value = doc.data
+        for p in field_path:
+            value = value[p]
+        out.append(doc.problem(field_path, f"{label}: expected {expected}, got {_got(value)}",
+                               rule=rule))
+    return out

@@ -1,0 +1,2 @@
+# expect: 1:1 empty rule file
+

@@ -1,0 +1,3 @@
+# expect: 2:1 missing required field 'actions'
+knowfn: 1
+rules: []

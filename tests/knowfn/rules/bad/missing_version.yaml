@@ -1,0 +1,3 @@
+# expect: 2:1 missing 'knowfn: 1'
+actions: [NOOP, FIRE]
+rules: []

@@ -1,0 +1,3 @@
+# expect: 2:1 a rule file must be a mapping
+- knowfn: 1
+- actions: [NOOP]

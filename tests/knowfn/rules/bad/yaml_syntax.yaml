@@ -1,0 +1,4 @@
+# expect: 4:6 YAML syntax error: expected ',' or ']', but got ':'
+knowfn: 1
+actions: [NOOP, FIRE
+rules: []

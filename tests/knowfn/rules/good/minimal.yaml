@@ -1,0 +1,5 @@
+knowfn: 1
+actions: [A, B]
+rules:
+  - name: always_a
+    prefer: A
