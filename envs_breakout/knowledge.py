@@ -15,28 +15,10 @@ the same knowledge as YAML rules, and the tests check that both advise identical
   left wall, no RIGHT at the right wall (both would be wasted steps).
 """
 
-# The features are imported so that a Tutor finds them by parameter name in this module
-# (``knowfn.Tutor([follow_ball])`` works without ``features=``); the parameters then shadow
-# the imports on purpose.
-# ruff: noqa: F401, F811
-
 from __future__ import annotations
 
 import knowfn
-from envs_breakout.features import (
-    FEATURES,
-    ball_dx,
-    ball_dy,
-    ball_x,
-    ball_y,
-    frame,
-    landing_x,
-    paddle_center,
-    paddle_dx,
-    paddle_left,
-    paddle_right,
-    prev_frame,
-)
+from envs_breakout.features import FEATURES
 from envs_breakout.frame import FIELD_LEFT, FIELD_RIGHT
 
 #: Breakout's minimal action set, in ALE's order (index = action id).
@@ -48,7 +30,7 @@ LEAD: float = 0.5
 """Aim where the paddle will stop: its centre plus this fraction of its last step's move."""
 
 
-@knowfn.guide(actions=ACTIONS, weight=1.0, tags=("paper",))
+@knowfn.guide(actions=ACTIONS, weight=1.0, tags=("paper",), features=FEATURES)
 def follow_ball(ball_x: float | None, paddle_left: int | None,
                 paddle_right: int | None) -> str | None:
     """Listing 1: serve when there is no ball, else move toward the ball's column."""
@@ -63,7 +45,7 @@ def follow_ball(ball_x: float | None, paddle_left: int | None,
     return None
 
 
-@knowfn.guide(actions=ACTIONS, weight=2.0)
+@knowfn.guide(actions=ACTIONS, weight=2.0, features=FEATURES)
 def landing_point(ball_x: float | None, landing_x: float | None, paddle_center: float | None,
                   paddle_dx: float | None) -> str | None:
     """Move under the predicted landing point (under the ball while it rises); serve if none."""
@@ -80,7 +62,7 @@ def landing_point(ball_x: float | None, landing_x: float | None, paddle_center: 
     return "NOOP"
 
 
-@knowfn.constrain(actions=ACTIONS, tags=("paper",))
+@knowfn.constrain(actions=ACTIONS, tags=("paper",), features=FEATURES)
 def wall(paddle_left: int | None, paddle_right: int | None) -> list[str] | None:
     """No LEFT at the left wall, no RIGHT at the right wall (the paper's future work)."""
     forbidden = []

@@ -27,7 +27,7 @@ from knowfn.report import AccuracyReport
 from knowfn.tutor import Tutor
 
 if TYPE_CHECKING:
-    from knowfn.rules import RuleSet
+    from knowfn.rules import RuleError, RuleSet
 
 __version__ = "0.1.0"
 
@@ -43,9 +43,19 @@ def load_rules(path: str | Path, **options: Any) -> RuleSet:
     return _load(path, **options)
 
 
+def __getattr__(name: str) -> Any:
+    # The YAML side (pydantic, pyyaml) is imported on first use, not with ``import knowfn``.
+    if name in ("RuleSet", "RuleError"):
+        from knowfn import rules
+
+        return getattr(rules, name)
+    raise AttributeError(f"module 'knowfn' has no attribute {name!r}")
+
+
 __all__ = [
     "AccuracyReport", "Advice", "DefinitionError", "Feature", "Kind", "KnowfnError",
     "KnowfnWarning", "KnowledgeFault", "KnowledgeFunction", "Registry", "RegistryError",
-    "ResolutionError", "SourceLocation", "Tutor", "TutorProtocol", "Undefined", "constrain",
+    "ResolutionError", "RuleError", "RuleSet",
+    "SourceLocation", "Tutor", "TutorProtocol", "Undefined", "constrain",
     "default_registry", "feature", "guide", "load_rules", "register",
 ]

@@ -213,8 +213,14 @@ def make_function(
     weight: float = 1.0,
     description: str | None = None,
     tags: Sequence[str] = (),
+    features: Iterable[Feature] = (),
 ) -> KnowledgeFunction:
-    """Build a KnowledgeFunction from a plain function (what the decorators call)."""
+    """Build a KnowledgeFunction from a plain function (what the decorators call).
+
+    ``features`` are Feature objects the function carries: its parameters are looked up
+    among them first, so a knowledge module need not import each feature by the name of
+    the parameter that reads it.
+    """
     if isinstance(fn, (KnowledgeFunction, Feature)):
         raise DefinitionError(f"{fn!r} is already decorated; decorate the plain function once")
     if not callable(fn):
@@ -224,10 +230,15 @@ def make_function(
         raise DefinitionError(f"@knowfn.{kind.value}: give a lambda a name=...")
     what = f"{kind.value} {fname!r}"
     params, positional = _params_of(fn, what)
+    carried = tuple(features)
+    bad = [f for f in carried if not isinstance(f, Feature)]
+    if bad:
+        raise DefinitionError(f"{what}: features=... must hold @knowfn.feature objects, got "
+                              f"{bad[0]!r}")
     return KnowledgeFunction(
         name=fname, kind=kind, fn=fn, actions=_check_actions(actions, what), weight=weight,
         params=params, description=_doc(fn) if description is None else description,
-        source=SourceLocation.of(fn), tags=tuple(tags), positional=positional,
+        source=SourceLocation.of(fn), features=carried, tags=tuple(tags), positional=positional,
     )
 
 
@@ -257,11 +268,12 @@ def _decorator(kind: Kind) -> Any:
     @overload
     def deco(*, name: str | None = ..., actions: Sequence[str] | None = ...,
              weight: float = ..., description: str | None = ...,
-             tags: Sequence[str] = ...) -> Decorator: ...
+             tags: Sequence[str] = ..., features: Iterable[Feature] = ...) -> Decorator: ...
 
     def deco(fn: Callable[..., Any] | None = None, /, *, name: str | None = None,
              actions: Sequence[str] | None = None, weight: float = 1.0,
-             description: str | None = None, tags: Sequence[str] = ()) -> Any:
+             description: str | None = None, tags: Sequence[str] = (),
+             features: Iterable[Feature] = ()) -> Any:
         if fn is not None:
             # Bare ``@knowfn.guide``: fine, the function uses the tutor's actions.
             if not callable(fn) or isinstance(fn, (str, list, tuple)):
@@ -273,7 +285,7 @@ def _decorator(kind: Kind) -> Any:
 
         def wrap(f: Callable[..., Any]) -> KnowledgeFunction:
             return make_function(f, kind, name=name, actions=actions, weight=weight,
-                                 description=description, tags=tags)
+                                 description=description, tags=tags, features=features)
         return wrap
 
     deco.__name__ = kind.value
@@ -281,7 +293,8 @@ def _decorator(kind: Kind) -> Any:
     deco.__doc__ = (
         f"Decorate a function as a {kind.value} knowledge function.\n\n"
         f"Use as ``@knowfn.{kind.value}`` or ``@knowfn.{kind.value}(actions=[...], weight=1.0)``."
-        " Parameters are resolved by name: ``obs``, ``info`` or any feature."
+        " Parameters are resolved by name: ``obs``, ``info`` or any feature (``features=[...]``"
+        " lists Feature objects the function carries, looked up first)."
     )
     return deco
 

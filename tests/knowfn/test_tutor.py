@@ -228,6 +228,21 @@ def test_features_are_found_in_the_functions_module() -> None:
     assert advice.mask.tolist() == [True, False] and advice.action is None
 
 
+def test_features_carried_by_the_decorator_are_looked_up_first() -> None:
+    @knowfn.feature
+    def level(obs):
+        return obs + 1
+
+    @knowfn.guide(actions=A, features=[level])
+    def by_level(level):
+        return int(level) % 4
+
+    assert by_level.features == (level,)
+    assert knowfn.Tutor([by_level]).advise(1).action == 2
+    with pytest.raises(knowfn.DefinitionError, match=r"features=\.\.\. must hold"):
+        knowfn.guide(actions=A, features=[print])(kf_module.plain)
+
+
 def test_a_faulting_feature_is_none_and_counted() -> None:
     @knowfn.feature
     def broken(obs):
