@@ -110,6 +110,10 @@ class DQNConfig:
     (and always at the end of a run)."""
     log_interval: int = 1_000
     """Run folders: write a metrics line every this many steps (episodes are always logged)."""
+    checkpoint_replay: bool = True
+    """Checkpoints include the replay buffer (needed for a resumed run to equal an
+    uninterrupted one). False keeps checkpoints small (the paper's 1M 105×105 frames are
+    10.3 GiB); a resumed run then starts with an empty buffer."""
 
     preset: str = field(default="classic")
     """Which preset these values started from (informational)."""

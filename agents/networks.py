@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 import torch
+import torch.nn.functional as F  # noqa: N812
 from torch import nn
 
 from agents.errors import EnvError
@@ -58,6 +59,21 @@ class MLP(nn.Module):
         return out
 
 
+class OneHotMLP(nn.Module):
+    """For ``Discrete(n)`` observations (FrozenLake, Taxi): one-hot encoding, then an MLP."""
+
+    def __init__(self, n_states: int, n_actions: int, hidden: Sequence[int] = (128, 128),
+                 dueling: bool = False) -> None:
+        super().__init__()
+        self.n_states = n_states
+        self.mlp = MLP(n_states, n_actions, hidden, dueling)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        onehot = F.one_hot(x.long().reshape(-1), self.n_states).float()
+        out: torch.Tensor = self.mlp(onehot)
+        return out
+
+
 class NatureCNN(nn.Module):
     """Mnih et al. (2015): 3 conv layers, 512 hidden units. Input (B, C, H, W) uint8 in
     0..255 (scaled to 0..1 inside); any H, W large enough for the convolutions."""
@@ -91,8 +107,12 @@ def is_image_space(obs_space: Any) -> bool:
 
 def default_q_network(obs_space: Any, n_actions: int, *, dueling: bool = False,
                       mlp_hidden: Sequence[int] = (128, 128)) -> nn.Module:
-    """The Nature CNN for (C, H, W) uint8 stacks, an MLP for everything else with a shape."""
+    """The Nature CNN for (C, H, W) uint8 stacks, a one-hot MLP for ``Discrete`` observations,
+    an MLP for everything else with a shape."""
     shape = getattr(obs_space, "shape", None)
+    n_states = getattr(obs_space, "n", None)
+    if not shape and isinstance(n_states, (int, np.integer)):
+        return OneHotMLP(int(n_states), n_actions, hidden=tuple(mlp_hidden), dueling=dueling)
     if not shape:
         raise EnvError(f"the default networks need a Box observation space with a shape, got "
                        f"{obs_space!r}; pass q_network=(obs_space, n_actions) -> nn.Module")

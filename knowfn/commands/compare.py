@@ -1,16 +1,173 @@
-"""`knowfn compare` (not implemented yet)."""
+"""`knowfn compare`: learning curves of several runs side by side, grouped by label.
+
+Runs that share a label (``knowfn train --label``; by default env + rules name) are seeds of
+one setting: their curves are averaged, with a 95% confidence band (Student t over seeds).
+Each run's curve at step s is the mean return of its last ``--window`` episodes ended by s.
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
+import statistics
+from collections import defaultdict
+from typing import Any
 
-HELP = "(not implemented yet)"
+HELP = "learning curves of run folders side by side (mean and 95 percent band over seeds)"
+
+_T95 = {1: 12.71, 2: 4.30, 3: 3.18, 4: 2.78, 5: 2.57, 6: 2.45, 7: 2.36, 8: 2.31, 9: 2.26,
+        10: 2.23, 15: 2.13, 20: 2.09, 30: 2.04}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    del parser
+    parser.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="run folders")
+    parser.add_argument("--plot", metavar="FILE.png", help="write the curves as a PNG")
+    parser.add_argument("--window", type=int, default=20,
+                        help="episodes in each run's rolling mean (20, as in the paper)")
+    parser.add_argument("--points", type=int, default=100, help="points per curve (100)")
+
+
+def _t95(dof: int) -> float:
+    if dof <= 0:
+        return 0.0
+    keys = [k for k in sorted(_T95) if k <= dof]
+    return _T95[keys[-1]] if dof <= 30 else 1.96
+
+
+def curve(episodes: list[tuple[int, float]], grid: list[int], window: int) -> list[float]:
+    """Rolling mean of the last ``window`` returns of episodes ended by each grid step."""
+    out, i, recent = [], 0, []
+    for s in grid:
+        while i < len(episodes) and episodes[i][0] <= s:
+            recent.append(episodes[i][1])
+            i += 1
+        tail = recent[-window:]
+        out.append(statistics.fmean(tail) if tail else math.nan)
+    return out
+
+
+def band(values: list[list[float]]) -> tuple[list[float], list[float]]:
+    """Mean over runs and the half-width of the 95% confidence interval, per point."""
+    means, halves = [], []
+    for column in zip(*values, strict=True):
+        col = [v for v in column if not math.isnan(v)]
+        if not col:
+            means.append(math.nan)
+            halves.append(math.nan)
+            continue
+        means.append(statistics.fmean(col))
+        halves.append(_t95(len(col) - 1) * statistics.stdev(col) / math.sqrt(len(col))
+                      if len(col) > 1 else 0.0)
+    return means, halves
+
+
+def _load(run_dir: str) -> dict[str, Any]:
+    import json
+    from pathlib import Path
+
+    from knowfn.errors import KnowfnError
+
+    folder = Path(run_dir)
+    try:
+        info = json.loads((folder / "run.json").read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise KnowfnError(f"{folder}: not a run folder (no run.json)") from None
+    except ValueError as exc:
+        raise KnowfnError(f"{folder / 'run.json'}: damaged ({exc})") from None
+    eps: list[tuple[int, float]] = []
+    metrics = folder / "metrics.jsonl"
+    if metrics.is_file():
+        for line in metrics.read_text(encoding="utf-8").splitlines():
+            try:
+                rec = json.loads(line)
+            except ValueError:
+                continue
+            if rec.get("type") == "episode":
+                eps.append((int(rec["step"]), float(rec["return"])))
+    evaluation = None
+    if (folder / "eval.json").is_file():
+        try:
+            evaluation = json.loads((folder / "eval.json").read_text("utf-8")).get("mean")
+        except ValueError:
+            evaluation = None
+    return {"dir": str(folder), "label": info.get("label") or str(folder), "episodes": eps,
+            "steps": int(info.get("steps_done") or (eps[-1][0] if eps else 0)),
+            "eval": evaluation}
+
+
+def _fmt(x: float | None) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.1f}"
+
+
+def _mean_in(episodes: list[tuple[int, float]], lo: float, hi: float) -> float:
+    vals = [r for s, r in episodes if lo < s <= hi]
+    return statistics.fmean(vals) if vals else math.nan
 
 
 def run(args: argparse.Namespace) -> int:
-    del args
-    raise NotImplementedError("knowfn compare is not implemented yet")
+    from knowfn.errors import KnowfnError
+
+    runs = [_load(d) for d in args.run_dirs]
+    groups: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for r in runs:
+        groups[r["label"]].append(r)
+    empty = [r["dir"] for r in runs if not r["episodes"]]
+    if len(empty) == len(runs):
+        raise KnowfnError("none of the runs has finished an episode yet; nothing to compare")
+
+    rows = []
+    for label, members in groups.items():
+        steps = min(r["steps"] for r in members)
+        early = [_mean_in(r["episodes"], 0, 0.1 * steps) for r in members]
+        late = [_mean_in(r["episodes"], 0.9 * steps, steps) for r in members]
+        overall = [_mean_in(r["episodes"], 0, steps) for r in members]
+        evals = [r["eval"] for r in members if r["eval"] is not None]
+
+        def m(xs: list[float]) -> float:
+            xs = [x for x in xs if not math.isnan(x)]
+            return statistics.fmean(xs) if xs else math.nan
+
+        rows.append([label, str(len(members)), f"{steps:,}",
+                     str(round(statistics.fmean(
+                         sum(1 for s, _ in r["episodes"] if s <= steps) for r in members))),
+                     _fmt(m(early)), _fmt(m(overall)), _fmt(m(late)),
+                     _fmt(statistics.fmean(evals)) if evals else "-"])
+    header = ["label", "runs", "steps", "episodes", "first 10%", "all", "last 10%", "eval"]
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(header)]
+    print("  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True)))
+    print("  ".join("-" * w for w in widths))
+    for row in rows:
+        print("  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)))
+    print("(mean episode return during training over the run's first 10% / all / last 10% of "
+          "steps, averaged over runs; eval = mean of `knowfn eval`)")
+    if empty:
+        print("no episodes yet: " + ", ".join(empty))
+
+    if args.plot:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(8, 4.5), dpi=120)
+        for label, members in groups.items():
+            steps = min(r["steps"] for r in members)
+            n = max(2, args.points)
+            grid = [round(steps * (i + 1) / n) for i in range(n)]
+            curves = [curve(r["episodes"], grid, args.window) for r in members]
+            mean, half = band(curves)
+            line = ax.plot(grid, mean, label=f"{label} (n={len(members)})")[0]
+            if len(members) > 1:
+                ax.fill_between(grid, [a - b for a, b in zip(mean, half, strict=True)],
+                                [a + b for a, b in zip(mean, half, strict=True)],
+                                color=line.get_color(), alpha=0.2, linewidth=0)
+        ax.set_xlabel("env steps")
+        ax.set_ylabel(f"episode return (rolling mean of {args.window})")
+        ax.set_title("learning curves (band: 95% CI over runs)")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize="small")
+        fig.tight_layout()
+        fig.savefig(args.plot)
+        plt.close(fig)
+        print(f"plot: {args.plot}")
+    return 0

@@ -1,16 +1,42 @@
-"""`knowfn report` (not implemented yet)."""
+"""`knowfn report`: the accuracy report of a run's tutor."""
 
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
-HELP = "(not implemented yet)"
+HELP = "print the tutor's accuracy report of a run folder"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    del parser
+    parser.add_argument("run_dir", metavar="RUN_DIR", help="a folder written by knowfn train")
+    parser.add_argument("--format", choices=("table", "markdown", "json", "csv"),
+                        default="table", help="output format (table)")
 
 
 def run(args: argparse.Namespace) -> int:
-    del args
-    raise NotImplementedError("knowfn report is not implemented yet")
+    import json
+
+    from knowfn.errors import KnowfnError
+    from knowfn.report import AccuracyReport
+
+    folder = Path(args.run_dir)
+    run_file = folder / "run.json"
+    if not run_file.is_file():
+        raise KnowfnError(f"{folder}: not a run folder (no run.json); train one with "
+                          f"`knowfn train --env ENV --rules FILE --steps N --out {folder}`")
+    try:
+        info = json.loads(run_file.read_text(encoding="utf-8"))
+    except ValueError as exc:
+        raise KnowfnError(f"{run_file}: damaged ({exc})") from None
+    if not info.get("tutor"):
+        raise KnowfnError(f"{folder} was trained without a tutor (--no-tutor), so it has no "
+                          f"accuracy report; train with --rules FILE to get one")
+    path = folder / "report.json"
+    if not path.is_file():
+        raise KnowfnError(f"{path}: no report yet — it is written with each checkpoint; "
+                          f"let the run reach its first checkpoint or finish")
+    report = AccuracyReport.load(path)
+    sys.stdout.write(report.format(args.format))
+    return 0

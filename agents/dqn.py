@@ -1,0 +1,575 @@
+"""A DQN (Mnih et al. 2015) that learns with a tutor (Tutor4RL, Listing 2).
+
+Read :meth:`DQN.learn` top to bottom: it is the whole algorithm. Per env step:
+
+1. Q-values of the current state (when the agent will use them: after the warm-up, or for a
+   greedy action, or because a schedule reads them).
+2. The tutor's advice for the current state (every step while a tutor is present, by default:
+   ``DQNConfig.advise``), then tau and epsilon from their schedules.
+3. With probability tau take the tutor's action (when it has one); else epsilon-greedy on Q.
+   The constrain mask restricts the random and the greedy action alike.
+4. Step the env, store the transition with the NEXT state's mask (the TD target's max uses it).
+5. Feedback to the tutor about step t, once V(s') is known (see :meth:`DQN._feedback`).
+6. Every ``train_freq`` steps after the warm-up one gradient update (:meth:`DQN._update`, the
+   single place a faster implementation needs to change); every ``target_update_interval``
+   steps a target copy.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import torch
+import torch.nn.functional as F  # noqa: N812
+from torch import nn
+
+from agents.config import DQNConfig
+from agents.errors import CheckpointError, EnvError, NonFiniteError
+from agents.networks import QNetworkFactory, default_q_network
+from agents.replay import ReplayBuffer, make_replay
+from agents.schedules import AgentState, Schedule
+from agents.schedules import make as make_schedule
+from knowfn.protocol import Advice, StatefulTutor, TutorProtocol
+
+STATE_FORMAT = 1
+
+
+@dataclass(slots=True)
+class LearnResult:
+    """Episodes finished during one ``learn()`` call."""
+
+    episode_returns: list[float] = field(default_factory=list)
+    """Raw (unclipped) return of each episode: the game score."""
+    episode_ends: list[int] = field(default_factory=list)
+    """Global step (1-based count of env steps) at which each episode ended."""
+    tutor_share: list[float] = field(default_factory=list)
+    """Fraction of each episode's steps that took the tutor's action."""
+    episode_lengths: list[int] = field(default_factory=list)
+    """Steps in each episode."""
+    steps: int = 0
+    """Env steps run by this call."""
+    seconds: float = 0.0
+    """Wall time of this call."""
+
+    @property
+    def sps(self) -> float:
+        return self.steps / self.seconds if self.seconds > 0 else 0.0
+
+
+@dataclass(slots=True)
+class _Pending:
+    """Feedback for the previous step, sent once V(s') is known."""
+
+    advice: Advice
+    action: int
+    q: npt.NDArray[np.float32]
+    followed: bool
+    reward: float
+
+
+EpisodeHook = Callable[["DQN", int, float, int, float], None]
+"""``(agent, episode_index, return, length, tutor_share)`` after each episode."""
+LogHook = Callable[["DQN", dict[str, float]], None]
+"""``(agent, metrics)`` every ``config.log_interval`` steps."""
+
+
+class DQN:
+    """``DQN(env, config=None, tutor=None, q_network=None)``; see the module docstring.
+
+    ``tau_schedule`` / ``epsilon_schedule`` override the config's schedule kinds with
+    :class:`agents.schedules.Schedule` objects (adaptive ones included); ``replay`` overrides
+    the buffer the observation space picks.
+    """
+
+    def __init__(self, env: Any, config: DQNConfig | None = None,
+                 tutor: TutorProtocol | None = None,
+                 q_network: QNetworkFactory | None = None, *,
+                 tau_schedule: Schedule | None = None,
+                 epsilon_schedule: Schedule | None = None,
+                 replay: ReplayBuffer | None = None) -> None:
+        self.env = env
+        self.config = cfg = config or DQNConfig()
+        self.tutor = tutor
+        space = getattr(env, "action_space", None)
+        if space is None or not hasattr(space, "n"):
+            raise EnvError(f"DQN needs a discrete action space (gymnasium.spaces.Discrete), got "
+                           f"{space!r}; discretise the actions or use another algorithm")
+        self.n_actions = int(space.n)
+        if tutor is not None and len(tutor.actions) != self.n_actions:
+            raise EnvError(f"the tutor knows {len(tutor.actions)} actions "
+                           f"{list(tutor.actions)}, the env has {self.n_actions}; write the "
+                           f"rules' actions in the env's order (knowfn.envs.action_names(env))")
+        self.obs_space = env.observation_space
+        obs_shape = tuple(self.obs_space.shape or ())
+        obs_dtype = np.dtype(self.obs_space.dtype or np.float32)
+        if obs_dtype == np.float64:
+            obs_dtype = np.dtype(np.float32)
+
+        torch.manual_seed(cfg.seed)
+        act_seq, replay_seq = np.random.SeedSequence(cfg.seed).spawn(2)
+        self.rng = np.random.default_rng(act_seq)  # tau/epsilon draws and random actions
+        self.replay_rng = np.random.default_rng(replay_seq)  # minibatch sampling
+        if q_network is None:
+            self.q_net = default_q_network(self.obs_space, self.n_actions, dueling=cfg.dueling,
+                                           mlp_hidden=cfg.mlp_hidden)
+        else:
+            self.q_net = q_network(self.obs_space, self.n_actions)
+        self._check_network(obs_shape, obs_dtype)
+        self.target_net = copy.deepcopy(self.q_net)
+        self.target_net.requires_grad_(False)
+        self.optimizer = torch.optim.Adam(self.q_net.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
+
+        self.masks_on = tutor is not None and cfg.use_masks
+        self.replay = replay or make_replay(self.obs_space, self.n_actions, cfg.buffer_size,
+                                            store_masks=self.masks_on)
+        self.tau_schedule = tau_schedule or make_schedule(
+            cfg.tau_schedule, cfg.tau_start, cfg.tau_end, cfg.tau_decay_steps)
+        self.epsilon_schedule = epsilon_schedule or make_schedule(
+            cfg.epsilon_schedule, cfg.epsilon_start, cfg.epsilon_end, cfg.epsilon_decay_steps)
+        self.state = AgentState(total_steps=cfg.total_steps,
+                                learning_starts=cfg.learning_starts)
+        self._needs_q = (self.tau_schedule.needs_q_values
+                         or self.epsilon_schedule.needs_q_values)
+
+        # counters and history (all checkpointed)
+        self.step = 0
+        self.resets = 0
+        self.updates = 0
+        self.history = LearnResult()
+        # the episode in progress (not checkpointed: checkpoints are taken between episodes)
+        self._obs: Any = None
+        self._info: dict[str, Any] = {}
+        self._advice: Advice | None = None
+        self._ep_return = 0.0
+        self._ep_len = 0
+        self._ep_tutor = 0
+        self._lives: int | None = None
+        self._new_episode = True
+        self._pending: _Pending | None = None
+        # preallocated input for single-state forwards and running metrics
+        self._obs_np = np.zeros((1, *obs_shape), obs_dtype)
+        self._obs_t = torch.from_numpy(self._obs_np)
+        self.last_tau = cfg.tau_start
+        self.last_epsilon = cfg.epsilon_start
+        self._metrics = {"loss": 0.0, "q": 0.0, "n": 0, "tutor": 0, "steps": 0}
+
+    # ------------------------------------------------------------------------- the loop
+    def learn(self, steps: int | None = None, *, on_episode: EpisodeHook | None = None,
+              on_log: LogHook | None = None, progress: bool = False) -> LearnResult:
+        """Run ``steps`` env steps (default: what is left of ``config.total_steps``).
+
+        Continues the episode in progress from a previous call. Returns the episodes that
+        finished during this call; ``agent.history`` holds all of them.
+        """
+        cfg, tutor, st = self.config, self.tutor, self.state
+        if steps is None:
+            steps = cfg.total_steps - self.step if self.step < cfg.total_steps else 0
+        result = LearnResult()
+        bar = _progress_bar(steps) if progress else None
+        started = last_log = time.perf_counter()
+        end = self.step + steps
+        try:
+            while self.step < end:
+                if self._obs is None:
+                    self._reset()
+                obs, t = self._obs, self.step
+                st.step = t
+                learning = t >= cfg.learning_starts
+
+                # 1. Q-values of the current state, when they will be used
+                q = self._q_values(obs) if (learning and tutor is not None) or self._needs_q \
+                    else None
+                if q is not None and self._pending is not None:
+                    self._feedback(self._pending, v_next=self._value(q, self._advice))
+                st.q_values = q if learning else None
+
+                # 2. the tutor's advice (already fetched for this state), tau and epsilon
+                advice = self._advice
+                st.mask = advice.mask if advice is not None else None
+                st.tutor_action = advice.action if advice is not None else None
+                tau = self.last_tau = self.tau_schedule(st) if tutor is not None else 0.0
+                eps = self.last_epsilon = self.epsilon_schedule(st)
+                mask = advice.mask if (advice is not None and self.masks_on) else None
+
+                # 3. Listing 2: tutor with probability tau, else epsilon-greedy on Q (masked)
+                followed = False
+                if advice is not None and advice.action is not None and self.rng.random() < tau:
+                    action, followed = int(advice.action), True
+                elif self.rng.random() < eps:
+                    allowed = np.flatnonzero(mask) if mask is not None else None
+                    action = int(self.rng.choice(allowed)) if allowed is not None and \
+                        len(allowed) else int(self.rng.integers(self.n_actions))
+                else:
+                    if q is None:
+                        q = self._q_values(obs)
+                    action = _masked_argmax(q, mask)
+
+                # 4. env step; advice for the next state; store the transition
+                next_obs, reward, terminated, truncated, info = self.env.step(action)
+                reward = float(reward)
+                life_lost = False
+                if cfg.terminal_on_life_loss and "lives" in info:
+                    lives = int(info["lives"])
+                    life_lost = self._lives is not None and lives < self._lives
+                    self._lives = lives
+                done = bool(terminated) or life_lost
+                r_learn = max(-1.0, min(1.0, reward)) if cfg.clip_rewards else reward
+                episode_over = bool(terminated) or bool(truncated)
+                next_advice = None
+                # (after a truncation too, when masks are on: the target bootstraps from it)
+                if tutor is not None and (cfg.advise == "always" or tau > 0.0) and (
+                        not episode_over or (not terminated and self.masks_on)):
+                    next_advice = tutor.advise(next_obs, info)
+                next_mask = next_advice.mask if (next_advice is not None and self.masks_on) \
+                    else None
+                self.replay.add(obs, action, r_learn, next_obs, done, next_mask,
+                                self._new_episode, followed)
+                self._new_episode = False
+
+                # 5. feedback about this step: now if V(s') is known (terminal), else next step
+                if advice is not None and tutor is not None:
+                    if q is None or not learning:
+                        tutor.feedback(advice, action=action, q_values=None, followed=followed)
+                    else:
+                        pending = _Pending(advice, action, q, followed, r_learn)
+                        if done:
+                            self._feedback(pending, v_next=0.0)
+                        elif episode_over:  # truncated: one extra forward for V(s')
+                            self._feedback(pending, v_next=self._value(
+                                self._q_values(next_obs), next_advice))
+                        else:
+                            self._pending = pending
+
+                # 6. learn
+                if learning and t % cfg.train_freq == 0 and len(self.replay) >= cfg.batch_size:
+                    self._update(t)
+                if learning and t % cfg.target_update_interval == 0:
+                    self.target_net.load_state_dict(self.q_net.state_dict())
+
+                self.step += 1
+                self._ep_return += reward
+                self._ep_len += 1
+                self._ep_tutor += followed
+                self._metrics["tutor"] += followed
+                self._metrics["steps"] += 1
+                if episode_over:
+                    share = self._end_episode(result)
+                    if bar is not None:
+                        bar.set_postfix_str(self._postfix(started, end - steps), refresh=False)
+                    if on_episode is not None:
+                        on_episode(self, st.episode - 1, result.episode_returns[-1],
+                                   result.episode_lengths[-1], share)
+                else:
+                    self._obs, self._info, self._advice = next_obs, info, next_advice
+                if bar is not None:
+                    bar.update(1)
+                if on_log is not None and self.step % cfg.log_interval == 0:
+                    now = time.perf_counter()
+                    on_log(self, self.pop_metrics(now - last_log))
+                    last_log = now
+        finally:
+            if bar is not None:
+                bar.close()
+            result.steps = steps - (end - self.step)
+            result.seconds = time.perf_counter() - started
+        return result
+
+    def _reset(self) -> None:
+        seed = int(np.random.SeedSequence([self.config.seed, self.resets]).generate_state(1)[0])
+        self.resets += 1
+        self._obs, info = self.env.reset(seed=seed)
+        self._info = dict(info)
+        self._lives = int(info["lives"]) if "lives" in info else None
+        self._ep_return, self._ep_len, self._ep_tutor = 0.0, 0, 0
+        self._new_episode = True
+        self._pending = None
+        advising = self.tutor is not None and (self.config.advise == "always"
+                                               or self.last_tau > 0.0)
+        self._advice = self.tutor.advise(self._obs, self._info) \
+            if advising and self.tutor is not None else None
+
+    def _end_episode(self, result: LearnResult) -> float:
+        share = self._ep_tutor / max(1, self._ep_len)
+        for r in (result, self.history):
+            r.episode_returns.append(self._ep_return)
+            r.episode_ends.append(self.step)
+            r.tutor_share.append(share)
+            r.episode_lengths.append(self._ep_len)
+        self.state.episode += 1
+        self.state.recent_returns.append(self._ep_return)
+        self.state.recent_tutor_share.append(share)
+        self._obs, self._advice, self._pending = None, None, None
+        return share
+
+    # ------------------------------------------------------------------------- pieces
+    def _q_values(self, obs: Any) -> npt.NDArray[np.float32]:
+        np.copyto(self._obs_np[0], obs, casting="unsafe")
+        with torch.no_grad():
+            q = self.q_net(self._obs_t)[0].numpy()
+        if not np.isfinite(q).all():
+            raise NonFiniteError(
+                f"non-finite Q-values {q.tolist()} at step {self.step}: the network diverged "
+                f"(or the observation holds NaN/inf). Likely fix: lower lr (now "
+                f"{self.config.lr:g}), set clip_rewards or max_grad_norm", step=self.step,
+                cause="q_values")
+        return q
+
+    def _value(self, q: npt.NDArray[np.float32], advice: Advice | None) -> float:
+        """V(s) = max over allowed actions of Q(s, ·)."""
+        if advice is not None and self.masks_on:
+            return float(q[advice.mask].max()) if advice.mask.any() else float(q.max())
+        return float(q.max())
+
+    def _feedback(self, p: _Pending, *, v_next: float) -> None:
+        """Tell the tutor about a past step: raw Q(s, ·) (all actions), the action taken,
+        whether it was the tutor's (the tau draw chose it), and the one-step advantage
+        estimate ``r + γ·V(s') − V(s)`` of that action with masked maxima."""
+        assert self.tutor is not None
+        adv = p.reward + self.config.gamma * v_next - self._value(p.q, p.advice)
+        self.tutor.feedback(p.advice, action=p.action, q_values=p.q, followed=p.followed,
+                            td_advantage=adv)
+        self._pending = None
+
+    def _update(self, step: int) -> None:
+        """One gradient step on a replay minibatch (the hot spot; keep it in one place)."""
+        cfg = self.config
+        b = self.replay.sample(cfg.batch_size, self.replay_rng)
+        with torch.no_grad():
+            next_target = self.target_net(b.next_obs)
+            if cfg.double_dqn:
+                next_online = self.q_net(b.next_obs)
+                if b.next_mask is not None:
+                    next_online = next_online.masked_fill(~b.next_mask, -math.inf)
+                next_v = next_target.gather(1, next_online.argmax(1, keepdim=True)).squeeze(1)
+            else:
+                if b.next_mask is not None:
+                    next_target = next_target.masked_fill(~b.next_mask, -math.inf)
+                next_v = next_target.max(1).values
+            target = b.rewards + cfg.gamma * torch.where(b.dones, 0.0, next_v)
+        q_taken = self.q_net(b.obs).gather(1, b.actions.unsqueeze(1)).squeeze(1)
+        if cfg.loss == "huber":
+            loss = F.smooth_l1_loss(q_taken, target, beta=cfg.huber_delta)
+        else:
+            loss = F.mse_loss(q_taken, target)
+        loss_value = float(loss.item())
+        if not math.isfinite(loss_value):
+            raise self._diagnose(step, loss_value, b.obs, b.rewards, q_taken, target)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if cfg.max_grad_norm is not None:
+            nn.utils.clip_grad_norm_(self.q_net.parameters(), cfg.max_grad_norm)
+        self.optimizer.step()
+        self.updates += 1
+        m = self._metrics
+        m["loss"] += loss_value
+        m["q"] += float(q_taken.detach().mean())
+        m["n"] += 1
+
+    def _diagnose(self, step: int, loss: float, obs: torch.Tensor, rewards: torch.Tensor,
+                  q: torch.Tensor, target: torch.Tensor) -> NonFiniteError:
+        if not torch.isfinite(rewards).all():
+            cause, fix = "rewards", "the env returned a NaN/inf reward; fix the env or wrap it"
+        elif obs.is_floating_point() and not torch.isfinite(obs).all():
+            cause, fix = "observations", "the env returned NaN/inf observations"
+        elif not all(torch.isfinite(p).all() for p in self.q_net.parameters()):
+            cause, fix = "weights", "the weights diverged; lower lr or set max_grad_norm"
+        elif not torch.isfinite(q).all():
+            cause, fix = "q_values", "Q-values overflowed; lower lr, set clip_rewards"
+        elif not torch.isfinite(target).all():
+            cause, fix = "td_target", ("the TD target is non-finite (target network "
+                                       "diverged, or a mask forbade every next action)")
+        else:
+            cause, fix = "loss", "the loss overflowed; lower lr or use the huber loss"
+        return NonFiniteError(f"non-finite loss ({loss}) at step {step}: cause: {cause} — "
+                              f"{fix}. Nothing was written to a checkpoint.",
+                              step=step, cause=cause)
+
+    def pop_metrics(self, seconds: float = 0.0) -> dict[str, float]:
+        """Means since the last call: loss, Q of taken actions, tutor share; plus epsilon,
+        tau, SPS (if ``seconds`` is given) and the mean of the last 100 episode returns."""
+        m = self._metrics
+        recent = self.state.recent_returns
+        out: dict[str, float] = {
+            "step": float(self.step), "episodes": float(self.state.episode),
+            "loss": m["loss"] / m["n"] if m["n"] else math.nan,
+            "q_mean": m["q"] / m["n"] if m["n"] else math.nan,
+            "epsilon": self.last_epsilon, "tau": self.last_tau,
+            "tutor_share": m["tutor"] / m["steps"] if m["steps"] else 0.0,
+            "updates": float(self.updates),
+            "recent_return": float(np.mean(recent)) if recent else math.nan,
+            "sps": m["steps"] / seconds if seconds > 0 else math.nan,
+        }
+        self._metrics = {"loss": 0.0, "q": 0.0, "n": 0, "tutor": 0, "steps": 0}
+        return out
+
+    def _postfix(self, started: float, first_step: int) -> str:
+        elapsed = time.perf_counter() - started
+        recent = self.state.recent_returns
+        ret = f"{np.mean(list(recent)[-20:]):.1f}" if recent else "-"
+        tau = f" tau={self.last_tau:.2f}" if self.tutor is not None else ""
+        return (f"sps={(self.step - first_step) / max(elapsed, 1e-9):.0f} "
+                f"return={ret}{tau} eps={self.last_epsilon:.2f}")
+
+    def _check_network(self, obs_shape: tuple[int, ...], dtype: np.dtype[Any]) -> None:
+        try:
+            with torch.no_grad():
+                out = self.q_net(torch.zeros((2, *obs_shape), dtype=torch.from_numpy(
+                    np.zeros(0, dtype)).dtype))
+        except Exception as exc:
+            raise EnvError(f"the Q-network cannot take a batch of observations of shape "
+                           f"{obs_shape} ({type(exc).__name__}: {exc})") from exc
+        if tuple(out.shape) != (2, self.n_actions):
+            raise EnvError(f"the Q-network must return (batch, {self.n_actions}) Q-values, it "
+                           f"returned {tuple(out.shape)}")
+
+    # ------------------------------------------------------------------------- acting
+    def q_values(self, obs: Any) -> npt.NDArray[np.float32]:
+        """Q(obs, ·) from the online network."""
+        return self._q_values(obs)
+
+    def act(self, obs: Any, info: Mapping[str, Any] | None = None, *, epsilon: float = 0.0,
+            use_masks: bool = True, rng: np.random.Generator | None = None) -> int:
+        """The learned policy's action (tau = 0): epsilon-greedy on Q, within the tutor's
+        mask when there is a tutor and ``use_masks``."""
+        mask = None
+        if self.tutor is not None and use_masks:
+            mask = self.tutor.advise(obs, info or {}).mask
+        rng = rng or self.rng
+        if epsilon > 0 and rng.random() < epsilon:
+            allowed = np.flatnonzero(mask) if mask is not None else np.arange(self.n_actions)
+            return int(rng.choice(allowed if len(allowed) else np.arange(self.n_actions)))
+        return _masked_argmax(self._q_values(obs), mask)
+
+    def evaluate(self, episodes: int = 10, epsilon: float | None = None, *, env: Any = None,
+                 use_masks: bool = True, seed: int | None = None,
+                 max_episode_steps: int | None = None) -> list[float]:
+        """Play the learned policy alone (tau = 0, no feedback to the tutor); returns each
+        episode's raw return. Constrain masks still apply unless ``use_masks=False``.
+
+        ``env`` defaults to the training env; then the training episode in progress is
+        abandoned (the next ``learn()`` starts a new one). Uses its own RNG (``seed``,
+        default ``config.seed + 1``), so evaluating never changes the training run.
+        """
+        eps = self.config.eval_epsilon if epsilon is None else epsilon
+        play_env = env if env is not None else self.env
+        if env is None:
+            self._obs, self._advice, self._pending = None, None, None
+        base = self.config.seed + 1 if seed is None else seed
+        rng = np.random.default_rng([base, 0xE7A1])
+        returns: list[float] = []
+        for i in range(episodes):
+            obs, info = play_env.reset(seed=base * 100_003 + i)
+            total, n, over = 0.0, 0, False
+            while not over:
+                action = self.act(obs, info, epsilon=eps, use_masks=use_masks, rng=rng)
+                obs, reward, terminated, truncated, info = play_env.step(action)
+                total += float(reward)
+                n += 1
+                over = bool(terminated or truncated) or (
+                    max_episode_steps is not None and n >= max_episode_steps)
+            returns.append(total)
+        return returns
+
+    # ------------------------------------------------------------------------- state
+    def state_dict(self) -> dict[str, Any]:
+        """Everything a resumed run needs, between episodes (call it from ``on_episode`` or
+        after ``learn`` returns; mid-episode the episode in progress is not saved and a
+        resumed run starts a new one). Tensors, numpy arrays and JSON values only."""
+        for p in self.q_net.parameters():
+            if not torch.isfinite(p).all():
+                raise NonFiniteError(f"refusing to checkpoint non-finite weights at step "
+                                     f"{self.step}", step=self.step, cause="weights")
+        h = self.history
+        tutor_state = self.tutor.state_dict() if isinstance(self.tutor, StatefulTutor) else None
+        return {
+            "format": STATE_FORMAT,
+            "config": self.config.to_dict(),
+            "q_net": self.q_net.state_dict(),
+            "target_net": self.target_net.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "meta": {
+                "step": self.step, "resets": self.resets, "updates": self.updates,
+                "episode": self.state.episode,
+                "rng": self.rng.bit_generator.state,
+                "replay_rng": self.replay_rng.bit_generator.state,
+                "history": {"episode_returns": h.episode_returns, "episode_ends": h.episode_ends,
+                            "tutor_share": h.tutor_share, "episode_lengths": h.episode_lengths},
+                "recent_returns": list(self.state.recent_returns),
+                "recent_tutor_share": list(self.state.recent_tutor_share),
+                "tau_schedule": self.tau_schedule.state_dict(),
+                "epsilon_schedule": self.epsilon_schedule.state_dict(),
+                "last_tau": self.last_tau, "last_epsilon": self.last_epsilon,
+                "mid_episode": self._obs is not None,
+            },
+            "torch_rng": torch.get_rng_state(),
+            "replay": self.replay.state_dict() if self.config.checkpoint_replay else None,
+            "tutor": tutor_state,
+        }
+
+    def save(self, path: str | Path) -> None:
+        """Write a checkpoint file (atomically; see :mod:`agents.checkpoint`)."""
+        from agents import checkpoint
+
+        checkpoint.save(path, self.state_dict())
+
+    def restore(self, path: str | Path, *, weights_only: bool = False) -> None:
+        """Load a checkpoint file written by :meth:`save` (or a run folder's checkpoint.pt)."""
+        from agents import checkpoint
+
+        self.load_state_dict(checkpoint.load(path), weights_only=weights_only)
+
+    def load_state_dict(self, state: Mapping[str, Any], *, weights_only: bool = False) -> None:
+        """Restore :meth:`state_dict` (``weights_only``: just the networks, for evaluation)."""
+        if state.get("format") != STATE_FORMAT:
+            raise CheckpointError(f"checkpoint format {state.get('format')!r}, this version "
+                                  f"reads {STATE_FORMAT}")
+        try:
+            self.q_net.load_state_dict(state["q_net"])
+            self.target_net.load_state_dict(state["target_net"])
+        except (RuntimeError, KeyError) as exc:
+            raise CheckpointError(f"the checkpoint's network does not fit this agent ({exc}); "
+                                  f"was it trained with another env or network?") from None
+        if weights_only:
+            return
+        self.optimizer.load_state_dict(state["optimizer"])
+        meta = state["meta"]
+        self.step, self.resets, self.updates = meta["step"], meta["resets"], meta["updates"]
+        self.state.episode = meta["episode"]
+        self.rng.bit_generator.state = meta["rng"]
+        self.replay_rng.bit_generator.state = meta["replay_rng"]
+        h = meta["history"]
+        self.history = LearnResult(list(h["episode_returns"]), list(h["episode_ends"]),
+                                   list(h["tutor_share"]), list(h["episode_lengths"]))
+        self.state.recent_returns.clear()
+        self.state.recent_returns.extend(meta["recent_returns"])
+        self.state.recent_tutor_share.clear()
+        self.state.recent_tutor_share.extend(meta["recent_tutor_share"])
+        self.tau_schedule.load_state_dict(meta["tau_schedule"])
+        self.epsilon_schedule.load_state_dict(meta["epsilon_schedule"])
+        self.last_tau, self.last_epsilon = meta["last_tau"], meta["last_epsilon"]
+        torch.set_rng_state(state["torch_rng"])
+        if state.get("replay") is not None:
+            self.replay.load_state_dict(state["replay"])
+        if state.get("tutor") is not None and isinstance(self.tutor, StatefulTutor):
+            self.tutor.load_state_dict(state["tutor"])
+        self._obs, self._advice, self._pending = None, None, None
+
+
+def _masked_argmax(q: npt.NDArray[np.float32], mask: npt.NDArray[np.bool_] | None) -> int:
+    if mask is None or mask.all() or not mask.any():
+        return int(q.argmax())
+    return int(np.where(mask, q, -np.inf).argmax())
+
+
+def _progress_bar(total: int) -> Any:
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, unit="step", dynamic_ncols=True, mininterval=1.0, smoothing=0.05)

@@ -1,0 +1,306 @@
+"""Replay buffers: frame-once storage for frame stacks, plain arrays for everything else.
+
+Both store, per transition: action, reward (as used for learning, i.e. clipped if the config
+says so), ``done`` (terminal for the TD target: a real termination or a lost life, never a
+time-limit truncation) and the NEXT state's constrain mask, which the TD target's max needs.
+
+:class:`FrameReplay` keeps each 2-D frame of a ``(k, H, W)`` uint8 stack once: an episode's
+first stack writes its k frames, every later step one new frame, and a transition is the index
+of its state's newest frame. 1M Atari transitions at 84×84 take about 6.6 GiB instead of 53.
+It checks during its first transitions that the env really shifts its stacks (else it says to
+use :class:`VectorReplay`).
+
+``sample`` returns a :class:`Batch` of torch tensors that are views of buffers reused by the
+next ``sample`` call (no per-update allocation): use them before sampling again.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import torch
+
+from agents.errors import CheckpointError, ConfigError
+
+_VERIFY_FIRST = 1_000  # transitions whose stacks FrameReplay verifies in full
+
+
+@dataclass(frozen=True, slots=True)
+class Batch:
+    """A sampled minibatch (torch tensors on the CPU)."""
+
+    obs: torch.Tensor
+    """States, (B, *obs_shape), the env's dtype (uint8 frames or float32 vectors)."""
+    actions: torch.Tensor
+    """Actions taken, (B,) int64."""
+    rewards: torch.Tensor
+    """Rewards for learning, (B,) float32."""
+    next_obs: torch.Tensor
+    """Next states, (B, *obs_shape)."""
+    dones: torch.Tensor
+    """(B,) bool: the TD target does not bootstrap from ``next_obs``."""
+    next_mask: torch.Tensor | None
+    """(B, n_actions) bool: actions allowed in ``next_obs`` (None: all allowed)."""
+    from_tutor: torch.Tensor
+    """(B,) bool: the action was the tutor's (the tau draw chose it) — for demonstration
+    losses such as DQfD's large margin."""
+    indices: npt.NDArray[np.int64]
+    """Which stored transitions (for prioritised variants)."""
+
+
+class ReplayBuffer:
+    """Common interface; see :class:`VectorReplay` and :class:`FrameReplay`."""
+
+    capacity: int
+    n_actions: int
+    store_masks: bool
+
+    def add(self, obs: Any, action: int, reward: float, next_obs: Any, done: bool,
+            next_mask: npt.NDArray[np.bool_] | None, new_episode: bool,
+            from_tutor: bool = False) -> None:
+        """Store one transition; ``new_episode``: ``obs`` is the first state of an episode."""
+        raise NotImplementedError
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
+        raise NotImplementedError
+
+    def __len__(self) -> int:
+        raise NotImplementedError
+
+    def state_dict(self) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        raise NotImplementedError
+
+    def nbytes(self) -> int:
+        """Memory held by the stored arrays (allocated lazily by the OS as they fill)."""
+        return sum(int(a.nbytes) for a in vars(self).values() if isinstance(a, np.ndarray))
+
+
+class _Common(ReplayBuffer):
+    def __init__(self, capacity: int, n_actions: int, store_masks: bool) -> None:
+        if capacity <= 0:
+            raise ConfigError(f"replay capacity must be > 0, got {capacity}")
+        self.capacity, self.n_actions, self.store_masks = capacity, n_actions, store_masks
+        self.actions = np.zeros(capacity, np.int64)
+        self.rewards = np.zeros(capacity, np.float32)
+        self.dones = np.zeros(capacity, np.bool_)
+        self.from_tutor = np.zeros(capacity, np.bool_)
+        self.next_mask = np.ones((capacity if store_masks else 1, n_actions), np.bool_)
+        self.count = 0  # transitions ever added (monotonic)
+        self.oldest = 0  # oldest transition still valid (monotonic id)
+        self._out: dict[str, np.ndarray] = {}
+        self._tensors: dict[str, torch.Tensor] = {}
+
+    def __len__(self) -> int:
+        return self.count - self.oldest
+
+    def _put_common(self, slot: int, action: int, reward: float, done: bool,
+                    next_mask: npt.NDArray[np.bool_] | None, from_tutor: bool) -> None:
+        self.actions[slot] = action
+        self.from_tutor[slot] = from_tutor
+        self.rewards[slot] = reward
+        self.dones[slot] = done
+        if self.store_masks:
+            self.next_mask[slot] = True if next_mask is None or not next_mask.any() \
+                else next_mask
+
+    def _buffers(self, batch_size: int, obs_shape: tuple[int, ...], dtype: Any) -> None:
+        if self._out.get("actions") is not None and len(self._out["actions"]) == batch_size:
+            return
+        self._out = {
+            "obs": np.empty((batch_size, *obs_shape), dtype),
+            "next_obs": np.empty((batch_size, *obs_shape), dtype),
+            "actions": np.empty(batch_size, np.int64),
+            "rewards": np.empty(batch_size, np.float32),
+            "dones": np.empty(batch_size, np.bool_),
+            "from_tutor": np.empty(batch_size, np.bool_),
+            "next_mask": np.empty((batch_size, self.n_actions), np.bool_),
+        }
+        self._tensors = {k: torch.from_numpy(v) for k, v in self._out.items()}
+
+    def _sample_common(self, batch_size: int, rng: np.random.Generator
+                       ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+        n = len(self)
+        if n < 1:
+            raise ConfigError("cannot sample from an empty replay buffer")
+        ids = rng.integers(self.oldest, self.count, size=batch_size, dtype=np.int64)
+        slots = ids % self.capacity
+        o = self._out
+        np.take(self.actions, slots, out=o["actions"])
+        np.take(self.rewards, slots, out=o["rewards"])
+        np.take(self.dones, slots, out=o["dones"])
+        np.take(self.from_tutor, slots, out=o["from_tutor"])
+        if self.store_masks:
+            np.take(self.next_mask, slots, axis=0, out=o["next_mask"])
+        return ids, slots
+
+    def _batch(self, ids: npt.NDArray[np.int64]) -> Batch:
+        t = self._tensors
+        return Batch(t["obs"], t["actions"], t["rewards"], t["next_obs"], t["dones"],
+                     t["next_mask"] if self.store_masks else None, t["from_tutor"], ids)
+
+    def _common_state(self, n_filled: int) -> dict[str, Any]:
+        state: dict[str, Any] = {
+            "kind": type(self).__name__, "capacity": self.capacity, "count": self.count,
+            "oldest": self.oldest, "n_actions": self.n_actions, "store_masks": self.store_masks,
+            "actions": self.actions[:n_filled], "rewards": self.rewards[:n_filled],
+            "dones": self.dones[:n_filled], "from_tutor": self.from_tutor[:n_filled],
+        }
+        if self.store_masks:
+            state["next_mask"] = self.next_mask[:n_filled]
+        return state
+
+    def _load_common(self, state: Mapping[str, Any]) -> int:
+        if state.get("kind") != type(self).__name__ or int(state["capacity"]) != self.capacity:
+            raise CheckpointError(
+                f"the checkpoint's replay buffer is a {state.get('kind')} of capacity "
+                f"{state.get('capacity')}, this agent has a {type(self).__name__} of capacity "
+                f"{self.capacity}; resume with the run's own config")
+        n = len(state["actions"])
+        self.count, self.oldest = int(state["count"]), int(state["oldest"])
+        self.actions[:n] = state["actions"]
+        self.rewards[:n] = state["rewards"]
+        self.dones[:n] = state["dones"]
+        self.from_tutor[:n] = state["from_tutor"]
+        if self.store_masks and "next_mask" in state:
+            self.next_mask[:n] = state["next_mask"]
+        return n
+
+
+class VectorReplay(_Common):
+    """Stores obs and next_obs as arrays: any observation shape and dtype."""
+
+    def __init__(self, capacity: int, obs_shape: tuple[int, ...], obs_dtype: Any,
+                 n_actions: int, store_masks: bool = True) -> None:
+        super().__init__(capacity, n_actions, store_masks)
+        self.obs_shape, self.obs_dtype = tuple(obs_shape), np.dtype(obs_dtype)
+        self.obs = np.zeros((capacity, *self.obs_shape), self.obs_dtype)
+        self.next_obs = np.zeros((capacity, *self.obs_shape), self.obs_dtype)
+
+    def add(self, obs: Any, action: int, reward: float, next_obs: Any, done: bool,
+            next_mask: npt.NDArray[np.bool_] | None, new_episode: bool,
+            from_tutor: bool = False) -> None:
+        del new_episode
+        slot = self.count % self.capacity
+        self.obs[slot] = obs
+        self.next_obs[slot] = next_obs
+        self._put_common(slot, action, reward, done, next_mask, from_tutor)
+        self.count += 1
+        self.oldest = max(self.oldest, self.count - self.capacity)
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
+        self._buffers(batch_size, self.obs_shape, self.obs_dtype)
+        ids, slots = self._sample_common(batch_size, rng)
+        np.take(self.obs, slots, axis=0, out=self._out["obs"])
+        np.take(self.next_obs, slots, axis=0, out=self._out["next_obs"])
+        return self._batch(ids)
+
+    def state_dict(self) -> dict[str, Any]:
+        n = min(self.count, self.capacity)
+        state = self._common_state(n)
+        state["obs"], state["next_obs"] = self.obs[:n], self.next_obs[:n]
+        return state
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        n = self._load_common(state)
+        self.obs[:n] = state["obs"]
+        self.next_obs[:n] = state["next_obs"]
+
+
+class FrameReplay(_Common):
+    """Frame-once storage for ``(k, H, W)`` uint8 stacks that shift by one frame per step."""
+
+    def __init__(self, capacity: int, obs_shape: tuple[int, ...], n_actions: int,
+                 store_masks: bool = True, frame_capacity: int | None = None) -> None:
+        super().__init__(capacity, n_actions, store_masks)
+        if len(obs_shape) != 3:
+            raise ConfigError(f"FrameReplay needs (k, H, W) observations, got {obs_shape}")
+        self.obs_shape = tuple(int(s) for s in obs_shape)
+        self.k = self.obs_shape[0]
+        # Each episode start writes k-1 extra frames; the slack keeps ~capacity transitions
+        # valid for episodes of >= 100 steps (older ones are dropped when their frames go).
+        self.frame_capacity = frame_capacity or capacity + max(8 * self.k, capacity // 32)
+        self.frames = np.zeros((self.frame_capacity, *self.obs_shape[1:]), np.uint8)
+        self.frame_count = 0
+        self.end = np.zeros(capacity, np.int64)  # monotonic index of obs's newest frame
+        self._offsets = np.arange(-self.k + 1, 1, dtype=np.int64)
+
+    def _write_frame(self, frame: npt.NDArray[np.uint8]) -> None:
+        self.frames[self.frame_count % self.frame_capacity] = frame
+        self.frame_count += 1
+
+    def _stack(self, end: int) -> npt.NDArray[np.uint8]:
+        return self.frames[(end + self._offsets) % self.frame_capacity]
+
+    def add(self, obs: Any, action: int, reward: float, next_obs: Any, done: bool,
+            next_mask: npt.NDArray[np.bool_] | None, new_episode: bool,
+            from_tutor: bool = False) -> None:
+        obs = np.asarray(obs)
+        next_obs = np.asarray(next_obs)
+        if obs.shape != self.obs_shape or obs.dtype != np.uint8:
+            raise ConfigError(f"FrameReplay expected uint8 stacks of shape {self.obs_shape}, "
+                              f"got {obs.dtype} {obs.shape}")
+        if new_episode or self.frame_count == 0:
+            for frame in obs:
+                self._write_frame(frame)
+        end = self.frame_count - 1
+        if self.count < _VERIFY_FIRST and not (
+                np.array_equal(self._stack(end), obs) and np.array_equal(obs[1:], next_obs[:-1])):
+            raise ConfigError(
+                "FrameReplay: the env's observation stacks do not shift by one frame per step "
+                "(or new_episode was not passed after a reset); use VectorReplay for this env")
+        self._write_frame(next_obs[-1])
+        slot = self.count % self.capacity
+        self.end[slot] = end
+        self._put_common(slot, action, reward, done, next_mask, from_tutor)
+        self.count += 1
+        self.oldest = max(self.oldest, self.count - self.capacity)
+        first_kept = self.frame_count - self.frame_capacity
+        while self.oldest < self.count and \
+                self.end[self.oldest % self.capacity] - self.k + 1 < first_kept:
+            self.oldest += 1
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
+        self._buffers(batch_size, self.obs_shape, np.uint8)
+        ids, slots = self._sample_common(batch_size, rng)
+        ends = self.end[slots]
+        pos = (ends[:, None] + self._offsets[None, :]) % self.frame_capacity
+        np.take(self.frames, pos, axis=0, out=self._out["obs"])
+        np.take(self.frames, (pos + 1) % self.frame_capacity, axis=0, out=self._out["next_obs"])
+        return self._batch(ids)
+
+    def state_dict(self) -> dict[str, Any]:
+        n = min(self.count, self.capacity)
+        state = self._common_state(n)
+        state["frame_capacity"] = self.frame_capacity
+        state["frame_count"] = self.frame_count
+        state["frames"] = self.frames[:min(self.frame_count, self.frame_capacity)]
+        state["end"] = self.end[:n]
+        return state
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        if int(state.get("frame_capacity", -1)) != self.frame_capacity:
+            raise CheckpointError("the checkpoint's frame buffer has another size; resume with "
+                                  "the run's own config")
+        n = self._load_common(state)
+        self.frame_count = int(state["frame_count"])
+        f = len(state["frames"])
+        self.frames[:f] = state["frames"]
+        self.end[:n] = state["end"]
+
+
+def make_replay(obs_space: Any, n_actions: int, capacity: int, store_masks: bool) -> ReplayBuffer:
+    """FrameReplay for (k, H, W) uint8 stacks, VectorReplay otherwise."""
+    shape = tuple(getattr(obs_space, "shape", None) or ())
+    dtype = np.dtype(getattr(obs_space, "dtype", None) or np.float32)
+    if len(shape) == 3 and dtype == np.uint8 and shape[0] <= 16:
+        return FrameReplay(capacity, shape, n_actions, store_masks)
+    if dtype == np.float64:
+        dtype = np.dtype(np.float32)
+    return VectorReplay(capacity, shape, dtype, n_actions, store_masks)

@@ -1,0 +1,291 @@
+"""The agent on CartPole and tiny synthetic envs: Listing 2, masks, feedback, determinism."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from agents import DQN, DQNConfig, EnvError, NonFiniteError, Schedule
+from agents.replay import FrameReplay
+from agents.schedules import AgentState, Constant
+from tests.agents.envs import Recorder, RewardAt, StackEnv
+from tests.agents.fakes import FakeTutor, good_cartpole
+
+FAST = dict(learning_starts=300, batch_size=32, train_freq=2, target_update_interval=200,
+            mlp_hidden=(64, 64), tau_decay_steps=1500, epsilon_decay_steps=1500)
+
+
+def cfg(**kw: object) -> DQNConfig:
+    return DQNConfig(**{**FAST, **kw})  # type: ignore[arg-type]
+
+
+def test_learn_returns_episodes_and_global_steps() -> None:
+    agent = DQN(gym.make("CartPole-v1"), cfg(total_steps=600))
+    r = agent.learn()
+    assert r.steps == 600 and agent.step == 600
+    assert len(r.episode_returns) == len(r.episode_ends) == len(r.tutor_share) >= 5
+    assert r.episode_ends == sorted(r.episode_ends) and r.episode_ends[-1] <= 600
+    assert sum(r.episode_lengths) == r.episode_ends[-1]
+    assert r.tutor_share == [0.0] * len(r.tutor_share)  # no tutor
+    assert agent.updates == (600 - 300) // 2
+    # learn() continues the episode in progress; history accumulates
+    r2 = agent.learn(200)
+    assert agent.step == 800 and r2.steps == 200
+    assert agent.history.episode_returns == r.episode_returns + r2.episode_returns
+
+
+def test_seeded_runs_are_reproducible() -> None:
+    def run(seed: int) -> tuple[list[float], torch.Tensor]:
+        tutor = FakeTutor(good_cartpole)
+        a = DQN(gym.make("CartPole-v1"), cfg(total_steps=900, seed=seed), tutor=tutor)
+        res = a.learn()
+        return res.episode_returns, next(a.q_net.parameters()).detach().clone()
+
+    r1, w1 = run(3)
+    r2, w2 = run(3)
+    r3, _ = run(4)
+    assert r1 == r2 and torch.equal(w1, w2)
+    assert r1 != r3
+
+
+def test_listing2_tau_one_follows_tutor_tau_zero_never() -> None:
+    tutor = FakeTutor(lambda obs: 1)
+    env = Recorder(gym.make("CartPole-v1"))
+    a = DQN(env, cfg(total_steps=200, tau_schedule="constant", tau_start=1.0), tutor=tutor)
+    r = a.learn()
+    assert all(act == 1 for _, act in env.log)
+    assert all(s == 1.0 for s in r.tutor_share)
+    assert all(c["followed"] for c in tutor.feedback_calls)
+    assert a.replay.from_tutor[:200].all()  # type: ignore[attr-defined]
+    assert a.replay.sample(16, np.random.default_rng(0)).from_tutor.all()
+
+    tutor0 = FakeTutor(lambda obs: 1)
+    a0 = DQN(gym.make("CartPole-v1"), cfg(total_steps=200, tau_schedule="constant",
+                                          tau_start=0.0), tutor=tutor0)
+    r0 = a0.learn()
+    assert all(s == 0.0 for s in r0.tutor_share)
+    assert not any(c["followed"] for c in tutor0.feedback_calls)
+    assert not a0.replay.from_tutor[:200].any()  # type: ignore[attr-defined]
+
+
+def test_tutor_without_an_action_falls_back_to_the_policy() -> None:
+    tutor = FakeTutor(lambda obs: None)
+    r = DQN(gym.make("CartPole-v1"), cfg(total_steps=300), tutor=tutor).learn()
+    assert all(s == 0.0 for s in r.tutor_share)
+
+
+def test_feedback_semantics() -> None:
+    """Every step gets exactly one feedback call; q=None during warm-up, then Q-values and a
+    one-step advantage estimate r + γ·V(s') − V(s)."""
+    tutor = FakeTutor(good_cartpole)
+    a = DQN(gym.make("CartPole-v1"), cfg(total_steps=700, learning_starts=400), tutor=tutor)
+    a.learn()
+    calls = tutor.feedback_calls
+    assert len(calls) >= 699  # the last step's may still be pending (V(s') not known yet)
+    assert all(c["q"] is None and c["adv"] is None for c in calls[:400])
+    late = calls[400:]
+    assert all(c["q"] is not None and c["q"].shape == (2,) for c in late)
+    assert all(np.isfinite(c["adv"]) for c in late)
+    # followed == the action is the tutor's, and counted as tutor share
+    for c in calls:
+        if c["followed"]:
+            assert c["action"] == c["advice"].action
+    # advantage check on one call: adv = r + γ V(s') − V(s) with r = 1 on CartPole
+    c, nxt = late[10], late[11]
+    v_s, v_next = float(c["q"].max()), float(nxt["q"].max())
+    # weights moved between the two forwards only if an update happened in between; the
+    # identity holds with the Q-values the agent had at each step
+    assert c["adv"] == pytest.approx(1.0 + 0.99 * v_next - v_s, abs=1e-4)
+
+
+@pytest.mark.slow
+def test_good_tutor_gives_several_times_the_early_reward() -> None:
+    """Tutor4RL's claim, on CartPole: the same seeds and settings (paper-like epsilon
+    0.3 → 0.1, tau 1 → 0 over 4,000 steps), the first 2,000 steps: the tutored agent's mean
+    episode return is several times the plain agent's (measured: ~125 vs ~16)."""
+    tutored, plain = [], []
+    for seed in (0, 1):
+        c = cfg(total_steps=2000, seed=seed, tau_decay_steps=4000, epsilon_start=0.3,
+                epsilon_end=0.1, epsilon_decay_steps=4000)
+        tutored.append(np.mean(DQN(gym.make("CartPole-v1"), c, tutor=FakeTutor(good_cartpole)
+                                   ).learn().episode_returns))
+        plain.append(np.mean(DQN(gym.make("CartPole-v1"), c).learn().episode_returns))
+    assert np.mean(tutored) > 4 * np.mean(plain), (tutored, plain)
+
+
+def test_constrain_is_never_violated_including_random_actions() -> None:
+    """Forbid 'right' whenever the cart is right of the centre or the pole leans left; with
+    epsilon 1 → 0.3 and a tutor that asks for right whenever it can."""
+
+    def forbid(obs: np.ndarray) -> list[int]:
+        return [1] if (obs[0] > 0 or obs[2] < 0) else []
+
+    tutor = FakeTutor(lambda obs: 1, forbid=forbid)
+    env = Recorder(gym.make("CartPole-v1"))
+    a = DQN(env, cfg(total_steps=3000, epsilon_start=1.0, epsilon_end=0.3, tau_start=0.5),
+            tutor=tutor)
+    a.learn()
+    forbidden_states = [act for obs, act in env.log if forbid(obs)]
+    assert len(forbidden_states) > 500
+    assert all(act == 0 for act in forbidden_states)
+    # the buffer stores the NEXT state's mask for the TD target
+    rb: Any = a.replay
+    n = len(rb)
+    assert rb.store_masks and not rb.next_mask[:n].all()
+    i = next(k for k in range(n) if not rb.dones[k])
+    assert rb.next_mask[i].tolist() == [True, not forbid(rb.next_obs[i])]
+
+
+def test_td_target_max_respects_next_mask() -> None:
+    """With every next state forbidding the action of higher Q, the target must use the
+    other one."""
+    env = gym.make("CartPole-v1")
+    a = DQN(env, cfg(total_steps=10, double_dqn=False, gamma=1.0, max_grad_norm=None),
+            tutor=FakeTutor(None, forbid=lambda obs: [1]))
+
+    class Fixed(nn.Module):
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            return torch.tensor([[1.0, 5.0]]).expand(x.shape[0], 2)
+
+    a.target_net = Fixed()
+    rb: Any = a.replay
+    obs = np.zeros(4, np.float32)
+    for _ in range(40):
+        rb.add(obs, 0, 0.0, obs, False, np.array([True, False]), False)
+    b = rb.sample(8, np.random.default_rng(0))
+    assert b.next_mask is not None and not b.next_mask[:, 1].any()
+    seen: dict[str, torch.Tensor] = {}
+    orig = torch.nn.functional.smooth_l1_loss
+
+    def spy(q: torch.Tensor, target: torch.Tensor, **kw: object) -> torch.Tensor:
+        seen["target"] = target
+        return orig(q, target, **kw)  # type: ignore[arg-type]
+
+    torch.nn.functional.smooth_l1_loss = spy  # type: ignore[assignment]
+    try:
+        a._update(0)
+    finally:
+        torch.nn.functional.smooth_l1_loss = orig
+    assert torch.allclose(seen["target"], torch.ones_like(seen["target"]))  # 0 + max allowed=1
+
+
+def test_schedule_interface_sees_agent_state() -> None:
+    class Gap(Schedule):
+        """Follow the tutor where the agent's top two Q-values are close."""
+
+        def __init__(self) -> None:
+            self.seen: list[AgentState] = []
+            self.calls = 0
+
+        @property
+        def needs_q_values(self) -> bool:
+            return True
+
+        def value(self, state: AgentState) -> float:
+            self.calls += 1
+            if state.q_values is None:
+                return 1.0
+            self.seen.append(state)
+            gap = abs(float(state.q_values[0] - state.q_values[1]))
+            return 1.0 if gap < 0.05 else 0.0
+
+        def state_dict(self) -> dict[str, int]:
+            return {"calls": self.calls}
+
+    gap = Gap()
+    a = DQN(gym.make("CartPole-v1"), cfg(total_steps=500), tutor=FakeTutor(good_cartpole),
+            tau_schedule=gap)
+    a.learn()
+    assert gap.calls == 500 and gap.seen
+    assert gap.seen[-1].step == 499 and gap.seen[-1].recent_returns
+    assert a.state_dict()["meta"]["tau_schedule"] == {"calls": 500}
+
+
+def test_evaluate_plays_policy_alone_and_leaves_training_untouched() -> None:
+    tutor = FakeTutor(good_cartpole)
+    a = DQN(gym.make("CartPole-v1"), cfg(total_steps=400), tutor=tutor)
+    a.learn()
+    n_feedback, rng_state = len(tutor.feedback_calls), a.rng.bit_generator.state
+    returns = a.evaluate(3, epsilon=0.0, env=gym.make("CartPole-v1"))
+    assert len(returns) == 3 and all(r > 0 for r in returns)
+    assert len(tutor.feedback_calls) == n_feedback  # no feedback while evaluating
+    assert a.rng.bit_generator.state == rng_state
+    # masks still apply while evaluating unless turned off
+    env = Recorder(gym.make("CartPole-v1"))
+    a.tutor = FakeTutor(None, forbid=lambda obs: [0])
+    a.evaluate(2, epsilon=0.5, env=env)
+    assert {act for _, act in env.log} == {1}
+    env2 = Recorder(gym.make("CartPole-v1"))
+    a.evaluate(2, epsilon=1.0, env=env2, use_masks=False)
+    assert {act for _, act in env2.log} == {0, 1}
+
+
+def test_frame_stack_env_uses_cnn_frame_replay_and_life_loss() -> None:
+    env = StackEnv(length=30, life_every=10)
+    c = cfg(total_steps=120, learning_starts=40, batch_size=8, buffer_size=100,
+            terminal_on_life_loss=True, clip_rewards=True, dueling=True)
+    a = DQN(env, c)
+    assert isinstance(a.replay, FrameReplay)
+    r = a.learn()
+    assert len(r.episode_returns) == 4 and a.updates > 0
+    rb: Any = a.replay
+    # lives drop at steps 10 and 20 of each 30-step game, and the game ends at 30
+    assert int(rb.dones[:30].sum()) == 3
+    b = rb.sample(8, np.random.default_rng(1))
+    assert b.obs.shape == (8, 4, 36, 36) and b.obs.dtype == torch.uint8
+    assert torch.equal(b.obs[:, 1:], b.next_obs[:, :-1])
+
+
+def test_non_finite_loss_is_detected_with_step_and_cause() -> None:
+    env = RewardAt(gym.make("CartPole-v1"), at=350, value=float("nan"))
+    a = DQN(env, cfg(total_steps=2000))
+    with pytest.raises(NonFiniteError) as info:
+        a.learn()
+    assert info.value.cause == "rewards" and 349 <= info.value.step < 400
+    assert f"step {info.value.step}" in str(info.value) and "reward" in str(info.value)
+
+
+def test_non_finite_q_values_are_detected() -> None:
+    class Bad(nn.Module):
+        def __init__(self, obs_space: object, n: int) -> None:
+            super().__init__()
+            self.lin = nn.Linear(4, n)
+
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            out: torch.Tensor = self.lin(x.float()) * float("inf")
+            return out
+
+    a = DQN(gym.make("CartPole-v1"), cfg(total_steps=50, epsilon_start=0.0, epsilon_end=0.0),
+            q_network=Bad)
+    with pytest.raises(NonFiniteError, match="non-finite Q-values"):
+        a.learn()
+    with pytest.raises(NonFiniteError, match="refusing to checkpoint"):
+        with torch.no_grad():
+            next(a.q_net.parameters()).fill_(float("nan"))
+        a.state_dict()
+
+
+def test_clear_errors_for_unfit_envs_and_networks() -> None:
+    with pytest.raises(EnvError, match="discrete action space"):
+        DQN(gym.make("Pendulum-v1"))
+    with pytest.raises(EnvError, match="tutor knows 3 actions"):
+        DQN(gym.make("CartPole-v1"), tutor=FakeTutor(actions=("a", "b", "c")))
+    with pytest.raises(EnvError, match=r"must return \(batch, 2\)"):
+        DQN(gym.make("CartPole-v1"), q_network=lambda space, n: nn.Linear(4, 3))
+
+
+def test_advise_while_tau_stops_asking_after_tau_reaches_zero() -> None:
+    tutor = FakeTutor(good_cartpole)
+    a = DQN(gym.make("CartPole-v1"), cfg(total_steps=600, tau_decay_steps=200,
+                                         advise="while_tau"), tutor=tutor)
+    a.learn()
+    assert 150 < tutor.advised < 260
+    always = FakeTutor(good_cartpole)
+    DQN(gym.make("CartPole-v1"), cfg(total_steps=600, tau_decay_steps=200), tutor=always).learn()
+    assert always.advised >= 600
+    assert isinstance(a.epsilon_schedule, Schedule) and not isinstance(a.tau_schedule, Constant)

@@ -1,0 +1,192 @@
+"""Run folders: checkpoint → resume equals an uninterrupted run; damaged files; non-finite."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import knowfn
+from agents import DQN, CheckpointError, DQNConfig, NonFiniteError, checkpoint
+from agents.run import RulesInfo, RunError, RunFolder, load_agent, train
+from tests.agents.envs import RewardAt
+from tests.agents.fakes import FakeTutor, good_cartpole
+
+CFG = DQNConfig(total_steps=1500, learning_starts=300, batch_size=32, train_freq=2,
+                target_update_interval=200, mlp_hidden=(32, 32), tau_decay_steps=1200,
+                epsilon_decay_steps=1200, checkpoint_interval=400, log_interval=250, seed=5)
+
+
+@knowfn.guide(actions=["left", "right"])
+def lean(obs: np.ndarray) -> str:
+    return "right" if obs[2] + 0.5 * obs[3] > 0 else "left"
+
+
+@knowfn.constrain(actions=["left", "right"])
+def no_right_when_far_right(obs: np.ndarray) -> list[str] | None:
+    return ["right"] if obs[0] > 0.5 else None
+
+
+def make_tutor() -> knowfn.Tutor:
+    return knowfn.Tutor([lean, no_right_when_far_right], seed=5)
+
+
+def _train(out: Path, **kw: Any) -> DQN:
+    agent, _ = train(out, gym.make("CartPole-v1"), CFG, tutor=make_tutor(),
+                     env_name="CartPole-v1", progress=False, log=lambda m: None,
+                     **kw)
+    return agent
+
+
+def test_checkpoint_then_resume_equals_an_uninterrupted_run(tmp_path: Path) -> None:
+    full = _train(tmp_path / "full")
+    # a run killed at step 1000 (its last checkpoint is at the first episode end >= 800)...
+    _train(tmp_path / "cut", stop_after=1000)
+    cut = RunFolder(tmp_path / "cut")
+    assert cut.info()["status"] == "running" and 800 <= cut.info()["steps_done"] < 1000
+    # ...then resumed from its folder
+    resumed = _train(tmp_path / "cut")
+    assert resumed.history.episode_returns == full.history.episode_returns
+    assert resumed.history.episode_ends == full.history.episode_ends
+    assert resumed.history.tutor_share == full.history.tutor_share
+    for p, q in zip(resumed.q_net.parameters(), full.q_net.parameters(), strict=True):
+        assert torch.equal(p, q)
+    assert isinstance(resumed.tutor, knowfn.Tutor) and isinstance(full.tutor, knowfn.Tutor)
+    assert resumed.tutor.weights() == full.tutor.weights()
+    assert resumed.tutor.report().to_records() == full.tutor.report().to_records()
+    # the metrics files agree too (lines written after the checkpoint were dropped)
+    def episodes(d: str) -> list[dict[str, object]]:
+        return RunFolder(tmp_path / d).metrics("episode")
+
+    assert episodes("cut") == episodes("full")
+    assert RunFolder(tmp_path / "cut").info()["status"] == "finished"
+
+
+def test_run_folder_layout(tmp_path: Path) -> None:
+    rules = RulesInfo("cartpole.yaml", "knowfn: 1\n", "abc123")
+    _agent, _ = train(tmp_path / "r", gym.make("CartPole-v1"), CFG.replace(total_steps=600),
+                     tutor=make_tutor(), env_name="CartPole-v1", rules=rules, progress=False,
+                     log=lambda m: None)
+    folder = RunFolder(tmp_path / "r")
+    names = {p.name for p in (tmp_path / "r").iterdir()}
+    assert {"run.json", "config.json", "metrics.jsonl", "checkpoint.pt", "report.json",
+            "report.md", "rules.yaml"} <= names
+    info = folder.info()
+    assert info["rules_sha256"] == "abc123" and info["status"] == "finished"
+    assert folder.config() == CFG.replace(total_steps=600)
+    train_lines = folder.metrics("train")
+    assert train_lines and {"loss", "q_mean", "epsilon", "tau", "tutor_share", "sps",
+                            "recent_return"} <= set(train_lines[-1])
+    report = knowfn.AccuracyReport.load(folder.file("report.json"))
+    assert [r["name"] for r in report.to_records()] == ["lean", "no_right_when_far_right"]
+    # a finished run is not overwritten, a different run refused, --force starts over
+    with pytest.raises(RunError, match="finished run"):
+        train(tmp_path / "r", gym.make("CartPole-v1"), CFG.replace(total_steps=600),
+              tutor=make_tutor(), env_name="CartPole-v1", rules=rules, progress=False)
+    with pytest.raises(RunError, match=r"different run.*lr"):
+        train(tmp_path / "r", gym.make("CartPole-v1"), CFG.replace(total_steps=600, lr=0.1),
+              tutor=make_tutor(), env_name="CartPole-v1", rules=rules, progress=False)
+    train(tmp_path / "r", gym.make("CartPole-v1"), CFG.replace(total_steps=300, lr=0.1),
+          tutor=None, env_name="CartPole-v1", force=True, progress=False, log=lambda m: None)
+    assert not folder.file("rules.yaml").exists() and folder.info()["tutor"] is False
+    # evaluation agent from the folder
+    ev = load_agent(tmp_path / "r", gym.make("CartPole-v1"), None)
+    assert len(ev.evaluate(2, env=gym.make("CartPole-v1"))) == 2
+
+
+@pytest.mark.parametrize("damage", ["truncate", "garbage", "empty", "not_ours"])
+def test_corrupted_checkpoint_is_a_clear_error_naming_the_file(tmp_path: Path,
+                                                               damage: str) -> None:
+    agent = DQN(gym.make("CartPole-v1"), CFG, tutor=FakeTutor(good_cartpole))
+    agent.learn(400)
+    path = tmp_path / "checkpoint.pt"
+    checkpoint.save(path, agent.state_dict())
+    data = path.read_bytes()
+    if damage == "truncate":
+        path.write_bytes(data[: len(data) // 2])
+    elif damage == "garbage":
+        path.write_bytes(data[:100] + b"\x00garbage" * 50 + data[600:])
+    elif damage == "empty":
+        path.write_bytes(b"")
+    else:
+        torch.save({"something": torch.zeros(2)}, path)
+    with pytest.raises(CheckpointError) as info:
+        checkpoint.load(path)
+    assert str(path) in str(info.value)
+
+
+def test_checkpoint_roundtrip_restores_everything(tmp_path: Path) -> None:
+    tutor = FakeTutor(good_cartpole)
+    a = DQN(gym.make("CartPole-v1"), CFG, tutor=tutor)
+    a.learn(700)
+    a.save(tmp_path / "c.pt")
+    assert not (tmp_path / "c.pt.tmp").exists()
+    b = DQN(gym.make("CartPole-v1"), CFG, tutor=FakeTutor(good_cartpole))
+    b.restore(tmp_path / "c.pt")
+    assert b.step == 700 and b.rng.bit_generator.state == a.rng.bit_generator.state
+    assert b.tutor is not None and b.tutor.advised == tutor.advised  # type: ignore[attr-defined]
+    n = len(a.replay)
+    assert len(b.replay) == n
+    assert np.array_equal(b.replay.obs[:n], a.replay.obs[:n])  # type: ignore[attr-defined]
+    assert b.history.episode_returns == a.history.episode_returns
+    small = DQN(gym.make("CartPole-v1"), CFG.replace(checkpoint_replay=False))
+    small.learn(700)
+    small.save(tmp_path / "small.pt")
+    assert (tmp_path / "small.pt").stat().st_size < (tmp_path / "c.pt").stat().st_size
+    resumed = DQN(gym.make("CartPole-v1"), CFG.replace(checkpoint_replay=False))
+    resumed.restore(tmp_path / "small.pt")
+    assert resumed.step == 700 and len(resumed.replay) == 0
+    resumed.learn(100)
+    with pytest.raises(CheckpointError, match="does not fit"):
+        DQN(gym.make("CartPole-v1"), CFG.replace(mlp_hidden=(8,))).load_state_dict(
+            checkpoint.load(tmp_path / "c.pt"))
+
+
+def test_non_finite_loss_stops_the_run_and_never_reaches_a_checkpoint(tmp_path: Path) -> None:
+    env = RewardAt(gym.make("CartPole-v1"), at=700, value=float("inf"))
+    with pytest.raises(NonFiniteError) as info:
+        train(tmp_path / "nan", env, CFG, tutor=None, env_name="CartPole-v1", progress=False,
+              log=lambda m: None)
+    assert info.value.step >= 699
+    folder = RunFolder(tmp_path / "nan")
+    run = folder.info()
+    assert run["status"] == "failed" and "step" in run["error"]
+    state = checkpoint.load(folder.checkpoint)  # the last good one, before the bad reward
+    assert state["meta"]["step"] < 700
+    assert all(torch.isfinite(t).all() for t in state["q_net"].values())
+    lines = [json.loads(x) for x in folder.file("metrics.jsonl").read_text().splitlines()]
+    assert all(rec.get("loss") is None or np.isfinite(rec["loss"]) for rec in lines)
+
+
+class _InterruptAt(RewardAt):
+    def step(self, action: Any) -> Any:
+        if self.n + 1 == self.at:
+            raise KeyboardInterrupt
+        return super().step(action)
+
+
+def test_ctrl_c_marks_the_run_interrupted_and_keeps_the_checkpoint(tmp_path: Path) -> None:
+    env = _InterruptAt(gym.make("CartPole-v1"), at=900, value=0.0)
+    with pytest.raises(KeyboardInterrupt):
+        train(tmp_path / "r", env, CFG, tutor=None, env_name="CartPole-v1", progress=False,
+              log=lambda m: None)
+    folder = RunFolder(tmp_path / "r")
+    assert folder.info()["status"] == "interrupted"
+    assert checkpoint.load(folder.checkpoint)["meta"]["step"] == folder.info()["steps_done"]
+    assert not folder.file("train.lock").exists()
+
+
+def test_one_trainer_per_folder(tmp_path: Path) -> None:
+    import os
+
+    (tmp_path / "r").mkdir()
+    (tmp_path / "r" / "train.lock").write_text(str(os.getppid()))
+    with pytest.raises(RunError, match="another process"):
+        _train(tmp_path / "r")
+    (tmp_path / "r" / "train.lock").write_text("999999999")  # stale: taken over
+    _train(tmp_path / "r", stop_after=10)
