@@ -13,7 +13,7 @@ export OMP_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 
 RUN_DIR ?= runs/quickstart
-RUN_STEPS ?= 20000
+RUN_STEPS ?= 10000
 
 .PHONY: install run test lint clean
 
@@ -26,7 +26,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/knowfn train --env breakout --rules rules/breakout.yaml --steps $(RUN_STEPS) --out $(RUN_DIR)
+	$(BIN)/knowfn train --env breakout --rules rules/breakout.yaml --preset cpu --steps $(RUN_STEPS) --out $(RUN_DIR)
 	$(BIN)/knowfn report $(RUN_DIR)
 
 test: $(STAMP)

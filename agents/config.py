@@ -20,7 +20,7 @@ from typing import Any
 from agents.errors import ConfigError
 
 #: Where each preset comes from (recorded in the run folder's config.json).
-PRESETS: tuple[str, ...] = ("classic", "paper", "atari")
+PRESETS: tuple[str, ...] = ("classic", "paper", "cpu", "atari")
 
 
 @dataclass(frozen=True, slots=True)
@@ -179,6 +179,31 @@ class DQNConfig:
         return cls(**values)
 
     @classmethod
+    def cpu(cls, total_steps: int = 100_000, **overrides: Any) -> DQNConfig:
+        """Table 1 scaled to a run of ``total_steps`` that a 2-core CPU can afford.
+
+        What stays as in :meth:`paper`: the network, batch 32, train every 4 steps, gamma,
+        Adam lr 2.5e-4, Huber loss, clipped rewards, Double DQN, epsilon 0.3 → 0.1 linearly
+        over the whole run. What is scaled, and why: the warm-up is 5% of the run (the
+        paper's 50k of 1.75M is 2.9%, too few updates' worth of data at 100k), the replay
+        holds the whole run, the target network is copied every 2% of the run (10k of 1.75M
+        is 0.6%: at 100k steps that would be only ~160 updates between copies), and tau decays
+        1 → 0 over the first half of the run instead of 86% of it, so the learned policy has
+        half the run to stand on its own before it is evaluated alone.
+        """
+        t = int(total_steps)
+        if t <= 0:
+            raise ConfigError(f"total_steps must be > 0, got {total_steps!r}")
+        values: dict[str, Any] = dict(
+            total_steps=t, learning_starts=max(1_000, t // 20), buffer_size=min(1_000_000, t),
+            target_update_interval=max(500, t // 50), epsilon_decay_steps=t,
+            tau_decay_steps=max(1, t // 2), checkpoint_interval=max(5_000, t // 10),
+            log_interval=max(1_000, t // 50),
+        )
+        values.update(overrides)
+        return cls.paper(**values).replace(preset="cpu")
+
+    @classmethod
     def atari(cls, **overrides: Any) -> DQNConfig:
         """The common Atari DQN setting (Mnih et al. 2015 as in CleanRL's ``dqn_atari.py``):
         epsilon 1 → 0.01 over 10% of 10M steps, 80k warm-up, lr 1e-4, target every 1,000
@@ -197,7 +222,7 @@ class DQNConfig:
 
     @classmethod
     def preset_named(cls, name: str, **overrides: Any) -> DQNConfig:
-        """``classic``, ``paper`` or ``atari``."""
+        """``classic``, ``paper``, ``cpu`` or ``atari`` (``cpu`` scales to ``total_steps``)."""
         if name not in PRESETS:
             raise ConfigError(f"unknown preset {name!r}; expected one of {', '.join(PRESETS)}")
         factory = getattr(cls, name)

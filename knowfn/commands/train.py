@@ -23,8 +23,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "(default: the preset's total_steps)")
     parser.add_argument("--out", required=True, metavar="RUN_DIR", help="run folder")
     parser.add_argument("--seed", type=int, default=None, help="seed (default 0)")
-    parser.add_argument("--preset", choices=("classic", "paper", "atari"), default=None,
-                        help="config preset (default: paper for breakout, classic otherwise)")
+    parser.add_argument("--preset", choices=("classic", "paper", "cpu", "atari"), default=None,
+                        help="config preset (default: paper for breakout, classic otherwise; "
+                        "cpu = Table 1 scaled to --steps)")
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="NAME=VALUE", help="override a DQNConfig field, e.g. "
                         "--set lr=1e-3 --set double_dqn=false (repeatable)")
@@ -129,7 +130,8 @@ def run(args: argparse.Namespace) -> int:
         if old is not None and args.preset is None:
             base = folder.config()  # resuming: the run's own config, unless told otherwise
         else:
-            base = DQNConfig.preset_named(preset)
+            scaled = {"total_steps": args.steps} if preset == "cpu" and args.steps else {}
+            base = DQNConfig.preset_named(preset, **scaled)
         config = base.with_overrides(args.overrides)
         changes: dict[str, Any] = {}
         if args.steps is not None:
