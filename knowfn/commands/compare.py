@@ -1,7 +1,8 @@
 """`knowfn compare`: learning curves of several runs side by side, grouped by label.
 
 Runs that share a label (``knowfn train --label``; by default env + rules name) are seeds of
-one setting: their curves are averaged, with a 95% confidence band (Student t over seeds).
+one setting: their curves are averaged, with a confidence band (Student t over seeds; 90% by
+default, as in the paper's Figure 3, or ``--ci 95``).
 Each run's curve at step s is the mean return of its last ``--window`` episodes ended by s.
 """
 
@@ -13,10 +14,16 @@ import statistics
 from collections import defaultdict
 from typing import Any
 
-HELP = "learning curves of run folders side by side (mean and 95 percent band over seeds)"
+HELP = "learning curves of run folders side by side (mean and confidence band over seeds)"
 
-_T95 = {1: 12.71, 2: 4.30, 3: 3.18, 4: 2.78, 5: 2.57, 6: 2.45, 7: 2.36, 8: 2.31, 9: 2.26,
-        10: 2.23, 15: 2.13, 20: 2.09, 30: 2.04}
+# Two-sided Student t quantiles by degrees of freedom (a table: no scipy dependency).
+_T = {
+    90: {1: 6.314, 2: 2.920, 3: 2.353, 4: 2.132, 5: 2.015, 6: 1.943, 7: 1.895, 8: 1.860,
+         9: 1.833, 10: 1.812, 15: 1.753, 20: 1.725, 30: 1.697},
+    95: {1: 12.71, 2: 4.30, 3: 3.18, 4: 2.78, 5: 2.57, 6: 2.45, 7: 2.36, 8: 2.31, 9: 2.26,
+         10: 2.23, 15: 2.13, 20: 2.09, 30: 2.04},
+}
+_Z = {90: 1.645, 95: 1.96}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -25,13 +32,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--window", type=int, default=20,
                         help="episodes in each run's rolling mean (20, as in the paper)")
     parser.add_argument("--points", type=int, default=100, help="points per curve (100)")
+    parser.add_argument("--ci", type=int, choices=sorted(_T), default=90,
+                        help="confidence level of the band, percent (90, as in the paper)")
 
 
-def _t95(dof: int) -> float:
+def t_quantile(dof: int, level: int = 90) -> float:
+    """Two-sided Student t quantile for a ``level`` % interval (conservative between rows)."""
     if dof <= 0:
         return 0.0
-    keys = [k for k in sorted(_T95) if k <= dof]
-    return _T95[keys[-1]] if dof <= 30 else 1.96
+    table = _T[level]
+    keys = [k for k in sorted(table) if k <= dof]
+    return table[keys[-1]] if dof <= 30 else _Z[level]
 
 
 def curve(episodes: list[tuple[int, float]], grid: list[int], window: int) -> list[float]:
@@ -46,8 +57,8 @@ def curve(episodes: list[tuple[int, float]], grid: list[int], window: int) -> li
     return out
 
 
-def band(values: list[list[float]]) -> tuple[list[float], list[float]]:
-    """Mean over runs and the half-width of the 95% confidence interval, per point."""
+def band(values: list[list[float]], level: int = 90) -> tuple[list[float], list[float]]:
+    """Mean over runs and the half-width of the ``level`` % confidence interval, per point."""
     means, halves = [], []
     for column in zip(*values, strict=True):
         col = [v for v in column if not math.isnan(v)]
@@ -56,7 +67,7 @@ def band(values: list[list[float]]) -> tuple[list[float], list[float]]:
             halves.append(math.nan)
             continue
         means.append(statistics.fmean(col))
-        halves.append(_t95(len(col) - 1) * statistics.stdev(col) / math.sqrt(len(col))
+        halves.append(t_quantile(len(col) - 1, level) * statistics.stdev(col) / math.sqrt(len(col))
                       if len(col) > 1 else 0.0)
     return means, halves
 
@@ -155,7 +166,7 @@ def run(args: argparse.Namespace) -> int:
             n = max(2, args.points)
             grid = [round(steps * (i + 1) / n) for i in range(n)]
             curves = [curve(r["episodes"], grid, args.window) for r in members]
-            mean, half = band(curves)
+            mean, half = band(curves, args.ci)
             line = ax.plot(grid, mean, label=f"{label} (n={len(members)})")[0]
             if len(members) > 1:
                 ax.fill_between(grid, [a - b for a, b in zip(mean, half, strict=True)],
@@ -163,7 +174,7 @@ def run(args: argparse.Namespace) -> int:
                                 color=line.get_color(), alpha=0.2, linewidth=0)
         ax.set_xlabel("env steps")
         ax.set_ylabel(f"episode return (rolling mean of {args.window})")
-        ax.set_title("learning curves (band: 95% CI over runs)")
+        ax.set_title(f"learning curves (band: {args.ci}% CI over runs)")
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize="small")
         fig.tight_layout()
