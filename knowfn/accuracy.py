@@ -151,7 +151,9 @@ class AccuracyTracker:
                 f"{sorted(self.constrains)}; resume with the same rules"
             )
         for n, g in state["guides"].items():
-            self.guides[n] = GuideStats(**g)
+            # The prior is the function's, not the checkpoint's: a rule whose weight was
+            # edited keeps its learned factor and gets its new prior.
+            self.guides[n] = GuideStats(**{**g, "prior": self.guides[n].prior})
         self.constrains = {n: int(c) for n, c in state["constrains"].items()}
         self.step = int(state["step"])
         self.feedback_calls = int(state["feedback_calls"])

@@ -1,49 +1,37 @@
 """Analysis over recorded votes, separate from the ensemble (like Snorkel's ``LFAnalysis``).
 
-The tutor appends one row of status codes per advised state to a :class:`VoteLog` (see
-:mod:`knowfn.protocol` for the codes). :class:`VoteAnalysis` turns that matrix into the
-report's coverage, overlaps, conflicts, undefined and faults columns, vectorised in numpy.
+The tutor appends one row of status codes per advised state to a :class:`VoteLog`: one code
+per function (see :mod:`knowfn.protocol`) followed by one per feature (0 = defined,
+``UNDEFINED`` = None or not computable, ``FAULT`` = it raised). :class:`VoteAnalysis` turns a
+matrix of such rows into counts — vectorised in numpy — and the counts into the report's
+coverage, overlaps, conflicts, undefined and faults columns.
+
+The log keeps at most ``chunk_rows`` rows: a full chunk is folded into running totals and
+dropped, so memory and ``report()`` time stay bounded over millions of steps while the
+numbers are exactly those of the whole run.
 """
 
 from __future__ import annotations
 
 from array import array
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from knowfn.protocol import FAULT, UNDEFINED
 
-
-class VoteLog:
-    """A growable (n_states, n_functions) int16 matrix of status codes, cheap to append to."""
-
-    def __init__(self, n_functions: int):
-        self.n_functions = n_functions
-        self._data = array("h")
-
-    def append(self, status: Sequence[int]) -> None:
-        self._data.extend(status)
-
-    def __len__(self) -> int:
-        return len(self._data) // self.n_functions if self.n_functions else 0
-
-    def matrix(self) -> npt.NDArray[np.int16]:
-        flat = np.frombuffer(self._data, dtype=np.int16) if self._data else np.zeros(0, np.int16)
-        return flat.reshape(-1, max(self.n_functions, 1)).copy()
-
-    def load(self, matrix: npt.NDArray[np.integer]) -> None:
-        m = np.asarray(matrix, dtype=np.int16)
-        if m.size and (m.ndim != 2 or m.shape[1] != self.n_functions):
-            raise ValueError(f"saved votes have shape {m.shape}, expected (n, {self.n_functions})")
-        self._data = array("h", m.ravel().tolist())
+GUIDE, CONSTRAIN, FEATURE = "guide", "constrain", "feature"
+# Count columns: opinions (voted / forbade something / defined), overlaps, conflicts,
+# undefined, faults.
+N_COUNTS = 5
 
 
 @dataclass(frozen=True)
 class FunctionSummary:
-    """The vote-derived columns for one function."""
+    """The vote-derived columns for one function or feature."""
 
     coverage: float
     overlaps: float | None
@@ -52,43 +40,100 @@ class FunctionSummary:
     faults: int
 
 
-def _frac(x: npt.NDArray[np.bool_]) -> float:
-    return float(x.mean()) if len(x) else 0.0
-
-
 class VoteAnalysis:
-    """Coverage, overlaps and conflicts from a status matrix.
+    """Counts and summaries over a status matrix (rows = states, columns = ``kinds``).
 
     For a guide (status = its top action when it voted): *coverage* is the fraction of
-    advised states where it voted, *overlaps* where it voted and another guide voted too,
+    states where it voted, *overlaps* where it voted and another guide voted too,
     *conflicts* where another guide voted for a different top action. For a constrain
     (status = the number of actions it forbade): *coverage* is the fraction of states where
-    it forbade something; overlaps and conflicts do not apply (None).
+    it forbade something. For a feature, the fraction of states where it was defined, and
+    *undefined* counts the states where it was None. Overlaps and conflicts apply to guides
+    only (None otherwise).
     """
 
-    def __init__(self, matrix: npt.NDArray[np.integer], is_guide: Sequence[bool]):
-        self.m = np.asarray(matrix)
-        self.is_guide = np.asarray(is_guide, dtype=bool)
+    def __init__(self, kinds: Sequence[str]):
+        self.kinds = tuple(kinds)
+        self.is_guide = np.array([k == GUIDE for k in self.kinds], dtype=bool)
+
+    def counts(self, matrix: npt.NDArray[np.integer]) -> npt.NDArray[np.int64]:
+        """(n_columns, N_COUNTS) counts over the rows of ``matrix``."""
+        m = np.asarray(matrix).reshape(-1, len(self.kinds))
+        out = np.zeros((len(self.kinds), N_COUNTS), dtype=np.int64)
+        if not len(m):
+            return out
+        g = m[:, self.is_guide]
+        voted = g >= 0
+        several = voted.sum(axis=1) > 1
+        gi = 0
+        for j, kind in enumerate(self.kinds):
+            col = m[:, j]
+            out[j, 3] = (col == UNDEFINED).sum()
+            out[j, 4] = (col == FAULT).sum()
+            if kind == GUIDE:
+                mine = voted[:, gi]
+                differs = (voted & (g != g[:, [gi]])).any(axis=1)
+                out[j, :3] = mine.sum(), (mine & several).sum(), (mine & differs).sum()
+                gi += 1
+            elif kind == CONSTRAIN:
+                out[j, 0] = (col > 0).sum()
+            else:
+                out[j, 0] = (col == 0).sum()
+        return out
+
+    def summaries(self, counts: npt.NDArray[np.integer], n_states: int) -> list[FunctionSummary]:
+        def frac(x: Any) -> float:
+            return float(x) / n_states if n_states else 0.0
+
+        return [FunctionSummary(frac(c[0]), frac(c[1]) if k == GUIDE else None,
+                                frac(c[2]) if k == GUIDE else None, int(c[3]), int(c[4]))
+                for k, c in zip(self.kinds, counts, strict=True)]
+
+
+class VoteLog:
+    """Recorded status rows: a bounded chunk plus folded totals (see the module docstring)."""
+
+    def __init__(self, kinds: Sequence[str], chunk_rows: int = 65_536):
+        self.analysis = VoteAnalysis(kinds)
+        self.width = len(self.analysis.kinds)
+        self.chunk_rows = chunk_rows
+        self._chunk = array("h")
+        self._totals = np.zeros((self.width, N_COUNTS), dtype=np.int64)
+        self._folded = 0
+
+    def append(self, row: Sequence[int]) -> None:
+        self._chunk.extend(row)
+        if len(self._chunk) >= self.chunk_rows * self.width:
+            self._fold()
+
+    def _fold(self) -> None:
+        self._totals += self.analysis.counts(self.rows())
+        self._folded += len(self._chunk) // self.width if self.width else 0
+        self._chunk = array("h")
+
+    def __len__(self) -> int:
+        return self._folded + (len(self._chunk) // self.width if self.width else 0)
+
+    def rows(self) -> npt.NDArray[np.int16]:
+        """The status rows not yet folded into the totals (the most recent states)."""
+        flat = np.frombuffer(self._chunk, dtype=np.int16) if self._chunk else np.zeros(
+            0, np.int16)
+        return flat.reshape(-1, max(self.width, 1)).copy()
 
     def summaries(self) -> list[FunctionSummary]:
-        m, n = self.m, len(self.m)
-        g = m[:, self.is_guide] if n else np.zeros((0, int(self.is_guide.sum())), np.int16)
-        voted = g >= 0
-        n_voted = voted.sum(axis=1)
-        out = []
-        gi = 0
-        for j, guide in enumerate(self.is_guide):
-            col = m[:, j]
-            undefined, faults = int((col == UNDEFINED).sum()), int((col == FAULT).sum())
-            if not guide:
-                cov = float((col > 0).mean()) if n else 0.0
-                out.append(FunctionSummary(cov, None, None, undefined, faults))
-                continue
-            mine = voted[:, gi]
-            overlaps = mine & (n_voted > 1)
-            differs = voted & (g != g[:, [gi]])
-            conflicts = mine & differs.any(axis=1)
-            out.append(FunctionSummary(_frac(mine), _frac(overlaps), _frac(conflicts),
-                                       undefined, faults))
-            gi += 1
-        return out
+        counts = self._totals + self.analysis.counts(self.rows())
+        return self.analysis.summaries(counts, len(self))
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"totals": self._totals.tolist(), "folded": self._folded, "rows": self.rows()}
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        totals = np.asarray(state["totals"], dtype=np.int64)
+        rows = np.asarray(state["rows"], dtype="<i2")
+        if totals.shape != (self.width, N_COUNTS) or (rows.size and rows.shape[1] != self.width):
+            raise ValueError(f"saved votes are for {totals.shape[0]} functions and features, "
+                             f"this tutor has {self.width}; resume with the same rules")
+        self._totals = totals
+        self._folded = int(state["folded"])
+        self._chunk = array("h")
+        self._chunk.frombytes(rows.tobytes())

@@ -14,6 +14,7 @@ import enum
 import importlib
 import inspect
 import math
+import numbers
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, overload
@@ -157,8 +158,9 @@ class KnowledgeFunction:
 
     def __post_init__(self) -> None:
         what = f"{self.kind} {self.name!r}"
-        if not isinstance(self.weight, (int, float)) or isinstance(self.weight, bool):
+        if not isinstance(self.weight, numbers.Real) or isinstance(self.weight, bool):
             raise DefinitionError(f"{what}: weight must be a number, got {self.weight!r}")
+        object.__setattr__(self, "weight", float(self.weight))  # numpy scalars included
         if not math.isfinite(self.weight) or self.weight < 0:
             raise DefinitionError(f"{what}: weight must be finite and >= 0, got {self.weight!r}")
         if self.actions is not None and (

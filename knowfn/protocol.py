@@ -64,8 +64,10 @@ class TutorProtocol(Protocol):
     * ``feedback(advice, action=..., q_values=..., followed=..., td_advantage=...)`` tells the
       tutor what the agent knows about the state the advice was for. Pass ``q_values=None``
       while the agent's Q-function is still untrained (its warm-up): such calls count what
-      was followed and blocked but give no accuracy evidence. ``td_advantage`` is a one-step
-      estimate of the advantage of ``action`` (``r + γ·V(s') − V(s)``) when the agent has it.
+      was followed but give no accuracy evidence, and no ``blocked`` counts (the policy's
+      wanted action is its greedy action under Q). Non-finite Q-values are ignored.
+      ``td_advantage`` is a one-step estimate of the advantage of ``action``
+      (``r + γ·V(s') − V(s)``) when the agent has it.
       It must be cheap: it is called on every step.
     * ``report()`` → the accuracy report.
     """

@@ -6,7 +6,9 @@ advised states; ``undefined``, ``faults``, ``followed`` and ``blocked`` are coun
 the agent's greedy action; ``advantage`` the mean advantage of its vote under the agent's Q
 (Q units; > 0 = better than the average allowed action); ``weight`` the effective weight
 (``prior`` × learned accuracy factor); ``evidence`` the number of states with Q-values that
-informed it. Columns that do not apply to a kind are empty (None).
+informed it. Columns that do not apply to a kind are empty (None). Rows of kind ``feature``
+follow the functions: *coverage* is the fraction of advised states where the feature was
+defined, *undefined* the states where it was None, *faults* the states where it raised.
 """
 
 from __future__ import annotations
@@ -50,8 +52,17 @@ class AccuracyReport:
         return [dict(r) for r in self.rows]
 
     def to_json(self, indent: int | None = 2) -> str:
-        return json.dumps({"columns": list(COLUMNS), "meta": dict(self.meta),
-                           "rows": self.to_records()}, indent=indent)
+        """Strict JSON: non-finite numbers become null (never NaN/Infinity)."""
+        def clean(v: Any) -> Any:
+            if isinstance(v, float) and not math.isfinite(v):
+                return None
+            if isinstance(v, dict):
+                return {k: clean(x) for k, x in v.items()}
+            if isinstance(v, list):
+                return [clean(x) for x in v]
+            return v
+        return json.dumps(clean({"columns": list(COLUMNS), "meta": dict(self.meta),
+                                 "rows": self.to_records()}), indent=indent, allow_nan=False)
 
     def to_csv(self) -> str:
         buf = io.StringIO()

@@ -35,6 +35,8 @@ class Step:
     slots: tuple[int, ...]
     params: tuple[str, ...]
     positional: bool
+    feature: Feature | None = None
+    """The Feature this step computes (None for a knowledge function's step)."""
 
     def call(self, values: list[Any]) -> Any:
         """Call with the resolved values (used on slow paths; the tutor inlines the fast one)."""
@@ -97,7 +99,9 @@ class _Resolver:
         )
 
     def slots_for(self, params: tuple[str, ...], local: Mapping[str, Feature],
-                  fn: Callable[..., Any], who: str) -> tuple[int, ...]:
+                  fn: Callable[..., Any], who: str, root: str | None = None) -> tuple[int, ...]:
+        """Slots of ``params``; ``who`` reads them, on behalf of the function ``root``."""
+        root = root or who
         out = []
         for p in params:
             if p == "obs":
@@ -105,25 +109,26 @@ class _Resolver:
             elif p == "info":
                 out.append(INFO_SLOT)
             else:
-                out.append(self.feature_slot(self.lookup(p, local, fn, who), local))
+                out.append(self.feature_slot(self.lookup(p, local, fn, who), local, root))
         return tuple(out)
 
-    def feature_slot(self, feat: Feature, local: Mapping[str, Feature]) -> int:
+    def feature_slot(self, feat: Feature, local: Mapping[str, Feature], root: str) -> int:
         slot = self.slot_of.get(id(feat))
         if slot is not None:
             return slot
         if feat.name in self.visiting:
             cycle = [*self.visiting[self.visiting.index(feat.name):], feat.name]
-            raise ResolutionError(f"features depend on each other in a cycle: "
-                                  f"{' -> '.join(cycle)}; break the cycle")
+            raise ResolutionError(f"{root} reads features that depend on each other in a "
+                                  f"cycle: {' -> '.join(cycle)}; break the cycle")
         self.visiting.append(feat.name)
         # A carried feature's own parameters resolve among the features it came with.
         scope = local if local.get(feat.name) is feat else {}
-        slots = self.slots_for(feat.params, scope, feat.fn, f"feature {feat.name!r}")
+        slots = self.slots_for(feat.params, scope, feat.fn,
+                               f"feature {feat.name!r} (read by {root})", root)
         self.visiting.pop()
         slot = 2 + len(self.order)
         self.slot_of[id(feat)] = slot
-        self.order.append(Step(feat.name, feat.fn, slots, feat.params, feat.positional))
+        self.order.append(Step(feat.name, feat.fn, slots, feat.params, feat.positional, feat))
         return slot
 
 

@@ -16,6 +16,8 @@ mask) rather than an allowed action no guide asked for.
 
 from __future__ import annotations
 
+import math
+import operator
 import random
 import warnings
 from collections.abc import Iterable, Mapping, Sequence
@@ -24,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from knowfn.accuracy import AccuracyTracker
-from knowfn.analysis import VoteAnalysis, VoteLog
+from knowfn.analysis import FEATURE, VoteLog
 from knowfn.core import Feature, Kind, KnowledgeFunction
 from knowfn.errors import KnowfnWarning, KnowledgeFault, ResolutionError, Undefined
 from knowfn.protocol import ABSTAIN, FAULT, UNDEFINED, Advice
@@ -33,12 +35,15 @@ from knowfn.report import AccuracyReport
 from knowfn.resolve import build_plan, fast_caller
 from knowfn.votes import BadReturn, constrain_forbidden, guide_vote
 
-STATE_VERSION = 1
+STATE_VERSION = 2
 
 
 def _tutor_actions(fns: Sequence[KnowledgeFunction], given: Sequence[str] | None,
                    carried: Sequence[str] | None) -> tuple[str, ...]:
     declared = [(f, f.actions) for f in fns if f.actions is not None]
+    if isinstance(given, str):
+        raise ResolutionError(f"actions must be a list of names, got the string {given!r}; "
+                              f"write actions=[{given!r}, ...]")
     if given is not None:
         actions = tuple(given)
     elif carried is not None:
@@ -108,6 +113,10 @@ class Tutor:
         self._onehot = [tuple(1.0 if j == i else 0.0 for j in range(n)) for i in range(n)]
         reg = registry if registry is not None else default_registry
         plan = build_plan(fns, self._options["features"], reg.features())
+        # What a rebuilt copy (unpickling) needs, whatever this process had: the actions and
+        # every feature the plan found (in a registry or a module that may not be there).
+        self._options.update(actions=self._actions, features=tuple(
+            s.feature for s in plan.features if s.feature is not None))
         self._feature_steps = [(s.name, fast_caller(s)) for s in plan.features]
         self._blank = [None] * len(plan.features)
         self._calls = [(f.name, f.kind is Kind.GUIDE, fast_caller(s))
@@ -120,10 +129,11 @@ class Tutor:
             {f.name: f.weight for f in fns if f.is_guide},
             [f.name for f in fns if not f.is_guide],
             half_life=half_life, prior_strength=prior_strength)
-        self._log = VoteLog(len(fns))
+        self._feature_names = _feature_labels(self._options["features"])
+        self._log = VoteLog([f.kind.value for f in fns] + [FEATURE] * len(plan.features))
         self._no_advice = 0
         self._all_forbidden = 0
-        self._feature_faults = {s.name: 0 for s in plan.features}
+        self._dropped_q = 0
         self._warned: set[str] = set()
 
     # -- introspection -------------------------------------------------------------------
@@ -162,7 +172,6 @@ class Tutor:
                               f"report counts it under 'faults' (warned once).")
 
     def _feature_fault(self, name: str, exc: Exception) -> None:
-        self._feature_faults[name] += 1
         if self.strict:
             raise KnowledgeFault(f"feature {name!r} raised {exc!r}") from exc
         self._warn_once("feature:" + name, f"feature {name!r} raised {exc!r}; it is None "
@@ -171,13 +180,16 @@ class Tutor:
     def advise(self, obs: Any, info: Mapping[str, Any] | None = None) -> Advice:
         """The combined advice for one state (see the module docstring)."""
         values: list[Any] = [obs, info, *self._blank]
+        fstatus: list[int] = []
         slot = 2
         for name, call in self._feature_steps:
             try:
-                values[slot] = call(values)
+                value = values[slot] = call(values)
+                fstatus.append(UNDEFINED if value is None else 0)
             except Undefined:
-                pass
+                fstatus.append(UNDEFINED)
             except Exception as exc:  # noqa: BLE001 - user code: counted, never fatal
+                fstatus.append(FAULT)
                 self._feature_fault(name, exc)
             slot += 1
         n = len(self._actions)
@@ -226,11 +238,12 @@ class Tutor:
                             f"every action in a state; falling back to allowing all "
                             f"(counted as all_forbidden in the report, warned once)")
             allowed = [True] * n
+            forbidden = {}  # the masks were discarded: nothing was forbidden, nor blocked
         action = self._choose(combined, allowed)
         if action is None:
             self._no_advice += 1
         st = tuple(status)
-        self._log.append(st)
+        self._log.append(status + fstatus)
         return Advice(action, np.array(combined), np.array(allowed), votes, forbidden, st)
 
     def _choose(self, combined: list[float], allowed: list[bool]) -> int | None:
@@ -255,6 +268,16 @@ class Tutor:
             if len(q) != len(self._actions):
                 raise ValueError(f"feedback got {len(q)} Q-values, the tutor has "
                                  f"{len(self._actions)} actions {list(self._actions)}")
+            if not all(math.isfinite(x) for x in q):
+                # A diverging agent's Q says nothing about the rules; never let it poison
+                # the learned weights (NaN would stick forever).
+                self._dropped_q += 1
+                self._warn_once("__nonfinite_q__", f"feedback got non-finite Q-values {q}; "
+                                f"they are ignored (counted as dropped_q, warned once)")
+                q = None
+        action = operator.index(action)
+        if td_advantage is not None and not math.isfinite(td_advantage):
+            td_advantage = None
         if not 0 <= action < len(self._actions):
             raise ValueError(f"feedback action {action} out of range 0..{len(self._actions) - 1}")
         changed = self._tracker.update(advice.votes, advice.forbidden, advice.mask.tolist(),
@@ -265,10 +288,10 @@ class Tutor:
     # -- reporting -----------------------------------------------------------------------
     def report(self) -> AccuracyReport:
         """One row per function (see :mod:`knowfn.report` for the columns)."""
-        summaries = VoteAnalysis(self._log.matrix(), [f.is_guide for f in self._functions])
+        summaries = self._log.summaries()
         rows = []
         t = self._tracker
-        for f, s in zip(self._functions, summaries.summaries(), strict=True):
+        for f, s in zip(self._functions, summaries[:len(self._functions)], strict=True):
             row: dict[str, Any] = {"name": f.name, "kind": f.kind.value, "coverage": s.coverage,
                                    "overlaps": s.overlaps, "conflicts": s.conflicts,
                                    "undefined": s.undefined, "faults": s.faults}
@@ -282,21 +305,23 @@ class Tutor:
             else:
                 row.update(blocked=t.constrains[f.name])
             rows.append(row)
+        for name, s in zip(self._feature_names, summaries[len(self._functions):], strict=True):
+            rows.append({"name": name, "kind": FEATURE, "coverage": s.coverage,
+                         "undefined": s.undefined, "faults": s.faults})
         meta = {"advised": len(self._log), "no_advice": self._no_advice,
                 "all_forbidden": self._all_forbidden, "feedback": t.feedback_calls,
-                "evidence_steps": t.step, "actions": list(self._actions),
-                "feature_faults": {k: v for k, v in self._feature_faults.items() if v}}
+                "evidence_steps": t.step, "dropped_q": self._dropped_q,
+                "actions": list(self._actions)}
         return AccuracyReport.from_records(rows, meta)
 
     # -- checkpointing and pickling ------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
-        """JSON-compatible values plus one int16 array (the recorded votes)."""
+        """JSON-compatible values plus one int16 array (the votes not yet folded)."""
         version, internal, gauss = self._rng.getstate()
         return {"version": STATE_VERSION, "functions": [f.name for f in self._functions],
-                "tracker": self._tracker.state_dict(), "votes": self._log.matrix(),
+                "tracker": self._tracker.state_dict(), "votes": self._log.state_dict(),
                 "rng": [version, list(internal), gauss], "no_advice": self._no_advice,
-                "all_forbidden": self._all_forbidden,
-                "feature_faults": dict(self._feature_faults)}
+                "all_forbidden": self._all_forbidden, "dropped_q": self._dropped_q}
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         names = [f.name for f in self._functions]
@@ -305,17 +330,24 @@ class Tutor:
                              f"{state.get('functions')}) does not match this tutor (version "
                              f"{STATE_VERSION}, functions {names}); resume with the same rules")
         self._tracker.load_state_dict(state["tracker"])
-        self._log.load(np.asarray(state["votes"]))
+        self._log.load_state_dict(state["votes"])
         v, internal, gauss = state["rng"]
         self._rng.setstate((int(v), tuple(int(x) for x in internal), gauss))
         self._no_advice = int(state["no_advice"])
         self._all_forbidden = int(state["all_forbidden"])
-        self._feature_faults.update({k: int(c) for k, c in state["feature_faults"].items()})
+        self._dropped_q = int(state["dropped_q"])
         for name in self._guide_pos:
             self._w[self._guide_pos[name]] = self._tracker.effective_weight(name)
 
     def __reduce__(self) -> Any:
         return (_rebuild, (self._functions, self._options, self.state_dict()))
+
+
+def _feature_labels(features: Sequence[Feature]) -> list[str]:
+    """Report names of features: the name, plus where it came from when two share it."""
+    names = [f.name for f in features]
+    return [f"{f.name} ({f.source or '?'})" if names.count(f.name) > 1 else f.name
+            for f in features]
 
 
 def _rebuild(functions: tuple[KnowledgeFunction, ...], options: dict[str, Any],

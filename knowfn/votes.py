@@ -87,11 +87,12 @@ def guide_vote(ret: Any, n: int, index: Mapping[str, int],
 
 
 def _normalise(w: list[float]) -> tuple[int, tuple[float, ...]] | None:
-    total = sum(w)
-    if total <= 0.0:
-        return None  # all-zero weights: no preference, i.e. abstain
     top = max(range(len(w)), key=w.__getitem__)
-    return top, tuple(x / total for x in w)
+    if w[top] <= 0.0:
+        return None  # all-zero weights: no preference, i.e. abstain
+    scaled = [x / w[top] for x in w]  # first by the max, so huge weights cannot overflow
+    total = sum(scaled)
+    return top, tuple(x / total for x in scaled)
 
 
 def constrain_forbidden(ret: Any, n: int, index: Mapping[str, int]) -> tuple[int, ...] | None:

@@ -37,3 +37,9 @@ def stay_on_track(obs):
 def plain(obs):
     """An undecorated function (for decorating in tests)."""
     return obs[2]
+
+
+@knowfn.guide(actions=["a", "b"])
+def uses_registry_feature(knowfn_pickle_test_feature):
+    """Reads a feature that only a registry provides."""
+    return int(knowfn_pickle_test_feature)

@@ -27,10 +27,13 @@ def test_duplicate_name_names_both_definitions() -> None:
 def test_register_module_collects_module_level_objects() -> None:
     reg = knowfn.Registry()
     added = reg.register("tests.knowfn.kf_module")
-    assert {o.name for o in added} == {"angle", "falling", "push_under", "stay_on_track"}
-    assert [f.name for f in reg.functions()] == ["push_under", "stay_on_track"]
+    assert {o.name for o in added} == {"angle", "falling", "push_under", "stay_on_track",
+                                       "uses_registry_feature"}
+    assert [f.name for f in reg.functions()] == ["push_under", "stay_on_track",
+                                                 "uses_registry_feature"]
     assert [f.name for f in reg.features()] == ["angle", "falling"]
-    assert "angle" in reg and len(reg) == 4 and reg.get("push_under") is kf_module.push_under
+    assert "angle" in reg and len(reg) == 5 and reg.get("push_under") is kf_module.push_under
+    reg.remove("uses_registry_feature")
     t = reg.tutor()
     assert t.advise([0.0, 0.0, 0.1, 0.0]).action == 1
 

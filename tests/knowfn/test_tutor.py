@@ -217,7 +217,7 @@ def test_feature_cycle_is_an_error_naming_the_cycle() -> None:
         return a
 
     g = knowfn.guide(actions=A, name="g")(lambda a: 0)
-    with pytest.raises(ResolutionError, match="cycle: a -> b -> a"):
+    with pytest.raises(ResolutionError, match=r"guide 'g' reads .* cycle: a -> b -> a"):
         knowfn.Tutor([g], features=[a, b])
 
 
@@ -252,7 +252,9 @@ def test_a_faulting_feature_is_none_and_counted() -> None:
     t = knowfn.Tutor([g], features=[broken])
     with pytest.warns(KnowfnWarning, match="feature 'broken'"):
         assert t.advise(None).action == 1
-    assert t.report().meta["feature_faults"] == {"broken": 1}
+    row = t.report().row("broken")
+    assert row["kind"] == "feature" and row["faults"] == 1 and row["coverage"] == 0.0
+    assert "broken" in str(t.report()) and "broken,feature" in t.report().to_csv()
 
 
 def test_construction_errors() -> None:
@@ -299,3 +301,84 @@ def test_state_dict_round_trip_continues_identically() -> None:
     other = knowfn.Tutor([returning("FIRE", name="zz")])
     with pytest.raises(ValueError, match="same rules"):
         other.load_state_dict(a.state_dict())
+
+
+def test_non_finite_q_values_never_poison_the_weights() -> None:
+    t = knowfn.Tutor([returning("RIGHT", name="right"), returning("LEFT", name="left")])
+    with pytest.warns(KnowfnWarning, match="non-finite"):
+        t.feedback(t.advise(None), action=2, q_values=np.array([0, 0, 1, np.inf]))
+    t.feedback(t.advise(None), action=2, q_values=[0, 0, float("nan"), 0.5],
+               td_advantage=float("nan"))
+    for _ in range(50):
+        t.feedback(t.advise(None), action=2, q_values=[0.0, 0.0, 1.0, 0.0])
+    w = t.weights()
+    assert all(np.isfinite(list(w.values()))) and w["right"] > w["left"]
+    assert t.advise(None).action == 2
+    assert t.report().meta["dropped_q"] == 2
+    import json
+    json.loads(t.report().to_json())  # strict JSON
+
+
+def test_huge_weights_do_not_overflow_into_a_misvote() -> None:
+    advice = knowfn.Tutor([returning([1e308, 1e308, 0, 0])]).advise(None)
+    assert advice.votes["f"] == (0.5, 0.5, 0.0, 0.0) and advice.action in (0, 1)
+
+
+def test_numpy_weights_and_bad_actions_arguments() -> None:
+    g = knowfn.guide(actions=A, weight=np.float32(2.0), name="g")(kf_module.plain)
+    assert g.weight == 2.0 and type(g.weight) is float
+    with pytest.raises(ResolutionError, match="the string"):
+        knowfn.Tutor([knowfn.guide(kf_module.plain)], actions="LEFT")
+    t = knowfn.Tutor([returning("FIRE")])
+    with pytest.raises(TypeError):
+        t.feedback(t.advise(None), action=2.0, followed=True)  # type: ignore[arg-type]
+
+
+def test_fallback_discards_the_forbidding_masks_for_blocked_counts() -> None:
+    t = knowfn.Tutor([returning("FIRE"), returning(A, kind="constrain", name="all")])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", KnowfnWarning)
+        advice = t.advise(None)
+    assert advice.forbidden == {}
+    t.feedback(advice, action=1, q_values=[0.0, 1.0, 0.0, 0.0])
+    assert t.report().row("all")["blocked"] == 0
+
+
+def test_loaded_state_keeps_the_current_prior() -> None:
+    a = knowfn.Tutor([returning("FIRE", name="g")])
+    for _ in range(30):
+        a.feedback(a.advise(None), action=1, q_values=[0.0, 1.0, 0.0, 0.0])
+    b = knowfn.Tutor([knowfn.guide(actions=A, name="g", weight=3.0)(lambda obs: "FIRE")])
+    b.load_state_dict(a.state_dict())
+    assert b.weights()["g"] == pytest.approx(3.0 * a.weights()["g"])
+
+
+def test_vote_log_folds_chunks_and_counts_stay_exact() -> None:
+    def make() -> knowfn.Tutor:
+        g = knowfn.guide(actions=A, name="g")(lambda obs: "FIRE" if obs % 4 == 0 else "LEFT")
+        return knowfn.Tutor([g, returning("LEFT", name="h")])
+
+    t = make()
+    t._log.chunk_rows = 7  # fold often
+    for i in range(100):
+        t.advise(i)
+    row = t.report().row("g")
+    assert row["coverage"] == 1.0 and row["overlaps"] == 1.0
+    assert row["conflicts"] == 0.25 and t.report().meta["advised"] == 100
+    b = make()
+    b.load_state_dict(t.state_dict())
+    assert b.report().to_records() == t.report().to_records()
+
+
+def test_unpickled_tutor_keeps_registry_features_and_ruleset_actions() -> None:
+    @knowfn.feature
+    def knowfn_pickle_test_feature(obs):
+        return obs
+
+    knowfn.register(knowfn_pickle_test_feature)
+    try:
+        t = knowfn.Tutor([kf_module.uses_registry_feature])
+    finally:
+        knowfn.default_registry.remove("knowfn_pickle_test_feature")
+    assert t._options["features"][0].name == "knowfn_pickle_test_feature"
+    assert t._options["actions"] == ("a", "b")
