@@ -10,6 +10,7 @@ with a ``ball_x`` feature never clash.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import importlib
 import inspect
@@ -92,6 +93,12 @@ def _import_object(module: str, qualname: str) -> Any:
     for part in qualname.split("."):
         obj = getattr(obj, part)
     return obj
+
+
+def _replaced(module: str, qualname: str, changes: dict[str, Any]) -> Any:
+    """Unpickling helper: a module-level KnowledgeFunction, fetched by reference, with some
+    fields replaced (a rule file gives an imported Python function the file's features)."""
+    return dataclasses.replace(_import_object(module, qualname), **changes)
 
 
 def _reference(obj: Any, fn: Callable[..., Any]) -> tuple[str, str] | None:
@@ -184,6 +191,18 @@ class KnowledgeFunction:
         ref = _reference(self, self.fn)
         if ref is not None:
             return (_import_object, ref)
+        module, qualname = getattr(self.fn, "__module__", None), getattr(self.fn, "__qualname__",
+                                                                         None)
+        if module and qualname and "<locals>" not in qualname:
+            try:
+                orig = _import_object(module, qualname)
+            except Exception:  # noqa: BLE001 - not reachable: pickle by value below
+                orig = None
+            if isinstance(orig, KnowledgeFunction) and orig.fn is self.fn:
+                changes = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+                           if f.name != "fn" and getattr(self, f.name) is not getattr(orig,
+                                                                                      f.name)}
+                return (_replaced, (module, qualname, changes))
         return (KnowledgeFunction, (self.name, self.kind, self.fn, self.actions, self.weight,
                                     self.params, self.description, self.source, self.features,
                                     self.tags, self.positional))

@@ -1,6 +1,6 @@
 """`knowfn list FILE|MODULE...`: the knowledge functions and features a source defines.
 
-A rule file (``*.yaml`` / ``*.yml``, or any existing path) is loaded like ``knowfn check``
+A rule file (``*.yaml`` / ``*.yml``, or any existing file) is loaded like ``knowfn check``
 would; anything else is imported as a Python module (``envs_breakout.knowledge``) and its
 module-level KnowledgeFunction and Feature objects are listed.
 """
@@ -51,17 +51,29 @@ def _table(rows: Sequence[Sequence[str]]) -> str:
                      for r in rows)
 
 
+class _NotASource(Exception):
+    """A source that is neither a rule file nor a module (the message says why)."""
+
+
 def _objects(source: str) -> tuple[str, list[Any], list[Any]]:
     from knowfn.core import Feature, KnowledgeFunction
     from knowfn.rules import load_rules
 
     path = Path(source)
-    if path.suffix in (".yaml", ".yml") or path.exists():
+    if path.suffix in (".yaml", ".yml") or path.is_file():
         rules = load_rules(path)
         header = (f"{source} ({rules.name}; actions: {', '.join(rules.actions)}"
                   + (f"; {len(rules.disabled)} disabled" if rules.disabled else "") + ")")
         return header, list(rules), list(rules.features)
-    module = importlib.import_module(source)
+    # Anything else is a module: a folder that is also a package name (envs_breakout, from
+    # the repository root) is the package.
+    try:
+        module = importlib.import_module(source)
+    except ImportError as exc:
+        if path.is_dir():
+            raise _NotASource(f"{source}: is a folder, not a rule file nor an importable "
+                              f"module ({exc})") from None
+        raise
     values = list({id(v): v for v in vars(module).values()}.values())
     fns = [v for v in values if isinstance(v, KnowledgeFunction)]
     feats = [v for v in values if isinstance(v, Feature)]
@@ -80,7 +92,12 @@ def run(args: argparse.Namespace) -> int:
                 print(p, file=sys.stderr)
             status = 1
             continue
-        except Exception as exc:  # noqa: BLE001 - an unimportable module is a user error
+        except _NotASource as exc:
+            print(exc, file=sys.stderr)
+            status = 1
+            continue
+        except (Exception, SystemExit) as exc:  # noqa: BLE001 - an unimportable module is a
+            # user error, whatever the module raises
             print(f"{source}: cannot import ({type(exc).__name__}: {exc})", file=sys.stderr)
             status = 1
             continue

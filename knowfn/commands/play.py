@@ -96,15 +96,21 @@ def _load(source: str) -> tuple[list[Any], tuple[str, ...] | None]:
     from knowfn.errors import KnowfnError
 
     path = Path(source)
-    if path.suffix in (".yaml", ".yml") or path.exists():
+    if path.suffix in (".yaml", ".yml") or path.is_file():
         rules = knowfn.load_rules(path)
         return list(rules), tuple(rules.actions)
+    # Anything else is a module: a folder that is also a package name (envs_breakout, from
+    # the repository root) is the package.
     try:
         module = importlib.import_module(source)
     except ImportError as exc:
-        raise KnowfnError(f"--rules {source}: no such file, and not an importable module "
+        what = "a folder, not a rule file," if path.is_dir() else "no such file, and"
+        raise KnowfnError(f"--rules {source}: {what} not an importable module "
                           f"({exc}); give a YAML rule file or a module path such as "
                           f"envs_breakout.knowledge") from None
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - the module's own error
+        raise KnowfnError(f"--rules {source}: importing the module failed "
+                          f"({type(exc).__name__}: {exc})") from None
     fns = [v for v in vars(module).values() if isinstance(v, knowfn.KnowledgeFunction)]
     if not fns:
         raise KnowfnError(f"--rules {source}: the module defines no knowledge functions "

@@ -28,8 +28,11 @@ def run(args: argparse.Namespace) -> int:
                           f"`knowfn train --env ENV --rules FILE --steps N --out {folder}`")
     try:
         info = json.loads(run_file.read_text(encoding="utf-8"))
-    except ValueError as exc:
+    except (ValueError, OSError) as exc:
         raise KnowfnError(f"{run_file}: damaged ({exc})") from None
+    if not isinstance(info, dict):
+        raise KnowfnError(f"{run_file}: damaged (expected a JSON object, got "
+                          f"{type(info).__name__})")
     if not info.get("tutor"):
         raise KnowfnError(f"{folder} was trained without a tutor (--no-tutor), so it has no "
                           f"accuracy report; train with --rules FILE to get one")
@@ -37,6 +40,12 @@ def run(args: argparse.Namespace) -> int:
     if not path.is_file():
         raise KnowfnError(f"{path}: no report yet — it is written with each checkpoint; "
                           f"let the run reach its first checkpoint or finish")
-    report = AccuracyReport.load(path)
-    sys.stdout.write(report.format(args.format))
+    try:
+        report = AccuracyReport.load(path)
+        text = report.format(args.format)
+    except KnowfnError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - a damaged report is the user's to fix, not a bug
+        raise KnowfnError(f"{path}: damaged ({type(exc).__name__}: {exc})") from None
+    sys.stdout.write(text)
     return 0

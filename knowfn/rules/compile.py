@@ -11,15 +11,20 @@ it reads, so rules from several files can be mixed in one tutor without any glob
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
+import hashlib
 import importlib
+import importlib.util
 import keyword
 import os
 import sys
+import unicodedata
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 from pydantic import ValidationError
@@ -51,11 +56,72 @@ def _import_path(folder: Path) -> Iterator[None]:
                 sys.path.remove(p)
 
 
-def _import(spec: str) -> tuple[list[Any], str | None]:
+def _local_file(folder: Path, module: str) -> Path | None:
+    """The file that ``module`` names in the rule file's folder, if there is one."""
+    base = folder.joinpath(*module.split("."))
+    for candidate in (base.with_suffix(".py"), base / "__init__.py"):
+        if candidate.is_file():
+            return candidate.resolve()
+    return None
+
+
+def _same_file(module: ModuleType, path: Path) -> bool:
+    file = getattr(module, "__file__", None)
+    if not file:
+        return False
+    try:
+        return Path(file).resolve() == path
+    except OSError:
+        return False
+
+
+def _load_local(module: str, path: Path) -> ModuleType:
+    """Load ``path`` under a module name of its own, so that two rule folders may each have a
+    ``localfeats.py``. The module stays in ``sys.modules`` under that name, so its features
+    pickle by reference within this process."""
+    digest = hashlib.sha256(str(path).encode("utf-8")).hexdigest()[:12]
+    unique = f"_knowfn_local_{digest}_{module.replace('.', '_')}"
+    cached = sys.modules.get(unique)
+    if cached is not None and _same_file(cached, path):
+        return cached
+    spec = importlib.util.spec_from_file_location(unique, path)
+    if spec is None or spec.loader is None:
+        raise ImportError(f"cannot load {path}")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[unique] = mod
+    try:
+        spec.loader.exec_module(mod)
+    except BaseException:
+        sys.modules.pop(unique, None)
+        raise
+    return mod
+
+
+def _import_module(module: str, folder: Path | None) -> ModuleType:
+    """Import ``module``; a module file next to the rule file wins over a same-named module
+    imported earlier from elsewhere (another rule folder's ``localfeats.py``, say)."""
+    local = _local_file(folder, module) if folder is not None else None
+    if local is None:
+        return importlib.import_module(module)
+    cached = sys.modules.get(module)
+    if cached is not None and _same_file(cached, local):
+        return cached
+    if cached is None:
+        mod = importlib.import_module(module)
+        if _same_file(mod, local):
+            return mod
+    if "." in module:
+        other = getattr(sys.modules.get(module), "__file__", None) or "another folder"
+        raise ImportError(f"{module!r} is already imported from {other}, not from {local}; "
+                          f"rename one of them")
+    return _load_local(module, local)
+
+
+def _import(spec: str, folder: Path | None = None) -> tuple[list[Any], str | None]:
     """Module-level objects of ``pkg.mod`` (or the one object ``pkg.mod:name``), or an error."""
     module, _, attr = spec.partition(":")
     try:
-        mod = importlib.import_module(module)
+        mod = _import_module(module, folder)
     except (Exception, SystemExit) as exc:  # noqa: BLE001 - any import failure is the user's
         return [], f"cannot import module {module!r} ({type(exc).__name__}: {exc})"
     if not attr:
@@ -84,6 +150,7 @@ class _Compiler:
     problems: list[Problem] = field(default_factory=list)
     graph: dict[str, _FeatureNode] = field(default_factory=dict)
     broken: set[str] = field(default_factory=set)
+    folder: Path | None = None  # the rule file's folder: its modules win over same-named ones
 
     @property
     def file(self) -> str:
@@ -116,7 +183,7 @@ class _Compiler:
     def import_features(self) -> None:
         for j, spec in enumerate(self.spec.features.import_):
             path: DataPath = ("features", "import", j)
-            objs, err = _import(spec)
+            objs, err = _import(spec, self.folder)
             if err:
                 self.fail(path, err)
                 continue
@@ -158,29 +225,40 @@ class _Compiler:
 
     def define_features(self) -> None:
         defined = self.spec.features.define
-        for name in defined:
-            path: DataPath = ("features", "define", name)
+        sources: dict[str, Any] = {}
+        for key in defined:
+            path: DataPath = ("features", "define", key)
+            # Python reads identifiers NFKC-normalised ('ﬁ' is 'fi'), so names are too.
+            name = unicodedata.normalize("NFKC", key)
             bad = None
             if not name.isidentifier() or keyword.iskeyword(name):
                 bad = "feature names must be identifiers (letters, digits, '_'; no keywords)"
+            elif name.startswith("__") and name.endswith("__"):
+                bad = f"{name!r}: names starting and ending with '__' are reserved by Python"
+            elif not _usable_parameter(name):
+                bad = f"{name!r} cannot be used as a name in Python; rename the feature"
             elif name in RESERVED_PARAMS or name in ("True", "False", "None"):
                 bad = f"{name!r} is reserved (obs is the observation, info the env's info)"
             elif name in FUNCTIONS:
                 bad = f"{name!r} is a built-in function of the rule language; rename the feature"
             elif name.startswith(HELPER_PREFIX):
                 bad = f"names starting with {HELPER_PREFIX!r} are reserved"
+            elif name in sources:
+                bad = (f"inline feature {key!r} is the same name as {sources[name]!r} (Python "
+                       f"reads names NFKC-normalised); rename one")
             elif name in self.graph:
                 bad = (f"inline feature {name!r} clashes with the imported feature of that "
                        f"name; rename it or drop the import")
             if bad:
                 self.fail(path, bad, key=True)
                 continue
+            sources[name] = key
             self.graph[name] = _FeatureNode(name, path, (), inline=True)
         known = set(self.graph)
         for node in list(self.graph.values()):
             if not node.inline:
                 continue
-            value = defined[node.name]
+            value = defined[str(node.path[-1])]
             source = value if isinstance(value, str) else repr(value)
             try:
                 node.checked = check(source, known)
@@ -265,8 +343,13 @@ class _Compiler:
                 build(dep)
             if node.inline and node.checked is not None:
                 loc = self.location(node.path)
-                prog = Program("feature", node.checked.source, node.checked.params, None,
-                               f"feature {name!r} ({loc}): ")
+                try:
+                    prog = Program("feature", node.checked.source, node.checked.params, None,
+                                   f"feature {name!r} ({loc}): ")
+                except ExprError as exc:
+                    self.fail(node.path, f"feature {name!r}: {exc.message}", key=True)
+                    self.broken.add(name)
+                    return
                 node.feature = Feature(name, prog.run, node.checked.params,
                                        f"= {node.checked.source}", loc, True)
 
@@ -371,9 +454,13 @@ class _Compiler:
             kind, value = res
             params = checked.params if checked else ()
             loc = self.location(path)
-            prog = Program("guide" if kind is Kind.GUIDE else "constrain",
-                           checked.source if checked else None, params, value,
-                           f"rule {r.name!r} ({loc}): cannot evaluate 'when': ")
+            try:
+                prog = Program("guide" if kind is Kind.GUIDE else "constrain",
+                               checked.source if checked else None, params, value,
+                               f"rule {r.name!r} ({loc}): cannot evaluate 'when': ")
+            except ExprError as exc:
+                self.fail((*path, "when") if checked else path, exc.message, rule=r.name)
+                continue
             kf = KnowledgeFunction(
                 name=r.name, kind=kind, fn=prog.run, actions=actions, weight=float(r.weight),
                 params=params, description=r.description, source=loc,
@@ -388,7 +475,7 @@ class _Compiler:
         taken: dict[str, DataPath] = {}
         for j, spec in enumerate(self.spec.functions.import_):
             path: DataPath = ("functions", "import", j)
-            objs, err = _import(spec)
+            objs, err = _import(spec, self.folder)
             if err:
                 self.fail(path, err)
                 continue
@@ -409,6 +496,27 @@ class _Compiler:
                 taken[f.name] = path
                 out.append(f)
         return out, taken
+
+
+    def with_features(self, fns: list[KnowledgeFunction]) -> list[KnowledgeFunction]:
+        """Imported Python functions, each carrying the file's features it reads (so that
+        ``Tutor(load_rules(p))`` resolves them as ``knowfn check`` did)."""
+        out = []
+        for f in fns:
+            carried = {ft.name for ft in f.features}
+            wanted = [p for p in f.params if p in self.graph and p not in carried]
+            extra = tuple(ft for ft in self.order(wanted) if ft.name not in carried)
+            out.append(dataclasses.replace(f, features=(*f.features, *extra)) if extra else f)
+        return out
+
+
+def _usable_parameter(name: str) -> bool:
+    """Whether Python accepts ``name`` as a parameter (``__debug__`` it does not)."""
+    try:
+        compile(f"def f({name}):\n    return {name}\n", "<name>", "exec")
+    except (SyntaxError, ValueError):
+        return False
+    return True
 
 
 def _validate(doc: Document) -> tuple[RuleFile | None, list[int], list[Problem]]:
@@ -445,7 +553,7 @@ def load_rules(path: str | os.PathLike[str]) -> RuleSet:
     spec, index, problems = _validate(doc)
     if spec is None:
         raise RuleError(problems)
-    c = _Compiler(doc, spec, index, list(problems))
+    c = _Compiler(doc, spec, index, list(problems), folder=p.parent.resolve())
     actions = c.actions()
     with _import_path(p.parent):
         c.import_features()
@@ -457,6 +565,7 @@ def load_rules(path: str | os.PathLike[str]) -> RuleSet:
     enabled, disabled = c.rules(actions, taken)
     if c.problems:
         raise RuleError(c.problems)
+    imported_fns = c.with_features(imported_fns)
     return RuleSet([*imported_fns, *enabled], actions=actions,
                    features=c.order(list(c.graph)), path=str(p), name=spec.name or p.stem,
                    description=spec.description, source_text=doc.text, disabled=disabled)

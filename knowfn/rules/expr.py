@@ -33,9 +33,6 @@ MAX_POWER_PRODUCT = 256
 """Nested powers multiply: ``(x ** 16) ** 16`` is ``x ** 256``, the most allowed."""
 MAX_INT_DIGITS = 18
 MAX_STRING = 200
-SAFE_INT_FACTOR = 10_000
-"""``x * k`` with a constant ``|k| <= SAFE_INT_FACTOR`` is emitted directly; any other product
-goes through a helper that refuses to repeat strings or sequences (``"a" * 10**9``)."""
 
 #: Functions an expression may call, with the argument counts each accepts.
 FUNCTIONS: dict[str, tuple[int, int]] = {
@@ -144,6 +141,7 @@ class _Checker:
         self.known = known
         self.params: dict[str, None] = {}
         self.nodes = 0
+        self.unguarded: set[int] = set()  # ids of Name nodes read only by 'is' / 'is not'
 
     def fail(self, node: ast.AST, message: str) -> ExprError:
         return ExprError(message, self.lead + _char_offset(self.source, node))
@@ -175,6 +173,9 @@ class _Checker:
             if isinstance(node.op, ast.Invert):
                 raise self.fail(node, f"operator {_FORBIDDEN_OPS[ast.Invert]} is not allowed")
             op = {ast.USub: "-", ast.UAdd: "+", ast.Not: "not "}[type(node.op)]
+            if op != "not " and self._is_str(node.operand):
+                raise self.fail(node, "arithmetic on strings is not allowed (strings can only "
+                                      "be compared: mode == 'serve')")
             return f"({op}{self.emit(node.operand)})"
         if isinstance(node, ast.BoolOp):
             op = " and " if isinstance(node.op, ast.And) else " or "
@@ -220,7 +221,13 @@ class _Checker:
             raise self.fail(node, f"names starting with {HELPER_PREFIX!r} are reserved")
         if n == "obs" or n in self.known:
             self.params.setdefault(n, None)
-            return n
+            if n == "obs" or id(node) in self.unguarded:
+                return n
+            # A None feature makes the expression undefined wherever it is read, except as the
+            # direct operand of ``is None`` / ``is not None``. The test is inline (no call
+            # unless the value is None), and runs only where the name is evaluated, so
+            # ``x is not None and x != 50`` short-circuits as in Python.
+            return f"({n} if {n} is not None else {HELPER_PREFIX}none({n!r}))"
         if n in FUNCTIONS:
             raise self.fail(node, f"{n!r} is a function; call it: {n}(...)")
         choices = {*self.known, "obs", "True", "False", "None"}
@@ -258,8 +265,9 @@ class _Checker:
         if op not in _BINOPS:
             raise self.fail(node, f"operator {_FORBIDDEN_OPS.get(op, op.__name__)} is not "
                                   f"allowed")
-        if (self._is_str(node.left) or self._is_str(node.right)) and op is not ast.Add:
-            raise self.fail(node, "arithmetic on strings is not allowed (only comparisons)")
+        if self._is_str(node.left) or self._is_str(node.right):
+            raise self.fail(node, "arithmetic on strings is not allowed (strings can only be "
+                                  "compared: mode == 'serve')")
         left, right = self.emit(node.left), self.emit(node.right)
         k = self._number(node.right)
         if op is ast.Pow:
@@ -273,24 +281,52 @@ class _Checker:
             if self._power(node) > MAX_POWER_PRODUCT:
                 raise self.fail(node, f"nested powers multiply to more than "
                                       f"x**{MAX_POWER_PRODUCT}; simplify")
-            return f"({left} ** {right})"
         if op in (ast.Div, ast.FloorDiv, ast.Mod) and k is not None and k == 0:
             raise self.fail(node.right, "division by the constant zero")
-        if op is ast.Mod:
-            return f"{HELPER_PREFIX}mod({left}, {right})"
+        folded = self.fold(op, left, right)
+        if folded is not None:
+            return folded
+        if op in _HELPER_OPS:
+            return f"{HELPER_PREFIX}{_HELPER_OPS[op]}({left}, {right})"
         if op in (ast.Div, ast.FloorDiv) and k is None:
             return f"{HELPER_PREFIX}{'div' if op is ast.Div else 'floordiv'}({left}, {right})"
-        if op is ast.Mult:
-            kl = self._number(node.left)
-            safe = [x for x in (k, kl) if x is not None
-                    and (isinstance(x, float) or abs(x) <= SAFE_INT_FACTOR)]
-            if not safe:
-                return f"{HELPER_PREFIX}mul({left}, {right})"
         return f"({left} {_BINOPS[op]} {right})"
 
+    @staticmethod
+    def fold(op: type[ast.operator], left: str, right: str) -> str | None:
+        """Constant-fold ``+ - * ** / // %`` on two numeric literals, with the runtime helpers'
+        semantics (a huge integer becomes a float); None where the operands are not literals
+        or the value is undefined (the helper then says so at run time)."""
+        try:
+            a, b = ast.literal_eval(left), ast.literal_eval(right)
+        except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
+            return None
+        if not all(type(x) in (int, float) for x in (a, b)):
+            return None
+        try:
+            value = _FOLD[op](a, b)
+        except RUNTIME_ERRORS:
+            return None
+        if type(value) not in (int, float) or (type(value) is float
+                                               and not math.isfinite(value)):
+            return None
+        return f"({value!r})"
+
     def compare(self, node: ast.Compare) -> str:
-        parts = [self.emit(node.left)]
         operands = [node.left, *node.comparators]
+
+        def none_test(j: int) -> bool:  # op j tests for None: 'is (not)', or '==' / '!=' None
+            if isinstance(node.ops[j], (ast.Is, ast.IsNot)):
+                return True
+            return isinstance(node.ops[j], (ast.Eq, ast.NotEq)) and any(
+                isinstance(x, ast.Constant) and x.value is None
+                for x in (operands[j], operands[j + 1]))
+
+        for i, x in enumerate(operands):
+            near = [j for j in (i - 1, i) if 0 <= j < len(node.ops)]
+            if isinstance(x, ast.Name) and all(none_test(j) for j in near):
+                self.unguarded.add(id(x))
+        parts = [self.emit(node.left)]
         for i, (op, right) in enumerate(zip(node.ops, node.comparators, strict=True)):
             t = type(op)
             if t not in _CMPOPS:
@@ -393,10 +429,48 @@ def _mod(a: Any, b: Any) -> Any:
     return a % b
 
 
-def _mul(a: Any, b: Any) -> Any:
+MAX_INT_BITS = 64
+"""Integers from ``+``, ``*`` and ``**`` that outgrow this many bits become floats (or, past
+the float range, undefined), so chained features cannot build ever larger numbers."""
+
+
+def _small(x: Any) -> Any:
+    if type(x) is int and x.bit_length() > MAX_INT_BITS:
+        return float(x)  # OverflowError (undefined) past the float range
+    return x
+
+
+def _operands(a: Any, b: Any, what: str) -> tuple[Any, Any]:
     if isinstance(a, _SEQUENCES) or isinstance(b, _SEQUENCES):
-        raise TypeError("repeating strings or sequences is not allowed")
-    return a * b
+        raise TypeError(f"'{what}' on strings or sequences is not allowed")
+    return _small(a), _small(b)
+
+
+def _add(a: Any, b: Any) -> Any:
+    if type(a) is float and type(b) is float:  # the common case, no checks needed
+        return a + b
+    a, b = _operands(a, b, "+")
+    return _small(a + b)
+
+
+def _mul(a: Any, b: Any) -> Any:
+    if type(a) is float and type(b) is float:
+        return a * b
+    a, b = _operands(a, b, "*")
+    return _small(a * b)
+
+
+def _pow(a: Any, b: Any) -> Any:
+    a, b = _operands(a, b, "**")
+    value = a ** b
+    if type(value) is complex:
+        raise ValueError("'**' gives a complex number (a negative base and a fractional "
+                         "exponent)")
+    return _small(value)
+
+
+def _none(name: str) -> Any:
+    raise TypeError(f"feature {name!r} is None")
 
 
 def _clip(x: Any, lo: Any, hi: Any) -> Any:
@@ -413,7 +487,16 @@ def _sqrt(x: Any) -> float:
 
 HELPERS: dict[str, Callable[..., Any]] = {
     "abs": abs, "min": min, "max": max, "round": round, "sqrt": _sqrt, "clip": _clip,
-    "div": _div, "floordiv": _floordiv, "mod": _mod, "mul": _mul,
+    "div": _div, "floordiv": _floordiv, "mod": _mod, "mul": _mul, "add": _add, "pow": _pow,
+    "none": _none,
+}
+
+_HELPER_OPS: dict[type[ast.operator], str] = {
+    ast.Add: "add", ast.Mult: "mul", ast.Pow: "pow", ast.Mod: "mod",
+}
+_FOLD: dict[type[ast.operator], Callable[[Any, Any], Any]] = {
+    ast.Add: _add, ast.Sub: lambda a, b: _small(a - b), ast.Mult: _mul, ast.Pow: _pow,
+    ast.Div: _div, ast.FloorDiv: _floordiv, ast.Mod: _mod,
 }
 
 

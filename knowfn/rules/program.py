@@ -17,7 +17,7 @@ from types import MethodType
 from typing import Any, Literal
 
 from knowfn.errors import Undefined
-from knowfn.rules.expr import HELPER_PREFIX, RUNTIME_ERRORS, check, namespace
+from knowfn.rules.expr import HELPER_PREFIX, RUNTIME_ERRORS, ExprError, check, namespace
 
 Mode = Literal["feature", "guide", "constrain"]
 _P = HELPER_PREFIX
@@ -82,14 +82,14 @@ class Program:
         bad = [p for p in self.params
                if not p.isidentifier() or keyword.iskeyword(p) or p.startswith(_P)]
         if bad or len(set(self.params)) != len(self.params):
-            raise ValueError(f"parameters must be distinct identifiers, got {self.params!r}")
+            raise ExprError(f"parameters must be distinct identifiers, got {self.params!r}")
         code = None
         if source is not None:
             known = {p for p in self.params if p != "obs"}
             checked = check(source, known)  # re-checked on every compile, unpickling included
             extra = set(checked.params) - set(self.params)
             if extra:
-                raise ValueError(f"expression reads {sorted(extra)} beyond its parameters")
+                raise ExprError(f"expression reads {sorted(extra)} beyond its parameters")
             code = checked.code
         self.text = generate(mode, code, self.params, result)
         ns = namespace()
@@ -99,7 +99,13 @@ class Program:
         ns[f"{_P}str"] = str
         with warnings.catch_warnings():  # e.g. SyntaxWarning for "None is not 's'"
             warnings.simplefilter("ignore")
-            code_obj = compile(self.text, f"<knowfn {label}>", "exec")
+            try:
+                code_obj = compile(self.text, f"<knowfn {label}>", "exec")
+            except (SyntaxError, ValueError, MemoryError, RecursionError) as exc:
+                # e.g. a parameter Python refuses (``__debug__``): the loader reports it
+                # with the rule's position instead of a traceback.
+                msg = getattr(exc, "msg", None) or str(exc) or type(exc).__name__
+                raise ExprError(f"cannot compile: {msg}") from None
         exec(code_obj, ns)  # only checked code is generated
         self.run = MethodType(ns["run"], self)
 

@@ -15,7 +15,7 @@ import re
 from collections import defaultdict
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from knowfn.rules.loader import DataPath, Document
 from knowfn.rules.problems import Problem
@@ -92,6 +92,14 @@ class RuleFile(_Strict):
     functions: FunctionsSpec = Field(default_factory=FunctionsSpec)
     rules: list[RuleSpec] = Field(default_factory=list)
 
+    @field_validator("knowfn", mode="before")
+    @classmethod
+    def _exact_int(cls, value: Any) -> Any:
+        # Literal[1] alone accepts True and 1.0 (they compare equal to 1).
+        if type(value) is not int:
+            raise ValueError("the version is the integer 1")
+        return value
+
 
 def rule_schema() -> dict[str, Any]:
     """The JSON Schema (draft 2020-12) of the rule file format, from the models."""
@@ -144,6 +152,11 @@ def _walk(loc: tuple[str | int, ...], data: Any,
             is_key = True
             break
         in_dict = isinstance(cur, dict) and part in cur
+        if not in_dict and isinstance(cur, dict) and isinstance(part, str):
+            # pydantic names a non-string key (null, 1) by its str(): find the real key.
+            real = [k for k in cur if not isinstance(k, str) and str(k) == part]
+            if real:
+                part, in_dict = real[0], True
         if in_dict or (isinstance(cur, list) and isinstance(part, int) and 0 <= part < len(cur)):
             cur = cur[part]
             path.append(part)
@@ -205,7 +218,11 @@ def _one(doc: Document, err: dict[str, Any]) -> Problem:
         hint = f" — did you mean {close[0]!r}?" if close else ""
         return doc.problem(path, f"unknown field {field!r}{hint} (expected one of: "
                                  f"{', '.join(allowed)})", key=True, rule=rule)
-    if kind == "literal_error" and path == ("knowfn",):
+    if kind == "invalid_key":
+        owner = _label(path[:-1], in_rule) or ("rule" if in_rule else "document")
+        return doc.problem(path, f"{owner}: key {_got(err['input'])}: keys must be names "
+                                 f"(strings)", key=True, rule=rule)
+    if kind in ("literal_error", "value_error") and path == ("knowfn",):
         return doc.problem(path, f"unsupported format version {_got(err['input'])}: this "
                                  f"knowfn reads version {FORMAT_VERSION} files (knowfn: 1)")
     label = _label(path, in_rule) or ("rule" if in_rule else "document")
@@ -219,8 +236,11 @@ def _one(doc: Document, err: dict[str, Any]) -> Problem:
     msg = re.sub(r"a valid dictionary or instance of (\w+)",
                  lambda m: _MAPPING_OF.get(m[1], "a mapping"), msg)
     if is_key:
-        return doc.problem((*path, loc[len(path)]) if len(loc) > len(path) else path,
-                           f"{label}: key {_got(err['input'])}: {msg}", key=True, rule=rule)
+        if kind == "string_type":
+            msg = "keys must be names (strings)"
+        owner = _label(path[:-1], in_rule) or ("rule" if in_rule else "document")
+        return doc.problem(path, f"{owner}: key {_got(err['input'])}: {msg}", key=True,
+                           rule=rule)
     return doc.problem(path, f"{label}: {msg}, got {_got(err['input'])}", rule=rule)
 
 

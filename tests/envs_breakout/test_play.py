@@ -75,3 +75,26 @@ def test_play_errors_are_one_clear_line(tmp_path: Path, capsys: pytest.CaptureFi
     assert "--sticky applies to Atari envs" in capsys.readouterr().err
     assert main(["play", "--env", "breakout", "--rules", "no.such.module"]) == 1
     assert "not an importable module" in capsys.readouterr().err
+
+
+def test_play_rules_that_are_a_module_raising_or_a_package_folder(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "kf_play_boom.py").write_text("raise RuntimeError('boom')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert main(["play", "--env", "CartPole-v1", "--rules", "kf_play_boom"]) == 1
+    _, err = capsys.readouterr()
+    assert err.strip().splitlines() == [
+        "knowfn play: error: --rules kf_play_boom: importing the module failed "
+        "(RuntimeError: boom)"]
+    # From the repository root, envs_breakout is a folder and a package: it is the package.
+    monkeypatch.chdir(Path(__file__).resolve().parents[2])
+    assert main(["play", "--env", "breakout", "--rules", "envs_breakout",
+                 "--episodes", "1", "--max-steps", "5"]) == 1
+    _, err = capsys.readouterr()
+    assert "the module defines no knowledge functions" in err and "folder" not in err
+    (tmp_path / "plain").mkdir()
+    assert main(["play", "--env", "breakout", "--rules", str(tmp_path / "plain")]) == 1
+    _, err = capsys.readouterr()
+    assert "a folder, not a rule file, not an importable module" in err
+    assert "Traceback" not in err

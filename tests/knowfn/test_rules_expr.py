@@ -90,7 +90,8 @@ def test_numpy_division_by_zero_is_undefined() -> None:
 def test_guide_semantics() -> None:
     assert rule("a > 1", a=2) == "FIRE"
     assert rule("a > 1", a=0) is None
-    assert rule("a", a=None) is None          # falsy, not undefined
+    with pytest.raises(Undefined):              # a None feature read as a value: undefined
+        rule("a", a=None)
     assert rule("a is None or a < 1", a=None) == "FIRE"  # short-circuit
     assert Program("guide", None, (), "FIRE", "t").run() == "FIRE"
     assert Program("constrain", "a", ("a",), ["LEFT"], "t").run(1) == ["LEFT"]
@@ -169,7 +170,8 @@ def test_offsets_count_characters_not_bytes() -> None:
 def test_code_is_generated_once_and_reads_parameters_in_order() -> None:
     c = check("b > a and obs[1] is None", set(NAMES))
     assert c.params == ("b", "a", "obs")
-    assert "obs[1]" in c.code and "__kf_" not in c.code
+    # No helper call on the hot path: only the inline None guard, which calls out when None.
+    assert "obs[1]" in c.code and "__kf_" not in c.code.replace("__kf_none", "")
 
 
 # -- fuzzing ---------------------------------------------------------------------------------

@@ -1,0 +1,3 @@
+# expect: 2:9 unsupported format version True (bool)
+knowfn: true
+actions: [NOOP, FIRE]

@@ -1,0 +1,68 @@
+"""CLI commands around rule files: one clear line and exit 1, never a traceback."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from knowfn.cli import main
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    rc = main(list(argv))
+    out, err = capsys.readouterr()
+    assert "Traceback" not in out + err
+    return rc, out, err
+
+
+@pytest.mark.parametrize(("run_json", "report_json", "text"), [
+    ("[1]", None, "run.json: damaged (expected a JSON object, got list)"),
+    ('"tutor"', None, "run.json: damaged (expected a JSON object, got str)"),
+    ("{not json", None, "run.json: damaged"),
+    ('{"tutor": true}', "[1, 2]", "report.json: not a knowfn report"),
+    ('{"tutor": true}', "{broken", "report.json: not a knowfn report"),
+])
+def test_report_of_a_damaged_run_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                        run_json: str, report_json: str | None,
+                                        text: str) -> None:
+    (tmp_path / "run.json").write_text(run_json)
+    if report_json is not None:
+        (tmp_path / "report.json").write_text(report_json)
+    rc, out, err = run(capsys, "report", str(tmp_path))
+    assert rc == 1 and out == ""
+    assert len(err.splitlines()) == 1 and text in err
+
+
+def test_report_of_a_good_run_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "run.json").write_text(json.dumps({"tutor": True}))
+    (tmp_path / "report.json").write_text(json.dumps({"rows": [], "meta": {}}))
+    rc, _, err = run(capsys, "report", str(tmp_path))
+    assert rc == 0 and err == ""
+
+
+def test_list_a_package_folder_as_a_module(monkeypatch: pytest.MonkeyPatch,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.chdir(REPO)  # envs_breakout/ is a folder here, and a package
+    rc, out, err = run(capsys, "list", "envs_breakout.knowledge", "envs_breakout")
+    assert rc == 0 and err == ""
+    assert "envs_breakout (module)" in out and "is a folder" not in out + err
+
+
+def test_list_a_plain_folder_or_a_failing_module(tmp_path: Path,
+                                                 monkeypatch: pytest.MonkeyPatch,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "kf_cli_boom.py").write_text("raise RuntimeError('boom')\n")
+    (tmp_path / "kf_cli_exit.py").write_text("raise SystemExit(3)\n")
+    (tmp_path / "plain").mkdir()
+    monkeypatch.syspath_prepend(str(tmp_path))
+    rc, out, err = run(capsys, "list", str(tmp_path / "plain"), "kf_cli_boom", "kf_cli_exit")
+    assert rc == 1 and out == ""
+    lines = err.splitlines()
+    assert len(lines) == 3
+    assert "is a folder, not a rule file nor an importable module" in lines[0]
+    assert lines[1] == "kf_cli_boom: cannot import (RuntimeError: boom)"
+    assert lines[2].startswith("kf_cli_exit: cannot import (SystemExit")
