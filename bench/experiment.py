@@ -36,7 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from knowfn.commands.compare import band, curve, t_quantile
+from knowfn.commands.compare import plot_curves, t_quantile
 
 RULES = "rules/breakout.yaml"
 
@@ -155,30 +155,12 @@ def summarise(jobs: list[Job], steps: int) -> dict[str, Any]:
     return out
 
 
-def plot(jobs: list[Job], steps: int, path: Path, window: int = 20) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(8, 4.5), dpi=120)
-    grid = [round(steps * (i + 1) / 100) for i in range(100)]
-    for variant in dict.fromkeys(j.variant for j in jobs):
-        curves = [curve(_episodes(j.folder), grid, window) for j in jobs if j.variant == variant]
-        mean, half = band(curves, 90)
-        line = ax.plot(grid, mean, label=f"{variant} (n={len(curves)})")[0]
-        if len(curves) > 1:
-            ax.fill_between(grid, [m - h for m, h in zip(mean, half, strict=True)],
-                            [m + h for m, h in zip(mean, half, strict=True)],
-                            color=line.get_color(), alpha=0.2, linewidth=0)
-    ax.set_xlabel("agent steps")
-    ax.set_ylabel(f"mean reward per episode (rolling {window})")
-    ax.set_title("Breakout: DQN vs DQN + Tutor4RL (band: 90% CI over seeds)")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="upper left", fontsize="small")
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+def plot(jobs: list[Job], steps: int, path: Path) -> None:
+    groups: dict[str, list[list[tuple[int, float]]]] = {}
+    for j in jobs:
+        groups.setdefault(j.variant, []).append(_episodes(j.folder))
+    plot_curves(groups, path, window=20, level=90, steps=dict.fromkeys(groups, steps),
+                title="Breakout: DQN vs DQN + Tutor4RL (band: 90% CI over seeds)")
 
 
 def _cpu_name() -> str:

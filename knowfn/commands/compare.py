@@ -72,6 +72,37 @@ def band(values: list[list[float]], level: int = 90) -> tuple[list[float], list[
     return means, halves
 
 
+def plot_curves(groups: dict[str, list[list[tuple[int, float]]]], path: Any, *,
+                window: int = 20, points: int = 100, level: int = 90,
+                steps: dict[str, int] | None = None, title: str | None = None) -> None:
+    """Learning curves as a PNG: per group the mean over its runs of each run's rolling
+    mean of ``window`` episode returns, with a ``level`` % confidence band over runs."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4.5), dpi=120)
+    for label, runs in groups.items():
+        last = (steps or {}).get(label) or max((e[-1][0] for e in runs if e), default=1)
+        n = max(2, points)
+        grid = [round(last * (i + 1) / n) for i in range(n)]
+        mean, half = band([curve(e, grid, window) for e in runs], level)
+        line = ax.plot(grid, mean, label=f"{label} (n={len(runs)})")[0]
+        if len(runs) > 1:
+            ax.fill_between(grid, [a - b for a, b in zip(mean, half, strict=True)],
+                            [a + b for a, b in zip(mean, half, strict=True)],
+                            color=line.get_color(), alpha=0.2, linewidth=0)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel(f"episode return (rolling mean of {window})")
+    ax.set_title(title or f"learning curves (band: {level}% CI over runs)")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left", fontsize="small")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def _load(run_dir: str) -> dict[str, Any]:
     import json
     from pathlib import Path
@@ -155,30 +186,9 @@ def run(args: argparse.Namespace) -> int:
         print("no episodes yet: " + ", ".join(empty))
 
     if args.plot:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, ax = plt.subplots(figsize=(8, 4.5), dpi=120)
-        for label, members in groups.items():
-            steps = min(r["steps"] for r in members)
-            n = max(2, args.points)
-            grid = [round(steps * (i + 1) / n) for i in range(n)]
-            curves = [curve(r["episodes"], grid, args.window) for r in members]
-            mean, half = band(curves, args.ci)
-            line = ax.plot(grid, mean, label=f"{label} (n={len(members)})")[0]
-            if len(members) > 1:
-                ax.fill_between(grid, [a - b for a, b in zip(mean, half, strict=True)],
-                                [a + b for a, b in zip(mean, half, strict=True)],
-                                color=line.get_color(), alpha=0.2, linewidth=0)
-        ax.set_xlabel("env steps")
-        ax.set_ylabel(f"episode return (rolling mean of {args.window})")
-        ax.set_title(f"learning curves (band: {args.ci}% CI over runs)")
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize="small")
-        fig.tight_layout()
-        fig.savefig(args.plot)
-        plt.close(fig)
+        plot_curves({label: [r["episodes"] for r in members] for label, members in
+                     groups.items()}, args.plot, window=args.window, points=args.points,
+                    level=args.ci, steps={label: min(r["steps"] for r in members)
+                                          for label, members in groups.items()})
         print(f"plot: {args.plot}")
     return 0
