@@ -7,6 +7,7 @@ target, and it tells the tutor what it learns through ``tutor.feedback``. The ag
 knowfn only through :mod:`knowfn.protocol`.
 """
 
+from agents import adaptive as _adaptive  # noqa: F401 - registers the adaptive tau schedules
 from agents.config import DQNConfig
 from agents.dqn import DQN, LearnResult
 from agents.errors import AgentError, CheckpointError, ConfigError, EnvError, NonFiniteError

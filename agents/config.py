@@ -87,7 +87,11 @@ class DQNConfig:
 
     # --- the tutor (Listing 2) -------------------------------------------------------------
     tau_schedule: str = "linear"
-    """Schedule kind for tau, the probability of taking the tutor's action."""
+    """Schedule kind for tau, the probability of taking the tutor's action: ``linear`` (the
+    paper's), ``exponential``, ``constant``, or the adaptive gates of :mod:`agents.adaptive`,
+    whose budget is the linear tau below: ``uncertainty`` (ask where the agent's top-two
+    Q-gap is small) and ``performance`` (tutor-led episodes while the tutor's returns beat
+    the agent's)."""
     tau_start: float = 1.0
     """Tau at step 0."""
     tau_end: float = 0.0
@@ -101,6 +105,31 @@ class DQNConfig:
     masks and feedback stop with it)."""
     use_masks: bool = True
     """Apply the tutor's constrain masks to every action taken and to the TD target's max."""
+    margin_loss: float = 0.0
+    """λ of the DQfD large-margin loss on the tutor's transitions (:mod:`agents.margin`),
+    each weighted by the learned accuracy of the guides that voted for the action and the
+    whole term scaled by the tutoring budget (tau): 0 (default) = off; 1 is a usual value."""
+    margin: float = 0.8
+    """The margin ``l`` of that loss (DQfD's 0.8): how far the tutor's action's Q-value must
+    exceed every other action's before the term is 0."""
+
+    # --- speed (how the update is computed; none of these change the algorithm) -------------
+    precision: str = "auto"
+    """Arithmetic of the update's forward and backward passes: ``"bf16"`` (bfloat16 autocast;
+    weights, optimizer state, loss and TD target stay float32), ``"fp32"``, or ``"auto"``
+    (default): bf16 for networks with convolutions on a CPU with native bf16 (AVX-512 BF16 /
+    AMX), fp32 otherwise — an MLP gains nothing from it. Acting always runs in fp32.
+    See docs/speed.md for the accuracy check."""
+    channels_last: bool = True
+    """Keep convolutional networks in channels-last memory format (faster oneDNN kernels on
+    CPU); no effect on networks without 2-D convolutions."""
+    fused_adam: bool = True
+    """Use Adam's fused implementation (one kernel for all parameters) instead of its
+    per-tensor loop; same algorithm, float rounding aside."""
+    update_threads: int = 0
+    """Torch threads for the update only (acting keeps the process's setting); 0 (default)
+    leaves ``torch.get_num_threads()`` alone. 2 is faster on an otherwise idle 2-core
+    machine, but collapses 3–10× when another process holds a core: see docs/speed.md."""
 
     # --- evaluation and bookkeeping --------------------------------------------------------
     eval_epsilon: float = 0.05
@@ -137,6 +166,15 @@ class DQNConfig:
             raise ConfigError(f"lr must be a positive finite number, got {self.lr!r}")
         if self.loss not in ("huber", "mse"):
             raise ConfigError(f"loss must be 'huber' or 'mse', got {self.loss!r}")
+        if self.precision not in ("auto", "bf16", "fp32"):
+            raise ConfigError(f"precision must be 'auto', 'bf16' or 'fp32', got "
+                              f"{self.precision!r}")
+        if self.update_threads < 0:
+            raise ConfigError(f"update_threads must be >= 0 (0: leave torch's setting), got "
+                              f"{self.update_threads!r}")
+        if not (self.margin_loss >= 0.0 and self.margin >= 0.0):
+            raise ConfigError(f"margin_loss and margin must be >= 0, got {self.margin_loss!r} "
+                              f"and {self.margin!r}")
         if self.advise not in ("always", "while_tau"):
             raise ConfigError(f"advise must be 'always' or 'while_tau', got {self.advise!r}")
         if self.max_grad_norm is not None and self.max_grad_norm <= 0:

@@ -33,6 +33,8 @@ from torch import nn
 
 from agents.config import DQNConfig
 from agents.errors import CheckpointError, EnvError, NonFiniteError
+from agents.margin import stored_weight
+from agents.margin import term as margin_term
 from agents.networks import QNetworkFactory, default_q_network
 from agents.replay import ReplayBuffer, make_replay
 from agents.schedules import AgentState, Schedule
@@ -123,9 +125,17 @@ class DQN:
         else:
             self.q_net = q_network(self.obs_space, self.n_actions)
         self._check_network(obs_shape, obs_dtype)
+        # speed settings (docs/speed.md): memory format, update precision, fused Adam
+        has_conv = any(isinstance(m, nn.Conv2d) for m in self.q_net.modules())
+        self.bf16 = cfg.precision == "bf16" or (cfg.precision == "auto" and has_conv
+                                                and cpu_has_native_bf16())
+        if cfg.channels_last and has_conv:
+            self.q_net.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self.target_net = copy.deepcopy(self.q_net)
         self.target_net.requires_grad_(False)
-        self.optimizer = torch.optim.Adam(self.q_net.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
+        self._target_bf16 = self._bf16_shadow(obs_shape, obs_dtype) if self.bf16 else None
+        self.optimizer = torch.optim.Adam(self.q_net.parameters(), lr=cfg.lr, eps=cfg.adam_eps,
+                                          fused=cfg.fused_adam or None)
 
         self.masks_on = tutor is not None and cfg.use_masks
         self.replay = replay or make_replay(self.obs_space, self.n_actions, cfg.buffer_size,
@@ -135,7 +145,7 @@ class DQN:
         self.epsilon_schedule = epsilon_schedule or make_schedule(
             cfg.epsilon_schedule, cfg.epsilon_start, cfg.epsilon_end, cfg.epsilon_decay_steps)
         self.state = AgentState(total_steps=cfg.total_steps,
-                                learning_starts=cfg.learning_starts)
+                                learning_starts=cfg.learning_starts, seed=cfg.seed)
         self._needs_q = (self.tau_schedule.needs_q_values
                          or self.epsilon_schedule.needs_q_values)
 
@@ -231,7 +241,8 @@ class DQN:
                 next_mask = next_advice.mask if (next_advice is not None and self.masks_on) \
                     else None
                 self.replay.add(obs, action, r_learn, next_obs, done, next_mask,
-                                self._new_episode, followed)
+                                self._new_episode, followed, stored_weight(advice, action)
+                                if followed and cfg.margin_loss > 0.0 else 0.0)
                 self._new_episode = False
 
                 # 5. feedback about this step: now if V(s') is known (terminal), else next step
@@ -252,7 +263,7 @@ class DQN:
                 if learning and t % cfg.train_freq == 0 and len(self.replay) >= cfg.batch_size:
                     self._update(t)
                 if learning and t % cfg.target_update_interval == 0:
-                    self.target_net.load_state_dict(self.q_net.state_dict())
+                    self._sync_target()
 
                 self.step += 1
                 self._ep_return += reward
@@ -312,7 +323,7 @@ class DQN:
     # ------------------------------------------------------------------------- pieces
     def _q_values(self, obs: Any) -> npt.NDArray[np.float32]:
         np.copyto(self._obs_np[0], obs, casting="unsafe")
-        with torch.no_grad():
+        with torch.inference_mode():
             q = self.q_net(self._obs_t)[0].numpy()
         if not np.isfinite(q).all():
             raise NonFiniteError(
@@ -340,25 +351,50 @@ class DQN:
 
     def _update(self, step: int) -> None:
         """One gradient step on a replay minibatch (the hot spot; keep it in one place)."""
+        threads = self.config.update_threads
+        if threads and threads != torch.get_num_threads():
+            before = torch.get_num_threads()
+            torch.set_num_threads(threads)
+            try:
+                self._gradient_step(step)
+            finally:
+                torch.set_num_threads(before)
+        else:
+            self._gradient_step(step)
+
+    def _gradient_step(self, step: int) -> None:
         cfg = self.config
         b = self.replay.sample(cfg.batch_size, self.replay_rng)
-        with torch.no_grad():
-            next_target = self.target_net(b.next_obs)
-            if cfg.double_dqn:
-                next_online = self.q_net(b.next_obs)
-                if b.next_mask is not None:
-                    next_online = next_online.masked_fill(~b.next_mask, -math.inf)
-                next_v = next_target.gather(1, next_online.argmax(1, keepdim=True)).squeeze(1)
-            else:
-                if b.next_mask is not None:
-                    next_target = next_target.masked_fill(~b.next_mask, -math.inf)
-                next_v = next_target.max(1).values
-            target = b.rewards + cfg.gamma * torch.where(b.dones, 0.0, next_v)
-        q_taken = self.q_net(b.obs).gather(1, b.actions.unsqueeze(1)).squeeze(1)
+        # One bf16 autocast region (when self.bf16) for all three forwards, so the online
+        # weights are cast to bf16 once per update; the online forward with grad comes first
+        # (autocast caches that cast, grad-tracking, for the no-grad forward after it). The
+        # target net runs as its bf16 shadow (cast once per target copy). Outputs, the TD
+        # target, the loss, gradients and Adam are float32.
+        with torch.autocast("cpu", torch.bfloat16, enabled=self.bf16):
+            q_all = self.q_net(b.obs).float()
+            with torch.no_grad():
+                target_net = self.target_net if self._target_bf16 is None \
+                    else self._target_bf16
+                next_target = target_net(b.next_obs).float()
+                if cfg.double_dqn:
+                    next_online = self.q_net(b.next_obs).float()
+                    if b.next_mask is not None:
+                        next_online = next_online.masked_fill(~b.next_mask, -math.inf)
+                    next_v = next_target.gather(1, next_online.argmax(1, keepdim=True)
+                                                ).squeeze(1)
+                else:
+                    if b.next_mask is not None:
+                        next_target = next_target.masked_fill(~b.next_mask, -math.inf)
+                    next_v = next_target.max(1).values
+                target = b.rewards + cfg.gamma * torch.where(b.dones, 0.0, next_v)
+        q_taken = q_all.gather(1, b.actions.unsqueeze(1)).squeeze(1)
         if cfg.loss == "huber":
             loss = F.smooth_l1_loss(q_taken, target, beta=cfg.huber_delta)
         else:
             loss = F.mse_loss(q_taken, target)
+        if cfg.margin_loss > 0.0:  # DQfD large margin on the tutor's transitions
+            extra = margin_term(self, q_all, b)
+            loss = loss if extra is None else loss + extra
         loss_value = float(loss.item())
         if not math.isfinite(loss_value):
             raise self._diagnose(step, loss_value, b.obs, b.rewards, q_taken, target)
@@ -372,6 +408,25 @@ class DQN:
         m["loss"] += loss_value
         m["q"] += float(q_taken.detach().mean())
         m["n"] += 1
+
+    def _sync_target(self, *, copy_online: bool = True) -> None:
+        """The hard target update (online → target), and the target's bf16 shadow."""
+        if copy_online:
+            self.target_net.load_state_dict(self.q_net.state_dict())
+        if self._target_bf16 is not None:
+            self._target_bf16.load_state_dict(self.target_net.state_dict())
+
+    def _bf16_shadow(self, obs_shape: tuple[int, ...], dtype: np.dtype[Any]
+                     ) -> nn.Module | None:
+        """A bf16 copy of the target net (None if this network cannot run in bf16)."""
+        shadow = copy.deepcopy(self.target_net).to(torch.bfloat16)
+        try:
+            with torch.no_grad(), torch.autocast("cpu", torch.bfloat16):
+                shadow(torch.zeros((2, *obs_shape), dtype=torch.from_numpy(
+                    np.zeros(0, dtype)).dtype))
+        except (RuntimeError, TypeError):
+            return None
+        return shadow
 
     def _diagnose(self, step: int, loss: float, obs: torch.Tensor, rewards: torch.Tensor,
                   q: torch.Tensor, target: torch.Tensor) -> NonFiniteError:
@@ -534,6 +589,7 @@ class DQN:
         try:
             self.q_net.load_state_dict(state["q_net"])
             self.target_net.load_state_dict(state["target_net"])
+            self._sync_target(copy_online=False)
         except (RuntimeError, KeyError) as exc:
             raise CheckpointError(f"the checkpoint's network does not fit this agent ({exc}); "
                                   f"was it trained with another env or network?") from None
@@ -561,6 +617,15 @@ class DQN:
         if state.get("tutor") is not None and isinstance(self.tutor, StatefulTutor):
             self.tutor.load_state_dict(state["tutor"])
         self._obs, self._advice, self._pending = None, None, None
+
+
+def cpu_has_native_bf16() -> bool:
+    """Whether this CPU computes bfloat16 natively (AVX-512 BF16 or AMX), so bf16 autocast is
+    faster than fp32 rather than emulated."""
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return False
 
 
 def _masked_argmax(q: npt.NDArray[np.float32], mask: npt.NDArray[np.bool_] | None) -> int:

@@ -10,7 +10,7 @@ observation space.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -94,8 +94,25 @@ class NatureCNN(nn.Module):
                                               nn.Linear(512, n_actions)))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        out: torch.Tensor = self.head(self.features(x.float() / 255.0))
+        # One pass over the input: uint8 -> the compute dtype (bf16 straight away under CPU
+        # autocast; 0..255 are exact in bf16), with the 1/255 scale folded into the first
+        # conv's weights (32·4·8·8 numbers) instead of a pass over the batch.
+        conv = cast(nn.Conv2d, self.features[0])
+        weight = conv.weight
+        if not torch.is_autocast_enabled("cpu"):
+            dtype = weight.dtype
+            if weight.is_contiguous(memory_format=torch.channels_last):
+                x = x.contiguous(memory_format=torch.channels_last)
+        else:
+            dtype = torch.get_autocast_dtype("cpu")
+        h = F.conv2d(x.to(dtype), weight * (1.0 / 255.0), conv.bias, conv.stride)
+        out: torch.Tensor = self.head(self._rest(h))
         return out
+
+    def _rest(self, h: torch.Tensor) -> torch.Tensor:
+        for layer in list(self.features)[1:]:
+            h = layer(h)
+        return h
 
 
 def is_image_space(obs_space: Any) -> bool:

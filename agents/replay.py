@@ -50,6 +50,9 @@ class Batch:
     losses such as DQfD's large margin."""
     indices: npt.NDArray[np.int64]
     """Which stored transitions (for prioritised variants)."""
+    tutor_weight: torch.Tensor | None = None
+    """(B,) float32: the weight stored with a tutor transition (``agents.margin``; 0 for the
+    agent's own actions)."""
 
 
 class ReplayBuffer:
@@ -61,8 +64,9 @@ class ReplayBuffer:
 
     def add(self, obs: Any, action: int, reward: float, next_obs: Any, done: bool,
             next_mask: npt.NDArray[np.bool_] | None, new_episode: bool,
-            from_tutor: bool = False) -> None:
-        """Store one transition; ``new_episode``: ``obs`` is the first state of an episode."""
+            from_tutor: bool = False, tutor_weight: float = 0.0) -> None:
+        """Store one transition; ``new_episode``: ``obs`` is the first state of an episode;
+        ``tutor_weight``: a weight for demonstration losses (``agents.margin``)."""
         raise NotImplementedError
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
@@ -91,6 +95,7 @@ class _Common(ReplayBuffer):
         self.rewards = np.zeros(capacity, np.float32)
         self.dones = np.zeros(capacity, np.bool_)
         self.from_tutor = np.zeros(capacity, np.bool_)
+        self.tutor_weight = np.zeros(capacity, np.float32)
         self.next_mask = np.ones((capacity if store_masks else 1, n_actions), np.bool_)
         self.count = 0  # transitions ever added (monotonic)
         self.oldest = 0  # oldest transition still valid (monotonic id)
@@ -101,9 +106,11 @@ class _Common(ReplayBuffer):
         return self.count - self.oldest
 
     def _put_common(self, slot: int, action: int, reward: float, done: bool,
-                    next_mask: npt.NDArray[np.bool_] | None, from_tutor: bool) -> None:
+                    next_mask: npt.NDArray[np.bool_] | None, from_tutor: bool,
+                    tutor_weight: float = 0.0) -> None:
         self.actions[slot] = action
         self.from_tutor[slot] = from_tutor
+        self.tutor_weight[slot] = tutor_weight
         self.rewards[slot] = reward
         self.dones[slot] = done
         if self.store_masks:
@@ -120,6 +127,7 @@ class _Common(ReplayBuffer):
             "rewards": np.empty(batch_size, np.float32),
             "dones": np.empty(batch_size, np.bool_),
             "from_tutor": np.empty(batch_size, np.bool_),
+            "tutor_weight": np.empty(batch_size, np.float32),
             "next_mask": np.empty((batch_size, self.n_actions), np.bool_),
         }
         self._tensors = {k: torch.from_numpy(v) for k, v in self._out.items()}
@@ -136,6 +144,7 @@ class _Common(ReplayBuffer):
         np.take(self.rewards, slots, out=o["rewards"])
         np.take(self.dones, slots, out=o["dones"])
         np.take(self.from_tutor, slots, out=o["from_tutor"])
+        np.take(self.tutor_weight, slots, out=o["tutor_weight"])
         if self.store_masks:
             np.take(self.next_mask, slots, axis=0, out=o["next_mask"])
         return ids, slots
@@ -143,7 +152,8 @@ class _Common(ReplayBuffer):
     def _batch(self, ids: npt.NDArray[np.int64]) -> Batch:
         t = self._tensors
         return Batch(t["obs"], t["actions"], t["rewards"], t["next_obs"], t["dones"],
-                     t["next_mask"] if self.store_masks else None, t["from_tutor"], ids)
+                     t["next_mask"] if self.store_masks else None, t["from_tutor"], ids,
+                     t["tutor_weight"])
 
     def _common_state(self, n_filled: int) -> dict[str, Any]:
         state: dict[str, Any] = {
@@ -151,6 +161,7 @@ class _Common(ReplayBuffer):
             "oldest": self.oldest, "n_actions": self.n_actions, "store_masks": self.store_masks,
             "actions": self.actions[:n_filled], "rewards": self.rewards[:n_filled],
             "dones": self.dones[:n_filled], "from_tutor": self.from_tutor[:n_filled],
+            "tutor_weight": self.tutor_weight[:n_filled],
         }
         if self.store_masks:
             state["next_mask"] = self.next_mask[:n_filled]
@@ -168,6 +179,8 @@ class _Common(ReplayBuffer):
         self.rewards[:n] = state["rewards"]
         self.dones[:n] = state["dones"]
         self.from_tutor[:n] = state["from_tutor"]
+        if "tutor_weight" in state:  # (checkpoints from before agents.margin have none)
+            self.tutor_weight[:n] = state["tutor_weight"]
         if self.store_masks and "next_mask" in state:
             self.next_mask[:n] = state["next_mask"]
         return n
@@ -185,12 +198,12 @@ class VectorReplay(_Common):
 
     def add(self, obs: Any, action: int, reward: float, next_obs: Any, done: bool,
             next_mask: npt.NDArray[np.bool_] | None, new_episode: bool,
-            from_tutor: bool = False) -> None:
+            from_tutor: bool = False, tutor_weight: float = 0.0) -> None:
         del new_episode
         slot = self.count % self.capacity
         self.obs[slot] = obs
         self.next_obs[slot] = next_obs
-        self._put_common(slot, action, reward, done, next_mask, from_tutor)
+        self._put_common(slot, action, reward, done, next_mask, from_tutor, tutor_weight)
         self.count += 1
         self.oldest = max(self.oldest, self.count - self.capacity)
 
@@ -240,7 +253,7 @@ class FrameReplay(_Common):
 
     def add(self, obs: Any, action: int, reward: float, next_obs: Any, done: bool,
             next_mask: npt.NDArray[np.bool_] | None, new_episode: bool,
-            from_tutor: bool = False) -> None:
+            from_tutor: bool = False, tutor_weight: float = 0.0) -> None:
         obs = np.asarray(obs)
         next_obs = np.asarray(next_obs)
         if obs.shape != self.obs_shape or obs.dtype != np.uint8:
@@ -258,7 +271,7 @@ class FrameReplay(_Common):
         self._write_frame(next_obs[-1])
         slot = self.count % self.capacity
         self.end[slot] = end
-        self._put_common(slot, action, reward, done, next_mask, from_tutor)
+        self._put_common(slot, action, reward, done, next_mask, from_tutor, tutor_weight)
         self.count += 1
         self.oldest = max(self.oldest, self.count - self.capacity)
         first_kept = self.frame_count - self.frame_capacity

@@ -306,6 +306,9 @@ def _train(folder: RunFolder, env: Any, config: DQNConfig, *, tutor: TutorProtoc
         "rules_copy": RULES_COPY if rules else None, "tutor": tutor is not None,
         "settings": settings, "status": "running", "steps_done": agent.step,
         "created": _now(), "updated": _now(),
+        "schedules": {"tau": agent.tau_schedule.describe(),
+                      "epsilon": agent.epsilon_schedule.describe()},
+        "margin_loss": {"coefficient": config.margin_loss, "margin": config.margin},
         "versions": {"python": platform.python_version(), "torch": torch.__version__},
     }
     if resumed:

@@ -42,6 +42,8 @@ class AgentState:
     """The config's run length."""
     learning_starts: int = 0
     """The config's warm-up length."""
+    seed: int = 0
+    """The config's seed (schedules that draw random numbers seed their own RNG from it)."""
     q_values: npt.NDArray[np.float32] | None = None
     """Q-values of the current state (masked actions included), ``None`` during warm-up."""
     mask: npt.NDArray[np.bool_] | None = None

@@ -28,7 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "cpu = Table 1 scaled to --steps)")
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="NAME=VALUE", help="override a DQNConfig field, e.g. "
-                        "--set lr=1e-3 --set double_dqn=false (repeatable)")
+                        "--set lr=1e-3 --set double_dqn=false (repeatable); adaptive "
+                        "tutoring: --set tau_schedule=uncertainty|performance, the DQfD "
+                        "margin loss: --set margin_loss=1")
     parser.add_argument("--env-arg", dest="env_args", action="append", default=[],
                         metavar="KEY=VALUE", help="keyword for the env factory, e.g. "
                         "--env-arg preset=standard (repeatable; recorded for eval)")
