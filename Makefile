@@ -25,8 +25,12 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+# A finished run is reported again rather than retrained (rm -r $(RUN_DIR) to retrain); an
+# interrupted one resumes from its checkpoint.
 run: $(STAMP)
-	$(BIN)/knowfn train --env breakout --rules rules/breakout.yaml --preset cpu --steps $(RUN_STEPS) --out $(RUN_DIR)
+	@if $(BIN)/python -c "import json,sys; sys.exit(json.load(open('$(RUN_DIR)/run.json')).get('status') != 'finished')" 2>/dev/null; \
+	then echo "$(RUN_DIR) holds a finished run (rm -r $(RUN_DIR) to train again)"; \
+	else $(BIN)/knowfn train --env breakout --rules rules/breakout.yaml --preset cpu --steps $(RUN_STEPS) --out $(RUN_DIR); fi
 	$(BIN)/knowfn report $(RUN_DIR)
 
 test: $(STAMP)
