@@ -496,7 +496,8 @@ class DQN:
         mask when there is a tutor and ``use_masks``."""
         mask = None
         if self.tutor is not None and use_masks:
-            mask = self.tutor.advise(obs, info or {}).mask
+            # An evaluation query: the tutor's report keeps describing training states only.
+            mask = self.tutor.advise(obs, info or {}, record=False).mask
         rng = rng or self.rng
         if epsilon > 0 and rng.random() < epsilon:
             allowed = np.flatnonzero(mask) if mask is not None else np.arange(self.n_actions)

@@ -60,7 +60,10 @@ class ReportLike(Protocol):
 class TutorProtocol(Protocol):
     """The interface an agent uses. Three methods; ``actions`` names the action space.
 
-    * ``advise(obs, info)`` → :class:`Advice` for the current state.
+    * ``advise(obs, info)`` → :class:`Advice` for the current state. ``record=False`` marks
+      a query that is not part of training (evaluating the learned policy under the
+      constrain masks): the tutor's statistics and its tie-breaking randomness are left as
+      they were, so the report describes training states only.
     * ``feedback(advice, action=..., q_values=..., followed=..., td_advantage=...)`` tells the
       tutor what the agent knows about the state the advice was for. Pass ``q_values=None``
       while the agent's Q-function is still untrained (its warm-up): such calls count what
@@ -75,7 +78,8 @@ class TutorProtocol(Protocol):
     @property
     def actions(self) -> tuple[str, ...]: ...
 
-    def advise(self, obs: Any, info: Mapping[str, Any] | None = None) -> Advice: ...
+    def advise(self, obs: Any, info: Mapping[str, Any] | None = None, *,
+               record: bool = True) -> Advice: ...
 
     def feedback(
         self,

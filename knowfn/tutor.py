@@ -125,6 +125,7 @@ class Tutor:
         self._w = [f.weight if f.is_guide else 0.0 for f in fns]
         self.strict = strict
         self._rng = random.Random(seed)
+        self._eval_rng = random.Random(seed)
         self._tracker = AccuracyTracker.for_functions(
             {f.name: f.weight for f in fns if f.is_guide},
             [f.name for f in fns if not f.is_guide],
@@ -177,8 +178,13 @@ class Tutor:
         self._warn_once("feature:" + name, f"feature {name!r} raised {exc!r}; it is None "
                                            f"wherever this happens (warned once)")
 
-    def advise(self, obs: Any, info: Mapping[str, Any] | None = None) -> Advice:
-        """The combined advice for one state (see the module docstring)."""
+    def advise(self, obs: Any, info: Mapping[str, Any] | None = None, *,
+               record: bool = True) -> Advice:
+        """The combined advice for one state (see the module docstring).
+
+        ``record=False``: an evaluation query — nothing is counted and ties are broken by a
+        separate RNG, so the report and the training run are as if it never happened.
+        """
         values: list[Any] = [obs, info, *self._blank]
         fstatus: list[int] = []
         slot = 2
@@ -239,14 +245,15 @@ class Tutor:
                             f"(counted as all_forbidden in the report, warned once)")
             allowed = [True] * n
             forbidden = {}  # the masks were discarded: nothing was forbidden, nor blocked
-        action = self._choose(combined, allowed)
-        if action is None:
-            self._no_advice += 1
+        action = self._choose(combined, allowed, self._rng if record else self._eval_rng)
         st = tuple(status)
-        self._log.append(status + fstatus)
+        if record:
+            self._no_advice += action is None
+            self._log.append(status + fstatus)
         return Advice(action, np.array(combined), np.array(allowed), votes, forbidden, st)
 
-    def _choose(self, combined: list[float], allowed: list[bool]) -> int | None:
+    def _choose(self, combined: list[float], allowed: list[bool],
+                rng: random.Random) -> int | None:
         best = 0.0
         for a, ok in enumerate(allowed):
             if ok and combined[a] > best:
@@ -255,7 +262,7 @@ class Tutor:
             return None
         tol = 1e-9 * best
         ties = [a for a, ok in enumerate(allowed) if ok and combined[a] >= best - tol]
-        return ties[0] if len(ties) == 1 else self._rng.choice(ties)
+        return ties[0] if len(ties) == 1 else rng.choice(ties)
 
     # -- learning ------------------------------------------------------------------------
     def feedback(self, advice: Advice, *, action: int, q_values: Any = None,

@@ -28,8 +28,9 @@ class FakeTutor:
     def actions(self) -> tuple[str, ...]:
         return self._actions
 
-    def advise(self, obs: Any, info: Mapping[str, Any] | None = None) -> Advice:
-        self.advised += 1
+    def advise(self, obs: Any, info: Mapping[str, Any] | None = None, *,
+               record: bool = True) -> Advice:
+        self.advised += record
         n = len(self._actions)
         mask = np.ones(n, bool)
         forbidden: dict[str, tuple[int, ...]] = {}

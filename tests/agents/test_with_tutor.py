@@ -57,3 +57,22 @@ def test_real_constrain_is_never_violated_and_counts_blocks() -> None:
     assert {a for obs, a in env.log if obs[1] <= 0.3} == {0, 1}
     row = {r["name"]: r for r in tutor.report().to_records()}["no_faster_right"]
     assert row["coverage"] > 0
+
+
+def test_evaluation_does_not_change_the_tutors_report() -> None:
+    @knowfn.guide(actions=["left", "right"])
+    def lean(obs):
+        return "right" if obs[2] + 0.5 * obs[3] > 0 else "left"
+
+    @knowfn.constrain(actions=["left", "right"])
+    def edge(obs):
+        return ["right"] if obs[0] > 1.0 else None
+
+    tutor = knowfn.Tutor([lean, edge])
+    agent = DQN(gym.make("CartPole-v1"), DQNConfig(total_steps=300, learning_starts=100),
+                tutor=tutor)
+    agent.learn()
+    before = tutor.report().to_records()
+    returns = agent.evaluate(2, env=gym.make("CartPole-v1"))
+    assert len(returns) == 2
+    assert tutor.report().to_records() == before

@@ -382,3 +382,16 @@ def test_unpickled_tutor_keeps_registry_features_and_ruleset_actions() -> None:
         knowfn.default_registry.remove("knowfn_pickle_test_feature")
     assert t._options["features"][0].name == "knowfn_pickle_test_feature"
     assert t._options["actions"] == ("a", "b")
+
+
+def test_unrecorded_advice_leaves_report_and_tie_breaking_untouched() -> None:
+    def make() -> knowfn.Tutor:
+        return knowfn.Tutor([returning(["RIGHT", "LEFT"]), returning(None, name="quiet")], seed=4)
+
+    a, b = make(), make()
+    for _ in range(10):
+        a.advise(None)
+        b.advise(None, record=False)  # evaluation queries in between
+        b.advise(None)
+    assert a.report().to_records() == b.report().to_records()
+    assert [a.advise(None).action for _ in range(20)] == [b.advise(None).action for _ in range(20)]
