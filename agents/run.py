@@ -20,6 +20,8 @@ and resumed leaves the same files as one that never stopped.
 
 from __future__ import annotations
 
+import dataclasses
+
 import datetime as _dt
 import json
 import math
@@ -220,6 +222,22 @@ def _settings(env_name: str, env_kwargs: Mapping[str, Any], rules: RulesInfo | N
             "rules_sha256": rules.sha256 if rules else None, "config": cfg}
 
 
+def _with_new_fields(settings: Mapping[str, Any], log: Callable[[str], None]) -> dict[str, Any]:
+    """Settings of a run folder written before some config fields existed: those fields take
+    their defaults (which is what the older code did), so the run can still be resumed."""
+    out = dict(settings)
+    cfg = out.get("config")
+    if isinstance(cfg, dict):
+        defaults = {f.name: f.default for f in dataclasses.fields(DQNConfig)
+                    if f.name != "total_steps" and f.default is not dataclasses.MISSING}
+        missing = sorted(set(defaults) - set(cfg))
+        if missing:
+            log(f"this run folder predates config fields {', '.join(missing)}; "
+                f"they take their defaults")
+            out["config"] = {**{k: DQNConfig().to_dict()[k] for k in missing}, **cfg}
+    return out
+
+
 def save_report(folder: RunFolder, tutor: TutorProtocol | None) -> None:
     if tutor is None:
         return
@@ -269,8 +287,9 @@ def _train(folder: RunFolder, env: Any, config: DQNConfig, *, tutor: TutorProtoc
         folder.remove_owned()
     elif folder.exists():
         old = folder.info()
-        if old.get("settings") != settings:
-            diff = _diff(old.get("settings") or {}, settings)
+        old_settings = _with_new_fields(old.get("settings") or {}, log)
+        if old_settings != settings:
+            diff = _diff(old_settings, settings)
             raise RunError(f"{folder.path} holds a different run ({diff}); use another --out, "
                            f"or --force to overwrite it")
         if folder.has_checkpoint() and resume is not False:

@@ -190,3 +190,17 @@ def test_one_trainer_per_folder(tmp_path: Path) -> None:
         _train(tmp_path / "r")
     (tmp_path / "r" / "train.lock").write_text("999999999")  # stale: taken over
     _train(tmp_path / "r", stop_after=10)
+
+
+def test_a_folder_written_before_new_config_fields_still_resumes(tmp_path: Path) -> None:
+    _train(tmp_path / "old", stop_after=1000)
+    folder = RunFolder(tmp_path / "old")
+    info = folder.info()
+    for name in ("precision", "channels_last"):  # fields a newer knowfn added
+        del info["settings"]["config"][name]
+    folder.write_info(info)
+    messages: list[str] = []
+    agent, _ = train(tmp_path / "old", gym.make("CartPole-v1"), CFG, tutor=make_tutor(),
+                     env_name="CartPole-v1", progress=False, log=messages.append)
+    assert agent.step == CFG.total_steps
+    assert any("predates config fields channels_last, precision" in m for m in messages)
