@@ -21,7 +21,6 @@ and resumed leaves the same files as one that never stopped.
 from __future__ import annotations
 
 import dataclasses
-
 import datetime as _dt
 import json
 import math
