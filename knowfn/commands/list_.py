@@ -8,10 +8,8 @@ module-level KnowledgeFunction and Feature objects are listed.
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 HELP = "list the knowledge functions and features of rule files or Python modules"
@@ -51,36 +49,20 @@ def _table(rows: Sequence[Sequence[str]]) -> str:
                      for r in rows)
 
 
-class _NotASource(Exception):
-    """A source that is neither a rule file nor a module (the message says why)."""
-
-
 def _objects(source: str) -> tuple[str, list[Any], list[Any]]:
-    from knowfn.core import Feature, KnowledgeFunction
-    from knowfn.rules import load_rules
+    from knowfn.sources import load_knowledge
 
-    path = Path(source)
-    if path.suffix in (".yaml", ".yml") or path.is_file():
-        rules = load_rules(path)
-        header = (f"{source} ({rules.name}; actions: {', '.join(rules.actions)}"
-                  + (f"; {len(rules.disabled)} disabled" if rules.disabled else "") + ")")
-        return header, list(rules), list(rules.features)
-    # Anything else is a module: a folder that is also a package name (envs_breakout, from
-    # the repository root) is the package.
-    try:
-        module = importlib.import_module(source)
-    except ImportError as exc:
-        if path.is_dir():
-            raise _NotASource(f"{source}: is a folder, not a rule file nor an importable "
-                              f"module ({exc})") from None
-        raise
-    values = list({id(v): v for v in vars(module).values()}.values())
-    fns = [v for v in values if isinstance(v, KnowledgeFunction)]
-    feats = [v for v in values if isinstance(v, Feature)]
-    return f"{source} (module)", fns, feats
+    k = load_knowledge(source, what="knowfn list", require_functions=False)
+    if k.rules is None:
+        return f"{source} (module)", list(k.functions), list(k.features)
+    rules = k.rules
+    header = (f"{source} ({rules.name}; actions: {', '.join(rules.actions)}"
+              + (f"; {len(rules.disabled)} disabled" if rules.disabled else "") + ")")
+    return header, list(rules), list(rules.features)
 
 
 def run(args: argparse.Namespace) -> int:
+    from knowfn.errors import KnowfnError
     from knowfn.rules import RuleError
 
     status = 0
@@ -92,13 +74,8 @@ def run(args: argparse.Namespace) -> int:
                 print(p, file=sys.stderr)
             status = 1
             continue
-        except _NotASource as exc:
+        except KnowfnError as exc:
             print(exc, file=sys.stderr)
-            status = 1
-            continue
-        except (Exception, SystemExit) as exc:  # noqa: BLE001 - an unimportable module is a
-            # user error, whatever the module raises
-            print(f"{source}: cannot import ({type(exc).__name__}: {exc})", file=sys.stderr)
             status = 1
             continue
         print(header)

@@ -88,34 +88,11 @@ def _check_actions(tutor_actions: tuple[str, ...], env_actions: tuple[str, ...],
 
 
 def _load(source: str) -> tuple[list[Any], tuple[str, ...] | None]:
-    """The knowledge functions of a rule file or a module, and their declared actions."""
-    import importlib
-    from pathlib import Path
+    """The knowledge functions of a rule file or a module, and a rule file's actions."""
+    from knowfn.sources import load_knowledge
 
-    import knowfn
-    from knowfn.errors import KnowfnError
-
-    path = Path(source)
-    if path.suffix in (".yaml", ".yml") or path.is_file():
-        rules = knowfn.load_rules(path)
-        return list(rules), tuple(rules.actions)
-    # Anything else is a module: a folder that is also a package name (envs_breakout, from
-    # the repository root) is the package.
-    try:
-        module = importlib.import_module(source)
-    except ImportError as exc:
-        what = "a folder, not a rule file," if path.is_dir() else "no such file, and"
-        raise KnowfnError(f"--rules {source}: {what} not an importable module "
-                          f"({exc}); give a YAML rule file or a module path such as "
-                          f"envs_breakout.knowledge") from None
-    except (Exception, SystemExit) as exc:  # noqa: BLE001 - the module's own error
-        raise KnowfnError(f"--rules {source}: importing the module failed "
-                          f"({type(exc).__name__}: {exc})") from None
-    fns = [v for v in vars(module).values() if isinstance(v, knowfn.KnowledgeFunction)]
-    if not fns:
-        raise KnowfnError(f"--rules {source}: the module defines no knowledge functions "
-                          f"(@knowfn.guide / @knowfn.constrain)")
-    return fns, None
+    k = load_knowledge(source)
+    return list(k.functions), k.actions
 
 
 def _select(rules: list[Any], only: str | None, path: str) -> list[Any]:

@@ -3,10 +3,7 @@
 from __future__ import annotations
 
 import argparse
-import hashlib
-import importlib
 import sys
-from pathlib import Path
 from typing import Any
 
 HELP = "train a DQN with a tutor (or without: --no-tutor) into a run folder; resumes"
@@ -81,39 +78,11 @@ def load_tutor(source: str, *, seed: int, text: str | None = None) -> tuple[Any,
 
     ``text``: the rules' source to load instead of reading ``source`` (a run folder's copy).
     """
-    import knowfn
     from agents.run import RulesInfo
-    from knowfn.core import KnowledgeFunction
-    from knowfn.errors import KnowfnError
+    from knowfn.sources import load_knowledge
 
-    if source.startswith("python:"):
-        source, text = source.removeprefix("python:"), None
-    path = Path(source)
-    if text is not None:  # a run folder's copy: load exactly that text
-        import tempfile
-
-        with tempfile.TemporaryDirectory() as tmp:
-            copy = Path(tmp) / (path.name or "rules.yaml")
-            copy.write_text(text, encoding="utf-8")
-            rules = knowfn.load_rules(copy)
-        return knowfn.Tutor(rules, seed=seed), RulesInfo(path.name, rules.source_text,
-                                                         rules.sha256)
-    if path.suffix in (".yaml", ".yml") or path.is_file():
-        rules = knowfn.load_rules(path)
-        return knowfn.Tutor(rules, seed=seed), RulesInfo(path.name, rules.source_text,
-                                                         rules.sha256)
-    try:
-        module = importlib.import_module(source)
-    except ImportError as exc:
-        raise KnowfnError(f"--rules {source}: no such file, and not an importable module "
-                          f"({exc}); give a YAML rule file or a module path such as "
-                          f"envs_breakout.knowledge") from None
-    fns = [v for v in vars(module).values() if isinstance(v, KnowledgeFunction)]
-    if not fns:
-        raise KnowfnError(f"--rules {source}: the module defines no knowledge functions")
-    src = Path(module.__file__ or "").read_text(encoding="utf-8") if module.__file__ else ""
-    info = RulesInfo(f"python:{source}", src, hashlib.sha256(src.encode("utf-8")).hexdigest())
-    return knowfn.Tutor(fns, seed=seed), info
+    k = load_knowledge(source, text=text)
+    return k.tutor(seed=seed), RulesInfo(k.name, k.text, k.sha256)
 
 
 def run(args: argparse.Namespace) -> int:

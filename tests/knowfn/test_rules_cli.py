@@ -63,6 +63,7 @@ def test_list_a_plain_folder_or_a_failing_module(tmp_path: Path,
     assert rc == 1 and out == ""
     lines = err.splitlines()
     assert len(lines) == 3
-    assert "is a folder, not a rule file nor an importable module" in lines[0]
-    assert lines[1] == "kf_cli_boom: cannot import (RuntimeError: boom)"
-    assert lines[2].startswith("kf_cli_exit: cannot import (SystemExit")
+    assert "plain: a folder, not a rule file, not an importable module" in lines[0]
+    assert lines[1] == ("knowfn list kf_cli_boom: importing the module failed "
+                        "(RuntimeError: boom)")
+    assert lines[2].startswith("knowfn list kf_cli_exit: importing the module failed (SystemExit")
