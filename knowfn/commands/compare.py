@@ -83,16 +83,20 @@ def plot_curves(groups: dict[str, list[list[tuple[int, float]]]], path: Any, *,
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 4.5), dpi=120)
+    means_seen: list[float] = []
     for label, runs in groups.items():
         last = (steps or {}).get(label) or max((e[-1][0] for e in runs if e), default=1)
         n = max(2, points)
         grid = [round(last * (i + 1) / n) for i in range(n)]
         mean, half = band([curve(e, grid, window) for e in runs], level)
+        means_seen += mean
         line = ax.plot(grid, mean, label=f"{label} (n={len(runs)})")[0]
         if len(runs) > 1:
             ax.fill_between(grid, [a - b for a, b in zip(mean, half, strict=True)],
                             [a + b for a, b in zip(mean, half, strict=True)],
                             color=line.get_color(), alpha=0.2, linewidth=0)
+    if all(m >= 0 for m in means_seen if not math.isnan(m)):
+        ax.set_ylim(bottom=0)  # scores are never negative: a band below 0 only hides the curves
     ax.set_xlabel("env steps")
     ax.set_ylabel(f"episode return (rolling mean of {window})")
     ax.set_title(title or f"learning curves (band: {level}% CI over runs)")

@@ -213,7 +213,8 @@ def test_list_command_errors(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["list", str(bad), "no_such_module_xyz"]) == 1
     err = capsys.readouterr().err
     assert f"{bad}:6:13: rule 'a': unknown action 'LFET'" in err
-    assert "no_such_module_xyz: cannot import (ModuleNotFoundError" in err
+    assert ("knowfn list no_such_module_xyz: no such file, and not an importable module "
+            "(No module named 'no_such_module_xyz')") in err
     assert "Traceback" not in err
 
 
