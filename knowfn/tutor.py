@@ -239,7 +239,7 @@ class Tutor:
                 status.append(FAULT)
                 self._fault(name, f"raised {exc!r}", exc)
         if not any(allowed):
-            self._all_forbidden += 1
+            self._all_forbidden += record
             self._warn_once("__all_forbidden__", f"the constrains {sorted(forbidden)} forbid "
                             f"every action in a state; falling back to allowing all "
                             f"(counted as all_forbidden in the report, warned once)")

@@ -149,6 +149,8 @@ def test_mask_forbidding_everything_falls_back_to_all_allowed_counted_and_warned
             assert advice.mask.all() and advice.action == 1
     assert len([w for w in caught if "forbid every action" in str(w.message)]) == 1
     assert t.report().meta["all_forbidden"] == 3
+    assert t.advise(None, record=False).mask.all()  # an evaluation query counts nothing
+    assert t.report().meta["all_forbidden"] == 3
 
 
 def test_ties_are_deterministic_under_a_seed() -> None:
