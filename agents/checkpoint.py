@@ -23,7 +23,7 @@ from agents.errors import CheckpointError
 
 MAGIC = "knowfn_checkpoint"
 VERSION = 1
-MODULE_KEYS = ("q_net", "target_net", "optimizer", "torch_rng")
+MODULE_KEYS = ("q_net", "target_net", "act_net", "optimizer", "torch_rng")
 
 
 def _encode(obj: Any, tensors: list[torch.Tensor]) -> Any:

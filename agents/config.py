@@ -113,7 +113,7 @@ class DQNConfig:
     """The margin ``l`` of that loss (DQfD's 0.8): how far the tutor's action's Q-value must
     exceed every other action's before the term is 0."""
 
-    # --- speed (how the update is computed; none of these change the algorithm) -------------
+    # --- speed (how the update is computed; only overlap_update changes the order of work) --
     precision: str = "auto"
     """Arithmetic of the update's forward and backward passes: ``"bf16"`` (bfloat16 autocast;
     weights, optimizer state, loss and TD target stay float32), ``"fp32"``, or ``"auto"``
@@ -130,6 +130,16 @@ class DQNConfig:
     """Torch threads for the update only (acting keeps the process's setting); 0 (default)
     leaves ``torch.get_num_threads()`` alone. 2 is faster on an otherwise idle 2-core
     machine, but collapses 3–10× when another process holds a core: see docs/speed.md."""
+    overlap_update: str = "auto"
+    """Run each gradient update in a child process while the loop takes the next
+    ``train_freq`` env steps (env, tutor, acting forward), so the update and the loop use two
+    cores (:mod:`agents.overlap`; a thread would not: the loop holds Python's GIL). ``"on"``,
+    ``"off"``, or ``"auto"`` (default): on for networks with convolutions, where an update
+    costs far more than the hand-off (1.3–1.5× steps/s on Breakout), off for MLPs, where it
+    does not (CartPole: 10% slower on). The one change to the algorithm: those steps act with
+    the weights from before the update in flight — one update (``train_freq`` steps) older
+    than in the sequential loop, as in asynchronous/distributed DQNs. Runs stay exactly
+    reproducible and resumable per seed, but differ from ``"off"`` (the textbook order)."""
 
     # --- evaluation and bookkeeping --------------------------------------------------------
     eval_epsilon: float = 0.05
@@ -169,6 +179,9 @@ class DQNConfig:
         if self.precision not in ("auto", "bf16", "fp32"):
             raise ConfigError(f"precision must be 'auto', 'bf16' or 'fp32', got "
                               f"{self.precision!r}")
+        if self.overlap_update not in ("auto", "on", "off"):
+            raise ConfigError(f"overlap_update must be 'auto', 'on' or 'off', got "
+                              f"{self.overlap_update!r}")
         if self.update_threads < 0:
             raise ConfigError(f"update_threads must be >= 0 (0: leave torch's setting), got "
                               f"{self.update_threads!r}")

@@ -10,9 +10,11 @@ Read :meth:`DQN.learn` top to bottom: it is the whole algorithm. Per env step:
    The constrain mask restricts the random and the greedy action alike.
 4. Step the env, store the transition with the NEXT state's mask (the TD target's max uses it).
 5. Feedback to the tutor about step t, once V(s') is known (see :meth:`DQN._feedback`).
-6. Every ``train_freq`` steps after the warm-up one gradient update (:meth:`DQN._update`, the
-   single place a faster implementation needs to change); every ``target_update_interval``
-   steps a target copy.
+6. Every ``train_freq`` steps after the warm-up one gradient update (:meth:`DQN._gradient_step`,
+   the single place a faster implementation needs to change); every ``target_update_interval``
+   steps a target copy. With ``overlap_update`` (the default) the update runs in a worker
+   thread while the loop takes the next ``train_freq`` steps, acting with a copy of the
+   weights from before that update (:meth:`DQN._launch_update`).
 """
 
 from __future__ import annotations
@@ -31,12 +33,14 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import nn
 
+from agents import overlap
 from agents.config import DQNConfig
-from agents.errors import CheckpointError, EnvError, NonFiniteError
+from agents.errors import AgentError, CheckpointError, EnvError, NonFiniteError
+from agents.margin import coefficient as margin_coefficient
 from agents.margin import stored_weight
 from agents.margin import term as margin_term
 from agents.networks import QNetworkFactory, default_q_network
-from agents.replay import ReplayBuffer, make_replay
+from agents.replay import Batch, ReplayBuffer, make_replay
 from agents.schedules import AgentState, Schedule
 from agents.schedules import make as make_schedule
 from knowfn.protocol import Advice, StatefulTutor, TutorProtocol
@@ -133,6 +137,13 @@ class DQN:
             self.q_net.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self.target_net = copy.deepcopy(self.q_net)
         self.target_net.requires_grad_(False)
+        # The network the training loop acts with. Overlapped updates write the online
+        # weights while the loop acts, so acting reads a copy refreshed between updates.
+        self.overlap = overlap.available() and (cfg.overlap_update == "on" or (
+            cfg.overlap_update == "auto" and has_conv))
+        self._act_net = copy.deepcopy(self.target_net) if self.overlap else self.q_net
+        self._worker: overlap.UpdateProcess | None = None
+        self._inflight = False
         self._target_bf16 = self._bf16_shadow(obs_shape, obs_dtype) if self.bf16 else None
         self.optimizer = torch.optim.Adam(self.q_net.parameters(), lr=cfg.lr, eps=cfg.adam_eps,
                                           fused=cfg.fused_adam or None)
@@ -186,6 +197,7 @@ class DQN:
         bar = _progress_bar(steps) if progress else None
         started = last_log = time.perf_counter()
         end = self.step + steps
+        completed = False
         try:
             while self.step < end:
                 if self._obs is None:
@@ -195,8 +207,8 @@ class DQN:
                 learning = t >= cfg.learning_starts
 
                 # 1. Q-values of the current state, when they will be used
-                q = self._q_values(obs) if (learning and tutor is not None) or self._needs_q \
-                    else None
+                q = self._q_values(obs, self._act_net) if (
+                    learning and tutor is not None) or self._needs_q else None
                 if q is not None and self._pending is not None:
                     self._feedback(self._pending, v_next=self._value(q, self._advice))
                 st.q_values = q if learning else None
@@ -219,7 +231,7 @@ class DQN:
                         len(allowed) else int(self.rng.integers(self.n_actions))
                 else:
                     if q is None:
-                        q = self._q_values(obs)
+                        q = self._q_values(obs, self._act_net)
                     action = _masked_argmax(q, mask)
 
                 # 4. env step; advice for the next state; store the transition
@@ -255,14 +267,18 @@ class DQN:
                             self._feedback(pending, v_next=0.0)
                         elif episode_over:  # truncated: one extra forward for V(s')
                             self._feedback(pending, v_next=self._value(
-                                self._q_values(next_obs), next_advice))
+                                self._q_values(next_obs, self._act_net), next_advice))
                         else:
                             self._pending = pending
 
-                # 6. learn
+                # 6. learn (overlapped: started here, finished when the next one starts)
                 if learning and t % cfg.train_freq == 0 and len(self.replay) >= cfg.batch_size:
-                    self._update(t)
+                    if self.overlap:
+                        self._launch_update(t)
+                    else:
+                        self._update(t)
                 if learning and t % cfg.target_update_interval == 0:
+                    self._finish_update()
                     self._sync_target()
 
                 self.step += 1
@@ -286,9 +302,21 @@ class DQN:
                     now = time.perf_counter()
                     on_log(self, self.pop_metrics(now - last_log))
                     last_log = now
+            completed = True
         finally:
-            if bar is not None:
-                bar.close()
+            # the update in flight finishes inside this call (its error, if any, is raised
+            # here unless another one is already on its way out)
+            try:
+                self._finish_update(raise_errors=completed)
+                try:  # after Ctrl-C too: the agent stays consistent for the next learn()
+                    self._pull_optimizer()
+                except AgentError:
+                    if completed:
+                        raise
+            finally:
+                self._stop_worker()
+                if bar is not None:
+                    bar.close()
             result.steps = steps - (end - self.step)
             result.seconds = time.perf_counter() - started
         return result
@@ -321,10 +349,10 @@ class DQN:
         return share
 
     # ------------------------------------------------------------------------- pieces
-    def _q_values(self, obs: Any) -> npt.NDArray[np.float32]:
+    def _q_values(self, obs: Any, net: nn.Module | None = None) -> npt.NDArray[np.float32]:
         np.copyto(self._obs_np[0], obs, casting="unsafe")
         with torch.inference_mode():
-            q = self.q_net(self._obs_t)[0].numpy()
+            q = (net or self.q_net)(self._obs_t)[0].numpy()
         if not np.isfinite(q).all():
             raise NonFiniteError(
                 f"non-finite Q-values {q.tolist()} at step {self.step}: the network diverged "
@@ -350,21 +378,74 @@ class DQN:
         self._pending = None
 
     def _update(self, step: int) -> None:
-        """One gradient step on a replay minibatch (the hot spot; keep it in one place)."""
+        """One gradient step on a replay minibatch, now (the sequential loop)."""
+        self._finish_update()
+        batch = self.replay.sample(self.config.batch_size, self.replay_rng)
+        coef = margin_coefficient(self)
         threads = self.config.update_threads
         if threads and threads != torch.get_num_threads():
             before = torch.get_num_threads()
             torch.set_num_threads(threads)
             try:
-                self._gradient_step(step)
+                self._account(self._gradient_step(step, batch, coef))
             finally:
                 torch.set_num_threads(before)
         else:
-            self._gradient_step(step)
+            self._account(self._gradient_step(step, batch, coef))
 
-    def _gradient_step(self, step: int) -> None:
+    def _launch_update(self, step: int) -> None:
+        """Overlapped update: finish the one in flight, refresh the acting copy with its
+        result, sample the next minibatch here (so the RNG and the replay are only touched by
+        this process), and start it in the update process (:mod:`agents.overlap`). The loop's
+        next ``train_freq`` steps act with weights one update older than the sequential
+        loop's — a fixed lag, so a seeded run is still reproducible exactly (and resumes
+        exactly: the acting copy is checkpointed)."""
+        batch = self.replay.sample(self.config.batch_size, self.replay_rng)
+        coef = margin_coefficient(self)
+        if self._worker is None:
+            self._worker = overlap.UpdateProcess(
+                self, batch, self.config.update_threads or torch.get_num_threads())
+        self._worker.stage(batch)  # into the buffer the update in flight is not reading
+        self._finish_update()
+        self._worker.submit(step, coef)
+        self._inflight = True
+
+    def _finish_update(self, *, raise_errors: bool = True) -> None:
+        """Wait for the overlapped update in flight, if any, and count it."""
+        if not self._inflight:
+            return
+        self._inflight = False
+        assert self._worker is not None
+        try:
+            self._account(self._worker.result())
+        except BaseException:
+            if raise_errors:
+                raise
+        self._act_net = self._worker.acting  # the weights that update produced
+
+    def _pull_optimizer(self) -> None:
+        """Copy the update process's optimizer state into this process's optimizer."""
+        if self._worker is not None:
+            self.optimizer.load_state_dict(self._worker.optimizer_state())
+
+    def _stop_worker(self) -> None:
+        worker, self._worker, self._inflight = self._worker, None, False
+        if worker is not None:
+            worker.close()
+
+    def _account(self, result: tuple[float, float]) -> None:
+        loss_value, q_mean = result
+        self.updates += 1
+        m = self._metrics
+        m["loss"] += loss_value
+        m["q"] += q_mean
+        m["n"] += 1
+
+    def _gradient_step(self, step: int, b: Batch, margin_coef: float) -> tuple[float, float]:
+        """The update on minibatch ``b``; returns (loss, mean Q of the taken actions). Runs
+        in the worker thread when updates overlap: it reads only its arguments, the networks,
+        the optimizer and the config."""
         cfg = self.config
-        b = self.replay.sample(cfg.batch_size, self.replay_rng)
         # One bf16 autocast region (when self.bf16) for all three forwards, so the online
         # weights are cast to bf16 once per update; the online forward with grad comes first
         # (autocast caches that cast, grad-tracking, for the no-grad forward after it). The
@@ -393,7 +474,7 @@ class DQN:
         else:
             loss = F.mse_loss(q_taken, target)
         if cfg.margin_loss > 0.0:  # DQfD large margin on the tutor's transitions
-            extra = margin_term(self, q_all, b)
+            extra = margin_term(margin_coef, q_all, b, cfg.margin)
             loss = loss if extra is None else loss + extra
         loss_value = float(loss.item())
         if not math.isfinite(loss_value):
@@ -403,11 +484,7 @@ class DQN:
         if cfg.max_grad_norm is not None:
             nn.utils.clip_grad_norm_(self.q_net.parameters(), cfg.max_grad_norm)
         self.optimizer.step()
-        self.updates += 1
-        m = self._metrics
-        m["loss"] += loss_value
-        m["q"] += float(q_taken.detach().mean())
-        m["n"] += 1
+        return loss_value, float(q_taken.detach().mean())
 
     def _sync_target(self, *, copy_online: bool = True) -> None:
         """The hard target update (online → target), and the target's bf16 shadow."""
@@ -488,12 +565,14 @@ class DQN:
     # ------------------------------------------------------------------------- acting
     def q_values(self, obs: Any) -> npt.NDArray[np.float32]:
         """Q(obs, ·) from the online network."""
+        self._finish_update()
         return self._q_values(obs)
 
     def act(self, obs: Any, info: Mapping[str, Any] | None = None, *, epsilon: float = 0.0,
             use_masks: bool = True, rng: np.random.Generator | None = None) -> int:
         """The learned policy's action (tau = 0): epsilon-greedy on Q, within the tutor's
         mask when there is a tutor and ``use_masks``."""
+        self._finish_update()
         mask = None
         if self.tutor is not None and use_masks:
             # An evaluation query: the tutor's report keeps describing training states only.
@@ -539,6 +618,8 @@ class DQN:
         """Everything a resumed run needs, between episodes (call it from ``on_episode`` or
         after ``learn`` returns; mid-episode the episode in progress is not saved and a
         resumed run starts a new one). Tensors, numpy arrays and JSON values only."""
+        self._finish_update()
+        self._pull_optimizer()
         for p in self.q_net.parameters():
             if not torch.isfinite(p).all():
                 raise NonFiniteError(f"refusing to checkpoint non-finite weights at step "
@@ -550,6 +631,8 @@ class DQN:
             "config": self.config.to_dict(),
             "q_net": self.q_net.state_dict(),
             "target_net": self.target_net.state_dict(),
+            # the acting copy (one update behind q_net while updates overlap)
+            "act_net": None if self._act_net is self.q_net else self._act_net.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "meta": {
                 "step": self.step, "resets": self.resets, "updates": self.updates,
@@ -587,10 +670,16 @@ class DQN:
         if state.get("format") != STATE_FORMAT:
             raise CheckpointError(f"checkpoint format {state.get('format')!r}, this version "
                                   f"reads {STATE_FORMAT}")
+        self._finish_update()
+        self._stop_worker()  # its optimizer state is about to be replaced
         try:
             self.q_net.load_state_dict(state["q_net"])
             self.target_net.load_state_dict(state["target_net"])
             self._sync_target(copy_online=False)
+            act = state.get("act_net")
+            if self._act_net is not self.q_net:
+                self._act_net.load_state_dict(act if act is not None and not weights_only
+                                              else state["q_net"])
         except (RuntimeError, KeyError) as exc:
             raise CheckpointError(f"the checkpoint's network does not fit this agent ({exc}); "
                                   f"was it trained with another env or network?") from None

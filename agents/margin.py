@@ -71,12 +71,19 @@ def margin_loss(q: torch.Tensor, actions: torch.Tensor, from_tutor: torch.Tensor
     return (w * j).sum() / q.shape[0]
 
 
-def term(agent: DQN, q: torch.Tensor, batch: Batch) -> torch.Tensor | None:
-    """``L_margin`` for one update of ``agent`` (None when its coefficient is 0 now)."""
+def coefficient(agent: DQN) -> float:
+    """``λ b_t`` for an update of ``agent`` now: ``margin_loss`` times the tutoring budget.
+    Read when the update is launched (the agent's state moves on while an overlapped update
+    runs)."""
     from agents.adaptive import budget_of
 
-    cfg = agent.config
-    coef = cfg.margin_loss * budget_of(agent.tau_schedule, agent.state, agent.last_tau)
+    if agent.config.margin_loss <= 0.0:
+        return 0.0
+    return agent.config.margin_loss * budget_of(agent.tau_schedule, agent.state, agent.last_tau)
+
+
+def term(coef: float, q: torch.Tensor, batch: Batch, margin: float) -> torch.Tensor | None:
+    """``L_margin`` for one update with coefficient ``coef`` (None when it adds nothing)."""
     if coef <= 0.0 or not bool(batch.from_tutor.any()):
         return None
-    return coef * margin_loss(q, batch.actions, batch.from_tutor, batch.tutor_weight, cfg.margin)
+    return coef * margin_loss(q, batch.actions, batch.from_tutor, batch.tutor_weight, margin)

@@ -334,8 +334,10 @@ def test_margin_loss_off_changes_nothing_on_changes_learning(monkeypatch: pytest
         m.setattr(agents.dqn, "margin_term", spy)
         late.learn(50)
     assert calls  # asked, and the term itself returns None at coefficient 0
-    from agents.margin import term
-    assert term(late, torch.zeros(2, 2), late.replay.sample(2, np.random.default_rng(0))) is None
+    from agents.margin import coefficient, term
+    assert coefficient(late) == 0.0
+    assert term(coefficient(late), torch.zeros(2, 2),
+                late.replay.sample(2, np.random.default_rng(0)), late.config.margin) is None
 
 
 def test_budget_of_linear_is_tau() -> None:

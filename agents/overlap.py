@@ -1,0 +1,239 @@
+"""The overlapped update: DQN's gradient step in a forked child process.
+
+Why a process and not a thread: the update is ~20 ms of torch kernels, but each of its ~150
+operators takes Python's GIL to dispatch, and the training loop (env wrappers, the tutor, the
+replay) holds the GIL most of the time it runs. Measured on 2 cores (docs/speed.md): an update
+in a thread next to env steps took 53 ms instead of 19; next to a pure-Python loop, 526 ms.
+A forked child has its own interpreter, so the update and the loop really run on two cores.
+
+How: before the fork the online network, the target network (and its bf16 shadow) and two
+copies of the acting network are moved into anonymous shared mappings (``mmap``, in place:
+the same ``Parameter`` objects, new storage), and two minibatch buffers are allocated there.
+Anonymous mappings, not ``Tensor.share_memory_()``: those live in ``/dev/shm``, which Docker
+caps at 64 MiB by default, and running out of it there is a SIGBUS, not an error. The child
+(forked: nothing is pickled, any network class works) waits on a pipe; the parent writes the
+next minibatch into the idle buffer, waits for the update in flight, switches its acting
+network to the copy the child just refreshed, and starts the next update. The child's Adam
+updates the shared online weights in place and then copies them into the acting copy the
+parent is not using, so the parent never reads a half-written tensor.
+
+The optimizer's state lives in the child while it runs and is copied back on demand
+(:meth:`UpdateProcess.optimizer_state`: checkpoints, end of ``learn``), so the parent's ``DQN``
+is a complete, checkpointable agent whenever no update is in flight. The child ignores SIGINT
+(Ctrl-C reaches the whole process group; the parent finishes the update in flight and stops
+the child itself) and exits when the pipe closes (the parent died). Needs the ``fork`` start
+method (Linux, macOS); elsewhere :func:`available` is False and the agent updates in-process.
+"""
+
+from __future__ import annotations
+
+import copy
+import gc
+import io
+import mmap
+import multiprocessing as mp
+import multiprocessing.connection
+import signal
+import traceback
+import weakref
+from dataclasses import fields
+from typing import TYPE_CHECKING, Any
+
+import torch
+from torch import nn
+
+from agents.errors import AgentError, NonFiniteError
+
+if TYPE_CHECKING:
+    from agents.dqn import DQN
+    from agents.replay import Batch
+
+_SHARED: weakref.WeakSet[nn.Module] = weakref.WeakSet()  # not an attribute: deepcopy keeps those
+
+
+def available() -> bool:
+    """Whether this platform can fork (the overlapped update needs it)."""
+    return "fork" in mp.get_all_start_methods()
+
+
+def shared_empty_like(t: torch.Tensor) -> torch.Tensor:
+    """An uninitialised tensor with ``t``'s shape, dtype and strides in an anonymous shared
+    mapping: a forked child and its parent see the same memory."""
+    n = max(1, t.untyped_storage().nbytes() // t.element_size())
+    flat = torch.frombuffer(mmap.mmap(-1, n * t.element_size()), dtype=t.dtype, count=n)
+    return torch.as_strided(flat, t.size(), t.stride(), t.storage_offset())
+
+
+def share(module: nn.Module) -> nn.Module:
+    """Move ``module``'s parameters and buffers into shared mappings, in place (the same
+    objects, so optimizers keep working); once per module. Returns the module."""
+    if module not in _SHARED:
+        with torch.no_grad():
+            for t in (*module.parameters(), *module.buffers()):
+                shared = shared_empty_like(t.data)
+                shared.copy_(t.data)
+                t.data = shared
+        _SHARED.add(module)
+    return module
+
+
+class UpdateProcess:
+    """A child process that runs ``agent._gradient_step`` on shared weights.
+
+    ``UpdateProcess(agent, like, threads)`` forks now; ``like`` is a minibatch whose shapes
+    and dtypes every later one has. Then per update: ``stage(batch)`` (while the previous one
+    may still run), ``result()`` for the previous one, ``submit(step, coef)``. One update is
+    in flight at most; ``optimizer_state()`` between updates; ``close()`` at the end.
+    ``acting`` is the network the parent acts with: ``agent._act_net`` at first, then the
+    copy the child refreshed after each update.
+    """
+
+    def __init__(self, agent: DQN, like: Batch, threads: int) -> None:
+        for m in (agent.q_net, agent.target_net, agent._target_bf16, agent._act_net):
+            if m is not None:
+                share(m)
+        self._acting = (agent._act_net, share(copy.deepcopy(agent._act_net)))
+        self._slot = 0  # the acting copy the parent uses; the child writes the other
+        self._batches = tuple({f.name: shared_empty_like(getattr(like, f.name))
+                               for f in fields(like)
+                               if isinstance(getattr(like, f.name), torch.Tensor)}
+                              for _ in range(2))
+        self._staged = self._running = 0
+        ctx = mp.get_context("fork")
+        self._conn, child_conn = ctx.Pipe()
+        self._proc = ctx.Process(target=_serve, name="knowfn-update", daemon=True,
+                                 args=(agent, child_conn, self._batches, self._acting, threads))
+        self._proc.start()
+        child_conn.close()
+        self._busy = False
+
+    @property
+    def acting(self) -> nn.Module:
+        return self._acting[self._slot]
+
+    def stage(self, batch: Batch) -> None:
+        """Copy ``batch`` into the minibatch buffer the update in flight is not reading."""
+        self._staged = 1 - self._running if self._busy else self._running
+        buffer = self._batches[self._staged]
+        for f in fields(batch):
+            value, buf = getattr(batch, f.name), buffer.get(f.name)
+            if buf is not None:
+                buf.copy_(value)
+            elif isinstance(value, torch.Tensor):
+                raise AgentError(f"replay batch field {f.name!r} appeared after the first "
+                                 f"batch; a replay buffer must return the same fields")
+
+    def submit(self, step: int, margin_coef: float) -> None:
+        """Start the update of ``step`` on the staged minibatch."""
+        assert not self._busy, "one update in flight at most"
+        self._running = self._staged
+        self._send(("update", step, margin_coef, self._running, 1 - self._slot))
+        self._busy = True
+
+    def result(self) -> tuple[float, float]:
+        """Wait for the update in flight: (loss, mean Q of the taken actions), and switch
+        :attr:`acting` to the weights it produced. Re-raises the child's error (a
+        NonFiniteError stays one)."""
+        assert self._busy, "no update in flight"
+        self._busy = False
+        msg = self._recv()
+        if msg[0] == "error":
+            raise _rebuild(msg[1])
+        self._slot = 1 - self._slot
+        return float(msg[1]), float(msg[2])
+
+    def optimizer_state(self) -> dict[str, Any]:
+        """The child's optimizer state dict (no update may be in flight)."""
+        assert not self._busy, "finish the update in flight first"
+        self._send(("optimizer",))
+        msg = self._recv()
+        if msg[0] == "error":
+            raise _rebuild(msg[1])
+        state: dict[str, Any] = torch.load(io.BytesIO(msg[1]), weights_only=True)
+        return state
+
+    def close(self) -> None:
+        """Stop the child (waits for the update in flight, discarding its result)."""
+        try:
+            if self._busy:
+                self._busy = False
+                self._recv()
+            self._send(("stop",))
+        except (AgentError, OSError):
+            pass
+        self._proc.join(timeout=10)
+        if self._proc.is_alive():
+            self._proc.terminate()
+            self._proc.join()
+        self._conn.close()
+
+    def _send(self, msg: tuple[Any, ...]) -> None:
+        try:
+            self._conn.send(msg)
+        except OSError:
+            raise self._died() from None
+
+    def _recv(self) -> tuple[Any, ...]:
+        try:
+            msg: tuple[Any, ...] = self._conn.recv()
+        except (EOFError, OSError):
+            raise self._died() from None
+        return msg
+
+    def _died(self) -> AgentError:
+        self._proc.join(timeout=5)
+        return AgentError(f"the update process died (exit code {self._proc.exitcode}; -9 is "
+                          f"usually the out-of-memory killer). Rerun with --set "
+                          f"overlap_update=off to run updates in-process and see the error "
+                          f"there")
+
+
+def _serve(agent: DQN, conn: multiprocessing.connection.Connection,
+           buffers: tuple[dict[str, torch.Tensor], ...], acting: tuple[nn.Module, ...],
+           threads: int) -> None:
+    """The child's loop: updates on the shared minibatches until told to stop."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    torch.set_num_threads(threads)
+    # The child needs the networks and the optimizer only. Dropping the rest (the replay
+    # above all) lets the parent rewrite those pages without copy-on-write duplicates.
+    agent.replay = agent.env = agent.tutor = None  # type: ignore[assignment]
+    gc.collect()
+    from agents.replay import Batch
+
+    batches = [Batch(**{f.name: b.get(f.name) for f in fields(Batch)})  # type: ignore[arg-type]
+               for b in buffers]
+    online = [t for t in agent.q_net.state_dict().values()]
+    copies = [list(m.state_dict().values()) for m in acting]
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            return
+        try:
+            if msg[0] == "update":
+                _, step, coef, batch, write = msg
+                loss, q = agent._gradient_step(int(step), batches[batch], float(coef))
+                with torch.no_grad():
+                    torch._foreach_copy_(copies[write], online)
+                conn.send(("ok", loss, q))
+            elif msg[0] == "optimizer":
+                out = io.BytesIO()
+                torch.save(agent.optimizer.state_dict(), out)
+                conn.send(("ok", out.getvalue()))
+            else:
+                return
+        except BaseException as exc:  # noqa: BLE001 - every failure goes to the parent
+            conn.send(("error", _describe(exc)))
+
+
+def _describe(exc: BaseException) -> dict[str, Any]:
+    return {"type": type(exc).__name__, "message": str(exc),
+            "step": getattr(exc, "step", None), "cause": getattr(exc, "cause", None),
+            "traceback": "".join(traceback.format_exception(exc))}
+
+
+def _rebuild(info: dict[str, Any]) -> AgentError:
+    if info["type"] == "NonFiniteError":
+        return NonFiniteError(info["message"], step=int(info["step"]), cause=str(info["cause"]))
+    return AgentError(f"the update failed in the update process: {info['type']}: "
+                      f"{info['message']}\n{info['traceback']}")

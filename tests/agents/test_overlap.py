@@ -1,0 +1,208 @@
+"""The overlapped update (agents/overlap.py): a forked child runs the gradient step.
+
+The central check: an overlapped run is bit-identical to an in-process model of the same
+schedule (``Lagged`` below: sample, finish the previous update, then update now while acting
+keeps the weights of the last finished update). So the child computes exactly the update the
+parent would, the shared weights, target copies and bf16 shadow reach it, and the acting copy
+switches at the documented points. Plus: errors and deaths of the child, Ctrl-C, no process
+left behind, resume, and what ``auto`` picks.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import knowfn
+from agents import DQN, AgentError, DQNConfig, NonFiniteError
+from agents import overlap as ov
+from agents.margin import coefficient
+from tests.agents.envs import StackEnv
+
+pytestmark = pytest.mark.skipif(not ov.available(), reason="needs the fork start method")
+
+CARTPOLE = DQNConfig(total_steps=900, learning_starts=200, batch_size=32, train_freq=2,
+                     target_update_interval=100, mlp_hidden=(32, 32), tau_decay_steps=600,
+                     epsilon_decay_steps=600, seed=3, overlap_update="on")
+IMAGES = DQNConfig(total_steps=240, learning_starts=50, batch_size=16, buffer_size=300,
+                   target_update_interval=40, train_freq=4, seed=1, overlap_update="on")
+
+
+@knowfn.guide(actions=["left", "right"])
+def lean(obs: np.ndarray) -> str:
+    return "right" if obs[2] + 0.5 * obs[3] > 0 else "left"
+
+
+class Lagged(DQN):
+    """The overlapped schedule, computed in-process (the reference)."""
+
+    _ahead = False
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        # the same (page-aligned) memory as the real run: MKL's float results may depend on
+        # the alignment of the operands
+        for m in (self.q_net, self.target_net, self._target_bf16, self._act_net):
+            if m is not None:
+                ov.share(m)
+
+    def _launch_update(self, step: int) -> None:
+        batch = self.replay.sample(self.config.batch_size, self.replay_rng)
+        coef = coefficient(self)
+        self._finish_update()
+        self._account(self._gradient_step(step, batch, coef))
+        self._ahead = True  # q_net is one update ahead of the acting copy
+
+    def _finish_update(self, *, raise_errors: bool = True) -> None:
+        if self._ahead:
+            self._act_net.load_state_dict(self.q_net.state_dict())
+            self._ahead = False
+
+
+def _cartpole(cls: type[DQN] = DQN, **kw: Any) -> DQN:
+    return cls(gym.make("CartPole-v1"), CARTPOLE.replace(**kw),
+               tutor=knowfn.Tutor([lean], seed=3))
+
+
+def _images(cls: type[DQN] = DQN, **kw: Any) -> DQN:
+    return cls(StackEnv(length=40), IMAGES.replace(**kw))
+
+
+def _same(a: DQN, b: DQN) -> None:
+    assert a.history.episode_returns == b.history.episode_returns
+    assert a.history.tutor_share == b.history.tutor_share
+    assert a.updates == b.updates > 0
+    for net in ("q_net", "target_net", "_act_net"):
+        for p, q in zip(getattr(a, net).state_dict().values(),
+                        getattr(b, net).state_dict().values(), strict=True):
+            assert torch.equal(p, q), net
+    sa, sb = a.optimizer.state_dict()["state"], b.optimizer.state_dict()["state"]
+    assert sa.keys() == sb.keys() and sa
+    for k in sa:
+        for name in sa[k]:
+            assert torch.equal(sa[k][name], sb[k][name]), (k, name)
+
+
+@pytest.mark.parametrize("make", [_cartpole, _images], ids=["mlp+tutor", "cnn+bf16"])
+def test_overlapped_run_equals_the_in_process_model_of_its_schedule(make: Any) -> None:
+    real, model = make(), make(Lagged)
+    real.learn()
+    model.learn()
+    _same(real, model)
+    assert not mp.active_children()  # the update process ends with learn()
+
+
+def test_overlap_differs_from_the_sequential_loop_only_through_the_weights() -> None:
+    # with the optimizer's step a no-op (the fork inherits the patch) the weights never
+    # change, so the lag is invisible: same RNG use, same batches, same actions, same losses
+    on, off = _cartpole(), _cartpole(overlap_update="off")
+    for agent in (on, off):
+        agent.optimizer.step = lambda *a, **k: None  # type: ignore[method-assign]
+    on.learn()
+    off.learn()
+    assert on.history.episode_returns == off.history.episode_returns
+    assert on.updates == off.updates
+    assert on.replay_rng.bit_generator.state == off.replay_rng.bit_generator.state
+    assert on.pop_metrics()["loss"] == off.pop_metrics()["loss"]
+    # with learning, it is a different (still reproducible) run
+    a, b, c = _cartpole(), _cartpole(), _cartpole(overlap_update="off")
+    for x in (a, b, c):
+        x.learn()
+    _same(a, b)
+    assert any(not torch.equal(p, q)
+               for p, q in zip(a.q_net.parameters(), c.q_net.parameters(), strict=True))
+
+
+def test_learn_in_pieces_and_resume_equal_one_call(tmp_path: Path) -> None:
+    whole = _images()
+    whole.learn(240)
+    pieces = _images()
+    for n in (70, 1, 3, 86):  # 160 steps: the end of the 4th 40-step episode
+        pieces.learn(n)
+    pieces.save(tmp_path / "a.pt")
+    resumed = _images()
+    resumed.restore(tmp_path / "a.pt")
+    for agent in (pieces, resumed):
+        agent.learn(80)
+    assert pieces.step == resumed.step == whole.step == 240
+    _same(pieces, whole)
+    _same(resumed, whole)
+
+
+def test_a_non_finite_loss_in_the_child_is_the_same_error_in_the_parent() -> None:
+    agent = _cartpole()
+
+    def boom(step: int, batch: Any, coef: float) -> tuple[float, float]:
+        raise NonFiniteError(f"non-finite loss at step {step}", step=step, cause="loss")
+
+    agent._gradient_step = boom  # type: ignore[method-assign]  # inherited by the fork
+    with pytest.raises(NonFiniteError, match="non-finite loss at step 200") as info:
+        agent.learn()
+    assert info.value.step == 200 and info.value.cause == "loss"
+    assert not mp.active_children()
+
+
+def test_other_errors_and_a_dead_child_name_the_update_process() -> None:
+    agent = _cartpole()
+
+    def fail(step: int, batch: Any, coef: float) -> tuple[float, float]:
+        raise ValueError("bad shapes in a custom network")
+
+    agent._gradient_step = fail  # type: ignore[method-assign]
+    with pytest.raises(AgentError, match="update process: ValueError: bad shapes"):
+        agent.learn()
+    dead = _cartpole()
+
+    def die(step: int, batch: Any, coef: float) -> tuple[float, float]:
+        os._exit(3)
+
+    dead._gradient_step = die  # type: ignore[method-assign]
+    with pytest.raises(AgentError, match=r"update process died \(exit code 3.*overlap_update"):
+        dead.learn()
+    assert not mp.active_children()
+
+
+def test_interrupting_learn_leaves_a_consistent_agent() -> None:
+    agent = _cartpole()
+
+    def stop(a: DQN, episode: int, ret: float, length: int, share: float) -> None:
+        if a.updates > 50:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        agent.learn(on_episode=stop)
+    assert not mp.active_children()
+    # the optimizer state came back from the child: one Adam step per update
+    steps = {float(s["step"]) for s in agent.optimizer.state_dict()["state"].values()}
+    assert steps == {float(agent.updates)}
+    for p, q in zip(agent._act_net.parameters(), agent.q_net.parameters(), strict=True):
+        assert torch.equal(p, q)  # acting has the last update's weights
+    agent.learn(100)  # and it goes on
+    assert not mp.active_children()
+
+
+def test_auto_overlaps_convolutional_networks_only() -> None:
+    assert _images(overlap_update="auto").overlap
+    assert not _cartpole(overlap_update="auto").overlap
+    assert not _images(overlap_update="off").overlap
+    with pytest.raises(ValueError, match="overlap_update must be 'auto', 'on' or 'off'"):
+        DQNConfig(overlap_update="yes")
+
+
+def test_shared_tensors_keep_their_layout_and_stay_shared_through_loads() -> None:
+    net = torch.nn.Conv2d(4, 8, 3).to(memory_format=torch.channels_last)  # type: ignore
+    before = [t.clone() for t in net.parameters()]
+    ov.share(net)
+    w = net.weight
+    assert w.is_contiguous(memory_format=torch.channels_last)
+    assert all(torch.equal(a, b) for a, b in zip(before, net.parameters(), strict=True))
+    ptr = w.data_ptr()
+    net.load_state_dict({k: torch.zeros_like(v) for k, v in net.state_dict().items()})
+    assert w.data_ptr() == ptr and not w.any()  # copied in place: still the shared memory
