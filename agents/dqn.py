@@ -12,9 +12,10 @@ Read :meth:`DQN.learn` top to bottom: it is the whole algorithm. Per env step:
 5. Feedback to the tutor about step t, once V(s') is known (see :meth:`DQN._feedback`).
 6. Every ``train_freq`` steps after the warm-up one gradient update (:meth:`DQN._gradient_step`,
    the single place a faster implementation needs to change); every ``target_update_interval``
-   steps a target copy. With ``overlap_update`` (the default) the update runs in a worker
-   thread while the loop takes the next ``train_freq`` steps, acting with a copy of the
-   weights from before that update (:meth:`DQN._launch_update`).
+   steps a target copy. With ``overlap_update`` (default for CNNs) the update runs in a
+   forked child process (:mod:`agents.overlap`) while the loop takes the next ``train_freq``
+   steps, acting with a copy of the weights from before that update
+   (:meth:`DQN._launch_update`).
 """
 
 from __future__ import annotations
@@ -198,6 +199,9 @@ class DQN:
         started = last_log = time.perf_counter()
         end = self.step + steps
         completed = False
+        flushing = cfg.flush_denormal and not flush_denormal_is_on()
+        if flushing:
+            torch.set_flush_denormal(True)
         try:
             while self.step < end:
                 if self._obs is None:
@@ -315,6 +319,8 @@ class DQN:
                         raise
             finally:
                 self._stop_worker()
+                if flushing:
+                    torch.set_flush_denormal(False)
                 if bar is not None:
                     bar.close()
             result.steps = steps - (end - self.step)
@@ -707,6 +713,12 @@ class DQN:
         if state.get("tutor") is not None and isinstance(self.tutor, StatefulTutor):
             self.tutor.load_state_dict(state["tutor"])
         self._obs, self._advice, self._pending = None, None, None
+
+
+def flush_denormal_is_on() -> bool:
+    """Whether this thread flushes denormal floats to zero (torch has a setter, no getter):
+    a denormal times one is zero exactly when flushing is on."""
+    return bool((torch.tensor([1e-39], dtype=torch.float32) * 1.0)[0] == 0.0)
 
 
 def cpu_has_native_bf16() -> bool:

@@ -194,6 +194,7 @@ def _serve(agent: DQN, conn: multiprocessing.connection.Connection,
     """The child's loop: updates on the shared minibatches until told to stop."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     torch.set_num_threads(threads)
+    torch.set_flush_denormal(agent.config.flush_denormal)  # per thread: say it here too
     # The child needs the networks and the optimizer only. Dropping the rest (the replay
     # above all) lets the parent rewrite those pages without copy-on-write duplicates.
     agent.replay = agent.env = agent.tutor = None  # type: ignore[assignment]

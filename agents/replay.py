@@ -16,6 +16,7 @@ next ``sample`` call (no per-update allocation): use them before sampling again.
 
 from __future__ import annotations
 
+import mmap
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -27,6 +28,26 @@ import torch
 from agents.errors import CheckpointError, ConfigError
 
 _VERIFY_FIRST = 1_000  # transitions whose stacks FrameReplay verifies in full
+
+
+def stored_array(shape: tuple[int, ...] | int, dtype: Any, fill: int = 0) -> np.ndarray:
+    """A ``fill``-ed array for stored transitions, in its own anonymous mapping that forked
+    children do not inherit (``MADV_DONTFORK``; plain ``np.full`` where that is missing or
+    the array is small). The overlapped update (:mod:`agents.overlap`) forks a child that
+    never reads the replay; were it to inherit these pages, every page the loop rewrites
+    while the child lives would be copied: up to a second 6.8 GiB for 1M Atari transitions.
+    Pages are still allocated lazily, as they fill."""
+    dims = (shape,) if isinstance(shape, int) else tuple(shape)
+    dt = np.dtype(dtype)
+    nbytes = int(np.prod(dims, dtype=np.int64)) * dt.itemsize
+    if nbytes < 1 << 20 or not hasattr(mmap, "MADV_DONTFORK"):
+        return np.full(dims, fill, dt)
+    region = mmap.mmap(-1, nbytes)
+    region.madvise(mmap.MADV_DONTFORK)
+    out = np.frombuffer(region, dtype=dt).reshape(dims)
+    if fill:
+        out.fill(fill)
+    return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,12 +112,12 @@ class _Common(ReplayBuffer):
         if capacity <= 0:
             raise ConfigError(f"replay capacity must be > 0, got {capacity}")
         self.capacity, self.n_actions, self.store_masks = capacity, n_actions, store_masks
-        self.actions = np.zeros(capacity, np.int64)
-        self.rewards = np.zeros(capacity, np.float32)
-        self.dones = np.zeros(capacity, np.bool_)
-        self.from_tutor = np.zeros(capacity, np.bool_)
-        self.tutor_weight = np.zeros(capacity, np.float32)
-        self.next_mask = np.ones((capacity if store_masks else 1, n_actions), np.bool_)
+        self.actions = stored_array(capacity, np.int64)
+        self.rewards = stored_array(capacity, np.float32)
+        self.dones = stored_array(capacity, np.bool_)
+        self.from_tutor = stored_array(capacity, np.bool_)
+        self.tutor_weight = stored_array(capacity, np.float32)
+        self.next_mask = stored_array((capacity if store_masks else 1, n_actions), np.bool_, 1)
         self.count = 0  # transitions ever added (monotonic)
         self.oldest = 0  # oldest transition still valid (monotonic id)
         self._out: dict[str, np.ndarray] = {}
@@ -193,8 +214,8 @@ class VectorReplay(_Common):
                  n_actions: int, store_masks: bool = True) -> None:
         super().__init__(capacity, n_actions, store_masks)
         self.obs_shape, self.obs_dtype = tuple(obs_shape), np.dtype(obs_dtype)
-        self.obs = np.zeros((capacity, *self.obs_shape), self.obs_dtype)
-        self.next_obs = np.zeros((capacity, *self.obs_shape), self.obs_dtype)
+        self.obs = stored_array((capacity, *self.obs_shape), self.obs_dtype)
+        self.next_obs = stored_array((capacity, *self.obs_shape), self.obs_dtype)
 
     def add(self, obs: Any, action: int, reward: float, next_obs: Any, done: bool,
             next_mask: npt.NDArray[np.bool_] | None, new_episode: bool,
@@ -239,9 +260,9 @@ class FrameReplay(_Common):
         # Each episode start writes k-1 extra frames; the slack keeps ~capacity transitions
         # valid for episodes of >= 100 steps (older ones are dropped when their frames go).
         self.frame_capacity = frame_capacity or capacity + max(8 * self.k, capacity // 32)
-        self.frames = np.zeros((self.frame_capacity, *self.obs_shape[1:]), np.uint8)
+        self.frames = stored_array((self.frame_capacity, *self.obs_shape[1:]), np.uint8)
         self.frame_count = 0
-        self.end = np.zeros(capacity, np.int64)  # monotonic index of obs's newest frame
+        self.end = stored_array(capacity, np.int64)  # monotonic index of obs's newest frame
         self._offsets = np.arange(-self.k + 1, 1, dtype=np.int64)
 
     def _write_frame(self, frame: npt.NDArray[np.uint8]) -> None:

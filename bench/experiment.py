@@ -222,7 +222,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=50_000, help="agent steps per run")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--first-seed", type=int, default=0)
-    ap.add_argument("--jobs", type=int, default=2, help="runs in parallel (one per core)")
+    ap.add_argument("--jobs", type=int, default=2,
+                    help="runs in parallel (one per core; an overlapped run also has an update "
+                         "process, so with --jobs = cores the cores stay busy either way)")
     ap.add_argument("--variants", default=",".join(DEFAULT_VARIANTS),
                     help=f"comma-separated, from {', '.join(VARIANTS)}")
     ap.add_argument("--seeds-for", action="append", default=[], metavar="VARIANT=N",

@@ -4,6 +4,9 @@ Trains ``--warmup`` steps untimed, then profiles ``--steps`` steps and prints ms
 spent in: the env, the tutor's advice and feedback, the acting forward, replay add, and the
 update split into replay sampling, the forwards, backward and optimizer — the categories of
 ``docs/speed.md``. ``--torch`` adds a torch.profiler table of one update's operators.
+With the overlapped update (the default for Breakout) the update runs in a child process that
+cProfile does not see: the table then shows the loop's side (starting an update, waiting for
+it); ``--set overlap_update=off`` gives the update's own breakdown.
 
     python bench/profile_learn.py [--size 84] [--tutor] [--steps 2000] [--set precision=fp32]
 """
@@ -28,7 +31,9 @@ PARTS = [
     ("tutor feedback", "", "feedback"),
     ("acting forward (_q_values)", "agents/dqn.py", "_q_values"),
     ("replay add", "agents/replay.py", "add"),
-    ("update, total (_update)", "agents/dqn.py", "_update"),
+    ("update, total (_update, in-process)", "agents/dqn.py", "_update"),
+    ("overlapped update: start (_launch_update)", "agents/dqn.py", "_launch_update"),
+    ("  waiting for the update process", "agents/overlap.py", "result"),
     ("  replay sample", "agents/replay.py", "sample"),
     ("  forward passes (network forward)", "agents/networks.py", "forward"),
     ("  backward", "torch/_tensor.py", "backward"),

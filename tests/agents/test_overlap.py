@@ -206,3 +206,40 @@ def test_shared_tensors_keep_their_layout_and_stay_shared_through_loads() -> Non
     ptr = w.data_ptr()
     net.load_state_dict({k: torch.zeros_like(v) for k, v in net.state_dict().items()})
     assert w.data_ptr() == ptr and not w.any()  # copied in place: still the shared memory
+
+
+def _rss_mib(pid: int) -> float:
+    with open(f"/proc/{pid}/status") as f:
+        line = next(x for x in f if x.startswith("VmRSS:"))
+    return int(line.split()[1]) / 1024
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="needs Linux /proc")
+def test_the_child_does_not_keep_the_replay_memory() -> None:
+    # the parent keeps rewriting the replay; a child still mapping it would turn every
+    # rewritten page into a copy (a 1M-transition Atari buffer is 6.8 GiB)
+    agent = DQN(StackEnv(length=40), IMAGES.replace(buffer_size=200_000))
+    frames = agent.replay.frames  # type: ignore[attr-defined]
+    frames[:] = 1  # make all 250 MiB of it resident
+    seen: list[tuple[float, float]] = []
+
+    def measure(a: DQN, *rest: Any) -> None:
+        if a._worker is not None and a.updates > 3 and not seen:  # the child is serving
+            seen.append((_rss_mib(os.getpid()), _rss_mib(a._worker._proc.pid)))
+
+    agent.learn(120, on_episode=measure)
+    parent, child = seen[0]
+    size = frames.nbytes / 2**20
+    assert size > 240 and parent > size
+    assert child < parent - 0.9 * size, (parent, child, size)
+
+
+def test_the_update_process_flushes_denormals_too() -> None:
+    from agents.dqn import flush_denormal_is_on
+
+    for flush in (True, False):
+        agent = _cartpole(flush_denormal=flush)
+        agent._gradient_step = (  # type: ignore[method-assign]
+            lambda step, batch, coef: (float(flush_denormal_is_on()), 0.0))
+        agent.learn(300)
+        assert agent.pop_metrics()["loss"] == float(flush)

@@ -114,3 +114,25 @@ def test_update_threads_restores_the_callers_setting() -> None:
     agent = _agent(precision="fp32", update_threads=before + 1)
     agent.learn(80)
     assert agent.updates > 0 and torch.get_num_threads() == before
+
+
+def test_learn_flushes_denormals_while_it_runs_and_restores_the_setting() -> None:
+    from agents.dqn import flush_denormal_is_on
+
+    seen: list[bool] = []
+
+    def probe(a: DQN, *rest: object) -> None:
+        seen.append(flush_denormal_is_on())
+
+    assert not flush_denormal_is_on()
+    _agent().learn(80, on_episode=probe)
+    assert seen and all(seen) and not flush_denormal_is_on()
+    seen.clear()
+    _agent(flush_denormal=False).learn(80, on_episode=probe)
+    assert seen and not any(seen)
+    torch.set_flush_denormal(True)  # the caller's own choice survives
+    try:
+        _agent().learn(40)
+        assert flush_denormal_is_on()
+    finally:
+        torch.set_flush_denormal(False)
