@@ -132,22 +132,23 @@ class DQNConfig:
     machine, but collapses 3–10× when another process holds a core: see docs/speed.md."""
     flush_denormal: bool = True
     """Flush denormal floats to zero while ``learn()`` runs (x86 FTZ/DAZ, in the update and in
-    the loop, your knowledge functions included; the setting it found is restored after). Adam's moments for weights whose gradient stays 0 (dead units) decay
-    through the denormal range, where CPU float arithmetic is many times slower: after 20k
-    Breakout steps 1.2M of them made an update 47 ms instead of 33 (docs/speed.md). Values
-    below 1.2e-38 become 0 — far below anything Adam's epsilon lets matter."""
+    the loop, your knowledge functions included; the setting it found is restored after).
+    Adam's moments for weights whose gradient stays 0 (dead units) decay through the denormal
+    range, where CPU float arithmetic is many times slower: after 20k Breakout steps 1.2M of
+    them made an update 47 ms instead of 31 (docs/speed.md). Values below 1.2e-38 become 0 —
+    far below anything Adam's epsilon lets matter."""
     overlap_update: str = "auto"
     """Run each gradient update in a child process while the loop takes the next
     ``train_freq`` env steps (env, tutor, acting forward), so the update and the loop use two
     cores (:mod:`agents.overlap`; a thread would not: the loop holds Python's GIL). ``"on"``,
     ``"off"``, or ``"auto"`` (default): on for networks with convolutions, where an update
-    costs far more than the hand-off (1.3–1.5× steps/s on Breakout), off for MLPs, where it
-    does not (CartPole: 10% slower on). The one change to the algorithm: those steps act with
-    the weights from before the update in flight — one update (``train_freq`` steps) older
-    than in the sequential loop, as in asynchronous/distributed DQNs (an update is finished
-    early, so acting catches up, at a target copy, a checkpoint and the end of ``learn``).
-    Runs stay exactly reproducible and resumable per seed, but differ from ``"off"`` (the
-    textbook order). Needs ``fork`` (Linux, macOS); elsewhere updates run in-process."""
+    costs far more than the hand-off (Breakout: ~1.4× steps/s), off for MLPs, where it does
+    not (CartPole: no gain). The one change to the algorithm: those steps act with the
+    weights from before the update in flight — one update (``train_freq`` steps) older than in
+    the sequential loop, as in asynchronous/distributed DQNs (an update is finished early, so
+    acting catches up, at a target copy, a checkpoint and the end of ``learn``). Runs stay
+    exactly reproducible and resumable per seed, but differ from ``"off"`` (the textbook
+    order). Needs ``fork`` (Linux, macOS); elsewhere updates run in-process."""
 
     # --- evaluation and bookkeeping --------------------------------------------------------
     eval_epsilon: float = 0.05

@@ -23,6 +23,7 @@ from __future__ import annotations
 import copy
 import math
 import time
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -400,21 +401,42 @@ class DQN:
             self._account(self._gradient_step(step, batch, coef))
 
     def _launch_update(self, step: int) -> None:
-        """Overlapped update: finish the one in flight, refresh the acting copy with its
-        result, sample the next minibatch here (so the RNG and the replay are only touched by
-        this process), and start it in the update process (:mod:`agents.overlap`). The loop's
-        next ``train_freq`` steps act with weights one update older than the sequential
-        loop's — a fixed lag, so a seeded run is still reproducible exactly (and resumes
-        exactly: the acting copy is checkpointed)."""
+        """Overlapped update: sample the next minibatch here (the RNG and the replay are only
+        touched by this process) and stage it while the update in flight still runs, then
+        finish that one (acting switches to the weights it produced) and start the new one in
+        the update process (:mod:`agents.overlap`). The loop's next ``train_freq`` steps act
+        with weights one update older than the sequential loop's; target copies, checkpoints
+        and the end of ``learn()`` finish the update early. Every such point is fixed, so a
+        seeded run is reproducible exactly, and it resumes exactly (the acting copy is
+        checkpointed)."""
+        if self._worker is None and not self._start_worker():
+            self._update(step)
+            return
+        assert self._worker is not None
         batch = self.replay.sample(self.config.batch_size, self.replay_rng)
         coef = margin_coefficient(self)
-        if self._worker is None:
-            self._worker = overlap.UpdateProcess(
-                self, batch, self.config.update_threads or torch.get_num_threads())
         self._worker.stage(batch)  # into the buffer the update in flight is not reading
         self._finish_update()
         self._worker.submit(step, coef)
         self._inflight = True
+
+    def _start_worker(self) -> bool:
+        """Fork the update process; where that is impossible (a daemonic multiprocessing
+        worker may not have children, a sandbox may forbid fork) warn once and update
+        in-process from now on."""
+        like = self.replay.sample(self.config.batch_size, np.random.default_rng(0))
+        try:
+            self._worker = overlap.UpdateProcess(
+                self, like, self.config.update_threads or torch.get_num_threads())
+        except (AssertionError, OSError) as exc:
+            warnings.warn(f"overlap_update: cannot start the update process ({exc}); "
+                          f"updating in-process instead (set overlap_update='off' to "
+                          f"silence this)", RuntimeWarning, stacklevel=3)
+            self.overlap = False
+            self._act_net.load_state_dict(self.q_net.state_dict())
+            self._act_net = self.q_net
+            return False
+        return True
 
     def _finish_update(self, *, raise_errors: bool = True) -> None:
         """Wait for the overlapped update in flight, if any, and count it."""
@@ -449,8 +471,8 @@ class DQN:
 
     def _gradient_step(self, step: int, b: Batch, margin_coef: float) -> tuple[float, float]:
         """The update on minibatch ``b``; returns (loss, mean Q of the taken actions). Runs
-        in the worker thread when updates overlap: it reads only its arguments, the networks,
-        the optimizer and the config."""
+        in the update process when updates overlap: it reads only its arguments, the
+        networks, the optimizer and the config."""
         cfg = self.config
         # One bf16 autocast region (when self.bf16) for all three forwards, so the online
         # weights are cast to bf16 once per update; the online forward with grad comes first

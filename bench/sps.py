@@ -37,8 +37,9 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 RULES = ROOT / "rules" / "breakout.yaml"
-KINDS = ("sb3", "ours", "tutor", "base")
-LABELS = {"sb3": "stable-baselines3 DQN", "ours": "knowfn DQN (no tutor)",
+KINDS = ("sb3", "ours", "tutor", "base", "sb3flush")
+LABELS = {"sb3": "stable-baselines3 DQN", "sb3flush": "stable-baselines3 DQN + flush denormals",
+          "ours": "knowfn DQN (no tutor)",
           "tutor": "knowfn DQN + rules/breakout.yaml", "base": "knowfn DQN, --baseline code"}
 
 
@@ -56,7 +57,9 @@ def worker(kind: str, size: int, warmup: int, steps: int, buffer: int, threads: 
     torch.set_num_threads(threads)
     env = _env(size)
     total = warmup + steps
-    if kind == "sb3":
+    if kind in ("sb3", "sb3flush"):
+        if kind == "sb3flush":  # what our flush_denormal does, given to SB3 (for reference)
+            torch.set_flush_denormal(True)
         from stable_baselines3 import DQN as SB3DQN
         from stable_baselines3.common.callbacks import BaseCallback
 
@@ -149,7 +152,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--warmup", type=int, default=1_000, help="steps before the first update")
     p.add_argument("--steps", type=int, default=6_000, help="timed steps after the warm-up")
     p.add_argument("--buffer", type=int, default=10_000, help="replay capacity, both agents")
-    p.add_argument("--kinds", default=",".join(KINDS), help="which rows: sb3,ours,tutor")
+    p.add_argument("--kinds", default="sb3,ours,tutor",
+                   help="which rows: sb3,ours,tutor (and sb3flush: SB3 with denormals flushed)")
+    p.add_argument("--variant", action="append", default=[], metavar="LABEL:NAME=VALUE,...",
+                   help="an extra row of our agent with these overrides, e.g. "
+                        "'no overlap:overlap_update=off' (repeatable: A/B in one run)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="DQNConfig override for our agent (e.g. precision=fp32)")
     p.add_argument("--baseline", metavar="DIR", help="also time the agent of another checkout "
@@ -169,16 +176,23 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if a.quick:
         a.rounds, a.steps = 1, 2_000
-    kinds = [k.strip() for k in a.kinds.split(",") if k.strip() and k.strip() != "base"]
+    # rows: (key, worker kind, label, extra overrides)
+    rows = [(k.strip(), k.strip(), LABELS[k.strip()], []) for k in a.kinds.split(",")
+            if k.strip() and k.strip() != "base"]
+    for v in a.variant:
+        label, _, sets = v.partition(":")
+        rows.append((label, "ours", f"knowfn DQN, {label}", [x for x in sets.split(",") if x]))
     if a.baseline:
-        kinds.append("base")
+        rows.append(("base", "base", LABELS["base"], []))
+    kinds = [key for key, *_ in rows]
+    labels = {key: label for key, _, label, _ in rows}
     print(f"# Breakout {a.size}×{a.size}×4, batch 32, train every 4, warm-up {a.warmup}, "
           f"timed {a.steps} steps, buffer {a.buffer}, {a.threads} torch thread(s); "
           f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs; "
           f"overrides {a.set or 'none'}")
     results: dict[str, list[float]] = {k: [] for k in kinds}
     for r in range(a.rounds):
-        for kind in kinds:
+        for key, kind, label, extra in rows:
             script, cwd, env = Path(__file__).resolve(), ROOT, dict(os.environ)
             if kind == "base":
                 cwd = Path(a.baseline).resolve()
@@ -186,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
             cmd = [sys.executable, str(script), "--worker", kind, "--size", str(a.size),
                    "--warmup", str(a.warmup), "--steps", str(a.steps), "--buffer",
                    str(a.buffer), "--threads", str(a.threads)]
-            for s in a.set:
+            for s in [*a.set, *extra]:
                 cmd += ["--set", s]
             env["OMP_NUM_THREADS"] = str(a.threads)
             load = _load()
@@ -197,18 +211,18 @@ def main(argv: list[str] | None = None) -> int:
                 print(proc.stdout[-2000:], proc.stderr[-4000:], file=sys.stderr)
                 return 1
             res = json.loads(line.removeprefix("RESULT "))
-            results[kind].append(res["sps"])
-            print(f"round {r + 1} {LABELS[kind]:34s} {res['sps']:7.1f} steps/s "
+            results[key].append(res["sps"])
+            print(f"round {r + 1} {label:34s} {res['sps']:7.1f} steps/s "
                   f"({res['updates']} updates, {res['seconds']:.1f} s; load before {load})",
                   flush=True)
     print("\n| agent | steps/s (median) | runs |\n|---|---|---|")
     med = {k: statistics.median(v) for k, v in results.items()}
     for k in kinds:
-        print(f"| {LABELS[k]} | {med[k]:.1f} | {', '.join(f'{x:.1f}' for x in results[k])} |")
+        print(f"| {labels[k]} | {med[k]:.1f} | {', '.join(f'{x:.1f}' for x in results[k])} |")
     if "sb3" in med:
         for k in kinds:
             if k != "sb3":
-                print(f"ratio {LABELS[k]} / SB3: {med[k] / med['sb3']:.2f}×")
+                print(f"ratio {labels[k]} / SB3: {med[k] / med['sb3']:.2f}×")
     print(f"load after: {_load()}")
     return 0
 

@@ -243,3 +243,18 @@ def test_the_update_process_flushes_denormals_too() -> None:
             lambda step, batch, coef: (float(flush_denormal_is_on()), 0.0))
         agent.learn(300)
         assert agent.pop_metrics()["loss"] == float(flush)
+
+
+def test_where_the_update_process_cannot_start_learning_goes_on_in_process(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    def refuse(*a: Any, **k: Any) -> None:
+        raise AssertionError("daemonic processes are not allowed to have children")
+
+    monkeypatch.setattr(ov, "UpdateProcess", refuse)
+    agent = _cartpole()
+    with pytest.warns(RuntimeWarning, match="cannot start the update process.*daemonic"):
+        agent.learn()
+    assert not agent.overlap and agent._act_net is agent.q_net
+    sequential = _cartpole(overlap_update="off")
+    sequential.learn()
+    _same(agent, sequential)  # from the first update on, the textbook loop
