@@ -359,7 +359,7 @@ class DQN:
     def _q_values(self, obs: Any, net: nn.Module | None = None) -> npt.NDArray[np.float32]:
         np.copyto(self._obs_np[0], obs, casting="unsafe")
         with torch.inference_mode():
-            q = (net or self.q_net)(self._obs_t)[0].numpy()
+            q = (self.q_net if net is None else net)(self._obs_t)[0].numpy()
         if not np.isfinite(q).all():
             raise NonFiniteError(
                 f"non-finite Q-values {q.tolist()} at step {self.step}: the network diverged "

@@ -2,8 +2,9 @@
 
 Why a process and not a thread: the update is ~20 ms of torch kernels, but each of its ~150
 operators takes Python's GIL to dispatch, and the training loop (env wrappers, the tutor, the
-replay) holds the GIL most of the time it runs. Measured on 2 cores (docs/speed.md): an update
-in a thread next to env steps took 53 ms instead of 19; next to a pure-Python loop, 526 ms.
+replay) holds the GIL most of the time it runs. Measured on 2 cores (``bench/gil_update.py``,
+docs/speed.md): an update in a thread next to env steps took 62 ms instead of 23; next to a
+pure-Python loop, 525 ms.
 A forked child has its own interpreter, so the update and the loop really run on two cores.
 
 How: before the fork the online network, the target network (and its bf16 shadow) and two
@@ -203,7 +204,7 @@ def _serve(agent: DQN, conn: multiprocessing.connection.Connection,
 
     batches = [Batch(**{f.name: b.get(f.name) for f in fields(Batch)})  # type: ignore[arg-type]
                for b in buffers]
-    online = [t for t in agent.q_net.state_dict().values()]
+    online = list(agent.q_net.state_dict().values())
     copies = [list(m.state_dict().values()) for m in acting]
     while True:
         try:
