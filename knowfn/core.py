@@ -25,6 +25,12 @@ from knowfn.errors import DefinitionError
 #: Parameter names that are not features: the raw observation and the env's info mapping.
 RESERVED_PARAMS: frozenset[str] = frozenset({"obs", "info"})
 
+#: The largest prior weight a knowledge function may have (decorators, ``make_function``,
+#: rules loaded from YAML). Weights only matter relative to each other, so a million to one
+#: is more than any ensemble needs, and the bound keeps every sum of weighted votes far from
+#: float overflow (two guides at 1e308 would sum to inf, and inf - inf is NaN).
+MAX_WEIGHT: float = 1e6
+
 
 class Kind(enum.StrEnum):
     """What a knowledge function does."""
@@ -164,12 +170,16 @@ class KnowledgeFunction:
     positional: bool = field(default=True, repr=False)
 
     def __post_init__(self) -> None:
-        what = f"{self.kind} {self.name!r}"
+        what = f"{self.kind} {self.name!r}" + (f" ({self.source})" if self.source else "")
         if not isinstance(self.weight, numbers.Real) or isinstance(self.weight, bool):
             raise DefinitionError(f"{what}: weight must be a number, got {self.weight!r}")
         object.__setattr__(self, "weight", float(self.weight))  # numpy scalars included
-        if not math.isfinite(self.weight) or self.weight < 0:
-            raise DefinitionError(f"{what}: weight must be finite and >= 0, got {self.weight!r}")
+        if not math.isfinite(self.weight) or not 0 <= self.weight <= MAX_WEIGHT:
+            raise DefinitionError(
+                f"{what}: weight must be a finite number in 0..{MAX_WEIGHT:g} "
+                f"(knowfn.core.MAX_WEIGHT), got {self.weight!r}; weights only matter relative "
+                f"to each other, so scale them down (e.g. 1.0 and 3.0 rather than 1e300 and "
+                f"3e300)")
         if self.actions is not None and (
                 len(self.actions) == 0 or len(set(self.actions)) != len(self.actions)):
             raise DefinitionError(f"{what}: actions must be a non-empty list of unique names, "
@@ -315,7 +325,8 @@ def _decorator(kind: Kind) -> Any:
         f"Decorate a function as a {kind.value} knowledge function.\n\n"
         f"Use as ``@knowfn.{kind.value}`` or ``@knowfn.{kind.value}(actions=[...], weight=1.0)``."
         " Parameters are resolved by name: ``obs``, ``info`` or any feature (``features=[...]``"
-        " lists Feature objects the function carries, looked up first)."
+        " lists Feature objects the function carries, looked up first). ``weight`` is the"
+        " prior weight in the ensemble: a finite number in 0..MAX_WEIGHT (1e6)."
     )
     return deco
 

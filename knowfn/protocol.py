@@ -24,7 +24,12 @@ UNDEFINED = -2
 """The function could not be evaluated here (it raised :class:`knowfn.Undefined`, e.g. a rule
 whose condition reads a feature that is ``None``)."""
 FAULT = -3
-"""The function raised or returned something malformed; it abstains and is counted."""
+"""The function raised, returned something malformed, or (a constrain) forbade every action
+on its own; it abstains and is counted."""
+OVERRULED = -4
+"""A constrain whose forbidden actions, together with the constrains listed before it, would
+have left no action allowed: it is skipped in that state (constrains listed first take
+precedence) and counted as ``overruled``."""
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -33,10 +38,12 @@ class Advice:
 
     ``action`` is the index of the best allowed action under the combined vote, or ``None``
     when every guide abstained (or every voted action is forbidden). ``weights`` is the
-    combined, weighted vote (length n_actions, not masked). ``mask`` is the AND of all
-    constrains (True = allowed); it never forbids everything (the tutor falls back to
-    all-allowed and counts it). ``votes`` maps each guide that voted to its normalised vote
-    (sums to 1) and ``forbidden`` each constrain that forbade something to the forbidden
+    combined, weighted vote (length n_actions, not masked). ``mask`` is the AND of the
+    constrains (True = allowed); it never forbids everything: a constrain that forbids every
+    action on its own is a fault and abstains, and one that would empty the mask together
+    with the constrains listed before it is overruled there (see :mod:`knowfn.tutor`).
+    ``votes`` maps each guide that voted to its normalised vote
+    (sums to 1) and ``forbidden`` each constrain that applied a ban to the forbidden
     action indices. ``status`` holds one code per function of the tutor, in the tutor's
     order (see the module constants); analysis objects consume it.
     """

@@ -6,9 +6,15 @@ advised states; ``undefined``, ``faults``, ``followed`` and ``blocked`` are coun
 the agent's greedy action; ``advantage`` the mean advantage of its vote under the agent's Q
 (Q units; > 0 = better than the average allowed action); ``weight`` the effective weight
 (``prior`` × learned accuracy factor); ``evidence`` the number of states with Q-values that
-informed it. Columns that do not apply to a kind are empty (None). Rows of kind ``feature``
-follow the functions: *coverage* is the fraction of advised states where the feature was
-defined, *undefined* the states where it was None, *faults* the states where it raised.
+informed it; ``overruled`` (constrains) the states where the constrain was skipped because,
+together with the constrains listed before it, it would have forbidden every action (see
+:mod:`knowfn.tutor`); ``us_per_call`` the mean wall time of one call in microseconds, filled
+only by ``tutor.report(timing=True)`` — timings differ from run to run, and a report is
+otherwise a deterministic artefact (same seed, same report; a resumed run's report equals
+the uninterrupted run's). Columns that do not apply to a kind are empty (None). Rows of
+kind ``feature`` follow the functions: *coverage* is the fraction of advised states where
+the feature was defined, *undefined* the states where it was None, *faults* the states
+where it raised.
 """
 
 from __future__ import annotations
@@ -26,7 +32,8 @@ from knowfn.errors import KnowfnError
 
 COLUMNS: tuple[str, ...] = (
     "name", "kind", "coverage", "overlaps", "conflicts", "undefined", "faults", "followed",
-    "policy_agreement", "advantage", "weight", "blocked", "prior", "evidence",
+    "policy_agreement", "advantage", "weight", "blocked", "prior", "evidence", "overruled",
+    "us_per_call",
 )
 _FRACTIONS = {"coverage", "overlaps", "conflicts", "policy_agreement"}
 

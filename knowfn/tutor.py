@@ -12,6 +12,42 @@ Choosing the action: the best *allowed* action with a positive combined weight; 
 broken by a seeded RNG (deterministic under ``seed``). When every voted action is
 forbidden, the advice's action is ``None`` (the agent then acts on its own, within the
 mask) rather than an allowed action no guide asked for.
+
+Guarantees against misbehaving knowledge functions (each checked by
+``tests/adversarial/test_tutor_guarantees.py``):
+
+* **Read-only state.** Functions and features see ``obs`` as a read-only *view* of the
+  caller's array (never a copy: advising stays cheap), ``info`` as a read-only mapping
+  (``types.MappingProxyType``; arrays in it are read-only views too, lists tuples), and
+  arrays that features return as read-only views (other values features return are shared
+  as they are: return tuples, not lists, from a feature). A function that writes into its state
+  (``obs[:] = -5.0``) raises there, which is a fault: it abstains, is counted and warned
+  about once, and no other function, the agent or its replay buffer ever sees the change.
+  This guards against mistakes, not malice: Python knowledge functions are trusted code.
+* **The mask is never empty.** Constrains are applied one by one, in the order they are
+  listed. A constrain that forbids every action *on its own* is a fault of that constrain
+  (it abstains there, counted under ``faults``, warned once); the others still apply. When
+  valid constrains *jointly* forbid everything, constrains listed first take precedence: a
+  constrain whose ban would leave no action allowed, given the bans already applied, is
+  skipped in that state (counted per constrain as ``overruled`` and per state as
+  ``all_forbidden`` in the report's meta, warned once). So ``Advice.mask`` always allows
+  at least one action and honours every constrain that could be honoured, in list order:
+  list the constrain that matters most (safety) first.
+* **Finite votes.** Prior weights are bounded (``knowfn.core.MAX_WEIGHT``); learned weights
+  are kept finite and non-negative, and when their sum could overflow the vote uses them
+  divided by their maximum (same argmax, same ties), so the combined vote is always finite
+  and choosing never fails.
+* **Nothing a function does ends training.** Any exception — ``SystemExit`` and every other
+  ``BaseException`` included, except ``KeyboardInterrupt`` and ``GeneratorExit``, which
+  keep meaning "stop" — is a counted fault (``strict=True`` raises
+  :class:`~knowfn.errors.KnowledgeFault` instead).
+* **Slow functions are visible.** Every call is timed (``time.perf_counter_ns``) in the
+  first 64 advised states and in one state in 16 after that, through separate timed
+  callers, so the other states pay nothing for it. ``report(timing=True)`` fills the
+  ``us_per_call`` column with the mean per call; a function (or all of them together) whose
+  mean exceeds ``slow_call_ms`` (default 5 ms; None = never warn) after 32 timed calls is
+  warned about once, by name, with the steps/s it limits training to. A function that
+  never returns cannot be stopped from inside the process; only its returns are timed.
 """
 
 from __future__ import annotations
@@ -29,13 +65,31 @@ from knowfn.accuracy import AccuracyTracker
 from knowfn.analysis import FEATURE, VoteLog
 from knowfn.core import Feature, Kind, KnowledgeFunction
 from knowfn.errors import KnowfnWarning, KnowledgeFault, ResolutionError, Undefined
-from knowfn.protocol import ABSTAIN, FAULT, UNDEFINED, Advice
+from knowfn.guard import (
+    PASS_THROUGH,
+    clean_weight,
+    describe_exception,
+    readonly,
+    readonly_array,
+    timed_caller,
+)
+from knowfn.protocol import ABSTAIN, FAULT, OVERRULED, UNDEFINED, Advice
 from knowfn.registry import Registry, default_registry
 from knowfn.report import AccuracyReport
 from knowfn.resolve import build_plan, fast_caller
 from knowfn.votes import BadReturn, constrain_forbidden, guide_vote
 
 STATE_VERSION = 2
+
+#: A sum of weights above this is one addition away from overflow: vote with scaled weights.
+_SAFE_WEIGHT_SUM = 1e300
+#: Timing: every advise call is timed until _TIME_ALL advise calls, then one in _TIME_EVERY
+#: (a power of two). Slow-call checks run after _FIRST_CHECK timed calls, then at doubling
+#: counts, at most every _CHECK_EVERY timed calls.
+_TIME_ALL = 64
+_TIME_EVERY = 16
+_FIRST_CHECK = 32
+_CHECK_EVERY = 1024
 
 
 def _tutor_actions(fns: Sequence[KnowledgeFunction], given: Sequence[str] | None,
@@ -73,7 +127,11 @@ class Tutor:
     in the functions' carried features, in ``registry`` — the default registry unless given —
     and in the module a Python function was defined in). ``strict=True`` raises
     :class:`KnowledgeFault` instead of counting faults. ``half_life`` (feedback steps) and
-    ``prior_strength`` (pseudo-observations) tune the accuracy tracker.
+    ``prior_strength`` (pseudo-observations) tune the accuracy tracker. ``slow_call_ms``:
+    warn once about a function whose mean time per call exceeds it (the tutor cannot know
+    the env's step time: 5 ms is a tenth of a slow simulator's step and 100 times a typical
+    rule's cost); None never warns. Constrains are applied in the order given: list the
+    one that matters most first (see the module docstring).
     """
 
     def __init__(
@@ -87,7 +145,12 @@ class Tutor:
         strict: bool = False,
         half_life: float = 50_000.0,
         prior_strength: float = 20.0,
+        slow_call_ms: float | None = 5.0,
     ):
+        if slow_call_ms is not None and not (isinstance(slow_call_ms, int | float)
+                                             and slow_call_ms > 0):
+            raise ValueError(f"slow_call_ms must be a positive number of milliseconds or None "
+                             f"(never warn), got {slow_call_ms!r}")
         fns = list(functions)
         for f in fns:
             if not isinstance(f, KnowledgeFunction):
@@ -106,7 +169,8 @@ class Tutor:
         self._functions = tuple(fns)
         self._options: dict[str, Any] = dict(
             actions=actions, features=tuple(features), registry=registry, seed=seed,
-            strict=strict, half_life=half_life, prior_strength=prior_strength)
+            strict=strict, half_life=half_life, prior_strength=prior_strength,
+            slow_call_ms=slow_call_ms)
         self._actions = _tutor_actions(fns, actions, getattr(functions, "actions", None))
         n = len(self._actions)
         self._index = {a: i for i, a in enumerate(self._actions)}
@@ -122,7 +186,10 @@ class Tutor:
         self._calls = [(f.name, f.kind is Kind.GUIDE, fast_caller(s))
                        for f, s in zip(fns, plan.functions, strict=True)]
         self._guide_pos = {f.name: i for i, f in enumerate(fns) if f.is_guide}
-        self._w = [f.weight if f.is_guide else 0.0 for f in fns]
+        self._by_name = {f.name: f for f in fns}
+        self._w = [clean_weight(f.weight) if f.is_guide else 0.0 for f in fns]
+        self._vw = self._w  # the weights the vote uses (see _refresh_vote_weights)
+        self._refresh_vote_weights()
         self.strict = strict
         self._rng = random.Random(seed)
         self._eval_rng = random.Random(seed)
@@ -135,7 +202,20 @@ class Tutor:
         self._no_advice = 0
         self._all_forbidden = 0
         self._dropped_q = 0
+        self._overruled = [0] * len(fns)
         self._warned: set[str] = set()
+        # Timing (process-local, never checkpointed): ns spent per function, then per
+        # feature, over self._timed sampled advise calls (the timed callers are used on
+        # those only, so the other calls pay nothing for it).
+        self._ns = [0] * (len(fns) + len(plan.features))
+        self._timed_feature_steps = [(name, timed_caller(call, self._ns, len(fns) + j))
+                                     for j, (name, call) in enumerate(self._feature_steps)]
+        self._timed_calls = [(name, g, timed_caller(call, self._ns, i))
+                             for i, (name, g, call) in enumerate(self._calls)]
+        self._advise_calls = 0
+        self._timed = 0
+        self._next_check = _FIRST_CHECK
+        self._slow_ns = None if slow_call_ms is None else slow_call_ms * 1e6
 
     # -- introspection -------------------------------------------------------------------
     @property
@@ -165,18 +245,63 @@ class Tutor:
             warnings.warn(message, KnowfnWarning, stacklevel=4)
 
     def _fault(self, name: str, detail: str, exc: BaseException | None) -> None:
-        fn = self._functions[[f.name for f in self._functions].index(name)]
+        fn = self._by_name[name]
         what = f"{fn.kind} {name!r} ({fn.source or '?'})"
         if self.strict:
             raise KnowledgeFault(f"{what}: {detail}") from exc
         self._warn_once(name, f"{what}: {detail}. It abstains wherever this happens, and the "
                               f"report counts it under 'faults' (warned once).")
 
-    def _feature_fault(self, name: str, exc: Exception) -> None:
+    def _feature_fault(self, name: str, exc: BaseException) -> None:
         if self.strict:
-            raise KnowledgeFault(f"feature {name!r} raised {exc!r}") from exc
-        self._warn_once("feature:" + name, f"feature {name!r} raised {exc!r}; it is None "
-                                           f"wherever this happens (warned once)")
+            raise KnowledgeFault(f"feature {name!r} {describe_exception(exc)}") from exc
+        self._warn_once("feature:" + name, f"feature {name!r} {describe_exception(exc)}; it "
+                                           f"is None wherever this happens (warned once)")
+
+    def _refresh_vote_weights(self) -> None:
+        """Keep the vote finite: weights whose sum could overflow vote divided by their max."""
+        total = sum(self._w)
+        if total <= _SAFE_WEIGHT_SUM:
+            self._vw = self._w
+        else:
+            top = max(self._w)
+            self._vw = [x / top for x in self._w]
+
+    def _overrule(self, name: str, forb: tuple[int, ...],
+                  applied: Mapping[str, tuple[int, ...]]) -> None:
+        fn = self._by_name[name]
+        self._warn_once("overruled:" + name, (
+            f"constrain {name!r} ({fn.source or '?'}) forbids {[self._actions[a] for a in forb]} "
+            f"in a state where the constrains listed before it ({sorted(applied)}) already "
+            f"forbid every other action; it is overruled there (constrains listed first take "
+            f"precedence, so the mask never forbids everything) and counted as 'overruled' in "
+            f"the report (warned once). Reorder the constrains, or make them agree"))
+
+    def _check_slow(self) -> None:
+        """Warn once about each function (and the whole advise) slower than slow_call_ms."""
+        self._next_check = self._timed + min(self._timed, _CHECK_EVERY)
+        if self._slow_ns is None:
+            return
+        n = self._timed
+        limit = self._slow_ns
+        names = [(f"{f.kind} {f.name!r} ({f.source or '?'})") for f in self._functions]
+        names += [f"feature {label!r}" for label in self._feature_names]
+        slow = False
+        for label, ns in zip(names, self._ns, strict=True):
+            if ns / n > limit:
+                slow = True
+                self._warn_once("slow:" + label, (
+                    f"{label} takes {ns / n / 1e6:.3g} ms per call on average over {n} calls "
+                    f"(more than slow_call_ms={limit / 1e6:g}); the tutor calls it on every "
+                    f"env step, so training runs at most {1e9 * n / ns:.3g} steps/s. Make it "
+                    f"cheaper (compute shared work once, as a feature), or raise "
+                    f"Tutor(slow_call_ms=...) (warned once)"))
+        total = sum(self._ns)
+        if not slow and total / n > limit:
+            self._warn_once("__slow_advise__", (
+                f"the tutor's functions take {total / n / 1e6:.3g} ms per advised state "
+                f"together (more than slow_call_ms={limit / 1e6:g}); report(timing=True) "
+                f"shows each one's us_per_call (warned once)"))
 
     def advise(self, obs: Any, info: Mapping[str, Any] | None = None, *,
                record: bool = True) -> Advice:
@@ -185,29 +310,52 @@ class Tutor:
         ``record=False``: an evaluation query — nothing is counted and ties are broken by a
         separate RNG, so the report and the training run are as if it never happened.
         """
-        values: list[Any] = [obs, info, *self._blank]
+        # Read-only state (see the module docstring); an ndarray costs one view, no copy.
+        ro_obs = readonly_array(obs) if type(obs) is np.ndarray else readonly(obs)
+        ro_info = None if info is None else readonly(info)
+        values: list[Any] = [ro_obs, ro_info, *self._blank]
+        k = self._advise_calls
+        self._advise_calls = k + 1
+        timing = k < _TIME_ALL or not k & (_TIME_EVERY - 1)
         fstatus: list[int] = []
         slot = 2
-        for name, call in self._feature_steps:
+        for name, call in (self._timed_feature_steps if timing else self._feature_steps):
             try:
-                value = values[slot] = call(values)
+                value = call(values)
+                if isinstance(value, np.ndarray):
+                    value = readonly_array(value)
+                values[slot] = value
                 fstatus.append(UNDEFINED if value is None else 0)
             except Undefined:
                 fstatus.append(UNDEFINED)
-            except Exception as exc:  # noqa: BLE001 - user code: counted, never fatal
+            except PASS_THROUGH:
+                raise
+            except BaseException as exc:  # noqa: BLE001 - user code: counted, never fatal
                 fstatus.append(FAULT)
                 self._feature_fault(name, exc)
             slot += 1
         n = len(self._actions)
         combined = [0.0] * n
         allowed = [True] * n
+        n_allowed = n
         votes: dict[str, tuple[float, ...]] = {}
         forbidden: dict[str, tuple[int, ...]] = {}
+        overruled: list[int] = []
         status: list[int] = []
-        w = self._w
-        for i, (name, is_guide, call) in enumerate(self._calls):
+        w = self._vw
+        for i, (name, is_guide, call) in enumerate(self._timed_calls if timing else self._calls):
             try:
                 ret = call(values)
+            except Undefined:
+                status.append(UNDEFINED)
+                continue
+            except PASS_THROUGH:
+                raise
+            except BaseException as exc:  # noqa: BLE001 - user code: counted, never fatal
+                status.append(FAULT)
+                self._fault(name, describe_exception(exc), exc)
+                continue
+            try:
                 if is_guide:
                     vote = guide_vote(ret, n, self._index, self._onehot)
                     if vote is None:
@@ -224,27 +372,44 @@ class Tutor:
                     forb = constrain_forbidden(ret, n, self._index)
                     if forb is None:
                         status.append(ABSTAIN)
-                        continue
-                    if forb:
-                        forbidden[name] = forb
+                    elif len(forb) == n:  # alone it forbids everything: its fault
+                        status.append(FAULT)
+                        self._fault(name, f"forbade every action {list(self._actions)} on its "
+                                          f"own, which no agent can obey; forbid only the "
+                                          f"actions that are wrong here, or return None", None)
+                    elif forb:
+                        left = n_allowed
                         for a in forb:
-                            allowed[a] = False
-                    status.append(len(forb))
-            except Undefined:
-                status.append(UNDEFINED)
+                            if allowed[a]:
+                                left -= 1
+                        if left > 0:
+                            forbidden[name] = forb
+                            for a in forb:
+                                allowed[a] = False
+                            n_allowed = left
+                            status.append(len(forb))
+                        else:  # jointly with earlier ones it would forbid everything
+                            status.append(OVERRULED)
+                            overruled.append(i)
+                            self._overrule(name, forb, forbidden)
+                    else:
+                        status.append(0)
             except BadReturn as exc:
                 status.append(FAULT)
                 self._fault(name, f"returned something malformed: {exc}", exc)
-            except Exception as exc:  # noqa: BLE001 - user code: counted, never fatal
+            except PASS_THROUGH:
+                raise
+            except BaseException as exc:  # noqa: BLE001 - user code: counted, never fatal
                 status.append(FAULT)
-                self._fault(name, f"raised {exc!r}", exc)
-        if not any(allowed):
-            self._all_forbidden += record
-            self._warn_once("__all_forbidden__", f"the constrains {sorted(forbidden)} forbid "
-                            f"every action in a state; falling back to allowing all "
-                            f"(counted as all_forbidden in the report, warned once)")
-            allowed = [True] * n
-            forbidden = {}  # the masks were discarded: nothing was forbidden, nor blocked
+                self._fault(name, f"returned something that could not be read ({exc!r})", exc)
+        if timing:
+            self._timed += 1
+            if self._timed >= self._next_check:
+                self._check_slow()
+        if overruled and record:
+            self._all_forbidden += 1
+            for i in overruled:
+                self._overruled[i] += 1
         action = self._choose(combined, allowed, self._rng if record else self._eval_rng)
         st = tuple(status)
         if record:
@@ -258,11 +423,13 @@ class Tutor:
         for a, ok in enumerate(allowed):
             if ok and combined[a] > best:
                 best = combined[a]
-        if best <= 0.0:
+        if not 0.0 < best < math.inf:  # votes are finite (_refresh_vote_weights); defensive
             return None
         tol = 1e-9 * best
         ties = [a for a, ok in enumerate(allowed) if ok and combined[a] >= best - tol]
-        return ties[0] if len(ties) == 1 else rng.choice(ties)
+        if len(ties) <= 1:
+            return ties[0] if ties else None
+        return rng.choice(ties)
 
     # -- learning ------------------------------------------------------------------------
     def feedback(self, advice: Advice, *, action: int, q_values: Any = None,
@@ -290,18 +457,28 @@ class Tutor:
         changed = self._tracker.update(advice.votes, advice.forbidden, advice.mask.tolist(),
                                        action, q, followed, td_advantage)
         for name in changed:
-            self._w[self._guide_pos[name]] = self._tracker.effective_weight(name)
+            self._w[self._guide_pos[name]] = clean_weight(self._tracker.effective_weight(name))
+        if changed:
+            self._refresh_vote_weights()
 
     # -- reporting -----------------------------------------------------------------------
-    def report(self) -> AccuracyReport:
-        """One row per function (see :mod:`knowfn.report` for the columns)."""
+    def report(self, *, timing: bool = False) -> AccuracyReport:
+        """One row per function (see :mod:`knowfn.report` for the columns).
+
+        ``timing=True`` fills ``us_per_call`` (mean µs per call over every advise of this
+        process, evaluation queries included). It is off by default because timings vary
+        from run to run, and a report is a reproducible artefact (same seed, same report).
+        """
         summaries = self._log.summaries()
+        us = [x / self._timed / 1e3 if timing and self._timed else None for x in self._ns]
         rows = []
         t = self._tracker
-        for f, s in zip(self._functions, summaries[:len(self._functions)], strict=True):
+        for i, (f, s) in enumerate(zip(self._functions, summaries[:len(self._functions)],
+                                       strict=True)):
             row: dict[str, Any] = {"name": f.name, "kind": f.kind.value, "coverage": s.coverage,
                                    "overlaps": s.overlaps, "conflicts": s.conflicts,
-                                   "undefined": s.undefined, "faults": s.faults}
+                                   "undefined": s.undefined, "faults": s.faults,
+                                   "us_per_call": us[i]}
             if f.is_guide:
                 g = t.guides[f.name]
                 row.update(followed=g.followed,
@@ -310,11 +487,13 @@ class Tutor:
                            weight=self._w[self._guide_pos[f.name]], prior=f.weight,
                            evidence=g.evidence_n)
             else:
-                row.update(blocked=t.constrains[f.name])
+                row.update(blocked=t.constrains[f.name], overruled=self._overruled[i])
             rows.append(row)
-        for name, s in zip(self._feature_names, summaries[len(self._functions):], strict=True):
+        nf = len(self._functions)
+        for j, (name, s) in enumerate(zip(self._feature_names, summaries[nf:], strict=True)):
             rows.append({"name": name, "kind": FEATURE, "coverage": s.coverage,
-                         "undefined": s.undefined, "faults": s.faults})
+                         "undefined": s.undefined, "faults": s.faults,
+                         "us_per_call": us[nf + j]})
         meta = {"advised": len(self._log), "no_advice": self._no_advice,
                 "all_forbidden": self._all_forbidden, "feedback": t.feedback_calls,
                 "evidence_steps": t.step, "dropped_q": self._dropped_q,
@@ -328,7 +507,8 @@ class Tutor:
         return {"version": STATE_VERSION, "functions": [f.name for f in self._functions],
                 "tracker": self._tracker.state_dict(), "votes": self._log.state_dict(),
                 "rng": [version, list(internal), gauss], "no_advice": self._no_advice,
-                "all_forbidden": self._all_forbidden, "dropped_q": self._dropped_q}
+                "all_forbidden": self._all_forbidden, "dropped_q": self._dropped_q,
+                "overruled": list(self._overruled)}
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         names = [f.name for f in self._functions]
@@ -343,8 +523,13 @@ class Tutor:
         self._no_advice = int(state["no_advice"])
         self._all_forbidden = int(state["all_forbidden"])
         self._dropped_q = int(state["dropped_q"])
+        self._overruled = [int(x) for x in state.get("overruled", [0] * len(names))]
+        if len(self._overruled) != len(names):
+            raise ValueError(f"saved tutor state has {len(self._overruled)} overruled counts, "
+                             f"this tutor has {len(names)} functions; resume with the same rules")
         for name in self._guide_pos:
-            self._w[self._guide_pos[name]] = self._tracker.effective_weight(name)
+            self._w[self._guide_pos[name]] = clean_weight(self._tracker.effective_weight(name))
+        self._refresh_vote_weights()
 
     def __reduce__(self) -> Any:
         return (_rebuild, (self._functions, self._options, self.state_dict()))

@@ -68,6 +68,10 @@ def test_feature_decorator_bare_and_with_name() -> None:
         (lambda: knowfn.guide(actions="LEFT")(kf_module.plain), "list of names"),
         (lambda: knowfn.guide(weight=-1, actions=["a"])(kf_module.angle.fn), "weight"),
         (lambda: knowfn.guide(weight=float("nan"), actions=["a"])(kf_module.angle.fn), "weight"),
+        (lambda: knowfn.constrain(weight=1e308, actions=["a"])(kf_module.plain),
+         r"constrain 'plain' \(.*kf_module.py:\d+\): weight must be a finite number in "
+         r"0\.\.1e\+06 \(knowfn.core.MAX_WEIGHT\), got 1e\+308; .*scale them down"),
+        (lambda: knowfn.guide(weight=float("inf"), actions=["a"])(kf_module.plain), "0..1e"),
         (lambda: knowfn.guide(actions=["a", "a"])(kf_module.angle.fn), "unique"),
         (lambda: knowfn.guide(lambda obs: 0), "name="),
         (lambda: knowfn.guide(kf_module.push_under), "already decorated"),

@@ -140,17 +140,49 @@ def test_never_returns_a_forbidden_action_and_none_when_all_votes_are_forbidden(
             assert all(v == 0 for v, ok in zip(vote, advice.mask, strict=True) if ok)
 
 
-def test_mask_forbidding_everything_falls_back_to_all_allowed_counted_and_warned_once() -> None:
-    t = knowfn.Tutor([returning("FIRE"), returning(A, kind="constrain", name="all")])
+def test_a_constrain_forbidding_everything_alone_is_a_fault_and_abstains() -> None:
+    t = knowfn.Tutor([returning("FIRE"), returning(A, kind="constrain", name="all"),
+                      returning(["LEFT"], kind="constrain", name="no_left")])
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         for _ in range(3):
             advice = t.advise(None)
-            assert advice.mask.all() and advice.action == 1
-    assert len([w for w in caught if "forbid every action" in str(w.message)]) == 1
+            assert advice.mask.tolist() == [True, True, True, False] and advice.action == 1
+            assert advice.status == (1, FAULT, 1) and set(advice.forbidden) == {"no_left"}
+    assert len([w for w in caught if "forbade every action" in str(w.message)]) == 1
+    rows = {r["name"]: r for r in t.report().to_records()}
+    assert rows["all"]["faults"] == 3 and rows["all"]["overruled"] == 0
+    assert rows["no_left"]["faults"] == 0 and t.report().meta["all_forbidden"] == 0
+    with pytest.raises(KnowledgeFault, match=r"'all'.*forbade every action"):
+        knowfn.Tutor([returning(A, kind="constrain", name="all")], strict=True).advise(None)
+
+
+def test_constrains_jointly_forbidding_everything_listed_first_take_precedence() -> None:
+    t = knowfn.Tutor([returning("FIRE"),
+                      returning(["NOOP", "FIRE"], kind="constrain", name="first"),
+                      returning(["RIGHT"], kind="constrain", name="second"),
+                      returning(["LEFT"], kind="constrain", name="third")])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for _ in range(3):
+            advice = t.advise(None)
+            # first and second apply; third would leave nothing allowed: overruled
+            assert advice.mask.tolist() == [False, False, False, True]
+            assert advice.action is None  # the only voted action is forbidden
+            assert set(advice.forbidden) == {"first", "second"}
+    assert len([w for w in caught if "'third'" in str(w.message)
+                and "overruled" in str(w.message)]) == 1
+    report = t.report()
+    rows = {r["name"]: r for r in report.to_records()}
+    assert [rows[c]["overruled"] for c in ("first", "second", "third")] == [0, 0, 3]
+    assert rows["third"]["faults"] == 0 and rows["third"]["coverage"] == 0.0
+    assert report.meta["all_forbidden"] == 3
+    assert not t.advise(None, record=False).mask.all()  # an evaluation query counts nothing
     assert t.report().meta["all_forbidden"] == 3
-    assert t.advise(None, record=False).mask.all()  # an evaluation query counts nothing
-    assert t.report().meta["all_forbidden"] == 3
+    # the count survives a checkpoint
+    t2 = knowfn.Tutor(t.functions)
+    t2.load_state_dict(t.state_dict())
+    assert t2.report().to_records() == report.to_records()
 
 
 def test_ties_are_deterministic_under_a_seed() -> None:
@@ -397,3 +429,40 @@ def test_unrecorded_advice_leaves_report_and_tie_breaking_untouched() -> None:
         b.advise(None)
     assert a.report().to_records() == b.report().to_records()
     assert [a.advise(None).action for _ in range(20)] == [b.advise(None).action for _ in range(20)]
+
+
+def test_state_saved_before_overruled_counts_existed_still_loads() -> None:
+    t = knowfn.Tutor([returning("FIRE"), returning(["NOOP"], kind="constrain", name="c")])
+    t.advise(None)
+    state = t.state_dict()
+    assert state["overruled"] == [0, 0]
+    del state["overruled"]  # a checkpoint written before this column existed
+    t2 = knowfn.Tutor(t.functions)
+    t2.load_state_dict(state)
+    assert t2.report().row("c")["overruled"] == 0
+    state["overruled"] = [0]
+    with pytest.raises(ValueError, match="overruled counts"):
+        t2.load_state_dict(state)
+
+
+def test_timing_samples_every_function_and_feature_and_never_enters_the_state() -> None:
+    @knowfn.feature
+    def half(obs: Any) -> float:
+        return 0.5
+
+    @knowfn.guide(actions=A)
+    def reads_half(half: float) -> str:
+        return "FIRE"
+
+    t = knowfn.Tutor([reads_half, returning(["NOOP"], kind="constrain", name="c")],
+                     features=[half])
+    for _ in range(300):  # past the fully timed start: one state in 16 is timed after it
+        t.advise(None)
+    assert t._timed == 64 + (300 - 64 + 15) // 16
+    rows = t.report(timing=True).to_records()
+    assert [r["name"] for r in rows] == ["reads_half", "c", "half"]
+    assert all(0 < r["us_per_call"] < 1e4 for r in rows)
+    assert all(r["us_per_call"] is None for r in t.report().to_records())
+    # timings are process-local: a checkpoint (and so a resumed run's report) never holds one
+    assert set(t.state_dict()) == {"version", "functions", "tracker", "votes", "rng",
+                                   "no_advice", "all_forbidden", "dropped_q", "overruled"}
