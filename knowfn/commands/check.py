@@ -2,7 +2,10 @@
 
 Exit 0 when every file loads, 1 otherwise. A folder argument checks every ``*.yaml`` /
 ``*.yml`` file in it. Problems go to stderr in the ``FILE:LINE:COL`` form editors and CI
-annotators understand; never a traceback.
+annotators understand; never a traceback. Checking a file imports the modules its
+``features.import`` / ``functions.import`` name (that runs them); ``--no-imports`` checks a
+file from an untrusted source without running anything (``docs/security.md``). Only regular
+files are read, and any file under the size cap is checked in well under two seconds.
 """
 
 from __future__ import annotations
@@ -19,6 +22,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="rule files, or folders of *.yaml / *.yml rule files")
     parser.add_argument("-q", "--quiet", action="store_true",
                         help="print nothing for valid files")
+    parser.add_argument("--no-imports", action="store_true",
+                        help="import no Python module: every features.import / "
+                             "functions.import entry is an error (for rule files from "
+                             "untrusted sources; see docs/security.md)")
 
 
 def expand(args: list[str]) -> list[tuple[str, str | None]]:
@@ -53,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
             status = 1
             continue
         try:
-            rules = load_rules(file)
+            rules = load_rules(file, allow_imports=not args.no_imports)
         except RuleError as exc:
             for p in exc.problems:
                 print(p, file=sys.stderr)

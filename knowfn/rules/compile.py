@@ -21,8 +21,9 @@ import os
 import sys
 import unicodedata
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
+from itertools import compress
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -30,8 +31,15 @@ from typing import Any
 from pydantic import ValidationError
 
 from knowfn.core import RESERVED_PARAMS, Feature, Kind, KnowledgeFunction, SourceLocation
-from knowfn.rules.expr import FUNCTIONS, HELPER_PREFIX, Checked, ExprError, check
-from knowfn.rules.loader import DataPath, Document, read_document
+from knowfn.rules.expr import FUNCTIONS, HELPER_PREFIX, MAX_SOURCE, Checked, ExprError, check
+from knowfn.rules.limits import (
+    HINT_COMPARISONS,
+    MAX_EXPRESSION_CHARS,
+    MAX_EXPRESSION_PARTS,
+    MAX_HINTS,
+    count_problems,
+)
+from knowfn.rules.loader import DataPath, Document, read_document, short_repr
 from knowfn.rules.problems import Problem, RuleError
 from knowfn.rules.program import Program
 from knowfn.rules.ruleset import RuleSet
@@ -41,6 +49,13 @@ from knowfn.rules.schema import RuleFile, RuleSpec, validation_problems
 def _hint(name: str, choices: list[str] | tuple[str, ...] | set[str]) -> str:
     close = difflib.get_close_matches(name, sorted(choices), n=1)
     return f" — did you mean {close[0]!r}?" if close else ""
+
+
+def _listing(actions: tuple[str, ...]) -> str:
+    """The file's actions for a message: all of them when few, else how many."""
+    if len(actions) <= 20:
+        return f"(actions: {', '.join(actions)})"
+    return f"(the file lists {len(actions)} actions: {', '.join(actions[:5])}, ...)"
 
 
 @contextmanager
@@ -128,8 +143,13 @@ def _import(spec: str, folder: Path | None = None) -> tuple[list[Any], str | Non
         return list(vars(mod).values()), None
     if not hasattr(mod, attr):
         names = [n for n in vars(mod) if not n.startswith("_")]
-        return [], f"module {module!r} has no {attr!r}{_hint(attr, names)}"
+        hint = _hint(attr, names) if len(names) <= HINT_COMPARISONS else ""
+        return [], f"module {module!r} has no {attr!r}{hint}"
     return [getattr(mod, attr)], None
+
+
+class _Skipped(Exception):
+    """An expression left unchecked: the file's expression budget is spent (and reported)."""
 
 
 @dataclass
@@ -151,6 +171,14 @@ class _Compiler:
     graph: dict[str, _FeatureNode] = field(default_factory=dict)
     broken: set[str] = field(default_factory=set)
     folder: Path | None = None  # the rule file's folder: its modules win over same-named ones
+    allow_imports: bool = True
+    action_set: frozenset[str] = frozenset()
+    compared: int = 0  # spent of the file's hint budget (see hint)
+    chars: int = 0  # spent of the file's expression budgets (see check_expr)
+    parts: int = 0
+    over_budget: bool = False
+    _closure: dict[str, int] = field(default_factory=dict)  # see order()
+    _topo: list[str] = field(default_factory=list)
 
     @property
     def file(self) -> str:
@@ -159,6 +187,52 @@ class _Compiler:
     def fail(self, path: DataPath, message: str, *, key: bool = False,
              rule: str | None = None) -> None:
         self.problems.append(self.doc.problem(path, message, key=key, rule=rule))
+
+    def check_expr(self, source: str, known: set[str]) -> Checked:
+        """:func:`check` within the file's budgets: all its expressions together may hold
+        at most :data:`MAX_EXPRESSION_CHARS` characters and :data:`MAX_EXPRESSION_PARTS`
+        parts, which bounds the time spent parsing and compiling them whatever the file.
+        Past a budget the expression is a problem and every later one is skipped
+        (:class:`_Skipped`: one message is enough)."""
+        if self.over_budget:
+            raise _Skipped
+        self.chars += len(source)
+        what = None
+        if self.chars > MAX_EXPRESSION_CHARS:
+            what = f"{MAX_EXPRESSION_CHARS} characters"
+        else:
+            checked = check(source, known)
+            self.parts += checked.parts
+            if self.parts <= MAX_EXPRESSION_PARTS:
+                return checked
+            what = f"{MAX_EXPRESSION_PARTS} parts (names, numbers, operators)"
+        self.over_budget = True
+        raise ExprError(f"the expressions of this file add up to more than {what}, the most "
+                        f"one file may hold (later expressions are not checked); move rules "
+                        f"into several files, or compute long conditions in a Python "
+                        f"@knowfn.feature", 0)
+
+    def hint(self, name: str, choices: list[str] | tuple[str, ...] | set[str]) -> str:
+        """A "did you mean" suffix, for the first :data:`MAX_HINTS` problems only, and
+        while the file's :data:`HINT_COMPARISONS` are not spent (difflib compares the name
+        with every candidate, at up to a tenth of a millisecond each)."""
+        if len(self.problems) >= MAX_HINTS or self.compared + len(choices) > HINT_COMPARISONS:
+            return ""
+        self.compared += len(choices)
+        return _hint(name, choices)
+
+    def refuse_imports(self, section: str) -> bool:
+        """With imports disabled, report every entry of ``section``.import; True if so."""
+        if self.allow_imports:
+            return False
+        entries = getattr(self.spec, section).import_
+        for j, spec in enumerate(entries):
+            self.fail((section, "import", j),
+                      f"imports are disabled (allow_imports=False / knowfn check --no-imports): "
+                      f"importing {short_repr(spec)} would run that Python module, and this "
+                      f"rule file is treated as untrusted; remove the import, or load the file "
+                      f"with imports allowed only if you trust its source (docs/security.md)")
+        return True
 
     def location(self, path: DataPath) -> SourceLocation:
         line, col = self.doc.position(path)
@@ -177,10 +251,13 @@ class _Compiler:
                                           f"{seen[a]}); action names must be unique")
             else:
                 seen[a] = j
+        self.action_set = frozenset(self.spec.actions)
         return tuple(self.spec.actions)
 
     # -- features ---------------------------------------------------------------------------
     def import_features(self) -> None:
+        if self.refuse_imports("features"):
+            return
         for j, spec in enumerate(self.spec.features.import_):
             path: DataPath = ("features", "import", j)
             objs, err = _import(spec, self.folder)
@@ -259,16 +336,24 @@ class _Compiler:
             if not node.inline:
                 continue
             value = defined[str(node.path[-1])]
-            source = value if isinstance(value, str) else repr(value)
+            # short_repr: repr() of an integer of more than 4,300 digits raises ValueError
+            # (the reader bounds number literals; this keeps any value safe to show).
+            source = value if isinstance(value, str) else short_repr(value, MAX_SOURCE + 1)
             try:
-                node.checked = check(source, known)
+                node.checked = self.check_expr(source, known)
             except ExprError as exc:
                 self.expr_fail(node.path, exc)
+                self.broken.add(node.name)
+                continue
+            except _Skipped:
                 self.broken.add(node.name)
                 continue
             node.deps = tuple(p for p in node.checked.params if p != "obs")
 
     def check_graph(self) -> None:
+        """Unknown dependencies, cycles, and what they break; iterative and linear in the
+        size of the graph (a chain of a thousand features must not hit the recursion limit,
+        nor cost a thousand passes)."""
         for node in self.graph.values():
             if node.inline:
                 continue
@@ -276,85 +361,97 @@ class _Compiler:
                 if dep not in self.graph:
                     self.fail(node.path, f"imported feature {node.name!r} reads {dep!r}, which "
                                          f"no imported or inline feature defines"
-                                         f"{_hint(dep, set(self.graph))}")
+                                         f"{self.hint(dep, set(self.graph))}")
                     self.broken.add(node.name)
-        # Cycles: depth-first search with colours; report each cycle once.
+        # Cycles: depth-first search with colours (1 on the path, 2 done); each cycle is
+        # reported once, where the search first closes it. ``topo`` gets every feature after
+        # its dependencies (post-order), the order order() and compile_features() use.
         state: dict[str, int] = {}
-        stack: list[str] = []
-
-        def visit(name: str) -> None:
-            state[name] = 1
-            stack.append(name)
-            for dep in self.graph[name].deps:
+        for root in self.graph:
+            if root in state:
+                continue
+            state[root] = 1
+            path, index, deps = [root], {root: 0}, [iter(self.graph[root].deps)]
+            while deps:
+                step = next(deps[-1], None)
+                if step is None:
+                    done = path.pop()
+                    del index[done]
+                    deps.pop()
+                    state[done] = 2
+                    self._topo.append(done)
+                    continue
+                dep = step
                 if dep not in self.graph:
                     continue
                 if state.get(dep) == 1:
-                    cycle = [*stack[stack.index(dep):], dep]
+                    cycle = [*path[index[dep]:], dep]
                     first = self.graph[cycle[0]]
                     self.fail(first.path, "features depend on each other in a cycle: "
                                           f"{' -> '.join(cycle)}; break the cycle",
                               key=first.inline)
                     self.broken.update(cycle)
                 elif dep not in state:
-                    visit(dep)
-            stack.pop()
-            state[name] = 2
-
-        for name in self.graph:
-            if name not in state:
-                visit(name)
+                    state[dep] = 1
+                    index[dep] = len(path)
+                    path.append(dep)
+                    deps.append(iter(self.graph[dep].deps))
         # Anything reading a broken feature is broken too (its error is already reported).
-        changed = True
-        while changed:
-            changed = False
-            for node in self.graph.values():
-                if node.name not in self.broken and any(d in self.broken for d in node.deps):
-                    self.broken.add(node.name)
-                    changed = True
+        readers: dict[str, list[str]] = {}
+        for node in self.graph.values():
+            for dep in node.deps:
+                readers.setdefault(dep, []).append(node.name)
+        todo = list(self.broken)
+        while todo:
+            for reader in readers.get(todo.pop(), ()):
+                if reader not in self.broken:
+                    self.broken.add(reader)
+                    todo.append(reader)
+        # Each feature's transitive dependencies as a bit set over ``topo`` (bit i: topo[i]),
+        # so a rule's features are found in one pass however much they share.
+        position = {name: i for i, name in enumerate(self._topo)}
+        for name in self._topo:  # dependencies first, so theirs are known
+            bits = 1 << position[name]
+            for dep in self.graph[name].deps:
+                bits |= self._closure.get(dep, 0)
+            self._closure[name] = bits
+
+    _BITS = bytes.maketrans(b"01", b"\x00\x01")
 
     def order(self, names: tuple[str, ...] | list[str]) -> tuple[Feature, ...]:
-        """The features ``names`` read, transitively, dependencies first."""
-        out: list[Feature] = []
-        seen: set[str] = set()
+        """The features ``names`` read, transitively, dependencies first, in the order of the
+        file's features (``RuleSet.features``): one order for every rule of the file.
 
-        def visit(name: str) -> None:
-            if name in seen or name not in self.graph:
-                return
-            seen.add(name)
-            node = self.graph[name]
-            for dep in node.deps:
-                visit(dep)
-            if node.feature is not None:
-                out.append(node.feature)
-
+        Linear in the result (a union of precomputed bit sets, read out in topological order
+        by C-speed string operations), not in the graph: thousands of rules that each read
+        a long chain of features stay cheap.
+        """
+        bits = 0
         for n in names:
-            visit(n)
-        return tuple(out)
+            bits |= self._closure.get(n, 0)
+        if not bits:
+            return ()
+        chosen = compress(self._topo, bin(bits)[:1:-1].encode("ascii").translate(self._BITS))
+        return tuple(f for f in (self.graph[n].feature for n in chosen) if f is not None)
 
     def compile_features(self) -> None:
-        done: set[str] = set()
-
-        def build(name: str) -> None:
+        for name in self._topo:  # dependencies first
             node = self.graph[name]
-            if name in done or name in self.broken:
-                return
-            done.add(name)
-            for dep in node.deps:
-                build(dep)
-            if node.inline and node.checked is not None:
-                loc = self.location(node.path)
-                try:
-                    prog = Program("feature", node.checked.source, node.checked.params, None,
-                                   f"feature {name!r} ({loc}): ")
-                except ExprError as exc:
-                    self.fail(node.path, f"feature {name!r}: {exc.message}", key=True)
-                    self.broken.add(name)
-                    return
-                node.feature = Feature(name, prog.run, node.checked.params,
-                                       f"= {node.checked.source}", loc, True)
-
-        for name in list(self.graph):
-            build(name)
+            if name in self.broken or not node.inline or node.checked is None:
+                continue
+            if any(d in self.broken for d in node.deps):
+                self.broken.add(name)
+                continue
+            loc = self.location(node.path)
+            try:
+                prog = Program("feature", node.checked.source, node.checked.params, None,
+                               f"feature {name!r} ({loc}): ", checked=node.checked)
+            except ExprError as exc:
+                self.fail(node.path, f"feature {name!r}: {exc.message}", key=True)
+                self.broken.add(name)
+                continue
+            node.feature = Feature(name, prog.run, node.checked.params,
+                                   f"= {node.checked.source}", loc, True)
 
     # -- rules ------------------------------------------------------------------------------
     def check_actions(self, path: DataPath, names: list[str], actions: tuple[str, ...],
@@ -363,9 +460,9 @@ class _Compiler:
         seen: set[str] = set()
         for j, a in enumerate(names):
             p: DataPath = (*path, a) if keys else (*path, j)
-            if a not in actions:
-                self.fail(p, f"unknown action {a!r}{_hint(a, actions)} (actions: "
-                             f"{', '.join(actions)})", key=keys, rule=rule)
+            if a not in self.action_set:
+                self.fail(p, f"unknown action {a!r}{self.hint(a, actions)} "
+                             f"{_listing(actions)}", key=keys, rule=rule)
                 ok = False
             elif a in seen:
                 self.fail(p, f"{field_name}: action {a!r} is listed twice", rule=rule)
@@ -393,9 +490,9 @@ class _Compiler:
         if r.prefer is not None:
             p = r.prefer
             if isinstance(p, str):
-                if p not in actions:
-                    self.fail(fpath, f"unknown action {p!r}{_hint(p, actions)} (actions: "
-                                     f"{', '.join(actions)})", rule=r.name)
+                if p not in self.action_set:
+                    self.fail(fpath, f"unknown action {p!r}{self.hint(p, actions)} "
+                                     f"{_listing(actions)}", rule=r.name)
                     return None
                 return Kind.GUIDE, p
             if isinstance(p, list):
@@ -413,7 +510,8 @@ class _Compiler:
         assert names is not None
         if not self.check_actions(fpath, names, actions, r.name, kind):
             return None
-        forbidden = list(names) if kind == "forbid" else [a for a in actions if a not in names]
+        listed = set(names)
+        forbidden = list(names) if kind == "forbid" else [a for a in actions if a not in listed]
         if not forbidden:
             self.fail(fpath, "allow: lists every action, so the rule never forbids anything",
                       rule=r.name)
@@ -441,11 +539,13 @@ class _Compiler:
             res = self.result(r, path, actions)
             checked = None
             if r.when is not None:
-                source = r.when if isinstance(r.when, str) else repr(r.when)
+                source = r.when if isinstance(r.when, str) else short_repr(r.when)
                 try:
-                    checked = check(source, known)
+                    checked = self.check_expr(source, known)
                 except ExprError as exc:
                     self.expr_fail((*path, "when"), exc, r.name)
+                    continue
+                except _Skipped:
                     continue
             if res is None or self.problems:
                 continue
@@ -457,7 +557,8 @@ class _Compiler:
             try:
                 prog = Program("guide" if kind is Kind.GUIDE else "constrain",
                                checked.source if checked else None, params, value,
-                               f"rule {r.name!r} ({loc}): cannot evaluate 'when': ")
+                               f"rule {r.name!r} ({loc}): cannot evaluate 'when': ",
+                               checked=checked)
             except ExprError as exc:
                 self.fail((*path, "when") if checked else path, exc.message, rule=r.name)
                 continue
@@ -473,6 +574,8 @@ class _Compiler:
                                                            dict[str, DataPath]]:
         out: list[KnowledgeFunction] = []
         taken: dict[str, DataPath] = {}
+        if self.refuse_imports("functions"):
+            return out, taken
         for j, spec in enumerate(self.spec.functions.import_):
             path: DataPath = ("functions", "import", j)
             objs, err = _import(spec, self.folder)
@@ -540,22 +643,29 @@ def _validate(doc: Document) -> tuple[RuleFile | None, list[int], list[Problem]]
     return spec, keep, problems
 
 
-def load_rules(path: str | os.PathLike[str]) -> RuleSet:
+def load_rules(path: str | os.PathLike[str], *, allow_imports: bool = True) -> RuleSet:
     """Load a rule file into a :class:`RuleSet` of compiled knowledge functions.
 
     Raises :class:`RuleError` listing every problem found (``FILE:LINE:COL: ...`` each).
     Nothing is registered globally; modules named under ``features.import`` or
     ``functions.import`` are imported (the working folder and the file's folder are searched
-    too).
+    too), which runs them: a rule file that imports is as trusted as Python code.
+    ``allow_imports=False`` is the mode for files from untrusted sources: no module is
+    imported and every import entry is a problem saying so (``docs/security.md``). Whatever
+    the file holds, loading does bounded, linear work (:mod:`knowfn.rules.limits`).
     """
     p = Path(path)
     doc = read_document(p)
+    too_many = count_problems(doc)
+    if too_many:
+        raise RuleError(too_many)
     spec, index, problems = _validate(doc)
     if spec is None:
         raise RuleError(problems)
-    c = _Compiler(doc, spec, index, list(problems), folder=p.parent.resolve())
+    c = _Compiler(doc, spec, index, list(problems), folder=p.parent.resolve(),
+                  allow_imports=allow_imports)
     actions = c.actions()
-    with _import_path(p.parent):
+    with _import_path(p.parent) if allow_imports else nullcontext():
         c.import_features()
         c.complete_imports()
         imported_fns, taken = c.functions(actions)

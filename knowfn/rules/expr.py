@@ -88,6 +88,8 @@ class Checked:
     code: str
     params: tuple[str, ...]
     constant: bool
+    parts: int = 0
+    """How many syntax-tree nodes the expression has (what a file's budget counts)."""
 
 
 def _char_offset(source: str, node: ast.AST) -> int:
@@ -142,13 +144,21 @@ class _Checker:
         self.params: dict[str, None] = {}
         self.nodes = 0
         self.unguarded: set[int] = set()  # ids of Name nodes read only by 'is' / 'is not'
+        # Filled as nodes are emitted (children first), so that no check walks a subtree
+        # again: per node id, the value of a numeric literal or folded constant; and, for the
+        # node being emitted, the largest product of constant exponents along nested powers
+        # below it. Linear time per expression.
+        self.values: dict[int, int | float] = {}
+        self.power = 1.0
 
     def fail(self, node: ast.AST, message: str) -> ExprError:
         return ExprError(message, self.lead + _char_offset(self.source, node))
 
     def check(self, tree: ast.Expression) -> str:
         # Depth first, iteratively, so a pathological tree cannot hit the recursion limit.
+        # (ast.iter_child_nodes, inlined: this loop is most of the time a check takes.)
         stack: list[tuple[ast.AST, int]] = [(tree.body, 1)]
+        AST = ast.AST  # noqa: N806 - a local for speed
         while stack:
             node, depth = stack.pop()
             self.nodes += 1
@@ -158,11 +168,23 @@ class _Checker:
             if depth > MAX_DEPTH:
                 raise self.fail(node, f"expression is nested more than {MAX_DEPTH} deep; "
                                       f"simplify it")
-            stack.extend((child, depth + 1) for child in ast.iter_child_nodes(node))
+            depth += 1
+            for name in node._fields:
+                child = getattr(node, name, None)
+                if isinstance(child, AST):
+                    stack.append((child, depth))
+                elif isinstance(child, list):
+                    stack.extend((c, depth) for c in child if isinstance(c, AST))
         return self.emit(tree.body)
 
     # -- code generation (each method also checks its node) ------------------------------------
     def emit(self, node: ast.AST) -> str:
+        outer, self.power = self.power, 1.0
+        code = self._emit(node)  # children raise self.power to the largest of theirs
+        self.power = max(outer, self.power)
+        return code
+
+    def _emit(self, node: ast.AST) -> str:
         if isinstance(node, ast.Constant):
             return self.constant(node)
         if isinstance(node, ast.Name):
@@ -176,7 +198,11 @@ class _Checker:
             if op != "not " and self._is_str(node.operand):
                 raise self.fail(node, "arithmetic on strings is not allowed (strings can only "
                                       "be compared: mode == 'serve')")
-            return f"({op}{self.emit(node.operand)})"
+            code = f"({op}{self.emit(node.operand)})"
+            inner = self.values.get(id(node.operand))
+            if op != "not " and inner is not None:
+                self.values[id(node)] = -inner if op == "-" else inner
+            return code
         if isinstance(node, ast.BoolOp):
             op = " and " if isinstance(node.op, ast.And) else " or "
             return "(" + op.join(self.emit(v) for v in node.values) + ")"
@@ -199,12 +225,16 @@ class _Checker:
         if v is None or isinstance(v, bool):
             return repr(v)
         if isinstance(v, int):
-            if len(str(abs(v))) > MAX_INT_DIGITS:
+            # Compared by size, not by str(): Python refuses to print (str/repr) an integer of
+            # more than 4,300 digits, and a hex literal of 500 characters makes one.
+            if abs(v) >= 10 ** MAX_INT_DIGITS:
                 raise self.fail(node, f"integer constant has more than {MAX_INT_DIGITS} digits")
+            self.values[id(node)] = v
             return repr(v)
         if isinstance(v, float):
             if not math.isfinite(v):
                 raise self.fail(node, "constant is not a finite number")
+            self.values[id(node)] = v
             return repr(v)
         if isinstance(v, str):
             if len(v) > MAX_STRING:
@@ -250,16 +280,6 @@ class _Checker:
     def _is_str(node: ast.AST) -> bool:
         return isinstance(node, ast.Constant) and isinstance(node.value, str)
 
-    def _power(self, node: ast.AST) -> float:
-        """The product of constant exponents along nested powers in ``node``'s bases."""
-        if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Pow):
-            k = self._number(node.right)
-            return abs(k or 1) * self._power(node.left) if k is not None else 1.0
-        best = 1.0
-        for child in ast.iter_child_nodes(node):
-            best = max(best, self._power(child))
-        return best
-
     def binop(self, node: ast.BinOp) -> str:
         op = type(node.op)
         if op not in _BINOPS:
@@ -270,6 +290,10 @@ class _Checker:
                                   "compared: mode == 'serve')")
         left, right = self.emit(node.left), self.emit(node.right)
         k = self._number(node.right)
+        if op is ast.Pow and k is not None:
+            # Nested powers multiply (the exponent is a constant, so self.power is the base's).
+            self.power *= abs(k or 1)
+        power = self.power
         if op is ast.Pow:
             if k is None:
                 raise self.fail(node.right, f"the exponent of '**' must be a constant number "
@@ -278,14 +302,15 @@ class _Checker:
             if abs(k) > MAX_EXPONENT:
                 raise self.fail(node.right, f"exponent {k} is too large (at most "
                                             f"{MAX_EXPONENT} in absolute value)")
-            if self._power(node) > MAX_POWER_PRODUCT:
+            if power > MAX_POWER_PRODUCT:
                 raise self.fail(node, f"nested powers multiply to more than "
                                       f"x**{MAX_POWER_PRODUCT}; simplify")
         if op in (ast.Div, ast.FloorDiv, ast.Mod) and k is not None and k == 0:
             raise self.fail(node.right, "division by the constant zero")
-        folded = self.fold(op, left, right)
+        folded = self.fold(op, self.values.get(id(node.left)), self.values.get(id(node.right)))
         if folded is not None:
-            return folded
+            self.values[id(node)] = folded
+            return f"({folded!r})"
         if op in _HELPER_OPS:
             return f"{HELPER_PREFIX}{_HELPER_OPS[op]}({left}, {right})"
         if op in (ast.Div, ast.FloorDiv) and k is None:
@@ -293,15 +318,14 @@ class _Checker:
         return f"({left} {_BINOPS[op]} {right})"
 
     @staticmethod
-    def fold(op: type[ast.operator], left: str, right: str) -> str | None:
-        """Constant-fold ``+ - * ** / // %`` on two numeric literals, with the runtime helpers'
-        semantics (a huge integer becomes a float); None where the operands are not literals
-        or the value is undefined (the helper then says so at run time)."""
-        try:
-            a, b = ast.literal_eval(left), ast.literal_eval(right)
-        except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
-            return None
-        if not all(type(x) in (int, float) for x in (a, b)):
+    def fold(op: type[ast.operator], a: int | float | None,
+             b: int | float | None) -> int | float | None:
+        """Constant-fold ``+ - * ** / // %`` on two numeric constants (literals, possibly
+        negated, or folded already), with the runtime helpers' semantics (a huge integer
+        becomes a float); None where an operand is not constant or the value is undefined
+        (the helper then says so at run time). The operands' values were recorded when they
+        were emitted, so folding a chain of n operators costs O(n), not O(n²)."""
+        if a is None or b is None:
             return None
         try:
             value = _FOLD[op](a, b)
@@ -310,7 +334,7 @@ class _Checker:
         if type(value) not in (int, float) or (type(value) is float
                                                and not math.isfinite(value)):
             return None
-        return f"({value!r})"
+        return value
 
     def compare(self, node: ast.Compare) -> str:
         operands = [node.left, *node.comparators]
@@ -402,7 +426,7 @@ def check(source: str, known: Collection[str]) -> Checked:
         code = checker.check(tree)
     except RecursionError:
         raise ExprError("expression is nested too deeply; simplify it", 0) from None
-    return Checked(source, code, tuple(checker.params), not checker.params)
+    return Checked(source, code, tuple(checker.params), not checker.params, checker.nodes)
 
 
 # -- helpers available to generated code --------------------------------------------------------
@@ -500,8 +524,11 @@ _FOLD: dict[type[ast.operator], Callable[[Any, Any], Any]] = {
 }
 
 
+_NAMESPACE: dict[str, Any] = {HELPER_PREFIX + k: v for k, v in HELPERS.items()}
+
+
 def namespace() -> dict[str, Any]:
     """Globals for generated code: the helpers and nothing else (no builtins)."""
-    ns: dict[str, Any] = {"__builtins__": {}}
-    ns.update({HELPER_PREFIX + k: v for k, v in HELPERS.items()})
+    ns = _NAMESPACE.copy()
+    ns["__builtins__"] = {}
     return ns

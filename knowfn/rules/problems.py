@@ -29,12 +29,28 @@ class Problem:
         return f"{self.file}:{self.line}:{self.column}: {where}{self.message}"
 
 
+MAX_PROBLEMS = 100
+"""At most this many problems are listed; one more line says how many were left out."""
+
+
 class RuleError(KnowfnError, ValueError):
-    """A rule file cannot be loaded; ``problems`` lists every problem found, in file order."""
+    """A rule file cannot be loaded; ``problems`` lists the problems found, in file order.
+
+    Past :data:`MAX_PROBLEMS` only the first are kept, and a last problem (at the position of
+    the first left out) says how many more there were: a hostile file could have tens of
+    thousands, and nobody reads past the first hundred.
+    """
 
     def __init__(self, problems: Iterable[Problem]) -> None:
-        self.problems: list[Problem] = sorted(problems, key=lambda p: (p.file, p.line,
-                                                                       p.column))
+        found = sorted(problems, key=lambda p: (p.file, p.line, p.column))
+        if len(found) > MAX_PROBLEMS + 1:
+            first_left_out = found[MAX_PROBLEMS]
+            more = len(found) - MAX_PROBLEMS
+            found = [*found[:MAX_PROBLEMS], Problem(
+                first_left_out.file, first_left_out.line, first_left_out.column,
+                f"... and {more} more problems from here on (only the first {MAX_PROBLEMS} "
+                f"are listed); fix these and check again")]
+        self.problems: list[Problem] = found
         super().__init__("\n".join(str(p) for p in self.problems))
 
     def __reduce__(self) -> tuple[type[RuleError], tuple[list[Problem]]]:

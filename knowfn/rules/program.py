@@ -17,7 +17,7 @@ from types import MethodType
 from typing import Any, Literal
 
 from knowfn.errors import Undefined
-from knowfn.rules.expr import HELPER_PREFIX, RUNTIME_ERRORS, ExprError, check, namespace
+from knowfn.rules.expr import HELPER_PREFIX, RUNTIME_ERRORS, Checked, ExprError, check, namespace
 
 Mode = Literal["feature", "guide", "constrain"]
 _P = HELPER_PREFIX
@@ -73,7 +73,9 @@ class Program:
     __slots__ = ("label", "mode", "params", "result", "run", "source", "text")
 
     def __init__(self, mode: Mode, source: str | None, params: tuple[str, ...], result: Any,
-                 label: str) -> None:
+                 label: str, *, checked: Checked | None = None) -> None:
+        """``checked``: ``source`` as the loader already checked it, so a file's expressions
+        are checked once, not twice; without it (unpickling, direct use) it is checked here."""
         self.mode: Mode = mode
         self.source = source
         self.params = tuple(params)
@@ -85,8 +87,9 @@ class Program:
             raise ExprError(f"parameters must be distinct identifiers, got {self.params!r}")
         code = None
         if source is not None:
-            known = {p for p in self.params if p != "obs"}
-            checked = check(source, known)  # re-checked on every compile, unpickling included
+            if checked is None or checked.source != source:
+                known = {p for p in self.params if p != "obs"}
+                checked = check(source, known)  # checked on every compile, unpickling included
             extra = set(checked.params) - set(self.params)
             if extra:
                 raise ExprError(f"expression reads {sorted(extra)} beyond its parameters")

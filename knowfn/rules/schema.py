@@ -17,13 +17,15 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from knowfn.rules.loader import DataPath, Document
+from knowfn.core import MAX_WEIGHT
+from knowfn.rules.loader import DataPath, Document, rule_at, short_repr
 from knowfn.rules.problems import Problem
 
 FORMAT_VERSION = 1
 
 Name = Annotated[str, Field(min_length=1, max_length=100)]
-Weight = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Weight = Annotated[float, Field(ge=0, le=MAX_WEIGHT, allow_inf_nan=False)]
+"""Weights are bounded (``knowfn.core.MAX_WEIGHT``) so no sum of weighted votes can overflow."""
 Expression = Annotated[str, Field(min_length=1, description="An expression (see the docs)")]
 
 
@@ -139,8 +141,26 @@ def _fields(model: type[BaseModel]) -> list[str]:
     return [f.alias or n for n, f in model.model_fields.items()]
 
 
-def _walk(loc: tuple[str | int, ...], data: Any,
-          missing: bool = False) -> tuple[DataPath, bool, int | None]:
+_KeyNames = dict[int, dict[str, Any]]
+
+
+def _key_names(cur: dict[Any, Any], cache: _KeyNames | None) -> dict[str, Any]:
+    """``str(key) → key`` for the non-string keys of ``cur``, built once per mapping (once
+    per error, a mapping with thousands of bad keys made mapping errors quadratic)."""
+    names = cache.get(id(cur)) if cache is not None else None
+    if names is None:
+        names = {}
+        for k in cur:
+            if not isinstance(k, str):
+                names.setdefault(str(k) if type(k) is not int or k.bit_length() < 4000
+                                 else short_repr(k), k)
+        if cache is not None:
+            cache[id(cur)] = names
+    return names
+
+
+def _walk(loc: tuple[str | int, ...], data: Any, missing: bool = False,
+          cache: _KeyNames | None = None) -> tuple[DataPath, bool, int | None]:
     """The part of ``loc`` that exists in ``data``; whether it ends at a mapping key; and
     the index in ``loc`` of the first union-branch tag skipped (None: no union involved)."""
     path: list[str | int] = []
@@ -154,9 +174,9 @@ def _walk(loc: tuple[str | int, ...], data: Any,
         in_dict = isinstance(cur, dict) and part in cur
         if not in_dict and isinstance(cur, dict) and isinstance(part, str):
             # pydantic names a non-string key (null, 1) by its str(): find the real key.
-            real = [k for k in cur if not isinstance(k, str) and str(k) == part]
-            if real:
-                part, in_dict = real[0], True
+            names = _key_names(cur, cache)
+            if part in names:
+                part, in_dict = names[part], True
         if in_dict or (isinstance(cur, list) and isinstance(part, int) and 0 <= part < len(cur)):
             cur = cur[part]
             path.append(part)
@@ -171,32 +191,25 @@ def _label(path: DataPath, rule: bool) -> str:
     parts = path[2:] if rule else path
     out = ""
     for p in parts:
-        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
+        text = str(p) if len(str(p)) <= 60 else str(p)[:57] + "..."  # a key can be huge
+        out += f"[{text}]" if isinstance(p, int) else (f".{text}" if out else text)
     return out
 
 
 def _got(value: Any) -> str:
-    text = repr(value)
-    if len(text) > 60:
-        text = text[:57] + "..."
+    # short_repr: repr() of an integer of more than 4,300 digits raises ValueError.
+    text = short_repr(value)
     return f"{text} ({type(value).__name__})" if value is not None else "null"
 
 
 def rule_name(doc: Document, path: DataPath) -> str | None:
     """The name of the rule that ``path`` is inside, or None outside rules."""
-    if len(path) < 2 or path[0] != "rules" or not isinstance(path[1], int):
-        return None
-    rules = doc.data.get("rules") if isinstance(doc.data, dict) else None
-    if not isinstance(rules, list) or path[1] >= len(rules):
-        return None
-    rule = rules[path[1]]
-    name = rule.get("name") if isinstance(rule, dict) else None
-    return name if isinstance(name, str) and name else f"#{path[1] + 1}"
+    return rule_at(doc.data, path)
 
 
-def _one(doc: Document, err: dict[str, Any]) -> Problem:
+def _one(doc: Document, err: dict[str, Any], cache: _KeyNames | None = None) -> Problem:
     loc = tuple(err["loc"])
-    path, is_key, _ = _walk(loc, doc.data, err["type"] == "missing")
+    path, is_key, _ = _walk(loc, doc.data, err["type"] == "missing", cache)
     rule = rule_name(doc, path)
     in_rule = rule is not None
     kind = err["type"]
@@ -216,7 +229,7 @@ def _one(doc: Document, err: dict[str, Any]) -> Problem:
         allowed = _fields(model) if model else []
         close = difflib.get_close_matches(field, allowed, n=1)
         hint = f" — did you mean {close[0]!r}?" if close else ""
-        return doc.problem(path, f"unknown field {field!r}{hint} (expected one of: "
+        return doc.problem(path, f"unknown field {short_repr(field)}{hint} (expected one of: "
                                  f"{', '.join(allowed)})", key=True, rule=rule)
     if kind == "invalid_key":
         owner = _label(path[:-1], in_rule) or ("rule" if in_rule else "document")
@@ -226,6 +239,11 @@ def _one(doc: Document, err: dict[str, Any]) -> Problem:
         return doc.problem(path, f"unsupported format version {_got(err['input'])}: this "
                                  f"knowfn reads version {FORMAT_VERSION} files (knowfn: 1)")
     label = _label(path, in_rule) or ("rule" if in_rule else "document")
+    if kind == "less_than_equal" and path and (path[-1] == "weight" or "prefer" in path):
+        return doc.problem(path, f"{label}: {_got(err['input'])} is above the largest weight, "
+                                 f"{MAX_WEIGHT:g} (knowfn.core.MAX_WEIGHT); weights only "
+                                 f"matter relative to each other, so scale them down (e.g. "
+                                 f"1 and 3 rather than 1e300 and 3e300)", rule=rule)
     if kind == "too_short":
         n = err.get("ctx", {}).get("min_length", 1)
         return doc.problem(path, f"{label}: expected at least {n} item(s), got an empty list",
@@ -248,17 +266,19 @@ def validation_problems(doc: Document, error: ValidationError) -> list[Problem]:
     """One positioned problem per pydantic error; union alternatives collapse into one."""
     groups: dict[DataPath, list[dict[str, Any]]] = defaultdict(list)
     singles: list[dict[str, Any]] = []
+    cache: _KeyNames = {}
     for err in error.errors():
-        path, _, union_at = _walk(tuple(err["loc"]), doc.data, err["type"] == "missing")
+        path, _, union_at = _walk(tuple(err["loc"]), doc.data, err["type"] == "missing", cache)
         if union_at is None:
             singles.append(dict(err))
         else:
             groups[path[:union_at]].append(dict(err))
-    out = [_one(doc, e) for e in singles]
+    out = [_one(doc, e, cache) for e in singles]
     for field_path, errs in groups.items():
-        deepest = max(errs, key=lambda e: len(_walk(tuple(e["loc"]), doc.data)[0]))
-        if len(_walk(tuple(deepest["loc"]), doc.data)[0]) > len(field_path) or len(errs) == 1:
-            out.append(_one(doc, deepest))
+        deepest = max(errs, key=lambda e: len(_walk(tuple(e["loc"]), doc.data, cache=cache)[0]))
+        if (len(_walk(tuple(deepest["loc"]), doc.data, cache=cache)[0]) > len(field_path)
+                or len(errs) == 1):
+            out.append(_one(doc, deepest, cache))
             continue
         rule = rule_name(doc, field_path)
         if len(field_path) >= 2 and field_path[-2] == "define":

@@ -52,8 +52,10 @@ def test_function_fields() -> None:
     assert serve.source.file == str(GOOD)
     assert left.description == "the ball is left of the paddle" and left.tags == ("movement",)
     assert right.weight == 2.0 and centred.weight == 0.5
+    # every feature it reads, transitively, dependencies first, in the file's feature order
     assert [f.name for f in centred.features] == ["ball_x", "paddle_left", "paddle_right",
-                                                  "paddle_center", "paddle_width"]
+                                                  "paddle_width", "paddle_center"]
+    assert list(centred.features) == [f for f in rs.features if f in centred.features]
     assert wall_left.kind is Kind.CONSTRAIN and wall_right.params == ("obs",)
     assert wall_right.features == ()
     # callable like a plain function, by position or by name
