@@ -6,15 +6,29 @@ The file holds ``{"knowfn_checkpoint": 1, "modules": {...}, "tensors": [...], "m
 numpy arrays become tensors (zero-copy), everything else goes through JSON (so NumPy's 128-bit
 RNG states and the tutor's counters survive exactly). Writing goes to ``NAME.tmp`` in the same
 folder, fsync, then ``os.replace`` — a crash leaves the previous checkpoint intact.
+
+Integrity: the file ends with a fixed 80-byte trailer, ``\nknowfn-sha256 <64 hex digits>\n``,
+the sha256 of every byte before it (zip headers, pickle bytecode and tensor data alike).
+:func:`load` hashes the file (in 1 MiB chunks) and compares *before* torch ever parses it, so
+every damaged byte is caught: a flipped exponent in a weight would otherwise load silently
+under ``weights_only=True``, and a flipped zip or pickle byte would give a confusing error or a
+wrong value. torch's zip reader ignores bytes after the archive, so the trailer costs nothing
+at load time beyond the hash. The hash is computed while saving (no second read) and costs
+one sequential read when loading: sha256 runs at ~160 MB/s on a CPU without SHA extensions
+(measured: +0.6 s per 100 MB, on save and on load, on the 2-core CI machine) and at 1-2 GB/s
+with them; the 1M-frame Breakout replay (10 GiB) therefore adds seconds to a minute per
+checkpoint, taken every 50,000 steps.
+Version-1 files (no trailer, written by older knowfn) still load, unverified.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import IO, Any, cast
 
 import numpy as np
 import torch
@@ -22,7 +36,12 @@ import torch
 from agents.errors import CheckpointError
 
 MAGIC = "knowfn_checkpoint"
-VERSION = 1
+VERSION = 2
+LEGACY_VERSIONS = (1,)
+TRAILER_PREFIX = b"\nknowfn-sha256 "
+TRAILER_LEN = len(TRAILER_PREFIX) + 64 + 1
+_CHUNK = 1 << 20
+_HEX = frozenset(b"0123456789abcdef")
 MODULE_KEYS = ("q_net", "target_net", "act_net", "optimizer", "torch_rng")
 
 
@@ -71,35 +90,96 @@ def save(path: str | Path, state: Mapping[str, Any]) -> None:
     tmp = p.with_name(p.name + ".tmp")
     try:
         with open(tmp, "wb") as f:
-            torch.save(payload, f)
+            hashing = _HashingWriter(f)
+            torch.save(payload, cast(IO[bytes], hashing))
+            f.write(TRAILER_PREFIX + hashing.digest.hexdigest().encode("ascii") + b"\n")
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, p)
     finally:
-        if tmp.exists():
+        if tmp.is_file():
             tmp.unlink()
+
+
+class _HashingWriter:
+    """A write-only file object that hashes what passes through it (no second read)."""
+
+    def __init__(self, f: Any) -> None:
+        self.f = f
+        self.digest = hashlib.sha256()
+
+    def write(self, data: Any) -> int:
+        self.digest.update(data)
+        n: int = self.f.write(data)
+        return n
+
+    def flush(self) -> None:
+        self.f.flush()
+
+
+def _damaged(p: Path, why: str) -> CheckpointError:
+    return CheckpointError(
+        f"{p}: the checkpoint is damaged ({why}); it cannot be used. Restore an earlier copy "
+        f"of it, or retrain (knowfn train ... --force)")
+
+
+def verify(path: str | Path) -> bool:
+    """Check the file's sha256 trailer: True when verified, False for an unverified legacy
+    (version-1) file without one; a mismatch is a :class:`CheckpointError`."""
+    p = Path(path)
+    size = p.stat().st_size
+    with open(p, "rb") as f:
+        if size >= TRAILER_LEN:
+            f.seek(size - TRAILER_LEN)
+            trailer = f.read(TRAILER_LEN)
+        else:
+            trailer = b""
+        hexdigest = trailer[len(TRAILER_PREFIX):-1]
+        if not (trailer.startswith(TRAILER_PREFIX) and trailer.endswith(b"\n")
+                and len(hexdigest) == 64 and set(hexdigest) <= _HEX):
+            return False
+        f.seek(0)
+        digest, left = hashlib.sha256(), size - TRAILER_LEN
+        while left > 0:
+            chunk = f.read(min(_CHUNK, left))
+            if not chunk:
+                raise _damaged(p, "the file ends early")
+            digest.update(chunk)
+            left -= len(chunk)
+    if digest.hexdigest().encode("ascii") != hexdigest:
+        raise _damaged(p, "its sha256 does not match the one written with it: a disk error, "
+                          "an edit or an incomplete copy")
+    return True
 
 
 def load(path: str | Path, *, mmap: bool = True) -> dict[str, Any]:
     """Read a checkpoint written by :func:`save`; a damaged file is a CheckpointError that
     names it. ``mmap`` maps big arrays (replay) lazily instead of reading them at once."""
     p = Path(path)
+    if p.exists() and not p.is_file():
+        raise CheckpointError(f"{p}: expected a checkpoint file, found a folder or special "
+                              f"file; move it away (knowfn never deletes it)")
     if not p.is_file():
         raise CheckpointError(f"{p}: no checkpoint there")
     try:
+        verified = verify(p)
+    except OSError as exc:
+        raise CheckpointError(f"{p}: cannot read this checkpoint ({exc.strerror or exc})"
+                              ) from None
+    try:
         payload = torch.load(p, map_location="cpu", weights_only=True, mmap=mmap)
     except Exception as exc:  # noqa: BLE001 - any failure to read is the same user problem
-        raise CheckpointError(
-            f"{p}: cannot read this checkpoint ({type(exc).__name__}: {exc}). It is truncated "
-            f"or corrupted (a crash while copying it?); delete it to retrain from the start, or "
-            f"restore a copy") from None
-    if not isinstance(payload, dict) or payload.get(MAGIC) != VERSION:
-        found = payload.get(MAGIC) if isinstance(payload, dict) else type(payload).__name__
+        why = f"{type(exc).__name__}: {exc}".splitlines()[0][:200]
+        raise _damaged(p, f"unreadable: {why}; truncated or corrupted") from None
+    found = payload.get(MAGIC) if isinstance(payload, dict) else type(payload).__name__
+    if not isinstance(payload, dict) or found not in (VERSION, *LEGACY_VERSIONS):
         raise CheckpointError(f"{p}: not a knowfn checkpoint of version {VERSION} "
                               f"(found {found!r})")
+    if found == VERSION and not verified:
+        raise _damaged(p, "its sha256 trailer is missing or garbled")
     try:
         state: dict[str, Any] = _decode(json.loads(payload["meta"]), list(payload["tensors"]))
         state.update(payload["modules"])
     except (KeyError, ValueError, IndexError, TypeError) as exc:
-        raise CheckpointError(f"{p}: checkpoint contents are damaged ({exc})") from None
+        raise _damaged(p, f"contents: {exc}") from None
     return state

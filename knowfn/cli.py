@@ -2,8 +2,10 @@
 
 Each command module defines ``HELP`` (one line), ``add_arguments(parser)`` and
 ``run(args) -> int`` and imports nothing heavy at module level, so ``knowfn check`` never
-pays for torch. Errors a user can fix (:class:`knowfn.errors.KnowfnError`, a missing file)
-print one clear line and exit 1 instead of a traceback.
+pays for torch. Errors a user can fix (:class:`knowfn.errors.KnowfnError`, a missing file,
+a file that cannot be read or written) print one clear line and exit 1 instead of a
+traceback; a bad argument prints one line (``knowfn train: error: argument --seed: ...``) and
+exits 2. Control characters in messages (a rule named with ANSI escapes) are escaped.
 """
 
 from __future__ import annotations
@@ -13,7 +15,9 @@ import importlib
 import sys
 from collections.abc import Sequence
 from types import ModuleType
+from typing import NoReturn
 
+from knowfn.commands._args import escape_controls
 from knowfn.errors import KnowfnError
 
 COMMANDS: tuple[str, ...] = (
@@ -25,8 +29,27 @@ def _module(name: str) -> ModuleType:
     return importlib.import_module(f"knowfn.commands.{name.replace('list', 'list_')}")
 
 
+class UsageError(Exception):
+    """A bad command line; its message is argparse's, and it is printed as one line."""
+
+    def __init__(self, prog: str, message: str) -> None:
+        super().__init__(message)
+        self.prog = prog
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse without the usage block on errors: one line, then exit 2 (see ``--help``)."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(self.prog, message)
+
+
+def _say(command: str, message: str) -> None:
+    print(escape_controls(f"knowfn {command}: error: {message}"), file=sys.stderr)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="knowfn",
         description="Knowledge functions that tutor a reinforcement-learning agent (Tutor4RL).",
     )
@@ -40,15 +63,23 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except UsageError as exc:
+        print(escape_controls(f"{exc.prog}: error: {exc} (see {exc.prog} --help)"),
+              file=sys.stderr)
+        return 2
     try:
         return int(args._run(args))
     except KnowfnError as exc:
-        print(f"knowfn {args.command}: error: {exc}", file=sys.stderr)
+        _say(args.command, str(exc))
         return 1
     except FileNotFoundError as exc:
-        print(f"knowfn {args.command}: error: {exc.filename or exc}: no such file or folder",
-              file=sys.stderr)
+        _say(args.command, f"{exc.filename or exc}: no such file or folder")
+        return 1
+    except OSError as exc:  # unreadable, unwritable, a folder where a file was expected...
+        where = f"{exc.filename}: " if exc.filename else ""
+        _say(args.command, f"{where}{exc.strerror or exc}")
         return 1
     except KeyboardInterrupt:
         print(f"knowfn {args.command}: interrupted", file=sys.stderr)

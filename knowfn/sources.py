@@ -4,12 +4,18 @@
 (``rules/breakout.yaml``) or the import path of a module of decorated functions
 (``envs_breakout.knowledge``). :func:`load_knowledge` is the one place that tells them
 apart and turns every way it can fail into one clear :class:`KnowfnError`.
+
+Trust: loading a module source imports (runs) it, and a rule file may import Python through
+``features.import`` / ``functions.import``. ``allow_imports=False`` refuses both with a clear
+error; ``knowfn eval`` uses it for the rules a run folder names, so an edited run.json or
+rules copy cannot make it import a module the user did not name (see docs/security.md).
 """
 
 from __future__ import annotations
 
 import hashlib
 import importlib
+import inspect
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -65,20 +71,79 @@ def _from_rules(rules: RuleSet, source: str) -> Knowledge:
                      tuple(rules.actions), rules.source_text, rules.sha256, rules)
 
 
-def load_knowledge(source: str, *, text: str | None = None, what: str = "--rules",
-                   require_functions: bool = True) -> Knowledge:
-    """Load ``source``; ``text`` replaces a rule file's contents (a run folder's copy)."""
+def imports_of(path: str | Path) -> list[str]:
+    """The modules a rule file imports (``features.import`` and ``functions.import``),
+    read with a plain YAML parse (nothing runs); [] when the file cannot be parsed."""
+    import yaml
+
+    try:
+        doc = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        return []
+    found: list[str] = []
+    if isinstance(doc, dict):
+        for section in ("features", "functions"):
+            part = doc.get(section)
+            names = part.get("import") if isinstance(part, dict) else None
+            if isinstance(names, list):
+                found += [str(n) for n in names]
+            elif names is not None:
+                found.append(str(names))
+    return found
+
+
+def _load_rule_file(path: Path, *, allow_imports: bool, what: str) -> RuleSet:
     from knowfn.rules import load_rules
 
+    if not allow_imports:
+        modules = imports_of(path)
+        if modules:
+            raise KnowfnError(f"{what} {path}: this rule file imports Python modules "
+                              f"({', '.join(modules)}), and imports are off for it")
+        if "allow_imports" in inspect.signature(load_rules).parameters:
+            loader: Any = load_rules  # (the keyword is newer than some knowfn.rules)
+            result: RuleSet = loader(path, allow_imports=False)
+            return result
+    return load_rules(path)
+
+
+def load_knowledge(source: str, *, text: str | None = None, copy: str | Path | None = None,
+                   what: str = "--rules", require_functions: bool = True,
+                   allow_imports: bool = True) -> Knowledge:
+    """Load ``source``.
+
+    ``copy``: a run folder's copy of the rule file, loaded instead of ``source`` (its errors
+    name the copy; the result keeps ``source``'s name). ``text`` replaces a rule file's
+    contents (errors then name ``source``). ``allow_imports=False`` refuses module sources
+    and rule files that import Python (see the module docstring).
+    """
     if source.startswith(MODULE_PREFIX):
-        source, text = source.removeprefix(MODULE_PREFIX), None
+        source, text, copy = source.removeprefix(MODULE_PREFIX), None, None
+        if not allow_imports:
+            raise KnowfnError(f"{what} {MODULE_PREFIX}{source}: a Python module; importing "
+                              f"it would run its code, and imports are off for it")
+    if copy is not None:
+        return _from_rules(_load_rule_file(Path(copy), allow_imports=allow_imports,
+                                           what=what), source)
     if text is not None:
+        from knowfn.rules import RuleError
+
         with tempfile.TemporaryDirectory() as tmp:
-            copy = Path(tmp) / (Path(source).name or "rules.yaml")
-            copy.write_text(text, encoding="utf-8")
-            return _from_rules(load_rules(copy), source)
+            temp = Path(tmp) / (Path(source).name or "rules.yaml")
+            temp.write_text(text, encoding="utf-8")
+            try:
+                return _from_rules(_load_rule_file(temp, allow_imports=allow_imports,
+                                                   what=what), source)
+            except RuleError as exc:  # name the source, not a temp file that is gone
+                raise KnowfnError(str(exc).replace(str(temp), source)) from None
+            except KnowfnError as exc:
+                raise KnowfnError(str(exc).replace(str(temp), source)) from None
     if is_rule_file(source):
-        return _from_rules(load_rules(source), source)
+        return _from_rules(_load_rule_file(Path(source), allow_imports=allow_imports,
+                                           what=what), source)
+    if not allow_imports:
+        raise KnowfnError(f"{what} {source}: not a rule file; importing it as a module would "
+                          f"run its code, and imports are off for it")
     try:
         module = importlib.import_module(source)
     except ImportError as exc:

@@ -14,6 +14,8 @@ import statistics
 from collections import defaultdict
 from typing import Any
 
+from knowfn.commands import _args
+
 HELP = "learning curves of run folders side by side (mean and confidence band over seeds)"
 
 # Two-sided Student t quantiles by degrees of freedom (a table: no scipy dependency).
@@ -27,11 +29,14 @@ _Z = {90: 1.645, 95: 1.96}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="run folders")
-    parser.add_argument("--plot", metavar="FILE.png", help="write the curves as a PNG")
-    parser.add_argument("--window", type=int, default=20,
+    parser.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", type=_args.path,
+                        help="run folders")
+    parser.add_argument("--plot", metavar="FILE.png", type=_args.path,
+                        help="write the curves as a PNG")
+    parser.add_argument("--window", type=_args.at_least(1), default=20,
                         help="episodes in each run's rolling mean (20, as in the paper)")
-    parser.add_argument("--points", type=int, default=100, help="points per curve (100)")
+    parser.add_argument("--points", type=_args.at_least(2), default=100,
+                        help="points per curve, at least 2 (100)")
     parser.add_argument("--ci", type=int, choices=sorted(_T), default=90,
                         help="confidence level of the band, percent (90, as in the paper)")
 
@@ -114,30 +119,57 @@ def _load(run_dir: str) -> dict[str, Any]:
     from knowfn.errors import KnowfnError
 
     folder = Path(run_dir)
+    run_file = folder / "run.json"
     try:
-        info = json.loads((folder / "run.json").read_text(encoding="utf-8"))
+        info = json.loads(run_file.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise KnowfnError(f"{folder}: not a run folder (no run.json)") from None
-    except ValueError as exc:
-        raise KnowfnError(f"{folder / 'run.json'}: damaged ({exc})") from None
+    except (ValueError, OSError) as exc:
+        raise KnowfnError(f"{run_file}: damaged ({exc})") from None
+    if not isinstance(info, dict):
+        raise KnowfnError(f"{run_file}: damaged: expected a JSON object, found a "
+                          f"{type(info).__name__}")
+    steps_done = info.get("steps_done")
+    if steps_done is not None and (not isinstance(steps_done, int)
+                                   or isinstance(steps_done, bool)):
+        raise KnowfnError(f"{run_file}: field 'steps_done' must be an integer, got "
+                          f"{steps_done!r}")
     eps: list[tuple[int, float]] = []
     metrics = folder / "metrics.jsonl"
     if metrics.is_file():
-        for line in metrics.read_text(encoding="utf-8").splitlines():
+        lines = metrics.read_text(encoding="utf-8").split("\n")
+        for n, line in enumerate(lines, 1):
+            if not line.strip():
+                continue
             try:
                 rec = json.loads(line)
             except ValueError:
+                if n == len(lines):
+                    continue  # the last line, cut short by a kill
+                raise KnowfnError(f"{metrics}:{n}: damaged line, not JSON") from None
+            if not isinstance(rec, dict) or rec.get("type") != "episode":
                 continue
-            if rec.get("type") == "episode":
-                eps.append((int(rec["step"]), float(rec["return"])))
+            step, ret = rec.get("step"), rec.get("return")
+            if not isinstance(step, int) or isinstance(step, bool):
+                raise KnowfnError(f"{metrics}:{n}: field 'step' must be an integer, got "
+                                  f"{step!r}")
+            if not isinstance(ret, (int, float)) or isinstance(ret, bool):
+                raise KnowfnError(f"{metrics}:{n}: field 'return' must be a number, got "
+                                  f"{ret!r}")
+            eps.append((step, float(ret)))
     evaluation = None
     if (folder / "eval.json").is_file():
         try:
-            evaluation = json.loads((folder / "eval.json").read_text("utf-8")).get("mean")
+            data = json.loads((folder / "eval.json").read_text("utf-8"))
         except ValueError:
-            evaluation = None
-    return {"dir": str(folder), "label": info.get("label") or str(folder), "episodes": eps,
-            "steps": int(info.get("steps_done") or (eps[-1][0] if eps else 0)),
+            data = None
+        mean = data.get("mean") if isinstance(data, dict) else None
+        evaluation = float(mean) if isinstance(mean, (int, float)) and not isinstance(
+            mean, bool) and math.isfinite(mean) else None
+    label = info.get("label")
+    return {"dir": str(folder),
+            "label": _args.escape_controls(str(label) if label else str(folder)),
+            "episodes": eps, "steps": int(steps_done or (eps[-1][0] if eps else 0)),
             "eval": evaluation}
 
 
@@ -153,6 +185,8 @@ def _mean_in(episodes: list[tuple[int, float]], lo: float, hi: float) -> float:
 def run(args: argparse.Namespace) -> int:
     from knowfn.errors import KnowfnError
 
+    if args.plot:  # before any work: the plot is written last
+        _args.check_output_file(args.plot, "--plot")
     runs = [_load(d) for d in args.run_dirs]
     groups: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for r in runs:
@@ -187,7 +221,7 @@ def run(args: argparse.Namespace) -> int:
     print("(mean episode return during training over the run's first 10% / all / last 10% of "
           "steps, averaged over runs; eval = mean of `knowfn eval`)")
     if empty:
-        print("no episodes yet: " + ", ".join(empty))
+        print(_args.escape_controls("no episodes yet: " + ", ".join(empty)))
 
     if args.plot:
         plot_curves({label: [r["episodes"] for r in members] for label, members in

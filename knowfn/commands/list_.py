@@ -44,6 +44,9 @@ def _does(fn: Any) -> str:
 
 
 def _table(rows: Sequence[Sequence[str]]) -> str:
+    from knowfn.commands._args import escape_controls
+
+    rows = [[escape_controls(c) for c in r] for r in rows]  # names may hold ANSI escapes
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     return "\n".join("  " + "  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip()
                      for r in rows)
@@ -61,6 +64,12 @@ def _objects(source: str) -> tuple[str, list[Any], list[Any]]:
     return header, list(rules), list(rules.features)
 
 
+def _escape(text: str) -> str:
+    from knowfn.commands._args import escape_controls
+
+    return escape_controls(text)
+
+
 def run(args: argparse.Namespace) -> int:
     from knowfn.errors import KnowfnError
     from knowfn.rules import RuleError
@@ -71,14 +80,14 @@ def run(args: argparse.Namespace) -> int:
             header, fns, feats = _objects(source)
         except RuleError as exc:
             for p in exc.problems:
-                print(p, file=sys.stderr)
+                print(_escape(str(p)), file=sys.stderr)
             status = 1
             continue
         except KnowfnError as exc:
-            print(exc, file=sys.stderr)
+            print(_escape(str(exc)), file=sys.stderr)
             status = 1
             continue
-        print(header)
+        print(_escape(header))
         rows = [["NAME", "KIND", "WEIGHT", "ACTIONS", "READS", "SOURCE", "ADVICE"]]
         for f in fns:
             rows.append([f.name, f.kind.value, f"{f.weight:g}",

@@ -22,6 +22,8 @@ import argparse
 import sys
 from typing import Any
 
+from knowfn.commands import _args
+
 HELP = "the tutor alone plays the env: each game's score, their mean, and the tutor's report"
 
 DEFAULT_MAX_STEPS = 27_000
@@ -33,15 +35,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rules", required=True, metavar="FILE|MODULE",
                         help="a YAML rule file, or a Python module of knowledge functions "
                              "(e.g. envs_breakout.knowledge)")
-    parser.add_argument("--episodes", type=int, default=10, metavar="N",
+    parser.add_argument("--episodes", type=_args.at_least(1), default=10, metavar="N",
                         help="games to play (default 10)")
-    parser.add_argument("--seed", type=int, default=0, help="seeds the env, tutor and fallback")
+    parser.add_argument("--seed", type=_args.seed, default=0,
+                        help="seeds the env, tutor and fallback (0 to 2**32 - 1)")
     parser.add_argument("--sticky", type=float, default=None, metavar="P",
                         help="sticky-action probability for Atari envs (default: the env's; "
                              "breakout: 0)")
     parser.add_argument("--preset", choices=("paper", "standard"), default=None,
                         help="breakout only: the env preset (default paper)")
-    parser.add_argument("--max-steps", type=int, default=DEFAULT_MAX_STEPS, metavar="M",
+    parser.add_argument("--max-steps", type=_args.at_least(1), default=DEFAULT_MAX_STEPS,
+                        metavar="M",
                         help=f"cap per game in agent steps (default {DEFAULT_MAX_STEPS})")
     parser.add_argument("--fallback", choices=("noop", "random"), default="noop",
                         help="action when the tutor has no advice (default noop)")
@@ -163,6 +167,6 @@ def run(args: argparse.Namespace) -> int:
     print(f"mean score over {len(scores)} games: {mean:.2f} "
           f"(min {min(scores):g}, max {max(scores):g})")
     print()
-    print(_format(tutor.report(), args.format))
+    print(_args.escape_controls(_format(tutor.report(), args.format)))
     sys.stdout.flush()
     return 0

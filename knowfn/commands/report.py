@@ -6,11 +6,14 @@ import argparse
 import sys
 from pathlib import Path
 
+from knowfn.commands import _args
+
 HELP = "print the tutor's accuracy report of a run folder"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("run_dir", metavar="RUN_DIR", help="a folder written by knowfn train")
+    parser.add_argument("run_dir", metavar="RUN_DIR", type=_args.path,
+                        help="a folder written by knowfn train")
     parser.add_argument("--format", choices=("table", "markdown", "json", "csv"),
                         default="table", help="output format (table)")
 
@@ -47,5 +50,7 @@ def run(args: argparse.Namespace) -> int:
         raise
     except Exception as exc:  # noqa: BLE001 - a damaged report is the user's to fix, not a bug
         raise KnowfnError(f"{path}: damaged ({type(exc).__name__}: {exc})") from None
-    sys.stdout.write(text)
+    from knowfn.commands._args import escape_controls
+
+    sys.stdout.write(escape_controls(text))  # rule names may hold ANSI escapes
     return 0

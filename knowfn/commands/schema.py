@@ -6,11 +6,13 @@ import argparse
 import json
 from pathlib import Path
 
+from knowfn.commands import _args
+
 HELP = "print the JSON Schema of the rule file format"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("-o", "--output", metavar="FILE",
+    parser.add_argument("-o", "--output", metavar="FILE", type=_args.path,
                         help="write the schema to FILE instead of stdout")
 
 
@@ -19,6 +21,7 @@ def run(args: argparse.Namespace) -> int:
 
     text = json.dumps(rule_schema(), indent=2) + "\n"
     if args.output:
+        _args.check_output_file(args.output, "schema -o")
         Path(args.output).write_text(text, encoding="utf-8")
     else:
         print(text, end="")

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 from typing import Any
+
+from knowfn.commands import _args
 
 HELP = "train a DQN with a tutor (or without: --no-tutor) into a run folder; resumes"
 
@@ -18,8 +21,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     who.add_argument("--no-tutor", action="store_true", help="train the plain DQN")
     parser.add_argument("--steps", type=_count, help="env steps of the run "
                         "(default: the preset's total_steps)")
-    parser.add_argument("--out", required=True, metavar="RUN_DIR", help="run folder")
-    parser.add_argument("--seed", type=int, default=None, help="seed (default 0)")
+    parser.add_argument("--out", required=True, metavar="RUN_DIR", type=_args.path,
+                        help="run folder")
+    parser.add_argument("--seed", type=_args.seed, default=None,
+                        help="seed, 0 to 2**32 - 1 (default 0)")
     parser.add_argument("--preset", choices=("classic", "paper", "cpu", "atari"), default=None,
                         help="config preset (default: paper for breakout, classic otherwise; "
                         "cpu = Table 1 scaled to --steps)")
@@ -37,7 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="require a checkpoint to resume (resuming is automatic anyway)")
     parser.add_argument("--force", action="store_true",
                         help="overwrite whatever run RUN_DIR holds and start over")
-    parser.add_argument("--threads", type=int, default=1,
+    parser.add_argument("--threads", type=_args.at_least(1), default=1,
                         help="torch threads (default 1: fastest for small nets, safe on "
                         "shared machines)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -46,12 +51,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _count(text: str) -> int:
+    """A positive whole number of steps: ``50000``, ``50_000`` or ``5e4``."""
     try:
-        value = int(float(text.replace("_", "")))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of steps, got {text!r}") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive number of steps, got {text!r}")
+        number = float(text.replace("_", ""))
+        value = int(number)
+    except (ValueError, OverflowError):  # OverflowError: inf
+        raise argparse.ArgumentTypeError(f"expected a whole number of steps (e.g. 50000 or "
+                                         f"5e4), got {text!r}") from None
+    if value != number:
+        raise argparse.ArgumentTypeError(f"expected a whole number of steps, got {text!r}")
+    if not 0 < value <= _args.STEPS_MAX:
+        raise argparse.ArgumentTypeError(f"expected a number of steps from 1 to "
+                                         f"{_args.STEPS_MAX:.0e}, got {text!r}")
     return value
 
 
@@ -73,27 +84,49 @@ def parse_kv(items: list[str], what: str) -> dict[str, Any]:
     return out
 
 
-def load_tutor(source: str, *, seed: int, text: str | None = None) -> tuple[Any, Any]:
+def load_tutor(source: str, *, seed: int, text: str | None = None,
+               copy: str | Path | None = None, allow_imports: bool = True) -> tuple[Any, Any]:
     """(tutor, RulesInfo) from a YAML file or a module of knowledge functions.
 
-    ``text``: the rules' source to load instead of reading ``source`` (a run folder's copy).
+    ``copy`` (or ``text``): a run folder's copy of the rules, loaded instead of ``source``;
+    ``allow_imports`` as in :func:`knowfn.sources.load_knowledge`.
     """
     from agents.run import RulesInfo
     from knowfn.sources import load_knowledge
 
-    k = load_knowledge(source, text=text)
+    k = load_knowledge(source, text=text, copy=copy, allow_imports=allow_imports)
     return k.tutor(seed=seed), RulesInfo(k.name, k.text, k.sha256)
+
+
+def make_env(name: str, seed: int, kwargs: dict[str, Any], where: str) -> Any:
+    """``knowfn.envs.make`` with the env factory's refusal of a keyword as one clear error
+    (``where`` says where the keywords came from: ``--env-arg`` or a run.json)."""
+    import knowfn.envs
+    from knowfn.errors import KnowfnError
+
+    try:
+        return knowfn.envs.make(name, seed=seed, **kwargs)
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, KnowfnError):
+            raise
+        shown = ", ".join(f"{k}={v!r}" for k, v in kwargs.items()) or "no keywords"
+        raise KnowfnError(f"{where}: the env {name!r} refused {shown} "
+                          f"({type(exc).__name__}: {exc})") from None
 
 
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    import knowfn.envs
     from agents import AgentError, DQNConfig
-    from agents.run import RULES_COPY, RunFolder, train
+    from agents.run import RULES_COPY, RUN_FILE, RunFolder, train
     from knowfn.errors import KnowfnError
+    from knowfn.sources import MODULE_PREFIX
 
     torch.set_num_threads(max(1, args.threads))
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise KnowfnError(f"--out {out}: exists and is not a folder; give a new folder or a "
+                          f"run folder")
     try:
         folder = RunFolder(args.out)
         old = folder.info() if folder.exists() and not args.force else None
@@ -118,14 +151,22 @@ def run(args: argparse.Namespace) -> int:
         if args.rules:
             tutor, rules = load_tutor(args.rules, seed=config.seed)
         elif not args.no_tutor:
+            source = str(old.get("rules_file") or RULES_COPY) if old is not None else ""
+            if old is not None and old.get("rules_copy") and source.startswith(MODULE_PREFIX):
+                module = source.removeprefix(MODULE_PREFIX)
+                raise KnowfnError(
+                    f"{folder.file(RUN_FILE)} names the Python module {module!r} as the run's "
+                    f"rules; resuming would import (run) it, so name it yourself: "
+                    f"--rules {module}")
             if old is not None and old.get("rules_copy"):
                 # resuming: the run folder's copy of the rules is the run's truth
-                tutor, rules = load_tutor(old.get("rules_file") or RULES_COPY, seed=config.seed,
-                                          text=folder.file(RULES_COPY).read_text("utf-8"))
+                tutor, rules = load_tutor(source, seed=config.seed,
+                                          copy=folder.file(RULES_COPY))
             elif old is None or old.get("tutor"):
                 raise KnowfnError("give --rules FILE (a YAML rule file) or --no-tutor to train "
                                   "the plain DQN")
-        env = knowfn.envs.make(args.env, seed=config.seed, **env_kwargs)
+        where = "--env-arg" if args.env_args else f"{folder.file(RUN_FILE)} env_kwargs"
+        env = make_env(args.env, config.seed, env_kwargs, where)
         agent, result = train(
             args.out, env, config, tutor=tutor, env_name=args.env, env_kwargs=env_kwargs,
             rules=rules, label=args.label, resume=True if args.resume else None,

@@ -48,7 +48,8 @@ def test_checkpoint_then_resume_equals_an_uninterrupted_run(tmp_path: Path) -> N
     # a run killed at step 1000 (its last checkpoint is at the first episode end >= 800)...
     _train(tmp_path / "cut", stop_after=1000)
     cut = RunFolder(tmp_path / "cut")
-    assert cut.info()["status"] == "running" and 800 <= cut.info()["steps_done"] < 1000
+    # nobody trains it any more: "running" on disk reads as "interrupted"
+    assert cut.info()["status"] == "interrupted" and 800 <= cut.info()["steps_done"] < 1000
     # ...then resumed from its folder
     resumed = _train(tmp_path / "cut")
     assert resumed.history.episode_returns == full.history.episode_returns
@@ -64,6 +65,9 @@ def test_checkpoint_then_resume_equals_an_uninterrupted_run(tmp_path: Path) -> N
         return RunFolder(tmp_path / d).metrics("episode")
 
     assert episodes("cut") == episodes("full")
+    # train records too (the metrics window is in the checkpoint), byte for byte
+    assert (tmp_path / "cut" / "metrics.jsonl").read_bytes() == \
+        (tmp_path / "full" / "metrics.jsonl").read_bytes()
     assert RunFolder(tmp_path / "cut").info()["status"] == "finished"
 
 
@@ -80,8 +84,12 @@ def test_run_folder_layout(tmp_path: Path) -> None:
     assert info["rules_sha256"] == "abc123" and info["status"] == "finished"
     assert folder.config() == CFG.replace(total_steps=600)
     train_lines = folder.metrics("train")
-    assert train_lines and {"loss", "q_mean", "epsilon", "tau", "tutor_share", "sps",
+    assert train_lines and {"loss", "q_mean", "epsilon", "tau", "tutor_share",
                             "recent_return"} <= set(train_lines[-1])
+    # wall-clock speed lives apart (metrics.jsonl holds deterministic values only)
+    assert "sps" not in train_lines[-1]
+    assert [r["step"] for r in folder.timing()] == [r["step"] for r in train_lines]
+    assert all(r["sps"] > 0 for r in folder.timing())
     report = knowfn.AccuracyReport.load(folder.file("report.json"))
     assert [r["name"] for r in report.to_records()] == ["lean", "no_right_when_far_right"]
     # a finished run is not overwritten, a different run refused, --force starts over
@@ -178,17 +186,24 @@ def test_ctrl_c_marks_the_run_interrupted_and_keeps_the_checkpoint(tmp_path: Pat
     folder = RunFolder(tmp_path / "r")
     assert folder.info()["status"] == "interrupted"
     assert checkpoint.load(folder.checkpoint)["meta"]["step"] == folder.info()["steps_done"]
-    assert not folder.file("train.lock").exists()
+    assert not folder.is_locked()  # the lock went with the call
 
 
 def test_one_trainer_per_folder(tmp_path: Path) -> None:
     import os
 
+    import filelock
+
     (tmp_path / "r").mkdir()
+    held = filelock.FileLock(str(tmp_path / "r" / "train.lock"))
+    held.acquire(timeout=0)  # another trainer (flock conflicts across descriptors too)
+    try:
+        with pytest.raises(RunError, match="another process"):
+            _train(tmp_path / "r")
+    finally:
+        held.release()
+    # a leftover lock file naming a live, unrelated process blocks nobody
     (tmp_path / "r" / "train.lock").write_text(str(os.getppid()))
-    with pytest.raises(RunError, match="another process"):
-        _train(tmp_path / "r")
-    (tmp_path / "r" / "train.lock").write_text("999999999")  # stale: taken over
     _train(tmp_path / "r", stop_after=10)
 
 

@@ -1,0 +1,121 @@
+"""Argument types and output checks shared by the commands (light: no torch, no numpy).
+
+Every value a user types is checked where argparse reads it, so a bad one is one line
+(``knowfn train: error: argument --seed: ...``) instead of a traceback later, and every path a
+command writes is checked *before* the work that produces it (an evaluation must not play all
+its episodes and then fail to save them).
+
+Writability is tested by creating (and removing) a file, not only with ``os.access``: root
+ignores permission bits, and read-only mounts or a path under a regular file are caught
+either way.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import re
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+
+from knowfn.errors import KnowfnError
+
+#: Seeds are 32-bit unsigned integers: every RNG knowfn seeds (NumPy, torch, Python's,
+#: Gymnasium's) accepts them.
+SEED_MAX = 2**32 - 1
+#: A bound far above any run (a 10M-step Atari run is 1e7) that keeps step counts int64.
+STEPS_MAX = 10**12
+
+_CONTROL = re.compile(r"[\x00-\x08\x0b-\x1f\x7f-\x9f]")
+
+
+def escape_controls(text: str) -> str:
+    """``text`` with control characters (ANSI escapes, carriage returns, bells...) shown as
+    ``\\x1b`` etc., so a rule name or label cannot repaint the terminal; newlines and tabs
+    are kept."""
+    return _CONTROL.sub(lambda m: f"\\x{ord(m.group()):02x}", text)
+
+
+def seed(text: str) -> int:
+    """``--seed``: an integer from 0 to 2**32 - 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer seed, got {text!r}") from None
+    if not 0 <= value <= SEED_MAX:
+        raise argparse.ArgumentTypeError(
+            f"a seed is an integer from 0 to {SEED_MAX} (2**32 - 1), got {text}")
+    return value
+
+
+def probability(text: str) -> float:
+    """A probability: a finite number from 0 to 1."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a probability (0..1), got {text!r}"
+                                         ) from None
+    if not (math.isfinite(value) and 0.0 <= value <= 1.0):
+        raise argparse.ArgumentTypeError(f"expected a probability from 0 to 1, got {text}")
+    return value
+
+
+def at_least(minimum: int) -> Callable[[str], int]:
+    """An integer type that must be >= ``minimum``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {text}")
+        return value
+
+    parse.__name__ = f"integer >= {minimum}"
+    return parse
+
+
+def path(text: str) -> str:
+    """A path that is not empty (``--out ''`` would mean the current folder)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a path, got an empty string")
+    if "\x00" in text:
+        raise argparse.ArgumentTypeError(f"a path cannot contain NUL, got {text!r}")
+    return text
+
+
+def _try_write(folder: Path) -> str | None:
+    """Why files cannot be created in ``folder`` (None: they can)."""
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return "permission denied"
+    try:
+        fd, name = tempfile.mkstemp(dir=folder, prefix=".knowfn-write-test-")
+        os.close(fd)
+        os.unlink(name)
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    return None
+
+
+def check_output_file(file: str | Path, what: str) -> None:
+    """Raise a KnowfnError unless ``file`` can be written (its folder accepts a new file; an
+    existing ``file`` is a regular file, or a character device such as /dev/null)."""
+    p = Path(file)
+    if p.is_dir():
+        raise KnowfnError(f"{what} {p}: is a folder; give a file name")
+    folder = p.parent
+    if not folder.is_dir():
+        raise KnowfnError(f"{what} {p}: the folder {folder} does not exist (or is not a "
+                          f"folder)")
+    if p.exists() and not p.is_file():
+        if p.is_char_device() and os.access(p, os.W_OK):
+            return  # /dev/null, /dev/stdout: writable streams, nothing to replace
+        raise KnowfnError(f"{what} {p}: not a regular file")
+    why = _try_write(folder)
+    if why is None and p.exists() and not os.access(p, os.W_OK):
+        why = "the file is read-only"
+    if why is not None:
+        raise KnowfnError(f"{what} {p}: cannot write there ({why}); choose another place")
