@@ -117,19 +117,24 @@ class DQNConfig:
     precision: str = "auto"
     """Arithmetic of the update's forward and backward passes: ``"bf16"`` (bfloat16 autocast;
     weights, optimizer state, loss and TD target stay float32), ``"fp32"``, or ``"auto"``
-    (default): bf16 for networks with convolutions on a CPU with native bf16 (AVX-512 BF16 /
-    AMX), fp32 otherwise — an MLP gains nothing from it. Acting always runs in fp32.
-    See docs/speed.md for the accuracy check."""
-    channels_last: bool = True
-    """Keep convolutional networks in channels-last memory format (faster oneDNN kernels on
-    CPU); no effect on networks without 2-D convolutions."""
+    (default): bf16 for networks with convolutions on a CPU whose flags say it computes bf16
+    natively (``avx512_bf16`` / ``amx_bf16``; where the flags can't be read, a cached
+    micro-benchmark decides), fp32 otherwise: emulated bf16 is about 2× slower than fp32.
+    Acting always runs in fp32. See :mod:`agents.speed` and docs/speed.md."""
+    channels_last: str = "auto"
+    """Memory format of convolutional networks: ``"on"`` (channels-last), ``"off"`` (NCHW), or
+    ``"auto"`` (default): whichever a micro-benchmark of this network's update found faster
+    on this machine (cached per CPU, torch version and network). No effect on networks
+    without 2-D convolutions. ``true``/``false`` are read as on/off."""
     fused_adam: bool = True
     """Use Adam's fused implementation (one kernel for all parameters) instead of its
     per-tensor loop; same algorithm, float rounding aside."""
     update_threads: int = 0
-    """Torch threads for the update only (acting keeps the process's setting); 0 (default)
-    leaves ``torch.get_num_threads()`` alone. 2 is faster on an otherwise idle 2-core
-    machine, but collapses 3–10× when another process holds a core: see docs/speed.md."""
+    """Torch threads for in-process updates; 0 (default) decides: one for networks without
+    convolutions (small networks are fastest on one), else torch's setting capped by the
+    cores no other process is using (two threads on a core another process holds collapse
+    3–10×). The forked update process always runs one thread, so a value above 1 moves the
+    updates in-process."""
     flush_denormal: bool = True
     """Flush denormal floats to zero while ``learn()`` runs (x86 FTZ/DAZ, in the update and in
     the loop, your knowledge functions included; the setting it found is restored after).
@@ -138,17 +143,18 @@ class DQNConfig:
     them made an update 47 ms instead of 31 (docs/speed.md). Values below 1.2e-38 become 0 —
     far below anything Adam's epsilon lets matter."""
     overlap_update: str = "auto"
-    """Run each gradient update in a child process while the loop takes the next
-    ``train_freq`` env steps (env, tutor, acting forward), so the update and the loop use two
-    cores (:mod:`agents.overlap`; a thread would not: the loop holds Python's GIL). ``"on"``,
-    ``"off"``, or ``"auto"`` (default): on for networks with convolutions, where an update
-    costs far more than the hand-off (Breakout: ~1.4× steps/s), off for MLPs, where it does
-    not (CartPole: no gain). The one change to the algorithm: those steps act with the
-    weights from before the update in flight — one update (``train_freq`` steps) older than in
-    the sequential loop, as in asynchronous/distributed DQNs (an update is finished early, so
-    acting catches up, at a target copy, a checkpoint and the end of ``learn``). Runs stay
-    exactly reproducible and resumable per seed, but differ from ``"off"`` (the textbook
-    order). Needs ``fork`` (Linux, macOS); elsewhere updates run in-process."""
+    """The overlapped schedule: each gradient update runs while the loop takes the next
+    ``train_freq`` env steps, which act with the weights from before that update — one
+    update (``train_freq`` steps) older than in the sequential loop, as in asynchronous DQNs
+    (an update is finished early, so acting catches up, at a target copy, a checkpoint and
+    the end of ``learn``). The update then runs in a forked child process
+    (:mod:`agents.overlap`; a thread would not help: the loop holds Python's GIL) when a core
+    is free for it, else in-process: the numbers are the same either way, so a seeded run is
+    exactly reproducible whatever the machine's load. ``"on"`` (always fork when possible),
+    ``"off"`` (the textbook order, in-process), or ``"auto"`` (default): the overlapped
+    schedule for networks with convolutions, forked only while :func:`agents.speed.free_cores`
+    finds ~2 free cores at ``learn()`` start and the update process is not starved later;
+    the sequential loop for MLPs, where the hand-off costs more than it saves."""
 
     # --- evaluation and bookkeeping --------------------------------------------------------
     eval_epsilon: float = 0.05
@@ -191,6 +197,11 @@ class DQNConfig:
         if self.overlap_update not in ("auto", "on", "off"):
             raise ConfigError(f"overlap_update must be 'auto', 'on' or 'off', got "
                               f"{self.overlap_update!r}")
+        raw: Any = self.channels_last  # older run folders and --set write booleans
+        cl = {True: "on", False: "off", "true": "on", "false": "off"}.get(raw, raw)
+        object.__setattr__(self, "channels_last", cl)
+        if cl not in ("auto", "on", "off"):
+            raise ConfigError(f"channels_last must be 'auto', 'on' or 'off', got {cl!r}")
         if self.update_threads < 0:
             raise ConfigError(f"update_threads must be >= 0 (0: leave torch's setting), got "
                               f"{self.update_threads!r}")

@@ -20,6 +20,7 @@ Read :meth:`DQN.learn` top to bottom: it is the whole algorithm. Per env step:
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import math
 import time
@@ -35,13 +36,14 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import nn
 
-from agents import overlap
+from agents import overlap, speed
 from agents.config import DQNConfig
 from agents.errors import AgentError, CheckpointError, EnvError, NonFiniteError
 from agents.margin import coefficient as margin_coefficient
 from agents.margin import stored_weight
 from agents.margin import term as margin_term
 from agents.networks import QNetworkFactory, default_q_network
+from agents.optim import AdamStep
 from agents.replay import Batch, ReplayBuffer, make_replay
 from agents.schedules import AgentState, Schedule
 from agents.schedules import make as make_schedule
@@ -131,24 +133,31 @@ class DQN:
         else:
             self.q_net = q_network(self.obs_space, self.n_actions)
         self._check_network(obs_shape, obs_dtype)
-        # speed settings (docs/speed.md): memory format, update precision, fused Adam
+        # speed settings, each detected or measured on this machine (agents.speed)
         has_conv = any(isinstance(m, nn.Conv2d) for m in self.q_net.modules())
-        self.bf16 = cfg.precision == "bf16" or (cfg.precision == "auto" and has_conv
-                                                and cpu_has_native_bf16())
-        if cfg.channels_last and has_conv:
+        self.speed = speed.SpeedPlan()
+        self.bf16 = self._choose_precision(has_conv, obs_shape, obs_dtype)
+        if self._choose_channels_last(has_conv, obs_shape, obs_dtype):
             self.q_net.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self.target_net = copy.deepcopy(self.q_net)
         self.target_net.requires_grad_(False)
-        # The network the training loop acts with. Overlapped updates write the online
-        # weights while the loop acts, so acting reads a copy refreshed between updates.
-        self.overlap = overlap.available() and (cfg.overlap_update == "on" or (
-            cfg.overlap_update == "auto" and has_conv))
+        # The overlapped schedule (overlap_update): the loop acts with the weights from before
+        # the update in flight, whether that update runs in the forked update process or, on
+        # a machine without a free core for it, in-process (the same numbers either way).
+        # Acting then reads a copy of the online weights, refreshed between updates.
+        self.overlap = cfg.overlap_update == "on" or (cfg.overlap_update == "auto"
+                                                      and has_conv)
         self._act_net = copy.deepcopy(self.target_net) if self.overlap else self.q_net
         self._worker: overlap.UpdateProcess | None = None
         self._inflight = False
+        self._lagged_result: tuple[float, float] | None = None
+        self._fork_refused = False
+        self._watch = speed.StarvationWatch()
         self._target_bf16 = self._bf16_shadow(obs_shape, obs_dtype) if self.bf16 else None
-        self.optimizer = torch.optim.Adam(self.q_net.parameters(), lr=cfg.lr, eps=cfg.adam_eps,
+        self._params = list(self.q_net.parameters())
+        self.optimizer = torch.optim.Adam(self._params, lr=cfg.lr, eps=cfg.adam_eps,
                                           fused=cfg.fused_adam or None)
+        self._adam_step = AdamStep(self.optimizer)
 
         self.masks_on = tutor is not None and cfg.use_masks
         self.replay = replay or make_replay(self.obs_space, self.n_actions, cfg.buffer_size,
@@ -186,16 +195,26 @@ class DQN:
 
     # ------------------------------------------------------------------------- the loop
     def learn(self, steps: int | None = None, *, on_episode: EpisodeHook | None = None,
-              on_log: LogHook | None = None, progress: bool = False) -> LearnResult:
+              on_log: LogHook | None = None, progress: bool = False,
+              log: Callable[[str], None] | None = None) -> LearnResult:
         """Run ``steps`` env steps (default: what is left of ``config.total_steps``).
 
         Continues the episode in progress from a previous call. Returns the episodes that
-        finished during this call; ``agent.history`` holds all of them.
+        finished during this call; ``agent.history`` holds all of them. ``log`` receives one
+        line at the start: the speed settings chosen for this machine and why
+        (:attr:`speed`, :mod:`agents.speed`).
         """
         cfg, tutor, st = self.config, self.tutor, self.state
         if steps is None:
             steps = cfg.total_steps - self.step if self.step < cfg.total_steps else 0
         result = LearnResult()
+        threads_before = torch.get_num_threads()
+        if steps > 0:
+            self._plan_updates()
+            if log is not None:
+                log(self.speed.describe())
+        if self.speed.loop_threads != threads_before:
+            torch.set_num_threads(self.speed.loop_threads)
         bar = _progress_bar(steps) if progress else None
         started = last_log = time.perf_counter()
         end = self.step + steps
@@ -322,6 +341,8 @@ class DQN:
                 self._stop_worker()
                 if flushing:
                     torch.set_flush_denormal(False)
+                if torch.get_num_threads() != threads_before:
+                    torch.set_num_threads(threads_before)
                 if bar is not None:
                     bar.close()
             result.steps = steps - (end - self.step)
@@ -388,68 +409,185 @@ class DQN:
         """One gradient step on a replay minibatch, now (the sequential loop)."""
         self._finish_update()
         batch = self.replay.sample(self.config.batch_size, self.replay_rng)
-        coef = margin_coefficient(self)
-        threads = self.config.update_threads
-        if threads and threads != torch.get_num_threads():
-            before = torch.get_num_threads()
-            torch.set_num_threads(threads)
-            try:
-                self._account(self._gradient_step(step, batch, coef))
-            finally:
-                torch.set_num_threads(before)
-        else:
-            self._account(self._gradient_step(step, batch, coef))
+        self._account(self._in_process_step(step, batch, margin_coefficient(self)))
+
+    def _in_process_step(self, step: int, batch: Batch, coef: float) -> tuple[float, float]:
+        """:meth:`_gradient_step` here, with the planned update thread count."""
+        threads = self.speed.update_threads
+        before = torch.get_num_threads()
+        if threads == before:
+            return self._gradient_step(step, batch, coef)
+        torch.set_num_threads(threads)
+        try:
+            return self._gradient_step(step, batch, coef)
+        finally:
+            torch.set_num_threads(before)
 
     def _launch_update(self, step: int) -> None:
         """Overlapped update: sample the next minibatch here (the RNG and the replay are only
-        touched by this process) and stage it while the update in flight still runs, then
-        finish that one (acting switches to the weights it produced) and start the new one in
-        the update process (:mod:`agents.overlap`). The loop's next ``train_freq`` steps act
-        with weights one update older than the sequential loop's; target copies, checkpoints
-        and the end of ``learn()`` finish the update early. Every such point is fixed, so a
-        seeded run is reproducible exactly, and it resumes exactly (the acting copy is
-        checkpointed)."""
-        if self._worker is None and not self._start_worker():
-            self._update(step)
-            return
-        assert self._worker is not None
+        touched by this process), finish the update in flight (acting switches to the weights
+        it produced) and start the new one — in the update process (:mod:`agents.overlap`)
+        when the plan forks, else in-process right away, with acting kept on the weights from
+        before it until it is "finished" at the same point. The loop's next ``train_freq``
+        steps act with weights one update older than the sequential loop's; target copies,
+        checkpoints and the end of ``learn()`` finish the update early. Every such point is
+        fixed, so a seeded run is reproducible exactly, whichever way its updates ran (the
+        plan may switch between them, even mid-run), and it resumes exactly (the acting
+        copy is checkpointed)."""
+        if self.speed.update == "forked" and self._worker is None and not self._start_worker():
+            self._in_process_fallback("the update process cannot start")
         batch = self.replay.sample(self.config.batch_size, self.replay_rng)
         coef = margin_coefficient(self)
-        self._worker.stage(batch)  # into the buffer the update in flight is not reading
-        self._finish_update()
-        self._worker.submit(step, coef)
+        if self._worker is not None:
+            self._worker.stage(batch)  # into the buffer the update in flight is not reading
+        self._finish_update()  # (which may hand the updates over to this process)
+        if self._worker is not None:
+            self._worker.submit(step, coef)
+        else:
+            self._lagged_result = self._in_process_step(step, batch, coef)
         self._inflight = True
 
     def _start_worker(self) -> bool:
         """Fork the update process; where that is impossible (a daemonic multiprocessing
         worker may not have children, a sandbox may forbid fork) warn once and update
-        in-process from now on."""
+        in-process from now on (the same numbers: see :meth:`_launch_update`)."""
         like = self.replay.sample(self.config.batch_size, np.random.default_rng(0))
         try:
-            self._worker = overlap.UpdateProcess(
-                self, like, self.config.update_threads or torch.get_num_threads())
+            self._worker = overlap.UpdateProcess(self, like, 1)
         except (AssertionError, OSError) as exc:
             warnings.warn(f"overlap_update: cannot start the update process ({exc}); "
                           f"updating in-process instead (set overlap_update='off' to "
                           f"silence this)", RuntimeWarning, stacklevel=3)
-            self.overlap = False
-            self._act_net.load_state_dict(self.q_net.state_dict())
-            self._act_net = self.q_net
+            self._fork_refused = True
             return False
+        self._watch = speed.StarvationWatch()
         return True
+
+    def _in_process_fallback(self, why: str) -> None:
+        """Run the overlapped schedule's updates in-process from now on (same numbers)."""
+        self._finish_update()
+        self._pull_optimizer()
+        self._stop_worker()
+        self.speed.update, self.speed.update_why = "in-process", why
+        self.speed.update_threads = self.config.update_threads or 1
 
     def _finish_update(self, *, raise_errors: bool = True) -> None:
         """Wait for the overlapped update in flight, if any, and count it."""
         if not self._inflight:
             return
         self._inflight = False
-        assert self._worker is not None
+        if self._worker is None:  # it ran in-process: acting catches up with the online net
+            assert self._lagged_result is not None
+            self._account(self._lagged_result)
+            self._lagged_result = None
+            with torch.no_grad():
+                torch._foreach_copy_(list(self._act_net.state_dict().values()),
+                                     list(self.q_net.state_dict().values()))
+            return
         try:
             self._account(self._worker.result())
         except BaseException:
             if raise_errors:
                 raise
         self._act_net = self._worker.acting  # the weights that update produced
+        starved = self._watch.add(*self._worker.last_times)
+        if starved and self.config.overlap_update == "auto":
+            ratio = self._watch.ratios[-1]
+            self._in_process_fallback(f"the update process got {ratio:.0%} of a core: "
+                                      f"another process holds it")
+            warnings.warn(f"overlap_update: {self.speed.update_why}; updating in-process "
+                          f"from step {self.step} on (same results)", RuntimeWarning,
+                          stacklevel=3)
+
+    def _plan_updates(self) -> None:
+        """Decide, at each ``learn()`` start, where the updates run and with how many threads
+        (agents.speed; :attr:`speed` says what was chosen and why)."""
+        cfg, plan = self.config, self.speed
+        torch_threads = torch.get_num_threads()
+        if not self.overlap:
+            plan.update, plan.update_why = "in-process", (
+                "overlap_update=off" if cfg.overlap_update == "off"
+                else "no convolutions: an MLP update costs less than the hand-off")
+            if cfg.update_threads:
+                plan.update_threads = cfg.update_threads
+            elif self._is_small_net() or torch_threads == 1:
+                plan.update_threads = 1  # small networks: the fastest, and immune to contention
+            else:  # never more threads than free cores: that collapses 3-10x
+                free = speed.free_cores_cached()
+                plan.update_threads = max(1, min(torch_threads, int(free + 0.25)))
+            plan.loop_threads = 1 if self._is_small_net() else plan.update_threads
+            return
+        for m in (self.q_net, self.target_net, self._target_bf16, self._act_net):
+            if m is not None:  # page-aligned, as in the update process: the same float results
+                overlap.share(m)
+        plan.loop_threads = 1
+        plan.update_threads = 1
+        if not overlap.available() or self._fork_refused:
+            plan.update, plan.update_why = "in-process", "this platform cannot fork"
+        elif cfg.update_threads > 1:
+            plan.update, plan.update_why = "in-process", (
+                f"update_threads={cfg.update_threads}: a forked update process runs one "
+                f"thread (OpenMP deadlocks in a child forked after its pool started)")
+            plan.update_threads = cfg.update_threads
+        elif cfg.overlap_update == "on":
+            plan.update, plan.update_why = "forked", "overlap_update=on"
+        else:
+            free = speed.free_cores_cached()
+            if free >= speed.CORES_FOR_OVERLAP:
+                plan.update, plan.update_why = "forked", f"{free:.1f} free cores"
+            else:
+                plan.update, plan.update_why = "in-process", (
+                    f"{free:.1f} free cores: the update process needs a core of its own")
+
+    def _is_small_net(self) -> bool:
+        return not any(isinstance(m, nn.Conv2d) for m in self.q_net.modules())
+
+    def _choose_precision(self, has_conv: bool, obs_shape: tuple[int, ...],
+                          dtype: np.dtype[Any]) -> bool:
+        """bf16 autocast for the update: only for convolutional networks, and only where the
+        CPU computes bf16 natively (its flags; a cached micro-benchmark where they can't be
+        read). See :mod:`agents.speed`."""
+        cfg, plan = self.config, self.speed
+        if cfg.precision != "auto" or not has_conv:
+            plan.precision = "bf16" if cfg.precision == "bf16" else "fp32"
+            plan.precision_why = f"precision={cfg.precision}" if cfg.precision != "auto" \
+                else "no convolutions"
+            return cfg.precision == "bf16"
+        native = speed.native_bf16()
+        if native is not None:
+            plan.precision = "bf16" if native else "fp32"
+            plan.precision_why = ("the CPU has native bf16" if native else
+                                  "the CPU has no avx512_bf16/amx_bf16: bf16 would be emulated")
+            return native
+        choice, secs, cached = speed.measured_choice(
+            speed.machine_key("precision", repr(self.q_net), obs_shape, self.config.batch_size),
+            {v: speed.update_probe(self.q_net, obs_shape, dtype, self.config.batch_size,
+                                   bf16=v == "bf16", channels_last=False)
+             for v in ("fp32", "bf16")})
+        plan.precision = choice
+        plan.precision_why = _measured_why(secs, cached)
+        return choice == "bf16"
+
+    def _choose_channels_last(self, has_conv: bool, obs_shape: tuple[int, ...],
+                              dtype: np.dtype[Any]) -> bool:
+        """channels_last for convolutional networks: as configured, or (``auto``) whichever
+        layout a cached micro-benchmark of this network found faster on this machine."""
+        cfg, plan = self.config, self.speed
+        if not has_conv:
+            return False
+        if cfg.channels_last != "auto":
+            plan.channels_last = cfg.channels_last == "on"
+            plan.channels_last_why = f"channels_last={cfg.channels_last}"
+            return plan.channels_last
+        choice, secs, cached = speed.measured_choice(
+            speed.machine_key("channels_last", repr(self.q_net), obs_shape,
+                              self.config.batch_size, self.bf16),
+            {v: speed.update_probe(self.q_net, obs_shape, dtype, self.config.batch_size,
+                                   bf16=self.bf16, channels_last=v == "channels_last")
+             for v in ("channels_last", "NCHW")})
+        plan.channels_last = choice == "channels_last"
+        plan.channels_last_why = _measured_why(secs, cached)
+        return plan.channels_last
 
     def _pull_optimizer(self) -> None:
         """Copy the update process's optimizer state into this process's optimizer."""
@@ -479,7 +617,7 @@ class DQN:
         # (autocast caches that cast, grad-tracking, for the no-grad forward after it). The
         # target net runs as its bf16 shadow (cast once per target copy). Outputs, the TD
         # target, the loss, gradients and Adam are float32.
-        with torch.autocast("cpu", torch.bfloat16, enabled=self.bf16):
+        with torch.autocast("cpu", torch.bfloat16) if self.bf16 else contextlib.nullcontext():
             q_all = self.q_net(b.obs).float()
             with torch.no_grad():
                 target_net = self.target_net if self._target_bf16 is None \
@@ -507,11 +645,13 @@ class DQN:
         loss_value = float(loss.item())
         if not math.isfinite(loss_value):
             raise self._diagnose(step, loss_value, b.obs, b.rewards, q_taken, target)
-        self.optimizer.zero_grad(set_to_none=True)
+        params = self._params
+        for p in params:  # optimizer.zero_grad(set_to_none=True), without its dispatch cost
+            p.grad = None
         loss.backward()
         if cfg.max_grad_norm is not None:
-            nn.utils.clip_grad_norm_(self.q_net.parameters(), cfg.max_grad_norm)
-        self.optimizer.step()
+            _clip_grad_norm(params, cfg.max_grad_norm)
+        self._adam_step()
         return loss_value, float(q_taken.detach().mean())
 
     def _sync_target(self, *, copy_online: bool = True) -> None:
@@ -675,6 +815,10 @@ class DQN:
                 "epsilon_schedule": self.epsilon_schedule.state_dict(),
                 "last_tau": self.last_tau, "last_epsilon": self.last_epsilon,
                 "mid_episode": self._obs is not None,
+                # the running means of the current log window (pop_metrics), so that a
+                # resumed run's first "train" record equals the uninterrupted run's
+                "metrics": {k: float(v) if k in ("loss", "q") else int(v)
+                            for k, v in self._metrics.items()},
             },
             "torch_rng": torch.get_rng_state(),
             "replay": self.replay.state_dict() if self.config.checkpoint_replay else None,
@@ -729,6 +873,11 @@ class DQN:
         self.tau_schedule.load_state_dict(meta["tau_schedule"])
         self.epsilon_schedule.load_state_dict(meta["epsilon_schedule"])
         self.last_tau, self.last_epsilon = meta["last_tau"], meta["last_epsilon"]
+        saved = meta.get("metrics")  # absent in checkpoints of older versions: a new window
+        self._metrics = {"loss": 0.0, "q": 0.0, "n": 0, "tutor": 0, "steps": 0}
+        if isinstance(saved, Mapping):
+            self._metrics.update({k: float(saved[k]) if k in ("loss", "q") else int(saved[k])
+                                  for k in self._metrics if k in saved})
         torch.set_rng_state(state["torch_rng"])
         if state.get("replay") is not None:
             self.replay.load_state_dict(state["replay"])
@@ -745,11 +894,29 @@ def flush_denormal_is_on() -> bool:
 
 def cpu_has_native_bf16() -> bool:
     """Whether this CPU computes bfloat16 natively (AVX-512 BF16 or AMX), so bf16 autocast is
-    faster than fp32 rather than emulated."""
-    try:
-        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
-    except (AttributeError, RuntimeError):
-        return False
+    faster than fp32 rather than emulated: its flags say so (:func:`agents.speed.native_bf16`;
+    not torch's ``_is_mkldnn_bf16_supported()``, which is True on any AVX-512 core)."""
+    return bool(speed.native_bf16())
+
+
+def _measured_why(seconds: Mapping[str, float], cached: bool) -> str:
+    times = ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in seconds.items())
+    return f"measured on this machine{' (cached)' if cached else ''}: {times}"
+
+
+def _clip_grad_norm(params: list[nn.Parameter], max_norm: float) -> None:
+    """``nn.utils.clip_grad_norm_`` (its foreach path: the same arithmetic, so the same
+    numbers) without its per-call grouping and checks, which cost more than the clipping for
+    a small network."""
+    grads = [p.grad for p in params if p.grad is not None]
+    if not grads:
+        return
+    total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
+    # torch's float32 arithmetic, on the host: max_norm / (total + 1e-6), clamped to 1.
+    # Multiplying by exactly 1 changes nothing, so that (the usual case) is skipped.
+    coef = np.float32(max_norm) / (np.float32(total.item()) + np.float32(1e-6))
+    if coef < 1.0:
+        torch._foreach_mul_(grads, float(coef))
 
 
 def _masked_argmax(q: npt.NDArray[np.float32], mask: npt.NDArray[np.bool_] | None) -> int:

@@ -55,7 +55,21 @@ class MLP(nn.Module):
                                 if dueling else nn.Linear(width, n_actions))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        out: torch.Tensor = self.head(self.body(x.float()))
+        # The layers' functions called directly, not through nn.Module.__call__: for a small
+        # MLP the per-module dispatch (hooks, profiler) costs about as much as the matmuls.
+        # The same parameters and state_dict; module hooks on the layers are not run.
+        h = x.float().flatten(1)
+        for m in self.body:
+            if type(m) is nn.Linear:
+                h = F.linear(h, m.weight, m.bias)
+            elif type(m) is nn.ReLU:
+                h = torch.relu(h)
+            elif type(m) is not nn.Flatten:
+                h = m(h)
+        head = self.head
+        if type(head) is nn.Linear:
+            return F.linear(h, head.weight, head.bias)
+        out: torch.Tensor = head(h)
         return out
 
 

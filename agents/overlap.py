@@ -35,6 +35,7 @@ import mmap
 import multiprocessing as mp
 import multiprocessing.connection
 import signal
+import time
 import traceback
 import weakref
 from dataclasses import fields
@@ -107,6 +108,9 @@ class UpdateProcess:
         self._proc.start()
         child_conn.close()
         self._busy = False
+        self.last_times = (0.0, 0.0)
+        """(CPU seconds, wall seconds) the last update took in the child: a starved child
+        (another process holds its core) shows a CPU share far below 1."""
 
     @property
     def acting(self) -> nn.Module:
@@ -141,6 +145,7 @@ class UpdateProcess:
         if msg[0] == "error":
             raise _rebuild(msg[1])
         self._slot = 1 - self._slot
+        self.last_times = (float(msg[3]), float(msg[4]))
         return float(msg[1]), float(msg[2])
 
     def optimizer_state(self) -> dict[str, Any]:
@@ -194,6 +199,8 @@ def _serve(agent: DQN, conn: multiprocessing.connection.Connection,
            threads: int) -> None:
     """The child's loop: updates on the shared minibatches until told to stop."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # One thread unless told otherwise: the parent may have started OpenMP's thread pool
+    # before the fork, and a child then deadlocks in its first parallel region with more.
     torch.set_num_threads(threads)
     torch.set_flush_denormal(agent.config.flush_denormal)  # per thread: say it here too
     # The child needs the networks and the optimizer only. Dropping the rest (the replay
@@ -214,10 +221,12 @@ def _serve(agent: DQN, conn: multiprocessing.connection.Connection,
         try:
             if msg[0] == "update":
                 _, step, coef, batch, write = msg
+                wall, cpu = time.perf_counter(), time.thread_time()
                 loss, q = agent._gradient_step(int(step), batches[batch], float(coef))
                 with torch.no_grad():
                     torch._foreach_copy_(copies[write], online)
-                conn.send(("ok", loss, q))
+                conn.send(("ok", loss, q, time.thread_time() - cpu,
+                           time.perf_counter() - wall))
             elif msg[0] == "optimizer":
                 out = io.BytesIO()
                 torch.save(agent.optimizer.state_dict(), out)

@@ -18,6 +18,8 @@ gradient clipping is the one extra op it does. The "ours + tutor" row also asks
     python bench/sps.py --quick              # 1 round, shorter window
     python bench/sps.py --size 105 --threads 2 --rounds 2
     python bench/sps.py --buffer-memory      # RSS of a full 1M-transition FrameReplay
+    python bench/sps.py --env cartpole --kinds sb3,ours   # the MLP path, train every step
+    python bench/sps.py --contend --kinds ours --variant "off:overlap_update=off"  # a core busy
 
 Report the load (``uptime``) with every figure: other processes on the machine skew both.
 """
@@ -50,16 +52,66 @@ def _env(size: int) -> Any:
                     **({} if size in (84, 105) else {"size": size}))
 
 
+def cartpole_worker(kind: str, warmup: int, steps: int, buffer: int,
+                    overrides: list[str]) -> tuple[float, float, int]:
+    """CartPole-v1, one update every step, batch 64, a 128×128 MLP, both agents."""
+    import gymnasium as gym
+
+    env = gym.make("CartPole-v1")
+    total = warmup + steps
+    if kind in ("sb3", "sb3flush"):
+        from stable_baselines3 import DQN as SB3DQN
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        class Clock(BaseCallback):
+            start = 0.0
+
+            def _on_step(self) -> bool:
+                if self.num_timesteps == warmup:
+                    Clock.start = time.perf_counter()
+                    Clock.cpu = time.process_time()
+                return True
+
+        model = SB3DQN("MlpPolicy", env, learning_rate=1e-3, buffer_size=buffer,
+                       learning_starts=warmup, batch_size=64, gamma=0.99, train_freq=1,
+                       gradient_steps=1, target_update_interval=500,
+                       exploration_fraction=0.5, exploration_final_eps=0.05,
+                       policy_kwargs={"net_arch": [128, 128]}, seed=0, device="cpu",
+                       verbose=0)
+        model.learn(total_timesteps=total, callback=Clock())
+        return (time.perf_counter() - Clock.start, time.process_time() - Clock.cpu,
+                int(model._n_updates))
+    from agents import DQN, DQNConfig
+
+    cfg = DQNConfig(total_steps=total, learning_starts=warmup, buffer_size=buffer,
+                    batch_size=64, train_freq=1, target_update_interval=500,
+                    mlp_hidden=(128, 128), epsilon_decay_steps=total // 2,
+                    checkpoint_replay=False)
+    if kind != "base":
+        cfg = cfg.with_overrides(overrides)
+    agent = DQN(env, cfg)
+    agent.learn(warmup)
+    started, cpu = time.perf_counter(), time.process_time()
+    agent.learn(steps)
+    return time.perf_counter() - started, time.process_time() - cpu, agent.updates
+
+
 def worker(kind: str, size: int, warmup: int, steps: int, buffer: int, threads: int,
-           overrides: list[str]) -> dict[str, Any]:
+           overrides: list[str], env_name: str = "breakout") -> dict[str, Any]:
     import torch
 
     torch.set_num_threads(threads)
+    if kind == "sb3flush":
+        torch.set_flush_denormal(True)
+    if env_name == "cartpole":
+        if kind == "tutor":
+            raise SystemExit("--env cartpole has no tutor row (use --kinds sb3,ours)")
+        seconds, cpu, updates = cartpole_worker(kind, warmup, steps, buffer, overrides)
+        return {"kind": kind, "sps": steps / seconds, "seconds": seconds, "updates": updates,
+                "cpu_ms_per_step": cpu / steps * 1e3}
     env = _env(size)
     total = warmup + steps
     if kind in ("sb3", "sb3flush"):
-        if kind == "sb3flush":  # what our flush_denormal does, given to SB3 (for reference)
-            torch.set_flush_denormal(True)
         from stable_baselines3 import DQN as SB3DQN
         from stable_baselines3.common.callbacks import BaseCallback
 
@@ -165,13 +217,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--buffer-memory", action="store_true",
                    help="only measure a full FrameReplay's memory (--capacity, --size)")
     p.add_argument("--capacity", type=int, default=1_000_000)
+    p.add_argument("--env", choices=("breakout", "cartpole"), default="breakout",
+                   help="cartpole: CartPole-v1, train every step, batch 64, 128×128 MLP")
+    p.add_argument("--contend", action="store_true",
+                   help="hold one core busy with a spinning process for the whole benchmark "
+                        "(another job on the machine)")
     p.add_argument("--worker", choices=KINDS, help=argparse.SUPPRESS)
     a = p.parse_args(argv)
     if a.buffer_memory:
         buffer_memory(a.size, a.capacity)
         return 0
     if a.worker:
-        out = worker(a.worker, a.size, a.warmup, a.steps, a.buffer, a.threads, a.set)
+        out = worker(a.worker, a.size, a.warmup, a.steps, a.buffer, a.threads, a.set, a.env)
         print("RESULT " + json.dumps(out))
         return 0
     if a.quick:
@@ -184,12 +241,30 @@ def main(argv: list[str] | None = None) -> int:
         rows.append((label, "ours", f"knowfn DQN, {label}", [x for x in sets.split(",") if x]))
     if a.baseline:
         rows.append(("base", "base", LABELS["base"], []))
+    sys.path.insert(0, str(ROOT))
+    from agents.speed import cpu_info
+
+    cpu = cpu_info()
+    what = ("CartPole-v1, 128×128 MLP, batch 64, train every step" if a.env == "cartpole"
+            else f"Breakout {a.size}×{a.size}×4, batch 32, train every 4")
+    print(f"# {what}, warm-up {a.warmup}, timed {a.steps} steps, buffer {a.buffer}, "
+          f"{a.threads} torch thread(s); overrides {a.set or 'none'}"
+          f"{'; one core held busy by a spinning process' if a.contend else ''}\n"
+          f"# CPU: {cpu.model}, {cpu.cores} usable of {os.cpu_count()} CPUs; flags: "
+          f"{cpu.short_flags()}; {platform.platform()}")
+    spinner = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if a.contend \
+        else None
+    try:
+        return _rounds(a, rows)
+    finally:
+        if spinner is not None:
+            spinner.kill()
+            spinner.wait()
+
+
+def _rounds(a: argparse.Namespace, rows: list[tuple[str, str, str, list[str]]]) -> int:
     kinds = [key for key, *_ in rows]
     labels = {key: label for key, _, label, _ in rows}
-    print(f"# Breakout {a.size}×{a.size}×4, batch 32, train every 4, warm-up {a.warmup}, "
-          f"timed {a.steps} steps, buffer {a.buffer}, {a.threads} torch thread(s); "
-          f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs; "
-          f"overrides {a.set or 'none'}")
     results: dict[str, list[float]] = {k: [] for k in kinds}
     for r in range(a.rounds):
         for key, kind, label, extra in rows:
@@ -199,7 +274,7 @@ def main(argv: list[str] | None = None) -> int:
                 env["PYTHONPATH"] = str(cwd)
             cmd = [sys.executable, str(script), "--worker", kind, "--size", str(a.size),
                    "--warmup", str(a.warmup), "--steps", str(a.steps), "--buffer",
-                   str(a.buffer), "--threads", str(a.threads)]
+                   str(a.buffer), "--threads", str(a.threads), "--env", a.env]
             for s in [*a.set, *extra]:
                 cmd += ["--set", s]
             env["OMP_NUM_THREADS"] = str(a.threads)
@@ -212,9 +287,11 @@ def main(argv: list[str] | None = None) -> int:
                 return 1
             res = json.loads(line.removeprefix("RESULT "))
             results[key].append(res["sps"])
+            cpu = (f", {res['cpu_ms_per_step']:.2f} ms CPU/step" if "cpu_ms_per_step" in res
+                   else "")
             print(f"round {r + 1} {label:34s} {res['sps']:7.1f} steps/s "
-                  f"({res['updates']} updates, {res['seconds']:.1f} s; load before {load})",
-                  flush=True)
+                  f"({res['updates']} updates, {res['seconds']:.1f} s{cpu}; load before "
+                  f"{load})", flush=True)
     print("\n| agent | steps/s (median) | runs |\n|---|---|---|")
     med = {k: statistics.median(v) for k, v in results.items()}
     for k in kinds:

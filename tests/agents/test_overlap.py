@@ -21,7 +21,7 @@ import pytest
 import torch
 
 import knowfn
-from agents import DQN, AgentError, DQNConfig, NonFiniteError
+from agents import DQN, AgentError, DQNConfig, NonFiniteError, speed
 from agents import overlap as ov
 from agents.margin import coefficient
 from tests.agents.envs import StackEnv
@@ -104,7 +104,7 @@ def test_overlap_differs_from_the_sequential_loop_only_through_the_weights() -> 
     # change, so the lag is invisible: same RNG use, same batches, same actions, same losses
     on, off = _cartpole(), _cartpole(overlap_update="off")
     for agent in (on, off):
-        agent.optimizer.step = lambda *a, **k: None  # type: ignore[method-assign]
+        agent._adam_step = lambda: None  # type: ignore[method-assign]
     on.learn()
     off.learn()
     assert on.history.episode_returns == off.history.episode_returns
@@ -254,7 +254,66 @@ def test_where_the_update_process_cannot_start_learning_goes_on_in_process(
     agent = _cartpole()
     with pytest.warns(RuntimeWarning, match="cannot start the update process.*daemonic"):
         agent.learn()
-    assert not agent.overlap and agent._act_net is agent.q_net
-    sequential = _cartpole(overlap_update="off")
-    sequential.learn()
-    _same(agent, sequential)  # from the first update on, the textbook loop
+    assert agent.overlap and agent.speed.update == "in-process"
+    model = _cartpole(Lagged)
+    model.learn()
+    _same(agent, model)  # the overlapped schedule, in-process: the same numbers
+
+
+def test_without_a_free_core_auto_updates_in_process_with_the_same_numbers(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    forked = _images(overlap_update="on")
+    forked.learn()
+    assert forked.speed.update == "forked"
+    monkeypatch.setattr(speed, "free_cores_cached", lambda: 1.0)
+    busy = _images(overlap_update="auto")
+    busy.learn()
+    assert busy.speed.update == "in-process" and "1.0 free cores" in busy.speed.update_why
+    assert not mp.active_children()
+    _same(forked, busy)
+
+
+def test_a_starved_update_process_hands_over_to_in_process_updates_mid_run(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(speed, "free_cores_cached", lambda: 2.0)
+    # every verdict "starved" (CPU share below 200%), after 8 updates
+    real = speed.StarvationWatch
+    monkeypatch.setattr(speed, "StarvationWatch", lambda: real(8, 2.0))
+    agent = _images(overlap_update="auto")
+    with pytest.warns(RuntimeWarning, match="update process got .* of a core.*in-process"):
+        agent.learn()
+    assert agent.speed.update == "in-process" and not mp.active_children()
+    assert agent.updates > 8
+    reference = _images(overlap_update="on")
+    reference.learn()
+    _same(agent, reference)
+
+
+_HANG = """
+import sys, torch
+from agents import DQN, DQNConfig
+from tests.agents.envs import StackEnv
+torch.set_num_threads(int(sys.argv[1]))
+torch.nn.functional.conv2d(torch.rand(8, 4, 64, 64), torch.rand(16, 4, 5, 5))  # start OpenMP
+cfg = DQNConfig(total_steps=240, learning_starts=50, batch_size=16, buffer_size=300,
+                target_update_interval=40, train_freq=4, seed=1, overlap_update="on")
+agent = DQN(StackEnv(length=40), cfg)
+agent.learn()
+assert agent.updates > 0 and agent.speed.update == "forked", agent.speed
+print("ok", torch.get_num_threads())
+"""
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_learn_completes_whatever_torchs_thread_count(threads: int) -> None:
+    # A child forked after the parent's OpenMP pool started used to deadlock at 2 threads.
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k not in ("OMP_NUM_THREADS",
+                                                             "MKL_NUM_THREADS")}
+    root = Path(__file__).resolve().parents[2]
+    done = subprocess.run([sys.executable, "-c", _HANG, str(threads)], cwd=root, env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split() == ["ok", str(threads)]  # and the caller's setting is back

@@ -3,13 +3,16 @@ the same thing as the plain fp32 update. Speed itself is measured by bench/sps.p
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Any
+
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F  # noqa: N812
 
-from agents import DQN, DQNConfig
+from agents import DQN, DQNConfig, speed
 from agents.config import ConfigError
 from agents.dqn import cpu_has_native_bf16
 from agents.networks import NatureCNN
@@ -31,15 +34,20 @@ def test_speed_fields_are_validated() -> None:
     o = DQNConfig().with_overrides(["precision=fp32", "channels_last=false",
                                     "fused_adam=false", "update_threads=2"])
     assert (o.precision, o.channels_last, o.fused_adam, o.update_threads) == (
-        "fp32", False, False, 2)
+        "fp32", "off", False, 2)
+    assert DQNConfig(channels_last=True).channels_last == "on"  # older run folders
+    with pytest.raises(ConfigError, match="channels_last"):
+        DQNConfig(channels_last="maybe")
 
 
 def test_auto_precision_is_bf16_for_cnns_only() -> None:
     assert not DQN(gym.make("CartPole-v1"), DQNConfig()).bf16  # an MLP gains nothing
     assert _agent().bf16 == cpu_has_native_bf16()
     assert _agent(precision="bf16").bf16 and not _agent(precision="fp32").bf16
-    fp32 = _agent(precision="fp32")
+    fp32 = _agent(precision="fp32", channels_last="on")
     assert fp32.q_net.features[0].weight.is_contiguous(memory_format=torch.channels_last)
+    nchw = _agent(precision="fp32", channels_last="off")
+    assert not nchw.q_net.features[0].weight.is_contiguous(memory_format=torch.channels_last)
     assert fp32.optimizer.defaults["fused"]
 
 
@@ -91,7 +99,7 @@ def test_bf16_agent_trains_and_its_target_shadow_follows_the_target() -> None:
 
 
 @pytest.mark.parametrize("settings", [
-    dict(precision="bf16"), dict(precision="fp32", channels_last=True, fused_adam=True),
+    dict(precision="bf16"), dict(precision="fp32", channels_last="on", fused_adam=True),
     dict(precision="fp32", update_threads=1)])
 def test_speed_modes_are_reproducible_and_resume_exactly(settings: dict, tmp_path) -> None:
     a = _agent(**settings)
@@ -136,3 +144,178 @@ def test_learn_flushes_denormals_while_it_runs_and_restores_the_setting() -> Non
         assert flush_denormal_is_on()
     finally:
         torch.set_flush_denormal(False)
+
+
+# --- detection and measured choices (agents.speed) ------------------------------------------
+
+def _cpu(flags: str, model: str = "Test CPU") -> speed.CpuInfo:
+    return speed.CpuInfo(model=model, flags=frozenset(flags.split()), cores=2)
+
+
+XEON = "fpu sse2 avx avx2 fma avx512f avx512dq avx512bw avx512vl"  # no bf16, no AMX
+EPYC = XEON + " avx512_bf16"
+
+
+@pytest.mark.parametrize(("flags", "bf16"), [(XEON, False), (EPYC, True),
+                                             (XEON + " amx_bf16 amx_tile", True)])
+def test_auto_precision_follows_the_cpu_flags_not_torchs_bf16_query(
+        monkeypatch: pytest.MonkeyPatch, flags: str, bf16: bool) -> None:
+    # torch says "supported" on any AVX-512 core (oneDNN emulates bf16 there)
+    monkeypatch.setattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", lambda: True,
+                        raising=False)
+    monkeypatch.setattr(speed, "cpu_info", lambda: _cpu(flags))
+    agent = _agent()
+    assert agent.bf16 is bf16 and agent.speed.precision == ("bf16" if bf16 else "fp32")
+    assert cpu_has_native_bf16() is bf16
+    assert ("no avx512_bf16" in agent.speed.describe()) is not bf16
+
+
+def test_the_default_knowfn_train_uses_fp32_without_native_bf16_and_says_why(
+        monkeypatch: pytest.MonkeyPatch, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from knowfn.cli import main
+
+    for flags, expected in ((XEON, "speed on Test CPU: fp32 (the CPU has no avx512_bf16"),
+                            (EPYC, "speed on Test CPU: bf16 (the CPU has native bf16)")):
+        monkeypatch.setattr(speed, "cpu_info", lambda flags=flags: _cpu(flags))
+        out = tmp_path / flags[-6:]
+        assert main(["train", "--env", "breakout", "--preset", "cpu", "--steps", "40",
+                     "--set", "learning_starts=20", "--set", "buffer_size=100", "--no-tutor",
+                     "--out", str(out), "--no-progress"]) == 0
+        lines = [x for x in capsys.readouterr().err.splitlines() if x.startswith("speed on")]
+        assert len(lines) == 1 and lines[0].startswith(expected), lines
+
+
+def test_without_readable_flags_a_cached_micro_benchmark_decides(
+        monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.setenv(speed.CACHE_ENV, str(tmp_path))
+    monkeypatch.setattr(speed, "cpu_info", lambda: _cpu(""))
+    assert speed.native_bf16() is None
+    calls: list[str] = []
+    real = speed.update_probe
+
+    def counting(*a: Any, **k: Any) -> Any:
+        step = real(*a, **k)
+
+        def run() -> None:
+            calls.append("bf16" if k["bf16"] else "fp32")
+            step()
+        return run
+
+    monkeypatch.setattr(speed, "update_probe", counting)
+    first = _agent(channels_last="off")
+    assert first.speed.precision in ("fp32", "bf16") and calls
+    assert "measured on this machine:" in first.speed.precision_why
+    calls.clear()
+    second = _agent(channels_last="off")  # the cache answers: no second measurement
+    assert not calls and second.bf16 == first.bf16
+    assert "(cached)" in second.speed.precision_why
+
+
+def test_measured_choice_keeps_the_faster_candidate_and_caches_it() -> None:
+    import time as _time
+
+    seen: list[str] = []
+
+    def slow() -> None:
+        seen.append("slow")
+        _time.sleep(0.01)
+
+    def fast() -> None:
+        seen.append("fast")
+
+    key = "test-key-" + str(_time.time())
+    assert speed.measured_choice(key, {"slow": slow, "fast": fast})[0] == "fast"
+    seen.clear()
+    choice, _, cached = speed.measured_choice(key, {"slow": slow, "fast": fast})
+    assert (choice, cached, seen) == ("fast", True, [])
+
+
+def test_free_cores_subtracts_what_other_processes_use() -> None:
+    import multiprocessing as mp
+
+    idle = speed.free_cores(0.3)
+    spinner = mp.get_context("fork").Process(target=_spin, daemon=True)
+    spinner.start()
+    try:
+        busy = speed.free_cores(0.3)
+    finally:
+        spinner.terminate()
+        spinner.join()
+    assert busy <= idle - 0.5, (idle, busy)
+
+
+def _spin() -> None:
+    while True:
+        pass
+
+
+def test_mlps_update_in_process_on_one_thread_whatever_torch_is_set_to() -> None:
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        agent = DQN(gym.make("CartPole-v1"), DQNConfig(total_steps=300, learning_starts=100))
+        seen: list[int] = []
+        agent.learn(300, on_episode=lambda *a: seen.append(torch.get_num_threads()))
+        assert agent.speed.update == "in-process" and agent.speed.update_threads == 1
+        assert seen and set(seen) == {1} and torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
+
+
+def _mlp_and_grads(seed: int) -> tuple[torch.nn.Module, list[torch.Tensor]]:
+    torch.manual_seed(seed)
+    net = torch.nn.Sequential(torch.nn.Linear(4, 32), torch.nn.ReLU(), torch.nn.Linear(32, 3))
+    grads = [torch.randn_like(p) * 3.0 for p in net.parameters()]
+    return net, grads
+
+
+def test_the_direct_adam_step_equals_the_optimizers_step_through_a_state_reload() -> None:
+    from agents.optim import AdamStep
+
+    a, grads = _mlp_and_grads(0)
+    b, _ = _mlp_and_grads(0)
+    opt_a = torch.optim.Adam(a.parameters(), lr=1e-2, eps=1e-7, fused=True)
+    opt_b = torch.optim.Adam(b.parameters(), lr=1e-2, eps=1e-7, fused=True)
+    step = AdamStep(opt_b)
+    assert step.direct
+    for i in range(6):
+        for pa, pb, g in zip(a.parameters(), b.parameters(), grads, strict=True):
+            pa.grad, pb.grad = g * (i + 1), g * (i + 1)
+        opt_a.step()
+        step()
+        if i == 2:  # a checkpoint round trip replaces the optimizer's state objects
+            opt_b.load_state_dict(opt_b.state_dict())
+    for pa, pb in zip(a.parameters(), b.parameters(), strict=True):
+        assert torch.equal(pa, pb)
+    sa, sb = opt_a.state_dict()["state"], opt_b.state_dict()["state"]
+    for k in sa:
+        for name in sa[k]:
+            assert torch.equal(sa[k][name], sb[k][name]), (k, name)
+    plain = torch.optim.Adam(a.parameters(), fused=False)
+    assert not AdamStep(plain).direct  # anything but the fused case takes optimizer.step()
+
+
+@pytest.mark.parametrize("scale", [3.0, 1e-4])  # clipped, and not clipped
+def test_gradient_clipping_equals_torchs_clip_grad_norm(scale: float) -> None:
+    from agents.dqn import _clip_grad_norm
+
+    a, grads = _mlp_and_grads(1)
+    b, _ = _mlp_and_grads(1)
+    for pa, pb, g in zip(a.parameters(), b.parameters(), grads, strict=True):
+        pa.grad, pb.grad = g * scale, g * scale
+    torch.nn.utils.clip_grad_norm_(a.parameters(), 1.0)
+    _clip_grad_norm(list(b.parameters()), 1.0)
+    for pa, pb in zip(a.parameters(), b.parameters(), strict=True):
+        assert pa.grad is not None and pb.grad is not None
+        assert torch.equal(pa.grad, pb.grad)
+
+
+def test_the_mlps_direct_forward_equals_its_modules_forward() -> None:
+    from agents.networks import MLP
+
+    torch.manual_seed(0)
+    for dueling in (False, True):
+        net = MLP(6, 3, (16, 8), dueling=dueling)
+        x = torch.randn(5, 6)
+        torch.testing.assert_close(net(x), net.head(net.body(x)), rtol=0, atol=0)
