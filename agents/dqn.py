@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import dataclasses
 import math
 import time
 import warnings
@@ -173,6 +174,7 @@ class DQN:
 
         # counters and history (all checkpointed)
         self.step = 0
+        self.empty_masks = 0  # masks from a third-party tutor that forbade everything
         self.resets = 0
         self.updates = 0
         self.history = LearnResult()
@@ -273,7 +275,7 @@ class DQN:
                 # (after a truncation too, when masks are on: the target bootstraps from it)
                 if tutor is not None and (cfg.advise == "always" or tau > 0.0) and (
                         not episode_over or (not terminated and self.masks_on)):
-                    next_advice = tutor.advise(next_obs, info)
+                    next_advice = self._advise(next_obs, info)
                 next_mask = next_advice.mask if (next_advice is not None and self.masks_on) \
                     else None
                 self.replay.add(obs, action, r_learn, next_obs, done, next_mask,
@@ -360,7 +362,7 @@ class DQN:
         self._pending = None
         advising = self.tutor is not None and (self.config.advise == "always"
                                                or self.last_tau > 0.0)
-        self._advice = self.tutor.advise(self._obs, self._info) \
+        self._advice = self._advise(self._obs, self._info) \
             if advising and self.tutor is not None else None
 
     def _end_episode(self, result: LearnResult) -> float:
@@ -388,6 +390,26 @@ class DQN:
                 f"{self.config.lr:g}), set clip_rewards or max_grad_norm", step=self.step,
                 cause="q_values")
         return q
+
+    def _advise(self, obs: Any, info: Mapping[str, Any], *, record: bool = True) -> Advice:
+        """The tutor's advice, with the one guarantee the loop relies on: a mask that allows
+        some action. ``knowfn.Tutor`` never returns an empty one; another TutorProtocol might,
+        and then every constrain would be off in that state without a word, so it is counted
+        (``empty_masks``), warned about once, and read as "all allowed"."""
+        assert self.tutor is not None
+        advice = self.tutor.advise(obs, info) if record else \
+            self.tutor.advise(obs, info, record=False)
+        if advice.mask.any():
+            return advice
+        self.empty_masks += 1
+        if self.empty_masks == 1:
+            warnings.warn(f"the tutor ({type(self.tutor).__name__}) returned a mask that "
+                          f"forbids every action at step {self.step}; that state is treated "
+                          f"as all-allowed (counted in agent.empty_masks, warned once). A "
+                          f"tutor should never forbid everything: knowfn.Tutor resolves "
+                          f"conflicting constrains in listed order", RuntimeWarning,
+                          stacklevel=3)
+        return dataclasses.replace(advice, mask=np.ones_like(advice.mask))
 
     def _value(self, q: npt.NDArray[np.float32], advice: Advice | None) -> float:
         """V(s) = max over allowed actions of Q(s, ·)."""
@@ -439,7 +461,9 @@ class DQN:
         batch = self.replay.sample(self.config.batch_size, self.replay_rng)
         coef = margin_coefficient(self)
         if self._worker is not None:
-            self._worker.stage(batch)  # into the buffer the update in flight is not reading
+            # into the buffers the update in flight is not reading; the target net's forward
+            # runs here, while the update process is busy with the previous update
+            self._worker.stage(batch, self._next_target(batch))
         self._finish_update()  # (which may hand the updates over to this process)
         if self._worker is not None:
             self._worker.submit(step, coef)
@@ -453,7 +477,7 @@ class DQN:
         in-process from now on (the same numbers: see :meth:`_launch_update`)."""
         like = self.replay.sample(self.config.batch_size, np.random.default_rng(0))
         try:
-            self._worker = overlap.UpdateProcess(self, like, 1)
+            self._worker = overlap.UpdateProcess(self, like, self._next_target(like), 1)
         except (AssertionError, OSError) as exc:
             warnings.warn(f"overlap_update: cannot start the update process ({exc}); "
                           f"updating in-process instead (set overlap_update='off' to "
@@ -563,7 +587,7 @@ class DQN:
             speed.machine_key("precision", repr(self.q_net), obs_shape, self.config.batch_size),
             {v: speed.update_probe(self.q_net, obs_shape, dtype, self.config.batch_size,
                                    bf16=v == "bf16", channels_last=False)
-             for v in ("fp32", "bf16")})
+             for v in ("fp32", "bf16")}, repeats=2)  # emulated bf16 is ~2x: plain to see
         plan.precision = choice
         plan.precision_why = _measured_why(secs, cached)
         return choice == "bf16"
@@ -607,11 +631,26 @@ class DQN:
         m["q"] += q_mean
         m["n"] += 1
 
-    def _gradient_step(self, step: int, b: Batch, margin_coef: float) -> tuple[float, float]:
+    def _next_target(self, b: Batch) -> torch.Tensor:
+        """The target network's Q(s', ·) for a minibatch (its bf16 shadow when the update runs
+        in bf16). It depends only on the target weights, which change only at target copies,
+        so the overlapped loop computes it in this process, beside the update in flight, and
+        hands it over (:meth:`_launch_update`): the same numbers, a forward less for the
+        update process."""
+        with torch.no_grad(), (torch.autocast("cpu", torch.bfloat16) if self.bf16
+                               else contextlib.nullcontext()):
+            net = self.target_net if self._target_bf16 is None else self._target_bf16
+            return net(b.next_obs).float()
+
+    def _gradient_step(self, step: int, b: Batch, margin_coef: float,
+                       next_target: torch.Tensor | None = None) -> tuple[float, float]:
         """The update on minibatch ``b``; returns (loss, mean Q of the taken actions). Runs
         in the update process when updates overlap: it reads only its arguments, the
-        networks, the optimizer and the config."""
+        networks, the optimizer and the config. ``next_target``: :meth:`_next_target` of
+        ``b``, when already computed."""
         cfg = self.config
+        if next_target is None:
+            next_target = self._next_target(b)
         # One bf16 autocast region (when self.bf16) for all three forwards, so the online
         # weights are cast to bf16 once per update; the online forward with grad comes first
         # (autocast caches that cast, grad-tracking, for the no-grad forward after it). The
@@ -620,9 +659,6 @@ class DQN:
         with torch.autocast("cpu", torch.bfloat16) if self.bf16 else contextlib.nullcontext():
             q_all = self.q_net(b.obs).float()
             with torch.no_grad():
-                target_net = self.target_net if self._target_bf16 is None \
-                    else self._target_bf16
-                next_target = target_net(b.next_obs).float()
                 if cfg.double_dqn:
                     next_online = self.q_net(b.next_obs).float()
                     if b.next_mask is not None:
@@ -744,7 +780,7 @@ class DQN:
         mask = None
         if self.tutor is not None and use_masks:
             # An evaluation query: the tutor's report keeps describing training states only.
-            mask = self.tutor.advise(obs, info or {}, record=False).mask
+            mask = self._advise(obs, info or {}, record=False).mask
         rng = rng or self.rng
         if epsilon > 0 and rng.random() < epsilon:
             allowed = np.flatnonzero(mask) if mask is not None else np.arange(self.n_actions)

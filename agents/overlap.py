@@ -82,15 +82,17 @@ def share(module: nn.Module) -> nn.Module:
 class UpdateProcess:
     """A child process that runs ``agent._gradient_step`` on shared weights.
 
-    ``UpdateProcess(agent, like, threads)`` forks now; ``like`` is a minibatch whose shapes
-    and dtypes every later one has. Then per update: ``stage(batch)`` (while the previous one
+    ``UpdateProcess(agent, like, like_target, threads)`` forks now; ``like`` is a minibatch
+    whose shapes and dtypes every later one has (``like_target``: its target-net values).
+    Then per update: ``stage(batch, next_target)`` (while the previous one
     may still run), ``result()`` for the previous one, ``submit(step, coef)``. One update is
     in flight at most; ``optimizer_state()`` between updates; ``close()`` at the end.
     ``acting`` is the network the parent acts with: ``agent._act_net`` at first, then the
     copy the child refreshed after each update.
     """
 
-    def __init__(self, agent: DQN, like: Batch, threads: int) -> None:
+    def __init__(self, agent: DQN, like: Batch, like_target: torch.Tensor,
+                 threads: int) -> None:
         for m in (agent.q_net, agent.target_net, agent._target_bf16, agent._act_net):
             if m is not None:
                 share(m)
@@ -100,6 +102,8 @@ class UpdateProcess:
                                for f in fields(like)
                                if isinstance(getattr(like, f.name), torch.Tensor)}
                               for _ in range(2))
+        for b in self._batches:  # the target net's Q(s', ·), computed by the parent
+            b["next_target"] = shared_empty_like(like_target)
         self._staged = self._running = 0
         ctx = mp.get_context("fork")
         self._conn, child_conn = ctx.Pipe()
@@ -116,10 +120,12 @@ class UpdateProcess:
     def acting(self) -> nn.Module:
         return self._acting[self._slot]
 
-    def stage(self, batch: Batch) -> None:
-        """Copy ``batch`` into the minibatch buffer the update in flight is not reading."""
+    def stage(self, batch: Batch, next_target: torch.Tensor) -> None:
+        """Copy ``batch`` and the target net's values for it into the buffers the update in
+        flight is not reading."""
         self._staged = 1 - self._running if self._busy else self._running
         buffer = self._batches[self._staged]
+        buffer["next_target"].copy_(next_target)
         for f in fields(batch):
             value, buf = getattr(batch, f.name), buffer.get(f.name)
             if buf is not None:
@@ -222,7 +228,8 @@ def _serve(agent: DQN, conn: multiprocessing.connection.Connection,
             if msg[0] == "update":
                 _, step, coef, batch, write = msg
                 wall, cpu = time.perf_counter(), time.thread_time()
-                loss, q = agent._gradient_step(int(step), batches[batch], float(coef))
+                loss, q = agent._gradient_step(int(step), batches[batch], float(coef),
+                                               buffers[batch]["next_target"])
                 with torch.no_grad():
                     torch._foreach_copy_(copies[write], online)
                 conn.send(("ok", loss, q, time.thread_time() - cpu,

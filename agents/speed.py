@@ -241,23 +241,27 @@ def machine_key(*parts: object) -> str:
 
 
 def measured_choice(key: str, candidates: Mapping[str, Callable[[], None]], *,
-                    repeats: int = 3) -> tuple[str, dict[str, float], bool]:
-    """Time each candidate (one warm-up call, then the median of ``repeats``) and keep the
-    fastest; cached under ``key``. Returns (choice, seconds per candidate, from_cache)."""
+                    repeats: int = 5, margin: float = 0.03) -> tuple[str, dict[str, float], bool]:
+    """Time the candidates in alternating rounds (one warm-up call each, then ``repeats``
+    rounds of one call each, so drift in the machine's speed hits all alike) and keep the
+    fastest by median; the first candidate (the default) stays unless another is more than
+    ``margin`` faster. Cached under ``key``. Returns (choice, seconds, from_cache)."""
     cache = _read_cache()
     hit = cache.get(key)
     if isinstance(hit, dict) and hit.get("choice") in candidates:
         return str(hit["choice"]), dict(hit.get("seconds", {})), True
-    seconds: dict[str, float] = {}
-    for name, fn in candidates.items():
+    times: dict[str, list[float]] = {name: [] for name in candidates}
+    for fn in candidates.values():
         fn()
-        times = []
-        for _ in range(repeats):
+    for _ in range(repeats):
+        for name, fn in candidates.items():
             start = time.perf_counter()
             fn()
-            times.append(time.perf_counter() - start)
-        seconds[name] = sorted(times)[len(times) // 2]
-    choice = min(seconds, key=seconds.__getitem__)
+            times[name].append(time.perf_counter() - start)
+    seconds = {name: sorted(t)[len(t) // 2] for name, t in times.items()}
+    default = next(iter(candidates))
+    best = min(seconds, key=seconds.__getitem__)
+    choice = best if seconds[best] < seconds[default] * (1.0 - margin) else default
     cache[key] = {"choice": choice, "seconds": seconds, "cpu": cpu_info().model,
                   "measured": time.strftime("%Y-%m-%d %H:%M:%S")}
     _write_cache(cache)

@@ -289,3 +289,17 @@ def test_advise_while_tau_stops_asking_after_tau_reaches_zero() -> None:
     DQN(gym.make("CartPole-v1"), cfg(total_steps=600, tau_decay_steps=200), tutor=always).learn()
     assert always.advised >= 600
     assert isinstance(a.epsilon_schedule, Schedule) and not isinstance(a.tau_schedule, Constant)
+
+
+def test_a_third_party_tutors_empty_mask_is_counted_warned_once_and_read_as_all_allowed(
+) -> None:
+    from tests.agents.fakes import FakeTutor
+
+    every = FakeTutor(forbid=lambda obs: [0, 1] if obs[2] > 0 else [])  # some states: all
+    agent = DQN(gym.make("CartPole-v1"), DQNConfig(total_steps=400, learning_starts=100),
+                tutor=every)
+    with pytest.warns(RuntimeWarning, match="forbids every action") as caught:
+        agent.learn()
+    assert len([w for w in caught if "forbids every action" in str(w.message)]) == 1
+    assert agent.empty_masks > 0 and agent.step == 400
+    assert agent.updates > 0 and np.isfinite(agent.pop_metrics()["loss"])  # no -inf targets

@@ -139,7 +139,7 @@ def test_learn_in_pieces_and_resume_equal_one_call(tmp_path: Path) -> None:
 def test_a_non_finite_loss_in_the_child_is_the_same_error_in_the_parent() -> None:
     agent = _cartpole()
 
-    def boom(step: int, batch: Any, coef: float) -> tuple[float, float]:
+    def boom(step: int, batch: Any, coef: float, *rest: Any) -> tuple[float, float]:
         raise NonFiniteError(f"non-finite loss at step {step}", step=step, cause="loss")
 
     agent._gradient_step = boom  # type: ignore[method-assign]  # inherited by the fork
@@ -152,7 +152,7 @@ def test_a_non_finite_loss_in_the_child_is_the_same_error_in_the_parent() -> Non
 def test_other_errors_and_a_dead_child_name_the_update_process() -> None:
     agent = _cartpole()
 
-    def fail(step: int, batch: Any, coef: float) -> tuple[float, float]:
+    def fail(step: int, batch: Any, coef: float, *rest: Any) -> tuple[float, float]:
         raise ValueError("bad shapes in a custom network")
 
     agent._gradient_step = fail  # type: ignore[method-assign]
@@ -160,7 +160,7 @@ def test_other_errors_and_a_dead_child_name_the_update_process() -> None:
         agent.learn()
     dead = _cartpole()
 
-    def die(step: int, batch: Any, coef: float) -> tuple[float, float]:
+    def die(step: int, batch: Any, coef: float, *rest: Any) -> tuple[float, float]:
         os._exit(3)
 
     dead._gradient_step = die  # type: ignore[method-assign]
@@ -240,7 +240,7 @@ def test_the_update_process_flushes_denormals_too() -> None:
     for flush in (True, False):
         agent = _cartpole(flush_denormal=flush)
         agent._gradient_step = (  # type: ignore[method-assign]
-            lambda step, batch, coef: (float(flush_denormal_is_on()), 0.0))
+            lambda step, batch, coef, *rest: (float(flush_denormal_is_on()), 0.0))
         agent.learn(300)
         assert agent.pop_metrics()["loss"] == float(flush)
 
