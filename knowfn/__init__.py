@@ -32,11 +32,13 @@ if TYPE_CHECKING:
 __version__ = "0.1.0"
 
 
-def load_rules(path: str | Path, **options: Any) -> RuleSet:
+def load_rules(path: str | Path | None = None, **options: Any) -> RuleSet:
     """Load a YAML rule file into a list-like RuleSet of knowledge functions.
 
     The rule set carries the file's actions and features, so ``knowfn.Tutor(load_rules(p))``
-    works. Errors name ``FILE:LINE:COL`` and the rule (see :mod:`knowfn.rules`).
+    works. Errors name ``FILE:LINE:COL`` and the rule (see :mod:`knowfn.rules`). Rules held
+    in memory load the same way, without a temporary file:
+    ``load_rules(text=..., name="run/rules.yaml")`` (errors then name ``name``).
     """
     from knowfn.rules import load_rules as _load
 

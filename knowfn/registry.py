@@ -4,20 +4,19 @@ Decorating a function registers nothing (a KnowledgeFunction is a value); a regi
 explicit, named collection — the default one, or your own — with unique names per kind of
 object. Registering a whole module by import path collects its module-level objects, which
 is how a tutor is assembled from a package of knowledge (``envs_breakout.knowledge``).
-The Tutor looks up features it cannot find elsewhere in the default registry.
+The Tutor looks up features it cannot find elsewhere in the default registry
+(``Tutor.from_registry(reg)`` is a tutor over one registry). This module sits below the
+tutor and imports nothing of it.
 """
 
 from __future__ import annotations
 
 import importlib
 from collections.abc import Callable, Iterable, Iterator
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from knowfn.core import Feature, Kind, KnowledgeFunction, make_feature, make_function
 from knowfn.errors import RegistryError
-
-if TYPE_CHECKING:
-    from knowfn.tutor import Tutor
 
 Item = KnowledgeFunction | Feature
 
@@ -133,12 +132,6 @@ class Registry:
 
     def __len__(self) -> int:
         return len(self._functions) + len(self._features)
-
-    def tutor(self, **options: Any) -> Tutor:
-        """A Tutor over this registry's functions, with its features visible."""
-        from knowfn.tutor import Tutor
-
-        return Tutor(self.functions(), registry=self, **options)
 
 
 default_registry = Registry("default")

@@ -6,19 +6,22 @@ carry theirs), the ``features=`` given to the Tutor, the registry, and finally t
 module the Python function was defined in. Lookup is per function, so two rule files that
 both define a feature ``vel`` each get their own. The result is a :class:`Plan`: every
 distinct feature object gets one slot, in dependency order, so that advising a state
-computes each feature exactly once however many functions read it.
+computes each feature exactly once however many functions read it. The order is a
+depth-first post-order (:class:`knowfn.toposort.DepthFirst`, the search the rule loader uses
+too): iterative, so a long chain of features cannot hit the recursion limit.
 """
 
 from __future__ import annotations
 
-import difflib
 import operator
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
 from knowfn.core import Feature, KnowledgeFunction
 from knowfn.errors import ResolutionError
+from knowfn.suggest import did_you_mean
+from knowfn.toposort import DepthFirst
 
 OBS_SLOT = 0
 INFO_SLOT = 1
@@ -51,8 +54,8 @@ class Plan:
     """Features in dependency order and, per function, the slots it reads."""
 
     features: tuple[Step, ...]
+    """Slot ``2 + i`` holds ``features[i]``'s value (slots 0 and 1: obs and info)."""
     functions: tuple[Step, ...]
-    n_slots: int
 
 
 def _module_scope(fn: Callable[..., Any]) -> Mapping[str, Any]:
@@ -65,7 +68,14 @@ class _Resolver:
         self.registry = {f.name: f for f in registry_features}
         self.slot_of: dict[int, int] = {}
         self.order: list[Step] = []
-        self.visiting: list[str] = []
+        # Per feature being resolved (by id): the feature each non-obs/info parameter names,
+        # found while the search walks it; its slots once they are all resolved.
+        self.found: dict[int, list[Feature]] = {}
+        self.scope: Mapping[str, Feature] = {}  # the scope of the reader being followed
+        self.root = ""
+        # Finished by id (two files may each define a feature 'vel'), on the path by name.
+        self.search: DepthFirst[Feature] = DepthFirst(self.deps, self.cycle, key=id,
+                                                      path_key=operator.attrgetter("name"))
 
     @staticmethod
     def _by_name(features: Iterable[Feature], where: str) -> dict[str, Feature]:
@@ -89,9 +99,7 @@ class _Resolver:
         found = _module_scope(fn).get(name)
         if isinstance(found, Feature):
             return found
-        known = sorted({*local, *self.explicit, *self.registry, "obs", "info"})
-        close = difflib.get_close_matches(name, known, n=1)
-        hint = f" — did you mean {close[0]!r}?" if close else ""
+        hint = did_you_mean(name, {*local, *self.explicit, *self.registry, "obs", "info"})
         raise ResolutionError(
             f"{who} reads {name!r}, which is not obs, info or a known feature{hint} "
             f"(pass features=[...] to the Tutor, register the module that defines it with "
@@ -99,9 +107,10 @@ class _Resolver:
         )
 
     def slots_for(self, params: tuple[str, ...], local: Mapping[str, Feature],
-                  fn: Callable[..., Any], who: str, root: str | None = None) -> tuple[int, ...]:
-        """Slots of ``params``; ``who`` reads them, on behalf of the function ``root``."""
-        root = root or who
+                  fn: Callable[..., Any], who: str) -> tuple[int, ...]:
+        """Slots of the function ``who``'s ``params``, resolving (and ordering) every
+        feature they read, transitively, on first use."""
+        self.root = who
         out = []
         for p in params:
             if p == "obs":
@@ -109,27 +118,47 @@ class _Resolver:
             elif p == "info":
                 out.append(INFO_SLOT)
             else:
-                out.append(self.feature_slot(self.lookup(p, local, fn, who), local, root))
+                feat = self.lookup(p, local, fn, who)
+                slot = self.slot_of.get(id(feat))
+                if slot is None:
+                    self.scope = local
+                    for done in self.search.visit(feat):  # dependencies first
+                        self.add_step(done)
+                    slot = self.slot_of[id(feat)]
+                out.append(slot)
         return tuple(out)
 
-    def feature_slot(self, feat: Feature, local: Mapping[str, Feature], root: str) -> int:
-        slot = self.slot_of.get(id(feat))
-        if slot is not None:
-            return slot
-        if feat.name in self.visiting:
-            cycle = [*self.visiting[self.visiting.index(feat.name):], feat.name]
-            raise ResolutionError(f"{root} reads features that depend on each other in a "
-                                  f"cycle: {' -> '.join(cycle)}; break the cycle")
-        self.visiting.append(feat.name)
+    def deps(self, feat: Feature) -> Iterator[Feature]:
+        """The features ``feat`` reads, looked up one by one as the search follows them
+        (the search enters ``feat`` right after its reader yielded it, so ``self.scope`` is
+        still that reader's)."""
         # A carried feature's own parameters resolve among the features it came with.
-        scope = local if local.get(feat.name) is feat else {}
-        slots = self.slots_for(feat.params, scope, feat.fn,
-                               f"feature {feat.name!r} (read by {root})", root)
-        self.visiting.pop()
-        slot = 2 + len(self.order)
-        self.slot_of[id(feat)] = slot
+        scope = self.scope if self.scope.get(feat.name) is feat else {}
+        found: list[Feature] = []
+        self.found[id(feat)] = found
+        return self._lookups(feat, scope, f"feature {feat.name!r} (read by {self.root})", found)
+
+    def _lookups(self, feat: Feature, scope: Mapping[str, Feature], who: str,
+                 found: list[Feature]) -> Iterator[Feature]:
+        for p in feat.params:
+            if p != "obs" and p != "info":
+                dep = self.lookup(p, scope, feat.fn, who)
+                found.append(dep)
+                self.scope = scope
+                yield dep
+
+    def cycle(self, cycle: list[Feature]) -> None:
+        names = " -> ".join(f.name for f in cycle)
+        raise ResolutionError(f"{self.root} reads features that depend on each other in a "
+                              f"cycle: {names}; break the cycle")
+
+    def add_step(self, feat: Feature) -> None:
+        """Give ``feat`` the next slot; every feature it reads has one already."""
+        found = iter(self.found.pop(id(feat)))
+        slots = tuple(OBS_SLOT if p == "obs" else INFO_SLOT if p == "info"
+                      else self.slot_of[id(next(found))] for p in feat.params)
+        self.slot_of[id(feat)] = 2 + len(self.order)
         self.order.append(Step(feat.name, feat.fn, slots, feat.params, feat.positional, feat))
-        return slot
 
 
 def build_plan(functions: Iterable[KnowledgeFunction], explicit: Iterable[Feature],
@@ -141,7 +170,7 @@ def build_plan(functions: Iterable[KnowledgeFunction], explicit: Iterable[Featur
         local = r._by_name(kf.features, f"the features of {kf.kind} {kf.name!r}")
         slots = r.slots_for(kf.params, local, kf.fn, f"{kf.kind} {kf.name!r}")
         steps.append(Step(kf.name, kf.fn, slots, kf.params, kf.positional))
-    return Plan(tuple(r.order), tuple(steps), 2 + len(r.order))
+    return Plan(tuple(r.order), tuple(steps))
 
 
 def fast_caller(step: Step) -> Callable[[list[Any]], Any]:

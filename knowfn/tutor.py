@@ -217,6 +217,11 @@ class Tutor:
         self._next_check = _FIRST_CHECK
         self._slow_ns = None if slow_call_ms is None else slow_call_ms * 1e6
 
+    @classmethod
+    def from_registry(cls, registry: Registry, **options: Any) -> Tutor:
+        """A Tutor over ``registry``'s functions, with its features visible."""
+        return cls(registry.functions(), registry=registry, **options)
+
     # -- introspection -------------------------------------------------------------------
     @property
     def actions(self) -> tuple[str, ...]:

@@ -1,9 +1,19 @@
 """YAML rule files: the declarative way to write knowledge functions.
 
 ``load_rules(path)`` reads a rule file (format in ``docs/rules.md``) into a :class:`RuleSet`
-of compiled :class:`~knowfn.core.KnowledgeFunction` objects; :func:`rule_schema` is the JSON
-Schema of the format; :class:`RuleError` carries every problem found, one
-``FILE:LINE:COL: ...`` line each.
+of compiled :class:`~knowfn.core.KnowledgeFunction` objects (``load_rules(text=...,
+name=...)`` does the same for rules held in memory); :func:`rule_schema` is the JSON Schema
+of the format; :class:`RuleError` carries every problem found, one ``FILE:LINE:COL: ...``
+line each.
+
+The stages, bottom-up: :mod:`~knowfn.rules.compose` (YAML events to nodes) and
+:mod:`~knowfn.rules.loader` (nodes to values with positions); :mod:`~knowfn.rules.schema`
+(types); :mod:`~knowfn.rules.syntax`, :mod:`~knowfn.rules.expr` and
+:mod:`~knowfn.rules.runtime` (the expression language: parsing, the allow-list checker and
+code generator, what generated code may call) and :mod:`~knowfn.rules.program` (compiling
+it); :mod:`~knowfn.rules.imports` (modules a file names), :mod:`~knowfn.rules.graph` (its
+features), :mod:`~knowfn.rules.compile` (its rules, and the pipeline), sharing one
+:mod:`~knowfn.rules.context` of problems and budgets.
 """
 
 from __future__ import annotations

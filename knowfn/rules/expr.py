@@ -11,20 +11,30 @@ Why generated code and not closures: a closure per node costs a Python call per 
 state; generated code costs one call per rule. The runtime guards that matter (a ``None``
 feature in arithmetic, division by zero, an index off the end of ``obs``) come from Python
 itself raising ``TypeError``/``ZeroDivisionError``/``IndexError``, which the caller turns into
-:class:`knowfn.errors.Undefined` with one ``try`` around the whole body.
+:class:`knowfn.errors.Undefined` with one ``try`` around the whole body. The functions the
+generated code may call live in :mod:`~knowfn.rules.runtime` (re-exported here).
 """
 
 from __future__ import annotations
 
 import ast
-import difflib
 import math
-from collections.abc import Callable, Collection
+from collections.abc import Collection
 from dataclasses import dataclass
-from typing import Any
+
+from knowfn.rules.runtime import (
+    FOLD,
+    HELPER_OPS,
+    HELPER_PREFIX,
+    HELPERS,
+    MAX_INT_BITS,
+    RUNTIME_ERRORS,
+    namespace,
+)
+from knowfn.rules.syntax import MAX_SOURCE, ExprError, char_offset, parse
+from knowfn.suggest import did_you_mean
 
 #: Bounds on one expression. They keep load time and evaluation time small whatever the text.
-MAX_SOURCE = 500
 MAX_NODES = 400
 MAX_DEPTH = 32
 MAX_EXPONENT = 16
@@ -40,12 +50,6 @@ FUNCTIONS: dict[str, tuple[int, int]] = {
     "clip": (3, 3),
 }
 RESERVED = frozenset({"obs", "info", "True", "False", "None"})
-HELPER_PREFIX = "__kf_"
-
-#: What Python raises when an expression cannot be evaluated in a state; mapped to Undefined.
-RUNTIME_ERRORS: tuple[type[BaseException], ...] = (
-    TypeError, ArithmeticError, ValueError, IndexError, KeyError,
-)
 
 _BINOPS: dict[type[ast.operator], str] = {
     ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.FloorDiv: "//",
@@ -71,15 +75,6 @@ _NODE_NAMES: dict[type[ast.AST], str] = {
 }
 
 
-class ExprError(Exception):
-    """An expression is not in the language. ``offset`` is a 0-based character offset."""
-
-    def __init__(self, message: str, offset: int = 0) -> None:
-        super().__init__(message)
-        self.message = message
-        self.offset = max(0, offset)
-
-
 @dataclass(frozen=True, slots=True)
 class Checked:
     """A checked expression: the Python code to emit and the names it reads (first use order)."""
@@ -90,48 +85,6 @@ class Checked:
     constant: bool
     parts: int = 0
     """How many syntax-tree nodes the expression has (what a file's budget counts)."""
-
-
-def _char_offset(source: str, node: ast.AST) -> int:
-    """ast column offsets count UTF-8 bytes; positions in the file count characters."""
-    line = getattr(node, "lineno", 1)
-    col = getattr(node, "col_offset", 0)
-    lines = source.split("\n")
-    before = sum(len(ln) + 1 for ln in lines[: line - 1])
-    here = lines[line - 1] if line - 1 < len(lines) else ""
-    return before + len(here.encode("utf-8")[:col].decode("utf-8", "ignore"))
-
-
-def _suggest(name: str, choices: Collection[str]) -> str:
-    close = difflib.get_close_matches(name, sorted(choices), n=1)
-    return f" — did you mean {close[0]!r}?" if close else ""
-
-
-def _parse(source: str) -> tuple[ast.Expression, str, int]:
-    """The tree, the text it was parsed from, and how many leading characters were dropped."""
-    if len(source) > MAX_SOURCE:
-        raise ExprError(f"expression is {len(source)} characters long, the limit is "
-                        f"{MAX_SOURCE}; split it into inline features", 0)
-    if not source.strip():
-        raise ExprError("empty expression; write a condition such as 'ball_x < paddle_left'")
-    # Newlines become spaces (same length, so offsets still match) so that long conditions can
-    # use YAML block scalars without parentheses.
-    text = source.replace("\r", " ").replace("\n", " ").replace("\t", " ")
-    body = text.lstrip()
-    lead = len(text) - len(body)
-    try:
-        return ast.parse(body, mode="eval"), body, lead
-    except SyntaxError as exc:
-        offset = lead + (exc.offset or 1) - 1
-        msg = exc.msg or "invalid syntax"
-        if "=" in body and "==" not in body and "Maybe" not in msg:
-            msg += " (to compare, write '==')"
-        elif "&&" in body or "||" in body:
-            msg += " (write 'and' / 'or')"
-        raise ExprError(f"invalid expression: {msg}", offset) from None
-    except (MemoryError, RecursionError, ValueError, OverflowError) as exc:
-        raise ExprError(f"expression cannot be parsed ({type(exc).__name__}: {exc}); "
-                        f"simplify it", 0) from None
 
 
 class _Checker:
@@ -152,7 +105,7 @@ class _Checker:
         self.power = 1.0
 
     def fail(self, node: ast.AST, message: str) -> ExprError:
-        return ExprError(message, self.lead + _char_offset(self.source, node))
+        return ExprError(message, self.lead + char_offset(self.source, node))
 
     def check(self, tree: ast.Expression) -> str:
         # Depth first, iteratively, so a pathological tree cannot hit the recursion limit.
@@ -261,7 +214,7 @@ class _Checker:
         if n in FUNCTIONS:
             raise self.fail(node, f"{n!r} is a function; call it: {n}(...)")
         choices = {*self.known, "obs", "True", "False", "None"}
-        raise self.fail(node, f"unknown feature {n!r}{_suggest(n, choices)} (known: "
+        raise self.fail(node, f"unknown feature {n!r}{did_you_mean(n, choices)} (known: "
                               f"{', '.join(sorted({*self.known, 'obs'})) or 'obs'})")
 
     @staticmethod
@@ -311,8 +264,8 @@ class _Checker:
         if folded is not None:
             self.values[id(node)] = folded
             return f"({folded!r})"
-        if op in _HELPER_OPS:
-            return f"{HELPER_PREFIX}{_HELPER_OPS[op]}({left}, {right})"
+        if op in HELPER_OPS:
+            return f"{HELPER_PREFIX}{HELPER_OPS[op]}({left}, {right})"
         if op in (ast.Div, ast.FloorDiv) and k is None:
             return f"{HELPER_PREFIX}{'div' if op is ast.Div else 'floordiv'}({left}, {right})"
         return f"({left} {_BINOPS[op]} {right})"
@@ -328,7 +281,7 @@ class _Checker:
         if a is None or b is None:
             return None
         try:
-            value = _FOLD[op](a, b)
+            value = FOLD[op](a, b)
         except RUNTIME_ERRORS:
             return None
         if type(value) not in (int, float) or (type(value) is float
@@ -373,7 +326,7 @@ class _Checker:
                                   "called (no methods or attribute access)")
         fname = node.func.id
         if fname not in FUNCTIONS:
-            raise self.fail(node, f"unknown function {fname!r}{_suggest(fname, FUNCTIONS)} "
+            raise self.fail(node, f"unknown function {fname!r}{did_you_mean(fname, FUNCTIONS)} "
                                   f"(allowed: {', '.join(FUNCTIONS)})")
         if node.keywords:
             raise self.fail(node, f"{fname}() takes positional arguments only")
@@ -420,7 +373,7 @@ def check(source: str, known: Collection[str]) -> Checked:
     """
     if not isinstance(source, str):
         raise ExprError(f"expected an expression string, got {source!r}")
-    tree, body, lead = _parse(source)
+    tree, body, lead = parse(source)
     checker = _Checker(body, known, lead)
     try:
         code = checker.check(tree)
@@ -429,106 +382,6 @@ def check(source: str, known: Collection[str]) -> Checked:
     return Checked(source, code, tuple(checker.params), not checker.params, checker.nodes)
 
 
-# -- helpers available to generated code --------------------------------------------------------
-_SEQUENCES = (str, bytes, bytearray, list, tuple)
-
-
-def _div(a: Any, b: Any) -> Any:
-    if b == 0:  # numpy would return inf/nan with a warning; rules want "undefined"
-        raise ZeroDivisionError("division by zero")
-    return a / b
-
-
-def _floordiv(a: Any, b: Any) -> Any:
-    if b == 0:
-        raise ZeroDivisionError("division by zero")
-    return a // b
-
-
-def _mod(a: Any, b: Any) -> Any:
-    if isinstance(a, _SEQUENCES):
-        raise TypeError("'%' on strings is not allowed")
-    if b == 0:
-        raise ZeroDivisionError("modulo by zero")
-    return a % b
-
-
-MAX_INT_BITS = 64
-"""Integers from ``+``, ``*`` and ``**`` that outgrow this many bits become floats (or, past
-the float range, undefined), so chained features cannot build ever larger numbers."""
-
-
-def _small(x: Any) -> Any:
-    if type(x) is int and x.bit_length() > MAX_INT_BITS:
-        return float(x)  # OverflowError (undefined) past the float range
-    return x
-
-
-def _operands(a: Any, b: Any, what: str) -> tuple[Any, Any]:
-    if isinstance(a, _SEQUENCES) or isinstance(b, _SEQUENCES):
-        raise TypeError(f"'{what}' on strings or sequences is not allowed")
-    return _small(a), _small(b)
-
-
-def _add(a: Any, b: Any) -> Any:
-    if type(a) is float and type(b) is float:  # the common case, no checks needed
-        return a + b
-    a, b = _operands(a, b, "+")
-    return _small(a + b)
-
-
-def _mul(a: Any, b: Any) -> Any:
-    if type(a) is float and type(b) is float:
-        return a * b
-    a, b = _operands(a, b, "*")
-    return _small(a * b)
-
-
-def _pow(a: Any, b: Any) -> Any:
-    a, b = _operands(a, b, "**")
-    value = a ** b
-    if type(value) is complex:
-        raise ValueError("'**' gives a complex number (a negative base and a fractional "
-                         "exponent)")
-    return _small(value)
-
-
-def _none(name: str) -> Any:
-    raise TypeError(f"feature {name!r} is None")
-
-
-def _clip(x: Any, lo: Any, hi: Any) -> Any:
-    if x < lo:
-        return lo
-    if x > hi:
-        return hi
-    return x
-
-
-def _sqrt(x: Any) -> float:
-    return math.sqrt(x)
-
-
-HELPERS: dict[str, Callable[..., Any]] = {
-    "abs": abs, "min": min, "max": max, "round": round, "sqrt": _sqrt, "clip": _clip,
-    "div": _div, "floordiv": _floordiv, "mod": _mod, "mul": _mul, "add": _add, "pow": _pow,
-    "none": _none,
-}
-
-_HELPER_OPS: dict[type[ast.operator], str] = {
-    ast.Add: "add", ast.Mult: "mul", ast.Pow: "pow", ast.Mod: "mod",
-}
-_FOLD: dict[type[ast.operator], Callable[[Any, Any], Any]] = {
-    ast.Add: _add, ast.Sub: lambda a, b: _small(a - b), ast.Mult: _mul, ast.Pow: _pow,
-    ast.Div: _div, ast.FloorDiv: _floordiv, ast.Mod: _mod,
-}
-
-
-_NAMESPACE: dict[str, Any] = {HELPER_PREFIX + k: v for k, v in HELPERS.items()}
-
-
-def namespace() -> dict[str, Any]:
-    """Globals for generated code: the helpers and nothing else (no builtins)."""
-    ns = _NAMESPACE.copy()
-    ns["__builtins__"] = {}
-    return ns
+__all__ = ["FUNCTIONS", "HELPERS", "HELPER_PREFIX", "MAX_DEPTH", "MAX_EXPONENT", "MAX_INT_BITS",
+           "MAX_INT_DIGITS", "MAX_NODES", "MAX_POWER_PRODUCT", "MAX_SOURCE", "MAX_STRING",
+           "RESERVED", "RUNTIME_ERRORS", "Checked", "ExprError", "check", "namespace"]

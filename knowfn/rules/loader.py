@@ -1,203 +1,60 @@
-"""Safe, position-aware YAML reading for rule files.
+"""Safe, position-aware reading of rule files into plain values.
 
-PyYAML's ``safe_load`` throws positions away, keeps the last of two duplicate keys silently,
-expands aliases (billion-laughs bombs) and resolves YAML 1.1 oddities (``on`` → True,
-``010`` → 8). Rule files are written by hand and must fail loudly, so this module composes
-the node graph itself and converts it to plain Python values while recording, for every value
-and every mapping key, the YAML node it came from. Later stages (schema validation, expression
-checks, semantic checks) report problems against those nodes, which is how every error gets
-its exact ``FILE:LINE:COL``.
+Rule files are written by hand and must fail loudly, so reading keeps, for every value and
+every mapping key, the YAML node it came from (:mod:`~knowfn.rules.compose` builds the
+nodes). Later stages (schema validation, expression checks, semantic checks) report problems
+against those nodes, which is how every error gets its exact ``FILE:LINE:COL``. Duplicate
+keys (which YAML would silently resolve to the last one) are problems here.
 
 Only the JSON-like core of YAML is accepted: mappings, sequences, strings, numbers, booleans
 (``true``/``false`` only) and null. Anchors, aliases, merge keys and any tag outside that core
 (``!!python/object``, ``!custom``, ``!!binary``, ``!!set`` …) are rejected.
 
 A rule file may be hostile, so reading is bounded and linear: only regular files of at most
-:data:`MAX_FILE_BYTES` are read (never a FIFO or ``/dev/zero``), libyaml's C parser produces
-the events (PyYAML's pure-Python parser took seconds per hundred kilobytes), the graph is
-composed iteratively with caps on nesting and on the number of values, and number literals
-are bounded before Python converts them.
+:data:`MAX_FILE_BYTES` are read (never a FIFO or ``/dev/zero``), the same cap holds for rules
+given as text (:func:`read_text_document`), and number literals are bounded before Python
+converts them.
 """
 
 from __future__ import annotations
 
 import os
-import re
 import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-from yaml.events import (
-    AliasEvent,
-    DocumentEndEvent,
-    DocumentStartEvent,
-    MappingEndEvent,
-    MappingStartEvent,
-    ScalarEvent,
-    SequenceEndEvent,
-    SequenceStartEvent,
-    StreamEndEvent,
-    StreamStartEvent,
+from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
+
+from knowfn.rules.compose import (
+    ALLOWED_TAGS,
+    BOOL,
+    BOOL_RE,
+    FLOAT,
+    FLOAT_RE,
+    INT,
+    INT_RE,
+    MAX_NESTING,
+    MAX_YAML_NODES,
+    NULL,
+    NULL_RE,
+    STR,
+    TAG_PREFIX,
+    compose,
+    position_of_index,
 )
-from yaml.nodes import CollectionNode, MappingNode, Node, ScalarNode, SequenceNode
-from yaml.parser import Parser
-from yaml.reader import Reader
-from yaml.scanner import Scanner
-
 from knowfn.rules.problems import Problem, RuleError
-
-_CParser: Any
-try:  # libyaml's C parser: ~20x faster than PyYAML's pure-Python one (see _parser)
-    from yaml._yaml import CParser as _CParser
-except ImportError:  # pragma: no cover - PyYAML built without libyaml
-    _CParser = None
 
 MAX_FILE_BYTES = 1 << 20
 """Rule files are small; anything bigger is a mistake (or an attack) and is refused unread."""
-MAX_NESTING = 32
-MAX_YAML_NODES = 20_000
-"""Values (scalars, lists, mappings, keys included) in one file: a rule is about ten, so this
-is room for the 1,000 rules a file may hold with plenty to spare, and it bounds the work of
-every later stage whatever the file holds."""
 MAX_NUMBER_CHARS = 64
 """A number literal longer than this is refused before it is converted: Python refuses to
 print (``repr``) integers of more than 4,300 digits, and no rule needs more than a few."""
-PRETTY_ERRORS_BYTES = 16 << 10
-"""On a YAML syntax error in a file this small, the pure-Python parser is run again for its
-clearer message (``expected ',' or ']', but got ':'``); bigger files keep libyaml's."""
 
 DataPath = tuple[str | int, ...]
 
-_T = "tag:yaml.org,2002:"
-STR, INT, FLOAT, BOOL, NULL, MAP, SEQ = (_T + t for t in
-                                         ("str", "int", "float", "bool", "null", "map", "seq"))
-_ALLOWED_TAGS = frozenset({STR, INT, FLOAT, BOOL, NULL, MAP, SEQ})
-_INT_RE = re.compile(r"^(?:[-+]?[0-9]+|0x[0-9a-fA-F]+|0o[0-7]+)$")
-_FLOAT_RE = re.compile(r"^(?:[-+]?(?:[0-9]+\.[0-9]*|\.[0-9]+|[0-9]+)(?:[eE][-+]?[0-9]+)?"
-                       r"|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$")
-_BOOL_RE = re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$")
-_NULL_RE = re.compile(r"^(?:~|null|Null|NULL|)$")
-_NON_PRINTABLE = Reader.NON_PRINTABLE
-
-
-# YAML 1.2 core-schema resolution of plain scalars, by first character (PyYAML's resolver
-# scheme, without its per-node overhead): no ``yes``/``on``/``010``/dates surprises.
-_IMPLICIT: dict[str, list[tuple[str, re.Pattern[str]]]] = {}
-for _tag, _regex, _first in ((BOOL, _BOOL_RE, "tTfF"), (INT, _INT_RE, "-+0123456789"),
-                             (FLOAT, _FLOAT_RE, "-+0123456789."), (NULL, _NULL_RE, "~nN")):
-    for _c in _first:
-        _IMPLICIT.setdefault(_c, []).append((_tag, _regex))
-_IMPLICIT[""] = [(NULL, _NULL_RE)]
-
-
-def _scalar_tag(event: ScalarEvent) -> str:
-    tag = event.tag
-    if tag is not None and tag != "!":
-        return str(tag)
-    if event.implicit[0]:  # plain (unquoted) scalar: resolve by its text
-        value = event.value
-        for t, regex in _IMPLICIT.get(value[:1], ()):
-            if regex.match(value):
-                return t
-    return STR
-
-
-class _Fatal(Exception):
-    """A problem that stops reading (the node graph cannot be trusted after it)."""
-
-    def __init__(self, mark: Any, message: str) -> None:
-        super().__init__(message)
-        self.mark = mark
-        self.message = message
-
-
-class _PyParser(Reader, Scanner, Parser):
-    """PyYAML's pure-Python event parser (the fallback, and the clearer syntax errors)."""
-
-    def __init__(self, text: str) -> None:
-        Reader.__init__(self, text)
-        Scanner.__init__(self)
-        Parser.__init__(self)
-
-
-def _parser(text: str) -> Any:
-    """An event parser over ``text``: libyaml's where PyYAML has it (fast), else PyYAML's."""
-    return _CParser(text) if _CParser is not None else _PyParser(text)
-
-
-def _compose_events(parser: Any) -> Node | None:
-    """The node graph of the one document in ``parser``'s events, built without recursion.
-
-    Refuses anchors and aliases (billion-laughs bombs), more than :data:`MAX_NESTING` levels
-    and more than :data:`MAX_YAML_NODES` values, each at the position of the event at fault,
-    so the work done for any file is linear in its size and bounded.
-    """
-    first = parser.get_event()
-    assert isinstance(first, StreamStartEvent)
-    if parser.check_event(StreamEndEvent):
-        return None
-    start = parser.get_event()
-    assert isinstance(start, DocumentStartEvent)
-    root: Node | None = None
-    stack: list[CollectionNode] = []
-    pending: list[Node | None] = []  # per open mapping: its key waiting for a value
-    count = 0
-    get_event = parser.get_event
-    while True:
-        event = get_event()
-        cls = event.__class__  # exact classes: both parsers build yaml.events objects
-        if cls is SequenceEndEvent or cls is MappingEndEvent:
-            stack.pop().end_mark = event.end_mark
-            pending.pop()
-            continue
-        if cls is DocumentEndEvent:
-            break
-        if cls is AliasEvent:
-            raise _Fatal(event.start_mark, f"YAML aliases (*{event.anchor}) are not allowed in "
-                                           f"rule files; write the value out")
-        if event.anchor is not None:
-            raise _Fatal(event.start_mark, f"YAML anchors (&{event.anchor}) are not allowed in "
-                                           f"rule files; write the value out where it is used")
-        count += 1
-        if count > MAX_YAML_NODES:
-            raise _Fatal(event.start_mark, f"the file holds more than {MAX_YAML_NODES} values "
-                                           f"(list items, keys, numbers, texts); split it into "
-                                           f"several rule files")
-        node: Node
-        if cls is ScalarEvent:
-            node = ScalarNode(_scalar_tag(event), event.value, event.start_mark,
-                              event.end_mark, event.style or None)
-        else:
-            if len(stack) >= MAX_NESTING:
-                raise _Fatal(event.start_mark, f"values are nested more than {MAX_NESTING} "
-                                               f"levels deep")
-            tag = event.tag if event.tag is not None and event.tag != "!" else None
-            if cls is SequenceStartEvent:
-                node = SequenceNode(tag or SEQ, [], event.start_mark, None, event.flow_style)
-            else:
-                assert cls is MappingStartEvent, cls
-                node = MappingNode(tag or MAP, [], event.start_mark, None, event.flow_style)
-        if stack:
-            parent = stack[-1]
-            if parent.__class__ is SequenceNode:
-                parent.value.append(node)
-            elif pending[-1] is None:
-                pending[-1] = node
-            else:
-                parent.value.append((pending[-1], node))
-                pending[-1] = None
-        else:
-            root = node
-        if cls is not ScalarEvent:
-            stack.append(node)  # type: ignore[arg-type]
-            pending.append(None)
-    if not parser.check_event(StreamEndEvent):
-        event = parser.get_event()
-        raise _Fatal(event.start_mark, "a rule file holds one YAML document; remove the second "
-                                       "'---' document")
-    return root
+__all__ = ["MAX_FILE_BYTES", "MAX_NESTING", "MAX_NUMBER_CHARS", "MAX_YAML_NODES", "DataPath",
+           "Document", "read_document", "read_text_document", "rule_at", "short_repr"]
 
 
 @dataclass
@@ -269,11 +126,6 @@ class Document:
         return start.line + 1, start.column + 1
 
 
-def _position_of_index(text: str, index: int) -> tuple[int, int]:
-    line = text.count("\n", 0, index) + 1
-    return line, index - (text.rfind("\n", 0, index) + 1) + 1
-
-
 def short_repr(value: Any, limit: int = 60) -> str:
     """``repr(value)`` cut to ``limit`` characters; never fails (an int of more than 4,300
     digits has no ``repr`` in Python 3.11+, and a megabyte key is no use in a message)."""
@@ -295,19 +147,19 @@ def _scalar(node: ScalarNode) -> Any:
     if tag in (INT, FLOAT) and len(v) > MAX_NUMBER_CHARS:
         raise ValueError(f"number {v[:20]}... is {len(v)} characters long; numbers in rule "
                          f"files have at most {MAX_NUMBER_CHARS} (quote it if it is a name)")
-    if tag == NULL and _NULL_RE.match(v):
+    if tag == NULL and NULL_RE.match(v):
         return None
-    if tag == BOOL and _BOOL_RE.match(v):
+    if tag == BOOL and BOOL_RE.match(v):
         return v.lower() == "true"
-    if tag == INT and _INT_RE.match(v):
+    if tag == INT and INT_RE.match(v):
         base = 16 if v.startswith("0x") else 8 if v.startswith("0o") else 10
         return int(v[2:] if base != 10 else v, base)
-    if tag == FLOAT and (_FLOAT_RE.match(v) or _INT_RE.match(v)):
+    if tag == FLOAT and (FLOAT_RE.match(v) or INT_RE.match(v)):
         low = v.lower().lstrip("+")
         if low in (".inf", "-.inf", ".nan"):
             return float(low.replace(".", ""))
         return float(v)
-    raise ValueError(f"{v!r} is not a valid {tag.removeprefix(_T)}")
+    raise ValueError(f"{v!r} is not a valid {tag.removeprefix(TAG_PREFIX)}")
 
 
 class _Converter:
@@ -330,8 +182,9 @@ class _Converter:
 
     def convert(self, node: Node, path: DataPath) -> Any:
         self.doc.nodes[path] = node
-        if node.tag not in _ALLOWED_TAGS:
-            self.fail(node, f"YAML tag {short_repr(node.tag.replace(_T, '!!'))} is not allowed "
+        if node.tag not in ALLOWED_TAGS:
+            tag = short_repr(node.tag.replace(TAG_PREFIX, "!!"))
+            self.fail(node, f"YAML tag {tag} is not allowed "
                             f"in rule files (only plain strings, numbers, true/false, null, "
                             f"lists and mappings); remove the tag", path)
             return None
@@ -347,7 +200,7 @@ class _Converter:
         out: dict[Any, Any] = {}
         first: dict[tuple[str, Any], Node] = {}
         for key_node, value_node in node.value:
-            if not isinstance(key_node, ScalarNode) or key_node.tag not in _ALLOWED_TAGS:
+            if not isinstance(key_node, ScalarNode) or key_node.tag not in ALLOWED_TAGS:
                 self.fail(key_node, "mapping keys must be plain names", path)
                 continue
             try:
@@ -451,73 +304,13 @@ def _read_text(path: Path, file: str) -> str:
         raise RuleError([Problem(file, line, col, "file is not UTF-8 text")]) from None
 
 
-def _char_index(text: str, byte_offset: int) -> int:
-    """libyaml reports reader errors at a UTF-8 byte offset; positions count characters."""
-    return len(text.encode("utf-8")[:byte_offset].decode("utf-8", "ignore"))
-
-
-def _syntax_problem(exc: yaml.MarkedYAMLError, file: str) -> Problem:
-    m = exc.problem_mark or exc.context_mark
-    line, col = (m.line + 1, m.column + 1) if m is not None else (1, 1)
-    problem = exc.problem or "invalid YAML"
-    context = f" ({exc.context})" if exc.context else ""
-    return Problem(file, line, col, f"YAML syntax error: {problem}{context}")
-
-
-def _compose(text: str, file: str) -> Node | None:
-    bad = _NON_PRINTABLE.search(text)
-    if bad is not None:  # PyYAML's rule, checked the same way whichever parser runs
-        line, col = _position_of_index(text, bad.start())
-        raise RuleError([Problem(file, line, col, f"character {bad.group()!r} is not "
-                                                  f"allowed in YAML")])
-    parser = _parser(text)
-    try:
-        return _compose_events(parser)
-    except _Fatal as exc:
-        m = exc.mark
-        line, col = (m.line + 1, m.column + 1) if m is not None else (1, 1)
-        raise RuleError([Problem(file, line, col, exc.message)]) from None
-    except yaml.MarkedYAMLError as exc:
-        problem = _syntax_problem(exc, file)
-        if "maximum nesting depth" in str(exc.problem):  # libyaml's own limit, 1000 deep
-            problem = Problem(problem.file, problem.line, problem.column,
-                              f"values are nested more than {MAX_NESTING} levels deep")
-        if _CParser is not None and len(text) <= PRETTY_ERRORS_BYTES:
-            try:
-                _compose_events(_PyParser(text))
-            except yaml.MarkedYAMLError as again:
-                problem = _syntax_problem(again, file)
-            except _Fatal as again:  # e.g. nested too deep, found before libyaml's limit
-                m = again.mark
-                problem = Problem(file, m.line + 1, m.column + 1, again.message)
-            except (yaml.YAMLError, RecursionError):
-                pass
-        raise RuleError([problem]) from None
-    except yaml.reader.ReaderError as exc:
-        index = _char_index(text, exc.position) if _CParser is not None else exc.position
-        line, col = _position_of_index(text, index)
-        char = exc.character if isinstance(exc.character, str) else chr(exc.character)
-        raise RuleError([Problem(file, line, col, f"character {char!r} is not allowed in "
-                                                  f"YAML ({exc.reason})")]) from None
-    except yaml.YAMLError as exc:
-        raise RuleError([Problem(file, 1, 1, f"invalid YAML: {exc}")]) from None
-    except RecursionError:  # pragma: no cover - composition is iterative
-        raise RuleError([Problem(file, 1, 1, "values are nested too deeply")]) from None
-    finally:
-        dispose = getattr(parser, "dispose", None)
-        if dispose is not None:
-            dispose()
-
-
-def read_document(path: str | Path) -> Document:
-    """Read a rule file into a :class:`Document`; raise :class:`RuleError` on YAML problems.
+def _parse(text: str, file: str) -> Document:
+    """The document of ``text``; raise :class:`RuleError` on YAML problems.
 
     The document must be a single mapping. Tag, duplicate-key and scalar problems are all
     collected before raising; syntax errors, anchors and aliases stop at the first.
     """
-    file = str(path)
-    text = _read_text(Path(path), file)
-    root = _compose(text, file)
+    root = compose(text, file)
     if root is None:
         raise RuleError([Problem(file, 1, 1, "empty rule file; expected a mapping with "
                                              "'knowfn: 1', 'actions' and 'rules'")])
@@ -535,3 +328,22 @@ def read_document(path: str | Path) -> Document:
                                  f"rules: [...]), got {kind}")])
     return doc
 
+
+def read_document(path: str | Path) -> Document:
+    """Read a rule file into a :class:`Document`; raise :class:`RuleError` on any problem
+    (problems name the file as ``str(path)``)."""
+    file = str(path)
+    return _parse(_read_text(Path(path), file), file)
+
+
+def read_text_document(text: str, file: str) -> Document:
+    """A :class:`Document` of rules given as text (a run folder's copy, an editor buffer),
+    read exactly as a file holding ``text`` would be, problems naming ``file``."""
+    try:
+        size = len(text.encode("utf-8"))
+    except UnicodeEncodeError as exc:  # a lone surrogate: no file could hold it
+        line, col = position_of_index(text, exc.start)
+        raise RuleError([Problem(file, line, col, "file is not UTF-8 text")]) from None
+    if size > MAX_FILE_BYTES:
+        raise RuleError([Problem(file, 1, 1, _too_big(size))])
+    return _parse(text.removeprefix("\ufeff"), file)  # what utf-8-sig decoding drops

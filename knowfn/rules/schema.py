@@ -5,12 +5,11 @@ JSON Schema from them (``knowfn schema``, for editor validation and completion),
 loader validates every document with them. They are strict (no ``"1"`` → 1 coercion) and
 ``extra="forbid"`` (a misspelt ``wieght:`` is an error, not a silently ignored key). Checks
 that need more than types — known actions, known features, expressions — happen after
-validation, in :mod:`knowfn.rules.compile`.
+validation, in :mod:`knowfn.rules.graph` and :mod:`knowfn.rules.compile`.
 """
 
 from __future__ import annotations
 
-import difflib
 import re
 from collections import defaultdict
 from typing import Annotated, Any, Literal
@@ -20,6 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from knowfn.core import MAX_WEIGHT
 from knowfn.rules.loader import DataPath, Document, rule_at, short_repr
 from knowfn.rules.problems import Problem
+from knowfn.suggest import did_you_mean
 
 FORMAT_VERSION = 1
 
@@ -227,8 +227,7 @@ def _one(doc: Document, err: dict[str, Any], cache: _KeyNames | None = None) -> 
         field = str(loc[-1])
         model = _model_at(path[:-1])
         allowed = _fields(model) if model else []
-        close = difflib.get_close_matches(field, allowed, n=1)
-        hint = f" — did you mean {close[0]!r}?" if close else ""
+        hint = did_you_mean(field, allowed)
         return doc.problem(path, f"unknown field {short_repr(field)}{hint} (expected one of: "
                                  f"{', '.join(allowed)})", key=True, rule=rule)
     if kind == "invalid_key":

@@ -449,7 +449,7 @@ def test_no_imports_still_checks_everything_else(tmp_path: Path,
 
 def test_each_expression_is_checked_once(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Every expression used to be checked twice (by the loader, then again by Program)."""
-    import knowfn.rules.compile as compile_module
+    import knowfn.rules.context as context_module
     import knowfn.rules.program as program_module
 
     calls: list[str] = []
@@ -458,7 +458,7 @@ def test_each_expression_is_checked_once(tmp_path: Path, monkeypatch: pytest.Mon
         calls.append(source)
         return check_expr(source, known)  # type: ignore[arg-type]
 
-    monkeypatch.setattr(compile_module, "check", counting)
+    monkeypatch.setattr(context_module, "check", counting)
     monkeypatch.setattr(program_module, "check", counting)
     path = tmp_path / "once.yaml"
     path.write_text(HEAD + FEATURES + "rules:\n  - {name: a, when: x > y, prefer: A}\n"

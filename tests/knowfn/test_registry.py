@@ -34,7 +34,7 @@ def test_register_module_collects_module_level_objects() -> None:
     assert [f.name for f in reg.features()] == ["angle", "falling"]
     assert "angle" in reg and len(reg) == 5 and reg.get("push_under") is kf_module.push_under
     reg.remove("uses_registry_feature")
-    t = reg.tutor()
+    t = knowfn.Tutor.from_registry(reg)
     assert t.advise([0.0, 0.0, 0.1, 0.0]).action == 1
 
 
@@ -60,7 +60,7 @@ def test_registry_decorators_register() -> None:
         return int(x > 0)
 
     assert reg.get("g") is g and reg.get("x") is x
-    assert reg.tutor().advise(5).action == 1
+    assert knowfn.Tutor.from_registry(reg).advise(5).action == 1
 
 
 def test_default_registry_features_are_visible_to_tutors() -> None:

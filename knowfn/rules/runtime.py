@@ -1,0 +1,128 @@
+"""What generated rule code may call: the runtime helpers, and nothing else.
+
+:mod:`~knowfn.rules.expr` emits Python source that calls these helpers (under names that
+start with :data:`HELPER_PREFIX`, which no feature may take) for the operations whose plain
+Python meaning is wrong for rules: division by zero and ``%`` on strings are *undefined*
+(numpy would give inf with a warning), integers that outgrow :data:`MAX_INT_BITS` become
+floats so chained features cannot build ever larger numbers, and ``sqrt``/``clip`` are the
+language's own functions. :func:`namespace` is the whole global namespace of generated code:
+these helpers and no builtins. The checker folds constants with the same functions
+(:data:`FOLD`), so a folded constant means what it would at run time.
+"""
+
+from __future__ import annotations
+
+import ast
+import math
+from collections.abc import Callable
+from typing import Any
+
+HELPER_PREFIX = "__kf_"
+
+#: What Python raises when an expression cannot be evaluated in a state; mapped to Undefined.
+RUNTIME_ERRORS: tuple[type[BaseException], ...] = (
+    TypeError, ArithmeticError, ValueError, IndexError, KeyError,
+)
+
+_SEQUENCES = (str, bytes, bytearray, list, tuple)
+
+
+def _div(a: Any, b: Any) -> Any:
+    if b == 0:  # numpy would return inf/nan with a warning; rules want "undefined"
+        raise ZeroDivisionError("division by zero")
+    return a / b
+
+
+def _floordiv(a: Any, b: Any) -> Any:
+    if b == 0:
+        raise ZeroDivisionError("division by zero")
+    return a // b
+
+
+def _mod(a: Any, b: Any) -> Any:
+    if isinstance(a, _SEQUENCES):
+        raise TypeError("'%' on strings is not allowed")
+    if b == 0:
+        raise ZeroDivisionError("modulo by zero")
+    return a % b
+
+
+MAX_INT_BITS = 64
+"""Integers from ``+``, ``*`` and ``**`` that outgrow this many bits become floats (or, past
+the float range, undefined), so chained features cannot build ever larger numbers."""
+
+
+def _small(x: Any) -> Any:
+    if type(x) is int and x.bit_length() > MAX_INT_BITS:
+        return float(x)  # OverflowError (undefined) past the float range
+    return x
+
+
+def _operands(a: Any, b: Any, what: str) -> tuple[Any, Any]:
+    if isinstance(a, _SEQUENCES) or isinstance(b, _SEQUENCES):
+        raise TypeError(f"'{what}' on strings or sequences is not allowed")
+    return _small(a), _small(b)
+
+
+def _add(a: Any, b: Any) -> Any:
+    if type(a) is float and type(b) is float:  # the common case, no checks needed
+        return a + b
+    a, b = _operands(a, b, "+")
+    return _small(a + b)
+
+
+def _mul(a: Any, b: Any) -> Any:
+    if type(a) is float and type(b) is float:
+        return a * b
+    a, b = _operands(a, b, "*")
+    return _small(a * b)
+
+
+def _pow(a: Any, b: Any) -> Any:
+    a, b = _operands(a, b, "**")
+    value = a ** b
+    if type(value) is complex:
+        raise ValueError("'**' gives a complex number (a negative base and a fractional "
+                         "exponent)")
+    return _small(value)
+
+
+def _none(name: str) -> Any:
+    raise TypeError(f"feature {name!r} is None")
+
+
+def _clip(x: Any, lo: Any, hi: Any) -> Any:
+    if x < lo:
+        return lo
+    if x > hi:
+        return hi
+    return x
+
+
+def _sqrt(x: Any) -> float:
+    return math.sqrt(x)
+
+
+HELPERS: dict[str, Callable[..., Any]] = {
+    "abs": abs, "min": min, "max": max, "round": round, "sqrt": _sqrt, "clip": _clip,
+    "div": _div, "floordiv": _floordiv, "mod": _mod, "mul": _mul, "add": _add, "pow": _pow,
+    "none": _none,
+}
+
+HELPER_OPS: dict[type[ast.operator], str] = {
+    ast.Add: "add", ast.Mult: "mul", ast.Pow: "pow", ast.Mod: "mod",
+}
+FOLD: dict[type[ast.operator], Callable[[Any, Any], Any]] = {
+    ast.Add: _add, ast.Sub: lambda a, b: _small(a - b), ast.Mult: _mul, ast.Pow: _pow,
+    ast.Div: _div, ast.FloorDiv: _floordiv, ast.Mod: _mod,
+}
+
+
+_NAMESPACE: dict[str, Any] = {HELPER_PREFIX + k: v for k, v in HELPERS.items()}
+
+
+def namespace() -> dict[str, Any]:
+    """Globals for generated code: the helpers and nothing else (no builtins)."""
+    ns = _NAMESPACE.copy()
+    ns["__builtins__"] = {}
+    return ns

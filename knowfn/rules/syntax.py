@@ -1,0 +1,60 @@
+"""Parsing one rule expression: the text to a syntax tree, or a positioned :class:`ExprError`.
+
+The first step of :func:`knowfn.rules.expr.check`: bound the text (:data:`MAX_SOURCE`),
+parse it with :func:`ast.parse` in ``eval`` mode, and turn Python's syntax errors into
+messages for experts (``=`` where ``==`` was meant, ``&&`` for ``and``) at a character offset
+into the expression, which the loader maps to the file's line and column.
+"""
+
+from __future__ import annotations
+
+import ast
+
+MAX_SOURCE = 500
+"""Characters in one expression (a longer one is split into inline features)."""
+
+
+class ExprError(Exception):
+    """An expression is not in the language. ``offset`` is a 0-based character offset."""
+
+    def __init__(self, message: str, offset: int = 0) -> None:
+        super().__init__(message)
+        self.message = message
+        self.offset = max(0, offset)
+
+
+def char_offset(source: str, node: ast.AST) -> int:
+    """ast column offsets count UTF-8 bytes; positions in the file count characters."""
+    line = getattr(node, "lineno", 1)
+    col = getattr(node, "col_offset", 0)
+    lines = source.split("\n")
+    before = sum(len(ln) + 1 for ln in lines[: line - 1])
+    here = lines[line - 1] if line - 1 < len(lines) else ""
+    return before + len(here.encode("utf-8")[:col].decode("utf-8", "ignore"))
+
+
+def parse(source: str) -> tuple[ast.Expression, str, int]:
+    """The tree, the text it was parsed from, and how many leading characters were dropped."""
+    if len(source) > MAX_SOURCE:
+        raise ExprError(f"expression is {len(source)} characters long, the limit is "
+                        f"{MAX_SOURCE}; split it into inline features", 0)
+    if not source.strip():
+        raise ExprError("empty expression; write a condition such as 'ball_x < paddle_left'")
+    # Newlines become spaces (same length, so offsets still match) so that long conditions can
+    # use YAML block scalars without parentheses.
+    text = source.replace("\r", " ").replace("\n", " ").replace("\t", " ")
+    body = text.lstrip()
+    lead = len(text) - len(body)
+    try:
+        return ast.parse(body, mode="eval"), body, lead
+    except SyntaxError as exc:
+        offset = lead + (exc.offset or 1) - 1
+        msg = exc.msg or "invalid syntax"
+        if "=" in body and "==" not in body and "Maybe" not in msg:
+            msg += " (to compare, write '==')"
+        elif "&&" in body or "||" in body:
+            msg += " (write 'and' / 'or')"
+        raise ExprError(f"invalid expression: {msg}", offset) from None
+    except (MemoryError, RecursionError, ValueError, OverflowError) as exc:
+        raise ExprError(f"expression cannot be parsed ({type(exc).__name__}: {exc}); "
+                        f"simplify it", 0) from None
