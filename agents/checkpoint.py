@@ -4,8 +4,10 @@
 A state (``DQN.state_dict()``) mixes module state dicts, tensors, numpy arrays and JSON values.
 The file holds ``{"knowfn_checkpoint": 1, "modules": {...}, "tensors": [...], "meta": JSON}``:
 numpy arrays become tensors (zero-copy), everything else goes through JSON (so NumPy's 128-bit
-RNG states and the tutor's counters survive exactly). Writing goes to ``NAME.tmp`` in the same
-folder, fsync, then ``os.replace`` — a crash leaves the previous checkpoint intact.
+RNG states and the tutor's counters survive exactly). Writing goes through
+:func:`knowfn.runs.atomic_file` (``NAME.tmp`` in the same folder, fsync, then ``os.replace``),
+streamed, so the hash below is computed on the way — a crash leaves the previous checkpoint
+intact.
 
 Integrity: the file ends with a fixed 80-byte trailer, ``\nknowfn-sha256 <64 hex digits>\n``,
 the sha256 of every byte before it (zip headers, pickle bytecode and tensor data alike).
@@ -25,7 +27,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import IO, Any, cast
@@ -34,6 +35,7 @@ import numpy as np
 import torch
 
 from agents.errors import CheckpointError
+from knowfn.runs.atomic import atomic_file
 
 MAGIC = "knowfn_checkpoint"
 VERSION = 2
@@ -77,7 +79,7 @@ def _decode(obj: Any, tensors: list[torch.Tensor]) -> Any:
 
 
 def save(path: str | Path, state: Mapping[str, Any]) -> None:
-    """Write ``state`` to ``path`` atomically (temp file + fsync + rename)."""
+    """Write ``state`` to ``path`` atomically (:func:`knowfn.runs.atomic_file`)."""
     p = Path(path)
     tensors: list[torch.Tensor] = []
     rest = {k: v for k, v in state.items() if k not in MODULE_KEYS}
@@ -87,18 +89,10 @@ def save(path: str | Path, state: Mapping[str, Any]) -> None:
         "meta": json.dumps(_encode(rest, tensors)),
         "tensors": tensors,
     }
-    tmp = p.with_name(p.name + ".tmp")
-    try:
-        with open(tmp, "wb") as f:
-            hashing = _HashingWriter(f)
-            torch.save(payload, cast(IO[bytes], hashing))
-            f.write(TRAILER_PREFIX + hashing.digest.hexdigest().encode("ascii") + b"\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, p)
-    finally:
-        if tmp.is_file():
-            tmp.unlink()
+    with atomic_file(p) as f:
+        hashing = _HashingWriter(f)
+        torch.save(payload, cast(IO[bytes], hashing))
+        f.write(TRAILER_PREFIX + hashing.digest.hexdigest().encode("ascii") + b"\n")
 
 
 class _HashingWriter:

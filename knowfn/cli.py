@@ -6,6 +6,9 @@ pays for torch. Errors a user can fix (:class:`knowfn.errors.KnowfnError`, a mis
 a file that cannot be read or written) print one clear line and exit 1 instead of a
 traceback; a bad argument prints one line (``knowfn train: error: argument --seed: ...``) and
 exits 2. Control characters in messages (a rule named with ANSI escapes) are escaped.
+
+The CLI is knowfn's top floor with :mod:`knowfn.commands` (see its docstring): nothing in
+knowfn's core imports it.
 """
 
 from __future__ import annotations

@@ -1,6 +1,8 @@
 """Environments by name, for the CLI: ``breakout`` or any Gymnasium id (``CartPole-v1``).
 
 Imports gymnasium (and the Breakout package) lazily so that the rest of knowfn stays light.
+It names env packages (``envs_breakout``), so it belongs to the top floor with
+:mod:`knowfn.commands`: knowfn's core never imports it (``tests/test_layers.py``).
 """
 
 from __future__ import annotations

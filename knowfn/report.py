@@ -1,7 +1,8 @@
 """The accuracy report: one row per knowledge function, the same columns in every format.
 
-Columns (DESIGN.md): ``coverage``, ``overlaps`` and ``conflicts`` are fractions 0..1 of
-advised states; ``undefined``, ``faults``, ``followed`` and ``blocked`` are counts;
+Columns (the design contracts; README, "The report"): ``coverage``, ``overlaps`` and
+``conflicts`` are fractions 0..1 of advised states; ``undefined``, ``faults``, ``followed``
+and ``blocked`` are counts;
 ``policy_agreement`` is the fraction of evidence states where the guide's top action was
 the agent's greedy action; ``advantage`` the mean advantage of its vote under the agent's Q
 (Q units; > 0 = better than the average allowed action); ``weight`` the effective weight
@@ -146,7 +147,6 @@ class AccuracyReport:
 
     def save(self, path: str | Path) -> None:
         """Write JSON atomically (temp file + rename) so a crash never leaves half a report."""
-        p = Path(path)
-        tmp = p.with_name(p.name + ".tmp")
-        tmp.write_text(self.to_json() + "\n", encoding="utf-8")
-        tmp.replace(p)
+        from knowfn.runs.atomic import atomic_write
+
+        atomic_write(path, self.to_json() + "\n")

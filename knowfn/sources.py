@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import hashlib
 import importlib
-import inspect
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -74,11 +72,19 @@ def _from_rules(rules: RuleSet, source: str) -> Knowledge:
 def imports_of(path: str | Path) -> list[str]:
     """The modules a rule file imports (``features.import`` and ``functions.import``),
     read with a plain YAML parse (nothing runs); [] when the file cannot be parsed."""
+    try:
+        return _imports_in(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError):
+        return []
+
+
+def _imports_in(text: str) -> list[str]:
+    """:func:`imports_of` for rules given as text."""
     import yaml
 
     try:
-        doc = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError:
         return []
     found: list[str] = []
     if isinstance(doc, dict):
@@ -92,19 +98,20 @@ def imports_of(path: str | Path) -> list[str]:
     return found
 
 
-def _load_rule_file(path: Path, *, allow_imports: bool, what: str) -> RuleSet:
+def _load_rules(source: Path | str, text: str | None, *, allow_imports: bool,
+                what: str) -> RuleSet:
+    """The rule file ``source`` (or, with ``text``, those rules under the name ``source``:
+    no temporary file), refusing imports up front with a clear message when they are off."""
     from knowfn.rules import load_rules
 
     if not allow_imports:
-        modules = imports_of(path)
+        modules = imports_of(source) if text is None else _imports_in(text)
         if modules:
-            raise KnowfnError(f"{what} {path}: this rule file imports Python modules "
+            raise KnowfnError(f"{what} {source}: this rule file imports Python modules "
                               f"({', '.join(modules)}), and imports are off for it")
-        if "allow_imports" in inspect.signature(load_rules).parameters:
-            loader: Any = load_rules  # (the keyword is newer than some knowfn.rules)
-            result: RuleSet = loader(path, allow_imports=False)
-            return result
-    return load_rules(path)
+    if text is None:
+        return load_rules(source, allow_imports=allow_imports)
+    return load_rules(text=text, name=str(source), allow_imports=allow_imports)
 
 
 def load_knowledge(source: str, *, text: str | None = None, copy: str | Path | None = None,
@@ -123,24 +130,14 @@ def load_knowledge(source: str, *, text: str | None = None, copy: str | Path | N
             raise KnowfnError(f"{what} {MODULE_PREFIX}{source}: a Python module; importing "
                               f"it would run its code, and imports are off for it")
     if copy is not None:
-        return _from_rules(_load_rule_file(Path(copy), allow_imports=allow_imports,
-                                           what=what), source)
-    if text is not None:
-        from knowfn.rules import RuleError
-
-        with tempfile.TemporaryDirectory() as tmp:
-            temp = Path(tmp) / (Path(source).name or "rules.yaml")
-            temp.write_text(text, encoding="utf-8")
-            try:
-                return _from_rules(_load_rule_file(temp, allow_imports=allow_imports,
-                                                   what=what), source)
-            except RuleError as exc:  # name the source, not a temp file that is gone
-                raise KnowfnError(str(exc).replace(str(temp), source)) from None
-            except KnowfnError as exc:
-                raise KnowfnError(str(exc).replace(str(temp), source)) from None
+        return _from_rules(_load_rules(Path(copy), None, allow_imports=allow_imports,
+                                       what=what), source)
+    if text is not None:  # errors name the source (the rules are read from memory)
+        return _from_rules(_load_rules(source, text, allow_imports=allow_imports, what=what),
+                           source)
     if is_rule_file(source):
-        return _from_rules(_load_rule_file(Path(source), allow_imports=allow_imports,
-                                           what=what), source)
+        return _from_rules(_load_rules(Path(source), None, allow_imports=allow_imports,
+                                       what=what), source)
     if not allow_imports:
         raise KnowfnError(f"{what} {source}: not a rule file; importing it as a module would "
                           f"run its code, and imports are off for it")

@@ -1,6 +1,6 @@
 """Turning what a knowledge function returns into a vote, or a clear fault.
 
-DESIGN.md fixes the return forms. A guide may return an action name, an action index, a
+The design contracts fix the return forms. A guide may return an action name, an action index, a
 weight vector of length n_actions, a mapping name → weight, a list of names (equal weights)
 or ``None``. A constrain may return forbidden names (a name or a list), a 0/1 mask of length
 n_actions (1 = allowed) or ``None``. Anything else raises :class:`BadReturn` with a message

@@ -1,13 +1,13 @@
-"""Argument types and output checks shared by the commands (light: no torch, no numpy).
+"""Argument types and output checks shared by the commands (light: no torch).
 
 Every value a user types is checked where argparse reads it, so a bad one is one line
 (``knowfn train: error: argument --seed: ...``) instead of a traceback later, and every path a
 command writes is checked *before* the work that produces it (an evaluation must not play all
 its episodes and then fail to save them).
 
-Writability is tested by creating (and removing) a file, not only with ``os.access``: root
-ignores permission bits, and read-only mounts or a path under a regular file are caught
-either way.
+Writability is tested by creating (and removing) a file, not only with ``os.access``
+(:func:`knowfn.runs.unwritable_reason`): root ignores permission bits, and read-only mounts or
+a path under a regular file are caught either way.
 """
 
 from __future__ import annotations
@@ -16,11 +16,11 @@ import argparse
 import math
 import os
 import re
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
 from knowfn.errors import KnowfnError
+from knowfn.runs.atomic import unwritable_reason
 
 #: Seeds are 32-bit unsigned integers: every RNG knowfn seeds (NumPy, torch, Python's,
 #: Gymnasium's) accepts them.
@@ -87,19 +87,6 @@ def path(text: str) -> str:
     return text
 
 
-def _try_write(folder: Path) -> str | None:
-    """Why files cannot be created in ``folder`` (None: they can)."""
-    if not os.access(folder, os.W_OK | os.X_OK):
-        return "permission denied"
-    try:
-        fd, name = tempfile.mkstemp(dir=folder, prefix=".knowfn-write-test-")
-        os.close(fd)
-        os.unlink(name)
-    except OSError as exc:
-        return exc.strerror or str(exc)
-    return None
-
-
 def check_output_file(file: str | Path, what: str) -> None:
     """Raise a KnowfnError unless ``file`` can be written (its folder accepts a new file; an
     existing ``file`` is a regular file, or a character device such as /dev/null)."""
@@ -114,7 +101,7 @@ def check_output_file(file: str | Path, what: str) -> None:
         if p.is_char_device() and os.access(p, os.W_OK):
             return  # /dev/null, /dev/stdout: writable streams, nothing to replace
         raise KnowfnError(f"{what} {p}: not a regular file")
-    why = _try_write(folder)
+    why = unwritable_reason(folder)
     if why is None and p.exists() and not os.access(p, os.W_OK):
         why = "the file is read-only"
     if why is not None:

@@ -4,6 +4,7 @@ Runs that share a label (``knowfn train --label``; by default env + rules name) 
 one setting: their curves are averaged, with a confidence band (Student t over seeds; 90% by
 default, as in the paper's Figure 3, or ``--ci 95``).
 Each run's curve at step s is the mean return of its last ``--window`` episodes ended by s.
+Run folders are read through :mod:`knowfn.runs` only (no torch; matplotlib only for --plot).
 """
 
 from __future__ import annotations
@@ -113,62 +114,30 @@ def plot_curves(groups: dict[str, list[list[tuple[int, float]]]], path: Any, *,
 
 
 def _load(run_dir: str) -> dict[str, Any]:
-    import json
-    from pathlib import Path
-
+    """A run's label, episode returns (step, return), steps done and eval mean (if any)."""
     from knowfn.errors import KnowfnError
+    from knowfn.runs import METRICS_FILE, RunError, RunFolder
 
-    folder = Path(run_dir)
-    run_file = folder / "run.json"
-    try:
-        info = json.loads(run_file.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise KnowfnError(f"{folder}: not a run folder (no run.json)") from None
-    except (ValueError, OSError) as exc:
-        raise KnowfnError(f"{run_file}: damaged ({exc})") from None
-    if not isinstance(info, dict):
-        raise KnowfnError(f"{run_file}: damaged: expected a JSON object, found a "
-                          f"{type(info).__name__}")
-    steps_done = info.get("steps_done")
-    if steps_done is not None and (not isinstance(steps_done, int)
-                                   or isinstance(steps_done, bool)):
-        raise KnowfnError(f"{run_file}: field 'steps_done' must be an integer, got "
-                          f"{steps_done!r}")
+    folder = RunFolder(run_dir)
+    info = folder.info()
     eps: list[tuple[int, float]] = []
-    metrics = folder / "metrics.jsonl"
-    if metrics.is_file():
-        lines = metrics.read_text(encoding="utf-8").split("\n")
-        for n, line in enumerate(lines, 1):
-            if not line.strip():
-                continue
-            try:
-                rec = json.loads(line)
-            except ValueError:
-                if n == len(lines):
-                    continue  # the last line, cut short by a kill
-                raise KnowfnError(f"{metrics}:{n}: damaged line, not JSON") from None
-            if not isinstance(rec, dict) or rec.get("type") != "episode":
-                continue
-            step, ret = rec.get("step"), rec.get("return")
-            if not isinstance(step, int) or isinstance(step, bool):
-                raise KnowfnError(f"{metrics}:{n}: field 'step' must be an integer, got "
-                                  f"{step!r}")
-            if not isinstance(ret, (int, float)) or isinstance(ret, bool):
-                raise KnowfnError(f"{metrics}:{n}: field 'return' must be a number, got "
-                                  f"{ret!r}")
-            eps.append((step, float(ret)))
-    evaluation = None
-    if (folder / "eval.json").is_file():
-        try:
-            data = json.loads((folder / "eval.json").read_text("utf-8"))
-        except ValueError:
-            data = None
-        mean = data.get("mean") if isinstance(data, dict) else None
-        evaluation = float(mean) if isinstance(mean, (int, float)) and not isinstance(
-            mean, bool) and math.isfinite(mean) else None
+    for n, rec in enumerate(folder.metrics("episode"), 1):
+        ret = rec.get("return")
+        if not isinstance(ret, (int, float)) or isinstance(ret, bool):
+            raise KnowfnError(f"{folder.file(METRICS_FILE)}: episode record {n} (step "
+                              f"{rec['step']}): field 'return' must be a number, got {ret!r}")
+        eps.append((rec["step"], float(ret)))
+    try:
+        data = folder.evaluation()
+    except RunError:  # a damaged eval.json only loses the eval column
+        data = None
+    mean = data.get("mean") if data is not None else None
+    evaluation = float(mean) if isinstance(mean, (int, float)) and not isinstance(
+        mean, bool) and math.isfinite(mean) else None
     label = info.get("label")
-    return {"dir": str(folder),
-            "label": _args.escape_controls(str(label) if label else str(folder)),
+    steps_done = info.get("steps_done")
+    return {"dir": str(folder.path),
+            "label": _args.escape_controls(str(label) if label else str(folder.path)),
             "episodes": eps, "steps": int(steps_done or (eps[-1][0] if eps else 0)),
             "eval": evaluation}
 

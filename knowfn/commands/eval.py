@@ -50,9 +50,10 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from agents import AgentError
-    from agents.run import EVAL_FILE, RUN_FILE, RunFolder, load_agent
+    from agents.run import RunFolder, load_agent
     from knowfn.commands.train import make_env
     from knowfn.errors import KnowfnError
+    from knowfn.runs import EVAL_FILE, RUN_FILE
 
     torch.set_num_threads(max(1, args.threads))
     try:
@@ -79,9 +80,7 @@ def run(args: argparse.Namespace) -> int:
     if not all(math.isfinite(r) for r in returns):
         raise KnowfnError(f"the env returned a non-finite episode return ({returns}); "
                           f"nothing was written")
-    tmp = folder.file(EVAL_FILE + ".tmp")
-    tmp.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
-    tmp.replace(folder.file(EVAL_FILE))
+    folder.write_evaluation(result)
     if args.json:
         print(json.dumps(result))
         return 0
@@ -100,9 +99,9 @@ def run(args: argparse.Namespace) -> int:
 def _tutor(args: argparse.Namespace, folder: Any, info: dict[str, Any], seed: int) -> Any:
     """The tutor whose constrain masks apply while playing (None: no masks). See the module
     docstring for when the run folder's own rules may import Python."""
-    from agents.run import RULES_COPY, RUN_FILE
     from knowfn.commands.train import load_tutor
     from knowfn.errors import KnowfnError
+    from knowfn.runs import RULES_COPY, RUN_FILE
     from knowfn.sources import MODULE_PREFIX
 
     if args.no_masks:

@@ -1,10 +1,12 @@
-"""`knowfn report`: the accuracy report of a run's tutor."""
+"""`knowfn report`: the accuracy report of a run's tutor.
+
+Reads the run folder through :mod:`knowfn.runs` only: no torch, no agent.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from knowfn.commands import _args
 
@@ -19,38 +21,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
-
     from knowfn.errors import KnowfnError
     from knowfn.report import AccuracyReport
+    from knowfn.runs import RunFolder
 
-    folder = Path(args.run_dir)
-    run_file = folder / "run.json"
-    if not run_file.is_file():
-        raise KnowfnError(f"{folder}: not a run folder (no run.json); train one with "
-                          f"`knowfn train --env ENV --rules FILE --steps N --out {folder}`")
+    path = RunFolder(args.run_dir).report_file()
     try:
-        info = json.loads(run_file.read_text(encoding="utf-8"))
-    except (ValueError, OSError) as exc:
-        raise KnowfnError(f"{run_file}: damaged ({exc})") from None
-    if not isinstance(info, dict):
-        raise KnowfnError(f"{run_file}: damaged (expected a JSON object, got "
-                          f"{type(info).__name__})")
-    if not info.get("tutor"):
-        raise KnowfnError(f"{folder} was trained without a tutor (--no-tutor), so it has no "
-                          f"accuracy report; train with --rules FILE to get one")
-    path = folder / "report.json"
-    if not path.is_file():
-        raise KnowfnError(f"{path}: no report yet — it is written with each checkpoint; "
-                          f"let the run reach its first checkpoint or finish")
-    try:
-        report = AccuracyReport.load(path)
-        text = report.format(args.format)
+        text = AccuracyReport.load(path).format(args.format)
     except KnowfnError:
         raise
     except Exception as exc:  # noqa: BLE001 - a damaged report is the user's to fix, not a bug
         raise KnowfnError(f"{path}: damaged ({type(exc).__name__}: {exc})") from None
-    from knowfn.commands._args import escape_controls
-
-    sys.stdout.write(escape_controls(text))  # rule names may hold ANSI escapes
+    sys.stdout.write(_args.escape_controls(text))  # rule names may hold ANSI escapes
     return 0

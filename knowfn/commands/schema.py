@@ -22,7 +22,13 @@ def run(args: argparse.Namespace) -> int:
     text = json.dumps(rule_schema(), indent=2) + "\n"
     if args.output:
         _args.check_output_file(args.output, "schema -o")
-        Path(args.output).write_text(text, encoding="utf-8")
+        out = Path(args.output)
+        if out.is_char_device():  # /dev/null, /dev/stdout: a stream, nothing to replace
+            out.write_text(text, encoding="utf-8")
+        else:
+            from knowfn.runs import atomic_write
+
+            atomic_write(out, text)
     else:
         print(text, end="")
     return 0

@@ -1,4 +1,11 @@
-"""`knowfn train`: train a DQN, with or without a tutor, into a run folder (resumable)."""
+"""`knowfn train`: train a DQN, with or without a tutor, into a run folder (resumable).
+
+A top-floor command: it builds the env, the tutor and the config, and hands them to
+:func:`agents.run.train_with` (imported inside :func:`run`, so ``knowfn check`` never pays for
+torch). Resuming takes the run folder's own config unless ``--preset`` is given; ``--set``
+changes apply on top, and :mod:`knowfn.runs.resume` decides whether the result is still the
+same run.
+"""
 
 from __future__ import annotations
 
@@ -91,7 +98,7 @@ def load_tutor(source: str, *, seed: int, text: str | None = None,
     ``copy`` (or ``text``): a run folder's copy of the rules, loaded instead of ``source``;
     ``allow_imports`` as in :func:`knowfn.sources.load_knowledge`.
     """
-    from agents.run import RulesInfo
+    from knowfn.runs import RulesInfo
     from knowfn.sources import load_knowledge
 
     k = load_knowledge(source, text=text, copy=copy, allow_imports=allow_imports)
@@ -118,8 +125,9 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from agents import AgentError, DQNConfig
-    from agents.run import RULES_COPY, RUN_FILE, RunFolder, train
+    from agents.run import RunFolder, TrainSpec, train_with
     from knowfn.errors import KnowfnError
+    from knowfn.runs import RULES_COPY, RUN_FILE
     from knowfn.sources import MODULE_PREFIX
 
     torch.set_num_threads(max(1, args.threads))
@@ -167,11 +175,12 @@ def run(args: argparse.Namespace) -> int:
                                   "the plain DQN")
         where = "--env-arg" if args.env_args else f"{folder.file(RUN_FILE)} env_kwargs"
         env = make_env(args.env, config.seed, env_kwargs, where)
-        agent, result = train(
-            args.out, env, config, tutor=tutor, env_name=args.env, env_kwargs=env_kwargs,
-            rules=rules, label=args.label, resume=True if args.resume else None,
-            force=args.force, progress=not args.no_progress and sys.stderr.isatty(),
+        spec = TrainSpec(
+            env, config, args.env, tutor, env_kwargs=env_kwargs, rules=rules,
+            label=args.label, resume=True if args.resume else None, force=args.force,
+            progress=not args.no_progress and sys.stderr.isatty(),
             tensorboard=args.tensorboard, log=lambda m: print(m, file=sys.stderr))
+        agent, result = train_with(args.out, spec)
     except AgentError as exc:
         raise KnowfnError(str(exc)) from None
     returns = agent.history.episode_returns

@@ -358,7 +358,7 @@ def test_metrics_window_is_in_the_checkpoint() -> None:
     ("config.json", lambda d: {**d, "batch_size": "64"}, "field 'batch_size' must be int"),
     ("config.json", lambda d: {**d, "batch_size": [64]}, "field 'batch_size' must be int"),
     ("config.json", lambda d: [d], "expected a JSON object"),
-    ("run.json", lambda d: [d], "expected a JSON object, found a list"),
+    ("run.json", lambda d: [d], "damaged (expected a JSON object, got list)"),
     ("run.json", lambda d: {**d, "steps_done": "many"}, "field 'steps_done' must be an integer"),
 ])
 def test_damaged_run_files_are_one_line_naming_file_and_field(

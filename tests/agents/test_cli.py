@@ -82,10 +82,14 @@ def test_resume_continues_a_longer_run(tmp_path: Path, capsys: pytest.CaptureFix
     base = ["train", "--env", "CartPole-v1", "--no-tutor", "--out", str(out), "--no-progress",
             "--set", "learning_starts=200", "--set", "train_freq=4", "--seed", "2"]
     assert main([*base, "--steps", "600", "--set", "lr=3e-4"]) == 0
-    # the run's own config is the default when resuming: --set lr is not needed again
-    assert main([*base, "--steps", "900"]) == 0
+    # the run's own config is the default when resuming: --set lr is not needed again;
+    # a bookkeeping field may change on resume, the learning rate may not
+    assert main([*base, "--steps", "900", "--set", "lr=1e-3"]) == 1
+    assert "different run (lr: 0.0003 there, 0.001 now)" in capsys.readouterr().err
+    assert main([*base, "--steps", "900", "--set", "log_interval=300"]) == 0
     err = capsys.readouterr().err
     assert "resuming" in err and "step 600" in err
+    assert "resuming with log_interval 1000 -> 300" in err
     assert json.loads((out / "run.json").read_text())["steps_done"] == 900
     # no tutor, no report: a clear error
     assert main(["report", str(out)]) == 1

@@ -219,3 +219,60 @@ def test_a_folder_written_before_new_config_fields_still_resumes(tmp_path: Path)
                      env_name="CartPole-v1", progress=False, log=messages.append)
     assert agent.step == CFG.total_steps
     assert any("predates config fields channels_last, precision" in m for m in messages)
+
+
+# --- the resume rule (knowfn.runs.resume): speed and bookkeeping fields may change ---------
+def test_a_resume_may_change_log_interval_and_learns_the_same(tmp_path: Path) -> None:
+    full = _train(tmp_path / "full")
+    _train(tmp_path / "cut", stop_after=1000)
+    said: list[str] = []
+    agent, _ = train(tmp_path / "cut", gym.make("CartPole-v1"), CFG.replace(log_interval=100),
+                     tutor=make_tutor(), env_name="CartPole-v1", progress=False,
+                     log=said.append)
+    assert any("resuming with log_interval 250 -> 100" in m for m in said), said
+    # bookkeeping only: the learning is the uninterrupted run's
+    assert agent.history.episode_returns == full.history.episode_returns
+    for p, q in zip(agent.q_net.parameters(), full.q_net.parameters(), strict=True):
+        assert torch.equal(p, q)
+    folder = RunFolder(tmp_path / "cut")
+    info = folder.info()
+    assert info["status"] == "finished" and folder.config().log_interval == 100
+    [change] = info["resume_changes"]
+    assert change["field"] == "log_interval" and change["from"] == 250 and change["to"] == 100
+    steps = [r["step"] for r in folder.metrics("train")]
+    resumed_at = change["step"]
+    assert [s for s in steps if s <= resumed_at] == list(range(250, resumed_at + 1, 250))
+    assert [s for s in steps if s > resumed_at] == list(
+        range((resumed_at // 100 + 1) * 100, CFG.total_steps + 1, 100))
+
+
+def test_a_resume_may_change_update_threads(tmp_path: Path) -> None:
+    _train(tmp_path / "r", stop_after=1000)
+    said: list[str] = []
+    agent, _ = train(tmp_path / "r", gym.make("CartPole-v1"), CFG.replace(update_threads=1),
+                     tutor=make_tutor(), env_name="CartPole-v1", progress=False,
+                     log=said.append)
+    assert agent.step == CFG.total_steps
+    assert any("update_threads 0 -> 1" in m and "speed setting" in m for m in said), said
+    assert RunFolder(tmp_path / "r").info()["status"] == "finished"
+
+
+def test_a_resume_that_changes_lr_is_refused_naming_the_field(tmp_path: Path) -> None:
+    _train(tmp_path / "r", stop_after=1000)
+    before = (tmp_path / "r" / "metrics.jsonl").read_bytes()
+    with pytest.raises(RunError, match=r"holds a different run \(lr: 0.001 there, 0.01 now\)"):
+        train(tmp_path / "r", gym.make("CartPole-v1"), CFG.replace(lr=0.01, log_interval=100),
+              tutor=make_tutor(), env_name="CartPole-v1", progress=False, log=lambda m: None)
+    assert (tmp_path / "r" / "metrics.jsonl").read_bytes() == before  # nothing touched
+
+
+def test_train_with_a_spec_is_train_with_keywords(tmp_path: Path) -> None:
+    from agents.run import TrainSpec, train_with
+
+    spec = TrainSpec(gym.make("CartPole-v1"), CFG.replace(total_steps=400), "CartPole-v1",
+                     make_tutor(), label="spec", progress=False, log=lambda m: None)
+    agent, _ = train_with(tmp_path / "r", spec)
+    assert agent.step == 400 and RunFolder(tmp_path / "r").info()["label"] == "spec"
+    with pytest.raises(TypeError):
+        train(tmp_path / "x", gym.make("CartPole-v1"), CFG, tutor=None,
+              env_name="CartPole-v1", no_such_option=True)
