@@ -1,0 +1,362 @@
+"""One run folder on disk: its file names, reading and writing each file, and its lock.
+
+Everything here is plain JSON and text (no torch): ``knowfn report`` and ``knowfn compare``
+read a folder with it, and :mod:`agents.run` trains into one with it. The layout, the write
+order that makes a killed run resume byte-identically, and the status rules are described in
+:mod:`knowfn.runs`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TextIO
+
+import filelock
+
+from knowfn.errors import KnowfnError
+from knowfn.runs.atomic import TMP_SUFFIX, atomic_write, unwritable_reason
+
+RUN_FILE = "run.json"
+CONFIG_FILE = "config.json"
+METRICS_FILE = "metrics.jsonl"
+CHECKPOINT_FILE = "checkpoint.pt"
+REPORT_JSON = "report.json"
+REPORT_MD = "report.md"
+EVAL_FILE = "eval.json"
+RULES_COPY = "rules.yaml"
+TIMING_FILE = "timing.jsonl"
+LOCK_FILE = "train.lock"
+OWNED = (RUN_FILE, CONFIG_FILE, METRICS_FILE, CHECKPOINT_FILE, REPORT_JSON, REPORT_MD,
+         EVAL_FILE, RULES_COPY, TIMING_FILE)
+"""The files a run folder holds (besides the lock): no others are written or deleted."""
+DISCARDED = (CHECKPOINT_FILE, REPORT_JSON, REPORT_MD, EVAL_FILE, RULES_COPY)
+"""What ``--force`` discards of a previous run (the rest is overwritten in place)."""
+TIMING_FIELDS = ("sps",)
+"""Fields of train records that are wall-clock measurements (they go to timing.jsonl)."""
+_INT_FIELDS = ("step", "episode", "length", "episodes", "updates")
+_FLOAT_FIELDS = ("return", "tutor_share", "loss", "q_mean", "epsilon", "tau", "recent_return")
+
+
+class RunError(KnowfnError):
+    """A run folder cannot be used as asked (another run is there, nothing to resume, a
+    damaged file...); the message names the file and, for a damaged one, the field."""
+
+
+@dataclass(frozen=True, slots=True)
+class RulesInfo:
+    """The rules a run was trained with: their file name, source text and sha256."""
+
+    name: str
+    source_text: str
+    sha256: str
+
+
+def _short(value: Any) -> str:
+    text = json.dumps(value, default=str)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _json_default(x: Any) -> Any:
+    if hasattr(x, "item"):  # numpy and torch scalars
+        return x.item()
+    raise TypeError(f"not JSON serialisable: {x!r}")
+
+
+def _clean(value: Any) -> Any:
+    return None if isinstance(value, float) and not math.isfinite(value) else value
+
+
+def lock_held(path: Path) -> bool | None:
+    """Whether some process holds the file lock at ``path`` (None: cannot tell).
+
+    Probes with a shared, non-blocking ``flock`` on a read-only descriptor, so it works in a
+    read-only folder and never creates the file."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: ask filelock (needs write access)
+        probe = filelock.FileLock(str(path))
+        try:
+            probe.acquire(timeout=0)
+        except filelock.Timeout:
+            return True
+        except OSError:
+            return None
+        probe.release()
+        return False
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except FileNotFoundError:
+        return False
+    except OSError:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    except OSError:
+        return None
+    finally:
+        os.close(fd)
+    return False
+
+
+def check_writable_dir(path: Path) -> None:
+    """Raise a RunError unless files can be created in the folder ``path``."""
+    if not path.is_dir():
+        raise RunError(f"{path} is not a folder")
+    why = unwritable_reason(path)
+    if why is not None:
+        raise RunError(f"cannot write into {path} ({why}); nothing was changed — make it "
+                       f"writable or choose another folder")
+
+
+def _read_object(p: Path, what: str) -> dict[str, Any]:
+    """The JSON object in ``p``; a RunError naming the file for anything else."""
+    try:
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except ValueError as exc:
+        raise RunError(f"{p}: damaged, not valid JSON ({exc}); restore it from a copy, "
+                       f"or retrain with --force") from None
+    except OSError as exc:
+        raise RunError(f"{p}: cannot read it ({exc.strerror or exc})") from None
+    if not isinstance(data, dict):
+        raise RunError(f"{p}: damaged (expected a JSON object{what}, got "
+                       f"{type(data).__name__}); restore it from a copy, or retrain with "
+                       f"--force")
+    return data
+
+
+class RunFolder:
+    """Paths and the reading and writing of one run folder's files (see :mod:`knowfn.runs`)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._lock: filelock.BaseFileLock | None = None
+
+    def file(self, name: str) -> Path:
+        return self.path / name
+
+    @property
+    def checkpoint(self) -> Path:
+        return self.file(CHECKPOINT_FILE)
+
+    def has_checkpoint(self) -> bool:
+        return self.checkpoint.is_file()
+
+    def exists(self) -> bool:
+        return self.file(RUN_FILE).is_file()
+
+    # --- run.json, config.json, the other whole files ------------------------------------
+    def info(self) -> dict[str, Any]:
+        """run.json, its field types checked; a "running" status that no process backs (no
+        one holds the lock: a kill -9) reads as "interrupted"."""
+        p = self.file(RUN_FILE)
+        if not p.is_file():
+            raise RunError(f"{self.path}: not a run folder (no {RUN_FILE}); train one with "
+                           f"`knowfn train --env ENV --steps N --out {self.path}`")
+        data = _read_object(p, "")
+        for key, kinds in (("env", str), ("seed", int), ("steps_done", int),
+                           ("env_kwargs", dict), ("settings", dict), ("status", str)):
+            value = data.get(key)
+            if value is not None and (not isinstance(value, kinds) or isinstance(value, bool)):
+                kind = {str: "a string", int: "an integer", dict: "an object"}[kinds]
+                raise RunError(f"{p}: field {key!r} must be {kind}, got {_short(value)}; "
+                               f"the file was edited or damaged")
+        if data.get("status") == "running" and not lock_held(self.file(LOCK_FILE)):
+            data["status"] = "interrupted"  # its trainer died without saying so (kill -9)
+        return data
+
+    def write_info(self, info: Mapping[str, Any]) -> None:
+        self.write_text(RUN_FILE, json.dumps(dict(info), indent=2, sort_keys=True) + "\n")
+
+    def config_data(self) -> dict[str, Any]:
+        """config.json as a JSON object (the agent checks and builds its config from it)."""
+        p = self.file(CONFIG_FILE)
+        if not p.exists():
+            raise RunError(f"{self.path}: no {CONFIG_FILE}; not a complete run folder")
+        return _read_object(p, " of config fields")
+
+    def write_text(self, name: str, text: str) -> None:
+        """Replace the folder's file ``name`` atomically (:func:`knowfn.runs.atomic_write`)."""
+        atomic_write(self.file(name), text)
+
+    def evaluation(self) -> dict[str, Any] | None:
+        """eval.json (None before ``knowfn eval`` wrote one)."""
+        p = self.file(EVAL_FILE)
+        return _read_object(p, "") if p.is_file() else None
+
+    def write_evaluation(self, result: Mapping[str, Any]) -> None:
+        self.write_text(EVAL_FILE, json.dumps(dict(result), indent=2) + "\n")
+
+    def write_report(self, report: Any) -> None:
+        """report.json (and report.md where the report has a markdown form) of a tutor's
+        ``report()``: an :class:`knowfn.AccuracyReport` or any object with ``to_records``."""
+        text = report.to_json() if hasattr(report, "to_json") else json.dumps(
+            report.to_records())
+        self.write_text(REPORT_JSON, text + "\n")
+        if hasattr(report, "to_markdown"):
+            self.write_text(REPORT_MD, report.to_markdown())
+
+    def report_file(self) -> Path:
+        """report.json, the tutor's accuracy report (load it with
+        :meth:`knowfn.AccuracyReport.load`); a RunError when the run has none (yet)."""
+        info = self.info()
+        if not info.get("tutor"):
+            raise RunError(f"{self.path} was trained without a tutor (--no-tutor), so it has "
+                           f"no accuracy report; train with --rules FILE to get one")
+        p = self.file(REPORT_JSON)
+        if not p.is_file():
+            raise RunError(f"{p}: no report yet — it is written with each checkpoint; let "
+                           f"the run reach its first checkpoint or finish")
+        return p
+
+    # --- metrics.jsonl and timing.jsonl ---------------------------------------------------
+    def _lines(self, name: str) -> list[tuple[str, dict[str, Any]]]:
+        """(raw line, record) of a JSON-lines file, each record checked; a last line cut short
+        by a kill (no newline, not JSON) is left out, any other damage is a RunError naming
+        FILE:LINE and the field."""
+        p = self.file(name)
+        if not p.is_file():
+            return []
+        try:
+            text = p.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise RunError(f"{p}: cannot read it ({exc})") from None
+        lines = text.split("\n")
+        out = []
+        for n, line in enumerate(lines, 1):
+            if not line.strip():
+                continue
+            try:
+                rec = json.loads(line)
+            except ValueError as exc:
+                if n == len(lines):  # no newline after it: a line cut by a kill
+                    continue
+                raise RunError(f"{p}:{n}: damaged line, not JSON ({exc}); delete that line "
+                               f"or restore the file") from None
+            if not isinstance(rec, dict):
+                raise RunError(f"{p}:{n}: expected a JSON object, got {_short(rec)}")
+            for key in _INT_FIELDS:
+                v = rec.get(key)
+                if key in rec and not (isinstance(v, int) and not isinstance(v, bool)):
+                    raise RunError(f"{p}:{n}: field {key!r} must be an integer, got "
+                                   f"{_short(v)}; the file was edited or damaged")
+            if "step" not in rec:
+                raise RunError(f"{p}:{n}: field 'step' is missing")
+            for key in (*_FLOAT_FIELDS, *TIMING_FIELDS):
+                v = rec.get(key)
+                if v is not None and not (isinstance(v, (int, float))
+                                          and not isinstance(v, bool)):
+                    raise RunError(f"{p}:{n}: field {key!r} must be a number or null, got "
+                                   f"{_short(v)}; the file was edited or damaged")
+            out.append((line, rec))
+        return out
+
+    def metrics(self, kind: str | None = None) -> list[dict[str, Any]]:
+        """The records of metrics.jsonl (``kind``: only ``"episode"`` or ``"train"`` ones)."""
+        return [rec for _, rec in self._lines(METRICS_FILE)
+                if kind is None or rec.get("type") == kind]
+
+    def timing(self) -> list[dict[str, Any]]:
+        """The wall-clock records (``sps``) of timing.jsonl."""
+        return [rec for _, rec in self._lines(TIMING_FILE)]
+
+    def truncate_metrics(self, step: int) -> None:
+        """Drop metric (and timing) lines after ``step``: written after the checkpoint we
+        resume from. The kept lines are kept byte for byte."""
+        for name in (METRICS_FILE, TIMING_FILE):
+            kept = [line for line, rec in self._lines(name) if rec["step"] <= step]
+            if kept or self.file(name).exists():
+                self.write_text(name, "".join(line + "\n" for line in kept))
+
+    # --- the lock and the checks before writing -------------------------------------------
+    def lock(self) -> None:
+        """Claim the folder for one training process: an OS file lock (``flock`` through
+        ``filelock``) that dies with its process, so a kill -9 leaves no stale lock and a
+        leftover ``train.lock`` (of any content) blocks nobody."""
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+        except FileExistsError:
+            raise RunError(f"{self.path} is a file, not a folder; give --out a folder "
+                           f"(new or a run folder)") from None
+        except OSError as exc:
+            raise RunError(f"cannot create the run folder {self.path} "
+                           f"({exc.strerror or exc})") from None
+        p = self.file(LOCK_FILE)
+        if p.exists() and not p.is_file():
+            raise RunError(f"{p} is not a regular file; move it away (knowfn uses that name "
+                           f"for its lock)")
+        lock = filelock.FileLock(str(p))
+        try:
+            lock.acquire(timeout=0)
+        except filelock.Timeout:
+            raise RunError(f"{self.path} is being trained by another process (it holds "
+                           f"{p}); wait for it, or stop it, before training here") from None
+        except OSError as exc:
+            raise RunError(f"cannot write into {self.path} ({exc.strerror or exc}); "
+                           f"nothing was changed") from None
+        self._lock = lock
+
+    def unlock(self) -> None:
+        lock = getattr(self, "_lock", None)
+        if lock is not None:
+            lock.release()
+            self._lock = None
+
+    def is_locked(self) -> bool:
+        """Whether a process trains this folder right now (holds ``train.lock``)."""
+        return bool(lock_held(self.file(LOCK_FILE)))
+
+    def preflight(self) -> None:
+        """Raise before anything is written when a write would fail or destroy something:
+        every path a run writes must be a regular file or absent, the folder writable."""
+        for name in (*OWNED, LOCK_FILE):
+            for p in (self.file(name), self.file(name + TMP_SUFFIX)):
+                if (p.exists() or p.is_symlink()) and not p.is_file():
+                    raise RunError(f"{p} is not a regular file (a folder or a special file); "
+                                   f"knowfn writes that name: move it away. Nothing was "
+                                   f"changed")
+        check_writable_dir(self.path)
+
+    def discard_previous_run(self) -> None:
+        """``--force``: drop the previous run's checkpoint, report and eval (after
+        :meth:`preflight`); run.json, config.json and the metrics are overwritten in place."""
+        for name in DISCARDED:
+            for p in (self.file(name), self.file(name + TMP_SUFFIX)):
+                if p.is_file():
+                    p.unlink()
+
+
+class MetricsWriter:
+    """Appends records to metrics.jsonl (line-buffered: a kill loses at most a partial last
+    line, which readers drop), their wall-clock fields to timing.jsonl, and hands each record
+    to an optional ``mirror`` (an object with ``write(record)`` and ``close()``, e.g. the
+    agent's TensorBoard writer)."""
+
+    def __init__(self, folder: RunFolder, mirror: Any = None) -> None:
+        self.mirror = mirror
+        self.f: TextIO = open(folder.file(METRICS_FILE), "a", encoding="utf-8",  # noqa: SIM115
+                              buffering=1)
+        self.timing: TextIO = open(folder.file(TIMING_FILE), "a",  # noqa: SIM115
+                                   encoding="utf-8", buffering=1)
+
+    def write(self, record: Mapping[str, Any]) -> None:
+        rec = {k: _clean(v) for k, v in record.items()}
+        timing = {k: rec.pop(k) for k in TIMING_FIELDS if k in rec}
+        self.f.write(json.dumps(rec, default=_json_default) + "\n")
+        if timing:
+            self.timing.write(json.dumps({"step": rec["step"], **timing},
+                                         default=_json_default) + "\n")
+        if self.mirror is not None:
+            self.mirror.write(rec)
+
+    def close(self) -> None:
+        self.f.close()
+        self.timing.close()
+        if self.mirror is not None:
+            self.mirror.close()

@@ -1,0 +1,128 @@
+"""When a run folder may be resumed with the settings given now: the resume-compatibility rule.
+
+A run is an experiment: an env (and its keywords), the rules (by sha256), and everything the
+learning algorithm computes *in exact arithmetic* — every hyperparameter, the seed, and the
+order of work. Two settings name the same run when they describe the same experiment; a
+resume continues the experiment, so it is refused only when an identity field changed.
+
+Fields that may change on resume (:data:`RESUMABLE_FIELDS`) are of two kinds:
+
+* **bookkeeping** (:data:`BOOKKEEPING_FIELDS`): what is recorded, not what is learned —
+  ``total_steps`` (a run may grow), ``log_interval`` (how often a ``train`` record is
+  written), ``checkpoint_interval`` and ``checkpoint_replay`` (how often a checkpoint is
+  taken and whether it holds the replay buffer: they decide how much a *future* resume can
+  restore, and an uninterrupted process learns the same either way), ``eval_epsilon`` (used
+  by ``knowfn eval`` only) and ``preset`` (a label). Changing them leaves the learned numbers
+  identical.
+* **arithmetic** (:data:`ARITHMETIC_FIELDS`): how this machine carries out the same
+  arithmetic — ``update_threads``, ``fused_adam``, ``flush_denormal``, ``channels_last`` and
+  ``precision``. They can move float rounding (a thread count changes the order of a sum,
+  bf16 autocast rounds the update's matrix products) but not the algorithm. They cannot be
+  part of a run's identity because the same config already resolves them differently on
+  different machines: ``precision="auto"`` is bf16 on a CPU with native bf16 and fp32
+  elsewhere, ``channels_last="auto"`` is measured per machine. Resuming an ``auto`` run on
+  another machine has always been allowed; refusing an explicit ``--set precision=fp32``
+  while allowing that would protect nothing. A resume that changes one of them is logged
+  with a note that the run will no longer equal an uninterrupted one bit for bit. (A
+  changed ``fused_adam`` is recorded but has no effect on a resumed agent: torch's
+  ``Adam.load_state_dict`` restores the checkpoint's ``fused`` flag with its state.)
+
+Not resumable, although the config groups it with speed: ``overlap_update``. The overlapped
+schedule acts with weights one update older than the sequential loop does, so "off" and the
+overlapped schedule are different algorithms (whether the overlapped update is forked or
+in-process is not in the config and gives the same numbers). Everything else — ``lr``,
+``seed``, ``gamma``, the network, the schedules, ``advise``, ``use_masks``, the margin loss —
+is the experiment itself.
+
+The settings a run folder records (``run.json``'s ``settings``) are :func:`settings`: env,
+env keywords, the rules' sha256 and the config without ``total_steps``. This module knows
+config fields only by name, so it serves any agent's config dict.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from knowfn.runs.folder import RunError
+
+BOOKKEEPING_FIELDS: frozenset[str] = frozenset({
+    "total_steps", "log_interval", "checkpoint_interval", "checkpoint_replay",
+    "eval_epsilon", "preset",
+})
+"""Config fields that change what a run records, never what it learns."""
+ARITHMETIC_FIELDS: frozenset[str] = frozenset({
+    "update_threads", "fused_adam", "flush_denormal", "channels_last", "precision",
+})
+"""Config fields that change how the same arithmetic is carried out (float rounding at most)."""
+RESUMABLE_FIELDS: frozenset[str] = BOOKKEEPING_FIELDS | ARITHMETIC_FIELDS
+"""Config fields a resumed run may change (see the module docstring)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Change:
+    """A resumable config field whose value differs from the run folder's."""
+
+    field: str
+    old: Any
+    new: Any
+
+    @property
+    def arithmetic(self) -> bool:
+        """Whether the change may move float rounding (see :data:`ARITHMETIC_FIELDS`)."""
+        return self.field in ARITHMETIC_FIELDS
+
+    def to_json(self) -> dict[str, Any]:
+        return {"field": self.field, "from": self.old, "to": self.new}
+
+
+def settings(env_name: str, env_kwargs: Mapping[str, Any], rules_sha256: str | None,
+             config: Mapping[str, Any]) -> dict[str, Any]:
+    """The settings a run folder records, from a config dict (``DQNConfig.to_dict()``)."""
+    cfg = dict(config)
+    cfg.pop("total_steps", None)
+    return {"env": env_name, "env_kwargs": dict(env_kwargs), "rules_sha256": rules_sha256,
+            "config": cfg}
+
+
+def with_new_fields(recorded: Mapping[str, Any], defaults: Mapping[str, Any],
+                    log: Callable[[str], None]) -> dict[str, Any]:
+    """Settings of a run folder written before some config fields existed: those fields take
+    their ``defaults`` (which is what the older code did), so the run can still be resumed."""
+    out = dict(recorded)
+    cfg = out.get("config")
+    if isinstance(cfg, dict):
+        missing = sorted(set(defaults) - set(cfg) - {"total_steps"})
+        if missing:
+            log(f"this run folder predates config fields {', '.join(missing)}; "
+                f"they take their defaults")
+            out["config"] = {**{k: defaults[k] for k in missing}, **cfg}
+    return out
+
+
+def check_resumable(where: str, recorded: Mapping[str, Any],
+                    now: Mapping[str, Any]) -> list[Change]:
+    """The resumable config fields that changed between the run folder's settings
+    (``recorded``) and the settings given ``now``; a :class:`RunError` naming the first
+    settings that may not change, when any did (``where``: the folder, for the message)."""
+    refused = [(key, recorded.get(key), now.get(key))
+               for key in sorted((set(recorded) | set(now)) - {"config"})
+               if recorded.get(key) != now.get(key)]
+    old, new = recorded.get("config") or {}, now.get("config") or {}
+    changes = []
+    for key in sorted(set(old) | set(new)):
+        if old.get(key) == new.get(key):
+            continue
+        if key in RESUMABLE_FIELDS:
+            changes.append(Change(key, old.get(key), new.get(key)))
+        else:
+            refused.append((key, old.get(key), new.get(key)))
+    if refused:
+        parts = [f"{k}: {a!r} there, {b!r} now" for k, a, b in refused[:4]]
+        more = "; ..." if len(refused) > 4 else ""
+        raise RunError(f"{where} holds a different run ({'; '.join(parts)}{more}); use "
+                       f"another --out, or --force to overwrite it (only bookkeeping and "
+                       f"speed fields such as log_interval or update_threads may change on "
+                       f"resume)")
+    return changes
