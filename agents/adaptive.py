@@ -31,10 +31,10 @@ ever tutors more than the paper's schedule would, and both stop when the budget 
     ``window`` (default 10) tutor-led and agent-led episodes, and at least ``min_episodes``
     (default 3) of each,
 
-    * ``A ≥ T`` (the agent has caught up): ``p ← max(p_min, p − step)``;
-    * ``A < T`` (the tutor is still better): ``p ← min(p_max, p + step)``;
+    * ``A ≥ T`` (the agent has caught up): ``p ← max(p_min, p − p_step)``;
+    * ``A < T`` (the tutor is still better): ``p ← min(p_max, p + p_step)``;
 
-    with ``step = 0.05``, ``p_min = 0.1`` (keep measuring the tutor while the budget lasts),
+    with ``p_step = 0.05``, ``p_min = 0.1`` (keep measuring the tutor while the budget lasts),
     ``p_max = 0.9`` (keep measuring the agent) and ``p`` starting at ``p_max``. One step per
     finished episode at most. Agent-led returns include the agent's epsilon exploration (they
     are its own behaviour, not a separate greedy evaluation). A resumed run continues the gate
@@ -43,8 +43,8 @@ ever tutors more than the paper's schedule would, and both stop when the budget 
 Both are registered by name (``DQNConfig.tau_schedule="uncertainty"`` or ``"performance"``,
 ``knowfn train --set tau_schedule=performance``) with the defaults above; for other
 parameters pass an object: ``DQN(env, cfg, tutor, tau_schedule=UncertaintyGate(1, 0, 10_000,
-rho0=0.05))``. :func:`budget_of` gives the large-margin loss (:mod:`agents.margin`) its
-decaying coefficient.
+rho0=0.05))``. Their :meth:`~agents.schedules.Schedule.budget` (the linear ceiling) gives the
+large-margin loss (:mod:`agents.margin`) its decaying coefficient.
 """
 
 from __future__ import annotations
@@ -67,7 +67,8 @@ class UncertaintyGate(Schedule):
                  q_floor: float = 1.0) -> None:
         if not rho0 > 0 or not q_floor > 0:
             raise ConfigError(f"rho0 and q_floor must be > 0, got {rho0!r} and {q_floor!r}")
-        self.budget = Linear(start, end, decay_steps)
+        self.ceiling = Linear(start, end, decay_steps)
+        """The budget ``b_t``: the linear tau the gate spends from."""
         self.rho0, self.q_floor = float(rho0), float(q_floor)
         self._inv_rho0_sq = 1.0 / (self.rho0 * self.rho0)
 
@@ -90,15 +91,18 @@ class UncertaintyGate(Schedule):
         """The fraction of the budget spent at relative gap ``rho``: ``1 / (1 + (ρ/ρ0)²)``."""
         return 1.0 / (1.0 + rho * rho * self._inv_rho0_sq)
 
+    def budget(self, state: AgentState) -> float:
+        return self.ceiling.value(state)
+
     def value(self, state: AgentState) -> float:
-        b = self.budget.value(state)
+        b = self.ceiling.value(state)
         if b <= 0.0 or state.q_values is None:
             return b
         rho = self.relative_gap(state.q_values, state.mask)
         return b if rho is None else b * self.gate(rho)
 
     def describe(self) -> dict[str, Any]:
-        return {"kind": "uncertainty", "budget": self.budget.describe(), "rho0": self.rho0,
+        return {"kind": "uncertainty", "budget": self.ceiling.describe(), "rho0": self.rho0,
                 "q_floor": self.q_floor}
 
 
@@ -106,16 +110,18 @@ class PerformanceGate(Schedule):
     """Tutor-led or agent-led episodes, handing over as the agent's returns catch up with
     the tutor's; see the module docstring."""
 
-    def __init__(self, start: float, end: float, decay_steps: int, *, step: float = 0.05,
+    def __init__(self, start: float, end: float, decay_steps: int, *, p_step: float = 0.05,
                  p_min: float = 0.1, p_max: float = 0.9, window: int = 10,
                  min_episodes: int = 3, seed: int | None = None) -> None:
         if not 0.0 <= p_min <= p_max <= 1.0:
             raise ConfigError(f"need 0 <= p_min <= p_max <= 1, got {p_min!r}, {p_max!r}")
-        if not step > 0 or window < 1 or not 1 <= min_episodes <= window:
-            raise ConfigError(f"need step > 0 and 1 <= min_episodes <= window, got step="
-                              f"{step!r}, window={window!r}, min_episodes={min_episodes!r}")
-        self.budget = Linear(start, end, decay_steps)
-        self.step, self.p_min, self.p_max = float(step), float(p_min), float(p_max)
+        if not p_step > 0 or window < 1 or not 1 <= min_episodes <= window:
+            raise ConfigError(f"need p_step > 0 and 1 <= min_episodes <= window, got p_step="
+                              f"{p_step!r}, window={window!r}, min_episodes={min_episodes!r}")
+        self.ceiling = Linear(start, end, decay_steps)
+        """The budget ``b_t``: the linear tau that caps the tutor-led share."""
+        self.p_step, self.p_min, self.p_max = float(p_step), float(p_min), float(p_max)
+        """How far ``p`` moves per finished episode, and its bounds."""
         self.window, self.min_episodes = int(window), int(min_episodes)
         self.seed = seed  # None: the agent's seed (AgentState.seed)
         self.p = self.p_max
@@ -149,13 +155,16 @@ class PerformanceGate(Schedule):
         self.tutor_mean, self.agent_mean = self._means(state)
         if self.tutor_mean is not None and self.agent_mean is not None:
             if self.agent_mean >= self.tutor_mean:
-                self.p = max(self.p_min, self.p - self.step)
+                self.p = max(self.p_min, self.p - self.p_step)
             else:
-                self.p = min(self.p_max, self.p + self.step)
-        b = self.budget.value(state)
+                self.p = min(self.p_max, self.p + self.p_step)
+        b = self.ceiling.value(state)
         u = float(self._generator(state).random())
         self.led = b > 0.0 and u < min(self.p, b)
         self.episode = state.episode
+
+    def budget(self, state: AgentState) -> float:
+        return self.ceiling.value(state)
 
     def value(self, state: AgentState) -> float:
         if state.episode != self.episode:
@@ -181,16 +190,9 @@ class PerformanceGate(Schedule):
             self._rng.bit_generator.state = dict(rng)
 
     def describe(self) -> dict[str, Any]:
-        return {"kind": "performance", "budget": self.budget.describe(), "step": self.step,
-                "p_min": self.p_min, "p_max": self.p_max, "window": self.window,
-                "min_episodes": self.min_episodes, "seed": self.seed}
-
-
-def budget_of(schedule: Schedule, state: AgentState, last_value: float) -> float:
-    """The tutoring budget at ``state``: an adaptive gate's ``budget`` schedule, else the
-    schedule's own last value (for the linear schedule, tau itself)."""
-    budget = getattr(schedule, "budget", None)
-    return float(budget.value(state)) if isinstance(budget, Schedule) else float(last_value)
+        return {"kind": "performance", "budget": self.ceiling.describe(),
+                "p_step": self.p_step, "p_min": self.p_min, "p_max": self.p_max,
+                "window": self.window, "min_episodes": self.min_episodes, "seed": self.seed}
 
 
 register("uncertainty")(UncertaintyGate)

@@ -119,8 +119,8 @@ class DQNConfig:
     weights, optimizer state, loss and TD target stay float32), ``"fp32"``, or ``"auto"``
     (default): bf16 for networks with convolutions on a CPU whose flags say it computes bf16
     natively (``avx512_bf16`` / ``amx_bf16``; where the flags can't be read, a cached
-    micro-benchmark decides), fp32 otherwise: emulated bf16 is about 2× slower than fp32.
-    Acting always runs in fp32. See :mod:`agents.speed` and docs/speed.md."""
+    micro-benchmark decides), fp32 otherwise: emulated bf16 is slower than fp32 (docs/speed.md
+    has the measurements). Acting always runs in fp32. See :mod:`agents.speed`."""
     channels_last: str = "auto"
     """Memory format of convolutional networks: ``"on"`` (channels-last), ``"off"`` (NCHW), or
     ``"auto"`` (default): whichever a micro-benchmark of this network's update found faster
@@ -132,29 +132,30 @@ class DQNConfig:
     update_threads: int = 0
     """Torch threads for in-process updates; 0 (default) decides: one for networks without
     convolutions (small networks are fastest on one), else torch's setting capped by the
-    cores no other process is using (two threads on a core another process holds collapse
-    3–10×). The forked update process always runs one thread, so a value above 1 moves the
-    updates in-process."""
+    cores no other process is using (threads on a core another process holds slow down
+    sharply: docs/speed.md). The forked update process always runs one thread, so a value
+    above 1 moves the updates in-process."""
     flush_denormal: bool = True
     """Flush denormal floats to zero while ``learn()`` runs (x86 FTZ/DAZ, in the update and in
     the loop, your knowledge functions included; the setting it found is restored after).
     Adam's moments for weights whose gradient stays 0 (dead units) decay through the denormal
-    range, where CPU float arithmetic is many times slower: after 20k Breakout steps 1.2M of
-    them made an update 47 ms instead of 31 (docs/speed.md). Values below 1.2e-38 become 0 —
-    far below anything Adam's epsilon lets matter."""
+    range, where CPU float arithmetic is many times slower, and a long run's updates slow down
+    (measured in docs/speed.md, ``bench/denormals.py``). Values below 1.2e-38 become 0 — far
+    below anything Adam's epsilon lets matter."""
     overlap_update: str = "auto"
     """The overlapped schedule: each gradient update runs while the loop takes the next
     ``train_freq`` env steps, which act with the weights from before that update — one
     update (``train_freq`` steps) older than in the sequential loop, as in asynchronous DQNs
     (an update is finished early, so acting catches up, at a target copy, a checkpoint and
     the end of ``learn``). The update then runs in a forked child process
-    (:mod:`agents.overlap`; a thread would not help: the loop holds Python's GIL) when a core
-    is free for it, else in-process: the numbers are the same either way, so a seeded run is
-    exactly reproducible whatever the machine's load. ``"on"`` (always fork when possible),
-    ``"off"`` (the textbook order, in-process), or ``"auto"`` (default): the overlapped
-    schedule for networks with convolutions, forked only while :func:`agents.speed.free_cores`
-    finds ~2 free cores at ``learn()`` start and the update process is not starved later;
-    the sequential loop for MLPs, where the hand-off costs more than it saves."""
+    (:mod:`agents.updaters`, :mod:`agents.overlap`; a thread would not help: the loop holds
+    Python's GIL) when a core is free for it, else in-process: the numbers are the same
+    either way, so a seeded run is exactly reproducible whatever the machine's load.
+    ``"on"`` (always fork when possible), ``"off"`` (the textbook order, in-process), or
+    ``"auto"`` (default): the overlapped schedule for networks with convolutions, forked only
+    while :func:`agents.speed.free_cores` finds ~2 free cores at ``learn()`` start and the
+    update process is not starved later; the sequential loop for MLPs, where the hand-off
+    costs more than it saves."""
 
     # --- evaluation and bookkeeping --------------------------------------------------------
     eval_epsilon: float = 0.05

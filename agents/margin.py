@@ -9,9 +9,9 @@ TD loss of the minibatch,
     \qquad l(a_E, a) = \begin{cases} 0 & a = a_E \\ m & a \ne a_E \end{cases}
 
 * ``λ`` = ``DQNConfig.margin_loss``, ``m`` = ``DQNConfig.margin`` (0.8 as in DQfD);
-* ``b_t`` = the tutoring budget at the update's step: tau itself for the ``linear`` (or any
-  plain) schedule, the budget ceiling of an adaptive gate (:func:`agents.adaptive.budget_of`),
-  so the supervised pull fades as the tutor is phased out and is 0 once tau is;
+* ``b_t`` = the tutoring budget at the update's step, :meth:`agents.schedules.Schedule.budget`:
+  tau itself for the ``linear`` (or any plain) schedule, the budget ceiling of an adaptive
+  gate, so the supervised pull fades as the tutor is phased out and is 0 once tau is;
 * ``[tutor_i]`` = the transition's action was the tutor's (the tau draw chose it,
   ``Batch.from_tutor``) and ``a_E`` that action; the sum runs over the whole minibatch and is
   divided by its size ``B``, so the term shrinks as tutor transitions leave the buffer;
@@ -37,8 +37,8 @@ import torch
 from knowfn.protocol import Advice
 
 if TYPE_CHECKING:
-    from agents.dqn import DQN
     from agents.replay import Batch
+    from agents.schedules import AgentState, Schedule
 
 
 def advice_weight(advice: Advice, action: int) -> float:
@@ -71,15 +71,13 @@ def margin_loss(q: torch.Tensor, actions: torch.Tensor, from_tutor: torch.Tensor
     return (w * j).sum() / q.shape[0]
 
 
-def coefficient(agent: DQN) -> float:
-    """``λ b_t`` for an update of ``agent`` now: ``margin_loss`` times the tutoring budget.
-    Read when the update is launched (the agent's state moves on while an overlapped update
-    runs)."""
-    from agents.adaptive import budget_of
-
-    if agent.config.margin_loss <= 0.0:
+def coefficient(margin_loss: float, tau_schedule: Schedule, state: AgentState) -> float:
+    """``λ b_t`` for an update now: ``margin_loss`` (``λ``) times the tutoring budget of
+    ``tau_schedule`` at ``state``. Read when the update is submitted (the agent's state moves
+    on while an overlapped update runs)."""
+    if margin_loss <= 0.0:
         return 0.0
-    return agent.config.margin_loss * budget_of(agent.tau_schedule, agent.state, agent.last_tau)
+    return margin_loss * float(tau_schedule.budget(state))
 
 
 def term(coef: float, q: torch.Tensor, batch: Batch, margin: float) -> torch.Tensor | None:

@@ -157,3 +157,33 @@ def default_q_network(obs_space: Any, n_actions: int, *, dueling: bool = False,
             raise EnvError(f"the Nature CNN needs frames of at least 36×36, got {tuple(shape)}")
         return NatureCNN(shape, n_actions, dueling=dueling)
     return MLP(int(np.prod(shape)), n_actions, hidden=tuple(mlp_hidden), dueling=dueling)
+
+
+def check_network(net: nn.Module, obs_shape: tuple[int, ...], dtype: np.dtype[Any],
+                  n_actions: int) -> None:
+    """Raise :class:`agents.errors.EnvError` unless ``net`` maps a batch of observations of
+    ``obs_shape`` / ``dtype`` to ``(batch, n_actions)`` Q-values."""
+    try:
+        with torch.no_grad():
+            out = net(torch.zeros((2, *obs_shape), dtype=torch.from_numpy(
+                np.zeros(0, dtype)).dtype))
+    except Exception as exc:
+        raise EnvError(f"the Q-network cannot take a batch of observations of shape "
+                       f"{obs_shape} ({type(exc).__name__}: {exc})") from exc
+    if tuple(out.shape) != (2, n_actions):
+        raise EnvError(f"the Q-network must return (batch, {n_actions}) Q-values, it "
+                       f"returned {tuple(out.shape)}")
+
+
+def env_spaces(env: Any) -> tuple[int, tuple[int, ...], np.dtype[Any]]:
+    """``(n_actions, obs_shape, obs_dtype)`` of a gymnasium env, as the networks and the replay
+    see them (float64 observations become float32). Needs a discrete action space."""
+    space = getattr(env, "action_space", None)
+    if space is None or not hasattr(space, "n"):
+        raise EnvError(f"DQN needs a discrete action space (gymnasium.spaces.Discrete), got "
+                       f"{space!r}; discretise the actions or use another algorithm")
+    obs_space = env.observation_space
+    dtype = np.dtype(obs_space.dtype or np.float32)
+    if dtype == np.float64:
+        dtype = np.dtype(np.float32)
+    return int(space.n), tuple(obs_space.shape or ()), dtype

@@ -1,29 +1,33 @@
-"""The overlapped update: DQN's gradient step in a forked child process.
+"""The update process: a :class:`agents.learner.Learner`'s gradient steps in a forked child.
 
 Why a process and not a thread: the update is ~20 ms of torch kernels, but each of its ~150
 operators takes Python's GIL to dispatch, and the training loop (env wrappers, the tutor, the
-replay) holds the GIL most of the time it runs. Measured on 2 cores (``bench/gil_update.py``,
-docs/speed.md): an update in a thread next to env steps took 62 ms instead of 23; next to a
-pure-Python loop, 525 ms.
+replay) holds the GIL most of the time it runs. Measured on 2 cores by ``bench/gil_update.py``
+(the numbers are in docs/speed.md), an update in a thread stretches several times next to env
+steps and far more next to a pure-Python loop.
 A forked child has its own interpreter, so the update and the loop really run on two cores.
 
-How: before the fork the online network, the target network (and its bf16 shadow) and two
-copies of the acting network are moved into anonymous shared mappings (``mmap``, in place:
+How: before the fork the learner's online network, its target network (and bf16 shadow) and
+two copies of the acting network are moved into anonymous shared mappings (``mmap``, in place:
 the same ``Parameter`` objects, new storage), and two minibatch buffers are allocated there.
 Anonymous mappings, not ``Tensor.share_memory_()``: those live in ``/dev/shm``, which Docker
 caps at 64 MiB by default, and running out of it there is a SIGBUS, not an error. The child
-(forked: nothing is pickled, any network class works) waits on a pipe; the parent writes the
-next minibatch into the idle buffer, waits for the update in flight, switches its acting
-network to the copy the child just refreshed, and starts the next update. The child's Adam
-updates the shared online weights in place and then copies them into the acting copy the
-parent is not using, so the parent never reads a half-written tensor.
+(forked: nothing is pickled, any network class works) serves the learner it was given; it
+first runs ``in_child`` (the agent drops its replay, env and tutor there, so that the parent
+rewrites those pages without copy-on-write duplicates where ``MADV_DONTFORK`` does not keep
+them out of the child already: :func:`agents.replay.stored_array`) and waits on a pipe; the
+parent writes the next minibatch into the idle buffer, waits for the update in flight,
+switches its acting network to the copy the child just refreshed, and starts the next update.
+The child's Adam updates the shared online weights in place and then copies them into the
+acting copy the parent is not using, so the parent never reads a half-written tensor.
 
 The optimizer's state lives in the child while it runs and is copied back on demand
-(:meth:`UpdateProcess.optimizer_state`: checkpoints, end of ``learn``), so the parent's ``DQN``
-is a complete, checkpointable agent whenever no update is in flight. The child ignores SIGINT
+(:meth:`UpdateProcess.optimizer_state`: checkpoints, end of ``learn``), so the parent's learner
+is complete and checkpointable whenever no update is in flight. The child ignores SIGINT
 (Ctrl-C reaches the whole process group; the parent finishes the update in flight and stops
 the child itself) and exits when the pipe closes (the parent died). Needs the ``fork`` start
-method (Linux, macOS); elsewhere :func:`available` is False and the agent updates in-process.
+method (Linux, macOS); elsewhere :func:`available` is False and the agent updates in-process
+(:mod:`agents.updaters` decides).
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ import signal
 import time
 import traceback
 import weakref
+from collections.abc import Callable
 from dataclasses import fields
 from typing import TYPE_CHECKING, Any
 
@@ -47,7 +52,7 @@ from torch import nn
 from agents.errors import AgentError, NonFiniteError
 
 if TYPE_CHECKING:
-    from agents.dqn import DQN
+    from agents.learner import Learner
     from agents.replay import Batch
 
 _SHARED: weakref.WeakSet[nn.Module] = weakref.WeakSet()  # not an attribute: deepcopy keeps those
@@ -80,23 +85,25 @@ def share(module: nn.Module) -> nn.Module:
 
 
 class UpdateProcess:
-    """A child process that runs ``agent._gradient_step`` on shared weights.
+    """A child process that runs ``learner.step`` on shared weights.
 
-    ``UpdateProcess(agent, like, like_target, threads)`` forks now; ``like`` is a minibatch
-    whose shapes and dtypes every later one has (``like_target``: its target-net values).
-    Then per update: ``stage(batch, next_target)`` (while the previous one
-    may still run), ``result()`` for the previous one, ``submit(step, coef)``. One update is
-    in flight at most; ``optimizer_state()`` between updates; ``close()`` at the end.
-    ``acting`` is the network the parent acts with: ``agent._act_net`` at first, then the
-    copy the child refreshed after each update.
+    ``UpdateProcess(learner, acting, like, like_target, threads=1, flush_denormal=True,
+    in_child=None)`` forks now; ``acting`` is the network the parent acts with, ``like`` a
+    minibatch whose shapes and dtypes every later one has (``like_target``: its target-net
+    values). Then per update: ``stage(batch, next_target)`` (while the previous one may still run),
+    ``result()`` for the previous one, ``submit(step, coef)``. One update is in flight at
+    most; ``optimizer_state()`` between updates; ``close()`` at the end. :attr:`acting` is
+    ``acting`` at first, then the copy the child refreshed after each update.
     """
 
-    def __init__(self, agent: DQN, like: Batch, like_target: torch.Tensor,
-                 threads: int) -> None:
-        for m in (agent.q_net, agent.target_net, agent._target_bf16, agent._act_net):
+    def __init__(self, learner: Learner, acting: nn.Module, like: Batch,
+                 like_target: torch.Tensor, threads: int = 1,
+                 flush_denormal: bool = True,
+                 in_child: Callable[[], None] | None = None) -> None:
+        for m in (learner.q_net, learner.target_net, learner.target_bf16, acting):
             if m is not None:
                 share(m)
-        self._acting = (agent._act_net, share(copy.deepcopy(agent._act_net)))
+        self._acting = (acting, share(copy.deepcopy(acting)))
         self._slot = 0  # the acting copy the parent uses; the child writes the other
         self._batches = tuple({f.name: shared_empty_like(getattr(like, f.name))
                                for f in fields(like)
@@ -104,11 +111,13 @@ class UpdateProcess:
                               for _ in range(2))
         for b in self._batches:  # the target net's Q(s', ·), computed by the parent
             b["next_target"] = shared_empty_like(like_target)
+            b["next_online"] = shared_empty_like(like_target)
         self._staged = self._running = 0
         ctx = mp.get_context("fork")
         self._conn, child_conn = ctx.Pipe()
         self._proc = ctx.Process(target=_serve, name="knowfn-update", daemon=True,
-                                 args=(agent, child_conn, self._batches, self._acting, threads))
+                                 args=(learner, child_conn, self._batches, self._acting, threads,
+                                       flush_denormal, in_child))
         self._proc.start()
         child_conn.close()
         self._busy = False
@@ -134,12 +143,30 @@ class UpdateProcess:
                 raise AgentError(f"replay batch field {f.name!r} appeared after the first "
                                  f"batch; a replay buffer must return the same fields")
 
-    def submit(self, step: int, margin_coef: float) -> None:
-        """Start the update of ``step`` on the staged minibatch."""
+    def submit(self, step: int, margin_coef: float,
+               early: Callable[[], torch.Tensor] | None = None) -> None:
+        """Start the update of ``step`` on the staged minibatch. ``early``, when given,
+        computes Double DQN's online Q(s', ·) here while the child runs the forward of s;
+        the child waits for it before its loss (one message, sent even if ``early`` fails,
+        whose error then ends the update in the child and is raised here)."""
         assert not self._busy, "one update in flight at most"
         self._running = self._staged
-        self._send(("update", step, margin_coef, self._running, 1 - self._slot))
+        self._send(("update", step, margin_coef, self._running, 1 - self._slot,
+                    early is not None))
         self._busy = True
+        if early is None:
+            return
+        ok = False
+        try:
+            self._batches[self._running]["next_online"].copy_(early())
+            ok = True
+        finally:
+            self._send(("online", ok))
+
+    @property
+    def pid(self) -> int | None:
+        """The child's process id (for tests and diagnostics)."""
+        return self._proc.pid
 
     def result(self) -> tuple[float, float]:
         """Wait for the update in flight: (loss, mean Q of the taken actions), and switch
@@ -200,24 +227,23 @@ class UpdateProcess:
                           f"there")
 
 
-def _serve(agent: DQN, conn: multiprocessing.connection.Connection,
+def _serve(learner: Learner, conn: multiprocessing.connection.Connection,
            buffers: tuple[dict[str, torch.Tensor], ...], acting: tuple[nn.Module, ...],
-           threads: int) -> None:
+           threads: int, flush_denormal: bool, in_child: Callable[[], None] | None) -> None:
     """The child's loop: updates on the shared minibatches until told to stop."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     # One thread unless told otherwise: the parent may have started OpenMP's thread pool
     # before the fork, and a child then deadlocks in its first parallel region with more.
     torch.set_num_threads(threads)
-    torch.set_flush_denormal(agent.config.flush_denormal)  # per thread: say it here too
-    # The child needs the networks and the optimizer only. Dropping the rest (the replay
-    # above all) lets the parent rewrite those pages without copy-on-write duplicates.
-    agent.replay = agent.env = agent.tutor = None  # type: ignore[assignment]
-    gc.collect()
+    torch.set_flush_denormal(flush_denormal)  # per thread: say it here too
+    if in_child is not None:  # what the parent's objects need not keep alive here
+        in_child()
+        gc.collect()
     from agents.replay import Batch
 
     batches = [Batch(**{f.name: b.get(f.name) for f in fields(Batch)})  # type: ignore[arg-type]
                for b in buffers]
-    online = list(agent.q_net.state_dict().values())
+    online = list(learner.q_net.state_dict().values())
     copies = [list(m.state_dict().values()) for m in acting]
     while True:
         try:
@@ -226,22 +252,37 @@ def _serve(agent: DQN, conn: multiprocessing.connection.Connection,
             return
         try:
             if msg[0] == "update":
-                _, step, coef, batch, write = msg
+                _, step, coef, batch, write, early = msg
                 wall, cpu = time.perf_counter(), time.thread_time()
-                loss, q = agent._gradient_step(int(step), batches[batch], float(coef),
-                                               buffers[batch]["next_target"])
+                loss, q = learner.step(
+                    batches[batch], float(coef), int(step), buffers[batch]["next_target"],
+                    _awaiter(conn, buffers[batch]["next_online"]) if early else None)
                 with torch.no_grad():
                     torch._foreach_copy_(copies[write], online)
                 conn.send(("ok", loss, q, time.thread_time() - cpu,
                            time.perf_counter() - wall))
+            elif msg[0] == "online":  # left over from an update that failed before it
+                continue
             elif msg[0] == "optimizer":
                 out = io.BytesIO()
-                torch.save(agent.optimizer.state_dict(), out)
+                torch.save(learner.optimizer.state_dict(), out)
                 conn.send(("ok", out.getvalue()))
             else:
                 return
         except BaseException as exc:  # noqa: BLE001 - every failure goes to the parent
             conn.send(("error", _describe(exc)))
+
+
+def _awaiter(conn: multiprocessing.connection.Connection,
+             buffer: torch.Tensor) -> Callable[[], torch.Tensor]:
+    """The child's side of :meth:`UpdateProcess.submit`'s ``early``: wait for the parent's
+    message, then read the values it wrote."""
+    def wait() -> torch.Tensor:
+        msg = conn.recv()
+        if msg != ("online", True):
+            raise AgentError(f"the training loop could not compute Q(s', ·) ({msg!r})")
+        return buffer
+    return wait
 
 
 def _describe(exc: BaseException) -> dict[str, Any]:

@@ -69,8 +69,6 @@ class Batch:
     from_tutor: torch.Tensor
     """(B,) bool: the action was the tutor's (the tau draw chose it) — for demonstration
     losses such as DQfD's large margin."""
-    indices: npt.NDArray[np.int64]
-    """Which stored transitions (for prioritised variants)."""
     tutor_weight: torch.Tensor | None = None
     """(B,) float32: the weight stored with a tutor transition (``agents.margin``; 0 for the
     agent's own actions)."""
@@ -134,9 +132,8 @@ class _Common(ReplayBuffer):
         self.tutor_weight[slot] = tutor_weight
         self.rewards[slot] = reward
         self.dones[slot] = done
-        if self.store_masks:
-            self.next_mask[slot] = True if next_mask is None or not next_mask.any() \
-                else next_mask
+        if self.store_masks:  # (never all-False: the agent reads an empty mask as all-allowed)
+            self.next_mask[slot] = True if next_mask is None else next_mask
 
     def _buffers(self, batch_size: int, obs_shape: tuple[int, ...], dtype: Any) -> None:
         if self._out.get("actions") is not None and len(self._out["actions"]) == batch_size:
@@ -154,7 +151,7 @@ class _Common(ReplayBuffer):
         self._tensors = {k: torch.from_numpy(v) for k, v in self._out.items()}
 
     def _sample_common(self, batch_size: int, rng: np.random.Generator
-                       ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+                       ) -> npt.NDArray[np.int64]:
         n = len(self)
         if n < 1:
             raise ConfigError("cannot sample from an empty replay buffer")
@@ -168,12 +165,12 @@ class _Common(ReplayBuffer):
         np.take(self.tutor_weight, slots, out=o["tutor_weight"])
         if self.store_masks:
             np.take(self.next_mask, slots, axis=0, out=o["next_mask"])
-        return ids, slots
+        return slots
 
-    def _batch(self, ids: npt.NDArray[np.int64]) -> Batch:
+    def _batch(self) -> Batch:
         t = self._tensors
         return Batch(t["obs"], t["actions"], t["rewards"], t["next_obs"], t["dones"],
-                     t["next_mask"] if self.store_masks else None, t["from_tutor"], ids,
+                     t["next_mask"] if self.store_masks else None, t["from_tutor"],
                      t["tutor_weight"])
 
     def _common_state(self, n_filled: int) -> dict[str, Any]:
@@ -230,10 +227,10 @@ class VectorReplay(_Common):
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
         self._buffers(batch_size, self.obs_shape, self.obs_dtype)
-        ids, slots = self._sample_common(batch_size, rng)
+        slots = self._sample_common(batch_size, rng)
         np.take(self.obs, slots, axis=0, out=self._out["obs"])
         np.take(self.next_obs, slots, axis=0, out=self._out["next_obs"])
-        return self._batch(ids)
+        return self._batch()
 
     def state_dict(self) -> dict[str, Any]:
         n = min(self.count, self.capacity)
@@ -302,12 +299,12 @@ class FrameReplay(_Common):
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
         self._buffers(batch_size, self.obs_shape, np.uint8)
-        ids, slots = self._sample_common(batch_size, rng)
+        slots = self._sample_common(batch_size, rng)
         ends = self.end[slots]
         pos = (ends[:, None] + self._offsets[None, :]) % self.frame_capacity
         np.take(self.frames, pos, axis=0, out=self._out["obs"])
         np.take(self.frames, (pos + 1) % self.frame_capacity, axis=0, out=self._out["next_obs"])
-        return self._batch(ids)
+        return self._batch()
 
     def state_dict(self) -> dict[str, Any]:
         n = min(self.count, self.capacity)

@@ -71,6 +71,14 @@ class Schedule:
         before asking it, even on steps it would not otherwise need them)."""
         return False
 
+    def budget(self, state: AgentState) -> float:
+        """The tutoring budget at ``state``: the most this schedule would tutor there. It
+        scales the large-margin loss (:mod:`agents.margin`), so that term fades with the
+        tutoring. For a plain schedule it is the schedule's value itself (tau); an adaptive
+        gate returns the ceiling it spends from (:mod:`agents.adaptive`). A schedule whose
+        :meth:`value` has side effects (draws, counters) should override this."""
+        return self.value(state)
+
     def state_dict(self) -> dict[str, Any]:
         """Learned state, JSON values only (the built-in schedules have none)."""
         return {}

@@ -39,6 +39,8 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+from knowfn.runs.atomic import atomic_write
+
 BF16_FLAGS = ("avx512_bf16", "amx_bf16")
 """CPU flags (``/proc/cpuinfo``) that mean bfloat16 arithmetic runs natively."""
 CACHE_ENV = "KNOWFN_CACHE_DIR"
@@ -223,9 +225,8 @@ def _write_cache(data: Mapping[str, Any]) -> None:
     path = cache_path()
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".tmp{os.getpid()}")
-        tmp.write_text(json.dumps(data, indent=1, sort_keys=True))
-        os.replace(tmp, path)
+        atomic_write(path, json.dumps(data, indent=1, sort_keys=True), unique=True,
+                     fsync=False)
     except OSError:
         pass  # a read-only home: measure again next time, never fail a run over a cache
 
@@ -277,14 +278,18 @@ class StarvationWatch:
     every: int = 32
     """Updates per verdict."""
     threshold: float = 0.6
-    """CPU/wall ratio below which the update process counts as starved."""
+    """CPU/wall ratio below which a window counts as starved."""
+    patience: int = 3
+    """Starved windows in a row before the verdict is "starved" (a blip is not a trend)."""
     cpu: float = 0.0
     wall: float = 0.0
     n: int = 0
+    streak: int = 0
     ratios: list[float] = field(default_factory=list)
 
     def add(self, cpu_s: float, wall_s: float) -> bool | None:
-        """Account one update; every ``every`` updates, True when starved (None between)."""
+        """Account one update; every ``every`` updates a verdict: True once ``patience``
+        windows in a row were starved (None between verdicts)."""
         self.cpu += cpu_s
         self.wall += wall_s
         self.n += 1
@@ -294,7 +299,34 @@ class StarvationWatch:
         self.ratios.append(ratio)
         self.cpu = self.wall = 0.0
         self.n = 0
-        return ratio < self.threshold
+        self.streak = self.streak + 1 if ratio < self.threshold else 0
+        return self.streak >= self.patience
+
+
+@dataclass(slots=True)
+class CoreMonitor:
+    """Free cores between two calls, without waiting: :func:`free_cores` over the time since
+    the previous :meth:`free` (this process's own CPU time subtracted). Used while updates
+    run in-process because of contention, to fork again once a core is free."""
+
+    last: tuple[float, float, float] | None = None
+
+    def free(self) -> float | None:
+        """Free cores since the previous call (None at the first call or without /proc)."""
+        now = _busy_and_total()
+        if now is None:
+            return None
+        sample = (now[0], _own_cpu_seconds(), time.perf_counter())
+        prev, self.last = self.last, sample
+        if prev is None or sample[2] - prev[2] <= 0.05:
+            return None
+        hz = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+        others = (sample[0] - prev[0]) / hz - (sample[1] - prev[1])
+        cores = float(len(available_cpus()))
+        limit = cgroup_cpu_limit()
+        if limit is not None:
+            cores = min(cores, limit)
+        return max(0.0, cores - max(0.0, others / (sample[2] - prev[2])))
 
 
 @dataclass(slots=True)

@@ -44,10 +44,15 @@ def worker(run: str, env_name: str, flush: bool, updates: int) -> None:
     weights = sum(_denormals(p) for p in agent.q_net.parameters())
     total = sum(p.numel() for p in agent.q_net.parameters())
     torch.set_flush_denormal(flush)  # after counting: with it on, denormals read as 0
-    agent._update(agent.step)  # warm
+
+    def update() -> None:  # one in-process update, as the sequential loop runs it
+        agent.learner.step(agent.replay.sample(agent.config.batch_size, agent.replay_rng), 0.0,
+                           agent.step)
+
+    update()  # warm
     started = time.perf_counter()
     for _ in range(updates):
-        agent._update(agent.step)
+        update()
     ms = 1000 * (time.perf_counter() - started) / updates
     print(f"RESULT {ms:.2f} {moments} {weights} {total}")
 

@@ -41,6 +41,7 @@ def main() -> int:
     agent.learn(1100)
     obs, _ = env.reset(seed=1)
     rng = np.random.default_rng(0)
+    buffer = np.zeros((1, *obs.shape), obs.dtype)  # like the agent's single-state input
 
     def busy(kind: str, stop: threading.Event) -> None:
         while not stop.is_set():
@@ -49,17 +50,18 @@ def main() -> int:
                 if terminated or truncated:
                     env.reset()
             elif kind == "acting forwards":
-                agent._q_values(obs)
+                agent.q_values(obs)
             elif kind == "pure-Python loop":
                 sum(range(1000))
             elif kind == "numpy copies":
-                np.copyto(agent._obs_np[0], obs)
+                np.copyto(buffer[0], obs)
 
     def updates(out: list[float]) -> None:
         torch.set_num_threads(1)  # per-thread setting
         started = time.perf_counter()
-        for _ in range(a.updates):
-            agent._update(0)
+        for _ in range(a.updates):  # one in-process update, as the sequential loop runs it
+            agent.learner.step(agent.replay.sample(agent.config.batch_size, agent.replay_rng),
+                               0.0, 0)
         out.append(1000 * (time.perf_counter() - started) / a.updates)
 
     print(f"# ms per update in a thread, switch interval {a.switch} s, {a.updates} updates")

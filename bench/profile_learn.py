@@ -31,8 +31,8 @@ PARTS = [
     ("tutor feedback", "", "feedback"),
     ("acting forward (_q_values)", "agents/dqn.py", "_q_values"),
     ("replay add", "agents/replay.py", "add"),
-    ("update, total (_update, in-process)", "agents/dqn.py", "_update"),
-    ("overlapped update: start (_launch_update)", "agents/dqn.py", "_launch_update"),
+    ("update: submit (in-process: all of it)", "agents/updaters.py", "submit"),
+    ("  the update itself (Learner.step)", "agents/learner.py", "step"),
     ("  waiting for the update process", "agents/overlap.py", "result"),
     ("  replay sample", "agents/replay.py", "sample"),
     ("  forward passes (network forward)", "agents/networks.py", "forward"),
@@ -94,7 +94,8 @@ def main(argv: list[str] | None = None) -> int:
 
         with profile(activities=[ProfilerActivity.CPU], record_shapes=True) as tp:
             for _ in range(20):
-                agent._update(agent.step)
+                agent.learner.step(agent.replay.sample(agent.config.batch_size,
+                                                       agent.replay_rng), 0.0, agent.step)
         rows = sorted(tp.key_averages(group_by_input_shape=True),
                       key=lambda e: -e.self_cpu_time_total)[:15]
         print("\n# torch.profiler, 20 updates: top operators by self time")

@@ -1,6 +1,6 @@
 """Cost of ``Tutor.advise`` and ``Tutor.feedback`` on the agent's hot path.
 
-The DESIGN target: 3 guides + 1 constrain over 3 features costs a few tens of microseconds.
+The target: 3 guides + 1 constrain over 3 features costs a few tens of microseconds.
 The same knowledge is timed as hand-written Python functions and, when a YAML rule file is
 given (the default is the one written next to this script), as compiled rules; the ratio
 compiled / Python must stay within 1.5×. Median of several repeats, interleaved (A B A B) so

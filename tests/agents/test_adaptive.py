@@ -15,7 +15,7 @@ import torch
 
 import knowfn
 from agents import DQN, DQNConfig, Schedule, VectorReplay
-from agents.adaptive import PerformanceGate, UncertaintyGate, budget_of
+from agents.adaptive import PerformanceGate, UncertaintyGate
 from agents.errors import ConfigError
 from agents.margin import advice_weight, margin_loss
 from agents.run import RunFolder, train
@@ -43,16 +43,18 @@ class Recording(Schedule):
 
     def __init__(self, inner: Schedule) -> None:
         self.inner = inner
-        self.budget = getattr(inner, "budget", None)
         self.log: list[tuple[int, np.ndarray | None, float, float]] = []
 
     @property
     def needs_q_values(self) -> bool:
         return self.inner.needs_q_values
 
+    def budget(self, state: AgentState) -> float:
+        return self.inner.budget(state)
+
     def value(self, state: AgentState) -> float:
         v = self.inner.value(state)
-        b = budget_of(self.inner, state, v)
+        b = self.inner.budget(state)
         q = None if state.q_values is None else state.q_values.copy()
         self.log.append((state.step, q, b, v))
         return v
@@ -303,13 +305,13 @@ def test_margin_loss_off_changes_nothing_on_changes_learning(monkeypatch: pytest
         agent.learn()
         return agent
 
-    import agents.dqn
+    import agents.learner
 
     def boom(*a: Any) -> None:
         raise AssertionError("margin term computed while off")
 
     with monkeypatch.context() as m:
-        m.setattr(agents.dqn, "margin_term", boom)
+        m.setattr(agents.learner, "margin_term", boom)
         off = run()
     assert isinstance(off.replay, VectorReplay)
     assert not off.replay.tutor_weight.any()  # nothing stored while off
@@ -324,27 +326,31 @@ def test_margin_loss_off_changes_nothing_on_changes_learning(monkeypatch: pytest
     assert differs
     # the coefficient decays with tau: 0 once the budget is spent
     late = run(margin_loss=1.0, tau_decay_steps=300)
-    assert budget_of(late.tau_schedule, late.state, late.last_tau) == 0.0
+    assert late.tau_schedule.budget(late.state) == 0.0
     with monkeypatch.context() as m:
         calls: list[Any] = []
 
         def spy(*a: Any) -> None:
             calls.append(a)
 
-        m.setattr(agents.dqn, "margin_term", spy)
+        m.setattr(agents.learner, "margin_term", spy)
         late.learn(50)
     assert calls  # asked, and the term itself returns None at coefficient 0
     from agents.margin import coefficient, term
-    assert coefficient(late) == 0.0
-    assert term(coefficient(late), torch.zeros(2, 2),
+    coef = coefficient(late.config.margin_loss, late.tau_schedule, late.state)
+    assert coef == 0.0
+    assert term(coef, torch.zeros(2, 2),
                 late.replay.sample(2, np.random.default_rng(0)), late.config.margin) is None
 
 
-def test_budget_of_linear_is_tau() -> None:
+def test_the_budget_of_linear_is_tau_and_of_a_gate_its_linear_ceiling() -> None:
     lin = Linear(1.0, 0.0, 100)
     st = AgentState(step=40)
-    assert budget_of(lin, st, lin(st)) == pytest.approx(0.6)
-    assert budget_of(PerformanceGate(1.0, 0.0, 100), st, 1.0) == pytest.approx(0.6)
+    assert lin.budget(st) == pytest.approx(0.6) == lin(st)
+    assert PerformanceGate(1.0, 0.0, 100).budget(st) == pytest.approx(0.6)
+    st.q_values = np.array([10.0, 20.0], np.float32)  # a wide gap: the gate asks rarely
+    gate = UncertaintyGate(1.0, 0.0, 100)
+    assert gate.budget(st) == pytest.approx(0.6) and gate(st) < 0.1
 
 
 # --------------------------------------------------------------------- runs and CLI

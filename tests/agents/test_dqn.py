@@ -152,7 +152,7 @@ def test_td_target_max_respects_next_mask() -> None:
         def forward(self, x: torch.Tensor) -> torch.Tensor:
             return torch.tensor([[1.0, 5.0]]).expand(x.shape[0], 2)
 
-    a.target_net = Fixed()
+    a.learner.target_net = Fixed()
     rb: Any = a.replay
     obs = np.zeros(4, np.float32)
     for _ in range(40):
@@ -168,7 +168,7 @@ def test_td_target_max_respects_next_mask() -> None:
 
     torch.nn.functional.smooth_l1_loss = spy  # type: ignore[assignment]
     try:
-        a._update(0)
+        a.learner.step(rb.sample(a.config.batch_size, a.replay_rng), 0.0, 0)
     finally:
         torch.nn.functional.smooth_l1_loss = orig
     assert torch.allclose(seen["target"], torch.ones_like(seen["target"]))  # 0 + max allowed=1

@@ -1,11 +1,12 @@
-"""The overlapped update (agents/overlap.py): a forked child runs the gradient step.
+"""The overlapped update (agents/updaters.py, agents/overlap.py): a forked child runs the
+gradient step.
 
 The central check: an overlapped run is bit-identical to an in-process model of the same
-schedule (``Lagged`` below: sample, finish the previous update, then update now while acting
-keeps the weights of the last finished update). So the child computes exactly the update the
-parent would, the shared weights, target copies and bf16 shadow reach it, and the acting copy
-switches at the documented points. Plus: errors and deaths of the child, Ctrl-C, no process
-left behind, resume, and what ``auto`` picks.
+schedule (``Lagged`` below, an updater written against the public interface: finish the
+previous update, then update now while acting keeps the weights of the last finished update).
+So the child computes exactly the update the parent would, the shared weights, target copies
+and bf16 shadow reach it, and the acting copy switches at the documented points. Plus: errors
+and deaths of the child, Ctrl-C, no process left behind, resume, and what ``auto`` picks.
 """
 
 from __future__ import annotations
@@ -21,9 +22,9 @@ import pytest
 import torch
 
 import knowfn
-from agents import DQN, AgentError, DQNConfig, NonFiniteError, speed
+from agents import DQN, AgentError, DQNConfig, NonFiniteError, speed, updaters
 from agents import overlap as ov
-from agents.margin import coefficient
+from agents.learner import Learner, flush_denormal_is_on
 from tests.agents.envs import StackEnv
 
 pytestmark = pytest.mark.skipif(not ov.available(), reason="needs the fork start method")
@@ -40,48 +41,54 @@ def lean(obs: np.ndarray) -> str:
     return "right" if obs[2] + 0.5 * obs[3] > 0 else "left"
 
 
-class Lagged(DQN):
-    """The overlapped schedule, computed in-process (the reference)."""
+class Lagged(updaters.Updater):
+    """The overlapped schedule, computed in-process in its plainest form (the reference).
+    The planner shares its networks' memory as for the real run (page-aligned: MKL's float
+    results may depend on the alignment of the operands)."""
 
-    _ahead = False
+    def __init__(self, learner: Learner, acting_net: torch.nn.Module,
+                 account: updaters.Account, *rest: Any) -> None:
+        super().__init__(learner, acting_net, account)
+        self._ahead = False
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        # the same (page-aligned) memory as the real run: MKL's float results may depend on
-        # the alignment of the operands
-        for m in (self.q_net, self.target_net, self._target_bf16, self._act_net):
-            if m is not None:
-                ov.share(m)
-
-    def _launch_update(self, step: int) -> None:
-        batch = self.replay.sample(self.config.batch_size, self.replay_rng)
-        coef = coefficient(self)
-        self._finish_update()
-        self._account(self._gradient_step(step, batch, coef))
+    def submit(self, step: int, batch: Any, coef: float) -> None:
+        self.finish()
+        self.account(self.learner.step(batch, coef, step))
         self._ahead = True  # q_net is one update ahead of the acting copy
 
-    def _finish_update(self, *, raise_errors: bool = True) -> None:
+    def finish(self, *, raise_errors: bool = True) -> None:
         if self._ahead:
-            self._act_net.load_state_dict(self.q_net.state_dict())
+            self.acting_net.load_state_dict(self.learner.q_net.state_dict())
             self._ahead = False
 
 
-def _cartpole(cls: type[DQN] = DQN, **kw: Any) -> DQN:
-    return cls(gym.make("CartPole-v1"), CARTPOLE.replace(**kw),
+def _lagged(agent: DQN, monkeypatch: pytest.MonkeyPatch, *args: Any) -> None:
+    """``agent.learn(*args)`` with the reference updater where the plan forks."""
+    with monkeypatch.context() as m:
+        m.setattr(updaters, "Forked", Lagged)
+        agent.learn(*args)
+
+
+def _cartpole(**kw: Any) -> DQN:
+    return DQN(gym.make("CartPole-v1"), CARTPOLE.replace(**kw),
                tutor=knowfn.Tutor([lean], seed=3))
 
 
-def _images(cls: type[DQN] = DQN, **kw: Any) -> DQN:
-    return cls(StackEnv(length=40), IMAGES.replace(**kw))
+def _images(**kw: Any) -> DQN:
+    return DQN(StackEnv(length=40), IMAGES.replace(**kw))
+
+
+def _nets(a: DQN) -> dict[str, torch.nn.Module]:
+    return {"q_net": a.q_net, "target_net": a.target_net, "acting": a.updater.acting_net}
 
 
 def _same(a: DQN, b: DQN) -> None:
     assert a.history.episode_returns == b.history.episode_returns
     assert a.history.tutor_share == b.history.tutor_share
     assert a.updates == b.updates > 0
-    for net in ("q_net", "target_net", "_act_net"):
-        for p, q in zip(getattr(a, net).state_dict().values(),
-                        getattr(b, net).state_dict().values(), strict=True):
+    for net in ("q_net", "target_net", "acting"):
+        for p, q in zip(_nets(a)[net].state_dict().values(),
+                        _nets(b)[net].state_dict().values(), strict=True):
             assert torch.equal(p, q), net
     sa, sb = a.optimizer.state_dict()["state"], b.optimizer.state_dict()["state"]
     assert sa.keys() == sb.keys() and sa
@@ -91,10 +98,12 @@ def _same(a: DQN, b: DQN) -> None:
 
 
 @pytest.mark.parametrize("make", [_cartpole, _images], ids=["mlp+tutor", "cnn+bf16"])
-def test_overlapped_run_equals_the_in_process_model_of_its_schedule(make: Any) -> None:
-    real, model = make(), make(Lagged)
+def test_overlapped_run_equals_the_in_process_model_of_its_schedule(
+        make: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    real, model = make(), make()
     real.learn()
-    model.learn()
+    _lagged(model, monkeypatch)
+    assert real.speed.update == "forked"
     _same(real, model)
     assert not mp.active_children()  # the update process ends with learn()
 
@@ -104,7 +113,7 @@ def test_overlap_differs_from_the_sequential_loop_only_through_the_weights() -> 
     # change, so the lag is invisible: same RNG use, same batches, same actions, same losses
     on, off = _cartpole(), _cartpole(overlap_update="off")
     for agent in (on, off):
-        agent._adam_step = lambda: None  # type: ignore[method-assign]
+        agent.learner.adam_step = lambda: None  # type: ignore[assignment,method-assign]
     on.learn()
     off.learn()
     assert on.history.episode_returns == off.history.episode_returns
@@ -139,10 +148,10 @@ def test_learn_in_pieces_and_resume_equal_one_call(tmp_path: Path) -> None:
 def test_a_non_finite_loss_in_the_child_is_the_same_error_in_the_parent() -> None:
     agent = _cartpole()
 
-    def boom(step: int, batch: Any, coef: float, *rest: Any) -> tuple[float, float]:
+    def boom(batch: Any, coef: float, step: int, *rest: Any) -> tuple[float, float]:
         raise NonFiniteError(f"non-finite loss at step {step}", step=step, cause="loss")
 
-    agent._gradient_step = boom  # type: ignore[method-assign]  # inherited by the fork
+    agent.learner.step = boom  # type: ignore[assignment,method-assign]  # inherited by the fork
     with pytest.raises(NonFiniteError, match="non-finite loss at step 200") as info:
         agent.learn()
     assert info.value.step == 200 and info.value.cause == "loss"
@@ -152,18 +161,18 @@ def test_a_non_finite_loss_in_the_child_is_the_same_error_in_the_parent() -> Non
 def test_other_errors_and_a_dead_child_name_the_update_process() -> None:
     agent = _cartpole()
 
-    def fail(step: int, batch: Any, coef: float, *rest: Any) -> tuple[float, float]:
+    def fail(batch: Any, coef: float, step: int, *rest: Any) -> tuple[float, float]:
         raise ValueError("bad shapes in a custom network")
 
-    agent._gradient_step = fail  # type: ignore[method-assign]
+    agent.learner.step = fail  # type: ignore[assignment,method-assign]
     with pytest.raises(AgentError, match="update process: ValueError: bad shapes"):
         agent.learn()
     dead = _cartpole()
 
-    def die(step: int, batch: Any, coef: float, *rest: Any) -> tuple[float, float]:
+    def die(batch: Any, coef: float, step: int, *rest: Any) -> tuple[float, float]:
         os._exit(3)
 
-    dead._gradient_step = die  # type: ignore[method-assign]
+    dead.learner.step = die  # type: ignore[assignment,method-assign]
     with pytest.raises(AgentError, match=r"update process died \(exit code 3.*overlap_update"):
         dead.learn()
     assert not mp.active_children()
@@ -182,7 +191,8 @@ def test_interrupting_learn_leaves_a_consistent_agent() -> None:
     # the optimizer state came back from the child: one Adam step per update
     steps = {float(s["step"]) for s in agent.optimizer.state_dict()["state"].values()}
     assert steps == {float(agent.updates)}
-    for p, q in zip(agent._act_net.parameters(), agent.q_net.parameters(), strict=True):
+    for p, q in zip(agent.updater.acting_net.parameters(), agent.q_net.parameters(),
+                    strict=True):
         assert torch.equal(p, q)  # acting has the last update's weights
     agent.learn(100)  # and it goes on
     assert not mp.active_children()
@@ -224,8 +234,9 @@ def test_the_child_does_not_keep_the_replay_memory() -> None:
     seen: list[tuple[float, float]] = []
 
     def measure(a: DQN, *rest: Any) -> None:
-        if a._worker is not None and a.updates > 3 and not seen:  # the child is serving
-            seen.append((_rss_mib(os.getpid()), _rss_mib(a._worker._proc.pid)))
+        child = getattr(a.updater, "child", None)
+        if child is not None and a.updates > 3 and not seen:  # the child is serving
+            seen.append((_rss_mib(os.getpid()), _rss_mib(child.pid)))
 
     agent.learn(120, on_episode=measure)
     parent, child = seen[0]
@@ -235,12 +246,10 @@ def test_the_child_does_not_keep_the_replay_memory() -> None:
 
 
 def test_the_update_process_flushes_denormals_too() -> None:
-    from agents.dqn import flush_denormal_is_on
-
     for flush in (True, False):
         agent = _cartpole(flush_denormal=flush)
-        agent._gradient_step = (  # type: ignore[method-assign]
-            lambda step, batch, coef, *rest: (float(flush_denormal_is_on()), 0.0))
+        agent.learner.step = (  # type: ignore[assignment,method-assign]
+            lambda batch, coef, step, *rest: (float(flush_denormal_is_on()), 0.0))
         agent.learn(300)
         assert agent.pop_metrics()["loss"] == float(flush)
 
@@ -255,8 +264,8 @@ def test_where_the_update_process_cannot_start_learning_goes_on_in_process(
     with pytest.warns(RuntimeWarning, match="cannot start the update process.*daemonic"):
         agent.learn()
     assert agent.overlap and agent.speed.update == "in-process"
-    model = _cartpole(Lagged)
-    model.learn()
+    model = _cartpole()
+    _lagged(model, monkeypatch)
     _same(agent, model)  # the overlapped schedule, in-process: the same numbers
 
 
@@ -289,15 +298,48 @@ def test_a_starved_update_process_hands_over_to_in_process_updates_mid_run(
     _same(agent, reference)
 
 
+def test_after_a_hand_over_the_updates_fork_again_once_a_core_is_free(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(speed, "free_cores_cached", lambda: 2.0)
+    real = speed.StarvationWatch
+    verdicts = iter([True] + [False] * 10_000)  # starved once, then never again
+
+    class OnceStarved(real):  # type: ignore[misc, valid-type]
+        def add(self, cpu_s: float, wall_s: float) -> bool | None:
+            starved = next(verdicts)
+            self.ratios.append(0.3 if starved else 1.0)
+            return starved
+
+    monkeypatch.setattr(speed, "StarvationWatch", lambda: OnceStarved())
+    monkeypatch.setattr(speed.CoreMonitor, "free", lambda self: 2.0)
+    starts: list[int] = []
+    real_start = updaters.Forked._start
+
+    def counting(self: updaters.Forked, like: Any, like_target: Any) -> bool:
+        starts.append(len(starts))
+        return real_start(self, like, like_target)
+
+    monkeypatch.setattr(updaters.Forked, "_start", counting)
+    agent = _images(overlap_update="auto", total_steps=560)
+    with pytest.warns(RuntimeWarning, match="until a core is free again"):
+        agent.learn()
+    assert len(starts) == 2  # forked, handed over, forked again
+    assert agent.speed.update == "forked" and "free cores again" in agent.speed.update_why
+    assert not mp.active_children()
+    reference = _images(overlap_update="on", total_steps=560)
+    reference.learn()
+    _same(agent, reference)
+
+
 _HANG = """
 import sys, torch
+import envs_breakout
 from agents import DQN, DQNConfig
-from tests.agents.envs import StackEnv
 torch.set_num_threads(int(sys.argv[1]))
 torch.nn.functional.conv2d(torch.rand(8, 4, 64, 64), torch.rand(16, 4, 5, 5))  # start OpenMP
-cfg = DQNConfig(total_steps=240, learning_starts=50, batch_size=16, buffer_size=300,
-                target_update_interval=40, train_freq=4, seed=1, overlap_update="on")
-agent = DQN(StackEnv(length=40), cfg)
+cfg = DQNConfig.cpu(200, learning_starts=100, buffer_size=300, batch_size=8,
+                    checkpoint_replay=False, overlap_update="on")
+agent = DQN(envs_breakout.make_env(preset="standard", seed=0), cfg)
 agent.learn()
 assert agent.updates > 0 and agent.speed.update == "forked", agent.speed
 print("ok", torch.get_num_threads())
@@ -306,7 +348,8 @@ print("ok", torch.get_num_threads())
 
 @pytest.mark.parametrize("threads", [1, 2])
 def test_learn_completes_whatever_torchs_thread_count(threads: int) -> None:
-    # A child forked after the parent's OpenMP pool started used to deadlock at 2 threads.
+    # Breakout, as in the report: a child forked after the parent's OpenMP pool started
+    # used to deadlock at 2 threads.
     import subprocess
     import sys
 

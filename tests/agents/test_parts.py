@@ -137,7 +137,9 @@ def test_frame_replay_stores_frames_once_and_rebuilds_stacks() -> None:
             t += 1
     assert 40 <= len(rb) <= 50 and rb.count == 66
     b = rb.sample(64, np.random.default_rng(1))
-    for j, tid in enumerate(b.indices.tolist()):
+    # the transitions sampled: the replay draws their ids uniformly from the valid range
+    ids = np.random.default_rng(1).integers(rb.oldest, rb.count, size=64, dtype=np.int64)
+    for j, tid in enumerate(ids.tolist()):
         obs, nxt, done = stored[tid]
         assert np.array_equal(b.obs[j].numpy(), obs) and np.array_equal(b.next_obs[j].numpy(), nxt)
         assert bool(b.dones[j]) == done

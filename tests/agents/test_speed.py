@@ -14,7 +14,7 @@ import torch.nn.functional as F  # noqa: N812
 
 from agents import DQN, DQNConfig, speed
 from agents.config import ConfigError
-from agents.dqn import cpu_has_native_bf16
+from agents.learner import clip_grad_norm, cpu_has_native_bf16, flush_denormal_is_on
 from agents.networks import NatureCNN
 from tests.agents.envs import StackEnv
 
@@ -89,10 +89,11 @@ def test_bf16_update_is_finite_and_close_to_fp32_on_a_fixed_batch() -> None:
 
 def test_bf16_agent_trains_and_its_target_shadow_follows_the_target() -> None:
     agent = _agent(precision="bf16")
-    assert agent._target_bf16 is not None
+    shadow_net = agent.learner.target_bf16
+    assert shadow_net is not None
     agent.learn(200)
     assert agent.updates > 0 and np.isfinite(agent.pop_metrics()["loss"])
-    for shadow, full in zip(agent._target_bf16.parameters(), agent.target_net.parameters(),
+    for shadow, full in zip(shadow_net.parameters(), agent.target_net.parameters(),
                             strict=True):
         assert shadow.dtype == torch.bfloat16
         assert torch.equal(shadow, full.to(torch.bfloat16))
@@ -125,8 +126,6 @@ def test_update_threads_restores_the_callers_setting() -> None:
 
 
 def test_learn_flushes_denormals_while_it_runs_and_restores_the_setting() -> None:
-    from agents.dqn import flush_denormal_is_on
-
     seen: list[bool] = []
 
     def probe(a: DQN, *rest: object) -> None:
@@ -231,18 +230,37 @@ def test_measured_choice_keeps_the_faster_candidate_and_caches_it() -> None:
     assert (choice, cached, seen) == ("fast", True, [])
 
 
-def test_free_cores_subtracts_what_other_processes_use() -> None:
+def test_free_cores_subtracts_what_other_processes_use(monkeypatch: pytest.MonkeyPatch
+                                                        ) -> None:
+    # /proc/stat's busy ticks grow by 1.5 cores' worth over the window, this process used
+    # 0.2 core of it: 0.5 of the 2 cores stays free (the cgroup quota, when set, caps more)
+    ticks = iter([(1000.0, 5000.0), (1000.0 + 1.5 * 100 * 0.3, 5060.0)])
+    own = iter([10.0, 10.0 + 0.2 * 0.3])
+    clock = iter([0.0, 0.3])
+    monkeypatch.setattr(speed, "_busy_and_total", lambda: next(ticks))
+    monkeypatch.setattr(speed, "_own_cpu_seconds", lambda: next(own))
+    monkeypatch.setattr(speed.time, "perf_counter", lambda: next(clock))
+    monkeypatch.setattr(speed.time, "sleep", lambda s: None)
+    monkeypatch.setattr(speed, "available_cpus", lambda: {0, 1})
+    monkeypatch.setattr(speed, "cgroup_cpu_limit", lambda: None)
+    monkeypatch.setattr(speed.os, "sysconf", lambda name: 100)
+    assert speed.free_cores(0.3) == pytest.approx(0.5 + 0.2, abs=1e-6)
+
+
+def test_free_cores_sees_every_core_held_by_spinning_processes() -> None:
     import multiprocessing as mp
 
-    idle = speed.free_cores(0.3)
-    spinner = mp.get_context("fork").Process(target=_spin, daemon=True)
-    spinner.start()
+    n = len(speed.available_cpus())
+    spinners = [mp.get_context("fork").Process(target=_spin, daemon=True) for _ in range(n)]
+    for p in spinners:
+        p.start()
     try:
         busy = speed.free_cores(0.3)
     finally:
-        spinner.terminate()
-        spinner.join()
-    assert busy <= idle - 0.5, (idle, busy)
+        for p in spinners:
+            p.terminate()
+            p.join()
+    assert 0.0 <= busy <= 0.5, busy  # whatever else runs, nothing is left for an update process
 
 
 def _spin() -> None:
@@ -298,14 +316,12 @@ def test_the_direct_adam_step_equals_the_optimizers_step_through_a_state_reload(
 
 @pytest.mark.parametrize("scale", [3.0, 1e-4])  # clipped, and not clipped
 def test_gradient_clipping_equals_torchs_clip_grad_norm(scale: float) -> None:
-    from agents.dqn import _clip_grad_norm
-
     a, grads = _mlp_and_grads(1)
     b, _ = _mlp_and_grads(1)
     for pa, pb, g in zip(a.parameters(), b.parameters(), grads, strict=True):
         pa.grad, pb.grad = g * scale, g * scale
     torch.nn.utils.clip_grad_norm_(a.parameters(), 1.0)
-    _clip_grad_norm(list(b.parameters()), 1.0)
+    clip_grad_norm(list(b.parameters()), 1.0)
     for pa, pb in zip(a.parameters(), b.parameters(), strict=True):
         assert pa.grad is not None and pb.grad is not None
         assert torch.equal(pa.grad, pb.grad)

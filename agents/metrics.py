@@ -1,0 +1,130 @@
+"""What the agent counts and reports: finished episodes (:class:`LearnResult`) and the running
+means of the current log window (:class:`Metrics`), both checkpointed with the agent so that a
+resumed run reports exactly what the uninterrupted one would; the progress bar's line; and an
+evaluation's returns (:func:`play`)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass(slots=True)
+class LearnResult:
+    """Episodes finished during one ``learn()`` call (or, as ``agent.history``, all of them)."""
+
+    episode_returns: list[float] = field(default_factory=list)
+    """Raw (unclipped) return of each episode: the game score."""
+    episode_ends: list[int] = field(default_factory=list)
+    """Global step (1-based count of env steps) at which each episode ended."""
+    tutor_share: list[float] = field(default_factory=list)
+    """Fraction of each episode's steps that took the tutor's action."""
+    episode_lengths: list[int] = field(default_factory=list)
+    """Steps in each episode."""
+    steps: int = 0
+    """Env steps run by this call."""
+    seconds: float = 0.0
+    """Wall time of this call."""
+
+    @property
+    def sps(self) -> float:
+        return self.steps / self.seconds if self.seconds > 0 else 0.0
+
+    def add(self, ret: float, end: int, share: float, length: int) -> None:
+        self.episode_returns.append(ret)
+        self.episode_ends.append(end)
+        self.tutor_share.append(share)
+        self.episode_lengths.append(length)
+
+    def state_dict(self) -> dict[str, list[Any]]:
+        """The episode lists (a checkpoint's ``meta.history``)."""
+        return {"episode_returns": self.episode_returns, "episode_ends": self.episode_ends,
+                "tutor_share": self.tutor_share, "episode_lengths": self.episode_lengths}
+
+    @classmethod
+    def from_state(cls, h: Mapping[str, Any]) -> LearnResult:
+        return cls(list(h["episode_returns"]), list(h["episode_ends"]),
+                   list(h["tutor_share"]), list(h["episode_lengths"]))
+
+
+class Metrics:
+    """Sums since the last :meth:`pop`: loss and Q of the updates finished, tutor actions
+    and env steps taken."""
+
+    __slots__ = ("loss", "n", "q", "steps", "tutor")
+
+    def __init__(self) -> None:
+        self.loss, self.q, self.n, self.tutor, self.steps = 0.0, 0.0, 0, 0, 0
+
+    def clear(self) -> None:
+        self.loss, self.q, self.n, self.tutor, self.steps = 0.0, 0.0, 0, 0, 0
+
+    def pop(self, *, step: int, episodes: int, epsilon: float, tau: float, updates: int,
+            recent: Iterable[float], seconds: float) -> dict[str, float]:
+        """The window's means (see ``DQN.pop_metrics``), and a new window."""
+        recent = list(recent)
+        out: dict[str, float] = {
+            "step": float(step), "episodes": float(episodes),
+            "loss": self.loss / self.n if self.n else math.nan,
+            "q_mean": self.q / self.n if self.n else math.nan,
+            "epsilon": epsilon, "tau": tau,
+            "tutor_share": self.tutor / self.steps if self.steps else 0.0,
+            "updates": float(updates),
+            "recent_return": float(np.mean(recent)) if recent else math.nan,
+            "sps": self.steps / seconds if seconds > 0 else math.nan,
+        }
+        self.clear()
+        return out
+
+    def state_dict(self) -> dict[str, float | int]:
+        return {"loss": float(self.loss), "q": float(self.q), "n": int(self.n),
+                "tutor": int(self.tutor), "steps": int(self.steps)}
+
+    def load_state_dict(self, saved: Any) -> None:
+        """Restore :meth:`state_dict`; anything else (checkpoints of older versions have
+        none) starts a new window."""
+        self.clear()
+        if isinstance(saved, Mapping):
+            for k in ("loss", "q"):
+                if k in saved:
+                    setattr(self, k, float(saved[k]))
+            for k in ("n", "tutor", "steps"):
+                if k in saved:
+                    setattr(self, k, int(saved[k]))
+
+
+def play(policy: Callable[[Any, Any], int], env: Any, episodes: int, *, seed: int,
+         max_episode_steps: int | None = None) -> list[float]:
+    """Each episode's raw return with ``policy(obs, info) -> action`` on ``env``, episode
+    ``i`` reset with a seed derived from ``(seed, i)``."""
+    returns: list[float] = []
+    for i in range(episodes):
+        obs, info = env.reset(seed=seed * 100_003 + i)
+        total, n, over = 0.0, 0, False
+        while not over:
+            obs, reward, terminated, truncated, info = env.step(policy(obs, info))
+            total += float(reward)
+            n += 1
+            over = bool(terminated or truncated) or (
+                max_episode_steps is not None and n >= max_episode_steps)
+        returns.append(total)
+    return returns
+
+
+def progress_bar(total: int) -> Any:
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, unit="step", dynamic_ncols=True, mininterval=1.0, smoothing=0.05)
+
+
+def postfix(sps: float, recent: Iterable[float], tau: float | None, epsilon: float) -> str:
+    """The progress bar's line: speed, mean of the last 20 returns, tau (None: no tutor),
+    epsilon."""
+    last = list(recent)[-20:]
+    ret = f"{np.mean(last):.1f}" if last else "-"
+    shown = f" tau={tau:.2f}" if tau is not None else ""
+    return f"sps={sps:.0f} return={ret}{shown} eps={epsilon:.2f}"

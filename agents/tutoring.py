@@ -1,0 +1,159 @@
+"""Tutor4RL's timing: advice a step early, feedback a step late.
+
+The loop of :mod:`agents.dqn` needs the tutor's advice for a state *before* it acts there (tau
+draws on it, its constrain mask restricts the action) and must store the NEXT state's mask with
+each transition (the TD target's max uses it), so the advice for ``s'`` is fetched right after
+the env step and becomes the current advice of the next iteration. Feedback about step ``t``
+carries the one-step advantage ``r + γ·V(s') − V(s)``, and ``V(s')`` is known only once the
+next iteration has computed Q(s', ·): the feedback waits (:class:`Pending`) until then — or is
+sent at once when ``s'`` is terminal (``V = 0``) or the episode was cut (one extra forward).
+
+:class:`Tutoring` holds all of that state — the current advice, the pending feedback — and
+the one guarantee about masks the agent relies on: a mask allows some action
+(:meth:`Tutoring.advise`). ``knowfn.Tutor`` never returns an empty one; a third-party tutor
+might, and that state is then read as all-allowed, counted and warned about once. With that
+guarantee the masked choices below need no fallback of their own.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from agents.schedules import AgentState
+from knowfn.protocol import Advice, TutorProtocol
+
+
+@dataclass(slots=True)
+class Pending:
+    """Feedback for the previous step, sent once V(s') is known."""
+
+    advice: Advice
+    action: int
+    q: npt.NDArray[np.float32]
+    followed: bool
+    reward: float
+
+
+class Tutoring:
+    """``Tutoring(tutor, state, masks_on=..., gamma=..., always=...)``: the advice/feedback
+    state of one agent. ``always``: advise every step (``DQNConfig.advise == "always"``), else
+    only while tau > 0. ``state`` (the agent's) is read for the empty-mask warning only."""
+
+    __slots__ = ("advice", "always", "empty_masks", "gamma", "masks_on", "pending", "state",
+                 "tutor")
+
+    def __init__(self, tutor: TutorProtocol, state: AgentState, *, masks_on: bool,
+                 gamma: float, always: bool) -> None:
+        self.tutor = tutor
+        self.masks_on = masks_on
+        self.gamma = gamma
+        self.always = always
+        self.advice: Advice | None = None
+        """The advice for the current state (None: not asked)."""
+        self.pending: Pending | None = None
+        """Feedback about the previous step, waiting for V of the current state."""
+        self.empty_masks = 0
+        """Masks from a third-party tutor that forbade everything (read as all-allowed)."""
+        self.state = state
+
+    # ------------------------------------------------------------------------- episodes
+    def start(self, obs: Any, info: Mapping[str, Any], tau: float) -> None:
+        """A new episode: nothing pending; advice for its first state when advising."""
+        self.pending = None
+        self.advice = self.advise(obs, info) if (self.always or tau > 0.0) else None
+
+    def clear(self) -> None:
+        """Forget the episode in progress (its end, an evaluation on the training env, a
+        checkpoint load)."""
+        self.advice = self.pending = None
+
+    # ------------------------------------------------------------------------- advice
+    def advise(self, obs: Any, info: Mapping[str, Any], *, record: bool = True) -> Advice:
+        """The tutor's advice, with a mask that allows some action (see the module
+        docstring). ``record=False``: an evaluation query (the tutor's report keeps
+        describing training states only)."""
+        advice = self.tutor.advise(obs, info) if record else \
+            self.tutor.advise(obs, info, record=False)
+        if advice.mask.any():
+            return advice
+        self.empty_masks += 1
+        if self.empty_masks == 1:
+            warnings.warn(f"the tutor ({type(self.tutor).__name__}) returned a mask that "
+                          f"forbids every action at step {self.state.step}; that state is treated "
+                          f"as all-allowed (counted in agent.empty_masks, warned once). A "
+                          f"tutor should never forbid everything: knowfn.Tutor resolves "
+                          f"conflicting constrains in listed order", RuntimeWarning,
+                          stacklevel=4)
+        return dataclasses.replace(advice, mask=np.ones_like(advice.mask))
+
+    def next_advice(self, obs: Any, info: Mapping[str, Any], tau: float, terminated: bool,
+                    truncated: bool) -> Advice | None:
+        """Advice for the state the env step led to, when it will be used: as the next
+        current advice, or (masks on, the episode cut) for the mask of the TD target's max."""
+        if (self.always or tau > 0.0) and (
+                not (terminated or truncated) or (not terminated and self.masks_on)):
+            return self.advise(obs, info)
+        return None
+
+    def mask(self, advice: Advice | None) -> npt.NDArray[np.bool_] | None:
+        """The constrain mask that applies (None: everything allowed, or masks off)."""
+        return advice.mask if (advice is not None and self.masks_on) else None
+
+    # ------------------------------------------------------------------------- feedback
+    def value(self, q: npt.NDArray[np.float32], advice: Advice | None) -> float:
+        """V(s) = max over the allowed actions of Q(s, ·)."""
+        if advice is not None and self.masks_on:
+            return float(q[advice.mask].max())
+        return float(q.max())
+
+    def resolve(self, q: npt.NDArray[np.float32], advice: Advice | None) -> None:
+        """Send the pending feedback now that Q of its next state (``q``, with that state's
+        ``advice``) is known."""
+        p = self.pending
+        if p is not None:
+            self.send(p, self.value(q, advice))
+
+    def record(self, advice: Advice, action: int, q: npt.NDArray[np.float32] | None,
+               followed: bool, reward: float, done: bool) -> None:
+        """Feedback about the step just taken: at once without Q-values (warm-up) or when
+        ``s'`` is terminal (V = 0); else pending until V(s') is known (:meth:`resolve`)."""
+        if q is None:
+            self.tutor.feedback(advice, action=action, q_values=None, followed=followed)
+            return
+        pending = Pending(advice, action, q, followed, reward)
+        if done:
+            self.send(pending, 0.0)
+        else:
+            self.pending = pending
+
+    def send(self, p: Pending, v_next: float) -> None:
+        """Tell the tutor about a past step: raw Q(s, ·) (all actions), the action taken,
+        whether it was the tutor's (the tau draw chose it), and the one-step advantage
+        estimate ``r + γ·V(s') − V(s)`` of that action with masked maxima."""
+        adv = p.reward + self.gamma * v_next - self.value(p.q, p.advice)
+        self.tutor.feedback(p.advice, action=p.action, q_values=p.q, followed=p.followed,
+                            td_advantage=adv)
+        self.pending = None
+
+
+# ----------------------------------------------------------------------------- masked actions
+def greedy(q: npt.NDArray[np.float32], mask: npt.NDArray[np.bool_] | None) -> int:
+    """argmax of ``q`` over the allowed actions (``mask`` never forbids all of them)."""
+    if mask is None or mask.all():
+        return int(q.argmax())
+    return int(np.where(mask, q, -np.inf).argmax())
+
+
+def random_action(rng: np.random.Generator, mask: npt.NDArray[np.bool_] | None,
+                  n_actions: int) -> int:
+    """A uniformly random allowed action (``mask`` None: any of ``n_actions``)."""
+    if mask is None:
+        return int(rng.integers(n_actions))
+    return int(rng.choice(np.flatnonzero(mask)))
