@@ -37,6 +37,9 @@ if TYPE_CHECKING:
     from agents.replay import Batch
 
 
+_MEAN = 1  # torch's reduction enum for "mean" (torch.nn._reduction.get_enum("mean"))
+
+
 class UpdateStats(NamedTuple):
     """What one gradient update reports."""
 
@@ -138,7 +141,13 @@ class Learner:
                 target = b.rewards + cfg.gamma * torch.where(b.dones, 0.0, next_v)
         q_taken = q_all.gather(1, b.actions.unsqueeze(1)).squeeze(1)
         if cfg.loss == "huber":
-            loss = F.smooth_l1_loss(q_taken, target, beta=cfg.huber_delta)
+            # F.smooth_l1_loss's kernel, without its wrapper (a broadcast of equal shapes,
+            # checks): the same numbers, measurably cheaper for small networks
+            if cfg.huber_delta > 0:
+                loss = torch._C._nn.smooth_l1_loss(q_taken, target, _MEAN,  # type: ignore[arg-type]
+                                                   cfg.huber_delta)
+            else:
+                loss = F.smooth_l1_loss(q_taken, target, beta=0.0)
         else:
             loss = F.mse_loss(q_taken, target)
         if cfg.margin_loss > 0.0:  # DQfD large margin on the tutor's transitions

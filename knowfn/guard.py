@@ -97,3 +97,26 @@ def describe_exception(exc: BaseException) -> str:
         return (f"raised {exc!r} ({type(exc).__name__} is not an Exception, but a knowledge "
                 f"function cannot end training)")
     return f"raised {exc!r}"
+
+
+def slow_call_warnings(labels: list[str], ns: list[int], n: int,
+                       limit_ns: float) -> list[tuple[str, str]]:
+    """(key, message) for each function whose mean time per call over ``n`` timed calls
+    exceeds ``limit_ns``, or, when none does, for the whole advise if the functions together
+    do (the tutor warns once per key)."""
+    out = []
+    for label, total in zip(labels, ns, strict=True):
+        if total / n > limit_ns:
+            out.append(("slow:" + label, (
+                f"{label} takes {total / n / 1e6:.3g} ms per call on average over {n} calls "
+                f"(more than slow_call_ms={limit_ns / 1e6:g}); the tutor calls it on every "
+                f"env step, so training runs at most {1e9 * n / total:.3g} steps/s. Make it "
+                f"cheaper (compute shared work once, as a feature), or raise "
+                f"Tutor(slow_call_ms=...) (warned once)")))
+    together = sum(ns)
+    if not out and together / n > limit_ns:
+        out.append(("__slow_advise__", (
+            f"the tutor's functions take {together / n / 1e6:.3g} ms per advised state "
+            f"together (more than slow_call_ms={limit_ns / 1e6:g}); report(timing=True) "
+            f"shows each one's us_per_call (warned once)")))
+    return out

@@ -27,9 +27,14 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+from knowfn.analysis import FEATURE
 from knowfn.errors import KnowfnError
+
+if TYPE_CHECKING:
+    from knowfn.accuracy import AccuracyTracker
+    from knowfn.core import KnowledgeFunction
 
 COLUMNS: tuple[str, ...] = (
     "name", "kind", "coverage", "overlaps", "conflicts", "undefined", "faults", "followed",
@@ -150,3 +155,34 @@ class AccuracyReport:
         from knowfn.runs.atomic import atomic_write
 
         atomic_write(path, self.to_json() + "\n")
+
+
+def tutor_report(functions: Sequence[KnowledgeFunction], feature_names: Sequence[str],
+                 summaries: Sequence[Any], tracker: AccuracyTracker,
+                 weights: Mapping[str, float], overruled: Sequence[int],
+                 us_per_call: Sequence[float | None], meta: Mapping[str, Any]
+                 ) -> AccuracyReport:
+    """The report of a tutor: one row per function, then one per feature, from the vote
+    log's ``summaries`` (functions first, in order, then features) and the accuracy
+    ``tracker``; ``weights`` are the guides' effective weights."""
+    rows: list[dict[str, Any]] = []
+    nf = len(functions)
+    for i, (f, s) in enumerate(zip(functions, summaries[:nf], strict=True)):
+        row: dict[str, Any] = {"name": f.name, "kind": f.kind.value, "coverage": s.coverage,
+                               "overlaps": s.overlaps, "conflicts": s.conflicts,
+                               "undefined": s.undefined, "faults": s.faults,
+                               "us_per_call": us_per_call[i]}
+        if f.is_guide:
+            g = tracker.guides[f.name]
+            row.update(followed=g.followed,
+                       policy_agreement=g.agree_sum / g.evidence_n if g.evidence_n else None,
+                       advantage=g.adv_sum / g.evidence_n if g.evidence_n else None,
+                       weight=weights[f.name], prior=f.weight, evidence=g.evidence_n)
+        else:
+            row.update(blocked=tracker.constrains[f.name], overruled=overruled[i])
+        rows.append(row)
+    for j, (name, s) in enumerate(zip(feature_names, summaries[nf:], strict=True)):
+        rows.append({"name": name, "kind": FEATURE, "coverage": s.coverage,
+                     "undefined": s.undefined, "faults": s.faults,
+                     "us_per_call": us_per_call[nf + j]})
+    return AccuracyReport.from_records(rows, dict(meta))

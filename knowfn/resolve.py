@@ -14,7 +14,7 @@ too): iterative, so a long chain of features cannot hit the recursion limit.
 from __future__ import annotations
 
 import operator
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -185,3 +185,60 @@ def fast_caller(step: Step) -> Callable[[list[Any]], Any]:
         return lambda values: fn(values[s])
     get = operator.itemgetter(*slots)
     return lambda values: fn(*get(values))
+
+
+def tutor_actions(fns: Sequence[KnowledgeFunction], given: Sequence[str] | None,
+                  carried: Sequence[str] | None) -> tuple[str, ...]:
+    """The tutor's action names: given, carried by a rule set, or declared by the functions
+    (which must all agree)."""
+    declared = [(f, f.actions) for f in fns if f.actions is not None]
+    if isinstance(given, str):
+        raise ResolutionError(f"actions must be a list of names, got the string {given!r}; "
+                              f"write actions=[{given!r}, ...]")
+    if given is not None:
+        actions = tuple(given)
+    elif carried is not None:
+        actions = tuple(carried)
+    elif declared:
+        actions = declared[0][1] or ()
+    else:
+        raise ResolutionError("no function declares its actions; pass actions=[...] to the "
+                              "Tutor (e.g. the env's action names)")
+    if not actions or len(set(actions)) != len(actions):
+        raise ResolutionError(f"actions must be non-empty and unique, got {list(actions)}")
+    for f, acts in declared:
+        if acts != actions:
+            raise ResolutionError(
+                f"{f.kind} {f.name!r} ({f.source or '?'}) was written for actions "
+                f"{list(acts or ())}, but the tutor's actions are {list(actions)}; "
+                f"declare the same actions, in the same order"
+            )
+    return actions
+
+
+def feature_labels(features: Sequence[Feature]) -> list[str]:
+    """Report names of features: the name, plus where it came from when two share it."""
+    names = [f.name for f in features]
+    return [f"{f.name} ({f.source or '?'})" if names.count(f.name) > 1 else f.name
+            for f in features]
+
+
+def checked_functions(functions: Iterable[Any]) -> list[KnowledgeFunction]:
+    """The functions a tutor is built from: knowledge functions only, uniquely named, at
+    least one."""
+    fns = list(functions)
+    for f in fns:
+        if not isinstance(f, KnowledgeFunction):
+            raise ResolutionError(f"Tutor takes knowledge functions (decorated with "
+                                  f"@knowfn.guide/@knowfn.constrain, or loaded rules), "
+                                  f"got {f!r}")
+    seen: dict[str, KnowledgeFunction] = {}
+    for f in fns:
+        if f.name in seen:
+            raise ResolutionError(f"two functions are called {f.name!r}: at "
+                                  f"{seen[f.name].source or '?'} and at {f.source or '?'}; "
+                                  f"rename one")
+        seen[f.name] = f
+    if not fns:
+        raise ResolutionError("a Tutor needs at least one guide or constrain function")
+    return fns

@@ -13,41 +13,26 @@ broken by a seeded RNG (deterministic under ``seed``). When every voted action i
 forbidden, the advice's action is ``None`` (the agent then acts on its own, within the
 mask) rather than an allowed action no guide asked for.
 
-Guarantees against misbehaving knowledge functions (each checked by
-``tests/adversarial/test_tutor_guarantees.py``):
+Guarantees against misbehaving knowledge functions (docs/security.md states each one and
+the test in ``tests/adversarial/test_tutor_guarantees.py`` that checks it):
 
-* **Read-only state.** Functions and features see ``obs`` as a read-only *view* of the
-  caller's array (never a copy: advising stays cheap), ``info`` as a read-only mapping
-  (``types.MappingProxyType``; arrays in it are read-only views too, lists tuples), and
-  arrays that features return as read-only views (other values features return are shared
-  as they are: return tuples, not lists, from a feature). A function that writes into its state
-  (``obs[:] = -5.0``) raises there, which is a fault: it abstains, is counted and warned
-  about once, and no other function, the agent or its replay buffer ever sees the change.
-  This guards against mistakes, not malice: Python knowledge functions are trusted code.
-* **The mask is never empty.** Constrains are applied one by one, in the order they are
-  listed. A constrain that forbids every action *on its own* is a fault of that constrain
-  (it abstains there, counted under ``faults``, warned once); the others still apply. When
-  valid constrains *jointly* forbid everything, constrains listed first take precedence: a
-  constrain whose ban would leave no action allowed, given the bans already applied, is
-  skipped in that state (counted per constrain as ``overruled`` and per state as
-  ``all_forbidden`` in the report's meta, warned once). So ``Advice.mask`` always allows
-  at least one action and honours every constrain that could be honoured, in list order:
-  list the constrain that matters most (safety) first.
-* **Finite votes.** Prior weights are bounded (``knowfn.core.MAX_WEIGHT``); learned weights
-  are kept finite and non-negative, and when their sum could overflow the vote uses them
-  divided by their maximum (same argmax, same ties), so the combined vote is always finite
-  and choosing never fails.
-* **Nothing a function does ends training.** Any exception — ``SystemExit`` and every other
-  ``BaseException`` included, except ``KeyboardInterrupt`` and ``GeneratorExit``, which
-  keep meaning "stop" — is a counted fault (``strict=True`` raises
-  :class:`~knowfn.errors.KnowledgeFault` instead).
-* **Slow functions are visible.** Every call is timed (``time.perf_counter_ns``) in the
-  first 64 advised states and in one state in 16 after that, through separate timed
-  callers, so the other states pay nothing for it. ``report(timing=True)`` fills the
-  ``us_per_call`` column with the mean per call; a function (or all of them together) whose
-  mean exceeds ``slow_call_ms`` (default 5 ms; None = never warn) after 32 timed calls is
-  warned about once, by name, with the steps/s it limits training to. A function that
-  never returns cannot be stopped from inside the process; only its returns are timed.
+* **Read-only state**: functions and features see ``obs`` as a read-only view (never a
+  copy), ``info`` as a read-only mapping and feature arrays read-only (:mod:`knowfn.guard`);
+  a write raises there and is a counted fault. Mistakes, not malice: Python is trusted code.
+* **The mask is never empty**: constrains apply in listed order; one that forbids every
+  action on its own is a fault; one whose ban would leave nothing allowed after the bans
+  before it is skipped there (``overruled``; ``all_forbidden`` per state). List the
+  constrain that matters most first.
+* **Finite votes**: prior weights are bounded (``knowfn.core.MAX_WEIGHT``), learned ones
+  kept finite and >= 0, and a sum that could overflow votes with weights divided by their
+  max (same argmax, same ties).
+* **Nothing a function does ends training**: every exception, ``SystemExit`` included, is
+  a counted fault, except ``KeyboardInterrupt`` and ``GeneratorExit`` (``strict=True``
+  raises :class:`~knowfn.errors.KnowledgeFault` instead).
+* **Slow functions are visible**: calls are timed in the first 64 advised states and in
+  one in 16 after that (separate timed callers: the other states pay nothing);
+  ``report(timing=True)`` fills ``us_per_call``, and a function (or all together) slower
+  than ``slow_call_ms`` (default 5 ms) after 32 timed calls is warned about once, by name.
 """
 
 from __future__ import annotations
@@ -64,19 +49,26 @@ import numpy as np
 from knowfn.accuracy import AccuracyTracker
 from knowfn.analysis import FEATURE, VoteLog
 from knowfn.core import Feature, Kind, KnowledgeFunction
-from knowfn.errors import KnowfnWarning, KnowledgeFault, ResolutionError, Undefined
+from knowfn.errors import KnowfnWarning, KnowledgeFault, Undefined
 from knowfn.guard import (
     PASS_THROUGH,
     clean_weight,
     describe_exception,
     readonly,
     readonly_array,
+    slow_call_warnings,
     timed_caller,
 )
 from knowfn.protocol import ABSTAIN, FAULT, OVERRULED, UNDEFINED, Advice
 from knowfn.registry import Registry, default_registry
-from knowfn.report import AccuracyReport
-from knowfn.resolve import build_plan, fast_caller
+from knowfn.report import AccuracyReport, tutor_report
+from knowfn.resolve import (
+    build_plan,
+    checked_functions,
+    fast_caller,
+    feature_labels,
+    tutor_actions,
+)
 from knowfn.votes import BadReturn, constrain_forbidden, guide_vote
 
 STATE_VERSION = 2
@@ -90,33 +82,6 @@ _TIME_ALL = 64
 _TIME_EVERY = 16
 _FIRST_CHECK = 32
 _CHECK_EVERY = 1024
-
-
-def _tutor_actions(fns: Sequence[KnowledgeFunction], given: Sequence[str] | None,
-                   carried: Sequence[str] | None) -> tuple[str, ...]:
-    declared = [(f, f.actions) for f in fns if f.actions is not None]
-    if isinstance(given, str):
-        raise ResolutionError(f"actions must be a list of names, got the string {given!r}; "
-                              f"write actions=[{given!r}, ...]")
-    if given is not None:
-        actions = tuple(given)
-    elif carried is not None:
-        actions = tuple(carried)
-    elif declared:
-        actions = declared[0][1] or ()
-    else:
-        raise ResolutionError("no function declares its actions; pass actions=[...] to the "
-                              "Tutor (e.g. the env's action names)")
-    if not actions or len(set(actions)) != len(actions):
-        raise ResolutionError(f"actions must be non-empty and unique, got {list(actions)}")
-    for f, acts in declared:
-        if acts != actions:
-            raise ResolutionError(
-                f"{f.kind} {f.name!r} ({f.source or '?'}) was written for actions "
-                f"{list(acts or ())}, but the tutor's actions are {list(actions)}; "
-                f"declare the same actions, in the same order"
-            )
-    return actions
 
 
 class Tutor:
@@ -151,27 +116,13 @@ class Tutor:
                                              and slow_call_ms > 0):
             raise ValueError(f"slow_call_ms must be a positive number of milliseconds or None "
                              f"(never warn), got {slow_call_ms!r}")
-        fns = list(functions)
-        for f in fns:
-            if not isinstance(f, KnowledgeFunction):
-                raise ResolutionError(f"Tutor takes knowledge functions (decorated with "
-                                      f"@knowfn.guide/@knowfn.constrain, or loaded rules), "
-                                      f"got {f!r}")
-        seen: dict[str, KnowledgeFunction] = {}
-        for f in fns:
-            if f.name in seen:
-                raise ResolutionError(f"two functions are called {f.name!r}: at "
-                                      f"{seen[f.name].source or '?'} and at {f.source or '?'}; "
-                                      f"rename one")
-            seen[f.name] = f
-        if not fns:
-            raise ResolutionError("a Tutor needs at least one guide or constrain function")
+        fns = checked_functions(functions)
         self._functions = tuple(fns)
         self._options: dict[str, Any] = dict(
             actions=actions, features=tuple(features), registry=registry, seed=seed,
             strict=strict, half_life=half_life, prior_strength=prior_strength,
             slow_call_ms=slow_call_ms)
-        self._actions = _tutor_actions(fns, actions, getattr(functions, "actions", None))
+        self._actions = tutor_actions(fns, actions, getattr(functions, "actions", None))
         n = len(self._actions)
         self._index = {a: i for i, a in enumerate(self._actions)}
         self._onehot = [tuple(1.0 if j == i else 0.0 for j in range(n)) for i in range(n)]
@@ -197,7 +148,7 @@ class Tutor:
             {f.name: f.weight for f in fns if f.is_guide},
             [f.name for f in fns if not f.is_guide],
             half_life=half_life, prior_strength=prior_strength)
-        self._feature_names = _feature_labels(self._options["features"])
+        self._feature_names = feature_labels(self._options["features"])
         self._log = VoteLog([f.kind.value for f in fns] + [FEATURE] * len(plan.features))
         self._no_advice = 0
         self._all_forbidden = 0
@@ -287,26 +238,10 @@ class Tutor:
         self._next_check = self._timed + min(self._timed, _CHECK_EVERY)
         if self._slow_ns is None:
             return
-        n = self._timed
-        limit = self._slow_ns
-        names = [(f"{f.kind} {f.name!r} ({f.source or '?'})") for f in self._functions]
-        names += [f"feature {label!r}" for label in self._feature_names]
-        slow = False
-        for label, ns in zip(names, self._ns, strict=True):
-            if ns / n > limit:
-                slow = True
-                self._warn_once("slow:" + label, (
-                    f"{label} takes {ns / n / 1e6:.3g} ms per call on average over {n} calls "
-                    f"(more than slow_call_ms={limit / 1e6:g}); the tutor calls it on every "
-                    f"env step, so training runs at most {1e9 * n / ns:.3g} steps/s. Make it "
-                    f"cheaper (compute shared work once, as a feature), or raise "
-                    f"Tutor(slow_call_ms=...) (warned once)"))
-        total = sum(self._ns)
-        if not slow and total / n > limit:
-            self._warn_once("__slow_advise__", (
-                f"the tutor's functions take {total / n / 1e6:.3g} ms per advised state "
-                f"together (more than slow_call_ms={limit / 1e6:g}); report(timing=True) "
-                f"shows each one's us_per_call (warned once)"))
+        labels = [f"{f.kind} {f.name!r} ({f.source or '?'})" for f in self._functions]
+        labels += [f"feature {label!r}" for label in self._feature_names]
+        for key, message in slow_call_warnings(labels, self._ns, self._timed, self._slow_ns):
+            self._warn_once(key, message)
 
     def advise(self, obs: Any, info: Mapping[str, Any] | None = None, *,
                record: bool = True) -> Advice:
@@ -474,36 +409,14 @@ class Tutor:
         process, evaluation queries included). It is off by default because timings vary
         from run to run, and a report is a reproducible artefact (same seed, same report).
         """
-        summaries = self._log.summaries()
         us = [x / self._timed / 1e3 if timing and self._timed else None for x in self._ns]
-        rows = []
         t = self._tracker
-        for i, (f, s) in enumerate(zip(self._functions, summaries[:len(self._functions)],
-                                       strict=True)):
-            row: dict[str, Any] = {"name": f.name, "kind": f.kind.value, "coverage": s.coverage,
-                                   "overlaps": s.overlaps, "conflicts": s.conflicts,
-                                   "undefined": s.undefined, "faults": s.faults,
-                                   "us_per_call": us[i]}
-            if f.is_guide:
-                g = t.guides[f.name]
-                row.update(followed=g.followed,
-                           policy_agreement=g.agree_sum / g.evidence_n if g.evidence_n else None,
-                           advantage=g.adv_sum / g.evidence_n if g.evidence_n else None,
-                           weight=self._w[self._guide_pos[f.name]], prior=f.weight,
-                           evidence=g.evidence_n)
-            else:
-                row.update(blocked=t.constrains[f.name], overruled=self._overruled[i])
-            rows.append(row)
-        nf = len(self._functions)
-        for j, (name, s) in enumerate(zip(self._feature_names, summaries[nf:], strict=True)):
-            rows.append({"name": name, "kind": FEATURE, "coverage": s.coverage,
-                         "undefined": s.undefined, "faults": s.faults,
-                         "us_per_call": us[nf + j]})
         meta = {"advised": len(self._log), "no_advice": self._no_advice,
                 "all_forbidden": self._all_forbidden, "feedback": t.feedback_calls,
                 "evidence_steps": t.step, "dropped_q": self._dropped_q,
                 "actions": list(self._actions)}
-        return AccuracyReport.from_records(rows, meta)
+        return tutor_report(self._functions, self._feature_names, self._log.summaries(), t,
+                            self.weights(), self._overruled, us, meta)
 
     # -- checkpointing and pickling ------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
@@ -538,13 +451,6 @@ class Tutor:
 
     def __reduce__(self) -> Any:
         return (_rebuild, (self._functions, self._options, self.state_dict()))
-
-
-def _feature_labels(features: Sequence[Feature]) -> list[str]:
-    """Report names of features: the name, plus where it came from when two share it."""
-    names = [f.name for f in features]
-    return [f"{f.name} ({f.source or '?'})" if names.count(f.name) > 1 else f.name
-            for f in features]
 
 
 def _rebuild(functions: tuple[KnowledgeFunction, ...], options: dict[str, Any],

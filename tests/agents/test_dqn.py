@@ -160,17 +160,17 @@ def test_td_target_max_respects_next_mask() -> None:
     b = rb.sample(8, np.random.default_rng(0))
     assert b.next_mask is not None and not b.next_mask[:, 1].any()
     seen: dict[str, torch.Tensor] = {}
-    orig = torch.nn.functional.smooth_l1_loss
+    orig = torch._C._nn.smooth_l1_loss  # the Huber kernel the learner calls
 
-    def spy(q: torch.Tensor, target: torch.Tensor, **kw: object) -> torch.Tensor:
+    def spy(q: torch.Tensor, target: torch.Tensor, *rest: object) -> torch.Tensor:
         seen["target"] = target
-        return orig(q, target, **kw)  # type: ignore[arg-type]
+        return orig(q, target, *rest)  # type: ignore[arg-type]
 
-    torch.nn.functional.smooth_l1_loss = spy  # type: ignore[assignment]
+    torch._C._nn.smooth_l1_loss = spy
     try:
         a.learner.step(rb.sample(a.config.batch_size, a.replay_rng), 0.0, 0)
     finally:
-        torch.nn.functional.smooth_l1_loss = orig
+        torch._C._nn.smooth_l1_loss = orig
     assert torch.allclose(seen["target"], torch.ones_like(seen["target"]))  # 0 + max allowed=1
 
 

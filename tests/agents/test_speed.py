@@ -335,3 +335,14 @@ def test_the_mlps_direct_forward_equals_its_modules_forward() -> None:
         net = MLP(6, 3, (16, 8), dueling=dueling)
         x = torch.randn(5, 6)
         torch.testing.assert_close(net(x), net.head(net.body(x)), rtol=0, atol=0)
+
+
+def test_the_direct_huber_kernel_is_torchs_smooth_l1_loss() -> None:
+    from torch.nn import _reduction
+
+    from agents import learner
+
+    assert _reduction.get_enum("mean") == learner._MEAN
+    q, t = torch.randn(64, requires_grad=True), torch.randn(64)
+    assert torch.equal(torch._C._nn.smooth_l1_loss(q, t, learner._MEAN, 1.0),  # type: ignore[arg-type]
+                       F.smooth_l1_loss(q, t, beta=1.0))
