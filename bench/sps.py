@@ -52,6 +52,23 @@ def _env(size: int) -> Any:
                     **({} if size in (84, 105) else {"size": size}))
 
 
+def _sb3_clock(warmup: int) -> Any:
+    """An SB3 callback class that notes the wall and CPU clocks when the warm-up ends."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Clock(BaseCallback):
+        start = 0.0
+        cpu = 0.0
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps == warmup:
+                Clock.start = time.perf_counter()
+                Clock.cpu = time.process_time()
+            return True
+
+    return Clock
+
+
 def cartpole_worker(kind: str, warmup: int, steps: int, buffer: int,
                     overrides: list[str]) -> tuple[float, float, int]:
     """CartPole-v1, one update every step, batch 64, a 128×128 MLP, both agents."""
@@ -61,25 +78,16 @@ def cartpole_worker(kind: str, warmup: int, steps: int, buffer: int,
     total = warmup + steps
     if kind in ("sb3", "sb3flush"):
         from stable_baselines3 import DQN as SB3DQN
-        from stable_baselines3.common.callbacks import BaseCallback
 
-        class Clock(BaseCallback):
-            start = 0.0
-
-            def _on_step(self) -> bool:
-                if self.num_timesteps == warmup:
-                    Clock.start = time.perf_counter()
-                    Clock.cpu = time.process_time()
-                return True
-
+        clock = _sb3_clock(warmup)
         model = SB3DQN("MlpPolicy", env, learning_rate=1e-3, buffer_size=buffer,
                        learning_starts=warmup, batch_size=64, gamma=0.99, train_freq=1,
                        gradient_steps=1, target_update_interval=500,
                        exploration_fraction=0.5, exploration_final_eps=0.05,
                        policy_kwargs={"net_arch": [128, 128]}, seed=0, device="cpu",
                        verbose=0)
-        model.learn(total_timesteps=total, callback=Clock())
-        return (time.perf_counter() - Clock.start, time.process_time() - Clock.cpu,
+        model.learn(total_timesteps=total, callback=clock())
+        return (time.perf_counter() - clock.start, time.process_time() - clock.cpu,
                 int(model._n_updates))
     from agents import DQN, DQNConfig
 
@@ -113,16 +121,8 @@ def worker(kind: str, size: int, warmup: int, steps: int, buffer: int, threads: 
     total = warmup + steps
     if kind in ("sb3", "sb3flush"):
         from stable_baselines3 import DQN as SB3DQN
-        from stable_baselines3.common.callbacks import BaseCallback
 
-        class Clock(BaseCallback):
-            start = 0.0
-
-            def _on_step(self) -> bool:
-                if self.num_timesteps == warmup:
-                    Clock.start = time.perf_counter()
-                return True
-
+        clock = _sb3_clock(warmup)
         model = SB3DQN("CnnPolicy", env, learning_rate=2.5e-4, buffer_size=buffer,
                        learning_starts=warmup, batch_size=32, gamma=0.99, train_freq=4,
                        gradient_steps=1, target_update_interval=max(500, total // 50),
@@ -130,8 +130,8 @@ def worker(kind: str, size: int, warmup: int, steps: int, buffer: int, threads: 
                        exploration_fraction=1.0, optimize_memory_usage=False,
                        policy_kwargs={"optimizer_kwargs": {"eps": 1e-7}}, seed=0, device="cpu",
                        verbose=0)
-        model.learn(total_timesteps=total, callback=Clock())
-        seconds = time.perf_counter() - Clock.start
+        model.learn(total_timesteps=total, callback=clock())
+        seconds = time.perf_counter() - clock.start
         updates = int(model._n_updates)
     else:
         import knowfn

@@ -24,27 +24,13 @@ import knowfn
 from agents import DQN, CheckpointError, DQNConfig, checkpoint
 from agents.run import RunError, RunFolder, train
 from knowfn.cli import main
+from tests.agents.fakes import CARTPOLE_RULES as RULES
 
 CFG = DQNConfig(total_steps=700, learning_starts=100, batch_size=16, train_freq=2,
                 target_update_interval=100, mlp_hidden=(16, 16), tau_decay_steps=500,
                 epsilon_decay_steps=500, checkpoint_interval=150, log_interval=100,
                 buffer_size=1000, seed=3)
 
-RULES = """\
-knowfn: 1
-name: cartpole-basics
-actions: [left, right]
-rules:
-  - name: push_right
-    when: obs[2] + 0.5*obs[3] > 0
-    prefer: right
-  - name: push_left
-    when: obs[2] + 0.5*obs[3] <= 0
-    prefer: left
-  - name: not_right_when_fast
-    when: obs[1] > 1.5
-    forbid: [right]
-"""
 
 
 @knowfn.guide(actions=["left", "right"])

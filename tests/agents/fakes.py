@@ -67,3 +67,21 @@ class FakeTutor:
 def good_cartpole(obs: Any) -> int:
     """Push in the direction the pole is falling (scores ~200+)."""
     return 1 if obs[2] + 0.5 * obs[3] > 0 else 0
+
+
+#: The CartPole rule file the CLI and run-folder tests train with (two guides, a constrain).
+CARTPOLE_RULES = """\
+knowfn: 1
+name: cartpole-basics
+actions: [left, right]
+rules:
+  - name: push_right
+    when: obs[2] + 0.5*obs[3] > 0
+    prefer: right
+  - name: push_left
+    when: obs[2] + 0.5*obs[3] <= 0
+    prefer: left
+  - name: not_right_when_fast
+    when: obs[1] > 1.5
+    forbid: [right]
+"""

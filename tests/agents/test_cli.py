@@ -8,22 +8,7 @@ from pathlib import Path
 import pytest
 
 from knowfn.cli import main
-
-RULES = """\
-knowfn: 1
-name: cartpole-basics
-actions: [left, right]
-rules:
-  - name: push_right
-    when: obs[2] + 0.5*obs[3] > 0
-    prefer: right
-  - name: push_left
-    when: obs[2] + 0.5*obs[3] <= 0
-    prefer: left
-  - name: not_right_when_fast
-    when: obs[1] > 1.5
-    forbid: [right]
-"""
+from tests.agents.fakes import CARTPOLE_RULES as RULES
 
 
 @pytest.fixture(scope="module")
