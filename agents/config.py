@@ -1,8 +1,11 @@
 """The agent's configuration: one frozen dataclass, a docstring per field, and presets.
 
-``DQNConfig()`` is a small classic-control preset (CartPole learns in a few thousand steps);
-``DQNConfig.paper()`` is Table 1 of the Tutor4RL paper, with Keras-RL's defaults (the library
-the paper used, its ``dqn_atari.py`` example) for everything the paper does not state;
+``DQNConfig()`` is textbook DQN for small classic-control tasks (CartPole learns in a few
+thousand steps), without knowledge transfer; ``DQNConfig.classic()`` adds it (imitation of
+the tutor, n-step returns, pre-training: docs/transfer.md), as ``DQNConfig.cpu()`` does for
+Breakout at CPU scale; ``DQNConfig.paper()`` is Table 1 of the Tutor4RL paper, with
+Keras-RL's defaults (the library the paper used, its ``dqn_atari.py`` example) for everything
+the paper does not state;
 ``DQNConfig.atari()`` is the usual Nature-DQN / CleanRL Atari setting. Every preset is a plain
 value: derive variants with :meth:`DQNConfig.replace` or ``--set name=value`` on the CLI.
 """
@@ -18,9 +21,19 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 from agents.errors import ConfigError
+from agents.overrides import parse_value, unknown_fields_message
 
 #: Where each preset comes from (recorded in the run folder's config.json).
 PRESETS: tuple[str, ...] = ("classic", "paper", "cpu", "atari")
+
+#: Knowledge transfer in the ``cpu`` preset (docs/transfer.md has the measurements that chose
+#: it): imitation of the tutor on every state, Nair's Q-filter, 10-step returns, DQfD's
+#: pre-training on the warm-up.
+CPU_TRANSFER: dict[str, Any] = dict(imitation=1.0, qfilter=0.0, n_step=10,
+                                    pretrain_updates=2_000, handover="coin")
+#: The same for the ``classic`` preset (small vector tasks: shorter returns, fewer updates).
+CLASSIC_TRANSFER: dict[str, Any] = dict(imitation=1.0, qfilter=0.0, n_step=5,
+                                        pretrain_updates=500, handover="coin")
 
 
 @dataclass(frozen=True, slots=True)
@@ -110,8 +123,30 @@ class DQNConfig:
     each weighted by the learned accuracy of the guides that voted for the action and the
     whole term scaled by the tutoring budget (tau): 0 (default) = off; 1 is a usual value."""
     margin: float = 0.8
-    """The margin ``l`` of that loss (DQfD's 0.8): how far the tutor's action's Q-value must
-    exceed every other action's before the term is 0."""
+    """The margin ``m`` of the supervised losses (DQfD's 0.8): how far the tutor's action's
+    Q-value must exceed every other action's before the term is 0."""
+
+    # --- knowledge transfer: the tutor's knowledge into Q (docs/transfer.md) --------------
+    imitation: float = 0.0
+    """λ of the imitation term (:mod:`agents.imitation`): a large-margin loss towards the
+    tutor's advised action on every stored state, the agent's own included (DAgger), each
+    weighted by the learned trust of the rules behind it, with no tau factor: trusted rules
+    keep shaping Q after the tutor stops acting. 0 = off. Only acts with a tutor."""
+    qfilter: float | None = 0.0
+    """The Q-filter's gap δ: imitation steps aside on a state where the agent's own Q-values
+    prefer another action to the tutor's by more than δ (0: Nair et al.'s filter, wherever
+    its own Q ranks another action first). ``None``: imitate everywhere."""
+    n_step: int = 1
+    """TD targets over ``n`` steps of stored rewards (:mod:`agents.nstep`; DQfD uses 10), so
+    the rewards of the tutor's play reach the states that earned them sooner. 1: one-step."""
+    pretrain_updates: int = 0
+    """DQfD's pre-training: gradient updates on the warm-up buffer (the tutor's play when
+    tau starts at 1) at step ``learning_starts``, before the agent acts on its own, with a
+    target copy every ``target_update_interval / train_freq`` of them. 0 = none."""
+    handover: str = "coin"
+    """How the tutor hands over (:mod:`agents.handover`): ``"coin"`` (the paper: each step
+    the tutor acts with probability tau) or ``"stretch"`` (JSRL: the tutor plays the first
+    tau-fraction of each episode's expected length, the agent the rest)."""
 
     # --- speed (how the update is computed; only overlap_update changes the order of work) --
     precision: str = "auto"
@@ -209,6 +244,15 @@ class DQNConfig:
         if not (self.margin_loss >= 0.0 and self.margin >= 0.0):
             raise ConfigError(f"margin_loss and margin must be >= 0, got {self.margin_loss!r} "
                               f"and {self.margin!r}")
+        if not (self.imitation >= 0.0 and math.isfinite(self.imitation)):
+            raise ConfigError(f"imitation must be a finite number >= 0, got {self.imitation!r}")
+        if self.qfilter is not None and not self.qfilter >= 0.0:
+            raise ConfigError(f"qfilter must be >= 0 or None, got {self.qfilter!r}")
+        if self.n_step < 1 or self.pretrain_updates < 0:
+            raise ConfigError(f"n_step must be >= 1 and pretrain_updates >= 0, got "
+                              f"{self.n_step!r} and {self.pretrain_updates!r}")
+        if self.handover not in ("coin", "stretch"):
+            raise ConfigError(f"handover must be 'coin' or 'stretch', got {self.handover!r}")
         if self.advise not in ("always", "while_tau"):
             raise ConfigError(f"advise must be 'always' or 'while_tau', got {self.advise!r}")
         if self.max_grad_norm is not None and self.max_grad_norm <= 0:
@@ -220,8 +264,9 @@ class DQNConfig:
     # --- presets ---------------------------------------------------------------------------
     @classmethod
     def classic(cls, **overrides: Any) -> DQNConfig:
-        """Small vector-observation tasks (CartPole): the defaults."""
-        return cls(**overrides)
+        """Small vector-observation tasks (CartPole): the defaults plus knowledge transfer
+        (:data:`CLASSIC_TRANSFER`; it acts only with a tutor, n-step returns aside)."""
+        return cls(**{**CLASSIC_TRANSFER, **overrides})
 
     @classmethod
     def paper(cls, **overrides: Any) -> DQNConfig:
@@ -270,7 +315,7 @@ class DQNConfig:
             total_steps=t, learning_starts=max(1_000, t // 20), buffer_size=min(1_000_000, t),
             target_update_interval=max(500, t // 50), epsilon_decay_steps=t,
             tau_decay_steps=max(1, t // 2), checkpoint_interval=max(5_000, t // 10),
-            log_interval=max(1_000, t // 50),
+            log_interval=max(1_000, t // 50), **CPU_TRANSFER,
         )
         values.update(overrides)
         return cls.paper(**values).replace(preset="cpu")
@@ -306,7 +351,7 @@ class DQNConfig:
         """A copy with some fields changed (validated like the constructor)."""
         unknown = sorted(set(changes) - set(self.field_names()))
         if unknown:
-            raise ConfigError(_unknown_message(unknown))
+            raise ConfigError(unknown_fields_message(unknown, self.field_names()))
         return dataclasses.replace(self, **changes)
 
     @classmethod
@@ -325,7 +370,7 @@ class DQNConfig:
     def from_dict(cls, data: Mapping[str, Any]) -> DQNConfig:
         unknown = sorted(set(data) - set(cls.field_names()))
         if unknown:
-            raise ConfigError(_unknown_message(unknown))
+            raise ConfigError(unknown_fields_message(unknown, cls.field_names()))
         values = dict(data)
         if "mlp_hidden" in values:
             values["mlp_hidden"] = tuple(int(x) for x in values["mlp_hidden"])
@@ -341,39 +386,6 @@ class DQNConfig:
             if not sep or not name:
                 raise ConfigError(f"--set expects name=value, got {text!r} (e.g. lr=1e-3)")
             if name not in hints:
-                raise ConfigError(_unknown_message([name]))
-            changes[name] = _parse_value(name, hints[name], raw.strip())
+                raise ConfigError(unknown_fields_message([name], self.field_names()))
+            changes[name] = parse_value(name, hints[name], raw.strip())
         return self.replace(**changes)
-
-
-def _unknown_message(names: list[str]) -> str:
-    import difflib
-
-    known = DQNConfig.field_names()
-    parts = []
-    for n in names:
-        close = difflib.get_close_matches(n, known, n=1)
-        parts.append(f"{n!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
-    return f"unknown config field {', '.join(parts)}; fields are: {', '.join(known)}"
-
-
-def _parse_value(name: str, hint: Any, raw: str) -> Any:
-    text = str(hint)
-    try:
-        if raw.lower() in ("none", "null") and "None" in text:
-            return None
-        if hint is bool:
-            if raw.lower() in ("1", "true", "yes", "on"):
-                return True
-            if raw.lower() in ("0", "false", "no", "off"):
-                return False
-            raise ValueError(raw)
-        if hint is int:
-            return int(float(raw)) if "e" in raw.lower() else int(raw)
-        if hint is float or "float" in text:
-            return float(raw)
-        if "tuple" in text:
-            return tuple(int(x) for x in raw.replace("(", "").replace(")", "").split(",") if x)
-        return raw
-    except ValueError:
-        raise ConfigError(f"--set {name}={raw}: expected a value of type {text}") from None

@@ -1,16 +1,19 @@
 """A DQN (Mnih et al. 2015) that learns with a tutor (Tutor4RL, Listing 2).
 
-Read :meth:`DQN.learn` top to bottom: it is the whole algorithm, CleanRL's loop plus three
-collaborators. Per env step: (1) Q-values of the current state, when they will be used (after
-the warm-up, for a greedy action, or for a schedule that reads them); (2) the tutor's advice
-for it, fetched after the previous env step, then tau and epsilon; (3) with probability tau the
-tutor's action, else epsilon-greedy on Q, both within the constrain mask; (4) the env step, the
-transition stored with the NEXT state's mask (the TD target's max uses it); (5) feedback to the
-tutor about the step, now if V(s') is known, else at the next step (:mod:`agents.tutoring`
-keeps that timing); (6) every ``train_freq`` steps after the warm-up one gradient update,
-submitted to the updater (:mod:`agents.updaters`: now, or overlapped with the next steps, in
-this process or a forked one; the update itself is :meth:`agents.learner.Learner.step`), and
-every ``target_update_interval`` steps a target copy.
+Read :meth:`DQN.learn` top to bottom: it is the whole algorithm, CleanRL's loop plus a few
+collaborators. Per env step: (0) at the end of the warm-up, DQfD's pre-training updates
+(``pretrain_updates``); (1) Q-values of the current state, when they will be used (after the
+warm-up, for a greedy action, or for a schedule that reads them); (2) the tutor's advice for
+it, fetched after the previous env step, then tau and epsilon; (3) the tutor's action when the
+handover says so (:mod:`agents.handover`: with probability tau, or in the first stretch of the
+episode), else epsilon-greedy on Q, both within the constrain mask; (4) the env step, the
+transition stored with the NEXT state's mask (the TD target's max uses it) and the tutor's
+label for the state (:mod:`agents.imitation`); (5) feedback to the tutor about the step, now if
+V(s') is known, else at the next step (:mod:`agents.tutoring` keeps that timing); (6) every
+``train_freq`` steps after the warm-up one gradient update, submitted to the updater
+(:mod:`agents.updaters`: now, or overlapped with the next steps, in this process or a forked
+one; the update itself is :meth:`agents.learner.Learner.step`), and every
+``target_update_interval`` steps a target copy.
 """
 
 from __future__ import annotations
@@ -26,14 +29,18 @@ import numpy.typing as npt
 import torch
 from torch import nn
 
-from agents import agent_state, speed, updaters
+from agents import agent_state, evaluation, speed, updaters
+from agents.acting import QReader
 from agents.config import DQNConfig
-from agents.errors import EnvError, NonFiniteError
+from agents.episodes import Episode
+from agents.errors import EnvError
+from agents.handover import Handover
 from agents.learner import Learner, UpdateStats, flush_denormal_is_on
 from agents.margin import coefficient as margin_coefficient
 from agents.margin import stored_weight
-from agents.metrics import LearnResult, Metrics, play, postfix, progress_bar
+from agents.metrics import LearnResult, Metrics, postfix, progress_bar
 from agents.networks import QNetworkFactory, check_network, default_q_network, env_spaces
+from agents.pretrain import pretrain
 from agents.replay import ReplayBuffer, make_replay
 from agents.schedules import AgentState, Schedule
 from agents.schedules import make as make_schedule
@@ -91,6 +98,8 @@ class DQN:
         self.masks_on = tutor is not None and cfg.use_masks
         self.replay = replay or make_replay(self.obs_space, self.n_actions, cfg.buffer_size,
                                             store_masks=self.masks_on)
+        self.replay.set_n_step(cfg.n_step, cfg.gamma)
+        self.handover = Handover(cfg.handover)
         self.tau_schedule = tau_schedule or make_schedule(
             cfg.tau_schedule, cfg.tau_start, cfg.tau_end, cfg.tau_decay_steps)
         self.epsilon_schedule = epsilon_schedule or make_schedule(
@@ -107,16 +116,8 @@ class DQN:
         self.resets = 0
         self.updates = 0
         self.history = LearnResult()
-        # the episode in progress (not checkpointed: checkpoints are taken between episodes)
-        self._obs: Any = None
-        self._ep_return = 0.0
-        self._ep_len = 0
-        self._ep_tutor = 0
-        self._lives: int | None = None
-        self._new_episode = True
-        # preallocated input for single-state forwards and running metrics
-        self._obs_np = np.zeros((1, *obs_shape), obs_dtype)
-        self._obs_t = torch.from_numpy(self._obs_np)
+        self.episode = Episode()  # the one in progress (not checkpointed)
+        self.read_q = QReader(obs_shape, obs_dtype, cfg.lr)  # single-state forwards
         self.last_tau = cfg.tau_start
         self.last_epsilon = cfg.epsilon_start
         self.metrics = Metrics()  # the current log window (pop_metrics)
@@ -193,14 +194,21 @@ class DQN:
         act = updater.acting_net  # read again whenever an update may have finished
         masks_on, needs_q, n_actions = self.masks_on, self._needs_q, self.n_actions
         margin = cfg.margin_loss if tut is not None else 0.0
-        window = self.metrics
+        window, ep, handover = self.metrics, self.episode, self.handover
         try:
             while self.step < end:
-                obs, t = self._obs, self.step
+                obs, t = ep.obs, self.step
                 st.step = t
                 if obs is None:
                     obs = self._reset()
                 learning = t >= cfg.learning_starts
+
+                # 0. DQfD's pre-training on the warm-up's (the tutor's) play, before acting
+                if t == cfg.learning_starts and cfg.pretrain_updates > 0 and tut is not None:
+                    pretrain(cfg.pretrain_updates, step=t, config=cfg, updater=updater,
+                             learner=self.learner, replay=self.replay, rng=self.replay_rng,
+                             margin_coef=margin_coefficient(margin, self.tau_schedule, st))
+                    act = updater.acting_net
 
                 # 1. Q-values of the current state, when they will be used
                 q = self._q_values(obs, act) if (learning and tut is not None) or needs_q \
@@ -216,15 +224,19 @@ class DQN:
                     st.mask = advice.mask if advice is not None else None
                     st.tutor_action = advice.action if advice is not None else None
                     tau = self.last_tau = self.tau_schedule(st)
+                    if ep.length == 0:
+                        handover.begin(tau, self.history.episode_lengths)
                     mask = advice.mask if (advice is not None and masks_on) else None
                 else:
                     advice, mask = None, None
                     tau = self.last_tau = 0.0
                 eps = self.last_epsilon = self.epsilon_schedule(st)
 
-                # 3. Listing 2: tutor with probability tau, else epsilon-greedy on Q (masked)
+                # 3. Listing 2: the tutor when the handover says so (coin: with probability
+                #    tau), else epsilon-greedy on Q (masked)
                 followed = False
-                if advice is not None and advice.action is not None and rng.random() < tau:
+                if advice is not None and advice.action is not None and \
+                        handover.tutor_acts(rng, tau, ep.length):
                     action, followed = int(advice.action), True
                 elif rng.random() < eps:
                     action = random_action(rng, mask, n_actions)
@@ -236,22 +248,19 @@ class DQN:
                 # 4. env step; advice for the next state; store the transition
                 next_obs, reward, terminated, truncated, info = self.env.step(action)
                 reward = float(reward)
-                life_lost = False
-                if cfg.terminal_on_life_loss and "lives" in info:
-                    lives = int(info["lives"])
-                    life_lost = self._lives is not None and lives < self._lives
-                    self._lives = lives
-                done = bool(terminated) or life_lost
+                done = bool(terminated) or (cfg.terminal_on_life_loss and ep.life_lost(info))
                 r_learn = max(-1.0, min(1.0, reward)) if cfg.clip_rewards else reward
                 episode_over = bool(terminated) or bool(truncated)
                 next_advice = tut.next_advice(next_obs, info, tau, terminated, truncated) \
                     if tut is not None else None
                 next_mask = next_advice.mask if (next_advice is not None and masks_on) \
                     else None
-                self.replay.add(obs, action, r_learn, next_obs, done, next_mask,
-                                self._new_episode, followed, stored_weight(advice, action)
-                                if followed and margin > 0.0 else 0.0)
-                self._new_episode = False
+                label = -1 if advice is None or advice.action is None else int(advice.action)
+                self.replay.add(obs, action, r_learn, next_obs, done, next_mask, ep.new,
+                                followed, stored_weight(advice, action)
+                                if followed and margin > 0.0 else 0.0, label,
+                                stored_weight(advice, label) if label >= 0 else 0.0)
+                ep.new = False
 
                 # 5. feedback about this step: now if V(s') is known (terminal), else next step
                 if advice is not None and tut is not None:
@@ -271,9 +280,7 @@ class DQN:
                     self.learner.sync_target()
 
                 self.step += 1
-                self._ep_return += reward
-                self._ep_len += 1
-                self._ep_tutor += followed
+                ep.count(reward, followed)
                 window.tutor += followed
                 window.steps += 1
                 if episode_over:
@@ -288,7 +295,7 @@ class DQN:
                                    result.episode_lengths[-1], share)
                         act = updater.acting_net  # (a checkpoint finishes the update)
                 else:
-                    self._obs = next_obs
+                    ep.obs = next_obs
                     if tut is not None:
                         tut.advice = next_advice
                 if bar is not None:
@@ -318,20 +325,19 @@ class DQN:
     def _reset(self) -> Any:
         seed = int(np.random.SeedSequence([self.config.seed, self.resets]).generate_state(1)[0])
         self.resets += 1
-        self._obs, info = self.env.reset(seed=seed)
-        self._lives = int(info["lives"]) if "lives" in info else None
-        self._ep_return, self._ep_len, self._ep_tutor = 0.0, 0, 0
-        self._new_episode = True
+        obs, info = self.env.reset(seed=seed)
+        self.episode.begin(obs, info)
         if self.tutoring is not None:
-            self.tutoring.start(self._obs, dict(info), self.last_tau)
-        return self._obs
+            self.tutoring.start(obs, dict(info), self.last_tau)
+        return obs
 
     def _end_episode(self, result: LearnResult) -> float:
-        share = self._ep_tutor / max(1, self._ep_len)
+        ep = self.episode
+        share = ep.tutor_share
         for r in (result, self.history):
-            r.add(self._ep_return, self.step, share, self._ep_len)
+            r.add(ep.ret, self.step, share, ep.length)
         self.state.episode += 1
-        self.state.recent_returns.append(self._ep_return)
+        self.state.recent_returns.append(ep.ret)
         self.state.recent_tutor_share.append(share)
         self.abandon_episode()
         return share
@@ -342,24 +348,11 @@ class DQN:
         self.tutor = None
 
     def _account(self, result: UpdateStats) -> None:
-        loss_value, q_mean = result
         self.updates += 1
-        m = self.metrics
-        m.loss += loss_value
-        m.q += q_mean
-        m.n += 1
+        self.metrics.add_update(result)
 
     def _q_values(self, obs: Any, net: nn.Module) -> npt.NDArray[np.float32]:
-        np.copyto(self._obs_np[0], obs, casting="unsafe")
-        with torch.inference_mode():
-            q = net(self._obs_t)[0].numpy()
-        if not np.isfinite(q).all():
-            raise NonFiniteError(
-                f"non-finite Q-values {q.tolist()} at step {self.step}: the network diverged "
-                f"(or the observation holds NaN/inf). Likely fix: lower lr (now "
-                f"{self.config.lr:g}), set clip_rewards or max_grad_norm", step=self.step,
-                cause="q_values")
-        return q
+        return self.read_q(obs, net, self.step)
 
     def pop_metrics(self, seconds: float = 0.0) -> dict[str, float]:
         """Means since the last call: loss, Q of taken actions, tutor share; plus epsilon,
@@ -372,42 +365,21 @@ class DQN:
     # ------------------------------------------------------------------------- acting
     def q_values(self, obs: Any) -> npt.NDArray[np.float32]:
         """Q(obs, ·) from the online network."""
-        self.updater.finish()
-        return self._q_values(obs, self.learner.q_net)
+        return evaluation.q_values(self, obs)
 
     def act(self, obs: Any, info: Mapping[str, Any] | None = None, *, epsilon: float = 0.0,
             use_masks: bool = True, rng: np.random.Generator | None = None) -> int:
         """The learned policy's action (tau = 0): epsilon-greedy on Q, within the tutor's
         mask when there is a tutor and ``use_masks``."""
-        self.updater.finish()
-        mask = None
-        if self.tutoring is not None and use_masks:
-            # An evaluation query: the tutor's report keeps describing training states only.
-            mask = self.tutoring.advise(obs, info or {}, record=False).mask
-        rng = rng or self.rng
-        if epsilon > 0 and rng.random() < epsilon:
-            return random_action(rng, mask, self.n_actions)
-        return greedy(self._q_values(obs, self.learner.q_net), mask)
+        return evaluation.act(self, obs, info, epsilon=epsilon, use_masks=use_masks, rng=rng)
 
     def evaluate(self, episodes: int = 10, epsilon: float | None = None, *, env: Any = None,
                  use_masks: bool = True, seed: int | None = None,
                  max_episode_steps: int | None = None) -> list[float]:
         """Play the learned policy alone (tau = 0, no feedback to the tutor); returns each
-        episode's raw return. Constrain masks still apply unless ``use_masks=False``.
-
-        ``env`` defaults to the training env; then the training episode in progress is
-        abandoned (the next ``learn()`` starts a new one). Uses its own RNG (``seed``,
-        default ``config.seed + 1``), so evaluating never changes the training run.
-        """
-        eps = self.config.eval_epsilon if epsilon is None else epsilon
-        play_env = env if env is not None else self.env
-        if env is None:
-            self.abandon_episode()
-        base = self.config.seed + 1 if seed is None else seed
-        rng = np.random.default_rng([base, 0xE7A1])
-        return play(lambda obs, info: self.act(obs, info, epsilon=eps, use_masks=use_masks,
-                                               rng=rng),
-                    play_env, episodes, seed=base, max_episode_steps=max_episode_steps)
+        episode's raw return. See :func:`agents.evaluation.evaluate`."""
+        return evaluation.evaluate(self, episodes, epsilon, env=env, use_masks=use_masks,
+                                   seed=seed, max_episode_steps=max_episode_steps)
 
     # ------------------------------------------------------------------------- state
     def state_dict(self) -> dict[str, Any]:
@@ -436,10 +408,10 @@ class DQN:
     @property
     def mid_episode(self) -> bool:
         """Whether an episode is in progress (the next ``learn()`` continues it)."""
-        return self._obs is not None
+        return self.episode.obs is not None
 
     def abandon_episode(self) -> None:
         """Drop the episode in progress (the next ``learn()`` starts a new one)."""
-        self._obs = None
+        self.episode.obs = None
         if self.tutoring is not None:
             self.tutoring.clear()

@@ -2,7 +2,9 @@
 
 A :class:`Learner` owns everything one gradient update reads and writes, and nothing else: the
 online network, the target network (and its bfloat16 shadow when the update runs in bf16),
-Adam, and the loss — the TD loss plus the large-margin term of :mod:`agents.margin`. Its
+Adam, and the loss — the TD loss (one-step or :mod:`agents.nstep`) plus the supervised terms:
+the imitation of the tutor's labels (:mod:`agents.imitation`) and the large margin on the
+tutor's own transitions (:mod:`agents.margin`). Its
 surface is :meth:`Learner.step` (one update on a minibatch), :meth:`Learner.next_target` (the
 target network's values for a minibatch, which the overlapped loop computes beside the update
 in flight), :meth:`Learner.sync_target` and ``state_dict`` / ``load_weights``. Where the
@@ -29,6 +31,7 @@ from torch import nn
 
 from agents import speed
 from agents.errors import NonFiniteError
+from agents.imitation import imitation_term
 from agents.margin import term as margin_term
 from agents.optim import AdamStep
 
@@ -44,9 +47,15 @@ class UpdateStats(NamedTuple):
     """What one gradient update reports."""
 
     loss: float
-    """The minibatch's loss (TD plus any margin term)."""
+    """The minibatch's loss (TD plus any supervised terms)."""
     q_mean: float
     """Mean Q of the taken actions."""
+    imitation: float = 0.0
+    """The imitation term's part of ``loss`` (:mod:`agents.imitation`)."""
+    labelled: float = 0.0
+    """Share of the minibatch with a tutor label."""
+    stepped_aside: float = 0.0
+    """Share of the labelled transitions the Q-filter left out."""
 
 
 class Learner:
@@ -138,7 +147,8 @@ class Learner:
                     if b.next_mask is not None:
                         next_target = next_target.masked_fill(~b.next_mask, -math.inf)
                     next_v = next_target.max(1).values
-                target = b.rewards + cfg.gamma * torch.where(b.dones, 0.0, next_v)
+                discount = cfg.gamma if b.discounts is None else b.discounts  # n-step: γ^K
+                target = b.rewards + discount * torch.where(b.dones, 0.0, next_v)
         q_taken = q_all.gather(1, b.actions.unsqueeze(1)).squeeze(1)
         if cfg.loss == "huber":
             # F.smooth_l1_loss's kernel, without its wrapper (a broadcast of equal shapes,
@@ -153,6 +163,10 @@ class Learner:
         if cfg.margin_loss > 0.0:  # DQfD large margin on the tutor's transitions
             extra = margin_term(margin_coef, q_all, b, cfg.margin)
             loss = loss if extra is None else loss + extra
+        imit = imitation_term(q_all, b, cfg.imitation, cfg.margin, cfg.qfilter) \
+            if cfg.imitation > 0.0 else None
+        if imit is not None:  # the tutor's labels on every visited state
+            loss = loss + imit.loss
         loss_value = float(loss.item())
         if not math.isfinite(loss_value):
             raise self.diagnose(env_step, loss_value, b.obs, b.rewards, q_taken, target)
@@ -163,7 +177,11 @@ class Learner:
         if cfg.max_grad_norm is not None:
             clip_grad_norm(params, cfg.max_grad_norm)
         self.adam_step()
-        return UpdateStats(loss_value, float(q_taken.detach().mean()))
+        q_mean = float(q_taken.detach().mean())
+        if imit is None:
+            return UpdateStats(loss_value, q_mean)
+        return UpdateStats(loss_value, q_mean, float(imit.loss.detach()), imit.labelled,
+                           imit.stepped_aside)
 
     def sync_target(self, *, copy_online: bool = True) -> None:
         """The hard target update (online → target), and the target's bf16 shadow."""

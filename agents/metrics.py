@@ -52,20 +52,37 @@ class LearnResult:
 
 
 class Metrics:
-    """Sums since the last :meth:`pop`: loss and Q of the updates finished, tutor actions
-    and env steps taken."""
+    """Sums since the last :meth:`pop`: loss and Q of the updates finished, the imitation
+    term's part of the loss (:mod:`agents.imitation`), tutor actions and env steps taken."""
 
-    __slots__ = ("loss", "n", "q", "steps", "tutor")
+    __slots__ = ("aside", "imitation", "labelled", "loss", "n", "n_imit", "q", "steps",
+                 "tutor")
+    _FLOATS = ("loss", "q", "imitation", "labelled", "aside")
+    _INTS = ("n", "n_imit", "tutor", "steps")
 
     def __init__(self) -> None:
-        self.loss, self.q, self.n, self.tutor, self.steps = 0.0, 0.0, 0, 0, 0
+        self.clear()
 
     def clear(self) -> None:
-        self.loss, self.q, self.n, self.tutor, self.steps = 0.0, 0.0, 0, 0, 0
+        self.loss, self.q, self.imitation, self.labelled, self.aside = 0.0, 0.0, 0.0, 0.0, 0.0
+        self.n, self.n_imit, self.tutor, self.steps = 0, 0, 0, 0
+
+    def add_update(self, stats: Any) -> None:
+        """Count one finished update's :class:`~agents.learner.UpdateStats`."""
+        self.loss += stats.loss
+        self.q += stats.q_mean
+        self.n += 1
+        if stats.labelled > 0.0:
+            self.imitation += stats.imitation
+            self.labelled += stats.labelled
+            self.aside += stats.stepped_aside
+            self.n_imit += 1
 
     def pop(self, *, step: int, episodes: int, epsilon: float, tau: float, updates: int,
             recent: Iterable[float], seconds: float) -> dict[str, float]:
-        """The window's means (see ``DQN.pop_metrics``), and a new window."""
+        """The window's means (see ``DQN.pop_metrics``), and a new window. With imitation on,
+        also ``imitation`` (its mean part of the loss), ``imitation_share`` (that part over
+        the loss), ``labelled`` and ``stepped_aside`` (the Q-filter's share)."""
         recent = list(recent)
         out: dict[str, float] = {
             "step": float(step), "episodes": float(episodes),
@@ -77,22 +94,27 @@ class Metrics:
             "recent_return": float(np.mean(recent)) if recent else math.nan,
             "sps": self.steps / seconds if seconds > 0 else math.nan,
         }
+        if self.n_imit:
+            out["imitation"] = self.imitation / self.n
+            out["imitation_share"] = self.imitation / self.loss if self.loss > 0 else 0.0
+            out["labelled"] = self.labelled / self.n_imit
+            out["stepped_aside"] = self.aside / self.n_imit
         self.clear()
         return out
 
     def state_dict(self) -> dict[str, float | int]:
-        return {"loss": float(self.loss), "q": float(self.q), "n": int(self.n),
-                "tutor": int(self.tutor), "steps": int(self.steps)}
+        return {**{k: float(getattr(self, k)) for k in self._FLOATS},
+                **{k: int(getattr(self, k)) for k in self._INTS}}
 
     def load_state_dict(self, saved: Any) -> None:
         """Restore :meth:`state_dict`; anything else (checkpoints of older versions have
         none) starts a new window."""
         self.clear()
         if isinstance(saved, Mapping):
-            for k in ("loss", "q"):
+            for k in self._FLOATS:
                 if k in saved:
                     setattr(self, k, float(saved[k]))
-            for k in ("n", "tutor", "steps"):
+            for k in self._INTS:
                 if k in saved:
                     setattr(self, k, int(saved[k]))
 

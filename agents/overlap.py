@@ -168,8 +168,9 @@ class UpdateProcess:
         """The child's process id (for tests and diagnostics)."""
         return self._proc.pid
 
-    def result(self) -> tuple[float, float]:
-        """Wait for the update in flight: (loss, mean Q of the taken actions), and switch
+    def result(self) -> tuple[float, ...]:
+        """Wait for the update in flight: its :class:`~agents.learner.UpdateStats` as a
+        tuple, and switch
         :attr:`acting` to the weights it produced. Re-raises the child's error (a
         NonFiniteError stays one)."""
         assert self._busy, "no update in flight"
@@ -178,8 +179,8 @@ class UpdateProcess:
         if msg[0] == "error":
             raise _rebuild(msg[1])
         self._slot = 1 - self._slot
-        self.last_times = (float(msg[3]), float(msg[4]))
-        return float(msg[1]), float(msg[2])
+        self.last_times = (float(msg[2]), float(msg[3]))
+        return tuple(float(v) for v in msg[1])
 
     def optimizer_state(self) -> dict[str, Any]:
         """The child's optimizer state dict (no update may be in flight)."""
@@ -254,12 +255,12 @@ def _serve(learner: Learner, conn: multiprocessing.connection.Connection,
             if msg[0] == "update":
                 _, step, coef, batch, write, early = msg
                 wall, cpu = time.perf_counter(), time.thread_time()
-                loss, q = learner.step(
+                stats = learner.step(
                     batches[batch], float(coef), int(step), buffers[batch]["next_target"],
                     _awaiter(conn, buffers[batch]["next_online"]) if early else None)
                 with torch.no_grad():
                     torch._foreach_copy_(copies[write], online)
-                conn.send(("ok", loss, q, time.thread_time() - cpu,
+                conn.send(("ok", tuple(stats), time.thread_time() - cpu,
                            time.perf_counter() - wall))
             elif msg[0] == "online":  # left over from an update that failed before it
                 continue

@@ -2,7 +2,10 @@
 
 Both store, per transition: action, reward (as used for learning, i.e. clipped if the config
 says so), ``done`` (terminal for the TD target: a real termination or a lost life, never a
-time-limit truncation) and the NEXT state's constrain mask, which the TD target's max needs.
+time-limit truncation), the NEXT state's constrain mask, which the TD target's max needs, and
+the tutor's label for the state: the action it advised there and the weight of the rules behind
+it (every visited state, whether or not its advice was followed: :mod:`agents.imitation`).
+With ``n_step > 1`` a sample carries n-step returns (:mod:`agents.nstep`).
 
 :class:`FrameReplay` keeps each 2-D frame of a ``(k, H, W)`` uint8 stack once: an episode's
 first stack writes its k frames, every later step one new frame, and a transition is the index
@@ -26,6 +29,7 @@ import numpy.typing as npt
 import torch
 
 from agents.errors import CheckpointError, ConfigError
+from agents.nstep import nstep
 
 _VERIFY_FIRST = 1_000  # transitions whose stacks FrameReplay verifies in full
 
@@ -72,6 +76,14 @@ class Batch:
     tutor_weight: torch.Tensor | None = None
     """(B,) float32: the weight stored with a tutor transition (``agents.margin``; 0 for the
     agent's own actions)."""
+    labels: torch.Tensor | None = None
+    """(B,) int64: the tutor's advised action in ``obs`` (-1: no advice there), whoever
+    acted (:mod:`agents.imitation`)."""
+    label_weight: torch.Tensor | None = None
+    """(B,) float32: the effective weight of the rules behind each label (0: no label)."""
+    discounts: torch.Tensor | None = None
+    """(B,) float32: the factor of the bootstrapped value, ``gamma ** K`` for an n-step return
+    over K transitions (None: one-step returns, the factor is ``gamma``)."""
 
 
 class ReplayBuffer:
@@ -80,13 +92,23 @@ class ReplayBuffer:
     capacity: int
     n_actions: int
     store_masks: bool
+    n_step: int = 1
+    gamma: float = 0.99
 
     def add(self, obs: Any, action: int, reward: float, next_obs: Any, done: bool,
             next_mask: npt.NDArray[np.bool_] | None, new_episode: bool,
-            from_tutor: bool = False, tutor_weight: float = 0.0) -> None:
+            from_tutor: bool = False, tutor_weight: float = 0.0, label: int = -1,
+            label_weight: float = 0.0) -> None:
         """Store one transition; ``new_episode``: ``obs`` is the first state of an episode;
-        ``tutor_weight``: a weight for demonstration losses (``agents.margin``)."""
+        ``tutor_weight``: a weight for demonstration losses (``agents.margin``); ``label``,
+        ``label_weight``: the tutor's advice for ``obs`` (:mod:`agents.imitation`)."""
         raise NotImplementedError
+
+    def set_n_step(self, n: int, gamma: float) -> None:
+        """Sample n-step returns from now on (:mod:`agents.nstep`; 1: one-step)."""
+        if n < 1:
+            raise ConfigError(f"n_step must be >= 1, got {n}")
+        self.n_step, self.gamma = int(n), float(gamma)
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
         raise NotImplementedError
@@ -115,6 +137,9 @@ class _Common(ReplayBuffer):
         self.dones = stored_array(capacity, np.bool_)
         self.from_tutor = stored_array(capacity, np.bool_)
         self.tutor_weight = stored_array(capacity, np.float32)
+        self.labels = stored_array(capacity, np.int64, -1)
+        self.label_weight = stored_array(capacity, np.float32)
+        self.first = stored_array(capacity, np.bool_)
         self.next_mask = stored_array((capacity if store_masks else 1, n_actions), np.bool_, 1)
         self.count = 0  # transitions ever added (monotonic)
         self.oldest = 0  # oldest transition still valid (monotonic id)
@@ -126,10 +151,14 @@ class _Common(ReplayBuffer):
 
     def _put_common(self, slot: int, action: int, reward: float, done: bool,
                     next_mask: npt.NDArray[np.bool_] | None, from_tutor: bool,
-                    tutor_weight: float = 0.0) -> None:
+                    tutor_weight: float, label: int, label_weight: float,
+                    first: bool) -> None:
         self.actions[slot] = action
         self.from_tutor[slot] = from_tutor
         self.tutor_weight[slot] = tutor_weight
+        self.labels[slot] = label
+        self.label_weight[slot] = label_weight
+        self.first[slot] = first
         self.rewards[slot] = reward
         self.dones[slot] = done
         if self.store_masks:  # (never all-False: the agent reads an empty mask as all-allowed)
@@ -147,11 +176,17 @@ class _Common(ReplayBuffer):
             "from_tutor": np.empty(batch_size, np.bool_),
             "tutor_weight": np.empty(batch_size, np.float32),
             "next_mask": np.empty((batch_size, self.n_actions), np.bool_),
+            "labels": np.empty(batch_size, np.int64),
+            "label_weight": np.empty(batch_size, np.float32),
+            "discounts": np.empty(batch_size, np.float32),
         }
         self._tensors = {k: torch.from_numpy(v) for k, v in self._out.items()}
 
     def _sample_common(self, batch_size: int, rng: np.random.Generator
-                       ) -> npt.NDArray[np.int64]:
+                       ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+        """Draws the minibatch and fills all but the observations; returns the slots of the
+        states and of the transitions whose next state is used (the same for one-step
+        returns)."""
         n = len(self)
         if n < 1:
             raise ConfigError("cannot sample from an empty replay buffer")
@@ -159,19 +194,31 @@ class _Common(ReplayBuffer):
         slots = ids % self.capacity
         o = self._out
         np.take(self.actions, slots, out=o["actions"])
-        np.take(self.rewards, slots, out=o["rewards"])
-        np.take(self.dones, slots, out=o["dones"])
         np.take(self.from_tutor, slots, out=o["from_tutor"])
         np.take(self.tutor_weight, slots, out=o["tutor_weight"])
+        np.take(self.labels, slots, out=o["labels"])
+        np.take(self.label_weight, slots, out=o["label_weight"])
+        next_slots = slots
+        if self.n_step > 1:
+            ns = nstep(ids, self.count, self.capacity, rewards=self.rewards, dones=self.dones,
+                       first=self.first, n=self.n_step, gamma=self.gamma)
+            next_slots = ns.last
+            o["rewards"][:] = ns.returns
+            o["dones"][:] = ns.dones
+            o["discounts"][:] = ns.discounts
+        else:
+            np.take(self.rewards, slots, out=o["rewards"])
+            np.take(self.dones, slots, out=o["dones"])
         if self.store_masks:
-            np.take(self.next_mask, slots, axis=0, out=o["next_mask"])
-        return slots
+            np.take(self.next_mask, next_slots, axis=0, out=o["next_mask"])
+        return slots, next_slots
 
     def _batch(self) -> Batch:
         t = self._tensors
         return Batch(t["obs"], t["actions"], t["rewards"], t["next_obs"], t["dones"],
                      t["next_mask"] if self.store_masks else None, t["from_tutor"],
-                     t["tutor_weight"])
+                     t["tutor_weight"], t["labels"], t["label_weight"],
+                     t["discounts"] if self.n_step > 1 else None)
 
     def _common_state(self, n_filled: int) -> dict[str, Any]:
         state: dict[str, Any] = {
@@ -179,7 +226,8 @@ class _Common(ReplayBuffer):
             "oldest": self.oldest, "n_actions": self.n_actions, "store_masks": self.store_masks,
             "actions": self.actions[:n_filled], "rewards": self.rewards[:n_filled],
             "dones": self.dones[:n_filled], "from_tutor": self.from_tutor[:n_filled],
-            "tutor_weight": self.tutor_weight[:n_filled],
+            "tutor_weight": self.tutor_weight[:n_filled], "labels": self.labels[:n_filled],
+            "label_weight": self.label_weight[:n_filled], "first": self.first[:n_filled],
         }
         if self.store_masks:
             state["next_mask"] = self.next_mask[:n_filled]
@@ -197,8 +245,10 @@ class _Common(ReplayBuffer):
         self.rewards[:n] = state["rewards"]
         self.dones[:n] = state["dones"]
         self.from_tutor[:n] = state["from_tutor"]
-        if "tutor_weight" in state:  # (checkpoints from before agents.margin have none)
-            self.tutor_weight[:n] = state["tutor_weight"]
+        # (checkpoints from before agents.margin / agents.imitation lack these)
+        for name in ("tutor_weight", "labels", "label_weight", "first"):
+            if name in state:
+                getattr(self, name)[:n] = state[name]
         if self.store_masks and "next_mask" in state:
             self.next_mask[:n] = state["next_mask"]
         return n
@@ -216,20 +266,21 @@ class VectorReplay(_Common):
 
     def add(self, obs: Any, action: int, reward: float, next_obs: Any, done: bool,
             next_mask: npt.NDArray[np.bool_] | None, new_episode: bool,
-            from_tutor: bool = False, tutor_weight: float = 0.0) -> None:
-        del new_episode
+            from_tutor: bool = False, tutor_weight: float = 0.0, label: int = -1,
+            label_weight: float = 0.0) -> None:
         slot = self.count % self.capacity
         self.obs[slot] = obs
         self.next_obs[slot] = next_obs
-        self._put_common(slot, action, reward, done, next_mask, from_tutor, tutor_weight)
+        self._put_common(slot, action, reward, done, next_mask, from_tutor, tutor_weight,
+                         label, label_weight, new_episode)
         self.count += 1
         self.oldest = max(self.oldest, self.count - self.capacity)
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
         self._buffers(batch_size, self.obs_shape, self.obs_dtype)
-        slots = self._sample_common(batch_size, rng)
+        slots, next_slots = self._sample_common(batch_size, rng)
         np.take(self.obs, slots, axis=0, out=self._out["obs"])
-        np.take(self.next_obs, slots, axis=0, out=self._out["next_obs"])
+        np.take(self.next_obs, next_slots, axis=0, out=self._out["next_obs"])
         return self._batch()
 
     def state_dict(self) -> dict[str, Any]:
@@ -271,7 +322,8 @@ class FrameReplay(_Common):
 
     def add(self, obs: Any, action: int, reward: float, next_obs: Any, done: bool,
             next_mask: npt.NDArray[np.bool_] | None, new_episode: bool,
-            from_tutor: bool = False, tutor_weight: float = 0.0) -> None:
+            from_tutor: bool = False, tutor_weight: float = 0.0, label: int = -1,
+            label_weight: float = 0.0) -> None:
         obs = np.asarray(obs)
         next_obs = np.asarray(next_obs)
         if obs.shape != self.obs_shape or obs.dtype != np.uint8:
@@ -289,7 +341,8 @@ class FrameReplay(_Common):
         self._write_frame(next_obs[-1])
         slot = self.count % self.capacity
         self.end[slot] = end
-        self._put_common(slot, action, reward, done, next_mask, from_tutor, tutor_weight)
+        self._put_common(slot, action, reward, done, next_mask, from_tutor, tutor_weight,
+                         label, label_weight, new_episode or self.count == 0)
         self.count += 1
         self.oldest = max(self.oldest, self.count - self.capacity)
         first_kept = self.frame_count - self.frame_capacity
@@ -299,10 +352,11 @@ class FrameReplay(_Common):
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
         self._buffers(batch_size, self.obs_shape, np.uint8)
-        slots = self._sample_common(batch_size, rng)
-        ends = self.end[slots]
-        pos = (ends[:, None] + self._offsets[None, :]) % self.frame_capacity
+        slots, next_slots = self._sample_common(batch_size, rng)
+        pos = (self.end[slots][:, None] + self._offsets[None, :]) % self.frame_capacity
         np.take(self.frames, pos, axis=0, out=self._out["obs"])
+        if next_slots is not slots:
+            pos = (self.end[next_slots][:, None] + self._offsets[None, :]) % self.frame_capacity
         np.take(self.frames, (pos + 1) % self.frame_capacity, axis=0, out=self._out["next_obs"])
         return self._batch()
 
@@ -326,7 +380,8 @@ class FrameReplay(_Common):
         self.end[:n] = state["end"]
 
 
-def make_replay(obs_space: Any, n_actions: int, capacity: int, store_masks: bool) -> ReplayBuffer:
+def make_replay(obs_space: Any, n_actions: int, capacity: int, store_masks: bool
+                ) -> ReplayBuffer:
     """FrameReplay for (k, H, W) uint8 stacks, VectorReplay otherwise."""
     shape = tuple(getattr(obs_space, "shape", None) or ())
     dtype = np.dtype(getattr(obs_space, "dtype", None) or np.float32)

@@ -48,18 +48,11 @@ import numpy as np
 
 from knowfn.accuracy import AccuracyTracker
 from knowfn.analysis import FEATURE, VoteLog
+from knowfn.ballot import Ballot, choose, compute_features, vote_weights
 from knowfn.core import Feature, Kind, KnowledgeFunction
-from knowfn.errors import KnowfnWarning, KnowledgeFault, Undefined
-from knowfn.guard import (
-    PASS_THROUGH,
-    clean_weight,
-    describe_exception,
-    readonly,
-    readonly_array,
-    slow_call_warnings,
-    timed_caller,
-)
-from knowfn.protocol import ABSTAIN, FAULT, OVERRULED, UNDEFINED, Advice
+from knowfn.errors import KnowfnWarning, KnowledgeFault
+from knowfn.guard import clean_weight, describe_exception, readonly, readonly_array
+from knowfn.protocol import Advice
 from knowfn.registry import Registry, default_registry
 from knowfn.report import AccuracyReport, tutor_report
 from knowfn.resolve import (
@@ -69,19 +62,9 @@ from knowfn.resolve import (
     feature_labels,
     tutor_actions,
 )
-from knowfn.votes import BadReturn, constrain_forbidden, guide_vote
+from knowfn.timing import CallTimer
 
 STATE_VERSION = 2
-
-#: A sum of weights above this is one addition away from overflow: vote with scaled weights.
-_SAFE_WEIGHT_SUM = 1e300
-#: Timing: every advise call is timed until _TIME_ALL advise calls, then one in _TIME_EVERY
-#: (a power of two). Slow-call checks run after _FIRST_CHECK timed calls, then at doubling
-#: counts, at most every _CHECK_EVERY timed calls.
-_TIME_ALL = 64
-_TIME_EVERY = 16
-_FIRST_CHECK = 32
-_CHECK_EVERY = 1024
 
 
 class Tutor:
@@ -123,9 +106,7 @@ class Tutor:
             strict=strict, half_life=half_life, prior_strength=prior_strength,
             slow_call_ms=slow_call_ms)
         self._actions = tutor_actions(fns, actions, getattr(functions, "actions", None))
-        n = len(self._actions)
-        self._index = {a: i for i, a in enumerate(self._actions)}
-        self._onehot = [tuple(1.0 if j == i else 0.0 for j in range(n)) for i in range(n)]
+        self._ballot = Ballot(self._actions)
         reg = registry if registry is not None else default_registry
         plan = build_plan(fns, self._options["features"], reg.features())
         # What a rebuilt copy (unpickling) needs, whatever this process had: the actions and
@@ -155,18 +136,13 @@ class Tutor:
         self._dropped_q = 0
         self._overruled = [0] * len(fns)
         self._warned: set[str] = set()
-        # Timing (process-local, never checkpointed): ns spent per function, then per
-        # feature, over self._timed sampled advise calls (the timed callers are used on
-        # those only, so the other calls pay nothing for it).
-        self._ns = [0] * (len(fns) + len(plan.features))
-        self._timed_feature_steps = [(name, timed_caller(call, self._ns, len(fns) + j))
+        # Timing (process-local, never checkpointed; see knowfn.timing): one slot per
+        # function, then per feature, filled by the timed callers on sampled calls only.
+        self._timer = CallTimer(len(fns) + len(plan.features), slow_call_ms)
+        self._timed_feature_steps = [(name, self._timer.wrap(call, len(fns) + j))
                                      for j, (name, call) in enumerate(self._feature_steps)]
-        self._timed_calls = [(name, g, timed_caller(call, self._ns, i))
+        self._timed_calls = [(name, g, self._timer.wrap(call, i))
                              for i, (name, g, call) in enumerate(self._calls)]
-        self._advise_calls = 0
-        self._timed = 0
-        self._next_check = _FIRST_CHECK
-        self._slow_ns = None if slow_call_ms is None else slow_call_ms * 1e6
 
     @classmethod
     def from_registry(cls, registry: Registry, **options: Any) -> Tutor:
@@ -194,11 +170,18 @@ class Tutor:
         return (f"Tutor(actions={list(self._actions)}, functions="
                 f"{[f.name for f in self._functions]})")
 
+    @property
+    def _timed(self) -> int:
+        """How many advise calls were timed (tests check the sampling)."""
+        return self._timer.timed
+
     # -- advising ------------------------------------------------------------------------
-    def _warn_once(self, key: str, message: str) -> None:
+    # stacklevel 4 names advise's caller from _check_slow (_warn_once <- _check_slow <- advise
+    # <- caller); the fault callbacks that knowfn.ballot runs are one frame deeper: 5.
+    def _warn_once(self, key: str, message: str, stacklevel: int = 4) -> None:
         if key not in self._warned:
             self._warned.add(key)
-            warnings.warn(message, KnowfnWarning, stacklevel=4)
+            warnings.warn(message, KnowfnWarning, stacklevel=stacklevel)
 
     def _fault(self, name: str, detail: str, exc: BaseException | None) -> None:
         fn = self._by_name[name]
@@ -206,22 +189,17 @@ class Tutor:
         if self.strict:
             raise KnowledgeFault(f"{what}: {detail}") from exc
         self._warn_once(name, f"{what}: {detail}. It abstains wherever this happens, and the "
-                              f"report counts it under 'faults' (warned once).")
+                              f"report counts it under 'faults' (warned once).", 5)
 
     def _feature_fault(self, name: str, exc: BaseException) -> None:
         if self.strict:
             raise KnowledgeFault(f"feature {name!r} {describe_exception(exc)}") from exc
         self._warn_once("feature:" + name, f"feature {name!r} {describe_exception(exc)}; it "
-                                           f"is None wherever this happens (warned once)")
+                                           f"is None wherever this happens (warned once)", 5)
 
     def _refresh_vote_weights(self) -> None:
-        """Keep the vote finite: weights whose sum could overflow vote divided by their max."""
-        total = sum(self._w)
-        if total <= _SAFE_WEIGHT_SUM:
-            self._vw = self._w
-        else:
-            top = max(self._w)
-            self._vw = [x / top for x in self._w]
+        """Keep the vote finite (see :func:`knowfn.ballot.vote_weights`)."""
+        self._vw = vote_weights(self._w)
 
     def _overrule(self, name: str, forb: tuple[int, ...],
                   applied: Mapping[str, tuple[int, ...]]) -> None:
@@ -231,16 +209,13 @@ class Tutor:
             f"in a state where the constrains listed before it ({sorted(applied)}) already "
             f"forbid every other action; it is overruled there (constrains listed first take "
             f"precedence, so the mask never forbids everything) and counted as 'overruled' in "
-            f"the report (warned once). Reorder the constrains, or make them agree"))
+            f"the report (warned once). Reorder the constrains, or make them agree"), 5)
 
     def _check_slow(self) -> None:
         """Warn once about each function (and the whole advise) slower than slow_call_ms."""
-        self._next_check = self._timed + min(self._timed, _CHECK_EVERY)
-        if self._slow_ns is None:
-            return
         labels = [f"{f.kind} {f.name!r} ({f.source or '?'})" for f in self._functions]
         labels += [f"feature {label!r}" for label in self._feature_names]
-        for key, message in slow_call_warnings(labels, self._ns, self._timed, self._slow_ns):
+        for key, message in self._timer.slow(labels):
             self._warn_once(key, message)
 
     def advise(self, obs: Any, info: Mapping[str, Any] | None = None, *,
@@ -254,122 +229,24 @@ class Tutor:
         ro_obs = readonly_array(obs) if type(obs) is np.ndarray else readonly(obs)
         ro_info = None if info is None else readonly(info)
         values: list[Any] = [ro_obs, ro_info, *self._blank]
-        k = self._advise_calls
-        self._advise_calls = k + 1
-        timing = k < _TIME_ALL or not k & (_TIME_EVERY - 1)
-        fstatus: list[int] = []
-        slot = 2
-        for name, call in (self._timed_feature_steps if timing else self._feature_steps):
-            try:
-                value = call(values)
-                if isinstance(value, np.ndarray):
-                    value = readonly_array(value)
-                values[slot] = value
-                fstatus.append(UNDEFINED if value is None else 0)
-            except Undefined:
-                fstatus.append(UNDEFINED)
-            except PASS_THROUGH:
-                raise
-            except BaseException as exc:  # noqa: BLE001 - user code: counted, never fatal
-                fstatus.append(FAULT)
-                self._feature_fault(name, exc)
-            slot += 1
-        n = len(self._actions)
-        combined = [0.0] * n
-        allowed = [True] * n
-        n_allowed = n
-        votes: dict[str, tuple[float, ...]] = {}
-        forbidden: dict[str, tuple[int, ...]] = {}
-        overruled: list[int] = []
-        status: list[int] = []
-        w = self._vw
-        for i, (name, is_guide, call) in enumerate(self._timed_calls if timing else self._calls):
-            try:
-                ret = call(values)
-            except Undefined:
-                status.append(UNDEFINED)
-                continue
-            except PASS_THROUGH:
-                raise
-            except BaseException as exc:  # noqa: BLE001 - user code: counted, never fatal
-                status.append(FAULT)
-                self._fault(name, describe_exception(exc), exc)
-                continue
-            try:
-                if is_guide:
-                    vote = guide_vote(ret, n, self._index, self._onehot)
-                    if vote is None:
-                        status.append(ABSTAIN)
-                        continue
-                    top, v = vote
-                    votes[name] = v
-                    wi = w[i]
-                    for a in range(n):
-                        if v[a]:
-                            combined[a] += wi * v[a]
-                    status.append(top)
-                else:
-                    forb = constrain_forbidden(ret, n, self._index)
-                    if forb is None:
-                        status.append(ABSTAIN)
-                    elif len(forb) == n:  # alone it forbids everything: its fault
-                        status.append(FAULT)
-                        self._fault(name, f"forbade every action {list(self._actions)} on its "
-                                          f"own, which no agent can obey; forbid only the "
-                                          f"actions that are wrong here, or return None", None)
-                    elif forb:
-                        left = n_allowed
-                        for a in forb:
-                            if allowed[a]:
-                                left -= 1
-                        if left > 0:
-                            forbidden[name] = forb
-                            for a in forb:
-                                allowed[a] = False
-                            n_allowed = left
-                            status.append(len(forb))
-                        else:  # jointly with earlier ones it would forbid everything
-                            status.append(OVERRULED)
-                            overruled.append(i)
-                            self._overrule(name, forb, forbidden)
-                    else:
-                        status.append(0)
-            except BadReturn as exc:
-                status.append(FAULT)
-                self._fault(name, f"returned something malformed: {exc}", exc)
-            except PASS_THROUGH:
-                raise
-            except BaseException as exc:  # noqa: BLE001 - user code: counted, never fatal
-                status.append(FAULT)
-                self._fault(name, f"returned something that could not be read ({exc!r})", exc)
-        if timing:
-            self._timed += 1
-            if self._timed >= self._next_check:
-                self._check_slow()
+        timing = self._timer.sample()
+        fstatus = compute_features(self._timed_feature_steps if timing else self._feature_steps,
+                                   values, self._feature_fault)
+        combined, allowed, votes, forbidden, overruled, status = self._ballot.cast(
+            self._timed_calls if timing else self._calls, values, self._vw, self._fault,
+            self._overrule)
+        if timing and self._timer.timed_one():
+            self._check_slow()
         if overruled and record:
             self._all_forbidden += 1
             for i in overruled:
                 self._overruled[i] += 1
-        action = self._choose(combined, allowed, self._rng if record else self._eval_rng)
+        action = choose(combined, allowed, self._rng if record else self._eval_rng)
         st = tuple(status)
         if record:
             self._no_advice += action is None
             self._log.append(status + fstatus)
         return Advice(action, np.array(combined), np.array(allowed), votes, forbidden, st)
-
-    def _choose(self, combined: list[float], allowed: list[bool],
-                rng: random.Random) -> int | None:
-        best = 0.0
-        for a, ok in enumerate(allowed):
-            if ok and combined[a] > best:
-                best = combined[a]
-        if not 0.0 < best < math.inf:  # votes are finite (_refresh_vote_weights); defensive
-            return None
-        tol = 1e-9 * best
-        ties = [a for a, ok in enumerate(allowed) if ok and combined[a] >= best - tol]
-        if len(ties) <= 1:
-            return ties[0] if ties else None
-        return rng.choice(ties)
 
     # -- learning ------------------------------------------------------------------------
     def feedback(self, advice: Advice, *, action: int, q_values: Any = None,
@@ -409,7 +286,7 @@ class Tutor:
         process, evaluation queries included). It is off by default because timings vary
         from run to run, and a report is a reproducible artefact (same seed, same report).
         """
-        us = [x / self._timed / 1e3 if timing and self._timed else None for x in self._ns]
+        us = self._timer.us_per_call() if timing else [None] * len(self._timer.ns)
         t = self._tracker
         meta = {"advised": len(self._log), "no_advice": self._no_advice,
                 "all_forbidden": self._all_forbidden, "feedback": t.feedback_calls,

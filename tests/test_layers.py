@@ -5,9 +5,10 @@ Bottom-up (see :mod:`knowfn.commands`):
 1. knowfn's core (every module under knowfn/ except knowfn/commands/, knowfn/cli.py,
    knowfn/__main__.py and knowfn/envs.py, which finds env packages by name for the CLI)
    imports nothing of ``agents``, of an ``envs_*`` package, or of that top floor;
-2. ``agents`` imports knowfn only through ``knowfn.protocol`` and the torch-free
+2. ``agents`` imports knowfn only through ``knowfn.protocol``, the torch-free
    ``knowfn.runs`` (agents/run.py trains into the run folder it defines; agents/checkpoint.py
-   writes with its atomic-write primitive), and no env package;
+   writes with its atomic-write primitive) and ``knowfn.suggest`` (the one "did you mean",
+   for config field names), and no env package;
 3. env packages (``envs_*``) ship knowledge functions, so they may import knowfn, never
    ``agents``;
 4. knowfn/commands/, knowfn/cli.py and knowfn/envs.py sit on top and may import anything.
@@ -124,11 +125,12 @@ def test_knowfn_core_imports_no_agent_env_or_cli() -> None:
 
 
 def test_agents_know_knowfn_only_through_protocol_and_runs() -> None:
-    allowed = ("knowfn.protocol", "knowfn.runs")
+    allowed = ("knowfn.protocol", "knowfn.runs", "knowfn.suggest")
     bad = [_where(i) for i in IMPORTS if _under(i.module, "agents")
            and not _under(i.target, "agents")
            and not any(_under(i.target, a) for a in allowed)]
-    assert not bad, "agents import more of knowfn than its protocol and runs:\n" + "\n".join(bad)
+    assert not bad, ("agents import more of knowfn than its protocol, runs and suggest:\n"
+                     + "\n".join(bad))
 
 
 def test_env_packages_do_not_import_the_agent_or_the_cli() -> None:

@@ -7,6 +7,13 @@ modules (``features.import``), eval stops with a message saying so, unless the u
 rules (``--rules SOURCE``), trusts the folder (``--trust-run-rules``), or evaluates without
 masks (``--no-masks``). Everything eval writes (eval.json) is checked for writability before
 the first episode is played.
+
+Two options make "the agent beats its tutor" a fair comparison (issue 15): ``--tutor-alone``
+plays the run's tutor under the same epsilon and masks as the learned policy (its advised
+action, a random allowed action where it advises none); it needs no checkpoint and writes no
+eval.json, which stays the learned policy's. ``--sticky P`` evaluates under ALE's sticky
+actions (Machado et al. 2018): the paper's Breakout is deterministic, so ten games of a greedy
+policy can be one game ten times.
 """
 
 from __future__ import annotations
@@ -43,7 +50,44 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="seed of the evaluation episodes (default: the run's seed + 1)")
     parser.add_argument("--threads", type=_args.at_least(1), default=1,
                         help="torch threads (1)")
+    parser.add_argument("--sticky", type=_sticky, default=None, metavar="P",
+                        help="ALE's repeat-action probability for the eval env, 0 <= P < 1 "
+                        "(0.25 in Machado et al. 2018; default: the env as the run trained "
+                        "on it). Atari envs only: breakout, ALE/...")
+    parser.add_argument("--tutor-alone", action="store_true",
+                        help="play the run's tutor (or --rules) instead of the learned "
+                        "policy: its action where it advises one, else a random allowed "
+                        "action, under the same epsilon; masks apply. Writes no eval.json")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
+
+
+def _sticky(text: str) -> float:
+    """``--sticky``: a repeat-action probability, 0 <= P < 1 (ALE refuses 1)."""
+    value = _args.probability(text)
+    if value >= 1.0:
+        raise argparse.ArgumentTypeError(f"a repeat-action probability is below 1 (1 would "
+                                         f"repeat the first action forever), got {text}")
+    return value
+
+
+def _env_kwargs(name: str, kwargs: dict[str, Any], sticky: float | None,
+                where: str) -> dict[str, Any]:
+    """The run's env keywords with ``--sticky`` under the name the env's factory takes:
+    ``sticky_actions`` for knowfn's own factories (breakout), ``repeat_action_probability``
+    for Gymnasium's ALE ids; any other env has no sticky actions, which is an error."""
+    import knowfn.envs
+    from knowfn.errors import KnowfnError
+
+    if sticky is None:
+        return kwargs
+    if name.lower() in knowfn.envs.FACTORIES:
+        return {**kwargs, "sticky_actions": sticky}
+    if name.startswith("ALE/"):
+        return {**kwargs, "repeat_action_probability": sticky}
+    raise KnowfnError(f"--sticky {sticky:g}: the run's env {name!r} ({where}) has no sticky "
+                      f"actions; --sticky applies to Atari envs only ("
+                      f"{', '.join(sorted(knowfn.envs.FACTORIES))} or an ALE/... id): leave it "
+                      f"out")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -56,44 +100,91 @@ def run(args: argparse.Namespace) -> int:
     from knowfn.runs import EVAL_FILE, RUN_FILE
 
     torch.set_num_threads(max(1, args.threads))
+    if args.tutor_alone and args.no_masks:
+        raise KnowfnError("--tutor-alone plays the tutor, whose advice always respects its "
+                          "constrain masks: drop --no-masks (or --tutor-alone)")
     try:
         folder = RunFolder(args.run_dir)
         info = folder.info()
         config = folder.config()
         # eval.json is written after every episode was played: check that it can be, first
-        _args.check_output_file(folder.file(EVAL_FILE), "eval")
+        if not args.tutor_alone:
+            _args.check_output_file(folder.file(EVAL_FILE), "eval")
         if not isinstance(info.get("env"), str):
             raise KnowfnError(f"{folder.file(RUN_FILE)}: field 'env' is missing")
+        where = f"{folder.file(RUN_FILE)} env_kwargs"
+        kwargs = _env_kwargs(info["env"], dict(info.get("env_kwargs") or {}), args.sticky,
+                             f"{folder.file(RUN_FILE)}")
         tutor = _tutor(args, folder, info, config.seed)
-        env = make_env(info["env"], config.seed + 1, dict(info.get("env_kwargs") or {}),
-                       f"{folder.file(RUN_FILE)} env_kwargs")
-        agent = load_agent(folder.path, env, tutor)
-        returns = agent.evaluate(args.episodes, epsilon=args.epsilon, env=env,
-                                 use_masks=not args.no_masks, seed=args.seed)
+        if args.tutor_alone and tutor is None:
+            raise KnowfnError(f"{folder.path} was trained without a tutor: --tutor-alone "
+                              f"needs one, name it with --rules FILE")
+        env = make_env(info["env"], config.seed + 1, kwargs,
+                       "--sticky" if args.sticky is not None else where)
+        eps = config.eval_epsilon if args.epsilon is None else args.epsilon
+        seed = config.seed + 1 if args.seed is None else args.seed
+        if args.tutor_alone:
+            returns = _play_tutor(tutor, env, args.episodes, eps, seed)
+        else:
+            agent = load_agent(folder.path, env, tutor)
+            returns = agent.evaluate(args.episodes, epsilon=eps, env=env,
+                                     use_masks=not args.no_masks, seed=seed)
     except AgentError as exc:
         raise KnowfnError(str(exc)) from None
-    eps = config.eval_epsilon if args.epsilon is None else args.epsilon
     mean = statistics.fmean(returns)
     std = statistics.stdev(returns) if len(returns) > 1 else 0.0
     result = {"episodes": len(returns), "returns": returns, "mean": mean, "std": std,
-              "epsilon": eps, "masks": tutor is not None, "steps_trained": info.get("steps_done")}
+              "epsilon": eps, "masks": tutor is not None, "steps_trained": info.get("steps_done"),
+              "policy": "tutor" if args.tutor_alone else "learned", "sticky": args.sticky}
     if not all(math.isfinite(r) for r in returns):
         raise KnowfnError(f"the env returned a non-finite episode return ({returns}); "
                           f"nothing was written")
-    folder.write_evaluation(result)
+    if not args.tutor_alone:
+        folder.write_evaluation(result)
     if args.json:
         print(json.dumps(result))
         return 0
     masks = "with the tutor's constrain masks" if tutor is not None else "no masks"
     steps = info.get("steps_done")
-    trained = f", {steps:,} training steps" if isinstance(steps, int) else ""
-    print(f"{args.run_dir}: learned policy alone (tau = 0, epsilon = {eps:g}, {masks}"
-          f"{trained})")
+    trained = (f", {steps:,} training steps" if isinstance(steps, int) and not args.tutor_alone
+               else "")
+    sticky = f", sticky actions {args.sticky:g}" if args.sticky is not None else ""
+    who = "the tutor alone (" if args.tutor_alone else "learned policy alone (tau = 0, "
+    print(f"{args.run_dir}: {who}epsilon = {eps:g}, {masks}{trained}{sticky})")
     print("returns: " + " ".join(f"{r:g}" for r in returns))
     ci = 1.96 * std / math.sqrt(len(returns)) if len(returns) > 1 else 0.0
     print(f"mean {mean:.2f} ± {ci:.2f} (95% CI), std {std:.2f}, min {min(returns):g}, "
           f"max {max(returns):g}")
     return 0
+
+
+def _play_tutor(tutor: Any, env: Any, episodes: int, epsilon: float, seed: int) -> list[float]:
+    """Each episode's return with the tutor playing: with probability ``epsilon`` a random
+    allowed action, else its advised action, else (every guide abstained) a random allowed
+    one. The same RNG stream, seeds and draw order as ``DQN.evaluate``, and ``record=False``:
+    the tutor's statistics stay those of training."""
+    import numpy as np
+
+    from agents.metrics import play
+    from agents.tutoring import random_action
+    from knowfn.errors import KnowfnError
+
+    n = int(env.action_space.n)
+    if len(tutor.actions) != n:
+        raise KnowfnError(f"the tutor names {len(tutor.actions)} actions "
+                          f"({', '.join(tutor.actions)}), the env has {n}: not this env's "
+                          f"rules")
+    rng = np.random.default_rng([seed, 0xE7A1])
+
+    def policy(obs: Any, info: Any) -> int:
+        advice = tutor.advise(obs, info or {}, record=False)
+        if epsilon > 0 and rng.random() < epsilon:
+            return random_action(rng, advice.mask, n)
+        if advice.action is not None:
+            return int(advice.action)
+        return random_action(rng, advice.mask, n)
+
+    return play(policy, env, episodes, seed=seed)
 
 
 def _tutor(args: argparse.Namespace, folder: Any, info: dict[str, Any], seed: int) -> Any:

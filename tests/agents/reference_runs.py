@@ -130,9 +130,12 @@ def _breakout() -> dict[str, Any]:
     import knowfn
     from agents import DQN, DQNConfig
 
+    # (the cpu preset before knowledge transfer: issue 15 turned these on in it)
+    transfer_off: dict[str, Any] = dict(imitation=0.0, n_step=1, pretrain_updates=0,
+                                        handover="coin")
     cfg = DQNConfig.cpu(400, learning_starts=200, buffer_size=1000, batch_size=16,
                         precision="fp32", channels_last="off", log_interval=100,
-                        checkpoint_replay=False)
+                        checkpoint_replay=False, **transfer_off)
     tutor = knowfn.Tutor(knowfn.load_rules(ROOT / "rules" / "breakout.yaml"), seed=0)
     with _free_cores(1.0):  # auto, no free core: the overlapped schedule in-process
         agent = DQN(envs_breakout.make_env(preset="standard", seed=0), cfg, tutor=tutor)

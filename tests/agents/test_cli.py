@@ -114,3 +114,99 @@ def test_help_renders(argv: list[str], capsys: pytest.CaptureFixture[str]) -> No
     with pytest.raises(SystemExit) as info:
         main(argv)
     assert info.value.code == 0 and "usage" in capsys.readouterr().out
+
+
+# --- knowfn eval --tutor-alone / --sticky (issue 15's fair "beats its tutor" comparison) ---
+
+
+def test_eval_tutor_alone_plays_the_tutor_and_leaves_eval_json(
+        trained: tuple[Path, Path], capsys: pytest.CaptureFixture[str]) -> None:
+    _, out = trained
+    before = (out / "eval.json").read_bytes() if (out / "eval.json").exists() else None
+    capsys.readouterr()
+    assert main(["eval", str(out), "--episodes", "2", "--tutor-alone", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["policy"] == "tutor" and res["masks"] is True and res["sticky"] is None
+    assert res["epsilon"] == 0.05 and len(res["returns"]) == 2
+    assert res["mean"] > 150  # the angle + velocity rules balance the pole alone
+    # eval.json stays the learned policy's: the tutor's score is printed, not written
+    after = (out / "eval.json").read_bytes() if (out / "eval.json").exists() else None
+    assert after == before
+    # epsilon 1 is a random allowed action every step: same shape, far lower score
+    assert main(["eval", str(out), "--episodes", "2", "--tutor-alone", "--epsilon", "1",
+                 "--json"]) == 0
+    rand = json.loads(capsys.readouterr().out)
+    assert rand["mean"] < res["mean"]
+    assert main(["eval", str(out), "--episodes", "1", "--tutor-alone"]) == 0
+    assert "the tutor alone (epsilon = 0.05" in capsys.readouterr().out
+    # the learned policy's JSON keeps its fields and says which policy played
+    assert main(["eval", str(out), "--episodes", "1", "--json"]) == 0
+    learned = json.loads(capsys.readouterr().out)
+    assert learned["policy"] == "learned" and {"episodes", "returns", "mean", "std", "epsilon",
+                                               "masks", "steps_trained"} <= set(learned)
+
+
+def test_eval_tutor_alone_needs_a_tutor_and_its_masks(
+        trained: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rules, out = trained
+    assert main(["eval", str(out), "--tutor-alone", "--no-masks"]) == 1
+    assert "drop --no-masks" in capsys.readouterr().err
+    plain = tmp_path / "plain"
+    assert main(["train", "--env", "CartPole-v1", "--no-tutor", "--steps", "200", "--out",
+                 str(plain), "--no-progress"]) == 0
+    capsys.readouterr()
+    assert main(["eval", str(plain), "--tutor-alone", "--episodes", "1"]) == 1
+    assert "without a tutor" in capsys.readouterr().err
+    # a named rule file is the tutor then; no checkpoint is needed to play it
+    assert main(["eval", str(plain), "--tutor-alone", "--episodes", "1", "--rules", str(rules),
+                 "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["policy"] == "tutor"
+
+
+def test_eval_sticky_is_for_atari_envs_only(trained: tuple[Path, Path],
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    _, out = trained
+    assert main(["eval", str(out), "--sticky", "0.25"]) == 1
+    err = capsys.readouterr().err
+    assert "--sticky 0.25" in err and "'CartPole-v1'" in err and "Atari envs only" in err
+    assert main(["eval", str(out), "--sticky", "1"]) != 0
+    assert "below 1" in capsys.readouterr().err
+
+
+def test_eval_sticky_reaches_the_env_factory(trained: tuple[Path, Path], tmp_path: Path,
+                                             monkeypatch: pytest.MonkeyPatch,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    """A run folder whose env is ``breakout``, built here as CartPole by a recording factory:
+    --sticky arrives as the factory's ``sticky_actions``, for the tutor and the learned
+    policy, and is reported in the JSON."""
+    import shutil
+
+    import gymnasium as gym
+
+    import knowfn.envs
+    from knowfn.commands.eval import _env_kwargs
+
+    assert _env_kwargs("breakout", {"preset": "paper"}, 0.25, "x") == {
+        "preset": "paper", "sticky_actions": 0.25}
+    assert _env_kwargs("ALE/Breakout-v5", {}, 0.1, "x") == {"repeat_action_probability": 0.1}
+    assert _env_kwargs("CartPole-v1", {"a": 1}, None, "x") == {"a": 1}
+    _, out = trained
+    run = tmp_path / "run"
+    shutil.copytree(out, run)
+    info = json.loads((run / "run.json").read_text())
+    (run / "run.json").write_text(json.dumps({**info, "env": "breakout"}))
+    seen: list[dict[str, object]] = []
+
+    def fake_make(name: str, *, seed: int | None = None, **kwargs: object) -> object:
+        seen.append({"name": name, **kwargs})
+        env = gym.make("CartPole-v1")
+        env.reset(seed=seed)
+        return env
+
+    monkeypatch.setattr(knowfn.envs, "make", fake_make)
+    capsys.readouterr()
+    for extra in (["--tutor-alone"], []):
+        assert main(["eval", str(run), "--episodes", "1", "--sticky", "0.25", "--json",
+                     *extra]) == 0
+        assert json.loads(capsys.readouterr().out)["sticky"] == 0.25
+    assert seen == [{"name": "breakout", "sticky_actions": 0.25}] * 2

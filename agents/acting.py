@@ -1,0 +1,40 @@
+"""Q-values of single states, for acting: the loop's forward with a preallocated input.
+
+One object per agent, so the loop's forward on one state allocates nothing: the state is
+copied into a ``(1, *obs_shape)`` array whose tensor view the network reads. Non-finite
+Q-values stop training with an error naming the likely fix, as a non-finite loss does.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import torch
+from torch import nn
+
+from agents.errors import NonFiniteError
+
+
+class QReader:
+    """``QReader(obs_shape, obs_dtype, lr)``; ``reader(obs, net, step)`` → Q(obs, ·)."""
+
+    __slots__ = ("_obs_np", "_obs_t", "lr")
+
+    def __init__(self, obs_shape: tuple[int, ...], obs_dtype: np.dtype[Any], lr: float) -> None:
+        self._obs_np = np.zeros((1, *obs_shape), obs_dtype)
+        self._obs_t = torch.from_numpy(self._obs_np)
+        self.lr = lr
+
+    def __call__(self, obs: Any, net: nn.Module, step: int) -> npt.NDArray[np.float32]:
+        np.copyto(self._obs_np[0], obs, casting="unsafe")
+        with torch.inference_mode():
+            q: npt.NDArray[np.float32] = net(self._obs_t)[0].numpy()
+        if not np.isfinite(q).all():
+            raise NonFiniteError(
+                f"non-finite Q-values {q.tolist()} at step {step}: the network diverged "
+                f"(or the observation holds NaN/inf). Likely fix: lower lr (now "
+                f"{self.lr:g}), set clip_rewards or max_grad_norm", step=step,
+                cause="q_values")
+        return q

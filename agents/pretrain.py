@@ -1,0 +1,40 @@
+"""DQfD's pre-training phase (Hester et al. 2018), on the tutor's warm-up.
+
+With ``DQNConfig.pretrain_updates = N > 0`` and a tutor, the loop stops once, at step
+``learning_starts`` — when the replay holds the warm-up, which is the tutor's play while tau
+starts at 1 — and runs ``N`` gradient updates on it before the agent takes its first action
+of its own: the same update as every later one (TD, n-step when on, and the imitation and
+margin terms when on), so Q already ranks the tutor's actions first where it was trusted and
+values the states its play reached. The target network is copied every
+``target_update_interval / train_freq`` updates (the same number of updates between copies
+as in the loop) and once at the end. DQfD pre-trains for 750k updates on human play; here N is
+a few thousand, on the run's own warm-up, which costs N update times once (docs/transfer.md).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from agents.config import DQNConfig
+    from agents.learner import Learner
+    from agents.replay import ReplayBuffer
+    from agents.updaters import Updater
+
+
+def pretrain(updates: int, *, step: int, config: DQNConfig, updater: Updater,
+             learner: Learner, replay: ReplayBuffer, rng: np.random.Generator,
+             margin_coef: float) -> int:
+    """Run up to ``updates`` updates at env step ``step`` (none while the replay holds fewer
+    than a minibatch); returns how many ran."""
+    if len(replay) < config.batch_size:
+        return 0
+    every = max(1, config.target_update_interval // config.train_freq)
+    for i in range(1, updates + 1):
+        updater.submit(step, replay.sample(config.batch_size, rng), margin_coef)
+        if i % every == 0 or i == updates:
+            updater.finish()
+            learner.sync_target()
+    return updates

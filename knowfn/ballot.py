@@ -1,0 +1,180 @@
+"""One state's ballot: features computed, functions called, votes summed, an action chosen.
+
+This is the per-state half of :class:`knowfn.tutor.Tutor`. The tutor decides once what is
+fixed (callers, actions, one-hot votes) and keeps what lasts across states (weights,
+counts, warnings); what happens inside one ``advise`` is here, as flat loops over the
+precompiled callers, so the hot path reads top to bottom in one place. Faults and
+overruled constrains go back to the tutor through the callbacks it passes in, at the
+moment they happen, so ``strict=True`` raises before any later function is called.
+The rules themselves (read-only values, constrain order, ties) are stated in
+:mod:`knowfn.tutor`'s docstring.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from knowfn.errors import Undefined
+from knowfn.guard import PASS_THROUGH, describe_exception, readonly_array
+from knowfn.protocol import ABSTAIN, FAULT, OVERRULED, UNDEFINED
+from knowfn.votes import BadReturn, constrain_forbidden, guide_vote
+
+#: A precompiled caller: reads its arguments from the state's value slots.
+Call = Callable[[list[Any]], Any]
+#: fault(function name, what went wrong, the exception or None): warn once, or raise.
+OnFault = Callable[[str, str, "BaseException | None"], None]
+#: overrule(constrain name, what it forbids, the bans applied before it).
+OnOverrule = Callable[[str, tuple[int, ...], Mapping[str, tuple[int, ...]]], None]
+#: What :meth:`Ballot.cast` returns: combined weights, allowed mask, each voting guide's
+#: vote, each applied constrain's ban, the overruled functions' positions, one status each.
+Cast = tuple[list[float], list[bool], dict[str, tuple[float, ...]], dict[str, tuple[int, ...]],
+             list[int], list[int]]
+
+#: A sum of weights above this is one addition away from overflow: vote with scaled weights.
+_SAFE_WEIGHT_SUM = 1e300
+
+
+def vote_weights(w: list[float]) -> list[float]:
+    """The weights the vote uses: ``w`` itself, or ``w`` divided by its max when their sum
+    could overflow (same argmax, same ties), so that the vote stays finite."""
+    if sum(w) <= _SAFE_WEIGHT_SUM:
+        return w
+    top = max(w)
+    return [x / top for x in w]
+
+
+def compute_features(steps: Sequence[tuple[str, Call]], values: list[Any],
+                     on_fault: Callable[[str, BaseException], None]) -> list[int]:
+    """Fill ``values[2:]`` with the features, in plan order; one status per feature.
+
+    A feature that raises :class:`Undefined` or returns None is undefined; any other
+    exception is its fault (``on_fault`` warns or raises) and leaves its slot None.
+    """
+    fstatus: list[int] = []
+    slot = 2
+    for name, call in steps:
+        try:
+            value = call(values)
+            if isinstance(value, np.ndarray):
+                value = readonly_array(value)
+            values[slot] = value
+            fstatus.append(UNDEFINED if value is None else 0)
+        except Undefined:
+            fstatus.append(UNDEFINED)
+        except PASS_THROUGH:
+            raise
+        except BaseException as exc:  # noqa: BLE001 - user code: counted, never fatal
+            fstatus.append(FAULT)
+            on_fault(name, exc)
+        slot += 1
+    return fstatus
+
+
+class Ballot:
+    """The fixed part of every state's vote: the actions, their index and one-hot votes."""
+
+    __slots__ = ("actions", "index", "onehot")
+
+    def __init__(self, actions: tuple[str, ...]):
+        n = len(actions)
+        self.actions = actions
+        self.index = {a: i for i, a in enumerate(actions)}
+        self.onehot = [tuple(1.0 if j == i else 0.0 for j in range(n)) for i in range(n)]
+
+    def cast(self, calls: Sequence[tuple[str, bool, Call]], values: list[Any],
+             w: Sequence[float], on_fault: OnFault, on_overrule: OnOverrule) -> Cast:
+        """Call every function in order: guides add ``w[i] * vote``, constrains AND their
+        bans into the mask (one that alone forbids everything is a fault; one that would
+        forbid everything together with the earlier ones is overruled)."""
+        n = len(self.actions)
+        index = self.index
+        combined = [0.0] * n
+        allowed = [True] * n
+        n_allowed = n
+        votes: dict[str, tuple[float, ...]] = {}
+        forbidden: dict[str, tuple[int, ...]] = {}
+        overruled: list[int] = []
+        status: list[int] = []
+        for i, (name, is_guide, call) in enumerate(calls):
+            try:
+                ret = call(values)
+            except Undefined:
+                status.append(UNDEFINED)
+                continue
+            except PASS_THROUGH:
+                raise
+            except BaseException as exc:  # noqa: BLE001 - user code: counted, never fatal
+                status.append(FAULT)
+                on_fault(name, describe_exception(exc), exc)
+                continue
+            try:
+                if is_guide:
+                    vote = guide_vote(ret, n, index, self.onehot)
+                    if vote is None:
+                        status.append(ABSTAIN)
+                        continue
+                    top, v = vote
+                    votes[name] = v
+                    wi = w[i]
+                    for a in range(n):
+                        if v[a]:
+                            combined[a] += wi * v[a]
+                    status.append(top)
+                else:
+                    forb = constrain_forbidden(ret, n, index)
+                    if forb is None:
+                        status.append(ABSTAIN)
+                    elif len(forb) == n:  # alone it forbids everything: its fault
+                        status.append(FAULT)
+                        on_fault(name, f"forbade every action {list(self.actions)} on its "
+                                       f"own, which no agent can obey; forbid only the "
+                                       f"actions that are wrong here, or return None", None)
+                    elif forb:
+                        left = n_allowed
+                        for a in forb:
+                            if allowed[a]:
+                                left -= 1
+                        if left > 0:
+                            forbidden[name] = forb
+                            for a in forb:
+                                allowed[a] = False
+                            n_allowed = left
+                            status.append(len(forb))
+                        else:  # jointly with earlier ones it would forbid everything
+                            status.append(OVERRULED)
+                            overruled.append(i)
+                            on_overrule(name, forb, forbidden)
+                    else:
+                        status.append(0)
+            except BadReturn as exc:
+                status.append(FAULT)
+                on_fault(name, f"returned something malformed: {exc}", exc)
+            except PASS_THROUGH:
+                raise
+            except BaseException as exc:  # noqa: BLE001 - user code: counted, never fatal
+                status.append(FAULT)
+                on_fault(name, f"returned something that could not be read ({exc!r})", exc)
+        return combined, allowed, votes, forbidden, overruled, status
+
+
+def choose(combined: Sequence[float], allowed: Sequence[bool],
+           rng: random.Random) -> int | None:
+    """The allowed action with the largest positive weight (ties within 1e-9 of the best
+    drawn by ``rng``, one draw only when there are several); None when no allowed action
+    has a positive weight."""
+    best = 0.0
+    for a, ok in enumerate(allowed):
+        if ok and combined[a] > best:
+            best = combined[a]
+    if not 0.0 < best < math.inf:  # votes are finite (vote_weights); defensive
+        return None
+    tol = 1e-9 * best
+    ties = [a for a, ok in enumerate(allowed) if ok and combined[a] >= best - tol]
+    if len(ties) <= 1:
+        return ties[0] if ties else None
+    return rng.choice(ties)
