@@ -40,7 +40,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import torch
 
 if TYPE_CHECKING:
-    from agents.replay import Batch
+    from agents.batch import Batch
 
 
 class ImitationTerm(NamedTuple):

@@ -36,8 +36,8 @@ from agents.margin import term as margin_term
 from agents.optim import AdamStep
 
 if TYPE_CHECKING:
+    from agents.batch import Batch
     from agents.config import DQNConfig
-    from agents.replay import Batch
 
 
 _MEAN = 1  # torch's reduction enum for "mean" (torch.nn._reduction.get_enum("mean"))

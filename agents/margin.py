@@ -37,7 +37,7 @@ import torch
 from knowfn.protocol import Advice
 
 if TYPE_CHECKING:
-    from agents.replay import Batch
+    from agents.batch import Batch
     from agents.schedules import AgentState, Schedule
 
 

@@ -52,8 +52,8 @@ from torch import nn
 from agents.errors import AgentError, NonFiniteError
 
 if TYPE_CHECKING:
+    from agents.batch import Batch
     from agents.learner import Learner
-    from agents.replay import Batch
 
 _SHARED: weakref.WeakSet[nn.Module] = weakref.WeakSet()  # not an attribute: deepcopy keeps those
 
@@ -240,7 +240,7 @@ def _serve(learner: Learner, conn: multiprocessing.connection.Connection,
     if in_child is not None:  # what the parent's objects need not keep alive here
         in_child()
         gc.collect()
-    from agents.replay import Batch
+    from agents.batch import Batch
 
     batches = [Batch(**{f.name: b.get(f.name) for f in fields(Batch)})  # type: ignore[arg-type]
                for b in buffers]

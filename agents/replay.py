@@ -14,20 +14,21 @@ It checks during its first transitions that the env really shifts its stacks (el
 use :class:`VectorReplay`).
 
 ``sample`` returns a :class:`Batch` of torch tensors that are views of buffers reused by the
-next ``sample`` call (no per-update allocation): use them before sampling again.
+next-but-one ``sample`` call (two sets alternate; no per-update allocation): an updater may
+hold one batch while the next is sampled (:class:`agents.updaters.InProcess`, deferred).
 """
 
 from __future__ import annotations
 
 import mmap
 from collections.abc import Mapping
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 import torch
 
+from agents.batch import Batch
 from agents.errors import CheckpointError, ConfigError
 from agents.nstep import nstep
 
@@ -52,38 +53,6 @@ def stored_array(shape: tuple[int, ...] | int, dtype: Any, fill: int = 0) -> np.
     if fill:
         out.fill(fill)
     return out
-
-
-@dataclass(frozen=True, slots=True)
-class Batch:
-    """A sampled minibatch (torch tensors on the CPU)."""
-
-    obs: torch.Tensor
-    """States, (B, *obs_shape), the env's dtype (uint8 frames or float32 vectors)."""
-    actions: torch.Tensor
-    """Actions taken, (B,) int64."""
-    rewards: torch.Tensor
-    """Rewards for learning, (B,) float32."""
-    next_obs: torch.Tensor
-    """Next states, (B, *obs_shape)."""
-    dones: torch.Tensor
-    """(B,) bool: the TD target does not bootstrap from ``next_obs``."""
-    next_mask: torch.Tensor | None
-    """(B, n_actions) bool: actions allowed in ``next_obs`` (None: all allowed)."""
-    from_tutor: torch.Tensor
-    """(B,) bool: the action was the tutor's (the tau draw chose it) — for demonstration
-    losses such as DQfD's large margin."""
-    tutor_weight: torch.Tensor | None = None
-    """(B,) float32: the weight stored with a tutor transition (``agents.margin``; 0 for the
-    agent's own actions)."""
-    labels: torch.Tensor | None = None
-    """(B,) int64: the tutor's advised action in ``obs`` (-1: no advice there), whoever
-    acted (:mod:`agents.imitation`)."""
-    label_weight: torch.Tensor | None = None
-    """(B,) float32: the effective weight of the rules behind each label (0: no label)."""
-    discounts: torch.Tensor | None = None
-    """(B,) float32: the factor of the bootstrapped value, ``gamma ** K`` for an n-step return
-    over K transitions (None: one-step returns, the factor is ``gamma``)."""
 
 
 class ReplayBuffer:
@@ -145,6 +114,8 @@ class _Common(ReplayBuffer):
         self.oldest = 0  # oldest transition still valid (monotonic id)
         self._out: dict[str, np.ndarray] = {}
         self._tensors: dict[str, torch.Tensor] = {}
+        self._sets: list[tuple[dict[str, np.ndarray], dict[str, torch.Tensor]]] = []
+        self._flip = 0
 
     def __len__(self) -> int:
         return self.count - self.oldest
@@ -165,9 +136,16 @@ class _Common(ReplayBuffer):
             self.next_mask[slot] = True if next_mask is None else next_mask
 
     def _buffers(self, batch_size: int, obs_shape: tuple[int, ...], dtype: Any) -> None:
-        if self._out.get("actions") is not None and len(self._out["actions"]) == batch_size:
-            return
-        self._out = {
+        """Switch to the other set of sample buffers (made on first use, or when the batch
+        size changes)."""
+        if not self._sets or len(self._sets[0][0]["actions"]) != batch_size:
+            self._sets = [self._new_buffers(batch_size, obs_shape, dtype) for _ in range(2)]
+        self._flip ^= 1
+        self._out, self._tensors = self._sets[self._flip]
+
+    def _new_buffers(self, batch_size: int, obs_shape: tuple[int, ...], dtype: Any
+                     ) -> tuple[dict[str, np.ndarray], dict[str, torch.Tensor]]:
+        out = {
             "obs": np.empty((batch_size, *obs_shape), dtype),
             "next_obs": np.empty((batch_size, *obs_shape), dtype),
             "actions": np.empty(batch_size, np.int64),
@@ -180,7 +158,7 @@ class _Common(ReplayBuffer):
             "label_weight": np.empty(batch_size, np.float32),
             "discounts": np.empty(batch_size, np.float32),
         }
-        self._tensors = {k: torch.from_numpy(v) for k, v in self._out.items()}
+        return out, {k: torch.from_numpy(v) for k, v in out.items()}
 
     def _sample_common(self, batch_size: int, rng: np.random.Generator
                        ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:

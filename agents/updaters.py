@@ -5,12 +5,15 @@ The loop (:meth:`agents.dqn.DQN.learn`) holds one :class:`Updater` and never ask
 1. **sequential** (:class:`InProcess`, ``lagged=False``): ``submit`` computes the update now
    and the loop acts with the online network — the textbook order (``overlap_update="off"``,
    and MLPs under ``"auto"``).
-2. **overlapped, in-process** (:class:`InProcess`, ``lagged=True``): ``submit`` computes the
-   update now, but the loop keeps acting with a copy of the weights from before it until the
-   update is *finished*: at the next ``submit``, a target copy, a checkpoint, the end of
-   ``learn``. The loop's next ``train_freq`` steps act with weights one update older than in
-   (1). Used where the update process cannot run or would not help: no free core, ``fork``
-   refused, ``update_threads > 1``, and after a starved update process hands over mid-run.
+2. **overlapped, in-process** (:class:`InProcess`, ``lagged=True``): the loop's next
+   ``train_freq`` steps act with the weights from before the submitted update, which is
+   *finished* (computed and accounted) at the next ``submit``, a target copy, a checkpoint or
+   the end of ``learn``: weights one update older than in (1). Chosen by :func:`choose` (no
+   free core, ``fork`` refused, ``update_threads > 1``), it *defers* the update to its finish
+   and acts with the online network, which then still holds the weights from before it: no
+   copy at all, so under contention it costs what (1) costs. After a starved update process
+   hands over mid-run it computes the update at once and keeps the loop's acting copy one
+   update behind instead (a copy of the weights per update).
 3. **overlapped, forked** (:class:`Forked`): the same schedule, the update computed in a
    forked child (:mod:`agents.overlap`) while the loop takes those steps.
 
@@ -31,6 +34,7 @@ threads, and records why in the :class:`agents.speed.SpeedPlan`.
 
 from __future__ import annotations
 
+import copy
 import warnings
 from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any
@@ -43,8 +47,8 @@ from agents.errors import AgentError
 from agents.learner import Learner, UpdateStats
 
 if TYPE_CHECKING:
+    from agents.batch import Batch
     from agents.config import DQNConfig
-    from agents.replay import Batch
 
 Account = Callable[[UpdateStats], None]
 """Receives the stats of each finished update (the agent counts and averages them)."""
@@ -88,23 +92,38 @@ class Updater:
 
 class InProcess(Updater):
     """Updates in this process, on ``plan.update_threads`` torch threads: sequential, or
-    (``lagged``) the overlapped schedule with ``acting_net`` one update behind."""
+    (``lagged``) the overlapped schedule with the acting weights one update behind — deferred
+    when ``acting_net`` is the online network itself, else with a copy (module docstring)."""
 
     def __init__(self, learner: Learner, acting_net: nn.Module, account: Account,
                  plan: speed.SpeedPlan, *, lagged: bool) -> None:
         super().__init__(learner, acting_net if lagged else learner.q_net, account)
         self.plan = plan
         self.lagged = lagged
-        self._held: UpdateStats | None = None  # lagged: computed, not yet finished
+        self.deferred = lagged and acting_net is learner.q_net
+        self._held: UpdateStats | None = None  # copy mode: computed, not yet finished
+        self._deferred: tuple[int, Batch, float] | None = None  # deferred: not yet computed
 
     def submit(self, step: int, batch: Batch, coef: float) -> None:
         if not self.lagged:
             self.account(self._step(step, batch, coef))
             return
         self.finish()
-        self._held = self._step(step, batch, coef)
+        if self.deferred:  # (the replay's batch buffers alternate: this one stays intact)
+            self._deferred = (step, batch, coef)
+        else:
+            self._held = self._step(step, batch, coef)
 
     def finish(self, *, raise_errors: bool = True) -> None:
+        deferred = self._deferred
+        if deferred is not None:
+            self._deferred = None
+            try:
+                self.account(self._step(*deferred))
+            except BaseException:
+                if raise_errors:
+                    raise
+            return
         held = self._held
         if held is None:
             return
@@ -315,6 +334,8 @@ def choose(plan: speed.SpeedPlan, config: DQNConfig, previous: Updater, *, overl
         plan.loop_threads = 1 if small_net else plan.update_threads
         return InProcess(learner, learner.q_net, account, plan, lagged=False)
     acting = previous.acting_net
+    if acting is learner.q_net:  # (after a deferred updater) a separate copy to fork with
+        acting = copy.deepcopy(learner.q_net)
     for m in (learner.q_net, learner.target_net, learner.target_bf16, acting):
         if m is not None:  # page-aligned, as in the update process: the same float results
             overlap.share(m)
@@ -338,6 +359,7 @@ def choose(plan: speed.SpeedPlan, config: DQNConfig, previous: Updater, *, overl
             plan.update, plan.update_why = "in-process", (
                 f"{free:.1f} free cores: the update process needs a core of its own")
     chosen: Updater = Forked(learner, acting, account, plan, config, in_child) \
-        if plan.update == "forked" else InProcess(learner, acting, account, plan, lagged=True)
+        if plan.update == "forked" else InProcess(learner, learner.q_net, account, plan,
+                                                  lagged=True)
     chosen.fork_refused = refused
     return chosen

@@ -76,8 +76,10 @@ def _record(agent: Any, logs: list[dict[str, float]]) -> dict[str, Any]:
         "final": {k: v for k, v in agent.pop_metrics().items() if k != "sps"},
         "q_net": _digest(iter(state["q_net"].values())),
         "target_net": _digest(iter(state["target_net"].values())),
-        "act_net": None if state["act_net"] is None
-        else _digest(iter(state["act_net"].values())),
+        # the acting weights: a copy while updates overlap, or (a deferred in-process
+        # updater, which acts with the online net) the online weights themselves
+        "act_net": _digest(iter(state["act_net"].values())) if state["act_net"] is not None
+        else _digest(iter(state["q_net"].values())) if agent.overlap else None,
         "optimizer": _digest(_optimizer_tensors(state["optimizer"])),
     }
     tutor = agent.tutor

@@ -280,6 +280,15 @@ def test_without_a_free_core_auto_updates_in_process_with_the_same_numbers(
     assert busy.speed.update == "in-process" and "1.0 free cores" in busy.speed.update_why
     assert not mp.active_children()
     _same(forked, busy)
+    # deferred: it acts with the online net itself, no copy of the weights per update
+    assert isinstance(busy.updater, updaters.InProcess) and busy.updater.deferred
+    assert busy.updater.acting_net is busy.learner.q_net
+    # and a later learn() with a free core forks with a copy of its own, the same numbers
+    monkeypatch.setattr(speed, "free_cores_cached", lambda: 2.0)
+    forked.learn(200)
+    busy.learn(200)
+    assert busy.speed.update == "forked" and busy.updater.acting_net is not busy.learner.q_net
+    _same(forked, busy)
 
 
 def test_a_starved_update_process_hands_over_to_in_process_updates_mid_run(
