@@ -132,6 +132,9 @@ class DQNConfig:
     tutor's advised action on every stored state, the agent's own included (DAgger), each
     weighted by the learned trust of the rules behind it, with no tau factor: trusted rules
     keep shaping Q after the tutor stops acting. 0 = off. Only acts with a tutor."""
+    imitation_weights: str = "trust"
+    """How each label is weighted in the imitation term: ``"trust"`` (the learned effective
+    weight of the rules behind it) or ``"uniform"`` (1; the Q-filter alone steps aside)."""
     qfilter: float | None = 0.0
     """The Q-filter's gap δ: imitation steps aside on a state where the agent's own Q-values
     prefer another action to the tutor's by more than δ (0: Nair et al.'s filter, wherever
@@ -251,6 +254,9 @@ class DQNConfig:
         if self.n_step < 1 or self.pretrain_updates < 0:
             raise ConfigError(f"n_step must be >= 1 and pretrain_updates >= 0, got "
                               f"{self.n_step!r} and {self.pretrain_updates!r}")
+        if self.imitation_weights not in ("trust", "uniform"):
+            raise ConfigError(f"imitation_weights must be 'trust' or 'uniform', got "
+                              f"{self.imitation_weights!r}")
         if self.handover not in ("coin", "stretch"):
             raise ConfigError(f"handover must be 'coin' or 'stretch', got {self.handover!r}")
         if self.advise not in ("always", "while_tau"):

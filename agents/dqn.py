@@ -1,19 +1,12 @@
 """A DQN (Mnih et al. 2015) that learns with a tutor (Tutor4RL, Listing 2).
 
 Read :meth:`DQN.learn` top to bottom: it is the whole algorithm, CleanRL's loop plus a few
-collaborators. Per env step: (0) at the end of the warm-up, DQfD's pre-training updates
-(``pretrain_updates``); (1) Q-values of the current state, when they will be used (after the
-warm-up, for a greedy action, or for a schedule that reads them); (2) the tutor's advice for
-it, fetched after the previous env step, then tau and epsilon; (3) the tutor's action when the
-handover says so (:mod:`agents.handover`: with probability tau, or in the first stretch of the
-episode), else epsilon-greedy on Q, both within the constrain mask; (4) the env step, the
-transition stored with the NEXT state's mask (the TD target's max uses it) and the tutor's
-label for the state (:mod:`agents.imitation`); (5) feedback to the tutor about the step, now if
-V(s') is known, else at the next step (:mod:`agents.tutoring` keeps that timing); (6) every
-``train_freq`` steps after the warm-up one gradient update, submitted to the updater
-(:mod:`agents.updaters`: now, or overlapped with the next steps, in this process or a forked
-one; the update itself is :meth:`agents.learner.Learner.step`), and every
-``target_update_interval`` steps a target copy.
+collaborators, each step numbered in its comments — the pre-training at the end of the warm-up
+(:mod:`agents.pretrain`), Q of the current state, the tutor's advice (:mod:`agents.tutoring`:
+fetched a step early, feedback sent a step late), who acts (:mod:`agents.handover`), the env
+step, the transition stored with the next state's mask and the tutor's label
+(:mod:`agents.imitation`), the update (:mod:`agents.updaters`, :mod:`agents.learner`) and the
+target copy. ARCHITECTURE.md draws one step's path through these modules.
 """
 
 from __future__ import annotations
@@ -29,13 +22,14 @@ import numpy.typing as npt
 import torch
 from torch import nn
 
-from agents import agent_state, evaluation, speed, updaters
+from agents import agent_state, checkpoint, evaluation, speed, updaters
 from agents.acting import QReader
 from agents.config import DQNConfig
 from agents.episodes import Episode
 from agents.errors import EnvError
 from agents.handover import Handover
-from agents.learner import Learner, UpdateStats, flush_denormal_is_on
+from agents.imitation import label_weight
+from agents.learner import Learner, LoopSettings, UpdateStats
 from agents.margin import coefficient as margin_coefficient
 from agents.margin import stored_weight
 from agents.metrics import LearnResult, Metrics, postfix, progress_bar
@@ -172,7 +166,6 @@ class DQN:
         if steps is None:
             steps = cfg.total_steps - self.step if self.step < cfg.total_steps else 0
         result = LearnResult()
-        threads_before = torch.get_num_threads()
         if steps > 0:
             self.updater = updaters.choose(self.speed, cfg, self.updater,
                                            overlapped=self.overlap,
@@ -180,21 +173,18 @@ class DQN:
                                            in_child=self._drop_in_child)
             if log is not None:
                 log(self.speed.describe())
-        if self.speed.loop_threads != threads_before:
-            torch.set_num_threads(self.speed.loop_threads)
         bar = progress_bar(steps) if progress else None
         started = last_log = time.perf_counter()
         end = self.step + steps
         completed = False
-        flushing = cfg.flush_denormal and not flush_denormal_is_on()
-        if flushing:
-            torch.set_flush_denormal(True)
         # (no locals for the env and the replay: a forked update process drops them)
         rng, updater = self.rng, self.updater
         act = updater.acting_net  # read again whenever an update may have finished
         masks_on, needs_q, n_actions = self.masks_on, self._needs_q, self.n_actions
         margin = cfg.margin_loss if tut is not None else 0.0
-        window, ep, handover = self.metrics, self.episode, self.handover
+        trust = cfg.imitation_weights == "trust"
+        window, ep, handover, read_q = self.metrics, self.episode, self.handover, self.read_q
+        settings = LoopSettings(self.speed.loop_threads, cfg.flush_denormal)
         try:
             while self.step < end:
                 obs, t = ep.obs, self.step
@@ -211,8 +201,7 @@ class DQN:
                     act = updater.acting_net
 
                 # 1. Q-values of the current state, when they will be used
-                q = self._q_values(obs, act) if (learning and tut is not None) or needs_q \
-                    else None
+                q = read_q(obs, act, t) if (learning and tut is not None) or needs_q else None
                 st.q_values = q if learning else None
 
                 # 2. the tutor's advice for this state (fetched a step early): the previous
@@ -242,7 +231,7 @@ class DQN:
                     action = random_action(rng, mask, n_actions)
                 else:
                     if q is None:
-                        q = self._q_values(obs, act)
+                        q = read_q(obs, act, t)
                     action = greedy(q, mask)
 
                 # 4. env step; advice for the next state; store the transition
@@ -259,14 +248,14 @@ class DQN:
                 self.replay.add(obs, action, r_learn, next_obs, done, next_mask, ep.new,
                                 followed, stored_weight(advice, action)
                                 if followed and margin > 0.0 else 0.0, label,
-                                stored_weight(advice, label) if label >= 0 else 0.0)
+                                label_weight(advice, label, trust))
                 ep.new = False
 
                 # 5. feedback about this step: now if V(s') is known (terminal), else next step
                 if advice is not None and tut is not None:
                     tut.record(advice, action, q if learning else None, followed, r_learn, done)
                     if episode_over and tut.pending is not None:  # cut: a forward for V(s')
-                        tut.resolve(self._q_values(next_obs, act), next_advice)
+                        tut.resolve(read_q(next_obs, act, t), next_advice)
 
                 # 6. learn (overlapped: finished when the next one starts); the target copy
                 if learning and t % cfg.train_freq == 0 and len(self.replay) >= cfg.batch_size:
@@ -312,10 +301,7 @@ class DQN:
             try:
                 updater.close(raise_errors=completed)
             finally:
-                if flushing:
-                    torch.set_flush_denormal(False)
-                if torch.get_num_threads() != threads_before:
-                    torch.set_num_threads(threads_before)
+                settings.restore()
                 if bar is not None:
                     bar.close()
             result.steps = steps - (end - self.step)
@@ -350,9 +336,6 @@ class DQN:
     def _account(self, result: UpdateStats) -> None:
         self.updates += 1
         self.metrics.add_update(result)
-
-    def _q_values(self, obs: Any, net: nn.Module) -> npt.NDArray[np.float32]:
-        return self.read_q(obs, net, self.step)
 
     def pop_metrics(self, seconds: float = 0.0) -> dict[str, float]:
         """Means since the last call: loss, Q of taken actions, tutor share; plus epsilon,
@@ -391,14 +374,10 @@ class DQN:
 
     def save(self, path: str | Path) -> None:
         """Write a checkpoint file (atomically; see :mod:`agents.checkpoint`)."""
-        from agents import checkpoint
-
         checkpoint.save(path, self.state_dict())
 
     def restore(self, path: str | Path, *, weights_only: bool = False) -> None:
         """Load a checkpoint file written by :meth:`save` (or a run folder's checkpoint.pt)."""
-        from agents import checkpoint
-
         self.load_state_dict(checkpoint.load(path), weights_only=weights_only)
 
     def load_state_dict(self, state: Mapping[str, Any], *, weights_only: bool = False) -> None:

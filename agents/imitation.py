@@ -14,14 +14,19 @@ is above 0, every gradient update adds to the TD loss
 
 * ``m`` = ``DQNConfig.margin`` (DQfD's 0.8): the term is 0 on a state whose labelled action
   already beats every other action by ``m``;
-* ``w_i`` = the label's weight: the vote-weighted mean *effective* weight (prior × learned
-  accuracy factor, :mod:`knowfn.accuracy`) of the guides that voted for ``a_E`` when the state
-  was visited (:func:`agents.margin.advice_weight`; 0 without a label). With the default prior
-  1 it is the accuracy factor in [0, 2]: 1 without evidence, towards 0 for rules the agent's
-  Q-values keep contradicting (they stop being imitated), towards 2 for rules it keeps
-  confirming (they keep shaping Q after tau reaches 0). This is how the supervision fades: by
-  evidence, not by the clock — there is no tau factor. A label keeps the weight it had when
-  it was stored; as the buffer turns over, labels carry the tracker's current view;
+* ``w_i`` = the label's weight (``DQNConfig.imitation_weights``), 0 without a label:
+
+  - ``"trust"``: the vote-weighted mean *effective* weight (prior × learned accuracy factor,
+    :mod:`knowfn.accuracy`) of the guides that voted for ``a_E`` when the state was visited
+    (:func:`agents.margin.advice_weight`). With the default prior 1 it is the accuracy factor
+    in [0, 2]: 1 without evidence, towards 0 for rules the agent's Q-values keep contradicting
+    (they stop being imitated), towards 2 for rules it keeps confirming (they keep shaping Q
+    after tau reaches 0). The supervision then fades by evidence, not by the clock — there is
+    no tau factor. A label keeps the weight it had when it was stored. The catch, measured on
+    Breakout (docs/transfer.md): the tracker's evidence is the *student's* agreement, so
+    early on a rule the student has not learned yet loses weight and is imitated less, and
+    the student's bias feeds itself (there: NOOP everywhere);
+  - ``"uniform"``: 1 for every label; the evidence then acts through the Q-filter alone;
 * ``f_i`` = the Q-filter (after Nair et al. 2018), 1 unless the agent's own Q-values already
   prefer another action by more than ``δ`` = ``DQNConfig.qfilter``:
   :math:`f_i = [\max_a Q(s_i, a) - Q(s_i, a_{E,i}) \le \delta]`, computed without gradient.
@@ -38,6 +43,9 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, NamedTuple
 
 import torch
+
+from agents.margin import advice_weight
+from knowfn.protocol import Advice
 
 if TYPE_CHECKING:
     from agents.batch import Batch
@@ -80,3 +88,11 @@ def imitation_term(q: torch.Tensor, batch: Batch, coef: float, margin: float,
         w = torch.where(aside, 0.0, w)
     loss = coef * (w * hinge).sum() / q.shape[0]
     return ImitationTerm(loss, n_labelled / q.shape[0], off / n_labelled)
+
+
+def label_weight(advice: Advice | None, label: int, trust: bool) -> float:
+    """``w`` stored with a transition whose state the tutor labelled ``label`` (-1: none):
+    the rules' effective weight (``trust``, :func:`agents.margin.advice_weight`) or 1."""
+    if label < 0 or advice is None:
+        return 0.0
+    return advice_weight(advice, label) if trust else 1.0

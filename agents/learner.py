@@ -310,6 +310,26 @@ def flush_denormal_is_on() -> bool:
     return bool((torch.tensor([1e-39], dtype=torch.float32) * 1.0)[0] == 0.0)
 
 
+class LoopSettings:
+    """Torch's thread count and denormal flushing for one ``learn()`` call: applied when made,
+    put back as they were by :meth:`restore` (torch's settings are the user's process's, not
+    the agent's)."""
+
+    def __init__(self, threads: int, flush_denormal: bool) -> None:
+        self.threads_before = torch.get_num_threads()
+        self.flushing = flush_denormal and not flush_denormal_is_on()
+        if threads != self.threads_before:
+            torch.set_num_threads(threads)
+        if self.flushing:
+            torch.set_flush_denormal(True)
+
+    def restore(self) -> None:
+        if self.flushing:
+            torch.set_flush_denormal(False)
+        if torch.get_num_threads() != self.threads_before:
+            torch.set_num_threads(self.threads_before)
+
+
 def cpu_has_native_bf16() -> bool:
     """Whether this CPU computes bfloat16 natively (AVX-512 BF16 or AMX), so bf16 autocast is
     faster than fp32 rather than emulated: its flags say so (:func:`agents.speed.native_bf16`;

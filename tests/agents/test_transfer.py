@@ -22,6 +22,7 @@ from agents.nstep import nstep
 from agents.replay import Batch, FrameReplay, VectorReplay
 from agents.run import train
 from agents.schedules import Constant
+from knowfn.cli import main
 from tests.agents.fakes import FakeTutor, good_cartpole
 
 SMALL = DQNConfig(total_steps=600, learning_starts=200, batch_size=16, train_freq=2,
@@ -175,6 +176,21 @@ def test_the_tutor_labels_every_stored_transition_not_only_the_followed_ones() -
     assert agent.pop_metrics()["labelled"] > 0.5
 
 
+def test_label_weights_are_the_rules_trust_or_uniform() -> None:
+    @knowfn.guide(actions=["left", "right"], weight=3.0)
+    def heavy(obs: np.ndarray) -> str:
+        return "right" if obs[2] > 0 else "left"
+
+    for kind, expected in (("trust", 3.0), ("uniform", 1.0)):
+        agent = DQN(gym.make("CartPole-v1"), SMALL.replace(imitation=1.0,
+                                                           imitation_weights=kind),
+                    tutor=knowfn.Tutor([heavy], seed=3))
+        agent.learn(150)  # the warm-up: no evidence yet, the effective weight is the prior
+        r = agent.replay
+        assert isinstance(r, VectorReplay)
+        assert r.label_weight[:len(r)].tolist() == [expected] * len(r), kind
+
+
 def test_pretraining_runs_its_updates_once_at_the_end_of_the_warm_up() -> None:
     cfg = SMALL.replace(pretrain_updates=30, train_freq=1, imitation=1.0)
     agent = DQN(gym.make("CartPole-v1"), cfg, tutor=FakeTutor(good_cartpole))
@@ -207,7 +223,8 @@ def test_the_transfer_fields_are_checked_and_settable() -> None:
                                       "pretrain_updates=100", "handover=stretch"])
     assert (cfg.imitation, cfg.qfilter, cfg.n_step, cfg.pretrain_updates, cfg.handover) == (
         0.5, None, 10, 100, "stretch")
-    for bad in (["handover=relay"], ["n_step=0"], ["imitation=-1"], ["qfilter=-0.1"]):
+    for bad in (["handover=relay"], ["n_step=0"], ["imitation=-1"], ["qfilter=-0.1"],
+                ["imitation_weights=votes"]):
         with pytest.raises(ConfigError):
             DQNConfig().with_overrides(bad)
     assert DQNConfig().imitation == 0.0 and DQNConfig.paper().n_step == 1  # textbook, paper
@@ -217,7 +234,8 @@ def test_the_transfer_fields_are_checked_and_settable() -> None:
     assert {k: getattr(classic, k) for k in CLASSIC_TRANSFER} == CLASSIC_TRANSFER
 
 
-def test_resume_with_the_transfer_state_equals_an_uninterrupted_run(tmp_path: Path) -> None:
+def test_resume_with_the_transfer_state_equals_an_uninterrupted_run(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     config = SMALL.replace(total_steps=1200, checkpoint_interval=300, log_interval=200,
                            imitation=1.0, n_step=4, pretrain_updates=20, handover="stretch")
 
@@ -239,6 +257,10 @@ def test_resume_with_the_transfer_state_equals_an_uninterrupted_run(tmp_path: Pa
     cut_lines = (tmp_path / "cut" / "metrics.jsonl").read_text().splitlines()
     assert [_no_sps(x) for x in cut_lines] == [_no_sps(x) for x in full_lines]
     assert any('"imitation_share"' in line for line in full_lines)
+    assert main(["report", str(tmp_path / "cut")]) == 0  # the report shows the transfer
+    out = capsys.readouterr().out
+    assert "knowledge transfer: imitation=1.0, qfilter=0.0, n_step=4" in out
+    assert "loss from imitation" in out and "last 10%" in out
 
 
 @knowfn.guide(actions=["left", "right"])
