@@ -1,5 +1,6 @@
 # Two commands on a fresh machine with Python 3.11 and pip:
-#   make run    - a short tutored Breakout training that ends with the accuracy report
+#   make run    - a short tutored Breakout training that ends with the accuracy report and
+#                 the learned policy playing alone
 #   make test   - the test suite (unit tests + bounded learning checks), ruff and mypy
 # Both create .venv and install the project into it first.
 
@@ -32,6 +33,7 @@ run: $(STAMP)
 	then echo "$(RUN_DIR) holds a finished run (rm -r $(RUN_DIR) to train again)"; \
 	else $(BIN)/knowfn train --env breakout --rules rules/breakout.yaml --preset cpu --steps $(RUN_STEPS) --out $(RUN_DIR); fi
 	$(BIN)/knowfn report $(RUN_DIR)
+	$(BIN)/knowfn eval $(RUN_DIR) --rules rules/breakout.yaml
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -n 2 -q
