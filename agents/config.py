@@ -27,13 +27,16 @@ from agents.overrides import parse_value, unknown_fields_message
 PRESETS: tuple[str, ...] = ("classic", "paper", "cpu", "atari")
 
 #: Knowledge transfer in the ``cpu`` preset (docs/transfer.md has the measurements that chose
-#: it): imitation of the tutor on every state, Nair's Q-filter, 10-step returns, DQfD's
+#: it): imitation of the tutor on every state with uniform label weights (trust weights fed
+#: the student's NOOP bias on Breakout) and a Q-filter that tolerates gaps up to the margin
+#: (δ = 0 stepped aside on 40-70% of Breakout's near-tied states), 10-step returns, DQfD's
 #: pre-training on the warm-up.
-CPU_TRANSFER: dict[str, Any] = dict(imitation=1.0, qfilter=0.0, n_step=10,
-                                    pretrain_updates=2_000, handover="coin")
-#: The same for the ``classic`` preset (small vector tasks: shorter returns, fewer updates).
-CLASSIC_TRANSFER: dict[str, Any] = dict(imitation=1.0, qfilter=0.0, n_step=5,
-                                        pretrain_updates=500, handover="coin")
+CPU_TRANSFER: dict[str, Any] = dict(imitation=1.0, imitation_weights="uniform", qfilter=0.8,
+                                    n_step=10, pretrain_updates=2_000, handover="coin")
+#: The same for the ``classic`` preset (small vector tasks: shorter returns, fewer updates;
+#: trust weights and Nair's strict filter δ = 0 measured best on CartPole and MountainCar).
+CLASSIC_TRANSFER: dict[str, Any] = dict(imitation=1.0, imitation_weights="trust", qfilter=0.0,
+                                        n_step=5, pretrain_updates=500, handover="coin")
 
 
 @dataclass(frozen=True, slots=True)
