@@ -14,7 +14,7 @@ export OMP_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 
 RUN_DIR ?= runs/quickstart
-RUN_STEPS ?= 10000
+RUN_STEPS ?= 30000
 
 .PHONY: install run test lint clean
 

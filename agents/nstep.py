@@ -48,25 +48,23 @@ def nstep(ids: npt.NDArray[np.int64], count: int, capacity: int, *,
           first: npt.NDArray[np.bool_], n: int, gamma: float) -> NStep:
     """The n-step returns of the transitions with monotonic ids ``ids`` in a circular buffer
     of ``capacity`` slots holding ids up to ``count - 1``. ``first[slot]``: that transition's
-    state began an episode (so the transition before it ended one, cut or not)."""
+    state began an episode (so the transition before it ended one, cut or not).
+
+    One (B, n) window of ids, so a minibatch costs a dozen numpy calls whatever ``n``: the
+    return of row ``i`` stops at its first ``k`` where transition ``i + k`` is terminal, the
+    last of its episode or the newest stored (ids past that point are never read: masked)."""
     ids = np.asarray(ids, np.int64)
-    total = np.zeros(len(ids), np.float64)
-    last = ids.copy()
-    done = np.zeros(len(ids), np.bool_)
-    active = np.ones(len(ids), np.bool_)
-    k_used = np.zeros(len(ids), np.int64)
-    for k in range(n):
-        j = ids + k
-        slot = j % capacity
-        total[active] += (gamma ** k) * rewards[slot[active]].astype(np.float64)
-        last[active] = j[active]
-        k_used[active] = k + 1
-        d = dones[slot]
-        done[active] = d[active]
-        following = j + 1
-        ends = d | (following >= count) | first[following % capacity]
-        active &= ~ends
-        if not active.any():
-            break
-    return NStep(last % capacity, total.astype(np.float32),
-                 np.power(gamma, k_used).astype(np.float32), done)
+    k = np.arange(n, dtype=np.int64)
+    window = ids[:, None] + k[None, :]
+    slots = window % capacity
+    following = window + 1
+    stop = dones[slots] | (following >= count) | first[following % capacity]
+    stop[:, -1] = True
+    used = stop.argmax(axis=1)  # K - 1: the index of the first stop
+    keep = k[None, :] <= used[:, None]
+    discounts = np.power(gamma, k, dtype=np.float64)
+    total = (rewards[slots].astype(np.float64) * discounts * keep).sum(axis=1)
+    rows = np.arange(len(ids))
+    last = slots[rows, used]
+    return NStep(last, total.astype(np.float32),
+                 np.power(gamma, used + 1).astype(np.float32), dones[last].copy())
