@@ -77,13 +77,15 @@ def fill(head: str, item: Callable[[int], str], count: int, tail: str = "",
 
 
 def timed(path: Path) -> tuple[float, RuleError | int]:
-    """Load ``path`` as ``knowfn check`` does; the time and the problems or rule count."""
-    start = time.perf_counter()
+    """Load ``path`` as ``knowfn check`` does; the CPU time this thread spent (not wall time:
+    other processes on the machine — the other test worker — must not decide the check) and
+    the problems or rule count."""
+    start = time.thread_time()
     try:
         outcome: RuleError | int = len(load_rules(path))
     except RuleError as exc:
         outcome = exc
-    return time.perf_counter() - start, outcome
+    return time.thread_time() - start, outcome
 
 
 # -- item 7: worst cases just under the caps -------------------------------------------------
@@ -218,7 +220,7 @@ def test_check_is_linear_in_the_number_of_rules(tmp_path: Path) -> None:
         path.write_text(fill(HEAD + FEATURES + "rules:\n",
                              lambda i: f"- {{name: r{i}, when: x > {i}, forbid: [A]}}\n", n,
                              pad=False))
-        return min(timed(path)[0] for _ in range(2))
+        return min(timed(path)[0] for _ in range(3))
     small, big = cost(limits.MAX_RULES // 8), cost(limits.MAX_RULES // 2)
     assert big < 8 * small + 0.05, (small, big)
 
