@@ -44,7 +44,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import torch
 
-from agents.margin import advice_weight
+from agents.margin import stored_weight
 from knowfn.protocol import Advice
 
 if TYPE_CHECKING:
@@ -95,4 +95,4 @@ def label_weight(advice: Advice | None, label: int, trust: bool) -> float:
     the rules' effective weight (``trust``, :func:`agents.margin.advice_weight`) or 1."""
     if label < 0 or advice is None:
         return 0.0
-    return advice_weight(advice, label) if trust else 1.0
+    return stored_weight(advice, label) if trust else 1.0

@@ -51,13 +51,13 @@ from experiment_results import (
     EVALS_FILE,
     VARIANTS,
     Job,
-    _eval_names,
-    _evals,
-    _read,
     acceptance,
     cpu_name,
+    eval_names,
+    load_evals,
     markdown,
     plot,
+    read_json,
     summarise,
 )
 
@@ -86,13 +86,13 @@ def run_job(job: Job, args: argparse.Namespace) -> dict[str, Any]:
     """Train (unless trained) then evaluate (what is not evaluated yet) one run; returns its
     wall times. Logs go to the run folder."""
     rules, sets = VARIANTS[job.variant]
-    evals = _evals(job)
+    evals = load_evals(job)
 
     def steps_done() -> int:
-        return int(_read(job.folder / "run.json").get("steps_done") or 0)
+        return int(read_json(job.folder / "run.json").get("steps_done") or 0)
 
     def todo() -> list[str]:  # an evaluation of fewer steps (a run since extended) is redone
-        return [n for n in _eval_names(job)
+        return [n for n in eval_names(job)
                 if (evals.get(n) or {}).get("steps_trained") != steps_done()]
 
     trained = steps_done() >= args.steps

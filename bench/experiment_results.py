@@ -50,7 +50,7 @@ class Job:
     folder: Path
 
 
-def _read(path: Path) -> dict[str, Any]:
+def read_json(path: Path) -> dict[str, Any]:
     """A JSON object file; {} when it is missing or damaged (then the work is redone)."""
     try:
         data = json.loads(path.read_text())
@@ -59,11 +59,11 @@ def _read(path: Path) -> dict[str, Any]:
     return data if isinstance(data, dict) else {}
 
 
-def _evals(job: Job) -> dict[str, Any]:
-    return _read(job.folder / EVALS_FILE)
+def load_evals(job: Job) -> dict[str, Any]:
+    return read_json(job.folder / EVALS_FILE)
 
 
-def _eval_names(job: Job) -> list[str]:
+def eval_names(job: Job) -> list[str]:
     """``learned@det``, ``tutor-alone@sticky``...: every evaluation this run gets."""
     kinds = [k for k in EVALS if VARIANTS[job.variant][0] is not None or k == "learned"]
     return sorted((f"{k}@{e}" for k in kinds for e in ENVS), key=lambda n: n == "learned@det")
@@ -100,11 +100,12 @@ def summarise(jobs: list[Job], steps: int) -> dict[str, Any]:
             row[f"train_{int(frac * 100)}"] = _mean_ci([_window_mean(e, frac * steps)
                                                         for e in eps])
         row["evals"] = {}
-        for name in _eval_names(mine[0]):
-            per_seed = {str(j.seed): float(_evals(j)[name]["mean"]) for j in mine}
+        loaded = [(j.seed, load_evals(j)) for j in mine]  # each run's file, read once
+        for name in eval_names(mine[0]):
+            per_seed = {str(seed): float(ev[name]["mean"]) for seed, ev in loaded}
             row["evals"][name] = {"mean": _mean_ci(list(per_seed.values())),
                                   "per_seed": per_seed,
-                                  "games": [r for j in mine for r in _evals(j)[name]["returns"]]}
+                                  "games": [r for _, ev in loaded for r in ev[name]["returns"]]}
         row["eval"] = row["evals"]["learned@det"]["mean"]  # the paper's number
         row["handover"] = dip_summary([j.folder for j in mine])
         row["after_handover"] = after_handover([j.folder for j in mine], steps)

@@ -31,11 +31,14 @@ def _text(path: Path) -> str | None:
         return None  # a file that is not UTF-8 has no text to give
 
 
-@pytest.mark.parametrize("path", BAD, ids=[p.stem for p in BAD])
+#: Bad files that have text to give (a non-UTF-8 file's error is tested on bytes, below).
+BAD_TEXT = [p for p in BAD if _text(p) is not None]
+
+
+@pytest.mark.parametrize("path", BAD_TEXT, ids=[p.stem for p in BAD_TEXT])
 def test_bad_text_gives_the_files_problems(path: Path) -> None:
     text = _text(path)
-    if text is None:
-        pytest.skip("not UTF-8 text")
+    assert text is not None
     want = _problems(path=path)
     assert want != "loaded"
     assert _problems(text=text, name=str(path)) == want
