@@ -16,13 +16,25 @@ export MKL_NUM_THREADS ?= 1
 RUN_DIR ?= runs/quickstart
 RUN_STEPS ?= 30000
 
-.PHONY: install run test lint clean
+.PHONY: install browser run test lint clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml constraints.txt
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 1; }
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --disable-pip-version-check -e '.[dev]'
+	$(BIN)/pip install --quiet --disable-pip-version-check -c constraints.txt -e '.[dev]'
 	@touch $(STAMP)
+
+# The HTML report's test opens it in a real headless browser: Debian's chromium (apt, only when
+# the binary is missing), driven by playwright (the `report` extra above). The test fails,
+# never skips, without them, so CI installs them here.
+CHROMIUM ?= /usr/bin/chromium
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+$(CHROMIUM):
+	@command -v apt-get >/dev/null 2>&1 || { echo "need $(CHROMIUM) (headless chromium) for the HTML report test; install it, or make CHROMIUM=/path/to/chromium"; exit 1; }
+	$(SUDO) apt-get update -qq
+	$(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium
+
+browser: $(CHROMIUM)
 
 install: $(STAMP)
 
@@ -35,8 +47,8 @@ run: $(STAMP)
 	$(BIN)/knowfn report $(RUN_DIR)
 	$(BIN)/knowfn eval $(RUN_DIR) --rules rules/breakout.yaml
 
-test: $(STAMP)
-	$(BIN)/python -m pytest -n 2 -q
+test: $(STAMP) $(CHROMIUM)
+	KNOWFN_CHROMIUM=$(CHROMIUM) $(BIN)/python -m pytest -n 2 -q
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 

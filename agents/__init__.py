@@ -19,12 +19,14 @@ from agents.dqn import DQN, LearnResult
 from agents.errors import AgentError, CheckpointError, ConfigError, EnvError, NonFiniteError
 from agents.learner import Learner
 from agents.networks import MLP, NatureCNN, default_q_network
+from agents.overrides import RunLengthWarning
 from agents.replay import Batch, FrameReplay, ReplayBuffer, VectorReplay, make_replay
 from agents.schedules import AgentState, Constant, Exponential, Linear, Schedule
 
 __all__ = [
     "DQN", "MLP", "AgentError", "AgentState", "Batch", "CheckpointError", "ConfigError",
     "Constant", "DQNConfig", "EnvError", "Exponential", "FrameReplay", "LearnResult", "Learner",
-    "Linear", "NatureCNN", "NonFiniteError", "ReplayBuffer", "Schedule", "VectorReplay",
+    "Linear", "NatureCNN", "NonFiniteError", "ReplayBuffer", "RunLengthWarning", "Schedule",
+    "VectorReplay",
     "default_q_network", "make_replay",
 ]

@@ -28,7 +28,7 @@ class QReader:
         self.lr = lr
 
     def __call__(self, obs: Any, net: nn.Module, step: int) -> npt.NDArray[np.float32]:
-        np.copyto(self._obs_np[0], obs, casting="unsafe")
+        np.copyto(self._obs_np[0, ...], obs, casting="unsafe")  # [0, ...]: a view also for shape ()
         with torch.inference_mode():
             q: npt.NDArray[np.float32] = net(self._obs_t)[0].numpy()
         if not np.isfinite(q).all():

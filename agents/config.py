@@ -14,14 +14,22 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import typing
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
 
 from agents.errors import ConfigError
-from agents.overrides import parse_value, unknown_fields_message
+from agents.overrides import (
+    RunLengthWarning,
+    apply_aliases,
+    caller_level,
+    check_fields,
+    parse_assignments,
+    run_length_problems,
+    unknown_fields_message,
+)
 
 #: Where each preset comes from (recorded in the run folder's config.json).
 PRESETS: tuple[str, ...] = ("classic", "paper", "cpu", "atari")
@@ -43,7 +51,10 @@ CLASSIC_TRANSFER: dict[str, Any] = dict(imitation=1.0, imitation_weights="trust"
 class DQNConfig:
     """Everything a DQN run needs besides the env, the tutor and the network.
 
-    Schedules are defined in env steps of the whole run (a resumed run continues them).
+    Schedules are defined in env steps of the whole run (a resumed run continues them); the
+    decays default to fractions of ``total_steps`` (``*_decay_fraction``, half the run), so any
+    run length gets whole decays, and :meth:`resolved` turns them into step counts. A warm-up
+    or decay longer than the run is warned about (:class:`RunLengthWarning`).
     """
 
     # --- run length and seed -------------------------------------------------------------
@@ -98,8 +109,14 @@ class DQNConfig:
     """Epsilon at step 0."""
     epsilon_end: float = 0.05
     """Epsilon after ``epsilon_decay_steps``."""
-    epsilon_decay_steps: int = 10_000
-    """Steps over which epsilon goes from start to end."""
+    epsilon_decay_steps: int | None = None
+    """Steps over which epsilon goes from start to end; ``None`` (default): a fraction of the
+    run, ``epsilon_decay_fraction × total_steps`` (rounded down), so any run length gets a
+    whole decay. A number is used as given (the ``paper``, ``cpu`` and ``atari`` presets)."""
+    epsilon_decay_fraction: float = 0.5
+    """The share of ``total_steps`` epsilon decays over while ``epsilon_decay_steps`` is
+    ``None`` (SB3's ``exploration_fraction``). Setting it with ``replace``/``--set``/a config
+    file without ``epsilon_decay_steps`` in the same change clears ``epsilon_decay_steps``."""
 
     # --- the tutor (Listing 2) -------------------------------------------------------------
     tau_schedule: str = "linear"
@@ -112,8 +129,12 @@ class DQNConfig:
     """Tau at step 0."""
     tau_end: float = 0.0
     """Tau after ``tau_decay_steps``."""
-    tau_decay_steps: int = 10_000
-    """Steps over which tau goes from start to end."""
+    tau_decay_steps: int | None = None
+    """Steps over which tau goes from start to end; ``None`` (default): a fraction of the run,
+    ``tau_decay_fraction × total_steps`` (rounded down). A number is used as given."""
+    tau_decay_fraction: float = 0.5
+    """The share of ``total_steps`` tau decays over while ``tau_decay_steps`` is ``None`` (as
+    ``epsilon_decay_fraction``; at the default 20,000 steps both are 10,000 steps)."""
     advise: str = "always"
     """When to ask the tutor: ``"always"`` (every step while a tutor is present, so its
     constrain masks always apply and its accuracy tracker keeps getting feedback) or
@@ -215,60 +236,10 @@ class DQNConfig:
     """Which preset these values started from (informational)."""
 
     def __post_init__(self) -> None:
-        positive = ("total_steps", "buffer_size", "batch_size", "train_freq",
-                    "target_update_interval", "checkpoint_interval", "log_interval")
-        for name in positive:
-            if getattr(self, name) <= 0:
-                raise ConfigError(f"{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("learning_starts", "epsilon_decay_steps", "tau_decay_steps"):
-            if getattr(self, name) < 0:
-                raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)!r}")
-        for name in ("epsilon_start", "epsilon_end", "tau_start", "tau_end", "eval_epsilon"):
-            v = getattr(self, name)
-            if not 0.0 <= v <= 1.0:
-                raise ConfigError(f"{name} is a probability: expected 0..1, got {v!r}")
-        if not 0.0 <= self.gamma <= 1.0:
-            raise ConfigError(f"gamma must be in 0..1, got {self.gamma!r}")
-        if not (self.lr > 0 and math.isfinite(self.lr)):
-            raise ConfigError(f"lr must be a positive finite number, got {self.lr!r}")
-        if self.loss not in ("huber", "mse"):
-            raise ConfigError(f"loss must be 'huber' or 'mse', got {self.loss!r}")
-        if self.precision not in ("auto", "bf16", "fp32"):
-            raise ConfigError(f"precision must be 'auto', 'bf16' or 'fp32', got "
-                              f"{self.precision!r}")
-        if self.overlap_update not in ("auto", "on", "off"):
-            raise ConfigError(f"overlap_update must be 'auto', 'on' or 'off', got "
-                              f"{self.overlap_update!r}")
-        raw: Any = self.channels_last  # older run folders and --set write booleans
-        cl = {True: "on", False: "off", "true": "on", "false": "off"}.get(raw, raw)
-        object.__setattr__(self, "channels_last", cl)
-        if cl not in ("auto", "on", "off"):
-            raise ConfigError(f"channels_last must be 'auto', 'on' or 'off', got {cl!r}")
-        if self.update_threads < 0:
-            raise ConfigError(f"update_threads must be >= 0 (0: leave torch's setting), got "
-                              f"{self.update_threads!r}")
-        if not (self.margin_loss >= 0.0 and self.margin >= 0.0):
-            raise ConfigError(f"margin_loss and margin must be >= 0, got {self.margin_loss!r} "
-                              f"and {self.margin!r}")
-        if not (self.imitation >= 0.0 and math.isfinite(self.imitation)):
-            raise ConfigError(f"imitation must be a finite number >= 0, got {self.imitation!r}")
-        if self.qfilter is not None and not self.qfilter >= 0.0:
-            raise ConfigError(f"qfilter must be >= 0 or None, got {self.qfilter!r}")
-        if self.n_step < 1 or self.pretrain_updates < 0:
-            raise ConfigError(f"n_step must be >= 1 and pretrain_updates >= 0, got "
-                              f"{self.n_step!r} and {self.pretrain_updates!r}")
-        if self.imitation_weights not in ("trust", "uniform"):
-            raise ConfigError(f"imitation_weights must be 'trust' or 'uniform', got "
-                              f"{self.imitation_weights!r}")
-        if self.handover not in ("coin", "stretch"):
-            raise ConfigError(f"handover must be 'coin' or 'stretch', got {self.handover!r}")
-        if self.advise not in ("always", "while_tau"):
-            raise ConfigError(f"advise must be 'always' or 'while_tau', got {self.advise!r}")
-        if self.max_grad_norm is not None and self.max_grad_norm <= 0:
-            raise ConfigError(f"max_grad_norm must be > 0 or None, got {self.max_grad_norm!r}")
-        if self.batch_size > self.buffer_size:
-            raise ConfigError(f"batch_size ({self.batch_size}) exceeds buffer_size "
-                              f"({self.buffer_size})")
+        check_fields(self)
+        for message in run_length_problems(self):
+            warnings.warn(message, RunLengthWarning,
+                          stacklevel=caller_level((__file__, dataclasses.__file__, "<string>")))
 
     # --- presets ---------------------------------------------------------------------------
     @classmethod
@@ -327,7 +298,8 @@ class DQNConfig:
             log_interval=max(1_000, t // 50), **CPU_TRANSFER,
         )
         values.update(overrides)
-        return cls.paper(**values).replace(preset="cpu")
+        values["preset"] = "cpu"
+        return cls.paper(**values)
 
     @classmethod
     def atari(cls, **overrides: Any) -> DQNConfig:
@@ -357,11 +329,33 @@ class DQNConfig:
 
     # --- conversions -----------------------------------------------------------------------
     def replace(self, **changes: Any) -> DQNConfig:
-        """A copy with some fields changed (validated like the constructor)."""
+        """A copy with some fields changed (validated like the constructor). A ``*_fraction``
+        changed without its ``*_decay_steps`` makes that schedule a fraction of the run."""
         unknown = sorted(set(changes) - set(self.field_names()))
         if unknown:
             raise ConfigError(unknown_fields_message(unknown, self.field_names()))
+        for kind in ("epsilon", "tau"):
+            if f"{kind}_decay_fraction" in changes:
+                changes.setdefault(f"{kind}_decay_steps", None)
         return dataclasses.replace(self, **changes)
+
+    def decay_steps(self, kind: str) -> int:
+        """Steps over which ``kind`` (``"epsilon"`` or ``"tau"``) decays in this run: the
+        ``*_decay_steps`` field, or its fraction of ``total_steps`` when that is ``None``."""
+        steps: int | None = getattr(self, f"{kind}_decay_steps")
+        if steps is not None:
+            return steps
+        return int(getattr(self, f"{kind}_decay_fraction") * self.total_steps)
+
+    def resolved(self) -> DQNConfig:
+        """This config with both decays as step counts (``self`` when they already are): what
+        the agent runs and a run folder records, so a resumed run keeps its schedules."""
+        if self.epsilon_decay_steps is not None and self.tau_decay_steps is not None:
+            return self
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RunLengthWarning)  # (said when self was made)
+            return dataclasses.replace(self, epsilon_decay_steps=self.decay_steps("epsilon"),
+                                       tau_decay_steps=self.decay_steps("tau"))
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -377,24 +371,21 @@ class DQNConfig:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> DQNConfig:
-        unknown = sorted(set(data) - set(cls.field_names()))
+        """From :meth:`to_dict` (a run's config.json); SB3's names are read as knowfn's."""
+        values = apply_aliases(data)
+        unknown = sorted(set(values) - set(cls.field_names()))
         if unknown:
             raise ConfigError(unknown_fields_message(unknown, cls.field_names()))
-        values = dict(data)
         if "mlp_hidden" in values:
             values["mlp_hidden"] = tuple(int(x) for x in values["mlp_hidden"])
         return cls(**values)
 
     def with_overrides(self, assignments: list[str]) -> DQNConfig:
-        """Apply ``name=value`` strings (the CLI's ``--set``), parsed by the field's type."""
-        hints = typing.get_type_hints(DQNConfig)
-        changes: dict[str, Any] = {}
-        for text in assignments:
-            name, sep, raw = text.partition("=")
-            name = name.strip()
-            if not sep or not name:
-                raise ConfigError(f"--set expects name=value, got {text!r} (e.g. lr=1e-3)")
-            if name not in hints:
-                raise ConfigError(unknown_fields_message([name], self.field_names()))
-            changes[name] = parse_value(name, hints[name], raw.strip())
-        return self.replace(**changes)
+        """Apply ``name=value`` strings (the CLI's ``--set``), parsed by the field's type;
+        SB3's names (``learning_rate``, ``exploration_fraction``...) are read as knowfn's."""
+        return self.replace(**self.parse_overrides(assignments))
+
+    @classmethod
+    def parse_overrides(cls, assignments: list[str]) -> dict[str, Any]:
+        """``--set`` strings → field values (errors name the field and what it expects)."""
+        return parse_assignments(assignments, typing.get_type_hints(cls), cls.field_names())

@@ -22,7 +22,7 @@ import numpy.typing as npt
 import torch
 from torch import nn
 
-from agents import agent_state, checkpoint, evaluation, speed, updaters
+from agents import agent_state, checkpoint, evaluation, model, speed, updaters
 from agents.acting import QReader
 from agents.config import DQNConfig
 from agents.episodes import Episode
@@ -47,8 +47,9 @@ LogHook = Callable[["DQN", dict[str, float]], None]
 """``(agent, metrics)`` every ``config.log_interval`` steps."""
 
 
-class DQN:
+class DQN(model.Model):
     """``DQN(env, config=None, tutor=None, q_network=None)``; see the module docstring.
+    ``DQN.load(path)`` and ``agent.predict(obs)`` as in SB3: :class:`agents.model.Model`.
 
     ``tau_schedule`` / ``epsilon_schedule`` override the config's schedule kinds with
     :class:`agents.schedules.Schedule` objects (adaptive ones included); ``replay`` overrides
@@ -63,7 +64,7 @@ class DQN:
                  epsilon_schedule: Schedule | None = None,
                  replay: ReplayBuffer | None = None) -> None:
         self.env = env
-        self.config = cfg = config or DQNConfig()
+        self.config = cfg = (config or DQNConfig()).resolved()  # (fractions → steps)
         self.n_actions, obs_shape, obs_dtype = env_spaces(env)
         if tutor is not None and len(tutor.actions) != self.n_actions:
             raise EnvError(f"the tutor knows {len(tutor.actions)} actions "
@@ -95,9 +96,9 @@ class DQN:
         self.replay.set_n_step(cfg.n_step, cfg.gamma)
         self.handover = Handover(cfg.handover)
         self.tau_schedule = tau_schedule or make_schedule(
-            cfg.tau_schedule, cfg.tau_start, cfg.tau_end, cfg.tau_decay_steps)
+            cfg.tau_schedule, cfg.tau_start, cfg.tau_end, cfg.decay_steps("tau"))
         self.epsilon_schedule = epsilon_schedule or make_schedule(
-            cfg.epsilon_schedule, cfg.epsilon_start, cfg.epsilon_end, cfg.epsilon_decay_steps)
+            cfg.epsilon_schedule, cfg.epsilon_start, cfg.epsilon_end, cfg.decay_steps("epsilon"))
         self.state = AgentState(total_steps=cfg.total_steps,
                                 learning_starts=cfg.learning_starts, seed=cfg.seed)
         self._needs_q = (self.tau_schedule.needs_q_values

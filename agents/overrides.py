@@ -1,4 +1,5 @@
-"""Reading config values written as text: ``--set name=value`` and field-name errors.
+"""Checking and reading config values: the fields' checks, the run-length warnings, ``--set``
+text and SB3's names for knowfn's fields.
 
 Kept apart from :mod:`agents.config` so the dataclass module holds the fields, their
 docstrings and the presets only.
@@ -6,17 +7,81 @@ docstrings and the presets only.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+import sys
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from agents.errors import ConfigError
-from knowfn.suggest import did_you_mean
+from knowfn.suggest import closest
+
+
+class RunLengthWarning(UserWarning):
+    """A config whose warm-up or schedule is longer than its run (``total_steps``)."""
+
+
+#: Stable-Baselines3 / RL Zoo hyperparameter names read as knowfn's fields (``--set``,
+#: config files, :meth:`DQNConfig.from_dict`).
+SB3_ALIASES: dict[str, str] = {
+    "learning_rate": "lr", "exploration_fraction": "epsilon_decay_fraction",
+    "exploration_initial_eps": "epsilon_start", "exploration_final_eps": "epsilon_end",
+    "n_timesteps": "total_steps",
+}
+#: SB3 names with no knowfn field: what to do instead.
+SB3_POINTERS: dict[str, str] = {
+    "gradient_steps": "knowfn makes one gradient update every train_freq steps (only "
+                      "gradient_steps=1 is accepted); lower train_freq for more updates",
+    "tau": "SB3's tau is a soft target update; knowfn copies the target network every "
+           "target_update_interval steps (knowfn's tau_* fields are the tutor's probability)",
+    "policy": "knowfn picks the network from the observation space (an MLP, or the Nature "
+              "CNN for images); drop the key",
+    "policy_kwargs": "set the MLP's hidden sizes with mlp_hidden (e.g. mlp_hidden: [256, 256])",
+}
+
+
+def apply_aliases(values: Mapping[str, Any], *, where: str = "") -> dict[str, Any]:
+    """``values`` with SB3's names renamed to knowfn's; a ConfigError for an SB3 name knowfn
+    has no field for (saying what to do instead) or a name given twice."""
+    out: dict[str, Any] = {}
+    for name, value in values.items():
+        if name == "gradient_steps" and str(value).strip() in ("1", "1.0"):
+            continue  # what knowfn does anyway
+        if name in SB3_POINTERS:
+            raise ConfigError(f"{where}{name}: {SB3_POINTERS[name]}")
+        target = SB3_ALIASES.get(name, name)
+        if target in out:
+            raise ConfigError(f"{where}{name} and {target} are the same field ({name} is "
+                              f"SB3's name for {target}); give it once")
+        out[target] = value
+    return out
 
 
 def unknown_fields_message(names: Sequence[str], known: Sequence[str]) -> str:
-    """"unknown config field 'lrr' — did you mean 'lr'?; fields are: ..."."""
-    parts = [f"{n!r}{did_you_mean(n, known)}" for n in names]
+    """"unknown config field 'lrr' — did you mean 'lr'?; fields are: ..." (SB3's names
+    count as known spellings, so ``learning_rat`` suggests ``lr``)."""
+    spellings = {**{k: k for k in known}, **SB3_ALIASES}
+    parts = []
+    for n in names:
+        guess = closest(n, list(spellings))
+        hint = "" if guess is None else f" — did you mean {guess!r}?" if guess in known else \
+            f" — did you mean {guess!r} (SB3's name for {spellings[guess]!r})?"
+        parts.append(f"{n!r}{hint}")
     return f"unknown config field {', '.join(parts)}; fields are: {', '.join(known)}"
+
+
+_EXPECTS: dict[str, str] = {
+    "bool": "true or false", "int": "an integer (e.g. 1000)", "float": "a float (e.g. 1e-4)",
+    "tuple": "integers separated by commas (e.g. 128,128)", "str": "a name",
+}
+
+
+def expects(hint: Any) -> str:
+    """What a field of type ``hint`` expects, in words: ``a float (e.g. 1e-4)``."""
+    text = str(hint)
+    kind = getattr(hint, "__name__", "") if hint in (bool, int, float, str) else \
+        next((k for k in ("tuple", "float", "int", "bool", "str") if k in text), "str")
+    words = _EXPECTS[kind]
+    return f"{words} or none" if "None" in text else words
 
 
 def parse_value(name: str, hint: Any, raw: str) -> Any:
@@ -32,12 +97,129 @@ def parse_value(name: str, hint: Any, raw: str) -> Any:
             if raw.lower() in ("0", "false", "no", "off"):
                 return False
             raise ValueError(raw)
-        if hint is int:
-            return int(float(raw)) if "e" in raw.lower() else int(raw)
+        if hint is int or (text.startswith("int |") and "float" not in text):
+            number = float(raw.replace("_", ""))
+            if number != int(number):
+                raise ValueError(raw)
+            return int(number)
         if hint is float or "float" in text:
-            return float(raw)
+            value = float(raw)
+            if math.isnan(value):
+                raise ValueError(raw)
+            return value
         if "tuple" in text:
             return tuple(int(x) for x in raw.replace("(", "").replace(")", "").split(",") if x)
         return raw
-    except ValueError:
-        raise ConfigError(f"--set {name}={raw}: expected a value of type {text}") from None
+    except (ValueError, OverflowError):
+        raise ConfigError(f"{name} expects {expects(hint)}, got {raw!r}") from None
+
+
+def parse_assignments(assignments: Sequence[str], hints: Mapping[str, Any],
+                      known: Sequence[str]) -> dict[str, Any]:
+    """``--set name=value`` strings → field values, each parsed by its field's type
+    (``hints``); SB3's names read as knowfn's; one error names the field, what it expects
+    (with an example) and what came."""
+    changes: dict[str, Any] = {}
+    for text in assignments:
+        name, sep, raw = text.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise ConfigError(f"--set expects name=value, got {text!r} (e.g. lr=1e-3)")
+        for field_name, value in apply_aliases({name: raw.strip()}, where="--set ").items():
+            if field_name not in hints:
+                raise ConfigError(unknown_fields_message([name], known))
+            changes[field_name] = parse_value(field_name, hints[field_name], value)
+    return changes
+
+
+def caller_level(skip: Sequence[str]) -> int:
+    """``warnings.warn``'s stacklevel for the first caller outside the files ``skip`` (a
+    config made by a preset or ``replace`` is warned about at the user's line)."""
+    frame, level = sys._getframe(2), 2
+    while frame is not None and frame.f_code.co_filename in skip:
+        frame, level = frame.f_back, level + 1  # type: ignore[assignment]
+    return level
+
+
+def run_length_problems(c: Any) -> list[str]:
+    """Why this config's run would not do what its fields say: a warm-up that outlasts the
+    run (no gradient update at all) or a decay that does (tau or epsilon never reach their
+    end). Each names the field, its value, total_steps and the fix. ``c``: a DQNConfig."""
+    t = c.total_steps
+    out = []
+    if c.learning_starts >= t:
+        out.append(f"learning_starts={c.learning_starts:,} is not shorter than the run "
+                   f"(total_steps={t:,}): the agent makes no gradient update; set "
+                   f"learning_starts below {t:,} (e.g. {max(1, t // 20):,}), or use a preset "
+                   f"that fits the run (--preset cpu scales to --steps)")
+    for kind, schedule in (("epsilon", c.epsilon_schedule), ("tau", c.tau_schedule)):
+        steps = getattr(c, f"{kind}_decay_steps")
+        if steps is not None and steps > t and schedule != "constant":
+            out.append(f"{kind}_decay_steps={steps:,} is longer than the run (total_steps="
+                       f"{t:,}): {kind} never reaches {kind}_end={getattr(c, f'{kind}_end')}; "
+                       f"set {kind}_decay_steps=none (a fraction of the run, "
+                       f"{kind}_decay_fraction) or at most {t:,}")
+    return out
+
+
+def check_fields(c: Any) -> None:
+    """Raise a ConfigError naming the first field of ``c`` (a ``DQNConfig``; not imported:
+    it imports this module) whose value is out of range."""
+    positive = ("total_steps", "buffer_size", "batch_size", "train_freq",
+                "target_update_interval", "checkpoint_interval", "log_interval")
+    for name in positive:
+        if getattr(c, name) <= 0:
+            raise ConfigError(f"{name} must be > 0, got {getattr(c, name)!r}")
+    for name in ("learning_starts", "epsilon_decay_steps", "tau_decay_steps"):
+        if (getattr(c, name) or 0) < 0:
+            raise ConfigError(f"{name} must be >= 0, got {getattr(c, name)!r}")
+    for name in ("epsilon_start", "epsilon_end", "tau_start", "tau_end", "eval_epsilon"):
+        v = getattr(c, name)
+        if not 0.0 <= v <= 1.0:
+            raise ConfigError(f"{name} is a probability: expected 0..1, got {v!r}")
+    for name in ("epsilon_decay_fraction", "tau_decay_fraction"):
+        if not 0.0 <= getattr(c, name) <= 1.0:
+            raise ConfigError(f"{name} is a share of total_steps: expected 0..1, got "
+                              f"{getattr(c, name)!r} (or give {name[:-9]}_steps instead)")
+    if not 0.0 <= c.gamma <= 1.0:
+        raise ConfigError(f"gamma must be in 0..1, got {c.gamma!r}")
+    if not (c.lr > 0 and math.isfinite(c.lr)):
+        raise ConfigError(f"lr must be a positive finite number, got {c.lr!r}")
+    if c.loss not in ("huber", "mse"):
+        raise ConfigError(f"loss must be 'huber' or 'mse', got {c.loss!r}")
+    if c.precision not in ("auto", "bf16", "fp32"):
+        raise ConfigError(f"precision must be 'auto', 'bf16' or 'fp32', got "
+                          f"{c.precision!r}")
+    if c.overlap_update not in ("auto", "on", "off"):
+        raise ConfigError(f"overlap_update must be 'auto', 'on' or 'off', got "
+                          f"{c.overlap_update!r}")
+    raw: Any = c.channels_last  # older run folders and --set write booleans
+    cl = {True: "on", False: "off", "true": "on", "false": "off"}.get(raw, raw)
+    object.__setattr__(c, "channels_last", cl)
+    if cl not in ("auto", "on", "off"):
+        raise ConfigError(f"channels_last must be 'auto', 'on' or 'off', got {cl!r}")
+    if c.update_threads < 0:
+        raise ConfigError(f"update_threads must be >= 0 (0: leave torch's setting), got "
+                          f"{c.update_threads!r}")
+    if not (c.margin_loss >= 0.0 and c.margin >= 0.0):
+        raise ConfigError(f"margin_loss and margin must be >= 0, got {c.margin_loss!r} "
+                          f"and {c.margin!r}")
+    if not (c.imitation >= 0.0 and math.isfinite(c.imitation)):
+        raise ConfigError(f"imitation must be a finite number >= 0, got {c.imitation!r}")
+    if c.qfilter is not None and not c.qfilter >= 0.0:
+        raise ConfigError(f"qfilter must be >= 0 or None, got {c.qfilter!r}")
+    if c.n_step < 1 or c.pretrain_updates < 0:
+        raise ConfigError(f"n_step must be >= 1 and pretrain_updates >= 0, got "
+                          f"{c.n_step!r} and {c.pretrain_updates!r}")
+    if c.imitation_weights not in ("trust", "uniform"):
+        raise ConfigError(f"imitation_weights must be 'trust' or 'uniform', got "
+                          f"{c.imitation_weights!r}")
+    if c.handover not in ("coin", "stretch"):
+        raise ConfigError(f"handover must be 'coin' or 'stretch', got {c.handover!r}")
+    if c.advise not in ("always", "while_tau"):
+        raise ConfigError(f"advise must be 'always' or 'while_tau', got {c.advise!r}")
+    if c.max_grad_norm is not None and c.max_grad_norm <= 0:
+        raise ConfigError(f"max_grad_norm must be > 0 or None, got {c.max_grad_norm!r}")
+    if c.batch_size > c.buffer_size:
+        raise ConfigError(f"batch_size ({c.batch_size}) exceeds buffer_size "
+                          f"({c.buffer_size})")

@@ -14,6 +14,7 @@ by :func:`train_with`; :func:`train` takes the same fields as keywords.
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import json
 import platform
@@ -52,7 +53,7 @@ __all__ = [
     "CHECKPOINT_FILE", "CONFIG_FILE", "DISCARDED", "EVAL_FILE", "LOCK_FILE", "METRICS_FILE",
     "OWNED", "REPORT_JSON", "REPORT_MD", "RULES_COPY", "RUN_FILE", "TIMING_FIELDS",
     "TIMING_FILE", "RulesInfo", "RunError", "RunFolder", "TrainSpec", "check_writable_dir",
-    "load_agent", "read_config", "save_report", "train", "train_with",
+    "guide_weights", "load_agent", "read_config", "save_report", "train", "train_with",
 ]
 
 
@@ -222,6 +223,8 @@ def _resume(folder: RunFolder, spec: TrainSpec, agent: DQN
 
 
 def _train(folder: RunFolder, spec: TrainSpec) -> tuple[DQN, LearnResult]:
+    # Schedules given as fractions become step counts here: config.json records what ran.
+    spec = dataclasses.replace(spec, config=spec.config.resolved())
     config, tutor, log = spec.config, spec.tutor, spec.log
     agent = DQN(spec.env, config, tutor=tutor, q_network=spec.q_network)
     folder.preflight()
@@ -246,7 +249,7 @@ def _train(folder: RunFolder, spec: TrainSpec) -> tuple[DQN, LearnResult]:
     info = _run_info(spec, agent, old if what == "resume" else {}, changes)
     folder.write_text(CONFIG_FILE, config.to_json() + "\n")
     if spec.rules is not None:
-        folder.write_text(RULES_COPY, spec.rules.source_text)
+        folder.write_text(runs.rules_copy_name(spec.rules.name), spec.rules.source_text)
     folder.write_info(info)
     return _learn(folder, spec, agent, info)
 
@@ -267,7 +270,8 @@ def _run_info(spec: TrainSpec, agent: DQN, old: Mapping[str, Any],
         "seed": config.seed, "total_steps": config.total_steps,
         "rules_file": rules.name if rules else None,
         "rules_sha256": rules.sha256 if rules else None,
-        "rules_copy": RULES_COPY if rules else None, "tutor": spec.tutor is not None,
+        "rules_copy": runs.rules_copy_name(rules.name) if rules else None,
+        "tutor": spec.tutor is not None,
         "settings": spec.settings(), "status": "running", "steps_done": agent.step,
         "created": old.get("created") or _now(), "updated": _now(),
         "schedules": {"tau": agent.tau_schedule.describe(),
@@ -296,6 +300,10 @@ class _TensorBoard:
         for k, v in rec.items():
             if isinstance(v, (int, float)) and k not in ("step", "type") and v is not None:
                 self.tb.add_scalar(f"{rec['type']}/{k}", v, step)
+            elif isinstance(v, Mapping):  # the guides' weights: one scalar per guide
+                for name, x in v.items():
+                    if isinstance(x, (int, float)):
+                        self.tb.add_scalar(f"{k}/{name}", x, step)
 
     def close(self) -> None:
         self.tb.close()
@@ -336,6 +344,9 @@ def _learn(folder: RunFolder, spec: TrainSpec, agent: DQN,
         rec: dict[str, Any] = {"type": "train", **metrics}
         for key in ("step", "episodes", "updates"):
             rec[key] = int(metrics[key])
+        weights = guide_weights(tutor)
+        if weights is not None:
+            rec["weights"] = weights
         writer.write(rec)
         if due:
             save_checkpoint()
@@ -344,27 +355,52 @@ def _learn(folder: RunFolder, spec: TrainSpec, agent: DQN,
     if spec.stop_after is not None:
         steps = min(steps, spec.stop_after)
     try:
-        result = agent.learn(steps, on_episode=on_episode, on_log=on_log,
-                             progress=spec.progress, log=log)
+        try:
+            result = agent.learn(steps, on_episode=on_episode, on_log=on_log,
+                                 progress=spec.progress, log=log)
+        finally:
+            writer.close()
+        if due:  # (learn() ended before the train record that the checkpoint waited for)
+            save_checkpoint()
+        if spec.stop_after is None or agent.step >= config.total_steps:
+            save_checkpoint()
+            info.update(status="finished")
+            folder.write_info(info)
     except KeyboardInterrupt:
         info.update(status="interrupted", updated=_now())
         folder.write_info(info)
         log(f"interrupted at step {agent.step:,}; the checkpoint at step "
             f"{info['steps_done']:,} is kept — run the same command again to resume")
         raise
-    except NonFiniteError as exc:
-        info.update(status="failed", error=str(exc), updated=_now())
-        folder.write_info(info)
+    except Exception as exc:
+        _mark_failed(folder, info, exc, log)
         raise
-    finally:
-        writer.close()
-    if due:  # (learn() ended before the train record that the checkpoint waited for)
-        save_checkpoint()
-    if spec.stop_after is None or agent.step >= config.total_steps:
-        save_checkpoint()
-        info.update(status="finished")
-        folder.write_info(info)
     return agent, result
+
+
+def guide_weights(tutor: Any) -> dict[str, float] | None:
+    """Each guide's learned weight for a ``train`` record (``tutor.weights()``), or None for
+    a plain run or a tutor without ``weights`` (the protocol does not require it)."""
+    weights = getattr(tutor, "weights", None) if tutor is not None else None
+    if not callable(weights):
+        return None
+    return {str(name): float(w) for name, w in weights().items()}
+
+
+def _mark_failed(folder: runs.RunFolder, info: dict[str, Any], exc: Exception,
+                 log: Callable[[str], None]) -> None:
+    """Record a training error in run.json (status "failed", the error), so the folder does
+    not read as a run still going or merely interrupted; the caller re-raises ``exc``. A
+    failure to write (the disk that broke training) is logged, never hides ``exc``."""
+    error = str(exc) if isinstance(exc, NonFiniteError) else f"{type(exc).__name__}: {exc}"
+    info.update(status="failed", error=error, updated=_now())
+    try:
+        folder.write_info(info)
+    except (OSError, RunError) as write_exc:
+        log(f"training failed ({error}) and run.json could not record it ({write_exc})")
+        return
+    log(f"training failed: {error}; {folder.path} is marked failed (its checkpoint at step "
+        f"{info['steps_done']:,} is kept)")
 
 
 def _default_label(env_name: str, rules: RulesInfo | None, tutor: Any) -> str:

@@ -6,6 +6,9 @@ share of tutor actions in each) and the Q-values of the current state (``None`` 
 warm-up ends) — and returns a value in [0, 1]. Schedules that learn something (an adaptive
 gate) keep it in ``state_dict()`` (JSON values only) so a resumed run continues them.
 
+``decay_steps`` is always a step count here: ``DQNConfig`` resolves decays given as a fraction
+of the run (its default) before the agent builds its schedules.
+
 Built in: :class:`Linear` (the paper's), :class:`Exponential`, :class:`Constant`. New kinds
 register a factory under a name with :func:`register` and become available to
 ``DQNConfig.tau_schedule`` / ``epsilon_schedule`` and the CLI without touching the loop::

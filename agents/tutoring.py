@@ -13,6 +13,13 @@ the one guarantee about masks the agent relies on: a mask allows some action
 (:meth:`Tutoring.advise`). ``knowfn.Tutor`` never returns an empty one; a third-party tutor
 might, and that state is then read as all-allowed, counted and warned about once. With that
 guarantee the masked choices below need no fallback of their own.
+
+The handover: the first time tau is 0 while tutoring (an episode's start or an env step),
+:class:`Tutoring` calls the tutor's optional ``mark_handover()`` (``knowfn.Tutor`` has it;
+a third-party tutor may not), so the report's ``own_agreement`` counts the agent's own
+choices from then on. It is called before the feedback of the first step tau = 0 acted on;
+the tutor saves the mark in its state, so a run resumed past the handover keeps it (the call
+is idempotent, and made again once after a resume).
 """
 
 from __future__ import annotations
@@ -46,8 +53,8 @@ class Tutoring:
     state of one agent. ``always``: advise every step (``DQNConfig.advise == "always"``), else
     only while tau > 0. ``state`` (the agent's) is read for the empty-mask warning only."""
 
-    __slots__ = ("advice", "always", "empty_masks", "gamma", "masks_on", "pending", "state",
-                 "tutor")
+    __slots__ = ("_tutor", "advice", "always", "empty_masks", "gamma", "handed_over",
+                 "masks_on", "pending", "state")
 
     def __init__(self, tutor: TutorProtocol, state: AgentState, *, masks_on: bool,
                  gamma: float, always: bool) -> None:
@@ -62,11 +69,33 @@ class Tutoring:
         self.empty_masks = 0
         """Masks from a third-party tutor that forbade everything (read as all-allowed)."""
         self.state = state
+        self.handed_over = False
+        """Whether the tutor was told that the agent acts alone (:meth:`handover`)."""
+
+    @property
+    def tutor(self) -> TutorProtocol:
+        return self._tutor
+
+    @tutor.setter
+    def tutor(self, tutor: TutorProtocol) -> None:
+        """A new tutor (a checkpoint load, ``agent.tutor = ...``) is told of the handover
+        afresh (its saved state may already hold it: the call is idempotent)."""
+        self._tutor = tutor
+        self.handed_over = False
+
+    def handover(self, tau: float) -> None:
+        """Tell the tutor, once, that the agent acts on its own (tau = 0; module docstring)."""
+        if tau <= 0.0 and not self.handed_over:
+            self.handed_over = True
+            mark = getattr(self.tutor, "mark_handover", None)
+            if mark is not None:
+                mark()
 
     # ------------------------------------------------------------------------- episodes
     def start(self, obs: Any, info: Mapping[str, Any], tau: float) -> None:
         """A new episode: nothing pending; advice for its first state when advising."""
         self.pending = None
+        self.handover(tau)
         self.advice = self.advise(obs, info) if (self.always or tau > 0.0) else None
 
     def clear(self) -> None:
@@ -96,7 +125,10 @@ class Tutoring:
     def next_advice(self, obs: Any, info: Mapping[str, Any], tau: float, terminated: bool,
                     truncated: bool) -> Advice | None:
         """Advice for the state the env step led to, when it will be used: as the next
-        current advice, or (masks on, the episode cut) for the mask of the TD target's max."""
+        current advice, or (masks on, the episode cut) for the mask of the TD target's max.
+        ``tau`` is the step's (the one just taken): at 0 the handover is marked first."""
+        if tau <= 0.0 and not self.handed_over:
+            self.handover(tau)
         if (self.always or tau > 0.0) and (
                 not (terminated or truncated) or (not terminated and self.masks_on)):
             return self.advise(obs, info)

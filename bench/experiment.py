@@ -159,6 +159,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("runs/experiment"))
     ap.add_argument("--publish", type=Path, default=None,
                     help="also copy curves.png, results.md and results.json here")
+    ap.add_argument("--dry-run", action="store_true",
+                    help="print the runs this command would train and exit (the docs test "
+                         "checks every documented command this way)")
     args = ap.parse_args(argv)
     if args.steps is None:
         args.steps = 1_750_000 if args.paper else 100_000
@@ -177,6 +180,10 @@ def main(argv: list[str] | None = None) -> int:
     jobs = [Job(v, args.first_seed + s, args.out / v / f"seed{args.first_seed + s}")
             for s in range(max(n_seeds.values())) for v in names if s < n_seeds[v]]
     print(f"{len(jobs)} runs of {args.steps:,} steps, {args.jobs} at a time -> {args.out}")
+    if args.dry_run:
+        for job in jobs:
+            print(f"  {job.variant} seed {job.seed} -> {job.folder}")
+        return 0
     t0 = time.perf_counter()
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
         times = list(pool.map(lambda j: run_job(j, args), jobs))

@@ -9,6 +9,9 @@ coverage, overlaps, conflicts, undefined and faults columns.
 The log keeps at most ``chunk_rows`` rows: a full chunk is folded into running totals and
 dropped, so memory and ``report()`` time stay bounded over millions of steps while the
 numbers are exactly those of the whole run.
+
+Polarity (Snorkel's ``lf_summary`` column): a guide's status is its top action, so the log
+also counts, per guide, how often each action was its top vote (:meth:`VoteLog.polarity`).
 """
 
 from __future__ import annotations
@@ -89,16 +92,29 @@ class VoteAnalysis:
                                 frac(c[2]) if k == GUIDE else None, int(c[3]), int(c[4]))
                 for k, c in zip(self.kinds, counts, strict=True)]
 
+    def polarity(self, matrix: npt.NDArray[np.integer], n_actions: int) -> npt.NDArray[np.int64]:
+        """(n_guides, n_actions): how often each action was each guide's top vote."""
+        m = np.asarray(matrix).reshape(-1, len(self.kinds))[:, self.is_guide]
+        out = np.zeros((m.shape[1], n_actions), dtype=np.int64)
+        for gi in range(m.shape[1]):
+            col = m[:, gi]
+            col = col[(col >= 0) & (col < n_actions)]
+            if col.size:
+                out[gi] = np.bincount(col, minlength=n_actions)[:n_actions]
+        return out
+
 
 class VoteLog:
     """Recorded status rows: a bounded chunk plus folded totals (see the module docstring)."""
 
-    def __init__(self, kinds: Sequence[str], chunk_rows: int = 65_536):
+    def __init__(self, kinds: Sequence[str], chunk_rows: int = 65_536, n_actions: int = 0):
         self.analysis = VoteAnalysis(kinds)
         self.width = len(self.analysis.kinds)
         self.chunk_rows = chunk_rows
+        self.n_actions = n_actions
         self._chunk = array("h")
         self._totals = np.zeros((self.width, N_COUNTS), dtype=np.int64)
+        self._polarity = np.zeros((int(self.analysis.is_guide.sum()), n_actions), np.int64)
         self._folded = 0
 
     def append(self, row: Sequence[int]) -> None:
@@ -107,7 +123,9 @@ class VoteLog:
             self._fold()
 
     def _fold(self) -> None:
-        self._totals += self.analysis.counts(self.rows())
+        rows = self.rows()
+        self._totals += self.analysis.counts(rows)
+        self._polarity += self.analysis.polarity(rows, self.n_actions)
         self._folded += len(self._chunk) // self.width if self.width else 0
         self._chunk = array("h")
 
@@ -124,8 +142,13 @@ class VoteLog:
         counts = self._totals + self.analysis.counts(self.rows())
         return self.analysis.summaries(counts, len(self))
 
+    def polarity(self) -> npt.NDArray[np.int64]:
+        """(n_guides, n_actions) top-vote counts over every recorded state."""
+        return self._polarity + self.analysis.polarity(self.rows(), self.n_actions)
+
     def state_dict(self) -> dict[str, Any]:
-        return {"totals": self._totals.tolist(), "folded": self._folded, "rows": self.rows()}
+        return {"totals": self._totals.tolist(), "folded": self._folded, "rows": self.rows(),
+                "polarity": self._polarity.tolist()}
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         totals = np.asarray(state["totals"], dtype=np.int64)
@@ -135,5 +158,14 @@ class VoteLog:
                              f"this tutor has {self.width}; resume with the same rules")
         self._totals = totals
         self._folded = int(state["folded"])
+        # (a state saved before polarity existed: its folded chunks' polarity is unknown)
+        pol = np.asarray(state.get("polarity", np.zeros_like(self._polarity)), dtype=np.int64)
+        if pol.size == 0 == self._polarity.size:
+            pol = pol.reshape(self._polarity.shape)
+        if pol.shape != self._polarity.shape:
+            raise ValueError(f"saved polarity counts have shape {pol.shape}, this tutor has "
+                             f"{self._polarity.shape} (guides, actions); resume with the same "
+                             f"rules")
+        self._polarity = pol
         self._chunk = array("h")
         self._chunk.frombytes(rows.tobytes())

@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+import warnings
 from collections.abc import Sequence
 from types import ModuleType
 from typing import NoReturn
@@ -24,8 +26,21 @@ from knowfn.commands._args import escape_controls
 from knowfn.errors import KnowfnError
 
 COMMANDS: tuple[str, ...] = (
-    "check", "schema", "list", "play", "train", "eval", "report", "compare",
+    "check", "schema", "list", "play", "train", "eval", "report", "compare", "config", "sweep",
 )
+
+
+def version() -> str:
+    """The installed distribution's version, or the source tree's ``knowfn.__version__``."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as installed
+
+    try:
+        return installed("knowfn")
+    except PackageNotFoundError:
+        import knowfn
+
+        return str(getattr(knowfn, "__version__", "unknown"))
 
 
 def _module(name: str) -> ModuleType:
@@ -56,6 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="knowfn",
         description="Knowledge functions that tutor a reinforcement-learning agent (Tutor4RL).",
     )
+    parser.add_argument("--version", action="version", version=f"knowfn {version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMANDS:
         mod = _module(name)
@@ -66,6 +82,23 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one command; its exit status (141 when the reader of stdout went away)."""
+    try:
+        return _main(argv)
+    except BrokenPipeError:
+        # `knowfn list ... | head`: the reader closed the pipe. The Python docs' recipe
+        # (library/signal, "Note on SIGPIPE"): point stdout at devnull so the interpreter's
+        # final flush does not raise again, and exit as a process killed by SIGPIPE would.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    # agents.overrides.RunLengthWarning (matched by its text: importing agents here would
+    # load torch for every command): `knowfn train` prints it once as a line of its own, and
+    # for eval/report of a finished run it is too late to act on.
+    warnings.filterwarnings("ignore", message=r"\w+=[\d,]+ is (not shorter|longer) than the run")
     try:
         args = build_parser().parse_args(argv)
     except UsageError as exc:
@@ -80,6 +113,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FileNotFoundError as exc:
         _say(args.command, f"{exc.filename or exc}: no such file or folder")
         return 1
+    except BrokenPipeError:
+        raise  # (stdout's reader went away: main's business, not an error to print)
     except OSError as exc:  # unreadable, unwritable, a folder where a file was expected...
         where = f"{exc.filename}: " if exc.filename else ""
         _say(args.command, f"{where}{exc.strerror or exc}")

@@ -1,4 +1,7 @@
-"""Environments by name, for the CLI: ``breakout`` or any Gymnasium id (``CartPole-v1``).
+"""Environments by name, for the CLI: ``breakout``, ``autoscale`` or any Gymnasium id.
+
+``autoscale:SCENARIO`` picks one of :data:`envs_autoscale.SCENARIOS` (``autoscale:eval-flash``)
+or a CSV trace (``autoscale:traces/mine.csv``); plain ``autoscale`` is ``train-diurnal``.
 
 Imports gymnasium (and the Breakout package) lazily so that the rest of knowfn stays light.
 It names env packages (``envs_breakout``), so it belongs to the top floor with
@@ -11,13 +14,20 @@ import importlib
 from typing import Any
 
 #: Short names → "module:factory". The factory takes ``seed=`` and keyword options.
-FACTORIES: dict[str, str] = {"breakout": "envs_breakout:make_env"}
+FACTORIES: dict[str, str] = {"breakout": "envs_breakout:make_env",
+                             "autoscale": "envs_autoscale:make_env"}
+#: Short names that take an argument after a colon, and the factory keyword it fills.
+ARGUMENTS: dict[str, str] = {"autoscale": "scenario"}
 
 
 def make(name: str, *, seed: int | None = None, **kwargs: Any) -> Any:
     """Build the env called ``name``; unknown Gymnasium ids raise a clear KnowfnError."""
     from knowfn.errors import KnowfnError
 
+    base, sep, arg = name.partition(":")
+    if sep and base.lower() in ARGUMENTS and arg:
+        kwargs = {ARGUMENTS[base.lower()]: arg, **kwargs}
+        name = base
     target = FACTORIES.get(name.lower())
     if target is not None:
         module, attr = target.split(":")

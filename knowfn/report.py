@@ -16,6 +16,19 @@ the uninterrupted run's). Columns that do not apply to a kind are empty (None). 
 kind ``feature`` follow the functions: *coverage* is the fraction of advised states where
 the feature was defined, *undefined* the states where it was None, *faults* the states
 where it raised.
+
+The agent's view (formulas in :mod:`knowfn.accuracy`): ``trust`` the learned factor
+(weight / prior, prior-free); ``agreement_lo/hi`` and ``advantage_lo/hi`` 90% batch-means
+intervals (None before two blocks of evidence); ``own_agreement`` the fraction of the guide's
+states after the handover (tau = 0) where the agent took its action; ``untried`` (constrains)
+the states where it forbade the agent's greedy action while that action was not yet informed
+(``blocked`` now counts only the informed ones); ``polarity`` a mapping action → fraction of
+the function's states where that action was its top vote (guides) or was forbidden
+(constrains). ``effect``, ``effect_lo``, ``effect_hi``: the measured effect of the rule on
+the tutor's return (with it − without it, from a run folder's ``ablation.json``; see
+:func:`attach_effects`). Rows: functions first — by effect when known, else by weight,
+descending — then features. docs/report.md defines every column, the terminal legend and
+the findings.
 """
 
 from __future__ import annotations
@@ -31,22 +44,32 @@ from typing import TYPE_CHECKING, Any
 
 from knowfn.analysis import FEATURE
 from knowfn.errors import KnowfnError
+from knowfn.report_text import polarity_text, terminal_report
 
 if TYPE_CHECKING:
+    import numpy.typing as npt
+
     from knowfn.accuracy import AccuracyTracker
     from knowfn.core import KnowledgeFunction
+
+TABLE_WIDTH = 100
+"""The terminal report's width (a Breakout run's report fits it, legend included)."""
 
 COLUMNS: tuple[str, ...] = (
     "name", "kind", "coverage", "overlaps", "conflicts", "undefined", "faults", "followed",
     "policy_agreement", "advantage", "weight", "blocked", "prior", "evidence", "overruled",
-    "us_per_call",
+    "us_per_call", "trust", "agreement_lo", "agreement_hi", "advantage_lo", "advantage_hi",
+    "own_agreement", "polarity", "untried", "effect", "effect_lo", "effect_hi",
 )
-_FRACTIONS = {"coverage", "overlaps", "conflicts", "policy_agreement"}
+_FRACTIONS = {"coverage", "overlaps", "conflicts", "policy_agreement", "agreement_lo",
+              "agreement_hi", "own_agreement"}
 
 
 def _cell(key: str, value: Any) -> str:
     if value is None:
         return ""
+    if isinstance(value, Mapping):
+        return polarity_text(value)
     if isinstance(value, float):
         if not math.isfinite(value):
             return str(value)
@@ -82,7 +105,8 @@ class AccuracyReport:
         w = csv.DictWriter(buf, fieldnames=list(COLUMNS), lineterminator="\n")
         w.writeheader()
         for r in self.rows:
-            w.writerow({k: "" if r.get(k) is None else r.get(k) for k in COLUMNS})
+            w.writerow({k: "" if r.get(k) is None else polarity_text(r[k]) if isinstance(
+                r[k], Mapping) else r[k] for k in COLUMNS})
         return buf.getvalue()
 
     def _grid(self) -> list[list[str]]:
@@ -100,19 +124,37 @@ class AccuracyReport:
             lines += ["", self._meta_line()]
         return "\n".join(lines) + "\n"
 
+    def to_table(self, *, features: bool = False, width: int = TABLE_WIDTH) -> str:
+        """The terminal report: a compact table of the functions, a one-line legend per
+        shown column, polarity, findings in words and the run's counts, within ``width``
+        columns; ``features=True`` adds the features' own table (else one line about them)."""
+        return terminal_report(self, features=features, width=width)
+
     def __str__(self) -> str:
-        grid = self._grid()
-        widths = [max(len(row[i]) for row in grid) for i in range(len(COLUMNS))]
-        out = []
-        for n, row in enumerate(grid):
-            cells = [c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in
-                     enumerate(zip(row, widths, strict=True))]
-            out.append("  ".join(cells).rstrip())
-            if n == 0:
-                out.append("  ".join("-" * w for w in widths))
-        if self.meta:
-            out.append(self._meta_line())
-        return "\n".join(out)
+        return self.to_table()
+
+    def to_pandas(self) -> Any:
+        """A ``pandas.DataFrame`` with one row per record and every column (``polarity``
+        stays a dict); ``meta`` goes to ``DataFrame.attrs``."""
+        import importlib
+
+        try:
+            pd = importlib.import_module("pandas")  # optional: pip install pandas
+        except ImportError:
+            raise KnowfnError("AccuracyReport.to_pandas() needs pandas, which is not "
+                              "installed: pip install pandas (or use to_records(), to_csv() "
+                              "or to_json(), which need nothing)") from None
+        df = pd.DataFrame(self.to_records(), columns=list(COLUMNS))
+        df.attrs.update(dict(self.meta))
+        return df
+
+    def sorted(self) -> AccuracyReport:
+        """Functions first — by effect (descending) where known, then by weight
+        (descending), constrains after guides, ties in listed order — then features."""
+        def key(r: Mapping[str, Any]) -> tuple[int, int, float, int, float]:
+            e, w = r.get("effect"), r.get("weight")
+            return (r.get("kind") == FEATURE, e is None, -(e or 0.0), w is None, -(w or 0.0))
+        return AccuracyReport(tuple(sorted(self.rows, key=key)), self.meta)
 
     def row(self, name: str) -> dict[str, Any]:
         for r in self.rows:
@@ -122,7 +164,7 @@ class AccuracyReport:
 
     def format(self, fmt: str) -> str:
         """``table`` | ``markdown`` | ``json`` | ``csv``."""
-        render = {"table": lambda: str(self) + "\n", "markdown": self.to_markdown,
+        render = {"table": lambda: self.to_table() + "\n", "markdown": self.to_markdown,
                   "json": lambda: self.to_json() + "\n", "csv": self.to_csv}
         if fmt not in render:
             raise KnowfnError(f"unknown report format {fmt!r}; use one of {sorted(render)}")
@@ -157,16 +199,32 @@ class AccuracyReport:
         atomic_write(path, self.to_json() + "\n")
 
 
+def _fractions(counts: Sequence[int], total: int, actions: Sequence[str]
+               ) -> dict[str, float] | None:
+    """Polarity: action → count / total, largest first, zero counts left out."""
+    if total <= 0:
+        return None
+    pairs = sorted(((a, int(c)) for a, c in zip(actions, counts, strict=True) if c),
+                   key=lambda p: -p[1])
+    return {a: c / total for a, c in pairs}
+
+
 def tutor_report(functions: Sequence[KnowledgeFunction], feature_names: Sequence[str],
                  summaries: Sequence[Any], tracker: AccuracyTracker,
                  weights: Mapping[str, float], overruled: Sequence[int],
-                 us_per_call: Sequence[float | None], meta: Mapping[str, Any]
-                 ) -> AccuracyReport:
+                 us_per_call: Sequence[float | None], meta: Mapping[str, Any], *,
+                 polarity: npt.NDArray[Any] | None = None,
+                 forbade: Mapping[str, Sequence[int]] | None = None) -> AccuracyReport:
     """The report of a tutor: one row per function, then one per feature, from the vote
     log's ``summaries`` (functions first, in order, then features) and the accuracy
-    ``tracker``; ``weights`` are the guides' effective weights."""
+    ``tracker``; ``weights`` are the guides' effective weights; ``polarity`` the guides'
+    top-vote counts (guides in order × actions) and ``forbade`` the constrains' per-action
+    ban counts. Rows sorted (:meth:`AccuracyReport.sorted`)."""
     rows: list[dict[str, Any]] = []
     nf = len(functions)
+    actions = list(meta.get("actions", []))
+    advised = int(meta.get("advised", 0))
+    gi = 0
     for i, (f, s) in enumerate(zip(functions, summaries[:nf], strict=True)):
         row: dict[str, Any] = {"name": f.name, "kind": f.kind.value, "coverage": s.coverage,
                                "overlaps": s.overlaps, "conflicts": s.conflicts,
@@ -174,15 +232,80 @@ def tutor_report(functions: Sequence[KnowledgeFunction], feature_names: Sequence
                                "us_per_call": us_per_call[i]}
         if f.is_guide:
             g = tracker.guides[f.name]
+            n = g.evidence_n
+            ai, vi = g.agreement_interval(), g.advantage_interval()
             row.update(followed=g.followed,
-                       policy_agreement=g.agree_sum / g.evidence_n if g.evidence_n else None,
-                       advantage=g.adv_sum / g.evidence_n if g.evidence_n else None,
-                       weight=weights[f.name], prior=f.weight, evidence=g.evidence_n)
+                       policy_agreement=g.agree_sum / n if n else None,
+                       advantage=g.adv_sum / n if n else None,
+                       weight=weights[f.name], prior=f.weight, evidence=n,
+                       trust=tracker.trust(f.name),
+                       agreement_lo=ai[0] if ai else None, agreement_hi=ai[1] if ai else None,
+                       advantage_lo=vi[0] if vi else None, advantage_hi=vi[1] if vi else None,
+                       own_agreement=g.own_agree / g.own_n if g.own_n else None)
+            if polarity is not None and len(actions):
+                counts = [int(x) for x in polarity[gi]]
+                row["polarity"] = _fractions(counts, sum(counts), actions)
+            gi += 1
         else:
-            row.update(blocked=tracker.constrains[f.name], overruled=overruled[i])
+            row.update(blocked=tracker.constrains[f.name], overruled=overruled[i],
+                       untried=tracker.untried.get(f.name, 0))
+            if forbade is not None and f.name in forbade and actions:
+                row["polarity"] = _fractions(forbade[f.name], round(s.coverage * advised),
+                                             actions)
         rows.append(row)
     for j, (name, s) in enumerate(zip(feature_names, summaries[nf:], strict=True)):
         rows.append({"name": name, "kind": FEATURE, "coverage": s.coverage,
                      "undefined": s.undefined, "faults": s.faults,
                      "us_per_call": us_per_call[nf + j]})
-    return AccuracyReport.from_records(rows, dict(meta))
+    return AccuracyReport.from_records(rows, dict(meta)).sorted()
+
+
+# ----------------------------------------------------------------------------- ablation
+ABLATION_FILE = "ablation.json"
+
+
+def _number(x: Any) -> float | None:
+    return float(x) if isinstance(x, int | float) and not isinstance(x, bool) and \
+        math.isfinite(x) else None
+
+
+def attach_effects(report: AccuracyReport, ablation: Any, *,
+                   source: str = ABLATION_FILE) -> AccuracyReport:
+    """``report`` with ``effect``, ``effect_lo``, ``effect_hi`` filled from an ablation
+    (the JSON object of ``ablation.json``: ``{"kind": "knowfn-ablation", "version": 1,
+    "baseline": {...}, "rules": [{"name", "effect", "lo", "hi", ...}], ...}``), re-sorted, and
+    the ablation's run-level facts in ``meta["ablation"]``. Tolerant: unknown keys are
+    ignored, a rule the report lacks is left out, a missing or non-numeric number is None;
+    anything that is not an ablation at all is a KnowfnError naming ``source``."""
+    if not isinstance(ablation, Mapping) or not isinstance(ablation.get("rules"), list) or \
+            ablation.get("kind", "knowfn-ablation") != "knowfn-ablation":
+        raise KnowfnError(f"{source}: not a knowfn ablation (expected a JSON object with "
+                          f"\"kind\": \"knowfn-ablation\" and a \"rules\" list, as "
+                          f"`knowfn play --ablate` writes)")
+    effects: dict[str, tuple[float | None, float | None, float | None]] = {}
+    for r in ablation["rules"]:
+        if isinstance(r, Mapping) and isinstance(r.get("name"), str):
+            effects[r["name"]] = (_number(r.get("effect")), _number(r.get("lo")),
+                                  _number(r.get("hi")))
+    rows = []
+    for row in report.rows:
+        e = effects.get(row["name"]) if row.get("kind") != FEATURE else None
+        rows.append({**row, "effect": e[0], "effect_lo": e[1], "effect_hi": e[2]} if e
+                    else dict(row))
+    facts = {k: ablation[k] for k in ("method", "env", "episodes", "seeds", "sticky",
+                                      "baseline") if k in ablation}
+    return AccuracyReport(tuple(rows), {**report.meta, "ablation": facts}).sorted()
+
+
+def load_effects(report: AccuracyReport, run_dir: str | Path) -> tuple[AccuracyReport,
+                                                                       str | None]:
+    """``report`` with the effects of ``RUN_DIR/ablation.json`` when the file exists, and a
+    line saying why they are missing when it cannot be read (the report stands without)."""
+    path = Path(run_dir) / ABLATION_FILE
+    if not path.is_file():
+        return report, None
+    try:
+        return attach_effects(report, json.loads(path.read_text(encoding="utf-8")),
+                              source=str(path)), None
+    except (OSError, ValueError, KnowfnError) as exc:
+        return report, f"rule effects: not shown, {path}: {exc}"

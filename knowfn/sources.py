@@ -1,9 +1,12 @@
 """Where knowledge comes from on the command line: a YAML rule file or a Python module.
 
 ``knowfn play``, ``train``, ``eval`` and ``list`` all take a *source*: a path to a rule file
-(``rules/breakout.yaml``) or the import path of a module of decorated functions
-(``envs_breakout.knowledge``). :func:`load_knowledge` is the one place that tells them
-apart and turns every way it can fail into one clear :class:`KnowfnError`.
+(``rules/breakout.yaml``), the name of a rule file that ships with knowfn (``breakout``:
+:func:`shipped_rules`), a Python file of decorated functions (``my_rules.py``) or the import
+path of a module of them (``envs_breakout.knowledge``; a module in the current folder is
+found as ``python -m`` would find it, with no ``PYTHONPATH=.``). :func:`load_knowledge` is
+the one place that tells them apart and turns every way it can fail into one clear
+:class:`KnowfnError`.
 
 Trust: loading a module source imports (runs) it, and a rule file may import Python through
 ``features.import`` / ``functions.import``. ``allow_imports=False`` refuses both with a clear
@@ -28,6 +31,20 @@ if TYPE_CHECKING:
 
 #: Prefix a run folder records for module sources (``python:envs_breakout.knowledge``).
 MODULE_PREFIX = "python:"
+#: Prefix a run folder records for Python file sources (``pyfile:my_rules.py``); the folder
+#: keeps the file's copy under its own name.
+PYFILE_PREFIX = "pyfile:"
+#: Where the rule files that ship with knowfn live (``rules/`` in the repository).
+SHIPPED = Path(__file__).resolve().parent / "shipped_rules"
+
+
+def shipped_rules() -> dict[str, Path]:
+    """The rule files that ship with knowfn, by name (``breakout`` -> breakout.yaml)."""
+    return {p.stem: p for p in sorted(SHIPPED.glob("*.yaml"))} if SHIPPED.is_dir() else {}
+
+
+def is_python_file(source: str) -> bool:
+    return Path(source).suffix == ".py"
 
 
 @dataclass(frozen=True)
@@ -61,7 +78,7 @@ def is_rule_file(source: str) -> bool:
     """A path to a file (or one named like a rule file); a folder that is also a package
     name (``envs_breakout`` from the repository root) is a module, not a rule file."""
     path = Path(source)
-    return path.suffix in (".yaml", ".yml") or path.is_file()
+    return path.suffix in (".yaml", ".yml") or (path.is_file() and path.suffix != ".py")
 
 
 def _from_rules(rules: RuleSet, source: str) -> Knowledge:
@@ -138,9 +155,23 @@ def load_knowledge(source: str, *, text: str | None = None, copy: str | Path | N
     if is_rule_file(source):
         return _from_rules(_load_rules(Path(source), None, allow_imports=allow_imports,
                                        what=what), source)
+    shipped = shipped_rules()
+    if source in shipped and not any(Path(p).exists() for p in (source, source + ".py")):
+        # a shipped rule file by name; a module of that name next to the user wins
+        return _from_rules(_load_rules(shipped[source], None, allow_imports=allow_imports,
+                                       what=what), str(shipped[source]))
+    if source.startswith(PYFILE_PREFIX):
+        source = source.removeprefix(PYFILE_PREFIX)
+    if is_python_file(source):
+        if not allow_imports:
+            raise KnowfnError(f"{what} {source}: a Python file; loading it would run its code, "
+                              f"and imports are off for it")
+        return _from_module(_import_file(Path(source), what), source,
+                            PYFILE_PREFIX + Path(source).name, require_functions, what)
     if not allow_imports:
         raise KnowfnError(f"{what} {source}: not a rule file; importing it as a module would "
                           f"run its code, and imports are off for it")
+    _find_modules_here()
     try:
         module = importlib.import_module(source)
     except ImportError as exc:
@@ -151,6 +182,58 @@ def load_knowledge(source: str, *, text: str | None = None, copy: str | Path | N
     except (Exception, SystemExit) as exc:  # noqa: BLE001 - the module's own error
         raise KnowfnError(f"{what} {source}: importing the module failed "
                           f"({type(exc).__name__}: {exc})") from None
+    return _from_module(module, source, MODULE_PREFIX + source, require_functions, what)
+
+
+def _find_modules_here() -> None:
+    """Let ``--rules my_rules`` find ``./my_rules.py`` as ``python -m knowfn`` would: the
+    ``knowfn`` script does not put the current folder on ``sys.path``. Appended, so it can
+    never shadow an installed module."""
+    import os
+    import sys
+
+    here = os.getcwd()
+    if here not in sys.path and "" not in sys.path:
+        sys.path.append(here)
+
+
+def _import_file(path: Path, what: str) -> Any:
+    """Import the Python file ``path`` as the module named by its stem (its folder goes on
+    ``sys.path``, so its functions pickle by reference, e.g. into a forked update process)."""
+    import importlib.util
+    import sys
+
+    if not path.is_file():
+        raise KnowfnError(f"{what} {path}: no such Python file")
+    name = path.stem
+    if not name.isidentifier():
+        raise KnowfnError(f"{what} {path}: {name!r} is not a valid module name; rename the "
+                          f"file (letters, digits and underscores, e.g. my_rules.py)")
+    old = sys.modules.get(name)
+    if old is not None and Path(getattr(old, "__file__", "") or "").resolve() != path.resolve():
+        # Another file of that name is loaded (a run folder's copy of the rules beside the
+        # original): load this one under a name of its own rather than replace that one.
+        digest = hashlib.sha256(str(path.resolve()).encode()).hexdigest()[:8]
+        name = f"{name}__{digest}"
+    folder = str(path.resolve().parent)
+    if folder not in sys.path:
+        sys.path.append(folder)
+    spec = importlib.util.spec_from_file_location(name, path)
+    if spec is None or spec.loader is None:
+        raise KnowfnError(f"{what} {path}: cannot be loaded as a Python module")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    try:
+        spec.loader.exec_module(module)
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - the file's own error
+        del sys.modules[name]
+        raise KnowfnError(f"{what} {path}: running the file failed "
+                          f"({type(exc).__name__}: {exc})") from None
+    return module
+
+
+def _from_module(module: Any, source: str, name: str, require_functions: bool,
+                 what: str) -> Knowledge:
     values = list({id(v): v for v in vars(module).values()}.values())
     fns = tuple(v for v in values if isinstance(v, KnowledgeFunction))
     feats = tuple(v for v in values if isinstance(v, Feature))
@@ -159,5 +242,5 @@ def load_knowledge(source: str, *, text: str | None = None, copy: str | Path | N
                           f"(@knowfn.guide / @knowfn.constrain)")
     file = getattr(module, "__file__", None)
     src = Path(file).read_text(encoding="utf-8") if file else ""
-    return Knowledge(source, MODULE_PREFIX + source, fns, feats, None, src,
+    return Knowledge(source, name, fns, feats, None, src,
                      hashlib.sha256(src.encode("utf-8")).hexdigest())

@@ -128,9 +128,12 @@ class Tutor:
         self._tracker = AccuracyTracker.for_functions(
             {f.name: f.weight for f in fns if f.is_guide},
             [f.name for f in fns if not f.is_guide],
-            half_life=half_life, prior_strength=prior_strength)
+            n_actions=len(self._actions), half_life=half_life, prior_strength=prior_strength)
         self._feature_names = feature_labels(self._options["features"])
-        self._log = VoteLog([f.kind.value for f in fns] + [FEATURE] * len(plan.features))
+        self._log = VoteLog([f.kind.value for f in fns] + [FEATURE] * len(plan.features),
+                            n_actions=len(self._actions))
+        # constrains' polarity: how often each one forbade each action (recorded states)
+        self._forbade = {f.name: [0] * len(self._actions) for f in fns if not f.is_guide}
         self._no_advice = 0
         self._all_forbidden = 0
         self._dropped_q = 0
@@ -246,6 +249,10 @@ class Tutor:
         if record:
             self._no_advice += action is None
             self._log.append(status + fstatus)
+            for name, forb in forbidden.items():
+                counts = self._forbade[name]
+                for a in forb:
+                    counts[a] += 1
         return Advice(action, np.array(combined), np.array(allowed), votes, forbidden, st)
 
     # -- learning ------------------------------------------------------------------------
@@ -278,6 +285,12 @@ class Tutor:
         if changed:
             self._refresh_vote_weights()
 
+    def mark_handover(self) -> None:
+        """Tell the tutor the agent acts on its own from now on (tau = 0): the report's
+        ``own_agreement`` counts from here. Idempotent; saved in :meth:`state_dict`.
+        Optional for third-party tutors (agents look it up with ``getattr``)."""
+        self._tracker.mark_handover()
+
     # -- reporting -----------------------------------------------------------------------
     def report(self, *, timing: bool = False) -> AccuracyReport:
         """One row per function (see :mod:`knowfn.report` for the columns).
@@ -291,9 +304,12 @@ class Tutor:
         meta = {"advised": len(self._log), "no_advice": self._no_advice,
                 "all_forbidden": self._all_forbidden, "feedback": t.feedback_calls,
                 "evidence_steps": t.step, "dropped_q": self._dropped_q,
+                "handover_feedback": t.handover_at, "informed_min": t.informed_min(),
+                "taken": dict(zip(self._actions, t.taken, strict=False)),
                 "actions": list(self._actions)}
         return tutor_report(self._functions, self._feature_names, self._log.summaries(), t,
-                            self.weights(), self._overruled, us, meta)
+                            self.weights(), self._overruled, us, meta,
+                            polarity=self._log.polarity(), forbade=self._forbade)
 
     # -- checkpointing and pickling ------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
@@ -303,7 +319,8 @@ class Tutor:
                 "tracker": self._tracker.state_dict(), "votes": self._log.state_dict(),
                 "rng": [version, list(internal), gauss], "no_advice": self._no_advice,
                 "all_forbidden": self._all_forbidden, "dropped_q": self._dropped_q,
-                "overruled": list(self._overruled)}
+                "overruled": list(self._overruled),
+                "forbade": {n: list(c) for n, c in self._forbade.items()}}
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         names = [f.name for f in self._functions]
@@ -322,6 +339,10 @@ class Tutor:
         if len(self._overruled) != len(names):
             raise ValueError(f"saved tutor state has {len(self._overruled)} overruled counts, "
                              f"this tutor has {len(names)} functions; resume with the same rules")
+        # (a state saved before constrain polarity existed counts it from here)
+        forbade = state.get("forbade", {})
+        self._forbade = {n: [int(x) for x in forbade[n]] if len(forbade.get(n, ())) == len(c)
+                         else [0] * len(c) for n, c in self._forbade.items()}
         for name in self._guide_pos:
             self._w[self._guide_pos[name]] = clean_weight(self._tracker.effective_weight(name))
         self._refresh_vote_weights()

@@ -13,6 +13,10 @@ Bottom-up (see :mod:`knowfn.commands`):
    ``agents``;
 4. knowfn/commands/, knowfn/cli.py and knowfn/envs.py sit on top and may import anything.
 
+Beside the core, ``knowfn.integrations`` (the optional Stable-Baselines3 / sb3-contrib extra)
+builds on knowfn's core and never on ``agents``, an env package or the top floor; the core
+never imports it (so ``import knowfn`` never needs SB3). The top floor may.
+
 These rules count every import: at module level, under ``if TYPE_CHECKING:`` and inside
 functions — a lazy import of an upper floor is still a dependency on it.
 
@@ -33,6 +37,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("knowfn", "agents", *sorted(p.name for p in ROOT.glob("envs_*") if p.is_dir()))
 TOP = ("knowfn.commands", "knowfn.cli", "knowfn.__main__", "knowfn.envs")
+INTEGRATIONS = "knowfn.integrations"
 
 
 @dataclass(frozen=True)
@@ -120,8 +125,18 @@ def test_the_scan_sees_the_packages() -> None:
 def test_knowfn_core_imports_no_agent_env_or_cli() -> None:
     bad = [_where(i) for i in IMPORTS
            if _under(i.module, "knowfn") and not any(_under(i.module, t) for t in TOP)
-           and (i.target.split(".")[0] != "knowfn" or any(_under(i.target, t) for t in TOP))]
+           and not _under(i.module, INTEGRATIONS)
+           and (i.target.split(".")[0] != "knowfn" or _under(i.target, INTEGRATIONS)
+                or any(_under(i.target, t) for t in TOP))]
     assert not bad, "knowfn's core reaches up a floor:\n" + "\n".join(bad)
+
+
+def test_integrations_build_on_the_core_only() -> None:
+    assert any(_under(m, INTEGRATIONS) for m in MODULES)
+    bad = [_where(i) for i in IMPORTS if _under(i.module, INTEGRATIONS)
+           and (i.target.split(".")[0] != "knowfn" or any(_under(i.target, t) for t in TOP))]
+    assert not bad, ("knowfn.integrations imports agents, an env package or the command "
+                     "line:\n" + "\n".join(bad))
 
 
 def test_agents_know_knowfn_only_through_protocol_and_runs() -> None:

@@ -14,7 +14,7 @@ import argparse
 import sys
 from pathlib import Path
 
-HELP = "validate rule files (exit 1 with FILE:LINE:COL errors if any is bad)"
+HELP = "validate rule files and sweep files (exit 1 with FILE:LINE:COL errors if any is bad)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -50,14 +50,37 @@ def _n(count: int, noun: str) -> str:
     return f"{count} {noun}{'' if count == 1 else 's'}"
 
 
+def _check_sweep(file: str, quiet: bool) -> int:
+    """A sweep file (``knowfn-sweep: 1``): its structure and rule files (``knowfn sweep``
+    also checks its ``set:`` entries against the agent's config, which needs torch)."""
+    from knowfn.rules import RuleError
+    from knowfn.sweep import load_sweep
+
+    try:
+        sweep = load_sweep(file)
+    except RuleError as exc:
+        for p in exc.problems:
+            print(p, file=sys.stderr)
+        return 1
+    if not quiet:
+        runs = sum(len(sweep.spec.seed_list(v)) for v in sweep.spec.variants)
+        print(f"{file}: ok (sweep: {_n(len(sweep.spec.variants), 'variant')}, "
+              f"{_n(runs, 'run')})")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from knowfn.rules import RuleError, load_rules
+    from knowfn.sweep import is_sweep_file
 
     status = 0
     for file, problem in expand(args.files):
         if problem is not None:
             print(problem, file=sys.stderr)
             status = 1
+            continue
+        if is_sweep_file(file):
+            status = max(status, _check_sweep(file, args.quiet))
             continue
         try:
             rules = load_rules(file, allow_imports=not args.no_imports)

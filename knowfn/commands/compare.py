@@ -4,7 +4,9 @@ Runs that share a label (``knowfn train --label``; by default env + rules name) 
 one setting: their curves are averaged, with a confidence band (Student t over seeds; 90% by
 default, as in the paper's Figure 3, or ``--ci 95``).
 Each run's curve at step s is the mean return of its last ``--window`` episodes ended by s.
-Run folders are read through :mod:`knowfn.runs` only (no torch; matplotlib only for --plot).
+``--weights FILE.png`` plots each guide's learned weight over training (the ``weights`` of the
+train records; per label, the mean over its runs), leaving out runs that logged none.
+Run folders are read through :mod:`knowfn.runs` only (no torch; matplotlib only for the plots).
 """
 
 from __future__ import annotations
@@ -16,98 +18,71 @@ from collections import defaultdict
 from typing import Any
 
 from knowfn.commands import _args
+from knowfn.sweep.curves import (  # band, curve, t_quantile: re-exported (bench, tests)
+    CI_LEVELS,
+    band,  # noqa: F401
+    curve,  # noqa: F401
+    plot_curves,
+    t_quantile,  # noqa: F401
+)
 
 HELP = "learning curves of run folders side by side (mean and confidence band over seeds)"
-
-# Two-sided Student t quantiles by degrees of freedom (a table: no scipy dependency).
-_T = {
-    90: {1: 6.314, 2: 2.920, 3: 2.353, 4: 2.132, 5: 2.015, 6: 1.943, 7: 1.895, 8: 1.860,
-         9: 1.833, 10: 1.812, 15: 1.753, 20: 1.725, 30: 1.697},
-    95: {1: 12.71, 2: 4.30, 3: 3.18, 4: 2.78, 5: 2.57, 6: 2.45, 7: 2.36, 8: 2.31, 9: 2.26,
-         10: 2.23, 15: 2.13, 20: 2.09, 30: 2.04},
-}
-_Z = {90: 1.645, 95: 1.96}
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", type=_args.path,
                         help="run folders")
     parser.add_argument("--plot", metavar="FILE.png", type=_args.path,
                         help="write the curves as a PNG")
+    parser.add_argument("--weights", metavar="FILE.png", type=_args.path,
+                        help="write each guide's learned weight over training as a PNG")
     parser.add_argument("--window", type=_args.at_least(1), default=20,
                         help="episodes in each run's rolling mean (20, as in the paper)")
     parser.add_argument("--points", type=_args.at_least(2), default=100,
                         help="points per curve, at least 2 (100)")
-    parser.add_argument("--ci", type=int, choices=sorted(_T), default=90,
+    parser.add_argument("--ci", type=int, choices=CI_LEVELS, default=90,
                         help="confidence level of the band, percent (90, as in the paper)")
 
 
-def t_quantile(dof: int, level: int = 90) -> float:
-    """Two-sided Student t quantile for a ``level`` % interval (conservative between rows)."""
-    if dof <= 0:
-        return 0.0
-    table = _T[level]
-    keys = [k for k in sorted(table) if k <= dof]
-    return table[keys[-1]] if dof <= 30 else _Z[level]
+WeightLog = list[tuple[int, dict[str, float | None]]]
+"""A run's guide weights over training: (step, guide name -> weight) per train record."""
 
 
-def curve(episodes: list[tuple[int, float]], grid: list[int], window: int) -> list[float]:
-    """Rolling mean of the last ``window`` returns of episodes ended by each grid step."""
-    out, i, recent = [], 0, []
-    for s in grid:
-        while i < len(episodes) and episodes[i][0] <= s:
-            recent.append(episodes[i][1])
-            i += 1
-        tail = recent[-window:]
-        out.append(statistics.fmean(tail) if tail else math.nan)
-    return out
+def mean_weights(logs: list[WeightLog]) -> dict[str, list[tuple[int, float]]]:
+    """Per guide, the mean over runs of its weight at each logged step (runs that did not
+    log that guide at that step are left out of that point's mean)."""
+    values: dict[str, dict[int, list[float]]] = defaultdict(lambda: defaultdict(list))
+    for log in logs:
+        for step, weights in log:
+            for name, w in weights.items():
+                if w is not None and math.isfinite(w):
+                    values[name][step].append(w)
+    return {name: [(s, statistics.fmean(v)) for s, v in sorted(by_step.items())]
+            for name, by_step in values.items()}
 
 
-def band(values: list[list[float]], level: int = 90) -> tuple[list[float], list[float]]:
-    """Mean over runs and the half-width of the ``level`` % confidence interval, per point."""
-    means, halves = [], []
-    for column in zip(*values, strict=True):
-        col = [v for v in column if not math.isnan(v)]
-        if not col:
-            means.append(math.nan)
-            halves.append(math.nan)
-            continue
-        means.append(statistics.fmean(col))
-        halves.append(t_quantile(len(col) - 1, level) * statistics.stdev(col) / math.sqrt(len(col))
-                      if len(col) > 1 else 0.0)
-    return means, halves
-
-
-def plot_curves(groups: dict[str, list[list[tuple[int, float]]]], path: Any, *,
-                window: int = 20, points: int = 100, level: int = 90,
-                steps: dict[str, int] | None = None, title: str | None = None) -> None:
-    """Learning curves as a PNG: per group the mean over its runs of each run's rolling
-    mean of ``window`` episode returns, with a ``level`` % confidence band over runs."""
+def plot_weights(groups: dict[str, list[WeightLog]], path: Any, *,
+                 title: str | None = None) -> None:
+    """Each guide's learned weight over training as a PNG: one line per label and guide
+    (the mean over the label's runs), a colour per label and a line style per guide."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 4.5), dpi=120)
-    means_seen: list[float] = []
-    for label, runs in groups.items():
-        last = (steps or {}).get(label) or max((e[-1][0] for e in runs if e), default=1)
-        n = max(2, points)
-        grid = [round(last * (i + 1) / n) for i in range(n)]
-        mean, half = band([curve(e, grid, window) for e in runs], level)
-        means_seen += mean
-        line = ax.plot(grid, mean, label=f"{label} (n={len(runs)})")[0]
-        if len(runs) > 1:
-            ax.fill_between(grid, [a - b for a, b in zip(mean, half, strict=True)],
-                            [a + b for a, b in zip(mean, half, strict=True)],
-                            color=line.get_color(), alpha=0.2, linewidth=0)
-    if all(m >= 0 for m in means_seen if not math.isnan(m)):
-        ax.set_ylim(bottom=0)  # scores are never negative: a band below 0 only hides the curves
+    styles = ("-", "--", ":", "-.")
+    guides: dict[str, str] = {}
+    for i, (label, logs) in enumerate(groups.items()):
+        color = f"C{i % 10}"
+        for name, points in mean_weights(logs).items():
+            style = guides.setdefault(name, styles[len(guides) % len(styles)])
+            ax.plot([s for s, _ in points], [w for _, w in points], style, color=color,
+                    label=_args.escape_controls(f"{label}: {name} (n={len(logs)})"))
     ax.set_xlabel("env steps")
-    ax.set_ylabel(f"episode return (rolling mean of {window})")
-    ax.set_title(title or f"learning curves (band: {level}% CI over runs)")
+    ax.set_ylabel("guide weight (prior × learned accuracy)")
+    ax.set_title(title or "learned guide weights (mean over runs)")
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper left", fontsize="small")
+    ax.legend(loc="best", fontsize="small")
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -127,6 +102,8 @@ def _load(run_dir: str) -> dict[str, Any]:
             raise KnowfnError(f"{folder.file(METRICS_FILE)}: episode record {n} (step "
                               f"{rec['step']}): field 'return' must be a number, got {ret!r}")
         eps.append((rec["step"], float(ret)))
+    weights: WeightLog = [(rec["step"], rec["weights"]) for rec in folder.metrics("train")
+                          if rec.get("weights")]  # knowfn.runs checked their types
     try:
         data = folder.evaluation()
     except RunError:  # a damaged eval.json only loses the eval column
@@ -136,10 +113,88 @@ def _load(run_dir: str) -> dict[str, Any]:
         mean, bool) and math.isfinite(mean) else None
     label = info.get("label")
     steps_done = info.get("steps_done")
-    return {"dir": str(folder.path),
+    return {"dir": str(folder.path), "setup": _setup_hash(folder, info),
+            "env": str(info.get("env", "")),
             "label": _args.escape_controls(str(label) if label else str(folder.path)),
-            "episodes": eps, "steps": int(steps_done or (eps[-1][0] if eps else 0)),
+            "episodes": eps, "weights": weights,
+            "steps": int(steps_done or (eps[-1][0] if eps else 0)),
             "eval": evaluation}
+
+
+def _expand(run_dirs: list[str]) -> list[str]:
+    """A sweep folder (``knowfn sweep``: no run.json, a sweep.yaml) stands for its run
+    folders, ``VARIANT/seedN``, each labelled by its variant; other paths stay as given."""
+    from pathlib import Path
+
+    from knowfn.runs import RUN_FILE
+
+    out: list[str] = []
+    for d in run_dirs:
+        p = Path(d)
+        if not (p / RUN_FILE).is_file() and (p / "sweep.yaml").is_file():
+            out += sorted(str(r.parent) for r in p.glob(f"*/*/{RUN_FILE}"))
+        else:
+            out.append(d)
+    return out
+
+
+#: The possible episode returns of envs whose range is known (bands are clipped to it):
+#: Breakout's maximum game score is 864 (two walls of 432), CartPole-v1 ends at 500 steps,
+#: MountainCar-v0 at 200 (-1 a step), Acrobot-v1 at 500.
+RETURN_RANGE: dict[str, tuple[float, float]] = {
+    "breakout": (0.0, 864.0), "ALE/Breakout-v5": (0.0, 864.0), "CartPole-v1": (0.0, 500.0),
+    "CartPole-v0": (0.0, 200.0), "MountainCar-v0": (-200.0, 0.0), "Acrobot-v1": (-500.0, 0.0),
+}
+
+#: Config fields that differ between the seeds of one setup, left out of its hash.
+_PER_RUN = ("seed",)
+
+
+def _setup_hash(folder: Any, info: dict[str, Any]) -> str:
+    """A short hash of what defines a run's setup: its config (but the seed), env, env
+    arguments and rules — so runs of different setups never average under one label."""
+    import hashlib
+    import json
+
+    try:
+        config = {k: v for k, v in folder.config_data().items() if k not in _PER_RUN}
+    except Exception:  # noqa: BLE001 - a run without a readable config still compares
+        config = {}
+    key = {"config": config, "env": info.get("env"), "env_kwargs": info.get("env_kwargs"),
+           "rules": info.get("rules_sha256")}
+    return hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:8]
+
+
+def _bounds(runs: list[dict[str, Any]]) -> tuple[float, float] | None:
+    """The return range shared by every run's env (None when one of them is unknown)."""
+    ranges = {RETURN_RANGE.get(r["env"]) for r in runs}
+    if len(ranges) != 1 or None in ranges:
+        return None
+    return next(iter(ranges))
+
+
+def _group(runs: list[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
+    """Runs grouped by label and setup. A label that holds several setups is split (its
+    groups named ``label [setup hash]``) with a warning: averaging them would mix
+    different experiments into one mean and band."""
+    import sys
+
+    by_label: dict[str, dict[str, list[dict[str, Any]]]] = defaultdict(dict)
+    for r in runs:
+        by_label[r["label"]].setdefault(r["setup"], []).append(r)
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for label, setups in by_label.items():
+        if len(setups) == 1:
+            groups[label] = next(iter(setups.values()))
+            continue
+        print(_args.escape_controls(
+            f"knowfn compare: warning: label {label!r} holds {len(setups)} different setups "
+            f"(config, env or rules differ); they are shown apart as "
+            f"{', '.join(f'{label} [{h}]' for h in setups)} — give each its own --label"),
+            file=sys.stderr)
+        for h, members in setups.items():
+            groups[f"{label} [{h}]"] = members
+    return groups
 
 
 def _fmt(x: float | None) -> str:
@@ -154,12 +209,11 @@ def _mean_in(episodes: list[tuple[int, float]], lo: float, hi: float) -> float:
 def run(args: argparse.Namespace) -> int:
     from knowfn.errors import KnowfnError
 
-    if args.plot:  # before any work: the plot is written last
-        _args.check_output_file(args.plot, "--plot")
-    runs = [_load(d) for d in args.run_dirs]
-    groups: dict[str, list[dict[str, Any]]] = defaultdict(list)
-    for r in runs:
-        groups[r["label"]].append(r)
+    for option in ("plot", "weights"):  # before any work: the plots are written last
+        if getattr(args, option, None):
+            _args.check_output_file(getattr(args, option), f"--{option}")
+    runs = [_load(d) for d in _expand(args.run_dirs)]
+    groups = _group(runs)
     empty = [r["dir"] for r in runs if not r["episodes"]]
     if len(empty) == len(runs):
         raise KnowfnError("none of the runs has finished an episode yet; nothing to compare")
@@ -196,6 +250,25 @@ def run(args: argparse.Namespace) -> int:
         plot_curves({label: [r["episodes"] for r in members] for label, members in
                      groups.items()}, args.plot, window=args.window, points=args.points,
                     level=args.ci, steps={label: min(r["steps"] for r in members)
-                                          for label, members in groups.items()})
+                                          for label, members in groups.items()},
+                    bounds=_bounds(runs))
         print(f"plot: {args.plot}")
+    if getattr(args, "weights", None):
+        _write_weights(groups, args.weights)
     return 0
+
+
+def _write_weights(groups: dict[str, list[dict[str, Any]]], path: Any) -> None:
+    """``--weights``: the plot of the runs that logged guide weights, or a note when none
+    did (plain runs, runs trained before knowfn logged weights, tutors without weights)."""
+    logged = {label: [r["weights"] for r in members if r["weights"]]
+              for label, members in groups.items()}
+    logged = {label: logs for label, logs in logged.items() if logs}
+    if not logged:
+        print("weights: none of the runs logged guide weights (trained without a tutor, "
+              "or before knowfn logged them); no weights plot written")
+        return
+    plot_weights(logged, path)
+    without = [r["dir"] for members in groups.values() for r in members if not r["weights"]]
+    print(f"weights: {path}" + (_args.escape_controls(
+        f" (no weights logged: {', '.join(without)})") if without else ""))

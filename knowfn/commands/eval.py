@@ -193,7 +193,7 @@ def _tutor(args: argparse.Namespace, folder: Any, info: dict[str, Any], seed: in
     from knowfn.commands.train import load_tutor
     from knowfn.errors import KnowfnError
     from knowfn.runs import RULES_COPY, RUN_FILE
-    from knowfn.sources import MODULE_PREFIX
+    from knowfn.sources import MODULE_PREFIX, PYFILE_PREFIX
 
     if args.no_masks:
         return None
@@ -207,14 +207,23 @@ def _tutor(args: argparse.Namespace, folder: Any, info: dict[str, Any], seed: in
         return None
     source = str(info.get("rules_file") or RULES_COPY)
     run_file = folder.file(RUN_FILE)
+    copy = folder.file(str(info.get("rules_copy") or RULES_COPY))
+    if source.startswith(PYFILE_PREFIX) and not args.trust_run_rules:
+        name = source.removeprefix(PYFILE_PREFIX)
+        raise KnowfnError(
+            f"{run_file}: the run's rules are the Python file {name!r} (its copy: {copy}); "
+            f"eval does not run Python only because a run folder holds it. Pass --rules "
+            f"{name} (you name it), --trust-run-rules (you trust this folder: its copy is "
+            f"loaded) or --no-masks")
     if source.startswith(MODULE_PREFIX) and not args.trust_run_rules:
         module = source.removeprefix(MODULE_PREFIX)
         raise KnowfnError(
             f"{run_file} names the Python module {module!r} as the run's rules; eval does not "
             f"import a module only because a run folder names it. Pass --rules {module} (you "
             f"name it), --trust-run-rules (you trust this folder) or --no-masks")
-    copy = folder.file(RULES_COPY)
-    if source.startswith(MODULE_PREFIX):
+    if source.startswith(PYFILE_PREFIX):
+        tutor, rules = load_tutor(str(copy), seed=seed)
+    elif source.startswith(MODULE_PREFIX):
         tutor, rules = load_tutor(source, seed=seed)
     else:
         try:

@@ -9,11 +9,18 @@ no advice (every guide abstains, or every action a guide voted for is forbidden)
 takes a *fallback* action, always within the constrains' mask: ``noop`` (default) takes action
 0 if it is allowed and otherwise the first allowed action; ``random`` takes a uniformly random
 allowed action from an RNG seeded by ``--seed``. Either way the game goes on, and the report's
-``no_advice`` count says how often it happened.
+``no_advice`` count says how often it happened. The loop is :func:`knowfn.playing.play_game`.
 
 Every episode is capped at ``--max-steps`` agent steps (27,000 = the ALE benchmark's 108,000
 frames at frameskip 4) so that a tutor that never serves, or keeps a rally going forever,
 still ends; a capped game says so.
+
+``--ablate`` prints, instead of the games, the effect of each rule on the return
+(:func:`knowfn.ablation.ablate`): every rule left out in turn, over ``--episodes`` games for
+each of ``--seeds`` seeds (``--seed``, ``--seed``+1, ...), paired, with a 90% interval;
+``--shapley N`` samples Shapley values instead (automatic above 10 rules). The paper's
+Breakout is deterministic, so there the ablation plays with sticky actions 0.25 unless
+``--sticky`` says otherwise (and says so), or every seed would replay one game.
 """
 
 from __future__ import annotations
@@ -22,11 +29,16 @@ import argparse
 import sys
 from typing import Any
 
+from knowfn import playing as _playing
 from knowfn.commands import _args
 
 HELP = "the tutor alone plays the env: each game's score, their mean, and the tutor's report"
 
-DEFAULT_MAX_STEPS = 27_000
+DEFAULT_MAX_STEPS = _playing.DEFAULT_MAX_STEPS
+#: The sticky-action probability a Breakout ablation uses unless --sticky is given (ALE v5's).
+ABLATE_BREAKOUT_STICKY = 0.25
+#: Seeds an ablation plays unless --seeds is given.
+ABLATE_SEEDS = 3
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -36,12 +48,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="a YAML rule file, or a Python module of knowledge functions "
                              "(e.g. envs_breakout.knowledge)")
     parser.add_argument("--episodes", type=_args.at_least(1), default=10, metavar="N",
-                        help="games to play (default 10)")
+                        help="games to play (default 10; with --ablate: per seed)")
     parser.add_argument("--seed", type=_args.seed, default=0,
                         help="seeds the env, tutor and fallback (0 to 2**32 - 1)")
     parser.add_argument("--sticky", type=float, default=None, metavar="P",
                         help="sticky-action probability for Atari envs (default: the env's; "
-                             "breakout: 0)")
+                             f"breakout: 0, or {ABLATE_BREAKOUT_STICKY} with --ablate)")
     parser.add_argument("--preset", choices=("paper", "standard"), default=None,
                         help="breakout only: the env preset (default paper)")
     parser.add_argument("--max-steps", type=_args.at_least(1), default=DEFAULT_MAX_STEPS,
@@ -53,7 +65,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="play only the rules/functions with these names or tags "
                              "(comma-separated), e.g. --only follow_ball,wall")
     parser.add_argument("--format", choices=("table", "markdown", "json", "csv"),
-                        default="table", help="format of the report (default table)")
+                        default="table", help="format of the report (default table; with "
+                                              "--ablate: table or json)")
+    parser.add_argument("--ablate", action="store_true",
+                        help="instead of the games: the effect of each rule on the return "
+                             "(each left out in turn, on the same games; 90%% interval over "
+                             "seeds x episodes). Breakout is deterministic: its ablation uses "
+                             f"--sticky {ABLATE_BREAKOUT_STICKY} unless --sticky is given")
+    parser.add_argument("--seeds", type=_args.at_least(1), default=None, metavar="N",
+                        help=f"with --ablate: play --episodes games for each of N seeds, "
+                             f"--seed to --seed+N-1 (default {ABLATE_SEEDS})")
+    parser.add_argument("--shapley", type=_args.at_least(2), default=None, metavar="SAMPLES",
+                        help="with --ablate: a sampled Shapley estimate from SAMPLES random "
+                             "orders of the rules (automatic above 10 rules, one per game)")
+    parser.add_argument("--save", type=_args.path, default=None, metavar="FILE|RUN_DIR",
+                        help="with --ablate: also write the ablation as JSON (a folder: "
+                             "its ablation.json)")
 
 
 def _env_options(args: argparse.Namespace) -> dict[str, Any]:
@@ -85,10 +112,13 @@ def _check_actions(tutor_actions: tuple[str, ...], env_actions: tuple[str, ...],
 
     numbered = env_actions == tuple(str(i) for i in range(len(env_actions)))
     if len(tutor_actions) != len(env_actions) or (not numbered and tutor_actions != env_actions):
-        raise KnowfnError(
-            f"{rules} declares actions {list(tutor_actions)}, but {env} has "
-            f"{list(env_actions)}; write `actions: [{', '.join(env_actions)}]` (same order) "
-            f"in the rule file")
+        n = len(env_actions)
+        # A numbered env's actions need names (`actions: [0, 1]` is not a valid rule file).
+        hint = (f"write {n} action names, one per env action in its order 0..{n - 1}, e.g. "
+                f"`actions: [{', '.join(f'a{i}' for i in range(n))}]`" if numbered else
+                f"write `actions: [{', '.join(env_actions)}]` (same order)")
+        raise KnowfnError(f"{rules} declares actions {list(tutor_actions)}, but {env} has "
+                          f"{list(env_actions)}; {hint} in the rule file")
 
 
 def _load(source: str) -> tuple[list[Any], tuple[str, ...] | None]:
@@ -120,47 +150,91 @@ def _format(report: Any, fmt: str) -> str:
     return str(getattr(report, f"to_{fmt}")())
 
 
-def run(args: argparse.Namespace) -> int:
-    import random
-
-    import numpy as np
-
-    import knowfn
-    from knowfn import envs
+def _check_ablate_options(args: argparse.Namespace) -> None:
     from knowfn.errors import KnowfnError
 
     if args.episodes < 1:
         raise KnowfnError(f"--episodes must be at least 1, got {args.episodes}")
     if args.max_steps < 1:
         raise KnowfnError(f"--max-steps must be at least 1, got {args.max_steps}")
+    if not args.ablate:
+        given = [f"--{n}" for n in ("seeds", "shapley", "save") if getattr(args, n) is not None]
+        if given:
+            raise KnowfnError(f"{', '.join(given)}: only with --ablate")
+        return
+    if args.format not in ("table", "json"):
+        raise KnowfnError(f"--format {args.format}: --ablate prints a table or json")
+    last = args.seed + (args.seeds or ABLATE_SEEDS) - 1
+    if last > _args.SEED_MAX:
+        raise KnowfnError(f"--seed {args.seed} with --seeds {args.seeds or ABLATE_SEEDS} "
+                          f"reaches seed {last}, above {_args.SEED_MAX}; lower --seed")
+    if args.save is not None:
+        from pathlib import Path
+
+        from knowfn.ablation import ABLATION_FILE
+
+        target = Path(args.save)
+        _args.check_output_file(target / ABLATION_FILE if target.is_dir() else target,
+                                "--save")
+
+
+def _ablate(args: argparse.Namespace, functions: list[Any], actions: tuple[str, ...]) -> int:
+    """``--ablate``: the effect of each rule on the return, as a table or JSON."""
+    from knowfn import envs
+    from knowfn.ablation import ablate
+
+    opts = _env_options(args)
+    sticky = args.sticky
+    if args.env.lower() == "breakout" and sticky is None:
+        sticky = opts["sticky_actions"] = ABLATE_BREAKOUT_STICKY
+        print(f"ablate: breakout's paper preset is deterministic; playing with sticky "
+              f"actions {sticky} (--sticky P to choose) so that games differ",
+              file=sys.stderr, flush=True)
+    env = envs.make(args.env, seed=None, **opts)
+    try:
+        _check_actions(actions, envs.action_names(env), args.rules, args.env)
+    except BaseException:
+        env.close()
+        raise
+    n_seeds = args.seeds or ABLATE_SEEDS
+    result = ablate(functions, lambda: env, actions=actions, episodes=args.episodes,
+                    seeds=range(args.seed, args.seed + n_seeds), max_steps=args.max_steps,
+                    fallback=args.fallback, shapley_samples=args.shapley, env_name=args.env,
+                    sticky=sticky, progress=lambda line: print(f"ablate: {line}",
+                                                               file=sys.stderr, flush=True))
+    text = result.to_json() if args.format == "json" else str(result)
+    print(_args.escape_controls(text))
+    if args.save is not None:
+        print(f"ablation written to {result.save(args.save)}", file=sys.stderr)
+    sys.stdout.flush()
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    import random
+
+    import knowfn
+    from knowfn import envs
+
+    _check_ablate_options(args)
     functions, actions = _load(args.rules)
-    tutor = knowfn.Tutor(_select(functions, args.only, args.rules), actions=actions,
-                         seed=args.seed)
+    selected = _select(functions, args.only, args.rules)
+    tutor = knowfn.Tutor(selected, actions=actions, seed=args.seed)
+    if args.ablate:
+        return _ablate(args, selected, tutor.actions)
     env = envs.make(args.env, seed=None, **_env_options(args))
     _check_actions(tutor.actions, envs.action_names(env), args.rules, args.env)
     rng = random.Random(args.seed)
     scores: list[float] = []
     try:
         for game in range(args.episodes):
-            obs, info = env.reset(seed=args.seed if game == 0 else None)
-            score, steps, done = 0.0, 0, False
-            while not done and steps < args.max_steps:
-                advice = tutor.advise(obs, info)
-                action = advice.action
-                if action is None:
-                    allowed = np.flatnonzero(advice.mask).tolist()
-                    if args.fallback == "random":
-                        action = rng.choice(allowed)
-                    else:
-                        action = 0 if advice.mask[0] else allowed[0]
-                tutor.feedback(advice, action=action, followed=advice.action is not None)
-                obs, reward, terminated, truncated, info = env.step(action)
-                score += float(reward)
-                steps += 1
-                done = bool(terminated or truncated)
-            capped = "" if done else f", capped at --max-steps {args.max_steps}"
-            print(f"game {game + 1}: score {score:g} ({steps} steps{capped})", flush=True)
-            scores.append(score)
+            played = _playing.play_game(tutor, env, seed=args.seed if game == 0 else None,
+                                        max_steps=args.max_steps, fallback=args.fallback,
+                                        rng=rng)
+            capped = f", capped at --max-steps {args.max_steps}" if played.capped else ""
+            print(f"game {game + 1}: score {played.score:g} ({played.steps} steps{capped})",
+                  flush=True)
+            scores.append(played.score)
     finally:
         env.close()
     mean = sum(scores) / len(scores)

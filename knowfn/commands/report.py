@@ -1,6 +1,10 @@
 """`knowfn report`: the accuracy report of a run's tutor.
 
-Reads the run folder through :mod:`knowfn.runs` only: no torch, no agent.
+Reads the run folder through :mod:`knowfn.runs` only: no torch, no agent. The terminal form is
+a compact table with a legend, polarity and findings (:mod:`knowfn.report_text`); where the
+folder holds an ``ablation.json`` (``knowfn play --ablate`` / ``knowfn train`` with an
+ablation), each rule's measured effect on return joins its row, in every format.
+``--html`` writes the HTML report into the run folder instead (:mod:`knowfn.html_report`).
 """
 
 from __future__ import annotations
@@ -21,24 +25,43 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run_dir", metavar="RUN_DIR", type=_args.path,
                         help="a folder written by knowfn train")
     parser.add_argument("--format", choices=("table", "markdown", "json", "csv"),
-                        default="table", help="output format (table)")
+                        default="table", help="output format (table: the compact terminal "
+                        "table with a legend and findings; the others hold every column)")
+    parser.add_argument("--features", action="store_true",
+                        help="the table also lists the features (defined/undefined/faults)")
+    parser.add_argument("--html", action="store_true",
+                        help="write the HTML report (rule table, weights over time) into "
+                        "the run folder and print its path")
 
 
 def run(args: argparse.Namespace) -> int:
     from knowfn.errors import KnowfnError
-    from knowfn.report import AccuracyReport
+    from knowfn.report import AccuracyReport, load_effects
     from knowfn.runs import RunFolder
 
     folder = RunFolder(args.run_dir)
     path = folder.report_file()
+    if args.html:
+        from knowfn.html_report import write_html
+
+        print(_args.escape_controls(str(write_html(args.run_dir))))
+        return 0
     try:
-        text = AccuracyReport.load(path).format(args.format)
+        report = AccuracyReport.load(path).sorted()
     except KnowfnError:
         raise
     except Exception as exc:  # noqa: BLE001 - a damaged report is the user's to fix, not a bug
         raise KnowfnError(f"{path}: damaged ({type(exc).__name__}: {exc})") from None
+    report, note = load_effects(report, args.run_dir)
+    if args.format == "table":
+        text = report.to_table(features=args.features) + "\n"
+    else:
+        text = report.format(args.format)
     if args.format in ("table", "markdown"):
-        text = text.rstrip("\n") + "\n" + _transfer_lines(folder)
+        text = text.rstrip("\n") + "\n" + ("\n" + note + "\n" if note else "") + \
+            _transfer_lines(folder)
+    elif note:
+        print(_args.escape_controls(note), file=sys.stderr)
     sys.stdout.write(_args.escape_controls(text))  # rule names may hold ANSI escapes
     return 0
 

@@ -12,9 +12,13 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from knowfn.commands import _args
+
+if TYPE_CHECKING:
+    from agents import DQNConfig
+    from agents.run import RunFolder
 
 HELP = "train a DQN with a tutor (or without: --no-tutor) into a run folder; resumes"
 
@@ -35,6 +39,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--preset", choices=("classic", "paper", "cpu", "atari"), default=None,
                         help="config preset (default: paper for breakout, classic otherwise; "
                         "cpu = Table 1 scaled to --steps)")
+    parser.add_argument("--config", metavar="FILE.yaml", type=_args.path,
+                        help="hyperparameters from a YAML file of DQNConfig fields (SB3's "
+                        "names too; a run's config.json works): on top of the preset, under "
+                        "--set (knowfn config show prints one)")
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="NAME=VALUE", help="override a DQNConfig field, e.g. "
                         "--set lr=1e-3 --set double_dqn=false (repeatable); adaptive "
@@ -121,14 +129,59 @@ def make_env(name: str, seed: int, kwargs: dict[str, Any], where: str) -> Any:
                           f"({type(exc).__name__}: {exc})") from None
 
 
+def build_config(args: argparse.Namespace, resumed: RunFolder | None) -> DQNConfig:
+    """The run's DQNConfig: preset (or the resumed run's own config) < ``--config`` file <
+    ``--set`` < ``--steps``/``--seed``, applied as one change so no intermediate value is
+    checked; decays given as fractions become step counts (the run folder records those).
+    Run-length warnings (a warm-up or decay longer than the run) are printed once."""
+    import warnings
+
+    from agents import DQNConfig
+    from agents.config import PRESETS
+    from agents.overrides import RunLengthWarning, run_length_problems
+    from knowfn.commands.config import read_file
+
+    changes: dict[str, Any] = read_file(args.config) if args.config else {}
+    named = changes.get("preset")  # a config file may name the preset it starts from
+    preset = args.preset or (named if named in PRESETS else None)
+    changes.update(DQNConfig.parse_overrides(args.overrides))
+    if args.steps is not None:
+        changes["total_steps"] = args.steps
+    if args.seed is not None:
+        changes["seed"] = args.seed
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RunLengthWarning)
+        if resumed is not None and preset is None:
+            base = resumed.config()  # resuming: the run's own config, unless told otherwise
+        else:
+            preset = preset or ("paper" if args.env.lower() == "breakout" else "classic")
+            steps = changes.get("total_steps")
+            base = DQNConfig.preset_named(preset, **(
+                {"total_steps": steps} if preset == "cpu" and steps else {}))
+        config = base.replace(**changes).resolved()
+    for message in run_length_problems(config):
+        print(f"knowfn train: warning: {message}", file=sys.stderr)
+    return config
+
+
 def run(args: argparse.Namespace) -> int:
+    import warnings
+
+    from agents.overrides import RunLengthWarning
+
+    with warnings.catch_warnings():  # (build_config says them once; configs made later don't)
+        warnings.simplefilter("ignore", RunLengthWarning)
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     import torch
 
-    from agents import AgentError, DQNConfig
+    from agents import AgentError
     from agents.run import RunFolder, TrainSpec, train_with
     from knowfn.errors import KnowfnError
     from knowfn.runs import RULES_COPY, RUN_FILE
-    from knowfn.sources import MODULE_PREFIX
+    from knowfn.sources import MODULE_PREFIX, PYFILE_PREFIX
 
     torch.set_num_threads(max(1, args.threads))
     out = Path(args.out)
@@ -138,19 +191,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         folder = RunFolder(args.out)
         old = folder.info() if folder.exists() and not args.force else None
-        preset = args.preset or ("paper" if args.env.lower() == "breakout" else "classic")
-        if old is not None and args.preset is None:
-            base = folder.config()  # resuming: the run's own config, unless told otherwise
-        else:
-            scaled = {"total_steps": args.steps} if preset == "cpu" and args.steps else {}
-            base = DQNConfig.preset_named(preset, **scaled)
-        config = base.with_overrides(args.overrides)
-        changes: dict[str, Any] = {}
-        if args.steps is not None:
-            changes["total_steps"] = args.steps
-        if args.seed is not None:
-            changes["seed"] = args.seed
-        config = config.replace(**changes)
+        config = build_config(args, folder if old is not None else None)
         env_kwargs = parse_kv(args.env_args, "--env-arg")
         if old is not None and not args.env_args:
             env_kwargs = dict(old.get("env_kwargs") or {})
@@ -160,11 +201,12 @@ def run(args: argparse.Namespace) -> int:
             tutor, rules = load_tutor(args.rules, seed=config.seed)
         elif not args.no_tutor:
             source = str(old.get("rules_file") or RULES_COPY) if old is not None else ""
-            if old is not None and old.get("rules_copy") and source.startswith(MODULE_PREFIX):
-                module = source.removeprefix(MODULE_PREFIX)
+            if old is not None and old.get("rules_copy") and source.startswith(
+                    (MODULE_PREFIX, PYFILE_PREFIX)):
+                module = source.removeprefix(MODULE_PREFIX).removeprefix(PYFILE_PREFIX)
                 raise KnowfnError(
-                    f"{folder.file(RUN_FILE)} names the Python module {module!r} as the run's "
-                    f"rules; resuming would import (run) it, so name it yourself: "
+                    f"{folder.file(RUN_FILE)} names the Python rules {module!r} as the run's "
+                    f"rules; resuming would import (run) them, so name them yourself: "
                     f"--rules {module}")
             if old is not None and old.get("rules_copy"):
                 # resuming: the run folder's copy of the rules is the run's truth

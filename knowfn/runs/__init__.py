@@ -65,10 +65,12 @@ from knowfn.runs.folder import (
     LOCK_FILE,
     METRICS_FILE,
     OWNED,
+    REPORT_HTML,
     REPORT_JSON,
     REPORT_MD,
     RULES_COPY,
     RUN_FILE,
+    SB3_MODEL,
     TIMING_FIELDS,
     TIMING_FILE,
     MetricsWriter,
@@ -77,6 +79,7 @@ from knowfn.runs.folder import (
     RunFolder,
     check_writable_dir,
     lock_held,
+    rules_copy_name,
 )
 from knowfn.runs.resume import (
     ARITHMETIC_FIELDS,
@@ -90,9 +93,9 @@ from knowfn.runs.resume import (
 
 __all__ = [
     "ARITHMETIC_FIELDS", "BOOKKEEPING_FIELDS", "CHECKPOINT_FILE", "CONFIG_FILE", "DISCARDED",
-    "EVAL_FILE", "LOCK_FILE", "METRICS_FILE", "OWNED", "REPORT_JSON", "REPORT_MD",
-    "RESUMABLE_FIELDS", "RULES_COPY", "RUN_FILE", "TIMING_FIELDS", "TIMING_FILE", "Change",
-    "MetricsWriter", "RulesInfo", "RunError", "RunFolder", "atomic_file", "atomic_write",
-    "check_resumable", "check_writable_dir", "lock_held", "settings", "temp_path",
-    "unwritable_reason", "with_new_fields",
+    "EVAL_FILE", "LOCK_FILE", "METRICS_FILE", "OWNED", "REPORT_HTML", "REPORT_JSON",
+    "REPORT_MD", "RESUMABLE_FIELDS", "RULES_COPY", "RUN_FILE", "SB3_MODEL", "TIMING_FIELDS",
+    "TIMING_FILE", "Change", "MetricsWriter", "RulesInfo", "RunError", "RunFolder",
+    "atomic_file", "atomic_write", "check_resumable", "check_writable_dir", "lock_held",
+    "rules_copy_name", "settings", "temp_path", "unwritable_reason", "with_new_fields",
 ]

@@ -27,15 +27,30 @@ METRICS_FILE = "metrics.jsonl"
 CHECKPOINT_FILE = "checkpoint.pt"
 REPORT_JSON = "report.json"
 REPORT_MD = "report.md"
+REPORT_HTML = "report.html"
 EVAL_FILE = "eval.json"
 RULES_COPY = "rules.yaml"
+SB3_MODEL = "sb3_model.zip"
 TIMING_FILE = "timing.jsonl"
 LOCK_FILE = "train.lock"
 OWNED = (RUN_FILE, CONFIG_FILE, METRICS_FILE, CHECKPOINT_FILE, REPORT_JSON, REPORT_MD,
-         EVAL_FILE, RULES_COPY, TIMING_FILE)
+         REPORT_HTML, EVAL_FILE, RULES_COPY, TIMING_FILE, SB3_MODEL)
 """The files a run folder holds (besides the lock): no others are written or deleted."""
-DISCARDED = (CHECKPOINT_FILE, REPORT_JSON, REPORT_MD, EVAL_FILE, RULES_COPY)
-"""What ``--force`` discards of a previous run (the rest is overwritten in place)."""
+DISCARDED = (CHECKPOINT_FILE, REPORT_JSON, REPORT_MD, REPORT_HTML, EVAL_FILE, RULES_COPY,
+             SB3_MODEL)
+"""What ``--force`` discards of a previous run (the rest is overwritten in place); also the
+copy of Python rules, named after the rules (:func:`rules_copy_name`)."""
+
+
+def rules_copy_name(rules_name: str) -> str:
+    """The file a run folder keeps its rules' copy in: ``rules.yaml`` for a rule file, the
+    Python file's own name for ``pyfile:my_rules.py``, ``MODULE.py`` for ``python:MODULE``
+    (never a ``.yaml`` name for Python source)."""
+    if rules_name.startswith("pyfile:"):
+        return Path(rules_name.removeprefix("pyfile:")).name
+    if rules_name.startswith("python:"):
+        return rules_name.removeprefix("python:") + ".py"
+    return RULES_COPY
 TIMING_FIELDS = ("sps",)
 """Fields of train records that are wall-clock measurements (they go to timing.jsonl)."""
 _INT_FIELDS = ("step", "episode", "length", "episodes", "updates")
@@ -68,7 +83,20 @@ def _json_default(x: Any) -> Any:
 
 
 def _clean(value: Any) -> Any:
+    """Non-finite floats become null (strict JSON), inside nested mappings too (``weights``)."""
+    if isinstance(value, Mapping):
+        return {k: _clean(v) for k, v in value.items()}
     return None if isinstance(value, float) and not math.isfinite(value) else value
+
+
+def _check_weights(value: Any) -> str | None:
+    """Why a train record's ``weights`` (guide name -> weight or null) is malformed, or None."""
+    if not isinstance(value, dict):
+        return f"must be an object of guide name -> weight, got {_short(value)}"
+    for name, w in value.items():
+        if w is not None and not (isinstance(w, (int, float)) and not isinstance(w, bool)):
+            return f"weight of {name!r} must be a number or null, got {_short(w)}"
+    return None
 
 
 def lock_held(path: Path) -> bool | None:
@@ -254,6 +282,10 @@ class RunFolder:
                                           and not isinstance(v, bool)):
                     raise RunError(f"{p}:{n}: field {key!r} must be a number or null, got "
                                    f"{_short(v)}; the file was edited or damaged")
+            why = _check_weights(rec["weights"]) if "weights" in rec else None
+            if why is not None:
+                raise RunError(f"{p}:{n}: field 'weights' {why}; the file was edited or "
+                               f"damaged")
             out.append((line, rec))
         return out
 
@@ -326,7 +358,8 @@ class RunFolder:
     def discard_previous_run(self) -> None:
         """``--force``: drop the previous run's checkpoint, report and eval (after
         :meth:`preflight`); run.json, config.json and the metrics are overwritten in place."""
-        for name in DISCARDED:
+        python_copies = [p.name for p in self.path.glob("*.py")]  # rules_copy_name's
+        for name in (*DISCARDED, *python_copies):
             for p in (self.file(name), self.file(name + TMP_SUFFIX)):
                 if p.is_file():
                     p.unlink()

@@ -50,7 +50,9 @@ def _fails_in_one_line(capsys: pytest.CaptureFixture[str], argv: list[str]) -> s
     captured = capsys.readouterr()
     assert code != 0, argv
     assert "Traceback" not in captured.err + captured.out
-    lines = [line for line in captured.err.splitlines() if line.strip()]
+    # warnings (a run shorter than the preset's warm-up) are their own lines; one error line
+    lines = [line for line in captured.err.splitlines()
+             if line.strip() and not line.startswith("knowfn train: warning:")]
     assert len(lines) == 1, lines
     return lines[0]
 

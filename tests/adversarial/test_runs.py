@@ -43,7 +43,8 @@ def _snapshot(folder: Path) -> dict[str, bytes]:
 
 
 def _one_error_line(err: str) -> str:
-    lines = [line for line in err.splitlines() if line.strip()]
+    lines = [line for line in err.splitlines()
+             if line.strip() and not line.startswith("knowfn train: warning:")]
     assert len(lines) == 1, lines
     assert "Traceback" not in err
     return lines[0]

@@ -399,7 +399,7 @@ def test_cli_selects_schedule_and_margin_and_records_them(tmp_path: Path) -> Non
     assert config["tau_schedule"] == "uncertainty" and config["margin_loss"] == 0.5
     info = json.loads((out / "run.json").read_text())
     assert info["schedules"]["tau"] == {"kind": "uncertainty", "budget": {
-        "kind": "linear", "start": 1.0, "end": 0.0, "decay_steps": 10_000}, "rho0": 0.03,
+        "kind": "linear", "start": 1.0, "end": 0.0, "decay_steps": 300}, "rho0": 0.03,
         "q_floor": 1.0}
     assert main(["train", "--env", "CartPole-v1", "--rules", str(rules), "--steps", "600",
                  "--out", str(tmp_path / "bad"), "--no-progress", "--set",

@@ -210,3 +210,68 @@ def test_eval_sticky_reaches_the_env_factory(trained: tuple[Path, Path], tmp_pat
                      *extra]) == 0
         assert json.loads(capsys.readouterr().out)["sticky"] == 0.25
     assert seen == [{"name": "breakout", "sticky_actions": 0.25}] * 2
+
+
+# --- paper cuts (issue 17) -------------------------------------------------------------------
+
+
+def test_version(capsys: pytest.CaptureFixture[str]) -> None:
+    from importlib.metadata import PackageNotFoundError, version
+
+    import knowfn
+
+    try:
+        want = version("knowfn")
+    except PackageNotFoundError:
+        want = knowfn.__version__
+    with pytest.raises(SystemExit) as info:
+        main(["--version"])
+    assert info.value.code == 0 and capsys.readouterr().out.strip() == f"knowfn {want}"
+
+
+def test_a_closed_pipe_ends_quietly(tmp_path: Path) -> None:
+    """``knowfn list BIG.yaml | head -1``: the reader goes away; exit 141, no traceback."""
+    import subprocess
+    import sys
+
+    rules = "".join(f"  - name: rule_{i}_{'x' * 80}\n    when: obs[0] > {i}\n    prefer: left\n"
+                    for i in range(900))  # (~150 kB of output: more than a pipe holds)
+    big = tmp_path / "big.yaml"
+    big.write_text(f"knowfn: 1\nname: big\nactions: [left, right]\nrules:\n{rules}")
+    proc = subprocess.Popen([sys.executable, "-m", "knowfn", "list", str(big)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            cwd=Path(__file__).resolve().parents[2])
+    assert proc.stdout is not None and proc.stderr is not None
+    first = proc.stdout.readline()
+    proc.stdout.close()  # as head does after its line
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141, err
+    assert b"big.yaml" in first and "Traceback" not in err and "Broken pipe" not in err
+
+
+def test_python_rule_files_train_and_eval_reloads_their_copy(tmp_path: Path, monkeypatch,
+                                                             capsys) -> None:
+    """Issue 17: ``--rules my_rules.py`` is Python, the run folder keeps it under its own
+    name, and ``eval`` says how to reload it instead of "--rules my_rules: no such file"."""
+    import sys
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "kf_cli_rules.py").write_text(
+        "import knowfn\n\n@knowfn.guide(actions=['left', 'right'])\ndef lean(obs):\n"
+        "    return 'right' if obs[2] + 0.5 * obs[3] > 0 else 'left'\n")
+    try:
+        assert main(["train", "--env", "CartPole-v1", "--rules", "kf_cli_rules.py", "--steps",
+                     "400", "--out", "r", "--no-progress", "--set", "learning_starts=100"]) == 0
+        info = json.loads((tmp_path / "r" / "run.json").read_text())
+        assert info["rules_copy"] == "kf_cli_rules.py" and info["rules_file"] == (
+            "pyfile:kf_cli_rules.py")
+        assert (tmp_path / "r" / "kf_cli_rules.py").read_text().startswith("import knowfn")
+        assert not (tmp_path / "r" / "rules.yaml").exists()
+        capsys.readouterr()
+        assert main(["eval", "r", "--episodes", "1"]) == 1
+        err = capsys.readouterr().err
+        assert "--trust-run-rules" in err and "--rules kf_cli_rules.py" in err
+        assert "no such file" not in err
+        assert main(["eval", "r", "--episodes", "1", "--trust-run-rules"]) == 0
+    finally:
+        sys.modules.pop("kf_cli_rules", None)

@@ -53,7 +53,7 @@ def test_config_is_frozen_validated_and_documented() -> None:
         3e-4, False, None, (32, 32), 100_000)
     with pytest.raises(ConfigError, match="did you mean 'gamma'"):
         c.with_overrides(["gama=0.9"])
-    with pytest.raises(ConfigError, match="expected a value of type"):
+    with pytest.raises(ConfigError, match=r"lr expects a float \(e\.g\. 1e-4\), got 'fast'"):
         c.with_overrides(["lr=fast"])
     # every field has a docstring in the source
     import inspect

@@ -34,7 +34,7 @@ def test_play_breakout_prints_scores_mean_and_report(capsys: pytest.CaptureFixtu
     assert "game 1: score" in out and "game 2: score" in out
     assert "capped at --max-steps 150" in out
     assert "mean score over 2 games" in out
-    for name in ("serve", "chase_left", "land_hold", "wall_left", "coverage"):
+    for name in ("serve", "chase_left", "land_hold", "wall_left", "cover%"):
         assert name in out
 
 

@@ -107,4 +107,12 @@ def test_constrain_blocked_counts_the_policy_greedy_action() -> None:
     t = knowfn.Tutor([g, no_left])
     for q in ([1.0, 0.0], [0.0, 1.0], [2.0, 1.0]):
         t.feedback(t.advise(0), action=1, q_values=q)
-    assert t.report().row("no_left")["blocked"] == 2
+    # "left" was never taken: its Q is not informed, so these are untried, not blocked
+    row = t.report().row("no_left")
+    assert (row["blocked"], row["untried"]) == (0, 2)
+    for _ in range(100):  # the agent takes "left" 100 times (unconstrained states, no Q)
+        t.feedback(t.advise(0), action=0)
+    for q in ([1.0, 0.0], [0.0, 1.0], [2.0, 1.0]):
+        t.feedback(t.advise(0), action=1, q_values=q)
+    row = t.report().row("no_left")
+    assert (row["blocked"], row["untried"]) == (2, 2)

@@ -465,4 +465,5 @@ def test_timing_samples_every_function_and_feature_and_never_enters_the_state() 
     assert all(r["us_per_call"] is None for r in t.report().to_records())
     # timings are process-local: a checkpoint (and so a resumed run's report) never holds one
     assert set(t.state_dict()) == {"version", "functions", "tracker", "votes", "rng",
-                                   "no_advice", "all_forbidden", "dropped_q", "overruled"}
+                                   "no_advice", "all_forbidden", "dropped_q", "overruled",
+                                   "forbade"}

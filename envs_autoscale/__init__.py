@@ -1,0 +1,52 @@
+"""An elastic service for Tutor4RL's real use case: autoscaling with an operator's rules.
+
+``make_env(scenario=..., seed=...)`` builds :class:`envs_autoscale.env.AutoscaleEnv` — a
+replicated service behind a load balancer, one step per 30 s control interval, actions
+``down2, down1, hold, up1, up2`` — under a named load scenario (:data:`SCENARIOS`: ``train-*``
+for learning, held-out ``eval-*`` for evaluation), a :class:`Trace`, or a CSV trace file.
+:mod:`envs_autoscale.model` is the fast Erlang-C/fluid queueing model,
+:mod:`envs_autoscale.features` the named features rules read, and
+:mod:`envs_autoscale.baselines` the policies operators run (Kubernetes HPA, static,
+step scaling) with :func:`~envs_autoscale.baselines.evaluate_policy`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from envs_autoscale.env import ACTIONS, DELTAS, OBS_NAMES, AutoscaleEnv
+from envs_autoscale.traces import EVAL, SCENARIOS, TRAIN, Scenario, Trace, read_csv, scenario
+
+
+def make_env(scenario: str | Trace | Path = "train-diurnal", seed: int | None = None,
+             *, scale: float = 1.0, **options: Any) -> AutoscaleEnv:
+    """The autoscaling env under ``scenario``: a name in :data:`SCENARIOS`, a
+    :class:`Trace`, or a path to a ``timestamp,requests`` CSV file (scaled by ``scale``).
+
+    With a named scenario each episode draws a fresh trace: episode ``k`` after
+    ``reset(seed=s)`` replays the scenario's trace for seed ``s + k`` (``seed`` here resets
+    once with it, as :func:`envs_breakout.make_env` does). ``options`` go to
+    :class:`AutoscaleEnv` (``mu``, ``slo``, ``startup``, ``min_replicas``, ``max_replicas``,
+    ``replica_cost``, ``slo_penalty``, ...).
+    """
+    traces: Any
+    if isinstance(scenario, Trace):
+        traces = scenario.scaled(scale) if scale != 1.0 else scenario
+    elif isinstance(scenario, Path) or str(scenario).endswith(".csv"):
+        traces = read_csv(scenario, scale=scale)
+    else:
+        sc = _scenario(str(scenario))
+        traces = sc.trace if scale == 1.0 else (lambda s: sc.trace(s).scaled(scale))
+    env = AutoscaleEnv(traces, **options)
+    if seed is not None:
+        env.reset(seed=int(seed))
+    return env
+
+
+def _scenario(name: str) -> Scenario:
+    return scenario(name)
+
+
+__all__ = ["ACTIONS", "DELTAS", "EVAL", "OBS_NAMES", "SCENARIOS", "TRAIN", "AutoscaleEnv",
+           "Scenario", "Trace", "make_env", "read_csv", "scenario"]

@@ -1,0 +1,206 @@
+"""The autoscaling env: one replicated service behind a load balancer, one step per interval.
+
+Each step is a control interval of ``dt`` = 30 s. The agent picks a scale step; new replicas
+start serving after ``startup`` intervals (pods pull images and warm up), removing replicas
+cancels starting ones first, then stops ready ones at once. The interval is then served by the
+ready replicas under the trace's arrival rate (:mod:`envs_autoscale.model`), and the state
+shows what a monitor would have measured over it.
+
+Actions (index: name, replica change): 0 ``down2`` −2, 1 ``down1`` −1, 2 ``hold`` 0, 3 ``up1``
++1, 4 ``up2`` +2. A step past ``min_replicas`` / ``max_replicas`` is clipped to the bound (and
+counted as ``out_of_bounds`` in ``info``).
+
+Observation (float32, :data:`OBS_NAMES` in this order):
+  0 ``replicas``     ready replicas / max_replicas                     [0, 1]
+  1 ``starting``     replicas still starting / max_replicas             [0, 1]
+  2 ``utilisation``  CPU utilisation of the ready replicas              [0, 1]
+  3 ``load``         request rate / capacity of max_replicas            [0, 4] (clipped)
+  4 ``queue``        log10(1 + queued requests) / 6                     [0, 1] (clipped)
+  5 ``latency``      p95 latency / SLO                                  [0, 10] (clipped)
+  6 ``hour_sin``, 7 ``hour_cos``   the time of day on the unit circle    [-1, 1]
+  8 ``calm``         intervals since the last SLO breach / 10           [0, 1] (1: ≥ 10 or never)
+
+``reset()`` shows the interval before the episode (served by the initial replicas, by default
+enough for 70% utilisation at the first rate), and its backlog carries into the first step.
+
+Reward: −(``replica_cost`` × (ready + starting) + ``slo_penalty`` × [p95 > SLO]).
+
+``info`` holds the raw, named values (rules read these through :mod:`envs_autoscale.features`):
+``replicas, starting, total, min_replicas, max_replicas, utilisation, request_rate, queue,
+latency_p95, latency_mean, slo, violation, breach_age, hour, needed, mu, cost, penalty,
+unsafe, out_of_bounds, delta``. ``needed`` is the fewest replicas that keep utilisation at or
+under ``safe_utilisation`` at the last measured rate (what the operator sees, not the future);
+an action is ``unsafe`` when it scales down to fewer than ``needed`` replicas in total.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import numpy.typing as npt
+from gymnasium import spaces
+
+from envs_autoscale.model import step_one
+from envs_autoscale.traces import DT, Trace
+
+ACTIONS: tuple[str, ...] = ("down2", "down1", "hold", "up1", "up2")
+DELTAS: tuple[int, ...] = (-2, -1, 0, 1, 2)
+OBS_NAMES: tuple[str, ...] = ("replicas", "starting", "utilisation", "load", "queue",
+                              "latency", "hour_sin", "hour_cos", "calm")
+_HIGH = np.array([1, 1, 1, 4, 1, 10, 1, 1, 1], np.float32)
+_LOW = np.array([0, 0, 0, 0, 0, 0, -1, -1, 0], np.float32)
+NEVER = 10**9
+"""``breach_age`` before the first breach."""
+
+
+class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
+    """A replicated service under a load trace (see the module doc)."""
+
+    metadata = {"render_modes": []}  # noqa: RUF012 - Gymnasium declares it so
+
+    def __init__(self, traces: Any, *, mu: float = 10.0, slo: float = 0.5, startup: int = 3,
+                 min_replicas: int = 1, max_replicas: int = 40, initial: int | None = None,
+                 replica_cost: float = 1.0, slo_penalty: float = 20.0,
+                 safe_utilisation: float = 0.9, dt: float = DT) -> None:
+        """``traces`` is a :class:`Trace` (every episode replays it) or a callable
+        ``seed -> Trace`` (each episode draws the next seed's trace)."""
+        if not 1 <= min_replicas <= max_replicas:
+            raise ValueError(f"need 1 <= min_replicas <= max_replicas, got {min_replicas} and "
+                             f"{max_replicas}")
+        if startup < 0 or mu <= 0 or slo <= 0 or dt <= 0:
+            raise ValueError(f"startup >= 0, mu > 0, slo > 0, dt > 0 expected; got startup="
+                             f"{startup}, mu={mu}, slo={slo}, dt={dt}")
+        self.traces = traces
+        self.mu, self.slo, self.startup, self.dt = float(mu), float(slo), int(startup), float(dt)
+        self.min_replicas, self.max_replicas = int(min_replicas), int(max_replicas)
+        self.initial = initial
+        self.replica_cost, self.slo_penalty = float(replica_cost), float(slo_penalty)
+        self.safe_utilisation = float(safe_utilisation)
+        self.action_space = spaces.Discrete(len(ACTIONS))  # type: ignore[assignment]
+        self.observation_space = spaces.Box(_LOW, _HIGH, dtype=np.float32)
+        self._episode_seed = 0
+        self._new_state(self._trace(0))
+
+    # -- Gymnasium API ------------------------------------------------------------------
+    def get_action_meanings(self) -> list[str]:
+        return list(ACTIONS)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[npt.NDArray[np.float32], dict[str, Any]]:
+        super().reset(seed=seed)
+        if seed is not None:
+            self._episode_seed = int(seed)
+            self.action_space.seed(seed)
+        trace = self._trace(self._episode_seed)
+        self._episode_seed += 1
+        self._new_state(trace)
+        self._measure(float(self._rates[0]))
+        return self._obs(), self._info()
+
+    def step(self, action: int) -> tuple[npt.NDArray[np.float32], float, bool, bool,
+                                         dict[str, Any]]:
+        try:
+            delta = DELTAS[int(action)]
+        except (IndexError, TypeError, ValueError):
+            raise ValueError(f"autoscale actions are 0..4 ({', '.join(ACTIONS)}), got "
+                             f"{action!r}") from None
+        if int(action) < 0:
+            raise ValueError(f"autoscale actions are 0..4 ({', '.join(ACTIONS)}), got {action}")
+        total = self._ready + sum(self._pending)
+        target = min(self.max_replicas, max(self.min_replicas, total + delta))
+        out_of_bounds = target != total + delta
+        unsafe = delta < 0 and target < self._needed
+        applied = target - total
+        self._rescale(applied)
+        lam = float(self._rates[self._t])
+        self._t += 1
+        total = self._ready + sum(self._pending)
+        self._measure(lam)
+        if self.startup:
+            self._ready += self._pending.pop(0)
+            self._pending.append(0)
+        cost = self.replica_cost * total
+        penalty = self.slo_penalty if self._violation else 0.0
+        info = self._info()
+        info.update(cost=cost, penalty=penalty, unsafe=unsafe, out_of_bounds=out_of_bounds,
+                    delta=applied)
+        truncated = self._t >= len(self._rates)
+        return self._obs(), -(cost + penalty), False, bool(truncated), info
+
+    # -- state --------------------------------------------------------------------------
+    def _trace(self, seed: int) -> Trace:
+        trace = self.traces if isinstance(self.traces, Trace) else self.traces(seed)
+        if not isinstance(trace, Trace):
+            raise TypeError(f"the env's traces must be a Trace or a callable seed -> Trace, "
+                            f"got {type(trace).__name__}")
+        return trace
+
+    def _new_state(self, trace: Trace) -> None:
+        self._rates = trace.rates
+        self._start_hour = trace.start_hour
+        self._t = 0
+        lam0 = float(trace.rates[0])
+        need0 = self._need(lam0)
+        # By default the episode starts provisioned for 70% utilisation: a calm service.
+        calm = max(1, math.ceil(lam0 / (self.mu * 0.7)))
+        start = calm if self.initial is None else self.initial
+        self._ready = min(self.max_replicas, max(self.min_replicas, start))
+        self._pending = [0] * self.startup
+        self._backlog = 0.0
+        self._breach_age = NEVER
+        self._p95 = self._mean = self._util = self._lam = 0.0
+        self._violation = False
+        self._needed = need0
+
+    def _need(self, lam: float) -> int:
+        return max(self.min_replicas, math.ceil(lam / (self.mu * self.safe_utilisation) - 1e-9))
+
+    def _rescale(self, change: int) -> None:
+        """Add ``change`` replicas (they start), or remove: starting ones first, newest first."""
+        if change > 0:
+            if self.startup:
+                self._pending[-1] += change
+            else:
+                self._ready += change
+            return
+        remove = -change
+        for k in range(len(self._pending) - 1, -1, -1):
+            take = min(remove, self._pending[k])
+            self._pending[k] -= take
+            remove -= take
+        self._ready -= remove
+
+    def _measure(self, lam: float) -> None:
+        r = step_one(lam, self._ready, self._backlog, mu=self.mu, dt=self.dt)
+        self._lam, self._p95, self._mean, self._util = lam, r.p95, r.mean, r.utilisation
+        self._backlog = r.backlog
+        self._violation = r.p95 > self.slo
+        self._breach_age = 0 if self._violation else min(NEVER, self._breach_age + 1)
+        self._needed = self._need(lam)
+
+    def _hour(self) -> float:
+        return (self._start_hour + self._t * self.dt / 3600.0) % 24.0
+
+    def _obs(self) -> npt.NDArray[np.float32]:
+        m = float(self.max_replicas)
+        angle = 2.0 * math.pi * self._hour() / 24.0
+        return np.array([
+            self._ready / m, sum(self._pending) / m, self._util,
+            min(4.0, self._lam / (m * self.mu)),
+            min(1.0, math.log10(1.0 + self._backlog) / 6.0),
+            min(10.0, self._p95 / self.slo), math.sin(angle), math.cos(angle),
+            min(1.0, self._breach_age / 10.0)], np.float32)
+
+    def _info(self) -> dict[str, Any]:
+        starting = sum(self._pending)
+        return {"replicas": self._ready, "starting": starting, "total": self._ready + starting,
+                "min_replicas": self.min_replicas, "max_replicas": self.max_replicas,
+                "utilisation": self._util, "request_rate": self._lam, "queue": self._backlog,
+                "latency_p95": self._p95, "latency_mean": self._mean, "slo": self.slo,
+                "violation": self._violation, "breach_age": self._breach_age,
+                "hour": self._hour(), "needed": self._needed, "mu": self.mu,
+                "cost": 0.0, "penalty": 0.0, "unsafe": False, "out_of_bounds": False,
+                "delta": 0}

@@ -1,0 +1,206 @@
+"""The result of an ablation: :class:`Ablation`, its table, findings and ``ablation.json``."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NamedTuple
+
+from knowfn.ablation.stats import LEVEL, Interval
+from knowfn.errors import KnowfnError
+
+#: The file an ablation is saved as in a run folder.
+ABLATION_FILE = "ablation.json"
+LEAVE_ONE_OUT, SHAPLEY = "leave-one-out", "shapley"
+
+
+class RuleEffect(NamedTuple):
+    """One rule's effect on the return (see :mod:`knowfn.ablation`) and its interval."""
+
+    name: str
+    kind: str
+    """``guide`` or ``constrain``."""
+    effect: float
+    lo: float
+    hi: float
+    n: int
+    """How many paired differences (leave-one-out: games) or samples (Shapley) it rests on."""
+
+
+def _num(x: float, half: float, sign: str = "") -> str:
+    """``x`` to the precision its interval's half-width supports (23 ± 6, 0.42 ± 0.05);
+    ``sign="+"`` writes a plus sign on positive numbers."""
+    sign = sign if x != 0 else ""
+    if half <= 0 or not math.isfinite(half):
+        return f"{x:{sign}.6g}" if x != int(x) else f"{x:{sign}.0f}"
+    decimals = max(0, min(3, -math.floor(math.log10(half))))
+    return f"{x:{sign}.{decimals}f}"
+
+
+@dataclass(frozen=True)
+class Ablation:
+    """The effect of each rule on the tutor's return (see :func:`ablate`)."""
+
+    baseline: Interval
+    """The mean return of the tutor with every rule, and its interval over games."""
+    rows: tuple[RuleEffect, ...]
+    """One row per rule, in the order the rules were given (``str()`` sorts by effect)."""
+    method: str
+    """``leave-one-out`` or ``shapley``."""
+    episodes: int
+    seeds: tuple[int, ...]
+    env: str
+    sticky: float | None
+    """The sticky-action probability the env was built with, when the caller said."""
+
+    # -- JSON ----------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """The ``ablation.json`` document: ``kind`` (``knowfn-ablation``), ``version`` (1),
+        ``method``, ``env``, ``episodes``, ``seeds``, ``sticky`` (float or null),
+        ``baseline`` {mean, lo, hi} and ``rules`` [{name, kind, effect, lo, hi, n}]."""
+        return {"kind": "knowfn-ablation", "version": 1, "method": self.method,
+                "env": self.env, "episodes": self.episodes, "seeds": list(self.seeds),
+                "sticky": self.sticky, "baseline": self.baseline._asdict(),
+                "rules": [r._asdict() for r in self.rows]}
+
+    def to_json(self) -> str:
+        import json
+
+        return json.dumps(self.to_dict(), indent=2, allow_nan=False)
+
+    def save(self, path: str | Path) -> Path:
+        """Write ``path`` atomically (a folder: ``ablation.json`` in it); returns the file."""
+        from knowfn.runs.atomic import atomic_write
+
+        file = _file(path)
+        atomic_write(file, self.to_json() + "\n")
+        return file
+
+    @classmethod
+    def load(cls, path: str | Path) -> Ablation:
+        """Read ``path`` (a folder: its ``ablation.json``); a damaged file is one KnowfnError."""
+        import json
+
+        file = _file(path)
+        try:
+            doc = json.loads(file.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            raise KnowfnError(f"{file}: not a readable ablation file ({_why(exc)}); "
+                              f"write it again with `knowfn play ... --ablate --save`"
+                              ) from None
+        return _from_dict(doc, file)
+
+    # -- text ----------------------------------------------------------------------------
+    def sorted_rows(self) -> list[RuleEffect]:
+        """The rows, largest effect first."""
+        return sorted(self.rows, key=lambda r: -r.effect)
+
+    def findings(self) -> list[str]:
+        """One sentence per rule whose interval excludes 0 (or that changed no game)."""
+        out = []
+        for r in self.sorted_rows():
+            half = (r.hi - r.lo) / 2
+            size = f"{_num(abs(r.effect), half)} ± {_num(half, half)}"
+            if r.hi < 0:
+                out.append(f"`{r.name}` lowers the tutor's return by {size}: consider "
+                           f"removing it")
+            elif r.lo > 0:
+                out.append(f"`{r.name}` raises the tutor's return by {size}: keep it")
+            elif r.effect == r.lo == r.hi == 0 and self.method == LEAVE_ONE_OUT:
+                out.append(f"`{r.name}` changes no score: every game scores the same "
+                           f"without it")
+        return out
+
+    def __str__(self) -> str:
+        b, pct = self.baseline, f"{LEVEL:.0%}"
+        sticky = "" if self.sticky is None else f", sticky actions {self.sticky:g}"
+        half = (b.hi - b.lo) / 2
+        lines = [f"Effect of each rule on the tutor's return ({self.method}): {self.env}, "
+                 f"{_count(len(self.seeds), 'seed')} × {_count(self.episodes, 'episode')}{sticky}",
+                 f"tutor with every rule: mean return {_num(b.mean, half)} ({pct} CI "
+                 f"{_num(b.lo, half)} to {_num(b.hi, half)})", ""]
+        rows = self.sorted_rows()
+        width = max([4, *(len(r.name) for r in rows)])
+        lines.append(f"{'rule':<{width}}  {'kind':<9}  {'effect':>8}  {pct + ' CI':^20}  "
+                     f"{'n':>5}")
+        for r in rows:
+            h = (r.hi - r.lo) / 2
+            ci = f"[{_num(r.lo, h)}, {_num(r.hi, h)}]"
+            lines.append(f"{r.name:<{width}}  {r.kind:<9}  {_num(r.effect, h, '+'):>8}  "
+                         f"{ci:^20}  {r.n:>5}")
+        lines.append("")
+        if self.method == SHAPLEY:
+            lines.append("effect: the return the rule adds when it joins the others, averaged "
+                         "over random orders (sampled Shapley value); > 0: it helps")
+        else:
+            lines.append("effect: mean return with every rule - without this one, on the "
+                         "same games; > 0: the rule helps")
+        lines.append(f"{pct} CI: Student t over the paired differences (games treated as "
+                     f"independent)")
+        found = self.findings()
+        if found:
+            lines += ["", "findings:", *(f"  {f}" for f in found)]
+        return "\n".join(lines)
+
+
+def _count(n: int, what: str) -> str:
+    return f"{n} {what}" + ("" if n == 1 else "s")
+
+
+def _file(path: str | Path) -> Path:
+    p = Path(path)
+    return p / ABLATION_FILE if p.is_dir() else p
+
+
+def _why(exc: BaseException) -> str:
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(
+        value)
+
+
+def _from_dict(doc: Any, file: Path) -> Ablation:
+    """Validate an ``ablation.json`` document (see :meth:`Ablation.to_dict`)."""
+    def bad(what: str) -> KnowfnError:
+        return KnowfnError(f"{file}: not a knowfn ablation file ({what}); write it again "
+                           f"with `knowfn play ... --ablate --save`")
+
+    if not isinstance(doc, dict) or doc.get("kind") != "knowfn-ablation":
+        raise bad("expected a JSON object with \"kind\": \"knowfn-ablation\"")
+    if doc.get("version") != 1:
+        raise bad(f"version {doc.get('version')!r}, this knowfn reads version 1")
+    if doc.get("method") not in (LEAVE_ONE_OUT, SHAPLEY):
+        raise bad(f"method {doc.get('method')!r}, expected {LEAVE_ONE_OUT!r} or {SHAPLEY!r}")
+    seeds, episodes, sticky = doc.get("seeds"), doc.get("episodes"), doc.get("sticky")
+    if not isinstance(doc.get("env"), str):
+        raise bad("env must be a string")
+    if not (isinstance(episodes, int) and not isinstance(episodes, bool) and episodes >= 1):
+        raise bad(f"episodes must be an integer >= 1, got {episodes!r}")
+    if not (isinstance(seeds, list) and seeds and all(
+            isinstance(s, int) and not isinstance(s, bool) for s in seeds)):
+        raise bad(f"seeds must be a non-empty list of integers, got {seeds!r}")
+    if sticky is not None and not _number(sticky):
+        raise bad(f"sticky must be a number or null, got {sticky!r}")
+    base = doc.get("baseline")
+    if not (isinstance(base, dict) and all(_number(base.get(k)) for k in Interval._fields)):
+        raise bad("baseline must be {\"mean\", \"lo\", \"hi\"} numbers")
+    rules = doc.get("rules")
+    if not isinstance(rules, list):
+        raise bad("rules must be a list")
+    rows = []
+    for i, r in enumerate(rules):
+        if not (isinstance(r, dict) and isinstance(r.get("name"), str)
+                and r.get("kind") in ("guide", "constrain")
+                and all(_number(r.get(k)) for k in ("effect", "lo", "hi"))
+                and isinstance(r.get("n"), int) and not isinstance(r.get("n"), bool)):
+            raise bad(f"rules[{i}] must be {{name, kind (guide|constrain), effect, lo, hi, "
+                      f"n}}")
+        rows.append(RuleEffect(r["name"], r["kind"], float(r["effect"]), float(r["lo"]),
+                               float(r["hi"]), int(r["n"])))
+    return Ablation(Interval(*(float(base[k]) for k in Interval._fields)), tuple(rows),
+                    doc["method"], episodes, tuple(seeds), doc["env"],
+                    None if sticky is None else float(sticky))
+

@@ -1,0 +1,106 @@
+"""`knowfn sweep SPEC.yaml`: every (variant, seed) of a sweep file, then its results table.
+
+The sweep file (:mod:`knowfn.sweep.spec`) is validated first — its structure, rule files, and
+every ``set:`` override against :class:`agents.DQNConfig` — and all problems are printed as
+``FILE:LINE:COL`` before any run starts. Then each run not finished yet is trained
+(``knowfn train``, resuming an interrupted one) and evaluated, on the local pool or on Ray, and
+``results.md`` / ``results.json`` / ``curves.png`` are written into the sweep folder
+(``--publish DIR`` copies them, e.g. into docs). Rerunning the command finishes a sweep that
+was interrupted and reuses what is done. ``docs/sweep.md`` has the format and the backends.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from pathlib import Path
+from typing import Any
+
+from knowfn.commands import _args
+
+HELP = "run a sweep file (variants × seeds) on a local pool or Ray; resumable; results table"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("spec", metavar="SPEC.yaml", type=_args.path, help="sweep file")
+    parser.add_argument("--out", metavar="SWEEP_DIR", type=_args.path, default=None,
+                        help="sweep folder (default: the file's 'out', else runs/sweeps/NAME)")
+    parser.add_argument("--backend", choices=("local", "ray"), default="local",
+                        help="local: a process pool on this machine (default); ray: one Ray "
+                             "task per run (pip install 'knowfn[ray]')")
+    parser.add_argument("--address", default=None,
+                        help="Ray cluster address (auto, ray://HOST:10001); default: start a "
+                             "local Ray")
+    parser.add_argument("--jobs", type=_args.at_least(1), default=None,
+                        help="cores to use (default: all this process may use); a run that "
+                             "may fork an update process counts two")
+    parser.add_argument("--retries", type=_args.at_least(0), default=3,
+                        help="Ray: times a run whose worker died is retried (it resumes)")
+    parser.add_argument("--publish", metavar="DIR", type=_args.path, default=None,
+                        help="also copy results.md, results.json and curves.png into DIR")
+    parser.add_argument("--dry-run", action="store_true",
+                        help="validate and list the runs (done / to do); run nothing")
+
+
+def config_check(steps: int) -> Any:
+    """``check(preset, ["name=value"]) -> message | None`` on :class:`agents.DQNConfig`."""
+    from agents import ConfigError, DQNConfig
+
+    def check(preset: str, assignments: list[str]) -> str | None:
+        scaled = {"total_steps": steps} if preset == "cpu" else {}
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # run-length advice: knowfn train gives it
+                DQNConfig.preset_named(preset, **scaled).with_overrides(assignments)
+        except (ConfigError, ValueError, TypeError) as exc:
+            return str(exc)
+        return None
+
+    return check
+
+
+def validate(spec: str) -> Any:
+    """The sweep, with every problem (overrides included) raised as one RuleError."""
+    from knowfn.sweep import load_sweep, override_problems
+    from knowfn.sweep.spec import raise_if
+
+    sweep = load_sweep(spec)
+    raise_if(override_problems(sweep, config_check(sweep.spec.steps)))
+    return sweep
+
+
+def run(args: argparse.Namespace) -> int:
+    from knowfn.rules import RuleError
+    from knowfn.sweep import backend_named, finished, plan, publish, run_sweep
+
+    try:
+        sweep = validate(args.spec)
+    except RuleError as exc:
+        for p in exc.problems:
+            print(_args.escape_controls(str(p)), file=sys.stderr)
+        return 1
+    out = Path(args.out) if args.out else (sweep.default_out()
+                                           or Path("runs/sweeps") / sweep.spec.name)
+    out = out.resolve()
+    if args.dry_run:
+        for job in plan(sweep, out):
+            state = "done" if finished(job) else "to do"
+            print(f"{job.key:<30} {state:<6} {job.cpus} core(s)  {job.folder}")
+        return 0
+    backend = backend_named(args.backend, address=args.address, jobs=args.jobs,
+                            max_retries=args.retries)
+    result = run_sweep(sweep, out, backend, meta={
+        "command": "knowfn sweep " + " ".join(sys.argv[2:] or [args.spec])})
+    if result["failed"]:
+        print(f"knowfn sweep: {len(result['failed'])} of {len(result['jobs'])} runs failed: "
+              f"{', '.join(result['failed'])}; fix the cause (see each run's sweep.log) and "
+              f"rerun the same command: finished runs are reused, interrupted ones resume",
+              file=sys.stderr)
+        return 1
+    print(result["results"].read_text(encoding="utf-8"))
+    print(f"results: {result['results']}, {out / 'curves.png'}")
+    if args.publish:
+        copied = publish(out, Path(args.publish))
+        print("published: " + ", ".join(str(p) for p in copied))
+    return 0

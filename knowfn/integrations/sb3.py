@@ -1,0 +1,225 @@
+"""Train a Stable-Baselines3 agent with knowfn rules into a knowfn run folder.
+
+:func:`train` is the Python recipe behind ``knowfn train --algo sb3-dqn|maskable-ppo``: it
+writes the folder format of :mod:`knowfn.runs` — run.json, config.json, rules.yaml (the
+rules' source), metrics.jsonl (``episode`` records after each episode, ``train`` records
+with the guides' learned ``weights`` every ``log_interval`` steps), report.json / report.md
+— so ``knowfn report`` and ``knowfn compare`` read SB3 runs as they read the project's DQN
+runs, side by side. The SB3 model itself is saved as ``sb3_model.zip`` (SB3's format;
+``TutoredDQN.load(path, env=..., tutor=...)``); ``knowfn eval`` does not read it. Runs are
+not resumable: an existing run folder is refused unless ``force=True``.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import platform
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3 import DQN
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from knowfn import runs
+from knowfn.integrations.dqn import MaskedReplayBuffer, TutoredDQN
+from knowfn.integrations.feedback import TutorFeedback
+from knowfn.integrations.wrappers import ConstrainMask
+from knowfn.protocol import TutorProtocol
+
+ALGOS = ("sb3-dqn", "maskable-ppo")
+"""The algorithms :func:`train` knows (``--algo``)."""
+MODEL_FILE = "sb3_model.zip"
+"""The SB3 model in a run folder (SB3's zip format)."""
+
+__all__ = ["ALGOS", "MODEL_FILE", "MaskedReplayBuffer", "RunRecords", "TutorFeedback",
+           "TutoredDQN", "make_model", "train"]
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+
+
+class RunRecords(BaseCallback):
+    """Writes the run folder's metrics: an ``episode`` record at each episode end (from
+    SB3's ``Monitor`` info) with the share of its steps that were the tutor's, and a
+    ``train`` record with the guides' weights every ``log_interval`` steps."""
+
+    def __init__(self, writer: runs.MetricsWriter, tutor: TutorProtocol | None,
+                 log_interval: int) -> None:
+        super().__init__()
+        self.writer, self.tutor, self.log_interval = writer, tutor, log_interval
+        self.episodes = 0
+        self._followed: np.ndarray = np.zeros(0)
+        self.returns: list[float] = []
+
+    def _on_training_start(self) -> None:
+        self._followed = np.zeros(self.training_env.num_envs)
+
+    def _on_step(self) -> bool:
+        followed = getattr(self.model, "knowfn_followed", None)
+        if followed is not None and len(followed) == len(self._followed):
+            self._followed += followed
+        for i, info in enumerate(self.locals["infos"]):
+            ep = info.get("episode")
+            if ep is None:
+                continue
+            self.episodes += 1
+            length = int(ep["l"])
+            self.returns.append(float(ep["r"]))
+            self.writer.write({"type": "episode", "step": self.num_timesteps,
+                               "episode": self.episodes, "return": float(ep["r"]),
+                               "length": length,
+                               "tutor_share": float(self._followed[i]) / max(1, length)})
+            self._followed[i] = 0
+        if self.num_timesteps % self.log_interval < self.training_env.num_envs:
+            self._train_record()
+        return True
+
+    def _train_record(self) -> None:
+        rec: dict[str, Any] = {"type": "train", "step": self.num_timesteps,
+                               "episodes": self.episodes,
+                               "tau": float(getattr(self.model, "tutor_tau", 0.0)),
+                               "epsilon": float(getattr(self.model, "exploration_rate", 0.0)),
+                               "recent_return": (float(np.mean(self.returns[-20:]))
+                                                 if self.returns else None)}
+        weights = getattr(self.tutor, "weights", None)
+        if callable(weights):
+            rec["weights"] = {str(k): float(v) for k, v in weights().items()}
+        self.writer.write(rec)
+
+
+def make_model(algo: str, env: Any, tutor: TutorProtocol | None, seed: int,
+               algo_kwargs: Mapping[str, Any]) -> Any:
+    """The SB3 model of ``algo`` over ``env`` (tutored when ``tutor`` is given)."""
+    kw = {"seed": seed, "verbose": 0, **algo_kwargs}
+    if algo == "sb3-dqn":
+        return (TutoredDQN("MlpPolicy", env, tutor=tutor, **kw) if tutor is not None
+                else DQN("MlpPolicy", env, **kw))
+    if algo == "maskable-ppo":
+        if tutor is None:
+            raise ValueError("algo 'maskable-ppo' needs rules (its masks are the constrains); "
+                             "use 'sb3-dqn' without rules for a plain baseline")
+        from knowfn.integrations.ppo import TutoredMaskablePPO
+
+        return TutoredMaskablePPO("MlpPolicy", env, tutor=tutor, **kw)
+    raise ValueError(f"unknown algo {algo!r}; expected one of {', '.join(ALGOS)}")
+
+
+def _tutor_from(rules: str | Path | None, tutor: TutorProtocol | None, seed: int
+                ) -> tuple[TutorProtocol | None, runs.RulesInfo | None]:
+    if rules is None:
+        return tutor, None
+    from knowfn.sources import load_knowledge
+
+    k = load_knowledge(str(rules))
+    return (tutor if tutor is not None else k.tutor(seed=seed)), runs.RulesInfo(
+        k.name, k.text, k.sha256)
+
+
+def _prepare(folder: runs.RunFolder, force: bool) -> None:
+    """Refuse to overwrite a run unless ``force`` (then discard it), after preflight."""
+    folder.preflight()
+    if folder.exists():
+        if not force:
+            raise runs.RunError(f"{folder.path} already holds a run; use force=True (--force) to "
+                                f"overwrite it (SB3 runs are not resumable)")
+        folder.discard_previous_run()
+        for name in (runs.METRICS_FILE, runs.TIMING_FILE):
+            if folder.file(name).is_file():
+                folder.file(name).unlink()
+
+
+def train(run_dir: str | Path, env: str | Callable[[], gym.Env[Any, Any]], *,
+          algo: str = "sb3-dqn", rules: str | Path | None = None,
+          tutor: TutorProtocol | None = None, steps: int = 20_000, seed: int = 0,
+          algo_kwargs: Mapping[str, Any] | None = None,
+          env_kwargs: Mapping[str, Any] | None = None, label: str | None = None,
+          log_interval: int = 1_000, force: bool = False,
+          log: Callable[[str], None] = print) -> Any:
+    """Train ``algo`` (``"sb3-dqn"`` or ``"maskable-ppo"``) on ``env`` (a Gymnasium id, made
+    with ``env_kwargs``, or a function returning an env) for ``steps`` env steps into
+    ``run_dir``; returns the SB3 model.
+
+    ``rules``: a rule file or ``python:module`` source (its text is copied into the folder);
+    ``tutor``: a ready tutor (with ``rules`` too, ``rules`` is only recorded). Neither: a plain
+    SB3 DQN baseline. ``algo_kwargs`` go to the SB3 constructor (``learning_starts``,
+    ``tau_start``...). The env is wrapped as ``Monitor(ConstrainMask(env, tutor))``.
+    """
+    if algo not in ALGOS:
+        raise ValueError(f"unknown algo {algo!r}; expected one of {', '.join(ALGOS)}")
+    tutor, info_rules = _tutor_from(rules, tutor, seed)
+    env_name = env if isinstance(env, str) else getattr(env, "__name__", "custom")
+    folder = runs.RunFolder(run_dir)
+    folder.lock()
+    try:
+        _prepare(folder, force)
+
+        def make() -> gym.Env[Any, Any]:
+            e = gym.make(env, **dict(env_kwargs or {})) if isinstance(env, str) else env()
+            return Monitor(ConstrainMask(e, tutor) if tutor is not None else e)
+
+        venv = DummyVecEnv([make])
+        model = make_model(algo, venv, tutor, seed, dict(algo_kwargs or {}))
+        config = {"algo": algo, "total_steps": steps, "seed": seed, "log_interval": log_interval,
+                  **{k: v for k, v in (algo_kwargs or {}).items()
+                     if isinstance(v, (int, float, str, bool, type(None)))}}
+        info = _run_info(env_name, env_kwargs, label, info_rules, tutor, config)
+        folder.write_text(runs.CONFIG_FILE, json.dumps(config, indent=2, sort_keys=True) + "\n")
+        if info_rules is not None:
+            folder.write_text(runs.RULES_COPY, info_rules.source_text)
+        folder.write_info(info)
+        _learn(folder, model, tutor, steps, log_interval, info, log)
+        return model
+    finally:
+        folder.unlock()
+
+
+def _run_info(env_name: str, env_kwargs: Mapping[str, Any] | None, label: str | None,
+              rules: runs.RulesInfo | None, tutor: TutorProtocol | None,
+              config: Mapping[str, Any]) -> dict[str, Any]:
+    import stable_baselines3
+
+    algo = str(config["algo"])
+    default = f"{env_name} {algo}" + (f" + {Path(rules.name).stem}" if rules else
+                                      " + tutor" if tutor is not None else " (no tutor)")
+    return {"env": env_name, "env_kwargs": dict(env_kwargs or {}), "label": label or default,
+            "seed": int(config["seed"]), "total_steps": int(config["total_steps"]),
+            "algo": algo, "rules_file": rules.name if rules else None,
+            "rules_sha256": rules.sha256 if rules else None,
+            "rules_copy": runs.RULES_COPY if rules else None, "tutor": tutor is not None,
+            "settings": runs.settings(env_name, dict(env_kwargs or {}),
+                                      rules.sha256 if rules else None, dict(config)),
+            "status": "running", "steps_done": 0, "created": _now(), "updated": _now(),
+            "versions": {"python": platform.python_version(),
+                         "stable_baselines3": stable_baselines3.__version__}}
+
+
+def _learn(folder: runs.RunFolder, model: Any, tutor: TutorProtocol | None, steps: int,
+           log_interval: int, info: dict[str, Any], log: Callable[[str], None]) -> None:
+    writer = runs.MetricsWriter(folder)
+    records = RunRecords(writer, tutor, log_interval)
+    try:
+        try:
+            model.learn(steps, callback=records)
+        finally:
+            writer.close()
+        if tutor is not None:
+            folder.write_report(tutor.report())
+        model.save(str(folder.file(MODEL_FILE)))
+        info.update(status="finished", steps_done=int(model.num_timesteps), updated=_now())
+        folder.write_info(info)
+        log(f"{folder.path}: {model.num_timesteps:,} steps, {records.episodes} episodes")
+    except KeyboardInterrupt:
+        info.update(status="interrupted", steps_done=int(model.num_timesteps), updated=_now())
+        folder.write_info(info)
+        raise
+    except Exception as exc:
+        info.update(status="failed", error=f"{type(exc).__name__}: {exc}", updated=_now())
+        folder.write_info(info)
+        raise

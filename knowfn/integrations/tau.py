@@ -1,0 +1,67 @@
+"""What the tutored SB3 algorithms share: the tau schedule and the feedback callback wiring."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
+
+from knowfn.integrations.feedback import TutorFeedback
+from knowfn.protocol import TutorProtocol
+
+
+@dataclass(frozen=True, slots=True)
+class TauSchedule:
+    """Tutor4RL's tau (the paper's Listing 2): the probability of taking the tutor's action,
+    linear from ``start`` to ``end`` over the first ``fraction`` of the run (SB3's
+    ``exploration_fraction`` convention), then ``end``; ``decay_steps`` (env steps, as the
+    project's ``DQNConfig.tau_decay_steps``) replaces the fraction when given, so a short
+    ``learn`` call can be the start of a longer schedule."""
+
+    start: float = 1.0
+    end: float = 0.0
+    fraction: float = 0.5
+    decay_steps: int | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("start", "end"):
+            v = getattr(self, name)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"tau_{name} is a probability: expected 0..1, got {v!r}")
+        if not 0.0 <= self.fraction <= 1.0:
+            raise ValueError(f"tau_fraction is a share of the run: expected 0..1, got "
+                             f"{self.fraction!r}")
+        if self.decay_steps is not None and self.decay_steps < 0:
+            raise ValueError(f"tau_decay_steps must be >= 0 or None, got {self.decay_steps!r}")
+
+    def __call__(self, progress_remaining: float, num_timesteps: int) -> float:
+        """Tau at SB3's ``_current_progress_remaining`` (1 at the start, 0 at the end), or at
+        ``num_timesteps`` when ``decay_steps`` is set."""
+        if self.decay_steps is not None:
+            done, span = float(num_timesteps), float(self.decay_steps)
+        else:
+            done, span = 1.0 - progress_remaining, self.fraction
+        if span <= 0.0 or done >= span:
+            return self.end
+        return self.start + (self.end - self.start) * done / span
+
+
+def with_feedback(model: Any, tutor: TutorProtocol | None, callback: Any,
+                  feedback_starts: int | None) -> tuple[BaseCallback, TutorFeedback]:
+    """``callback`` (anything SB3's ``learn`` accepts) with a :class:`TutorFeedback` for
+    ``tutor`` in front; a TutorFeedback the caller passed for the same tutor is reused (never
+    two feedback calls per step)."""
+    if tutor is None:
+        raise ValueError(f"{type(model).__name__} has no tutor: pass tutor=knowfn.Tutor(...) "
+                         f"when building it (or to {type(model).__name__}.load(..., tutor=...))")
+    if isinstance(callback, TutorFeedback) and callback.tutor is tutor:
+        return callback, callback
+    feedback = TutorFeedback(tutor, feedback_starts=feedback_starts)
+    if callback is None:
+        return feedback, feedback
+    if isinstance(callback, list):
+        callback = CallbackList(callback)
+    elif not isinstance(callback, BaseCallback):
+        callback = ConvertCallback(callback)
+    return CallbackList([feedback, callback]), feedback

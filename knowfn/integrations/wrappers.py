@@ -1,0 +1,115 @@
+"""Gymnasium wrappers that put a tutor beside any agent: advice in ``info``, constrain masks.
+
+Library-neutral: they import gymnasium and numpy only, so any agent that reads ``info`` or
+calls ``env.action_masks()`` (sb3-contrib's MaskablePPO and ``ActionMasker``) can use them.
+
+One advise per state. The wrapper asks the tutor once for each state the env returns (on
+``reset`` and on every ``step`` that does not terminate the episode) and keeps that
+:class:`~knowfn.Advice` as :attr:`TutorAdvice.advice`; the mask of
+:meth:`ConstrainMask.action_masks`, the ``info`` entry and the SB3 callbacks of
+:mod:`knowfn.integrations` all read that one advice. So each feature is computed once per
+state (the tutor's own cache) and a faulty rule is counted once per state, as in the
+project's DQN. A terminated step has no next
+decision: it is not advised (``info[KEY]`` is None there), as :mod:`agents.tutoring` does.
+
+``info[KEY]`` is a plain dict — ``{"action": int | None, "weights": float64 array, "mask":
+bool array}`` — fresh arrays each step, so ``gymnasium.utils.env_checker.check_env`` (which
+compares infos of equal seeds and checks that no two calls share an object) passes. The full
+Advice (votes, statuses) is :attr:`TutorAdvice.advice`, read in-process.
+
+Pickling: a wrapper pickles with its env and tutor (``knowfn.Tutor`` pickles with its learned
+state), so SB3's ``SubprocVecEnv`` can ship it to a worker; the worker then advises with its
+own copy of the tutor (see :mod:`knowfn.integrations.vecadvice` for how the feedback side
+handles that).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+import numpy.typing as npt
+
+from knowfn.protocol import Advice, TutorProtocol
+
+KEY = "knowfn"
+"""The ``info`` key that holds the advice for the state returned with it."""
+
+
+def advice_info(advice: Advice | None) -> dict[str, Any] | None:
+    """The plain-data form of an advice put into ``info`` (None stays None)."""
+    if advice is None:
+        return None
+    # knowfn.Tutor builds fresh arrays for each advice: no copy needed for check_env's
+    # "no two calls share an object" (a tutor that reuses arrays would fail it)
+    return {"action": advice.action, "weights": advice.weights, "mask": advice.mask}
+
+
+class TutorAdvice(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructorArgs):
+    """``TutorAdvice(env, tutor)``: the tutor's advice for each state, in ``info[KEY]``.
+
+    ``env`` must have a ``Discrete(n)`` action space with ``n == len(tutor.actions)`` (the
+    tutor names actions by index). :attr:`advice` is the full Advice of the current state
+    (None before the first ``reset`` and after a terminated step). A third-party tutor's
+    mask that forbids every action is read as all-allowed, counted in :attr:`empty_masks`
+    and warned about once (``knowfn.Tutor`` never returns one).
+    """
+
+    def __init__(self, env: gym.Env[Any, Any], tutor: TutorProtocol) -> None:
+        # RecordConstructorArgs: gymnasium can rebuild the wrapped env from its spec
+        # (check_env does), with the same tutor object
+        gym.utils.RecordConstructorArgs.__init__(self, tutor=tutor)
+        gym.Wrapper.__init__(self, env)
+        space = env.action_space
+        n = len(tutor.actions)
+        if not isinstance(space, gym.spaces.Discrete) or int(space.n) != n:
+            raise ValueError(
+                f"{type(self).__name__}: the env's action space is {space}, the tutor has {n} "
+                f"actions {list(tutor.actions)}; expected Discrete({n}) — give the rules the "
+                f"env's actions in its order (a rule file's `actions:` list)")
+        self.tutor = tutor
+        self.advice: Advice | None = None
+        self.empty_masks = 0
+
+    def _advise(self, obs: Any, info: dict[str, Any]) -> Advice:
+        advice = self.tutor.advise(obs, info)
+        if advice.mask.any():
+            return advice
+        self.empty_masks += 1
+        if self.empty_masks == 1:
+            warnings.warn(f"the tutor ({type(self.tutor).__name__}) returned a mask that forbids "
+                          f"every action; that state is treated as all-allowed (counted in "
+                          f"{type(self).__name__}.empty_masks, warned once)", RuntimeWarning,
+                          stacklevel=3)
+        return dataclasses.replace(advice, mask=np.ones_like(advice.mask))
+
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        info = dict(info)
+        self.advice = self._advise(obs, info)
+        info[KEY] = advice_info(self.advice)
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        info = dict(info)
+        self.advice = None if terminated else self._advise(obs, info)
+        info[KEY] = advice_info(self.advice)
+        return obs, reward, terminated, truncated, info
+
+
+class ConstrainMask(TutorAdvice):
+    """``ConstrainMask(env, tutor)``: :class:`TutorAdvice` plus ``action_masks()``, the
+    constrain mask of the current state (bool, True = allowed) in the form sb3-contrib's
+    ``MaskablePPO`` reads from an env (as its ``ActionMasker`` provides)."""
+
+    def action_masks(self) -> npt.NDArray[np.bool_]:
+        if self.advice is None:
+            raise RuntimeError("ConstrainMask.action_masks() was called before reset() (or after "
+                               "a terminated step, before the next reset()); there is no state "
+                               "to mask: call env.reset() first")
+        return np.array(self.advice.mask, dtype=bool)

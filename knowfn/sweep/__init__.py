@@ -1,0 +1,90 @@
+"""Sweeps: seeds × rule sets × settings, each an ordinary run folder, on a local pool or Ray.
+
+``knowfn sweep SPEC.yaml`` is :func:`load_sweep` → :func:`plan` → a backend
+(:class:`LocalBackend` or :class:`RayBackend`) → :func:`write_results`; :func:`run_sweep` is
+the same from Python. Layout of a sweep folder::
+
+    SWEEP_OUT/
+      sweep.yaml            the sweep file as it was run
+      VARIANT/seedN/        an ordinary run folder (knowfn train) + sweep-evals.json, sweep.log
+      results.md            the table (mean ± 90% CI per variant)
+      results.json          the same numbers, raw (per seed too)
+      curves.png            Figure-3-style curves: mean over seeds, 90% CI band
+
+This package is knowfn's core floor: it starts ``knowfn train``/``knowfn eval`` as child
+processes and reads run folders through :mod:`knowfn.runs`; it never imports torch or the
+agent (the command checks ``set:`` overrides against :class:`agents.DQNConfig`).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from knowfn.sweep.backends import (
+    RAY_HINT,
+    Backend,
+    LocalBackend,
+    Progress,
+    RayBackend,
+    backend_named,
+    cores,
+)
+from knowfn.sweep.curves import CI_LEVELS, band, curve, mean_ci, plot_curves, t_quantile
+from knowfn.sweep.plan import EVALS_FILE, Job, eval_names, finished, plan, update_processes
+from knowfn.sweep.results import publish, summarise, write_results
+from knowfn.sweep.runner import JobError, run_job
+from knowfn.sweep.spec import (
+    FORMAT_KEY,
+    Evaluation,
+    Sweep,
+    SweepSpec,
+    Variant,
+    is_sweep_file,
+    load_sweep,
+    override_problems,
+)
+
+__all__ = [
+    "CI_LEVELS", "EVALS_FILE", "FORMAT_KEY", "RAY_HINT", "Backend", "Evaluation", "Job",
+    "JobError", "LocalBackend", "Progress", "RayBackend", "Sweep", "SweepResult", "SweepSpec",
+    "Variant", "backend_named", "band", "cores", "curve", "eval_names", "finished",
+    "is_sweep_file", "load_sweep", "mean_ci", "override_problems", "plan", "plot_curves",
+    "publish", "run_job", "run_sweep", "summarise", "t_quantile", "update_processes",
+    "write_results",
+]
+
+SPEC_COPY = "sweep.yaml"
+
+
+class SweepResult(dict[str, Any]):
+    """What :func:`run_sweep` returns: ``jobs``, ``outcomes`` (per job key), ``failed``
+    (job keys), ``results`` (the results.md path, None when a run failed) and ``wall_s``."""
+
+
+def run_sweep(sweep: Sweep, out: Path, backend: Backend, *, progress: Progress | None = None,
+              meta: dict[str, Any] | None = None) -> SweepResult:
+    """Run every job not finished yet, then write the results (only when all finished)."""
+    out = Path(out).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    # the sweep file as last run; each run folder's sweep-job.json says what trained it
+    (out / SPEC_COPY).write_text(sweep.doc.text, encoding="utf-8")
+    jobs = plan(sweep, out)
+    parallel = getattr(backend, "slots", None) or getattr(backend, "num_cpus", None) or cores()
+    progress = progress or Progress(len(jobs), parallel)
+    t0 = time.perf_counter()
+    outcomes = backend.run(jobs, progress)
+    wall = time.perf_counter() - t0
+    failed = [k for k, o in outcomes.items() if not o.get("ok")]
+    result = SweepResult(jobs=jobs, outcomes=outcomes, failed=failed, results=None, wall_s=wall)
+    if not failed:
+        trained = [o for o in outcomes.values() if not o.get("skipped")]
+        info = {"spec": str(sweep.file), "wall_s": wall, "cores": cores(),
+                "backend": type(backend).__name__.removesuffix("Backend").lower(),
+                "runs_trained": len(trained), "runs_reused": len(outcomes) - len(trained),
+                "seconds_per_run": (sum(o["train_s"] + o["eval_s"] for o in trained)
+                                    / len(trained)) if trained else 0.0,
+                "command": f"knowfn sweep {sweep.file.name}", **(meta or {})}
+        result["results"] = write_results(sweep, jobs, out, info)
+    return result

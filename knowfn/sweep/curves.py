@@ -1,0 +1,108 @@
+"""Learning curves over seeds: rolling means, Student-t confidence bands, the PNG.
+
+Moved here from ``knowfn compare`` so that sweeps (knowfn's core) and the command line share
+one implementation; matplotlib is imported only when a PNG is drawn.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from typing import Any
+
+# Two-sided Student t quantiles by degrees of freedom (a table: no scipy dependency).
+_T = {
+    90: {1: 6.314, 2: 2.920, 3: 2.353, 4: 2.132, 5: 2.015, 6: 1.943, 7: 1.895, 8: 1.860,
+         9: 1.833, 10: 1.812, 15: 1.753, 20: 1.725, 30: 1.697},
+    95: {1: 12.71, 2: 4.30, 3: 3.18, 4: 2.78, 5: 2.57, 6: 2.45, 7: 2.36, 8: 2.31, 9: 2.26,
+         10: 2.23, 15: 2.13, 20: 2.09, 30: 2.04},
+}
+_Z = {90: 1.645, 95: 1.96}
+CI_LEVELS: tuple[int, ...] = tuple(sorted(_T))
+"""Confidence levels (percent) the bands know."""
+
+
+def t_quantile(dof: int, level: int = 90) -> float:
+    """Two-sided Student t quantile for a ``level`` % interval (conservative between rows)."""
+    if dof <= 0:
+        return 0.0
+    table = _T[level]
+    keys = [k for k in sorted(table) if k <= dof]
+    return table[keys[-1]] if dof <= 30 else _Z[level]
+
+
+def curve(episodes: list[tuple[int, float]], grid: list[int], window: int) -> list[float]:
+    """Rolling mean of the last ``window`` returns of episodes ended by each grid step."""
+    out, i, recent = [], 0, []
+    for s in grid:
+        while i < len(episodes) and episodes[i][0] <= s:
+            recent.append(episodes[i][1])
+            i += 1
+        tail = recent[-window:]
+        out.append(statistics.fmean(tail) if tail else math.nan)
+    return out
+
+
+def band(values: list[list[float]], level: int = 90) -> tuple[list[float], list[float]]:
+    """Mean over runs and the half-width of the ``level`` % confidence interval, per point."""
+    means, halves = [], []
+    for column in zip(*values, strict=True):
+        col = [v for v in column if not math.isnan(v)]
+        if not col:
+            means.append(math.nan)
+            halves.append(math.nan)
+            continue
+        means.append(statistics.fmean(col))
+        halves.append(t_quantile(len(col) - 1, level) * statistics.stdev(col) / math.sqrt(len(col))
+                      if len(col) > 1 else 0.0)
+    return means, halves
+
+
+def plot_curves(groups: dict[str, list[list[tuple[int, float]]]], path: Any, *,
+                window: int = 20, points: int = 100, level: int = 90,
+                steps: dict[str, int] | None = None, title: str | None = None,
+                bounds: tuple[float, float] | None = None) -> None:
+    """Learning curves as a PNG: per group the mean over its runs of each run's rolling
+    mean of ``window`` episode returns, with a ``level`` % confidence band over runs.
+    ``bounds`` (the env's possible returns, where known) clips the bands: an interval that
+    reaches past what the env can return says nothing more than the bound itself."""
+    lo_b, hi_b = bounds if bounds is not None else (-math.inf, math.inf)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4.5), dpi=120)
+    means_seen: list[float] = []
+    for label, runs in groups.items():
+        last = (steps or {}).get(label) or max((e[-1][0] for e in runs if e), default=1)
+        n = max(2, points)
+        grid = [round(last * (i + 1) / n) for i in range(n)]
+        mean, half = band([curve(e, grid, window) for e in runs], level)
+        means_seen += mean
+        line = ax.plot(grid, mean, label=f"{label} (n={len(runs)})")[0]
+        if len(runs) > 1:
+            ax.fill_between(grid, [max(lo_b, a - b) for a, b in zip(mean, half, strict=True)],
+                            [min(hi_b, a + b) for a, b in zip(mean, half, strict=True)],
+                            color=line.get_color(), alpha=0.2, linewidth=0)
+    if all(m >= 0 for m in means_seen if not math.isnan(m)):
+        ax.set_ylim(bottom=0)  # scores are never negative: a band below 0 only hides the curves
+    ax.set_xlabel("env steps")
+    ax.set_ylabel(f"episode return (rolling mean of {window})")
+    ax.set_title(title or f"learning curves (band: {level}% CI over runs)")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left", fontsize="small")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def mean_ci(xs: list[float], level: int = 90) -> tuple[float, float]:
+    """Mean over seeds and the half-width of its ``level`` % Student-t interval (NaNs left
+    out; NaN, NaN when nothing is left; a half-width of 0 for one value)."""
+    xs = [x for x in xs if not math.isnan(x)]
+    if not xs:
+        return math.nan, math.nan
+    half = (t_quantile(len(xs) - 1, level) * statistics.stdev(xs) / math.sqrt(len(xs))
+            if len(xs) > 1 else 0.0)
+    return statistics.fmean(xs), half

@@ -1,0 +1,163 @@
+"""From a sweep file to jobs: one ordinary run folder per (variant, seed), and its commands.
+
+Every job is ``SWEEP_OUT/VARIANT/seedN``, trained by ``python -m knowfn train`` as a child
+process (the same command a user types, so a sweep's run is any other run: ``knowfn report``,
+``eval`` and ``compare`` read it) and evaluated by ``python -m knowfn eval --json``. A child
+process per run gives each run its own torch thread settings and its own crash, and it gives
+resuming for free: ``knowfn train`` on an existing run folder resumes from its checkpoint, and
+a killed and resumed run is byte-identical to one that never stopped (:mod:`knowfn.runs`), so
+rerunning a sweep finishes it with the numbers an uninterrupted sweep has.
+
+Cores: a run is one process with one torch thread, plus — where the agent may fork its
+overlapped update process (:mod:`agents.updaters`: ``overlap_update=on``, or ``auto`` with a
+convolutional network, i.e. an image env; never with ``update_threads > 1``) — one more.
+:attr:`Job.cpus` counts both, and the backends never run more processes than cores.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from knowfn.runs import RUN_FILE, RunError, RunFolder
+from knowfn.sweep.spec import Sweep, preset_of, setting_text
+
+JOB_FILE = "sweep-job.json"
+"""The training command (without ``--steps``) that last trained the run: a run trained by
+another command (the sweep file was edited) is handed to ``knowfn train`` again, which
+resumes it or refuses a changed experiment (:mod:`knowfn.runs.resume`)."""
+EVALS_FILE = "sweep-evals.json"
+"""Each run's evaluations, by name (``learned@det``, ``tutor-alone@sticky``...)."""
+IMAGE_ENVS = ("breakout", "ale/", "noframeskip")
+
+
+@dataclass(frozen=True)
+class Job:
+    """One (variant, seed) run: its folder and the commands that train and evaluate it."""
+
+    variant: str
+    seed: int
+    folder: Path
+    steps: int
+    train: tuple[str, ...]
+    evals: tuple[tuple[str, tuple[str, ...]], ...] = field(default=())
+    cpus: int = 1
+
+    @property
+    def key(self) -> str:
+        return f"{self.variant}/seed{self.seed}"
+
+
+def knowfn_cmd(*args: str) -> tuple[str, ...]:
+    return (sys.executable, "-m", "knowfn", *args)
+
+
+def update_processes(env: str, settings: dict[str, Any]) -> int:
+    """Forked update processes a run may start (0 or 1), read from its config overrides."""
+    overlap = str(settings.get("overlap_update", "auto")).lower()
+    threads = settings.get("update_threads", 0)
+    if overlap == "off" or (isinstance(threads, int) and threads > 1):
+        return 0
+    if overlap == "on":
+        return 1
+    return 1 if env.lower().startswith(IMAGE_ENVS) or "noframeskip" in env.lower() else 0
+
+
+def eval_names(sweep: Sweep, tutored: bool) -> list[tuple[str, tuple[str, ...]]]:
+    """(name, ``knowfn eval`` options) of every evaluation a run gets; ``learned@det`` last,
+    so the eval.json it leaves is the masked learned policy's (what ``knowfn compare`` shows).
+    """
+    ev = sweep.spec.evaluation
+    if ev.episodes == 0:
+        return []
+    kinds: list[tuple[str, tuple[str, ...]]] = []
+    if tutored and ev.no_masks:
+        kinds.append(("no-masks", ("--no-masks",)))
+    if tutored and ev.tutor_alone:
+        kinds.append(("tutor-alone", ("--tutor-alone",)))
+    kinds.append(("learned", ()))
+    where = [("det", ())] + ([("sticky", ("--sticky", str(ev.sticky)))] if ev.sticky else [])
+    out = [(f"{k}@{w}", (*opts, *wopts)) for w, wopts in where for k, opts in kinds]
+    return sorted(out, key=lambda item: item[0] == "learned@det")
+
+
+def plan(sweep: Sweep, out: Path) -> list[Job]:
+    """Every job of the sweep, seeds interleaved across variants (a sweep cut short still has
+    every variant's first seeds)."""
+    spec = sweep.spec
+    per_variant: list[list[Job]] = []
+    for v in spec.variants:
+        rules = sweep.rules[v.name]
+        settings = {**spec.set, **v.set}
+        env_args = {**spec.env_args, **v.env_args}
+        ev = eval_names(sweep, rules is not None)
+        cpus = 1 + update_processes(spec.env, settings)
+        jobs = []
+        for seed in spec.seed_list(v):
+            folder = out / v.name / f"seed{seed}"
+            train = ["train", "--env", spec.env, "--steps", str(spec.steps), "--seed",
+                     str(seed), "--out", str(folder), "--label", v.name, "--preset",
+                     preset_of(spec, v), "--threads", "1", "--no-progress",
+                     *(["--rules", str(rules)] if rules else ["--no-tutor"])]
+            for k, val in settings.items():
+                train += ["--set", f"{k}={setting_text(val)}"]
+            for k, val in env_args.items():
+                text = val if isinstance(val, str) else json.dumps(val)
+                train += ["--env-arg", f"{k}={text}"]
+            evals = tuple(
+                (name, knowfn_cmd("eval", str(folder), "--episodes",
+                                  str(spec.evaluation.episodes), "--epsilon",
+                                  str(spec.evaluation.epsilon), "--json", *opts,
+                                  # name the rules: the folder's copy may import Python
+                                  *(["--rules", str(rules)] if rules and "--no-masks" not in opts
+                                    else [])))
+                for name, opts in ev)
+            jobs.append(Job(v.name, seed, folder, spec.steps, knowfn_cmd(*train), evals, cpus))
+        per_variant.append(jobs)
+    most = max(len(j) for j in per_variant)
+    return [jobs[i] for i in range(most) for jobs in per_variant if i < len(jobs)]
+
+
+def read_json(path: Path) -> dict[str, Any]:
+    """A JSON object file; {} when it is missing or damaged (then that work is redone)."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def steps_done(job: Job) -> int:
+    try:
+        info = RunFolder(job.folder).info() if (job.folder / RUN_FILE).is_file() else {}
+    except RunError:
+        return 0
+    return int(info.get("steps_done") or 0)
+
+
+def identity(job: Job) -> list[str]:
+    """The job's training command without its step count (a run may grow)."""
+    argv = list(job.train)
+    i = argv.index("--steps")
+    return argv[3:i] + argv[i + 2:]  # no interpreter path: a cluster's python may differ
+
+
+def needs_training(job: Job) -> bool:
+    recorded = read_json(job.folder / JOB_FILE).get("train")
+    return steps_done(job) < job.steps or recorded != identity(job)
+
+
+def evals_todo(job: Job) -> list[tuple[str, tuple[str, ...]]]:
+    """Evaluations not yet done at the run's step count (a run since extended is redone)."""
+    done = steps_done(job)
+    evals = read_json(job.folder / EVALS_FILE)
+    return [(n, cmd) for n, cmd in job.evals
+            if (evals.get(n) or {}).get("steps_trained") != done]
+
+
+def finished(job: Job) -> bool:
+    """Trained to its steps and evaluated: a rerun of the sweep leaves it alone."""
+    return not needs_training(job) and not evals_todo(job)

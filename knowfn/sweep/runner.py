@@ -1,0 +1,97 @@
+"""One job, start to finish: train (unless trained), then the evaluations not yet done.
+
+:func:`run_job` is what every backend executes, in a thread of the local pool or in a Ray
+task. Its commands run as child processes with one torch thread (``OMP_NUM_THREADS=1``,
+``MKL_NUM_THREADS=1``, ``--threads 1``), their output appended to ``RUN_DIR/sweep.log``. On
+Linux each child gets ``PR_SET_PDEATHSIG``: if whoever started it dies (a Ray worker killed,
+the sweep process killed), the child is killed too, so a retried task never finds its run
+folder still locked by an orphan; the lock (``train.lock``) is an OS lock that dies with its
+holder, and the retry resumes from the checkpoint.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from knowfn.errors import KnowfnError
+from knowfn.runs import atomic_write
+from knowfn.sweep.plan import (
+    EVALS_FILE,
+    JOB_FILE,
+    Job,
+    evals_todo,
+    identity,
+    needs_training,
+    read_json,
+)
+
+LOG_FILE = "sweep.log"
+_PR_SET_PDEATHSIG = 1
+
+
+class JobError(KnowfnError):
+    """A job's command failed; the message names the command and the log to read."""
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child, between fork and exec
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+
+
+def child_env() -> dict[str, str]:
+    """The environment of a job's commands: one torch (OpenMP, MKL) thread each."""
+    root = str(Path(__file__).resolve().parents[2])
+    path = os.environ.get("PYTHONPATH", "")
+    return {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+            "PYTHONPATH": root + (os.pathsep + path if path else "")}
+
+
+def _run(cmd: tuple[str, ...], log: Any, what: str, job: Job) -> str:
+    log.write(f"$ {' '.join(cmd)}\n")
+    log.flush()
+    proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=log, env=child_env(), text=True,
+                          preexec_fn=_die_with_parent if sys.platform == "linux" else None)
+    log.write(proc.stdout)
+    log.flush()
+    if proc.returncode != 0:
+        raise JobError(f"{job.key}: {what} exited {proc.returncode}; see "
+                       f"{job.folder / LOG_FILE}")
+    return proc.stdout
+
+
+def run_job(job: Job) -> dict[str, Any]:
+    """Train and evaluate ``job`` where it is not done yet; return its timings (seconds) and
+    whether anything was left to do. Raises :class:`JobError` when a command fails."""
+    t0 = time.perf_counter()
+    todo_train = needs_training(job)
+    if not todo_train and not evals_todo(job):
+        return {"job": job.key, "skipped": True, "train_s": 0.0, "eval_s": 0.0}
+    job.folder.mkdir(parents=True, exist_ok=True)
+    times = {"job": job.key, "skipped": False, "train_s": 0.0, "eval_s": 0.0}
+    with open(job.folder / LOG_FILE, "a", encoding="utf-8") as log:
+        if todo_train:
+            _run(job.train, log, "training", job)
+            atomic_write(job.folder / JOB_FILE, json.dumps({"train": identity(job)}) + "\n")
+            times["train_s"] = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        evals = read_json(job.folder / EVALS_FILE)
+        for name, cmd in evals_todo(job):
+            out = _run(cmd, log, f"evaluation {name}", job)
+            lines = [ln for ln in out.splitlines() if ln.startswith("{")]
+            if not lines:
+                raise JobError(f"{job.key}: evaluation {name} printed no JSON; see "
+                               f"{job.folder / LOG_FILE}")
+            evals[name] = json.loads(lines[-1])
+            # atomic: an evaluation killed halfway is simply redone
+            atomic_write(job.folder / EVALS_FILE, json.dumps(evals, indent=2) + "\n")
+        times["eval_s"] = time.perf_counter() - t1
+    return times

@@ -1,0 +1,289 @@
+"""Sweep files: what ``knowfn sweep SPEC.yaml`` runs, validated as carefully as rule files.
+
+A sweep file is read by the rule files' reader (:func:`knowfn.rules.loader.read_document`:
+regular files only, size-capped, duplicate keys, aliases and tags refused, every value's YAML
+node kept), then validated by pydantic (``extra="forbid"``); every problem is a
+:class:`~knowfn.rules.problems.Problem` printed as ``FILE:LINE:COL: message``, all of them
+collected before anything runs. Rule files are named relative to the sweep file's folder
+and must exist. Config overrides (``set:``) are checked against :class:`agents.DQNConfig`
+by the command (knowfn's core never imports the agent): :func:`override_problems` takes the
+check as a function and places its complaints at the offending line.
+
+Format (``knowfn-sweep: 1``)::
+
+    knowfn-sweep: 1
+    name: cartpole                  # title of the results
+    env: CartPole-v1                # 'breakout' or a Gymnasium id
+    env_args: {}                    # keywords for the env factory, every run
+    steps: 3000                     # env steps per run
+    seeds: 2                        # 0, 1 (or a list: [0, 3, 7])
+    preset: classic                 # default preset of the variants
+    set: {log_interval: 500}        # DQNConfig overrides for every variant
+    out: ../runs/sweeps/cartpole    # default sweep folder (relative to this file)
+    variants:
+      - name: plain
+        tutor: false
+      - name: tutor
+        rules: ../rules/cartpole.yaml
+        set: {tau_decay_steps: 1000}
+    evaluation:                     # optional; episodes: 0 turns it off
+      episodes: 10
+      epsilon: 0.05
+      sticky: 0.25                  # also evaluate under sticky actions (ALE envs)
+      no_masks: true                # also the learned policy without the constrain masks
+      tutor_alone: true             # also the tutor alone (same epsilon and masks)
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from knowfn.rules.loader import DataPath, Document, read_document, short_repr
+from knowfn.rules.problems import Problem, RuleError
+from knowfn.suggest import did_you_mean
+
+FORMAT_KEY = "knowfn-sweep"
+FORMAT_VERSION = 1
+PRESETS = ("classic", "paper", "cpu", "atari")
+NAME_RE = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"
+
+Scalar = bool | int | float | str | None
+Setting = Scalar | list[int]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+class Evaluation(_Strict):
+    """How each trained run is evaluated (``knowfn eval``: the learned policy alone, tau = 0)."""
+
+    episodes: Annotated[int, Field(ge=0, le=100_000)] = 10
+    epsilon: Annotated[float, Field(ge=0.0, le=1.0)] = 0.05
+    sticky: Annotated[float, Field(gt=0.0, lt=1.0)] | None = None
+    no_masks: bool = True
+    tutor_alone: bool = True
+
+
+class Variant(_Strict):
+    """One setting of the sweep: trained once per seed, in ``SWEEP_OUT/NAME/seedN``."""
+
+    name: Annotated[str, Field(pattern=NAME_RE)]
+    rules: Annotated[str, Field(min_length=1)] | None = None
+    tutor: bool = True
+    preset: Literal["classic", "paper", "cpu", "atari"] | None = None
+    set: dict[str, Setting] = Field(default_factory=dict)
+    env_args: dict[str, Scalar] = Field(default_factory=dict)
+    seeds: Annotated[int, Field(ge=1, le=1000)] | None = None
+
+    @model_validator(mode="after")
+    def _who_tutors(self) -> Variant:
+        if self.tutor and self.rules is None:
+            raise ValueError("give 'rules: FILE' (a rule file) or 'tutor: false' (the plain DQN)")
+        if not self.tutor and self.rules is not None:
+            raise ValueError("'tutor: false' and 'rules' contradict each other; keep one")
+        return self
+
+
+class SweepSpec(_Strict):
+    """A whole sweep file (see the module docstring for the format)."""
+
+    version: Literal[1] = Field(alias="knowfn-sweep")  # FORMAT_KEY
+    name: Annotated[str, Field(min_length=1, max_length=200)]
+    env: Annotated[str, Field(min_length=1)]
+    env_args: dict[str, Scalar] = Field(default_factory=dict)
+    steps: Annotated[int, Field(ge=1, le=10**10)]
+    seeds: Annotated[int, Field(ge=1, le=1000)] | Annotated[list[Annotated[int, Field(
+        ge=0, lt=2**32)]], Field(min_length=1)] = 1
+    first_seed: Annotated[int, Field(ge=0, lt=2**32)] = 0
+    preset: Literal["classic", "paper", "cpu", "atari"] | None = None
+    set: dict[str, Setting] = Field(default_factory=dict)
+    out: str | None = None
+    variants: Annotated[list[Variant], Field(min_length=1)]
+    evaluation: Evaluation = Field(default_factory=Evaluation)
+
+    model_config = ConfigDict(extra="forbid", strict=True, populate_by_name=True,
+                              title="knowfn sweep file")
+
+    def seed_list(self, variant: Variant) -> list[int]:
+        """The seeds of ``variant``: the sweep's, or its own first ``seeds`` of them."""
+        seeds = (list(self.seeds) if isinstance(self.seeds, list)
+                 else [self.first_seed + i for i in range(self.seeds)])
+        if variant.seeds is None:
+            return seeds
+        extra = [seeds[-1] + 1 + i for i in range(max(0, variant.seeds - len(seeds)))]
+        return (seeds + extra)[:variant.seeds]
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A validated sweep file: the spec, where it came from, and rule files made absolute."""
+
+    spec: SweepSpec
+    file: Path
+    doc: Document
+    rules: dict[str, Path | None]
+
+    def problem(self, path: DataPath, message: str, *, key: bool = False) -> Problem:
+        return self.doc.problem(path, message, key=key)
+
+    def default_out(self) -> Path | None:
+        out = self.spec.out
+        return None if out is None else (self.file.parent / out).resolve()
+
+    def variant_index(self, name: str) -> int:
+        return next(i for i, v in enumerate(self.spec.variants) if v.name == name)
+
+
+_FIELDS: dict[str, list[str]] = {
+    "": [FORMAT_KEY, *(n for n in SweepSpec.model_fields if n != "version")],
+    "variants": list(Variant.model_fields), "evaluation": list(Evaluation.model_fields),
+}
+
+
+def _walk(data: Any, loc: tuple[Any, ...]) -> DataPath:
+    """The longest prefix of pydantic's ``loc`` that exists in the data (union tags skipped)."""
+    path: list[str | int] = []
+    cur = data
+    for part in loc:
+        here = (isinstance(cur, dict) and part in cur) or (
+            isinstance(cur, list) and isinstance(part, int) and 0 <= part < len(cur))
+        if not here:
+            continue  # a union member's tag ('list[int]'), not a key
+        cur = cur[part]
+        path.append(part)
+    return tuple(path)
+
+
+def _message(doc: Document, err: dict[str, Any]) -> Problem:
+    path = _walk(doc.data, tuple(err["loc"]))
+    kind = err["type"]
+    label = ".".join(str(p) if isinstance(p, str) else f"[{p}]" for p in path) or "document"
+    label = label.replace(".[", "[")
+    if kind == "missing":
+        field = str(err["loc"][-1])
+        if field in ("version", FORMAT_KEY):
+            return doc.problem((), f"missing '{FORMAT_KEY}: 1' (the sweep format's version); "
+                                   f"add it as the first line")
+        return doc.problem(path, f"{label}: missing required field {field!r}")
+    if kind == "extra_forbidden":
+        field = str(err["loc"][-1])
+        section = "variants" if "variants" in path[:1] and len(path) > 2 else (
+            "evaluation" if path[:1] == ("evaluation",) else "")
+        allowed = _FIELDS[section]
+        return doc.problem(path, f"unknown field {short_repr(field)}"
+                                 f"{did_you_mean(field, allowed)} (expected one of: "
+                                 f"{', '.join(allowed)})", key=True)
+    if path == (FORMAT_KEY,):
+        return doc.problem(path, f"unsupported sweep format version "
+                                 f"{short_repr(err['input'])}: this knowfn reads "
+                                 f"'{FORMAT_KEY}: {FORMAT_VERSION}'")
+    if kind == "string_pattern_mismatch":
+        return doc.problem(path, f"{label}: {short_repr(err['input'])} is not a usable name: "
+                                 f"letters, digits, '_', '.', '-' (it names a folder), at "
+                                 f"most 64 characters")
+    msg = str(err["msg"]).removeprefix("Value error, ")
+    msg = ("expected " + msg[len("Input should be "):]) if msg.startswith("Input should be") \
+        else msg[:1].lower() + msg[1:]
+    got = "" if kind == "value_error" else f", got {short_repr(err['input'])}"
+    return doc.problem(path, f"{label}: {msg}{got}")
+
+
+def _semantic(doc: Document, spec: SweepSpec, base: Path) -> tuple[list[Problem],
+                                                                       dict[str, Path | None]]:
+    """Unique variant names, rule files that exist (relative to the sweep file's folder)."""
+    problems: list[Problem] = []
+    first: dict[str, int] = {}
+    rules: dict[str, Path | None] = {}
+    for i, v in enumerate(spec.variants):
+        if v.name in first:
+            line = doc.position(("variants", first[v.name], "name"))[0]
+            problems.append(doc.problem(("variants", i, "name"), f"duplicate variant name "
+                                        f"{v.name!r} (first at line {line}); each variant "
+                                        f"names its own folder: rename one"))
+        first.setdefault(v.name, i)
+        if v.rules is None:
+            rules[v.name] = None
+            continue
+        path = (base / v.rules).resolve()
+        rules[v.name] = path
+        if not path.is_file():
+            problems.append(doc.problem(("variants", i, "rules"), f"rule file {v.rules!r} "
+                                        f"not found (looked for {path}; rule files are named "
+                                        f"relative to the sweep file's folder)"))
+    if isinstance(spec.seeds, list) and len(set(spec.seeds)) != len(spec.seeds):
+        problems.append(doc.problem(("seeds",), "seeds: a seed is listed twice"))
+    return problems, rules
+
+
+def load_sweep(path: str | Path) -> Sweep:
+    """Read and validate a sweep file; raise :class:`RuleError` listing every problem."""
+    doc = read_document(path)
+    try:
+        spec = SweepSpec.model_validate(doc.data)
+    except ValidationError as exc:
+        raise RuleError([_message(doc, dict(e)) for e in exc.errors()]) from None
+    problems, rules = _semantic(doc, spec, Path(path).resolve().parent)
+    if problems:
+        raise RuleError(problems)
+    return Sweep(spec, Path(path).resolve(), doc, rules)
+
+
+def is_sweep_file(path: str | Path) -> bool:
+    """Whether a YAML file declares itself a sweep file (``knowfn-sweep:`` at its top), read
+    cheaply for ``knowfn check``, which validates sweep and rule files alike."""
+    try:
+        if not Path(path).is_file():  # never open a FIFO or a device: it could block
+            return False
+        with open(path, encoding="utf-8", errors="replace") as fh:
+            head = fh.read(4096)
+    except OSError:
+        return False
+    return re.search(rf"^{re.escape(FORMAT_KEY)}\s*:", head, re.MULTILINE) is not None
+
+
+def setting_text(value: Setting) -> str:
+    """A ``set:`` value as the text ``knowfn train --set NAME=VALUE`` reads."""
+    if value is None:
+        return "none"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, list):
+        return ",".join(str(v) for v in value)
+    return str(value)
+
+
+def override_problems(sweep: Sweep, check: Any) -> list[Problem]:
+    """Each ``set:`` entry checked by ``check(preset, ["name=value"]) -> str | None`` (the
+    command passes one built on :class:`agents.DQNConfig`), a complaint placed at its line."""
+    spec = sweep.spec
+    out: list[Problem] = []
+    entries: list[tuple[DataPath, str, str, Setting]] = [
+        (("set", k), spec.preset or _default_preset(spec.env), k, v) for k, v in spec.set.items()]
+    for i, variant in enumerate(spec.variants):
+        preset = variant.preset or spec.preset or _default_preset(spec.env)
+        entries += [(("variants", i, "set", k), preset, k, v) for k, v in variant.set.items()]
+    for path, preset, key, value in entries:
+        why = check(preset, [f"{key}={setting_text(value)}"])
+        if why:
+            out.append(sweep.problem(path, f"set.{key}: {why}", key=True))
+    return out
+
+
+def _default_preset(env: str) -> str:
+    """``knowfn train``'s default: paper for breakout, classic otherwise."""
+    return "paper" if env.lower() == "breakout" else "classic"
+
+
+def preset_of(spec: SweepSpec, variant: Variant) -> str:
+    return variant.preset or spec.preset or _default_preset(spec.env)
+
+
+def raise_if(problems: list[Problem]) -> None:
+    if problems:
+        raise RuleError(problems)

@@ -1,0 +1,103 @@
+"""Baselines: HPA against hand-computed cases of the Kubernetes formula, stabilisation, the
+calibration objective, static and step scaling, and evaluate_policy's table."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from envs_autoscale import ACTIONS, Trace
+from envs_autoscale.baselines import (
+    HPA,
+    Static,
+    StepScaling,
+    action_for,
+    calibrate_hpa,
+    evaluate_policy,
+    hpa_desired,
+    run_episode,
+)
+from envs_autoscale.env import AutoscaleEnv
+
+
+@pytest.mark.parametrize(("ready", "starting", "util", "target", "want"), [
+    (4, 0, 0.8, 0.4, 8),     # docs: 200m of 100m → double
+    (4, 0, 0.2, 0.4, 2),     # docs: 50m of 100m → halve
+    (5, 0, 0.65, 0.6, 5),    # ratio 1.083: inside the 10% tolerance → no change
+    (5, 0, 0.55, 0.6, 5),    # ratio 0.917: inside the tolerance
+    (5, 0, 0.67, 0.6, 6),    # ratio 1.117 → ceil(5.58) = 6
+    (3, 0, 0.9, 0.5, 6),     # ratio 1.8 → ceil(5.4) = 6
+    (10, 0, 0.21, 0.6, 4),   # ratio 0.35 → ceil(3.5) = 4
+    (4, 2, 0.9, 0.6, 6),     # scale-up with 2 starting pods at 0%: new ratio 1.0 → no change
+    (4, 1, 0.9, 0.5, 8),     # new ratio 0.9·4/5/0.5 = 1.44 → ceil(5 × 1.44) = 8
+    (4, 4, 0.9, 0.6, 8),     # new ratio 0.75: reverses the direction → no change
+    (6, 2, 0.2, 0.6, 2),     # scale-down ignores starting pods: ceil(6 × 0.333) = 2
+])
+def test_hpa_formula_hand_computed(ready: int, starting: int, util: float, target: float,
+                                   want: int) -> None:
+    assert hpa_desired(ready, starting, util, target) == want
+
+
+def _info(ready: int, util: float, starting: int = 0, lo: int = 1, hi: int = 40) -> dict:
+    return {"replicas": ready, "starting": starting, "total": ready + starting,
+            "utilisation": util, "min_replicas": lo, "max_replicas": hi}
+
+
+def test_scale_down_stabilisation_takes_the_max_over_the_window() -> None:
+    hpa = HPA(target=0.5, window=3)
+    assert hpa.recommend(_info(10, 0.5)) == 10           # raw 10
+    assert hpa.recommend(_info(10, 0.3)) == 10           # raw 6, window max 10
+    assert hpa.recommend(_info(10, 0.35)) == 10          # raw 7, window max 10
+    assert hpa.recommend(_info(10, 0.3)) == 7            # window {6, 7, 6}: max 7
+    assert hpa.recommend(_info(7, 0.3)) == 7             # raw ceil(4.2) = 5; {7, 6, 5}: 7
+    assert hpa.recommend(_info(7, 0.3)) == 6             # {6, 5, 5}: 6
+    hpa.reset()
+    assert hpa.recommend(_info(10, 0.3)) == 6            # fresh history
+
+
+def test_scale_up_is_immediate_and_bounded_and_clipped_to_two() -> None:
+    hpa = HPA(target=0.5, window=10)
+    hpa.recommend(_info(10, 0.1))
+    assert hpa.recommend(_info(10, 1.0)) == 20           # a low window never holds scale-up
+    assert HPA(target=0.5).recommend(_info(10, 1.0, hi=12)) == 12
+    assert HPA(target=0.5).recommend(_info(3, 0.05, lo=2)) == 2
+    assert ACTIONS[HPA(target=0.5)(None, _info(10, 1.0))] == "up2"
+    assert ACTIONS[HPA(target=0.5, window=1)(None, _info(10, 0.2))] == "down2"
+    assert [action_for(d) for d in (-5, -1, 0, 1, 9)] == [0, 1, 2, 3, 4]
+
+
+def test_static_and_step_scaling() -> None:
+    assert ACTIONS[Static(8)(None, _info(5, 0.5))] == "up2"
+    assert ACTIONS[Static(8)(None, _info(8, 0.5))] == "hold"
+    step = StepScaling(cooldown=2)
+    assert ACTIONS[step(None, _info(5, 0.9))] == "up2"
+    assert ACTIONS[step(None, _info(5, 0.1))] == "hold"      # cooling down
+    assert ACTIONS[step(None, _info(5, 0.1))] == "hold"
+    assert ACTIONS[step(None, _info(5, 0.1))] == "down2"
+    assert ACTIONS[step(None, _info(5, 0.75))] == "up1"      # up ignores the cooldown
+
+
+def test_run_episode_counts_what_happened() -> None:
+    env = AutoscaleEnv(Trace(np.full(20, 50.0)), initial=10, startup=0)
+    always_down: Any = lambda obs, info: 0                    # noqa: E731
+    got = run_episode(env, always_down, seed=0)
+    assert got["scaled"] == 5                                 # 10 → 1 in steps of 2 (the last 1)
+    assert got["bad"] > 0 and got["violation_pct"] > 50       # below the need, then overloaded
+    assert got["cost"] == pytest.approx(8 + 6 + 4 + 2 + 1 * 16)
+
+
+def test_evaluate_policy_table_and_calibration_objective() -> None:
+    kw: dict[str, Any] = {"max_replicas": 30}
+    table = evaluate_policy(Static(30), ["train-steady", "train-ramp"], [0], **kw)
+    assert [r.scenario for r in table.rows] == ["train-steady", "train-ramp"]
+    assert table.row("train-steady").cost > 0 and "| static |" in table.to_markdown()
+    assert table.to_records()[0]["policy"] == "static"
+    hpa, tables = calibrate_hpa(["train-steady"], [0], targets=(0.3, 0.6, 0.95),
+                                max_violation_pct=1.0, **kw)
+    by = {t.policy: t.rows[0] for t in tables}
+    ok = [t for t in (0.3, 0.6, 0.95) if by[f"hpa@{t:.2f}"].slo_violation_pct <= 1.0]
+    cheapest = min(ok, key=lambda t: by[f"hpa@{t:.2f}"].cost)
+    assert hpa.target == cheapest and by["hpa@0.95"].slo_violation_pct > 1.0
+    assert by["hpa@0.30"].cost > by["hpa@0.60"].cost        # a lower target costs more

@@ -1,0 +1,150 @@
+"""make_env: the Gymnasium contract, actions and start-up delay, bounds, safety, seeding."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import knowfn.envs
+from envs_autoscale import ACTIONS, EVAL, OBS_NAMES, SCENARIOS, TRAIN, Trace, make_env
+from envs_autoscale.env import AutoscaleEnv
+from envs_autoscale.traces import UnknownScenario
+
+HOLD, UP1, UP2, DOWN1, DOWN2 = (ACTIONS.index(a) for a in ("hold", "up1", "up2", "down1",
+                                                             "down2"))
+
+
+def _const(rate: float, n: int = 50) -> Trace:
+    return Trace(np.full(n, rate))
+
+
+def test_check_env_passes() -> None:
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*render.*")
+        check_env(make_env("train-bursty"), skip_render_check=True)
+
+
+def test_spaces_and_info() -> None:
+    env = make_env("train-diurnal", seed=0)
+    obs, info = env.reset(seed=0)
+    assert env.get_action_meanings() == ["down2", "down1", "hold", "up1", "up2"]
+    assert obs.shape == (len(OBS_NAMES),) and obs.dtype == np.float32
+    assert env.observation_space.contains(obs)
+    assert info["replicas"] == round(obs[0] * env.max_replicas)
+    for key in ("utilisation", "request_rate", "queue", "latency_p95", "latency_mean", "slo",
+                "violation", "cost", "unsafe", "hour", "needed"):
+        assert key in info
+
+
+def test_scale_up_waits_for_startup_and_costs_at_once() -> None:
+    env = AutoscaleEnv(_const(30.0), startup=3, initial=5)
+    env.reset(seed=0)
+    _, reward, _, _, info = env.step(UP2)
+    assert (info["replicas"], info["starting"], info["cost"]) == (5, 2, 7.0)
+    assert reward == -7.0 and not info["violation"]
+    for _ in range(2):
+        _, _, _, _, info = env.step(HOLD)
+    assert (info["replicas"], info["starting"]) == (7, 0)   # ready after 3 intervals
+
+
+def test_scale_down_cancels_starting_replicas_first() -> None:
+    env = AutoscaleEnv(_const(30.0), startup=3, initial=5)
+    env.reset(seed=0)
+    env.step(UP2)
+    _, _, _, _, info = env.step(DOWN1)
+    assert (info["replicas"], info["starting"]) == (5, 1)
+    _, _, _, _, info = env.step(DOWN2)
+    assert (info["replicas"], info["starting"]) == (4, 0)
+
+
+def test_bounds_clip_and_are_reported() -> None:
+    env = AutoscaleEnv(_const(5.0), min_replicas=2, max_replicas=4, initial=3, startup=0)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(DOWN2)
+    assert info["total"] == 2 and info["out_of_bounds"] and info["delta"] == -1
+    _, _, _, _, info = env.step(UP2)
+    _, _, _, _, info = env.step(UP2)
+    assert info["total"] == 4 and info["out_of_bounds"]
+
+
+def test_overload_violates_the_slo_and_is_penalised() -> None:
+    env = AutoscaleEnv(_const(100.0), initial=5, startup=0, slo_penalty=20.0)
+    _, info = env.reset(seed=0)                    # reset shows the interval before:
+    assert info["queue"] == pytest.approx(1500.0)  # 100 req/s on 5 × 10 req/s, 30 s
+    _, reward, _, _, info = env.step(HOLD)
+    assert info["violation"] and info["queue"] == pytest.approx(3000.0)
+    assert info["utilisation"] == pytest.approx(1.0) and reward == -(5 + 20)
+
+
+def test_unsafe_means_scaling_below_what_the_load_needs() -> None:
+    env = AutoscaleEnv(_const(80.0), initial=10, startup=0, safe_utilisation=0.9)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(HOLD)
+    assert info["needed"] == 9                      # ceil(80 / (10 × 0.9))
+    _, _, _, _, info = env.step(DOWN1)
+    assert not info["unsafe"]                       # 9 replicas still carry it
+    _, _, _, _, info = env.step(DOWN1)
+    assert info["unsafe"]
+
+
+def test_episode_ends_with_the_trace_and_is_deterministic_under_a_seed() -> None:
+    def run(seed: int) -> list[float]:
+        env = make_env("train-flash", seed=seed)
+        rng = np.random.default_rng(1)
+        out, done = [], False
+        env.reset(seed=seed)
+        while not done:
+            _, r, term, trunc, _ = env.step(int(rng.integers(0, 5)))
+            out.append(r)
+            done = term or trunc
+        return out
+
+    a, b, c = run(3), run(3), run(4)
+    assert a == b and a != c and len(a) == SCENARIOS["train-flash"].steps
+
+
+def test_episodes_after_a_seeded_reset_walk_the_seeds() -> None:
+    env = make_env("train-steady")
+    env.reset(seed=7)
+    env.reset()
+    second = env._rates.copy()
+    assert np.array_equal(second, SCENARIOS["train-steady"].trace(8).rates)
+
+
+def test_train_and_eval_scenarios_are_disjoint() -> None:
+    assert set(TRAIN).isdisjoint(EVAL) and len(TRAIN) == len(EVAL) == 5
+    for tr, ev in zip(TRAIN, EVAL, strict=True):
+        assert SCENARIOS[tr].pattern == SCENARIOS[ev].pattern
+        assert not np.array_equal(SCENARIOS[tr].trace(0).rates[:50],
+                                  SCENARIOS[ev].trace(0).rates[:50])
+
+
+def test_cli_names_resolve() -> None:
+    env = knowfn.envs.make("autoscale", seed=0)
+    assert isinstance(env, AutoscaleEnv)
+    assert knowfn.envs.action_names(env) == ACTIONS
+    flash = knowfn.envs.make("autoscale:eval-flash", seed=0)
+    assert np.array_equal(flash._rates, SCENARIOS["eval-flash"].trace(0).rates)
+    with pytest.raises(UnknownScenario, match="eval-flash"):
+        knowfn.envs.make("autoscale:nope")
+
+
+def test_bad_action_is_a_clear_error() -> None:
+    env = make_env("train-steady", seed=0)
+    for bad in (5, -1, "x"):
+        with pytest.raises(ValueError, match="down2, down1, hold, up1, up2"):
+            env.step(bad)  # type: ignore[arg-type]
+
+
+def test_make_env_takes_a_trace_or_a_scaled_scenario() -> None:
+    env = make_env(_const(20.0, 10), seed=0, scale=2.0)
+    _, _, _, _, info = env.step(HOLD)
+    assert info["request_rate"] == pytest.approx(40.0)
+    scaled = make_env("train-steady", seed=0, scale=0.5)
+    assert np.allclose(scaled._rates, SCENARIOS["train-steady"].trace(0).rates * 0.5)
+    for _ in range(9):
+        *_, trunc, _ = env.step(HOLD)
+    assert trunc                                    # the trace's end truncates the episode

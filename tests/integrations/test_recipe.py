@@ -1,0 +1,70 @@
+"""SB3 runs in knowfn run folders (report / compare read them), and the README's lines."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from knowfn import runs
+from knowfn.cli import main
+from knowfn.integrations import sb3
+
+from .common import RULES
+
+ROOT = Path(__file__).resolve().parents[2]
+SMALL_DQN = dict(learning_starts=200, buffer_size=5_000, train_freq=4,
+                 target_update_interval=250, tau_start=0.5)
+
+
+def _train(tmp: Path, name: str, **kw: Any) -> Path:
+    out = tmp / name
+    sb3.train(out, "CartPole-v1", steps=600, seed=0, log_interval=200, log=lambda _: None, **kw)
+    return out
+
+
+def test_an_sb3_run_folder_reads_like_a_knowfn_one(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    tutored = _train(tmp_path, "dqn", algo="sb3-dqn", rules=RULES, algo_kwargs=SMALL_DQN)
+    folder = runs.RunFolder(tutored)
+    info = folder.info()
+    assert info["status"] == "finished" and info["steps_done"] == 600 and info["tutor"]
+    assert folder.file(runs.RULES_COPY).read_text() == RULES.read_text()
+    episodes = folder.metrics("episode")
+    assert episodes and all(0.0 <= e["tutor_share"] <= 1.0 for e in episodes)
+    assert sum(e["length"] for e in episodes) <= 600
+    train = folder.metrics("train")
+    assert train and set(train[-1]["weights"]) == {"push_under_right", "push_under_left"}
+    rows = {r["name"]: r for r in json.loads(folder.file(runs.REPORT_JSON).read_text())["rows"]}
+    assert rows["push_under_left"]["policy_agreement"] is not None
+    assert rows["push_under_left"]["weight"] is not None
+    assert main(["report", str(tutored), "--format", "csv"]) == 0
+    report = capsys.readouterr().out
+    assert "push_under_left" in report and "policy_agreement" in report
+    plain = _train(tmp_path, "plain", algo="sb3-dqn", algo_kwargs={
+        k: v for k, v in SMALL_DQN.items() if k != "tau_start"})
+    assert main(["compare", str(tutored), str(plain)]) == 0
+    table = capsys.readouterr().out
+    assert "CartPole-v1 sb3-dqn + cartpole_lean" in table and "(no tutor)" in table
+    with pytest.raises(runs.RunError, match="force=True"):
+        _train(tmp_path, "plain", algo="sb3-dqn")
+
+
+def test_unknown_algo_is_a_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="sb3-dqn, maskable-ppo"):
+        sb3.train(tmp_path / "x", "CartPole-v1", algo="a2c", steps=10)
+
+
+@pytest.mark.slow
+def test_the_readme_lines_run_as_written(monkeypatch: pytest.MonkeyPatch,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    text = (ROOT / "docs" / "integrations.md").read_text(encoding="utf-8")
+    block = re.search(r"<!-- readme-sb3:[^\n]*-->\n```python\n(.*?)```", text, re.S)
+    assert block is not None
+    monkeypatch.chdir(ROOT)
+    exec(compile(block.group(1), "docs/integrations.md", "exec"), {})
+    out = capsys.readouterr().out
+    assert "push_under" in out and "agree%" in out

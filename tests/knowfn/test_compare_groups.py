@@ -1,0 +1,75 @@
+"""`knowfn compare` never averages different setups under one label, and clips its bands to
+what the env can return (issue 17: two presets labelled alike gave a band reaching 1,300 on
+Breakout, whose maximum score is 864)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from knowfn.cli import main
+from knowfn.commands import compare
+from knowfn.runs import MetricsWriter, RunFolder
+
+
+def _run(path: Path, *, seed: int, lr: float, env: str = "breakout", label: str = "tutor",
+         returns: tuple[float, ...] = (10.0, 20.0, 30.0)) -> Path:
+    folder = RunFolder(path)
+    path.mkdir(parents=True)
+    folder.write_info({"env": env, "label": label, "seed": seed, "total_steps": 3000,
+                       "steps_done": 3000, "status": "finished", "tutor": False})
+    folder.write_text("config.json", json.dumps({"total_steps": 3000, "lr": lr, "seed": seed}))
+    writer = MetricsWriter(folder)
+    for e, ret in enumerate(returns, 1):
+        writer.write({"type": "episode", "step": 1000 * e, "episode": e, "return": ret,
+                      "length": 100, "tutor_share": 0.0})
+    writer.close()
+    return path
+
+
+def test_seeds_of_one_setup_share_a_label(tmp_path: Path, capsys: Any) -> None:
+    a = _run(tmp_path / "a", seed=0, lr=1e-4)
+    b = _run(tmp_path / "b", seed=1, lr=1e-4)
+    assert main(["compare", str(a), str(b)]) == 0
+    out, err = capsys.readouterr()
+    assert "warning" not in err
+    row = next(line for line in out.splitlines() if line.startswith("tutor"))
+    assert row.split()[1] == "2"  # one group of two runs
+
+
+def test_one_label_with_two_setups_is_split_with_a_warning(tmp_path: Path,
+                                                           capsys: Any) -> None:
+    a = _run(tmp_path / "a", seed=0, lr=1e-4)
+    b = _run(tmp_path / "b", seed=1, lr=1e-3)
+    assert main(["compare", str(a), str(b)]) == 0
+    out, err = capsys.readouterr()
+    assert "label 'tutor' holds 2 different setups" in err and "--label" in err
+    groups = [line.split()[0:3] for line in out.splitlines() if line.startswith("tutor [")]
+    assert len(groups) == 2 and all(g[2] == "1" for g in groups)
+
+
+def test_bands_are_clipped_to_the_envs_possible_returns(tmp_path: Path,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    runs = [_run(tmp_path / f"s{s}", seed=s, lr=1e-4, returns=r) for s, r in
+            enumerate([(850.0, 860.0, 864.0), (100.0, 120.0, 860.0), (864.0, 10.0, 864.0)])]
+    seen: dict[str, Any] = {}
+
+    def fake_fill(self: Any, x: Any, lo: Any, hi: Any, **kw: Any) -> None:
+        seen["lo"], seen["hi"] = list(lo), list(hi)
+
+    import matplotlib.axes
+
+    monkeypatch.setattr(matplotlib.axes.Axes, "fill_between", fake_fill)
+    assert main(["compare", *map(str, runs), "--plot", str(tmp_path / "c.png"),
+                 "--window", "1", "--points", "3"]) == 0
+    assert max(seen["hi"]) <= 864.0 and min(seen["lo"]) >= 0.0
+    assert max(seen["hi"]) == 864.0  # the unclipped band reaches past 864 here
+
+
+def test_unknown_envs_are_not_clipped() -> None:
+    assert compare._bounds([{"env": "MyEnv-v0"}]) is None
+    assert compare._bounds([{"env": "breakout"}, {"env": "CartPole-v1"}]) is None
+    assert compare._bounds([{"env": "CartPole-v1"}]) == (0.0, 500.0)

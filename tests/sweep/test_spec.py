@@ -1,0 +1,119 @@
+"""Sweep files are validated like rule files: every problem as FILE:LINE:COL, before any run."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from knowfn.rules import RuleError
+from knowfn.sweep import is_sweep_file, load_sweep, plan
+from knowfn.sweep.spec import override_problems
+from tests.sweep.conftest import ROOT, run_command
+
+
+def _problems(path: Path) -> list[str]:
+    with pytest.raises(RuleError) as info:
+        load_sweep(path)
+    return [str(p) for p in info.value.problems]
+
+
+def test_the_shipped_sweeps_load_and_plan(tmp_path: Path) -> None:
+    for name in ("cartpole", "breakout"):
+        sweep = load_sweep(ROOT / "sweeps" / f"{name}.yaml")
+        jobs = plan(sweep, tmp_path)
+        assert {j.variant for j in jobs} == {v.name for v in sweep.spec.variants}
+        assert all(j.folder == tmp_path / j.variant / f"seed{j.seed}" for j in jobs)
+        assert is_sweep_file(ROOT / "sweeps" / f"{name}.yaml")
+    assert not is_sweep_file(ROOT / "rules" / "cartpole.yaml")
+
+
+def test_breakout_runs_count_their_update_process(tmp_path: Path) -> None:
+    jobs = plan(load_sweep(ROOT / "sweeps" / "breakout.yaml"), tmp_path)
+    assert {j.cpus for j in jobs} == {2}  # the Nature CNN may fork its update process
+    cart = plan(load_sweep(ROOT / "sweeps" / "cartpole.yaml"), tmp_path)
+    assert {j.cpus for j in cart} == {1}  # an MLP updates in-process
+
+
+def test_commands_carry_the_variant(tiny_spec: Path, tmp_path: Path) -> None:
+    jobs = plan(load_sweep(tiny_spec), tmp_path / "out")
+    tutor = next(j for j in jobs if j.variant == "tutor" and j.seed == 1)
+    argv = list(tutor.train)
+    assert argv[argv.index("--seed") + 1] == "1"
+    assert "tau_decay_steps=300" in argv and "learning_starts=200" in argv
+    given = Path(argv[argv.index("--rules") + 1])
+    assert given.resolve() == (ROOT / "rules" / "cartpole.yaml").resolve()
+    plain = next(j for j in jobs if j.variant == "plain")
+    assert "--no-tutor" in plain.train
+    assert [n for n, _ in plain.evals] == ["learned@det"]
+    assert [j.key for j in jobs] == ["plain/seed0", "tutor/seed0", "plain/seed1", "tutor/seed1"]
+
+
+BAD = """\
+knowfn-sweep: 1
+name: bad
+env: CartPole-v1
+steps: 100
+seedz: 2
+variants:
+  - name: a
+    rules: no-such-rules.yaml
+  - name: a
+    tutor: false
+    preset: fancy
+evaluation:
+  episodes: -1
+"""
+
+
+def test_a_bad_spec_names_file_line_col(tmp_path: Path) -> None:
+    path = tmp_path / "bad.yaml"
+    path.write_text(BAD)
+    found = _problems(path)
+    assert any(re.match(rf"{re.escape(str(path))}:5:1: unknown field 'seedz' — did you mean "
+                        r"'seeds'\?", p) for p in found), found
+    assert any(p.startswith(f"{path}:11:13: ") and "fancy" in p for p in found), found
+    assert any(p.startswith(f"{path}:13:13: ") and "greater than or equal to 0" in p
+               for p in found), found
+
+
+def test_semantic_problems_name_their_line(tmp_path: Path) -> None:
+    path = tmp_path / "bad.yaml"
+    path.write_text(BAD.replace("seedz", "seeds").replace("    preset: fancy\n", "")
+                    .replace("episodes: -1", "episodes: 1"))
+    found = _problems(path)
+    assert found[0].startswith(f"{path}:8:12: rule file 'no-such-rules.yaml' not found"), found
+    assert found[1].startswith(f"{path}:9:11: duplicate variant name 'a' (first at line 7)")
+
+
+def test_missing_version_and_wrong_types(tmp_path: Path) -> None:
+    path = tmp_path / "v.yaml"
+    path.write_text("name: x\nenv: CartPole-v1\nsteps: many\nvariants: []\n")
+    found = _problems(path)
+    assert any("missing 'knowfn-sweep: 1'" in p and p.startswith(f"{path}:1:1:") for p in found)
+    assert any(p.startswith(f"{path}:3:8: steps: expected a valid integer") for p in found)
+    assert any(p.startswith(f"{path}:4:11: variants: ") for p in found), found
+
+
+def test_duplicate_keys_are_refused_by_the_rule_reader(tmp_path: Path) -> None:
+    path = tmp_path / "d.yaml"
+    path.write_text("knowfn-sweep: 1\nname: x\nname: y\n")
+    assert _problems(path)[0].startswith(f"{path}:3:1: duplicate key 'name'")
+
+
+def test_unknown_config_fields_fail_before_any_run(tiny_spec: Path, tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    from knowfn.commands.sweep import config_check
+
+    text = tiny_spec.read_text().replace("tau_decay_steps: 300", "tau_decay_stepz: 300")
+    tiny_spec.write_text(text)
+    sweep = load_sweep(tiny_spec)
+    found = [str(p) for p in override_problems(sweep, config_check(600))]
+    line = text.splitlines().index("    set: {tau_decay_stepz: 300}") + 1
+    assert len(found) == 1 and found[0].startswith(f"{tiny_spec}:{line}:11: set.tau_decay_stepz: ")
+    assert "did you mean 'tau_decay_steps'" in found[0]
+    out = tmp_path / "never"
+    assert run_command(str(tiny_spec), "--out", str(out)) == 1
+    assert f"{tiny_spec}:{line}:11:" in capsys.readouterr().err
+    assert not out.exists()  # nothing ran
