@@ -277,7 +277,6 @@ class DQN(model.Model):
                     share = self._end_episode(result)
                     if bar is not None:
                         bar.set_postfix_str(postfix(
-                            (self.step - end + steps) / max(time.perf_counter() - started, 1e-9),
                             st.recent_returns, self.last_tau if tut is not None else None,
                             self.last_epsilon), refresh=False)
                     if on_episode is not None:

@@ -143,10 +143,11 @@ def progress_bar(total: int) -> Any:
     return tqdm(total=total, unit="step", dynamic_ncols=True, mininterval=1.0, smoothing=0.05)
 
 
-def postfix(sps: float, recent: Iterable[float], tau: float | None, epsilon: float) -> str:
-    """The progress bar's line: speed, mean of the last 20 returns, tau (None: no tutor),
-    epsilon."""
+def postfix(recent: Iterable[float], tau: float | None, epsilon: float) -> str:
+    """The progress bar's line: mean of the last 20 returns, tau (None: no tutor), epsilon.
+    No speed: tqdm's own rate (steps/s, updated every second) is the speed, and a second one
+    refreshed only at episode ends disagreed with it."""
     last = list(recent)[-20:]
     ret = f"{np.mean(last):.1f}" if last else "-"
     shown = f" tau={tau:.2f}" if tau is not None else ""
-    return f"sps={sps:.0f} return={ret}{shown} eps={epsilon:.2f}"
+    return f"return={ret}{shown} eps={epsilon:.2f}"

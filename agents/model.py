@@ -73,7 +73,10 @@ class Model:
 
 #: Env names that are not Gymnasium ids → ``module:factory`` (``seed=`` and keywords), as
 #: in :data:`knowfn.envs.FACTORIES` (the CLI's table; agents may not import the CLI's floor).
-ENV_FACTORIES: dict[str, str] = {"breakout": "envs_breakout:make_env"}
+ENV_FACTORIES: dict[str, str] = {"breakout": "envs_breakout:make_env",
+                                 "autoscale": "envs_autoscale:make_env"}
+#: Short names that take an argument after a colon (``autoscale:eval-flash``): its keyword.
+ENV_ARGUMENTS: dict[str, str] = {"autoscale": "scenario"}
 
 
 def load(cls: type[A], path: str | Path, env: Any = None,
@@ -112,6 +115,9 @@ def _env_of(folder: RunFolder, seed: int, file: Path) -> Any:
                        f"(e.g. DQN.load(path, env=gym.make('CartPole-v1')))")
     info = folder.info()
     name, kwargs = str(info.get("env") or ""), dict(info.get("env_kwargs") or {})
+    base, sep, arg = name.partition(":")
+    if sep and arg and base.lower() in ENV_ARGUMENTS:
+        name, kwargs = base, {ENV_ARGUMENTS[base.lower()]: arg, **kwargs}
     target = ENV_FACTORIES.get(name.lower())
     import gymnasium as gym
 

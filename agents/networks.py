@@ -179,6 +179,10 @@ def env_spaces(env: Any) -> tuple[int, tuple[int, ...], np.dtype[Any]]:
     """``(n_actions, obs_shape, obs_dtype)`` of a gymnasium env, as the networks and the replay
     see them (float64 observations become float32). Needs a discrete action space."""
     space = getattr(env, "action_space", None)
+    if hasattr(env, "num_envs") and hasattr(env, "single_action_space"):
+        raise EnvError(f"DQN takes one env, not a vector of {env.num_envs} "
+                       f"({type(env).__name__}, e.g. gym.make_vec): pass gym.make(...) instead; "
+                       f"its action space {env.single_action_space!r} is the one DQN needs")
     if space is None or not hasattr(space, "n"):
         raise EnvError(f"DQN needs a discrete action space (gymnasium.spaces.Discrete), got "
                        f"{space!r}; discretise the actions or use another algorithm")

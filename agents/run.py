@@ -292,7 +292,7 @@ class _TensorBoard:
             from torch.utils.tensorboard import SummaryWriter
         except ImportError:
             raise RunError("--tensorboard needs the tensorboard package "
-                           "(pip install tensorboard)") from None
+                           "(pip install 'knowfn[tensorboard]')") from None
         self.tb = SummaryWriter(str(folder.file("tensorboard")))
 
     def write(self, rec: Mapping[str, Any]) -> None:

@@ -31,12 +31,18 @@ def make(name: str, *, seed: int | None = None, **kwargs: Any) -> Any:
     target = FACTORIES.get(name.lower())
     if target is not None:
         module, attr = target.split(":")
-        factory = getattr(importlib.import_module(module), attr)
+        try:
+            factory = getattr(importlib.import_module(module), attr)
+        except ImportError as exc:
+            raise KnowfnError(_missing(name, exc)) from None
         return factory(seed=seed, **kwargs)
     import gymnasium as gym
 
     if name.startswith("ALE/"):
-        import ale_py
+        try:
+            import ale_py
+        except ImportError as exc:
+            raise KnowfnError(_missing(name, exc)) from None
 
         gym.register_envs(ale_py)
     try:
@@ -49,6 +55,18 @@ def make(name: str, *, seed: int | None = None, **kwargs: Any) -> Any:
         env.reset(seed=seed)
         env.action_space.seed(seed)
     return env
+
+
+#: The extra that brings each env's packages (``pip install 'knowfn[EXTRA]'``).
+_EXTRAS = {"ale_py": "atari", "cv2": "atari"}
+
+
+def _missing(name: str, exc: ImportError) -> str:
+    """The env ``name`` needs a package that is not installed: which, and the extra."""
+    missing = exc.name or str(exc)
+    extra = _EXTRAS.get(missing.split(".")[0])
+    fix = f"pip install 'knowfn[{extra}]'" if extra else f"pip install {missing}"
+    return f"--env {name}: needs the {missing!r} package, which is not installed; {fix}"
 
 
 def action_names(env: Any) -> tuple[str, ...]:

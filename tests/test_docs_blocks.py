@@ -3,13 +3,14 @@
 A fenced block's language says how it is checked:
 
 * ``python`` — executed as written in a fresh interpreter whose working directory is a
-  scratch folder holding links to the repository's ``rules/`` and ``docs/`` (files a block
-  writes land there). A block that reads names defined by an earlier block of the same
-  page says so with ``<!-- docs-test: continues -->`` on the line before it: the page's
-  blocks up to it run together.
+  scratch folder holding links to the repository's ``rules/``, ``docs/``, ``tests/`` and
+  ``sweeps/`` (files a block writes land there). A block that reads names defined by an
+  earlier block of the same page says so with ``<!-- docs-test: continues -->`` on the line
+  before it: the page's blocks up to it run together.
 * ``bash`` / ``console`` — every command line (``$ `` prefixed in console blocks) runs:
   ``knowfn ...`` through ``python -m knowfn`` with ``--steps`` cut to :data:`STEPS` and
-  ``--episodes`` to 1, in the same scratch folder; ``make TARGET`` is checked with
+  ``--episodes`` to 1, in the same scratch folder (``knowfn sweep`` with ``--dry-run``: it
+  validates the sweep and lists its runs); ``make TARGET`` is checked with
   ``make -n`` (the targets install, train for minutes, or run this very suite);
   ``python bench/X.py ...`` runs with ``--dry-run``, which parses the arguments and prints
   the plan without training (a benchmark is hours of CPU; its numbers live in
@@ -74,7 +75,7 @@ def _env() -> dict[str, str]:
 
 
 def _scratch(tmp_path: Path) -> Path:
-    for name in ("rules", "docs"):
+    for name in ("rules", "docs", "tests", "sweeps"):
         (tmp_path / name).symlink_to(ROOT / name)
     return tmp_path
 
@@ -133,7 +134,10 @@ def _check_command(argv: list[str], fail: bool | None, cwd: Path, where: str) ->
     if head == "make":
         proc = _run(["make", "-n", "-C", str(ROOT), *argv[1:]], cwd)
     elif head == "knowfn":
-        proc = _run([sys.executable, "-m", "knowfn", *_shorten(argv[1:])], cwd)
+        args = _shorten(argv[1:])
+        if args[:1] == ["sweep"] and "--dry-run" not in args:
+            args.append("--dry-run")  # a sweep is many trainings: plan and validate it
+        proc = _run([sys.executable, "-m", "knowfn", *args], cwd)
     elif head.endswith("python") and len(argv) > 1 and argv[1].startswith("bench/"):
         proc = _run([sys.executable, str(ROOT / argv[1]), *argv[2:], "--dry-run"], cwd)
     else:

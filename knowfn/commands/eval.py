@@ -152,8 +152,12 @@ def run(args: argparse.Namespace) -> int:
     who = "the tutor alone (" if args.tutor_alone else "learned policy alone (tau = 0, "
     print(f"{args.run_dir}: {who}epsilon = {eps:g}, {masks}{trained}{sticky})")
     print("returns: " + " ".join(f"{r:g}" for r in returns))
-    ci = 1.96 * std / math.sqrt(len(returns)) if len(returns) > 1 else 0.0
-    print(f"mean {mean:.2f} ± {ci:.2f} (95% CI), std {std:.2f}, min {min(returns):g}, "
+    from knowfn.ablation.stats import t_quantile
+
+    # the project's one default band: 90%, Student t over the games (10 games: t = 1.83)
+    ci = t_quantile(len(returns) - 1) * std / math.sqrt(len(returns)) if len(
+        returns) > 1 else 0.0
+    print(f"mean {mean:.2f} ± {ci:.2f} (90% CI), std {std:.2f}, min {min(returns):g}, "
           f"max {max(returns):g}")
     return 0
 

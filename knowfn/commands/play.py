@@ -224,6 +224,10 @@ def run(args: argparse.Namespace) -> int:
         return _ablate(args, selected, tutor.actions)
     env = envs.make(args.env, seed=None, **_env_options(args))
     _check_actions(tutor.actions, envs.action_names(env), args.rules, args.env)
+    if args.env.lower() == "breakout" and not args.sticky and args.fallback == "noop":
+        print("note: the paper's Breakout is deterministic: games (and --seed) differ only "
+              "where the tutor breaks a tie, often nowhere; --sticky 0.25 (or --fallback "
+              "random) makes games differ", file=sys.stderr)
     rng = random.Random(args.seed)
     scores: list[float] = []
     try:

@@ -60,9 +60,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=_args.at_least(1), default=1,
                         help="torch threads (default 1: fastest for small nets, safe on "
                         "shared machines)")
+    parser.add_argument("--ablate", type=_args.at_least(1), default=None, metavar="EPISODES",
+                        help="before training, measure each rule's effect on return (knowfn "
+                        "play --ablate: EPISODES games per seed, 3 seeds, sticky 0.25 on "
+                        "breakout) and keep it in RUN_DIR/ablation.json for knowfn report")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--tensorboard", action="store_true",
                         help="also log to RUN_DIR/tensorboard (needs tensorboard installed)")
+
+
+def _ablate(args: argparse.Namespace, tutor: Any, env_kwargs: dict[str, Any]) -> Any:
+    """``--ablate``: the tutor alone with each rule left out (:func:`knowfn.ablation.ablate`),
+    on the run's env, before any training step (a rule that breaks the env fails fast)."""
+    import knowfn.envs
+    from knowfn.ablation import ablate
+    from knowfn.commands.play import ABLATE_BREAKOUT_STICKY
+    from knowfn.errors import KnowfnError
+    from knowfn.sources import load_knowledge
+
+    if tutor is None or not args.rules:
+        raise KnowfnError("--ablate measures the rules' effects: give --rules (not --no-tutor)")
+    k = load_knowledge(args.rules)  # the source itself: a rule set brings its features
+    kwargs = dict(env_kwargs)
+    sticky = None
+    if args.env.lower() == "breakout" and "sticky_actions" not in kwargs:
+        sticky = kwargs["sticky_actions"] = ABLATE_BREAKOUT_STICKY  # else one game, replayed
+    return ablate(k.rules if k.rules is not None else list(k.functions),
+                  lambda: knowfn.envs.make(args.env, **kwargs), actions=tutor.actions,
+                  features=k.features, episodes=args.ablate, env_name=args.env,
+                  sticky=sticky, progress=lambda m: print(f"ablate: {m}", file=sys.stderr))
 
 
 def _count(text: str) -> int:
@@ -222,9 +248,12 @@ def _run(args: argparse.Namespace) -> int:
             label=args.label, resume=True if args.resume else None, force=args.force,
             progress=not args.no_progress and sys.stderr.isatty(),
             tensorboard=args.tensorboard, log=lambda m: print(m, file=sys.stderr))
+        ablation = _ablate(args, tutor, env_kwargs) if args.ablate else None
         agent, result = train_with(args.out, spec)
     except AgentError as exc:
         raise KnowfnError(str(exc)) from None
+    if ablation is not None:
+        print(f"rule effects (before training): {ablation.save(args.out)}", file=sys.stderr)
     returns = agent.history.episode_returns
     last = returns[-10:]
     mean = sum(last) / len(last) if last else float("nan")

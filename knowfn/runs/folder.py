@@ -31,13 +31,14 @@ REPORT_HTML = "report.html"
 EVAL_FILE = "eval.json"
 RULES_COPY = "rules.yaml"
 SB3_MODEL = "sb3_model.zip"
+ABLATION_FILE = "ablation.json"
 TIMING_FILE = "timing.jsonl"
 LOCK_FILE = "train.lock"
 OWNED = (RUN_FILE, CONFIG_FILE, METRICS_FILE, CHECKPOINT_FILE, REPORT_JSON, REPORT_MD,
-         REPORT_HTML, EVAL_FILE, RULES_COPY, TIMING_FILE, SB3_MODEL)
+         REPORT_HTML, EVAL_FILE, RULES_COPY, TIMING_FILE, SB3_MODEL, ABLATION_FILE)
 """The files a run folder holds (besides the lock): no others are written or deleted."""
 DISCARDED = (CHECKPOINT_FILE, REPORT_JSON, REPORT_MD, REPORT_HTML, EVAL_FILE, RULES_COPY,
-             SB3_MODEL)
+             SB3_MODEL, ABLATION_FILE)
 """What ``--force`` discards of a previous run (the rest is overwritten in place); also the
 copy of Python rules, named after the rules (:func:`rules_copy_name`)."""
 

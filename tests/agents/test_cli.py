@@ -275,3 +275,25 @@ def test_python_rule_files_train_and_eval_reloads_their_copy(tmp_path: Path, mon
         assert main(["eval", "r", "--episodes", "1", "--trust-run-rules"]) == 0
     finally:
         sys.modules.pop("kf_cli_rules", None)
+
+
+def test_train_ablate_records_rule_effects_the_report_shows(tmp_path: Path, capsys) -> None:
+    """Issue 16: ``knowfn train --ablate N`` measures each rule's effect before training and
+    keeps it in the run folder, and ``knowfn report`` shows it (a column and findings)."""
+    rules = Path(__file__).resolve().parents[1] / "knowfn" / "rules" / "mountaincar_start_left.yaml"
+    out = tmp_path / "r"
+    assert main(["train", "--env", "MountainCar-v0", "--rules", str(rules), "--steps", "400",
+                 "--out", str(out), "--no-progress", "--set", "learning_starts=100",
+                 "--ablate", "3"]) == 0
+    data = json.loads((out / "ablation.json").read_text())
+    assert data["kind"] == "knowfn-ablation" and data["episodes"] == 3
+    effects = {r["name"]: r for r in data["rules"]}
+    assert effects["start_left"]["hi"] < 0 < effects["push_right"]["lo"]
+    capsys.readouterr()
+    assert main(["report", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "effect" in text.splitlines()[0]
+    assert "`start_left` lowers the tutor's return by" in text
+    assert main(["train", "--env", "CartPole-v1", "--no-tutor", "--steps", "200", "--out",
+                 str(tmp_path / "p"), "--no-progress", "--ablate", "2"]) == 1
+    assert "give --rules" in capsys.readouterr().err

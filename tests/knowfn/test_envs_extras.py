@@ -1,0 +1,27 @@
+"""An env whose packages are an extra away says which extra (issue 17: the Atari and OpenCV
+dependencies are the `atari` extra, not always installed)."""
+
+from __future__ import annotations
+
+import builtins
+from typing import Any
+
+import pytest
+
+from knowfn import envs
+from knowfn.errors import KnowfnError
+
+
+def test_breakout_without_ale_py_names_the_atari_extra(monkeypatch: pytest.MonkeyPatch) -> None:
+    real = builtins.__import__
+
+    def fake(name: str, *args: Any, **kw: Any) -> Any:
+        if name.split(".")[0] in ("ale_py", "envs_breakout"):
+            raise ImportError("No module named 'ale_py'", name="ale_py")
+        return real(name, *args, **kw)
+
+    monkeypatch.setattr(builtins, "__import__", fake)
+    monkeypatch.setattr(envs.importlib, "import_module", lambda m: fake(m))
+    for name in ("breakout", "ALE/Breakout-v5"):
+        with pytest.raises(KnowfnError, match=r"needs the 'ale_py' package.*knowfn\[atari\]"):
+            envs.make(name)
