@@ -65,6 +65,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from knowfn.stats import t_quantile
+
 P0 = 0.5
 BLOCK_SIZE = 500
 """Evidence states per block of the batch-means intervals."""
@@ -73,22 +75,12 @@ MIN_TRIES = 100
 MIN_TRIES_SHARE = 0.01
 """...or this share of the feedback calls, whichever is larger."""
 
-# Student's t, 0.95 quantile (a two-sided 90% interval), for 1..30 degrees of freedom.
-_T95 = (6.314, 2.920, 2.353, 2.132, 2.015, 1.943, 1.895, 1.860, 1.833, 1.812, 1.796, 1.782,
-        1.771, 1.761, 1.753, 1.746, 1.740, 1.734, 1.729, 1.725, 1.721, 1.717, 1.714, 1.711,
-        1.708, 1.706, 1.703, 1.701, 1.699, 1.697)
-_Z95 = 1.6448536269514722
-
-
 def t95(df: int) -> float:
-    """The 0.95 quantile of Student's t with ``df`` degrees of freedom (a table to 30, then
-    the Cornish-Fisher expansion, within 1e-4 of the exact value)."""
+    """The 0.95 quantile of Student's t with ``df`` degrees of freedom: the half-width factor
+    of a two-sided 90% interval (:func:`knowfn.stats.t_quantile`)."""
     if df < 1:
         raise ValueError(f"degrees of freedom must be >= 1, got {df}")
-    if df <= len(_T95):
-        return _T95[df - 1]
-    z = _Z95
-    return z + (z ** 3 + z) / (4 * df) + (5 * z ** 5 + 16 * z ** 3 + 3 * z) / (96 * df ** 2)
+    return t_quantile(df, 0.90)
 
 
 def t_interval(point: float, n: int, m2: float) -> tuple[float, float] | None:

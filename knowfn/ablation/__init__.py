@@ -48,10 +48,10 @@ from numbers import Integral
 from typing import Any
 
 from knowfn.ablation.result import ABLATION_FILE, LEAVE_ONE_OUT, SHAPLEY, Ablation, RuleEffect
-from knowfn.ablation.stats import LEVEL, Interval, t_interval, t_quantile
 from knowfn.core import Feature, KnowledgeFunction
 from knowfn.errors import KnowfnError
 from knowfn.playing import DEFAULT_MAX_STEPS, Advisor, NoRules, check_fallback, play_game
+from knowfn.stats import LEVEL, Interval, t_interval, t_quantile
 
 #: Above this many rules, :func:`ablate` estimates Shapley values instead of leaving one out.
 MAX_LEAVE_ONE_OUT = 10

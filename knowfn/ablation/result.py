@@ -7,8 +7,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from knowfn.ablation.stats import LEVEL, Interval
 from knowfn.errors import KnowfnError
+from knowfn.stats import LEVEL, Interval
 
 #: The file an ablation is saved as in a run folder.
 ABLATION_FILE = "ablation.json"

@@ -152,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
     who = "the tutor alone (" if args.tutor_alone else "learned policy alone (tau = 0, "
     print(f"{args.run_dir}: {who}epsilon = {eps:g}, {masks}{trained}{sticky})")
     print("returns: " + " ".join(f"{r:g}" for r in returns))
-    from knowfn.ablation.stats import t_quantile
+    from knowfn.stats import t_quantile
 
     # the project's one default band: 90%, Student t over the games (10 games: t = 1.83)
     ci = t_quantile(len(returns) - 1) * std / math.sqrt(len(returns)) if len(

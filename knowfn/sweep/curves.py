@@ -10,25 +10,16 @@ import math
 import statistics
 from typing import Any
 
-# Two-sided Student t quantiles by degrees of freedom (a table: no scipy dependency).
-_T = {
-    90: {1: 6.314, 2: 2.920, 3: 2.353, 4: 2.132, 5: 2.015, 6: 1.943, 7: 1.895, 8: 1.860,
-         9: 1.833, 10: 1.812, 15: 1.753, 20: 1.725, 30: 1.697},
-    95: {1: 12.71, 2: 4.30, 3: 3.18, 4: 2.78, 5: 2.57, 6: 2.45, 7: 2.36, 8: 2.31, 9: 2.26,
-         10: 2.23, 15: 2.13, 20: 2.09, 30: 2.04},
-}
-_Z = {90: 1.645, 95: 1.96}
-CI_LEVELS: tuple[int, ...] = tuple(sorted(_T))
-"""Confidence levels (percent) the bands know."""
+from knowfn import stats
+
+CI_LEVELS: tuple[int, ...] = (90, 95)
+"""Confidence levels (percent) the bands offer (``--ci``)."""
 
 
 def t_quantile(dof: int, level: int = 90) -> float:
-    """Two-sided Student t quantile for a ``level`` % interval (conservative between rows)."""
-    if dof <= 0:
-        return 0.0
-    table = _T[level]
-    keys = [k for k in sorted(table) if k <= dof]
-    return table[keys[-1]] if dof <= 30 else _Z[level]
+    """Two-sided Student t quantile for a ``level`` % interval (0 for no degrees of freedom):
+    :func:`knowfn.stats.t_quantile`, with the level in percent as ``--ci`` gives it."""
+    return stats.t_quantile(dof, level / 100) if dof > 0 else 0.0
 
 
 def curve(episodes: list[tuple[int, float]], grid: list[int], window: int) -> list[float]:

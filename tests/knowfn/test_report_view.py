@@ -16,7 +16,8 @@ AGREE_Q, DISAGREE_Q = [1.0, 0.0], [0.0, 1.0]
 
 
 def test_t95_table_and_expansion_meet() -> None:
-    assert t95(1) == 6.314 and t95(2) == 2.920 and t95(30) == 1.697
+    assert t95(1) == pytest.approx(6.3138, abs=1e-4) and t95(2) == pytest.approx(2.9200, abs=1e-4)
+    assert t95(30) == pytest.approx(1.6973, abs=1e-4)
     assert t95(31) == pytest.approx(1.6955, abs=2e-4)   # exact: 1.69552
     assert t95(120) == pytest.approx(1.6577, abs=2e-4)  # exact: 1.65765
     assert t95(10 ** 6) == pytest.approx(1.64485, abs=1e-4)
@@ -28,7 +29,7 @@ def test_t_interval_by_hand() -> None:
     assert t_interval(0.5, 1, 0.0) is None
     # values 1, 0.5, 1, 1: mean 0.875, m2 = 3 * 0.125**2 + 0.375**2 = 0.1875, s = 0.25
     lo, hi = t_interval(0.875, 4, 0.1875)  # type: ignore[misc]
-    half = 2.353 * 0.25 / 2
+    half = 2.353363 * 0.25 / 2  # t(0.95, 3 dof)
     assert (lo, hi) == pytest.approx((0.875 - half, 0.875 + half))
 
 
@@ -44,7 +45,7 @@ def test_batch_means_intervals_by_hand() -> None:
         if i < 3:
             assert g.agreement_interval() is None and g.advantage_interval() is None
     # blocks of 2: agreement means 1, .5, 1, 1 (s = .25); advantage (+-0.5 each) .5, 0, .5, .5
-    half = 2.353 * 0.25 / 2
+    half = 2.353363 * 0.25 / 2  # t(0.95, 3 dof)
     assert g.blocks == 4 and g.block_n == 0
     lo, hi = g.agreement_interval()  # type: ignore[misc]
     assert lo == pytest.approx(0.875 - half) and hi == 1.0  # clipped to [0, 1]

@@ -1,4 +1,6 @@
-"""Student t intervals without scipy: the one interval :mod:`knowfn.ablation` reports.
+"""Student t quantiles and intervals without scipy: the one implementation behind every
+interval knowfn prints (the ablation's effects, the report's batch means, ``knowfn eval``,
+``knowfn compare``'s bands and the sweep tables).
 
 ``t_quantile`` inverts Student's t CDF (the regularised incomplete beta function, evaluated
 by its continued fraction, then bisection), so any degrees of freedom and level are exact to
