@@ -29,7 +29,7 @@ def test_t_interval_by_hand() -> None:
     assert t_interval(0.5, 1, 0.0) is None
     # values 1, 0.5, 1, 1: mean 0.875, m2 = 3 * 0.125**2 + 0.375**2 = 0.1875, s = 0.25
     lo, hi = t_interval(0.875, 4, 0.1875)  # type: ignore[misc]
-    half = 2.353363 * 0.25 / 2  # t(0.95, 3 dof)
+    half = 2.3533634348 * 0.25 / 2  # t(0.95, 3 dof)
     assert (lo, hi) == pytest.approx((0.875 - half, 0.875 + half))
 
 
@@ -45,7 +45,7 @@ def test_batch_means_intervals_by_hand() -> None:
         if i < 3:
             assert g.agreement_interval() is None and g.advantage_interval() is None
     # blocks of 2: agreement means 1, .5, 1, 1 (s = .25); advantage (+-0.5 each) .5, 0, .5, .5
-    half = 2.353363 * 0.25 / 2  # t(0.95, 3 dof)
+    half = 2.3533634348 * 0.25 / 2  # t(0.95, 3 dof)
     assert g.blocks == 4 and g.block_n == 0
     lo, hi = g.agreement_interval()  # type: ignore[misc]
     assert lo == pytest.approx(0.875 - half) and hi == 1.0  # clipped to [0, 1]
