@@ -102,7 +102,7 @@ class Tutor:
         fns = checked_functions(functions)
         self._functions = tuple(fns)
         self._options: dict[str, Any] = dict(
-            actions=actions, features=tuple(features), registry=registry, seed=seed,
+            actions=actions, features=_features_of(features), registry=registry, seed=seed,
             strict=strict, half_life=half_life, prior_strength=prior_strength,
             slow_call_ms=slow_call_ms)
         self._actions = tutor_actions(fns, actions, getattr(functions, "actions", None))
@@ -349,6 +349,32 @@ class Tutor:
 
     def __reduce__(self) -> Any:
         return (_rebuild, (self._functions, self._options, self.state_dict()))
+
+
+def _features_of(features: Any) -> tuple[Feature, ...]:
+    """``features=``: Feature objects, or a module that defines them (``envs_breakout.features``
+    — every Feature in it); anything else is a clear TypeError, not numpy's or Python's."""
+    import types
+
+    if isinstance(features, types.ModuleType):
+        found = tuple({id(v): v for v in vars(features).values()
+                       if isinstance(v, Feature)}.values())
+        if not found:
+            raise TypeError(f"features={features.__name__}: that module defines no features "
+                            f"(@knowfn.feature); pass Feature objects or a module of them")
+        return found
+    if isinstance(features, Feature):
+        return (features,)
+    try:
+        items = tuple(features)
+    except TypeError:
+        raise TypeError(f"features= takes Feature objects (a list, or a module of them), got "
+                        f"{type(features).__name__} {features!r}") from None
+    wrong = [f for f in items if not isinstance(f, Feature)]
+    if wrong:
+        raise TypeError(f"features= takes Feature objects (@knowfn.feature), got "
+                        f"{type(wrong[0]).__name__} {wrong[0]!r}")
+    return items
 
 
 def _rebuild(functions: tuple[KnowledgeFunction, ...], options: dict[str, Any],
