@@ -33,9 +33,9 @@ def make(name: str, *, seed: int | None = None, **kwargs: Any) -> Any:
         module, attr = target.split(":")
         try:
             factory = getattr(importlib.import_module(module), attr)
+            return factory(seed=seed, **kwargs)  # (env packages import their backends lazily)
         except ImportError as exc:
             raise KnowfnError(_missing(name, exc)) from None
-        return factory(seed=seed, **kwargs)
     import gymnasium as gym
 
     if name.startswith("ALE/"):

@@ -25,3 +25,15 @@ def test_breakout_without_ale_py_names_the_atari_extra(monkeypatch: pytest.Monke
     for name in ("breakout", "ALE/Breakout-v5"):
         with pytest.raises(KnowfnError, match=r"needs the 'ale_py' package.*knowfn\[atari\]"):
             envs.make(name)
+
+
+def test_a_backend_imported_inside_the_factory_names_its_extra(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import envs_breakout
+
+    def factory(**kw: Any) -> Any:
+        raise ImportError("No module named 'cv2'", name="cv2")
+
+    monkeypatch.setattr(envs_breakout, "make_env", factory)
+    with pytest.raises(KnowfnError, match=r"needs the 'cv2' package.*knowfn\[atari\]"):
+        envs.make("breakout")
