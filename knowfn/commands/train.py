@@ -64,6 +64,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="before training, measure each rule's effect on return (knowfn "
                         "play --ablate: EPISODES games per seed, 3 seeds, sticky 0.25 on "
                         "breakout) and keep it in RUN_DIR/ablation.json for knowfn report")
+    parser.add_argument("--algo", choices=("dqn", "sb3-dqn", "maskable-ppo"), default="dqn",
+                        help="dqn (knowfn's, default) or a Stable-Baselines3 agent through "
+                        "knowfn.integrations (the sb3 extra): --set then takes the SB3 "
+                        "constructor's keywords; the run folder is the same")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--tensorboard", action="store_true",
                         help="also log to RUN_DIR/tensorboard (needs tensorboard installed)")
@@ -190,8 +194,44 @@ def build_config(args: argparse.Namespace, resumed: RunFolder | None) -> DQNConf
     return config
 
 
+def _train_sb3(args: argparse.Namespace) -> int:
+    """``--algo sb3-dqn|maskable-ppo``: :func:`knowfn.integrations.sb3.train` into the same
+    run folder layout, so report, compare and the HTML report read it."""
+    import knowfn.envs
+    from knowfn.errors import KnowfnError
+
+    for flag, given in (("--preset", args.preset), ("--config", args.config),
+                        ("--ablate", args.ablate), ("--resume", args.resume or None),
+                        ("--tensorboard", args.tensorboard or None)):
+        if given is not None:
+            raise KnowfnError(f"{flag} is for --algo dqn; with --algo {args.algo} give SB3's "
+                              f"keywords with --set NAME=VALUE (e.g. --set learning_rate=1e-3)")
+    if not args.rules and not args.no_tutor:
+        raise KnowfnError("give --rules FILE or --no-tutor")
+    try:
+        from knowfn.integrations import sb3
+    except ImportError as exc:
+        raise KnowfnError(f"--algo {args.algo} needs Stable-Baselines3 ({exc}); "
+                          f"pip install 'knowfn[sb3]'") from None
+    seed = args.seed or 0
+    env_kwargs = parse_kv(args.env_args, "--env-arg")
+
+    def make() -> Any:
+        return knowfn.envs.make(args.env, seed=seed, **env_kwargs)
+
+    make.__name__ = args.env  # the run folder records the env by this name
+    sb3.train(args.out, make, algo=args.algo, rules=args.rules, seed=seed,
+              steps=args.steps or 20_000, algo_kwargs=parse_kv(args.overrides, "--set"),
+              label=args.label, force=args.force, log=lambda m: print(m, file=sys.stderr))
+    print(f"trained {args.out} with {args.algo}: knowfn report {args.out}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     import warnings
+
+    if args.algo != "dqn":
+        return _train_sb3(args)
 
     from agents.overrides import RunLengthWarning
 
