@@ -11,24 +11,13 @@ a busy machine the second is the one to compare) with the CPU model; also times 
 from __future__ import annotations
 
 import argparse
-import platform
 import time
-from pathlib import Path
 
 import numpy as np
+from machine import cpu_name
 
 from envs_autoscale import make_env
 from envs_autoscale.model import step_batch
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def env_rate(scenario: str, steps: int) -> tuple[float, float]:
@@ -64,7 +53,7 @@ def main() -> None:
     print(f"env: {wall:,.0f} steps/s wall, {cpu:,.0f} steps per CPU second "
           f"({args.scenario}, {args.steps:,} steps, best of 3)")
     print(f"step_batch: {batch_rate(100_000):,.0f} states/s (one call, 100,000 states)")
-    print(f"CPU: {cpu_model()}")
+    print(f"CPU: {cpu_name()}")
 
 
 if __name__ == "__main__":

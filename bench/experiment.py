@@ -52,7 +52,6 @@ from experiment_results import (
     VARIANTS,
     Job,
     acceptance,
-    cpu_name,
     eval_names,
     load_evals,
     markdown,
@@ -60,6 +59,7 @@ from experiment_results import (
     read_json,
     summarise,
 )
+from machine import cpu_name
 
 ROOT = Path(__file__).resolve().parent.parent
 def _knowfn(*args: str) -> list[str]:

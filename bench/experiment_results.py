@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import math
-import platform
 import statistics
 from dataclasses import dataclass
 from pathlib import Path
@@ -183,15 +182,6 @@ def plot(jobs: list[Job], steps: int, path: Path) -> None:
     plot_curves(groups, path, window=20, level=90, steps=dict.fromkeys(groups, steps),
                 title="Breakout: DQN vs DQN + Tutor4RL (band: 90% CI over seeds)")
 
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def _fmt(mc: tuple[float, float]) -> str:

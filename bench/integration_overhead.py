@@ -13,7 +13,6 @@ inline features).
 from __future__ import annotations
 
 import argparse
-import platform
 import statistics
 import time
 from pathlib import Path
@@ -21,21 +20,12 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from machine import cpu_name
 
 import knowfn
 from knowfn.integrations import ConstrainMask, TutorAdvice
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def make(kind: str) -> Any:
@@ -78,7 +68,7 @@ def main() -> None:
         for k in kinds:
             results[k].append(steps_per_second(k, args.steps, actions))
     median = {k: statistics.median(v) for k, v in results.items()}
-    print(f"CPU: {cpu_model()}; CartPole-v1, {args.steps:,} steps, median of {args.repeats}")
+    print(f"CPU: {cpu_name()}; CartPole-v1, {args.steps:,} steps, median of {args.repeats}")
     names = {"bare": "bare env", "advice": "TutorAdvice", "mask": "ConstrainMask + action_masks()"}
     for k in kinds:
         extra = "" if k == "bare" else (

@@ -200,8 +200,9 @@ def _find_modules_here() -> None:
 def _import_file(path: Path, what: str) -> Any:
     """Import the Python file ``path`` as the module named by its stem (its folder goes on
     ``sys.path``, so its functions pickle by reference, e.g. into a forked update process)."""
-    import importlib.util
     import sys
+
+    from knowfn.rules.imports import exec_file_module
 
     if not path.is_file():
         raise KnowfnError(f"{what} {path}: no such Python file")
@@ -218,18 +219,11 @@ def _import_file(path: Path, what: str) -> Any:
     folder = str(path.resolve().parent)
     if folder not in sys.path:
         sys.path.append(folder)
-    spec = importlib.util.spec_from_file_location(name, path)
-    if spec is None or spec.loader is None:
-        raise KnowfnError(f"{what} {path}: cannot be loaded as a Python module")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
     try:
-        spec.loader.exec_module(module)
+        return exec_file_module(name, path)
     except (Exception, SystemExit) as exc:  # noqa: BLE001 - the file's own error
-        del sys.modules[name]
         raise KnowfnError(f"{what} {path}: running the file failed "
                           f"({type(exc).__name__}: {exc})") from None
-    return module
 
 
 def _from_module(module: Any, source: str, name: str, require_functions: bool,

@@ -81,15 +81,22 @@ def _load_local(module: str, path: Path) -> ModuleType:
     cached = sys.modules.get(unique)
     if cached is not None and _same_file(cached, path):
         return cached
-    spec = importlib.util.spec_from_file_location(unique, path)
+    return exec_file_module(unique, path)
+
+
+def exec_file_module(name: str, path: Path) -> ModuleType:
+    """Run the Python file ``path`` as the module ``name``, registered in ``sys.modules``
+    (so what it defines pickles by reference); a file that fails leaves no module behind.
+    Rule files' local imports and ``--rules my_rules.py`` (knowfn.sources) both load this way."""
+    spec = importlib.util.spec_from_file_location(name, path)
     if spec is None or spec.loader is None:
         raise ImportError(f"cannot load {path}")
     mod = importlib.util.module_from_spec(spec)
-    sys.modules[unique] = mod
+    sys.modules[name] = mod
     try:
         spec.loader.exec_module(mod)
     except BaseException:
-        sys.modules.pop(unique, None)
+        sys.modules.pop(name, None)
         raise
     return mod
 

@@ -223,7 +223,7 @@ def test_every_format_keeps_the_new_columns() -> None:
 
 
 def test_to_pandas() -> None:
-    pd = pytest.importorskip("pandas", reason="pandas is an optional extra")
+    import pandas as pd  # an optional extra for users; the dev extra (make test, CI) brings it
     df = attach_effects(breakout_like(), ABLATION).to_pandas()
     assert isinstance(df, pd.DataFrame) and list(df.columns) == list(COLUMNS)
     assert df.loc[df["name"] == "saboteur_pushes_wrong", "effect"].item() == -23.4

@@ -103,16 +103,11 @@ def test_killed_sweep_resumes_to_identical_results(reference: tuple[Path, Path],
     assert _numbers(out) == _numbers(ref)
 
 
-def _ray_ok() -> bool:
-    try:
-        import ray  # noqa: F401
-    except ImportError:
-        return False
-    return True
+# Ray is an optional extra for users, but the dev extra (make test, CI) brings it: these
+# tests fail, not skip, without it.
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not _ray_ok(), reason="Ray is an optional extra: pip install 'knowfn[ray]'")
 def test_local_ray_gives_the_same_metrics(reference: tuple[Path, Path], tmp_path: Path) -> None:
     from knowfn.sweep import RayBackend
 
@@ -141,7 +136,7 @@ def _kill_parent_of_train(folder: Path) -> int | None:
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not _ray_ok() or sys.platform != "linux", reason="needs Ray and /proc")
+@pytest.mark.skipif(sys.platform != "linux", reason="finds the Ray worker's process in /proc")
 def test_a_dead_ray_worker_is_retried_and_resumes(reference: tuple[Path, Path],
                                                   tmp_path: Path) -> None:
     import threading
