@@ -245,28 +245,43 @@ def measured_choice(key: str, candidates: Mapping[str, Callable[[], None]], *,
                     repeats: int = 5, margin: float = 0.03) -> tuple[str, dict[str, float], bool]:
     """Time the candidates in alternating rounds (one warm-up call each, then ``repeats``
     rounds of one call each, so drift in the machine's speed hits all alike) and keep the
-    fastest by median; the first candidate (the default) stays unless another is more than
-    ``margin`` faster. Cached under ``key``. Returns (choice, seconds, from_cache)."""
+    fastest by its best round; the first candidate (the default) stays unless another is more
+    than ``margin`` faster. Cached under ``key``. Returns (choice, seconds, from_cache).
+
+    The clock is this process's CPU time when torch runs one thread (a sweep's runs, the
+    forked update): a choice cached for the machine must not depend on what else ran while
+    it was measured, and wall time on a shared core is mostly the other process's (two
+    concurrent runs here once measured 135 vs 116 ms and 119 vs 158 ms for the same pair).
+    With more threads the wall clock is what the threads save, so it is used then; the best
+    round, not the median, because interference only ever adds time."""
     cache = _read_cache()
     hit = cache.get(key)
     if isinstance(hit, dict) and hit.get("choice") in candidates:
         return str(hit["choice"]), dict(hit.get("seconds", {})), True
+    clock = time.process_time if _torch_threads() == 1 else time.perf_counter
     times: dict[str, list[float]] = {name: [] for name in candidates}
     for fn in candidates.values():
         fn()
     for _ in range(repeats):
         for name, fn in candidates.items():
-            start = time.perf_counter()
+            start = clock()
             fn()
-            times[name].append(time.perf_counter() - start)
-    seconds = {name: sorted(t)[len(t) // 2] for name, t in times.items()}
+            times[name].append(clock() - start)
+    seconds = {name: min(t) for name, t in times.items()}
     default = next(iter(candidates))
     best = min(seconds, key=seconds.__getitem__)
     choice = best if seconds[best] < seconds[default] * (1.0 - margin) else default
     cache[key] = {"choice": choice, "seconds": seconds, "cpu": cpu_info().model,
+                  "clock": "cpu" if clock is time.process_time else "wall",
                   "measured": time.strftime("%Y-%m-%d %H:%M:%S")}
     _write_cache(cache)
     return choice, seconds, False
+
+
+def _torch_threads() -> int:
+    import torch
+
+    return int(torch.get_num_threads())
 
 
 @dataclass(slots=True)

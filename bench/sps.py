@@ -132,6 +132,7 @@ def worker(kind: str, size: int, warmup: int, steps: int, buffer: int, threads: 
                        verbose=0)
         model.learn(total_timesteps=total, callback=clock())
         seconds = time.perf_counter() - clock.start
+        cpu = time.process_time() - clock.cpu
         updates = int(model._n_updates)
     else:
         import knowfn
@@ -144,11 +145,14 @@ def worker(kind: str, size: int, warmup: int, steps: int, buffer: int, threads: 
         tutor = knowfn.Tutor(knowfn.load_rules(RULES), seed=0) if kind == "tutor" else None
         agent = DQN(env, cfg, tutor=tutor)
         agent.learn(warmup)
-        started = time.perf_counter()
+        started, cpu0 = time.perf_counter(), time.process_time()
         agent.learn(steps)
         seconds = time.perf_counter() - started
+        cpu = time.process_time() - cpu0
         updates = agent.updates
-    return {"kind": kind, "sps": steps / seconds, "seconds": seconds, "updates": updates}
+    # CPU time of this process only: a forked update process's time is not in it
+    return {"kind": kind, "sps": steps / seconds, "seconds": seconds, "updates": updates,
+            "cpu_ms_per_step": cpu / steps * 1e3}
 
 
 def _load() -> str:

@@ -216,9 +216,11 @@ def test_measured_choice_keeps_the_faster_candidate_and_caches_it() -> None:
 
     seen: list[str] = []
 
-    def slow() -> None:
+    def slow() -> None:  # busy, not asleep: the clock may be CPU time
         seen.append("slow")
-        _time.sleep(0.01)
+        end = _time.perf_counter() + 0.01
+        while _time.perf_counter() < end:
+            pass
 
     def fast() -> None:
         seen.append("fast")
@@ -346,3 +348,31 @@ def test_the_direct_huber_kernel_is_torchs_smooth_l1_loss() -> None:
     q, t = torch.randn(64, requires_grad=True), torch.randn(64)
     assert torch.equal(torch._C._nn.smooth_l1_loss(q, t, learner._MEAN, 1.0),  # type: ignore[arg-type]
                        F.smooth_l1_loss(q, t, beta=1.0))
+
+
+def test_measured_choice_counts_cpu_time_not_time_spent_waiting_for_a_core(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # "preempted" spends its round off the CPU (as when another process holds the core):
+    # with one torch thread that time is not its cost, so it is not judged the slower one
+    import time as _time
+
+    monkeypatch.setattr(speed, "_torch_threads", lambda: 1)
+    monkeypatch.setattr(speed, "cache_path", lambda: Path("/nonexistent-dir/x.json"))
+
+    def preempted() -> None:
+        _time.sleep(0.02)
+
+    def busy() -> None:
+        end = _time.process_time() + 0.005
+        while _time.process_time() < end:
+            pass
+
+    choice, seconds, cached = speed.measured_choice("k", {"busy": busy, "preempted": preempted},
+                                                    repeats=3)
+    assert (choice, cached) == ("preempted", False)
+    assert seconds["preempted"] < 0.005 <= seconds["busy"]
+    # with more threads the wall clock decides, and then waiting counts
+    monkeypatch.setattr(speed, "_torch_threads", lambda: 2)
+    choice, seconds, _ = speed.measured_choice("k2", {"preempted": preempted, "busy": busy},
+                                               repeats=3)
+    assert choice == "busy" and seconds["preempted"] >= 0.02
