@@ -13,7 +13,13 @@ plays the run's tutor under the same epsilon and masks as the learned policy (it
 action, a random allowed action where it advises none); it needs no checkpoint and writes no
 eval.json, which stays the learned policy's. ``--sticky P`` evaluates under ALE's sticky
 actions (Machado et al. 2018): the paper's Breakout is deterministic, so ten games of a greedy
-policy can be one game ten times.
+policy can be one game ten times. It is ALE's ``repeat_action_probability``, so any other env
+(CartPole, autoscale) is an error, never a keyword passed on.
+
+``--video out.mp4`` also records the first episode (``--video-episodes N``: the first N, in
+one file) with Gymnasium's ``RecordVideo`` (:mod:`knowfn.video`; the ``video`` extra): the
+env is made with ``render_mode="rgb_array"``, and the file lands at exactly the path given.
+The path and the encoder are checked before anything is loaded or played.
 """
 
 from __future__ import annotations
@@ -58,6 +64,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="play the run's tutor (or --rules) instead of the learned "
                         "policy: its action where it advises one, else a random allowed "
                         "action, under the same epsilon; masks apply. Writes no eval.json")
+    parser.add_argument("--video", metavar="FILE.mp4", type=_args.path, default=None,
+                        help="also record the first episode into this MP4 file (Gymnasium's "
+                        "RecordVideo; needs pip install 'knowfn[video]')")
+    parser.add_argument("--video-episodes", type=_args.at_least(1), default=None, metavar="N",
+                        help="with --video: record the first N episodes, one after the other "
+                        "in the one file (default 1; at most --episodes)")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
@@ -73,21 +85,20 @@ def _sticky(text: str) -> float:
 def _env_kwargs(name: str, kwargs: dict[str, Any], sticky: float | None,
                 where: str) -> dict[str, Any]:
     """The run's env keywords with ``--sticky`` under the name the env's factory takes:
-    ``sticky_actions`` for knowfn's own factories (breakout), ``repeat_action_probability``
-    for Gymnasium's ALE ids; any other env has no sticky actions, which is an error."""
-    import knowfn.envs
+    ``sticky_actions`` for knowfn's breakout, ``repeat_action_probability`` for Gymnasium's
+    ALE ids; any other env has no sticky actions, which is an error."""
+    from knowfn.commands.config import is_atari_env
     from knowfn.errors import KnowfnError
 
     if sticky is None:
         return kwargs
-    if name.lower() in knowfn.envs.FACTORIES:
-        return {**kwargs, "sticky_actions": sticky}
+    if not is_atari_env(name):
+        raise KnowfnError(f"--sticky {sticky:g} is ALE's repeat_action_probability; {name!r} "
+                          f"(the run's env, {where}) is not an Atari env (--sticky is for "
+                          f"Atari envs only: breakout or an ALE/... id); leave it out")
     if name.startswith("ALE/"):
         return {**kwargs, "repeat_action_probability": sticky}
-    raise KnowfnError(f"--sticky {sticky:g}: the run's env {name!r} ({where}) has no sticky "
-                      f"actions; --sticky applies to Atari envs only ("
-                      f"{', '.join(sorted(knowfn.envs.FACTORIES))} or an ALE/... id): leave it "
-                      f"out")
+    return {**kwargs, "sticky_actions": sticky}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -95,6 +106,7 @@ def run(args: argparse.Namespace) -> int:
 
     from agents import AgentError
     from agents.run import RunFolder, load_agent
+    from knowfn import video
     from knowfn.commands.train import make_env
     from knowfn.errors import KnowfnError
     from knowfn.runs import EVAL_FILE, RUN_FILE
@@ -103,6 +115,8 @@ def run(args: argparse.Namespace) -> int:
     if args.tutor_alone and args.no_masks:
         raise KnowfnError("--tutor-alone plays the tutor, whose advice always respects its "
                           "constrain masks: drop --no-masks (or --tutor-alone)")
+    target, video_episodes = video.options(args.video, args.video_episodes, args.episodes)
+    recording: Any = None
     try:
         folder = RunFolder(args.run_dir)
         info = folder.info()
@@ -119,8 +133,14 @@ def run(args: argparse.Namespace) -> int:
         if args.tutor_alone and tutor is None:
             raise KnowfnError(f"{folder.path} was trained without a tutor: --tutor-alone "
                               f"needs one, name it with --rules FILE")
+        if target is not None:
+            kwargs = {**kwargs, **video.render_kwargs(info["env"])}
         env = make_env(info["env"], config.seed + 1, kwargs,
                        "--sticky" if args.sticky is not None else where)
+        if target is not None:
+            video.check_renders(env, info["env"])
+            recording = video.Recording(env, target, video_episodes)
+            env = recording.env
         eps = config.eval_epsilon if args.epsilon is None else args.epsilon
         seed = config.seed + 1 if args.seed is None else args.seed
         if args.tutor_alone:
@@ -129,19 +149,28 @@ def run(args: argparse.Namespace) -> int:
             agent = load_agent(folder.path, env, tutor)
             returns = agent.evaluate(args.episodes, epsilon=eps, env=env,
                                      use_masks=not args.no_masks, seed=seed)
-    except AgentError as exc:
-        raise KnowfnError(str(exc)) from None
+        written = recording.finish() if recording is not None else None
+    except BaseException as exc:
+        if recording is not None:
+            recording.discard()
+        if isinstance(exc, AgentError):
+            raise KnowfnError(str(exc)) from None
+        raise
     mean = statistics.fmean(returns)
     std = statistics.stdev(returns) if len(returns) > 1 else 0.0
     result = {"episodes": len(returns), "returns": returns, "mean": mean, "std": std,
               "epsilon": eps, "masks": tutor is not None, "steps_trained": info.get("steps_done"),
               "policy": "tutor" if args.tutor_alone else "learned", "sticky": args.sticky}
+    if written is not None:
+        result["video"] = str(written.path)
     if not all(math.isfinite(r) for r in returns):
         raise KnowfnError(f"the env returned a non-finite episode return ({returns}); "
                           f"nothing was written")
     if not args.tutor_alone:
         folder.write_evaluation(result)
     if args.json:
+        if written is not None:
+            print(written, file=sys.stderr)  # (stdout is the JSON)
         print(json.dumps(result))
         return 0
     masks = "with the tutor's constrain masks" if tutor is not None else "no masks"
@@ -159,6 +188,8 @@ def run(args: argparse.Namespace) -> int:
         returns) > 1 else 0.0
     print(f"mean {mean:.2f} ± {ci:.2f} (90% CI), std {std:.2f}, min {min(returns):g}, "
           f"max {max(returns):g}")
+    if written is not None:
+        print(written)
     return 0
 
 

@@ -21,6 +21,9 @@ each of ``--seeds`` seeds (``--seed``, ``--seed``+1, ...), paired, with a 90% in
 ``--shapley N`` samples Shapley values instead (automatic above 10 rules). The paper's
 Breakout is deterministic, so there the ablation plays with sticky actions 0.25 unless
 ``--sticky`` says otherwise (and says so), or every seed would replay one game.
+
+``--video out.mp4`` records the first game (``--video-episodes N``: the first N, in one file)
+with Gymnasium's ``RecordVideo``, as ``knowfn eval --video`` does (:mod:`knowfn.video`).
 """
 
 from __future__ import annotations
@@ -67,6 +70,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--format", choices=("table", "markdown", "json", "csv"),
                         default="table", help="format of the report (default table; with "
                                               "--ablate: table or json)")
+    parser.add_argument("--video", metavar="FILE.mp4", type=_args.path, default=None,
+                        help="also record the first game into this MP4 file (Gymnasium's "
+                             "RecordVideo; needs pip install 'knowfn[video]')")
+    parser.add_argument("--video-episodes", type=_args.at_least(1), default=None, metavar="N",
+                        help="with --video: record the first N games into the one file "
+                             "(default 1; at most --episodes)")
     parser.add_argument("--ablate", action="store_true",
                         help="instead of the games: the effect of each rule on the return "
                              "(each left out in turn, on the same games; 90%% interval over "
@@ -214,22 +223,38 @@ def run(args: argparse.Namespace) -> int:
     import random
 
     import knowfn
-    from knowfn import envs
+    from knowfn import envs, video
+    from knowfn.errors import KnowfnError
 
     _check_ablate_options(args)
+    if args.ablate and (args.video is not None or args.video_episodes is not None):
+        raise KnowfnError("--video records games played, and --ablate plays many variants "
+                          "of them: drop one of the two")
+    target, video_episodes = video.options(args.video, args.video_episodes, args.episodes)
     functions, actions = _load(args.rules)
     selected = _select(functions, args.only, args.rules)
     tutor = knowfn.Tutor(selected, actions=actions, seed=args.seed)
     if args.ablate:
         return _ablate(args, selected, tutor.actions)
-    env = envs.make(args.env, seed=None, **_env_options(args))
-    _check_actions(tutor.actions, envs.action_names(env), args.rules, args.env)
+    render = video.render_kwargs(args.env) if target is not None else {}
+    env = envs.make(args.env, seed=None, **_env_options(args), **render)
+    recording: Any = None
+    try:
+        _check_actions(tutor.actions, envs.action_names(env), args.rules, args.env)
+        if target is not None:
+            video.check_renders(env, args.env)
+            recording = video.Recording(env, target, video_episodes)
+            env = recording.env
+    except BaseException:
+        env.close()
+        raise
     if args.env.lower() == "breakout" and not args.sticky and args.fallback == "noop":
         print("note: the paper's Breakout is deterministic: games (and --seed) differ only "
               "where the tutor breaks a tie, often nowhere; --sticky 0.25 (or --fallback "
               "random) makes games differ", file=sys.stderr)
     rng = random.Random(args.seed)
     scores: list[float] = []
+    written = None
     try:
         for game in range(args.episodes):
             played = _playing.play_game(tutor, env, seed=args.seed if game == 0 else None,
@@ -239,11 +264,20 @@ def run(args: argparse.Namespace) -> int:
             print(f"game {game + 1}: score {played.score:g} ({played.steps} steps{capped})",
                   flush=True)
             scores.append(played.score)
+        if recording is not None:
+            written = recording.finish()
+    except BaseException:
+        if recording is not None:
+            recording.discard()
+        raise
     finally:
-        env.close()
+        if recording is None:
+            env.close()
     mean = sum(scores) / len(scores)
     print(f"mean score over {len(scores)} games: {mean:.2f} "
           f"(min {min(scores):g}, max {max(scores):g})")
+    if written is not None:
+        print(written)
     print()
     print(_args.escape_controls(_format(tutor.report(), args.format)))
     sys.stdout.flush()

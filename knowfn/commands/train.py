@@ -41,7 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "cpu = Table 1 scaled to --steps)")
     parser.add_argument("--config", metavar="FILE.yaml", type=_args.path,
                         help="hyperparameters from a YAML file of DQNConfig fields (SB3's "
-                        "names too; a run's config.json works): on top of the preset, under "
+                        "names too; a run's config.json works; an RL Zoo hyperparams file "
+                        "keyed by env id: its --env section): on top of the preset, under "
                         "--set (knowfn config show prints one)")
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="NAME=VALUE", help="override a DQNConfig field, e.g. "
@@ -160,7 +161,8 @@ def make_env(name: str, seed: int, kwargs: dict[str, Any], where: str) -> Any:
 
 
 def build_config(args: argparse.Namespace, resumed: RunFolder | None) -> DQNConfig:
-    """The run's DQNConfig: preset (or the resumed run's own config) < ``--config`` file <
+    """The run's DQNConfig: preset (or the resumed run's own config) < ``--config`` file (its
+    section for ``--env`` where it is RL Zoo's layout; its notes printed as warnings) <
     ``--set`` < ``--steps``/``--seed``, applied as one change so no intermediate value is
     checked; decays given as fractions become step counts (the run folder records those).
     Run-length warnings (a warm-up or decay longer than the run) are printed once."""
@@ -169,9 +171,18 @@ def build_config(args: argparse.Namespace, resumed: RunFolder | None) -> DQNConf
     from agents import DQNConfig
     from agents.config import PRESETS
     from agents.overrides import RunLengthWarning, run_length_problems
-    from knowfn.commands.config import read_file
+    from knowfn.commands import config as config_file
 
-    changes: dict[str, Any] = read_file(args.config) if args.config else {}
+    changes: dict[str, Any] = {}
+    if args.config:  # a flat file of fields, or RL Zoo's sections keyed by env id
+        read = config_file.read(args.config, env=args.env,
+                                env_kwargs=parse_kv(args.env_args, "--env-arg"))
+        if read.section is not None:
+            print(f"knowfn train: --config {args.config}: section {read.section!r} for --env "
+                  f"{args.env}", file=sys.stderr)
+        for note in read.notes:
+            print(f"knowfn train: warning: {note}", file=sys.stderr)
+        changes = dict(read.values)
     named = changes.get("preset")  # a config file may name the preset it starts from
     preset = args.preset or (named if named in PRESETS else None)
     changes.update(DQNConfig.parse_overrides(args.overrides))
