@@ -27,6 +27,7 @@ from knowfn.errors import KnowfnError
 
 COMMANDS: tuple[str, ...] = (
     "check", "schema", "list", "play", "train", "eval", "report", "compare", "config", "sweep",
+    "scorecard",
 )
 
 
