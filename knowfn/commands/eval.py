@@ -129,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
         where = f"{folder.file(RUN_FILE)} env_kwargs"
         kwargs = _env_kwargs(info["env"], dict(info.get("env_kwargs") or {}), args.sticky,
                              f"{folder.file(RUN_FILE)}")
-        tutor = _tutor(args, folder, info, config.seed)
+        tutor = run_tutor(args, folder, info, config.seed)
         if args.tutor_alone and tutor is None:
             raise KnowfnError(f"{folder.path} was trained without a tutor: --tutor-alone "
                               f"needs one, name it with --rules FILE")
@@ -222,7 +222,7 @@ def _play_tutor(tutor: Any, env: Any, episodes: int, epsilon: float, seed: int) 
     return play(policy, env, episodes, seed=seed)
 
 
-def _tutor(args: argparse.Namespace, folder: Any, info: dict[str, Any], seed: int) -> Any:
+def run_tutor(args: argparse.Namespace, folder: Any, info: dict[str, Any], seed: int) -> Any:
     """The tutor whose constrain masks apply while playing (None: no masks). See the module
     docstring for when the run folder's own rules may import Python."""
     from knowfn.commands.train import load_tutor

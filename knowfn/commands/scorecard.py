@@ -194,7 +194,7 @@ def _masks(args: argparse.Namespace, run_dir: str, info: dict[str, Any],
     # under eval's trust rules (a copy that imports Python needs --trust-run-rules)
     how = argparse.Namespace(rules=named, no_masks=False, trust_run_rules=args.trust_run_rules)
     try:
-        tutor = eval_command._tutor(how, RunFolder(run_dir), info, seed)
+        tutor = eval_command.run_tutor(how, RunFolder(run_dir), info, seed)
     except KnowfnError as exc:
         hint = ""
         if "--trust-run-rules" in str(exc) and info.get("rules_file"):
