@@ -43,6 +43,23 @@ def shipped_rules() -> dict[str, Path]:
     return {p.stem: p for p in sorted(SHIPPED.glob("*.yaml"))} if SHIPPED.is_dir() else {}
 
 
+def shipped_with_text(path: str | Path) -> Path | None:
+    """The shipped rule file whose bytes equal ``path``'s, or None. A run folder's copy of a
+    shipped file may then be loaded as that file: its imports (``envs_autoscale.features``)
+    are the installed package's own code, not something the folder asks to run."""
+    try:
+        text = Path(path).read_bytes()
+    except OSError:
+        return None
+    for shipped in shipped_rules().values():
+        try:
+            if shipped.read_bytes() == text:
+                return shipped
+        except OSError:
+            continue
+    return None
+
+
 def is_python_file(source: str) -> bool:
     return Path(source).suffix == ".py"
 

@@ -5,8 +5,10 @@ anyone may have edited, so eval never imports Python because the folder says so:
 names a Python module as the rules (``"rules_file": "python:..."``), or the rules copy imports
 modules (``features.import``), eval stops with a message saying so, unless the user names the
 rules (``--rules SOURCE``), trusts the folder (``--trust-run-rules``), or evaluates without
-masks (``--no-masks``). Everything eval writes (eval.json) is checked for writability before
-the first episode is played.
+masks (``--no-masks``). A copy that is a shipped rule file byte for byte
+(``rules/autoscale.yaml`` imports ``envs_autoscale.features``) loads as that shipped file: the
+installed package's code. Everything eval writes (eval.json) is checked for writability
+before the first episode is played.
 
 Two options make "the agent beats its tutor" a fair comparison (issue 15): ``--tutor-alone``
 plays the run's tutor under the same epsilon and masks as the learned policy (its advised
@@ -228,7 +230,7 @@ def run_tutor(args: argparse.Namespace, folder: Any, info: dict[str, Any], seed:
     from knowfn.commands.train import load_tutor
     from knowfn.errors import KnowfnError
     from knowfn.runs import RULES_COPY, RUN_FILE
-    from knowfn.sources import MODULE_PREFIX, PYFILE_PREFIX
+    from knowfn.sources import MODULE_PREFIX, PYFILE_PREFIX, shipped_with_text
 
     if args.no_masks:
         return None
@@ -260,6 +262,8 @@ def run_tutor(args: argparse.Namespace, folder: Any, info: dict[str, Any], seed:
         tutor, rules = load_tutor(str(copy), seed=seed)
     elif source.startswith(MODULE_PREFIX):
         tutor, rules = load_tutor(source, seed=seed)
+    elif (shipped := None if args.trust_run_rules else shipped_with_text(copy)) is not None:
+        tutor, rules = load_tutor(str(shipped), seed=seed)  # a shipped file, byte for byte
     else:
         try:
             tutor, rules = load_tutor(source, seed=seed, copy=copy,

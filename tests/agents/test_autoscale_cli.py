@@ -42,10 +42,9 @@ def test_train_report_eval_compare(runs: tuple[Path, Path],
     assert main(["report", str(tutored)]) == 0
     table = capsys.readouterr().out
     assert "breach_scale_up" in table and "down1_over_ceiling" in table
-    # the run's copy of rules/autoscale.yaml imports envs_autoscale.features: eval says so
-    assert main(["eval", str(tutored), "--episodes", "1"]) == 1
-    assert "--trust-run-rules" in capsys.readouterr().err
-    for run, extra in ((tutored, ["--trust-run-rules"]), (plain, [])):
+    # the run's copy of rules/autoscale.yaml imports envs_autoscale.features; it is the
+    # shipped file byte for byte, so eval loads it as that (no --trust-run-rules needed)
+    for run, extra in ((tutored, []), (tutored, ["--trust-run-rules"]), (plain, [])):
         assert main(["eval", str(run), "--episodes", "1", "--json", *extra]) == 0
         result = json.loads(capsys.readouterr().out)
         assert result["masks"] is (run == tutored) and result["episodes"] == 1
@@ -95,7 +94,6 @@ def test_scorecard_of_learned_rules_and_baselines(runs: tuple[Path, Path], tmp_p
 @pytest.mark.slow
 def test_scorecard_refuses_bad_input_clearly(runs: tuple[Path, Path], tmp_path: Path,
                                              capsys: pytest.CaptureFixture[str]) -> None:
-    tutored, _ = runs
     cartpole = tmp_path / "cartpole"
     cartpole.mkdir()
     (cartpole / "run.json").write_text(json.dumps({"env": "CartPole-v1", "seed": 0}))
@@ -105,7 +103,6 @@ def test_scorecard_refuses_bad_input_clearly(runs: tuple[Path, Path], tmp_path: 
         ([str(tmp_path)], "not a run folder"),
         (["--baselines", "hpa,hpa-calibratd"], "did you mean 'hpa-calibrated'?"),
         (["--scenarios", "eval-flsh"], "did you mean 'eval-flash'?"),
-        ([str(tutored), "--baselines", "none"], "--trust-run-rules"),  # (untrusted copy)
         (["--baselines", "none"], "nothing to score"),
         # --out is checked before anything plays
         (["--baselines", "hpa", "--out", str(tmp_path / "no" / "card.md")], "does not exist"),
@@ -116,3 +113,29 @@ def test_scorecard_refuses_bad_input_clearly(runs: tuple[Path, Path], tmp_path: 
         err = capsys.readouterr().err
         assert err.startswith("knowfn scorecard: error: ") and said in err, err
         assert "Traceback" not in err
+
+
+@pytest.mark.slow
+def test_a_copy_that_is_not_a_shipped_file_needs_trust_to_import(
+        runs: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # a run trained with the user's own edit of the rules: its copy imports Python, and a run
+    # folder is data, so eval and scorecard refuse to import for it unless trusted
+    import hashlib
+    import shutil
+
+    tutored, _ = runs
+    run = tmp_path / "edited"
+    shutil.copytree(tutored, run)
+    text = (run / "rules.yaml").read_text() + "# the operator's own edit\n"
+    (run / "rules.yaml").write_text(text)
+    info = json.loads((run / "run.json").read_text())
+    info["rules_sha256"] = hashlib.sha256(text.encode()).hexdigest()
+    (run / "run.json").write_text(json.dumps(info))
+    capsys.readouterr()
+    assert main(["eval", str(run), "--episodes", "1"]) == 1
+    assert "--trust-run-rules" in capsys.readouterr().err
+    assert main(["scorecard", str(run), "--baselines", "none", "--scenarios", "eval-flash",
+                 "--seeds", "1"]) == 1
+    assert "--trust-run-rules" in capsys.readouterr().err
+    assert main(["eval", str(run), "--episodes", "1", "--json", "--trust-run-rules"]) == 0
+    assert json.loads(capsys.readouterr().out)["masks"] is True
