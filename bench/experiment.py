@@ -1,215 +1,352 @@
-"""The paper's experiment and issue 15's: plain DQN vs DQN + tutor on Breakout, over seeds.
+"""The paper's experiment and issue 15's: ``sweeps/breakout.yaml``, plus issue 15's checks.
 
-Runs every (variant, seed) as ``knowfn train`` in its own run folder — ``--jobs`` at a time,
-one torch thread each — then ``knowfn eval`` six ways (tau = 0, epsilon 0.05, 10 games, each in
-the deterministic paper env and under sticky actions, ``--sticky`` 0.25): the learned policy
-with the tutor's constrain masks, the learned policy with ``--no-masks``, and the tutor alone
-(``--tutor-alone``, the same epsilon and masks: "beats its tutor" is a fair comparison).
-Variants (``VARIANTS``): ``plain``; ``tutor-paper``, the paper's tutoring and nothing else
-(linear tau, per-step coin flip, no imitation, one-step TD, no pre-training); ``tutor``, the
-transfer defaults with ``rules/breakout.yaml``; ``follower``, the same defaults with the
-deliberately imperfect ``rules/breakout-follower.yaml``. It writes, into ``--out``:
+The experiment is a sweep (docs/sweep.md): ``knowfn sweep sweeps/breakout.yaml --publish
+docs/experiment`` trains every (variant, seed), evaluates each run six ways and writes the
+table (training return over the first 25/50/100% of steps, the evaluations, the handover
+windows, the rules' weights; mean ± 90% CI over seeds) and the curves. This script is a thin
+call of the same thing (:func:`knowfn.sweep.run_sweep`, local backend) that adds only what is
+issue 15's: its acceptance points, checked on the sweep's own results (``results.json``), in
+``acceptance.md`` / ``acceptance.json`` beside them:
 
-* ``curves.png`` — mean episode reward vs steps, rolling mean of 20 episodes, 90% confidence
-  band over seeds (the paper's Figure 3 style);
-* ``results.md`` — the protocol, mean training reward over the first 25% / 50% / 100% of
-  steps and its ratio to the plain agent (the "3× early" claim), the six evaluations, the
-  handover dip (``bench/handover_dip.py``: training return over the 10% of steps after tau
-  reaches 0 vs the 10% before), whether issue 15's acceptance points hold, and which rules
-  the tutored agents came to trust;
-* ``results.json`` — the same numbers, raw; the run folders keep the raw metrics and each
-  run's evaluations (``experiment-evals.json``; eval.json is the masked deterministic one).
+* tutor: the learned policy alone scores ≥ 30 (deterministic env, and under sticky actions);
+* tutor ≥ 3× plain, learned policy alone, over the seeds both have;
+* follower: its learned policy alone ≥ its tutor alone (the same seeds);
+* tutor and follower: training return over the first 25% of steps ≥ 10× plain's, ≥ plain's
+  in each of the 10 windows after the handover, and no handover dip (the 10% of steps after
+  tau reaches 0 ≥ the 10% before, mean over seeds).
 
-Resumable: a trained run is not trained again, an evaluation already in its
-``experiment-evals.json`` at the run's step count is not played again, and an interrupted
-run resumes from its checkpoint (``knowfn train`` does that by itself). Protocol:
-``docs/experiment.md``.
+Three ways in::
 
-    python bench/experiment.py --steps 100000 --seeds 3 --jobs 2 --out runs/experiment \\
-        --publish docs/experiment
-    python bench/experiment.py --paper ...     # Table 1 as published: 1.75M steps per run
+    # the checks on a finished sweep's own results (after knowfn sweep sweeps/breakout.yaml)
+    python bench/experiment.py --from runs/experiment --publish docs/experiment
+    # run (or finish: finished runs are reused, interrupted ones resume) a sweep, then check
+    python bench/experiment.py --steps 30000 --seeds 1 --variants tutor,plain --out runs/x
+    # one table and the checks over the finished runs of several sweep folders, and runs kept
+    # only as a record (VARIANT:SEED:FILE, e.g. docs/experiment/breakout_100k_seed0.json)
+    python bench/experiment.py --from runs/a --from runs/b --record tutor:0:FILE --out runs/all
+
+Without ``--steps``/``--seeds``/``--variants``/``--paper``/``--set`` the sweep file is run as
+it is; with them a derived sweep file is written to ``OUT/experiment.yaml`` and run.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import json
-import os
-import shutil
-import subprocess
+import math
+import re
+import statistics
 import sys
-import time
-from concurrent.futures import ThreadPoolExecutor
+import tempfile
 from pathlib import Path
 from typing import Any
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from experiment_results import (
-    DEFAULT_VARIANTS,
-    EVALS,
-    EVALS_FILE,
-    VARIANTS,
-    Job,
-    acceptance,
-    eval_names,
-    load_evals,
-    markdown,
-    plot,
-    read_json,
-    summarise,
-)
-from machine import cpu_name
+import yaml
 
 ROOT = Path(__file__).resolve().parent.parent
-def _knowfn(*args: str) -> list[str]:
-    return [sys.executable, "-m", "knowfn", *args]
+sys.path.insert(0, str(ROOT))
+
+from knowfn.rules import RuleError  # noqa: E402
+from knowfn.rules.loader import read_document  # noqa: E402
+from knowfn.sweep import (  # noqa: E402
+    LocalBackend,
+    ResultsError,
+    RunResult,
+    aggregate,
+    finished,
+    load_sweep,
+    plan,
+    publish,
+    run_sweep,
+)
+
+SPEC = ROOT / "sweeps" / "breakout.yaml"
+ENVS = ("det", "sticky")
+DERIVED = "experiment.yaml"
+ACCEPTANCE = ("acceptance.md", "acceptance.json")
 
 
-def _run(cmd: list[str], log: Any, env: dict[str, str], what: str,
-         job: Job) -> tuple[str, float]:
-    """Run ``cmd`` (stderr to the log), return (stdout, seconds); raise if it fails."""
-    log.write(f"$ {' '.join(cmd)}\n")
-    log.flush()
-    t0 = time.perf_counter()
-    proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=log, env=env, cwd=ROOT,
-                          text=True)
-    log.write(proc.stdout)
-    log.flush()
-    if proc.returncode != 0:
-        raise RuntimeError(f"{job.variant} seed {job.seed}: {what} `{' '.join(cmd)}` exited "
-                           f"{proc.returncode}; see {job.folder / 'experiment.log'}")
-    return proc.stdout, time.perf_counter() - t0
+# ---------------------------------------------------------------------- the sweep to run
+def derived_spec(spec: Path, args: argparse.Namespace) -> dict[str, Any] | None:
+    """The sweep file's data with the command line's changes (None: no change asked)."""
+    if not (args.steps or args.seeds or args.first_seed is not None or args.variants
+            or args.seeds_for or args.set or args.paper):
+        return None
+    data = copy.deepcopy(read_document(spec).data)
+    base = spec.resolve().parent
+    if args.paper:
+        data["preset"] = "paper"
+        data["steps"] = 1_750_000
+    if args.steps:
+        data["steps"] = args.steps
+    if args.seeds:
+        data["seeds"] = args.seeds
+    if args.first_seed is not None:
+        if isinstance(data.get("seeds"), list):
+            data["seeds"] = len(data["seeds"])
+        data["first_seed"] = args.first_seed
+    variants = data["variants"]
+    if args.variants:
+        names = [v.strip() for v in args.variants.split(",") if v.strip()]
+        known = [v["name"] for v in variants]
+        unknown = [n for n in names if n not in known]
+        if unknown:
+            raise SystemExit(f"bench/experiment.py: unknown variants {unknown}; {spec} has "
+                             f"{known}")
+        variants = [next(v for v in variants if v["name"] == n) for n in names]
+    per = {}
+    for item in args.seeds_for:
+        name, _, n = item.partition("=")
+        if name not in {v["name"] for v in variants} or not n.isdigit():
+            raise SystemExit(f"bench/experiment.py: --seeds-for expects VARIANT=N with a "
+                             f"variant of the sweep, got {item!r}")
+        per[name] = int(n)
+    for v in variants:
+        if v.get("rules"):
+            v["rules"] = str((base / v["rules"]).resolve())  # the derived file lives elsewhere
+        if v["name"] in per:
+            v["seeds"] = per[v["name"]]
+        if args.paper:
+            v.pop("preset", None)
+    data["variants"] = variants
+    for item in args.set:
+        key, eq, value = item.partition("=")
+        if not eq:
+            raise SystemExit(f"bench/experiment.py: --set expects NAME=VALUE, got {item!r}")
+        data.setdefault("set", {})[key] = yaml.safe_load(value)
+    data.pop("out", None)
+    return data
 
 
-def run_job(job: Job, args: argparse.Namespace) -> dict[str, Any]:
-    """Train (unless trained) then evaluate (what is not evaluated yet) one run; returns its
-    wall times. Logs go to the run folder."""
-    rules, sets = VARIANTS[job.variant]
-    evals = load_evals(job)
+def sweep_for(args: argparse.Namespace) -> Any:
+    """The sweep to run, validated (set: entries against DQNConfig too); a derived file is
+    written to OUT/experiment.yaml (to a scratch folder with --dry-run)."""
+    from knowfn.commands.sweep import validate
 
-    def steps_done() -> int:
-        return int(read_json(job.folder / "run.json").get("steps_done") or 0)
-
-    def todo() -> list[str]:  # an evaluation of fewer steps (a run since extended) is redone
-        return [n for n in eval_names(job)
-                if (evals.get(n) or {}).get("steps_trained") != steps_done()]
-
-    trained = steps_done() >= args.steps
-    if trained and not todo():
-        return {"skipped": True}
-    job.folder.mkdir(parents=True, exist_ok=True)
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    times: dict[str, Any] = {"eval": 0.0}
-    with open(job.folder / "experiment.log", "a", encoding="utf-8") as log:
-        if not trained:
-            train = _knowfn("train", "--env", "breakout", "--steps", str(args.steps),
-                            "--seed", str(job.seed), "--out", str(job.folder), "--label",
-                            job.variant, "--preset", "paper" if args.paper else "cpu",
-                            "--threads", "1", "--no-progress",
-                            *(["--rules", rules] if rules else ["--no-tutor"]))
-            for s in (*sets, *args.set):
-                train += ["--set", s]
-            for e in args.env_arg:
-                train += ["--env-arg", e]
-            _, times["train"] = _run(train, log, env, "training", job)
-        names = todo()
-        for name in names:
-            kind, _, where = name.partition("@")
-            # name the rules: a run folder's copy may not import Python (envs_breakout)
-            cmd = _knowfn("eval", str(job.folder), "--episodes", str(args.eval_episodes),
-                          "--epsilon", str(args.eval_epsilon), "--json", *EVALS[kind],
-                          *(["--rules", rules] if rules and kind != "no-masks" else []),
-                          *(["--sticky", str(args.sticky)] if where == "sticky" else []))
-            out, seconds = _run(cmd, log, env, f"evaluation {name}", job)
-            times["eval"] += seconds
-            lines = [ln for ln in out.splitlines() if ln.startswith("{")]
-            evals[name] = json.loads(lines[-1])
-            tmp = job.folder / (EVALS_FILE + ".tmp")
-            tmp.write_text(json.dumps(evals, indent=2) + "\n")
-            tmp.replace(job.folder / EVALS_FILE)  # atomic: an interrupted eval is redone
-    train_min = f"train {times['train'] / 60:.1f} min, " if "train" in times else ""
-    print(f"  done {job.variant} seed {job.seed}: {train_min}{len(names)} evals "
-          f"{times['eval'] / 60:.1f} min", flush=True)
-    return times
+    data = derived_spec(args.spec, args)
+    if data is None:
+        return validate(str(args.spec))
+    where = Path(tempfile.mkdtemp(prefix="experiment-")) if args.dry_run else args.out
+    where.mkdir(parents=True, exist_ok=True)
+    path = where / DERIVED
+    text = yaml.safe_dump(data, sort_keys=False, allow_unicode=True)
+    path.write_text(f"# bench/experiment.py {' '.join(args.argv)}\n# from {args.spec}\n"
+                    + text, encoding="utf-8")
+    return validate(str(path))
 
 
+# -------------------------------------------------------------------- issue 15's checks
+def _n(x: Any) -> float:
+    return math.nan if x is None else float(x)
+
+
+def _common(a: dict[str, Any], b: dict[str, Any], name_a: str,
+            name_b: str) -> tuple[float, float]:
+    """Means over the seeds both rows have, of eval ``name_a`` of ``a`` and ``name_b`` of b."""
+    pa = (a["evals"].get(name_a) or {}).get("per_seed") or {}
+    pb = (b["evals"].get(name_b) or {}).get("per_seed") or {}
+    seeds = sorted(set(pa) & set(pb))
+    if not seeds:
+        return math.nan, math.nan
+    return (statistics.fmean(pa[s] for s in seeds), statistics.fmean(pb[s] for s in seeds))
+
+
+def acceptance(summary: dict[str, Any]) -> list[dict[str, Any]]:
+    """Issue 15's acceptance points, each with its numbers, on a sweep's summary
+    (results.json); ``holds`` is None where a variant it needs was not run."""
+    rows: list[dict[str, Any]] = []
+
+    def add(check: str, value: str, holds: bool | None, *nums: float) -> None:
+        rows.append({"check": check, "value": value,
+                     "holds": None if any(math.isnan(x) for x in nums) else holds})
+
+    tutor, plain, follower = (summary.get(v) for v in ("tutor", "plain", "follower"))
+    for env in ENVS:
+        if tutor:
+            m = _n(((tutor["evals"].get(f"learned@{env}") or {}).get("mean") or [None])[0])
+            add(f"tutor: learned policy alone ≥ 30 ({env})", f"{m:.2f}", m >= 30, m)
+        if tutor and plain:
+            t, p = _common(tutor, plain, f"learned@{env}", f"learned@{env}")
+            add(f"tutor ≥ 3× plain, learned policy alone, same seeds ({env})",
+                f"{t:.2f} vs {p:.2f}", t >= 3 * p and t > 0, t, p)
+        if follower:
+            f, ft = _common(follower, follower, f"learned@{env}", f"tutor-alone@{env}")
+            add(f"follower: learned policy alone ≥ its tutor alone ({env})",
+                f"{f:.2f} vs {ft:.2f}", f >= ft, f, ft)
+    for name in ("tutor", "follower"):
+        row = summary.get(name)
+        if row and plain:
+            t, p = _n(row["train_25"]["mean"][0]), _n(plain["train_25"]["mean"][0])
+            add(f"{name}: training return, first 25% ≥ 10× plain", f"{t:.2f} vs {p:.2f}",
+                t >= 10 * p and t > 0, t, p)
+            mine = (row.get("handover") or {}).get("after_handover") or []
+            base = (plain.get("handover") or {}).get("after_handover") or []
+            gaps = [_n(a) - _n(b) for a, b in zip(mine, base, strict=False)]
+            gaps = [g for g in gaps if not math.isnan(g)]
+            low = min(gaps) if gaps else math.nan
+            add(f"{name}: training return ≥ plain after the handover (each of "
+                f"{len(gaps)} windows)", f"lowest gap {low:+.2f}", low >= 0, low)
+        h = (row or {}).get("handover")
+        if h:
+            before, after = _n(h["before"][0]), _n(h["after"][0])
+            add(f"{name}: no handover dip (10% after ≥ 10% before, mean over seeds)",
+                f"{after:.2f} vs {before:.2f} (every seed: {h['no_dip_every_seed']})",
+                after >= before, after, before)
+    return rows
+
+
+def acceptance_markdown(rows: list[dict[str, Any]], source: str) -> str:
+    lines = ["# Issue 15's acceptance points", "",
+             f"On the sweep's results (`{source}`); – : a variant it needs was not run.", "",
+             "| check | numbers | holds |", "|---|---|---|"]
+    for a in rows:
+        holds = "–" if a["holds"] is None else ("yes" if a["holds"] else "**no**")
+        lines.append(f"| {a['check']} | {a['value']} | {holds} |")
+    return "\n".join(lines) + "\n"
+
+
+def check(out: Path, publish_to: Path | None) -> int:
+    """Write acceptance.md/json from ``out/results.json``; print them; copy if asked."""
+    results = out / "results.json"
+    summary = json.loads(results.read_text(encoding="utf-8"))["summary"]
+    rows = acceptance(summary)
+    (out / "acceptance.json").write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
+    (out / "acceptance.md").write_text(acceptance_markdown(rows, str(results)),
+                                       encoding="utf-8")
+    print((out / "acceptance.md").read_text(encoding="utf-8"))
+    if publish_to:
+        copied = publish(out, publish_to)
+        for name in ACCEPTANCE:
+            (publish_to / name).write_bytes((out / name).read_bytes())
+            copied.append(publish_to / name)
+        print("published: " + ", ".join(str(p) for p in copied))
+    return 0
+
+
+# ------------------------------------------------------------- runs kept only as records
+_WINDOW_AT = re.compile(r"\((\d+)k-(\d+)k\)")
+
+
+def legacy_record(path: Path, variant: str, seed: int) -> RunResult:
+    """A run record of an earlier session (docs/experiment/breakout_100k_seed0.json: its
+    ``evaluations`` and ``training_return`` windows, no episodes), or a RunResult record."""
+    data = json.loads(path.read_text(encoding="utf-8"))
+    if "windows" in data or "variant" in data:
+        return RunResult.from_record({"variant": variant, "seed": seed, **data}, str(path))
+    train = data.get("training_return") or {}
+    if "evaluations" not in data or not train:
+        raise SystemExit(f"bench/experiment.py: {path}: neither a run record "
+                         f"(RunResult.to_record) nor an earlier session's record "
+                         f"(evaluations, training_return)")
+    steps = re.search(r"([\d,]+) steps", str(data.get("run", "")))
+    record: dict[str, Any] = {
+        "variant": variant, "seed": seed, "source": str(path),
+        "steps": int(steps.group(1).replace(",", "")) if steps else 0,
+        "evals": data["evaluations"], "windows": {}, "tutored": variant != "plain"}
+    for key, value in train.items():
+        if key.startswith("first 25%"):
+            record["windows"]["train_25"] = value["mean"]
+        elif key.startswith("10% before"):
+            before = value["mean"]
+            at = _WINDOW_AT.search(key)
+            record["handover"] = {"handover_step": int(at.group(2)) * 1000 if at else 0,
+                                  "before": before, "after": None, "no_dip": None}
+    after = next((v["mean"] for k, v in train.items() if k.startswith("10% after")), None)
+    if "handover" in record and after is not None:
+        record["handover"].update(after=after, no_dip=after >= record["handover"]["before"])
+    return RunResult.from_record(record, str(path))
+
+
+def _record(spec: str) -> RunResult:
+    variant, _, rest = spec.partition(":")
+    seed, _, file = rest.partition(":")
+    if not (variant and seed.isdigit() and file):
+        raise SystemExit(f"bench/experiment.py: --record expects VARIANT:SEED:FILE, got "
+                         f"{spec!r}")
+    return legacy_record(Path(file), variant, int(seed))
+
+
+# ------------------------------------------------------------------------------- main
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--steps", type=int, default=None,
-                    help="agent steps per run (100,000; 1.75M with --paper)")
-    ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--first-seed", type=int, default=0)
-    ap.add_argument("--jobs", type=int, default=2,
-                    help="runs in parallel (one per core; an overlapped run also has an update "
-                         "process, so with --jobs = cores the cores stay busy either way)")
-    ap.add_argument("--variants", default=",".join(DEFAULT_VARIANTS),
-                    help=f"comma-separated, from {', '.join(VARIANTS)}")
+    ap.add_argument("--spec", type=Path, default=SPEC, help="the sweep file (default: %(default)s)")
+    ap.add_argument("--steps", type=int, default=None, help="steps per run (the file's: 100k)")
+    ap.add_argument("--seeds", type=int, default=None, help="seeds per variant (the file's)")
+    ap.add_argument("--first-seed", type=int, default=None)
+    ap.add_argument("--variants", default=None, help="comma-separated, of the sweep file's")
     ap.add_argument("--seeds-for", action="append", default=[], metavar="VARIANT=N",
-                    help="fewer (or more) seeds for one variant, e.g. tutor-margin=2")
-    ap.add_argument("--eval-episodes", type=int, default=10)
-    ap.add_argument("--eval-epsilon", type=float, default=0.05)
-    ap.add_argument("--sticky", type=float, default=0.25,
-                    help="ALE repeat-action probability of the sticky evaluations")
+                    help="fewer (or more) seeds for one variant")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="a DQNConfig override for every run")
-    ap.add_argument("--env-arg", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--paper", action="store_true",
-                    help="the paper's protocol: preset paper (Table 1) instead of cpu")
-    ap.add_argument("--out", type=Path, default=Path("runs/experiment"))
+                    help="the paper's protocol: preset paper (Table 1), 1.75M steps")
+    ap.add_argument("--jobs", type=int, default=None,
+                    help="cores to use (default: all; a Breakout run counts two)")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="sweep folder (default: the file's out, runs/experiment)")
+    ap.add_argument("--from", dest="sources", action="append", type=Path, default=[],
+                    metavar="SWEEP_DIR", help="no training: one table and the checks from the "
+                    "finished runs of these sweep folders (repeat it) into --out")
+    ap.add_argument("--record", action="append", default=[], metavar="VARIANT:SEED:FILE",
+                    help="with --from: one more run, kept only as a JSON record")
     ap.add_argument("--publish", type=Path, default=None,
-                    help="also copy curves.png, results.md and results.json here")
+                    help="also copy results.md/json, curves.png and acceptance.md/json here")
     ap.add_argument("--dry-run", action="store_true",
-                    help="print the runs this command would train and exit (the docs test "
-                         "checks every documented command this way)")
+                    help="validate and list the runs (done / to do); run nothing")
     args = ap.parse_args(argv)
-    if args.steps is None:
-        args.steps = 1_750_000 if args.paper else 100_000
-    args.out = args.out.resolve()  # the commands run in the repository root
-    names = [v.strip() for v in args.variants.split(",") if v.strip()]
-    unknown = [v for v in names if v not in VARIANTS]
-    if unknown:
-        ap.error(f"unknown variants {unknown}; choose from {list(VARIANTS)}")
-    n_seeds = {v: args.seeds for v in names}
-    for spec in args.seeds_for:
-        v, _, n = spec.partition("=")
-        if v not in n_seeds or not n.isdigit():
-            ap.error(f"--seeds-for expects VARIANT=N with a chosen variant, got {spec!r}")
-        n_seeds[v] = int(n)
-    # Interleave variants so that a cut-short experiment still has every variant's first seeds.
-    jobs = [Job(v, args.first_seed + s, args.out / v / f"seed{args.first_seed + s}")
-            for s in range(max(n_seeds.values())) for v in names if s < n_seeds[v]]
-    print(f"{len(jobs)} runs of {args.steps:,} steps, {args.jobs} at a time -> {args.out}")
+    args.argv = list(sys.argv[1:] if argv is None else argv)
+    command = "python bench/experiment.py " + " ".join(args.argv)
+    one = args.sources[0].resolve() if len(args.sources) == 1 else None
+    if one and not args.record and (args.out is None or args.out.resolve() == one):
+        if args.dry_run:  # the sweep's own results: only the checks, beside them
+            print(f"would check {one / 'results.json'}")
+            return 0
+        if not (one / "results.json").is_file():
+            print(f"bench/experiment.py: {one} has no results.json; run the sweep first "
+                  f"(knowfn sweep sweeps/breakout.yaml)", file=sys.stderr)
+            return 1
+        return check(one, args.publish)
+    if args.sources or args.record:
+        if not args.out:
+            ap.error("--from several folders (or --record) writes one table: give --out DIR")
+        if args.dry_run:
+            print(f"would combine {[str(s) for s in args.sources]} and {args.record} "
+                  f"into {args.out}")
+            return 0
+        records = [_record(r) for r in args.record]
+        try:
+            aggregate(args.sources, args.out, records=records, meta={"command": command})
+        except ResultsError as exc:
+            print(f"bench/experiment.py: {exc}", file=sys.stderr)
+            return 1
+        print((args.out / "results.md").read_text(encoding="utf-8"))
+        return check(args.out.resolve(), args.publish)
+    try:
+        if args.out is None:
+            default = load_sweep(args.spec).default_out()
+            args.out = default or ROOT / "runs" / "experiment"
+        args.out = args.out.resolve()
+        sweep = sweep_for(args)
+    except RuleError as exc:
+        for p in exc.problems:
+            print(p, file=sys.stderr)
+        return 1
+    jobs = plan(sweep, args.out)
+    print(f"{len(jobs)} runs of {sweep.spec.steps:,} steps -> {args.out}")
     if args.dry_run:
         for job in jobs:
-            print(f"  {job.variant} seed {job.seed} -> {job.folder}")
+            print(f"  {job.key:<28} {'done' if finished(job) else 'to do':<6} "
+                  f"{job.cpus} core(s)")
         return 0
-    t0 = time.perf_counter()
-    with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        times = list(pool.map(lambda j: run_job(j, args), jobs))
-    wall = (time.perf_counter() - t0) / 60
-    train_min = [t["train"] / 60 for t in times if "train" in t]
-    summary = summarise(jobs, args.steps)
-    meta = {"steps": args.steps, "jobs": args.jobs, "eval_episodes": args.eval_episodes,
-            "eval_epsilon": args.eval_epsilon, "sticky": args.sticky,
-            "acceptance": acceptance(summary),
-            "command": "python bench/experiment.py " + " ".join(argv or sys.argv[1:]),
-            "machine": f"{cpu_name()}, {os.cpu_count()} cores, no GPU",
-            "wall_minutes": wall,
-            "run_minutes": (f"{min(train_min):.0f}–{max(train_min):.0f} min training"
-                            if train_min else "resumed from finished runs")}
-    args.out.mkdir(parents=True, exist_ok=True)
-    plot(jobs, args.steps, args.out / "curves.png")
-    (args.out / "results.md").write_text(markdown(summary, meta))
-    (args.out / "results.json").write_text(json.dumps({"meta": meta, "summary": summary},
-                                                      indent=2) + "\n")
-    print((args.out / "results.md").read_text())
-    if args.publish:
-        args.publish.mkdir(parents=True, exist_ok=True)
-        for name in ("curves.png", "results.md", "results.json"):
-            shutil.copy(args.out / name, args.publish / name)
-        print(f"published to {args.publish}")
-    return 0
+    result = run_sweep(sweep, args.out, LocalBackend(args.jobs), meta={"command": command})
+    if result["failed"]:
+        print(f"bench/experiment.py: {len(result['failed'])} runs failed: "
+              f"{', '.join(result['failed'])}; see each run's sweep.log, then rerun the same "
+              f"command (finished runs are reused)", file=sys.stderr)
+        return 1
+    print(result["results"].read_text(encoding="utf-8"))
+    return check(args.out, args.publish)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Issue 15's handover dip on MountainCar-v0, and the metric itself (bench/experiment.py uses it).
+"""Issue 15's handover dip on MountainCar-v0 (the metric: :mod:`knowfn.sweep.results`).
 
 The dip: when tau reaches 0 the tutor stops playing, and today the training return falls
 (MountainCar: about -120 while the tutor plays, -200 at the handover). The metric compares the
@@ -27,7 +27,6 @@ per-step coin flip and nothing else). Resumable: finished runs are reused.
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
 import math
 import os
@@ -39,6 +38,10 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from knowfn.sweep.results import episode_records, handover_windows  # noqa: E402
+
 RULES = "rules/mountaincar.yaml"
 #: The paper's tutoring, the transfer parts off (issue 15's "today's behaviour").
 PAPER = ("imitation=0", "n_step=1", "pretrain_updates=0", "handover=coin")
@@ -52,41 +55,12 @@ DEFAULT_VARIANTS = ("tutor", "tutor-paper")
 
 
 # ----------------------------------------------------------------------------- the metric
-def episodes(folder: Path) -> list[tuple[int, int, float]]:
-    """(end step, length, return) of every finished training episode in a run folder."""
-    out = []
-    for line in (folder / "metrics.jsonl").read_text().splitlines():
-        try:
-            rec = json.loads(line)
-        except ValueError:  # a partial last line of a killed run
-            continue
-        if rec.get("type") == "episode":
-            out.append((int(rec["step"]), int(rec.get("length") or 0), float(rec["return"])))
-    return out
-
-
-def window_return(eps: list[tuple[int, int, float]], lo: float, hi: float) -> float:
-    """Mean return over the steps (lo, hi]: each episode weighted by its steps inside."""
-    total = weight = 0.0
-    for end, length, ret in eps:
-        inside = min(end, hi) - max(end - max(length, 1), lo)
-        if inside > 0:
-            total += inside * ret
-            weight += inside
-    return total / weight if weight else math.nan
-
-
 def handover_dip(folder: Path, frac: float = 0.1) -> dict[str, Any]:
     """The metric of the module docstring for one run folder (its config.json says when tau
-    reaches 0 and how long the run is)."""
+    reaches 0 and how long the run is): :func:`knowfn.sweep.results.handover_windows`."""
     config = json.loads((folder / "config.json").read_text())
     handover, total = int(config["tau_decay_steps"]), int(config["total_steps"])
-    w = frac * total
-    eps = episodes(folder)
-    before = window_return(eps, max(0.0, handover - w), handover)
-    after = window_return(eps, handover, min(float(total), handover + w))
-    return {"handover_step": handover, "window": w, "before": before, "after": after,
-            "no_dip": None if math.isnan(before) or math.isnan(after) else after >= before}
+    return handover_windows(episode_records(folder), handover, total, frac)
 
 
 def dip_summary(folders: list[Path], frac: float = 0.1) -> dict[str, Any]:
@@ -101,20 +75,6 @@ def dip_summary(folders: list[Path], frac: float = 0.1) -> dict[str, Any]:
     return {"per_seed": runs, "before": before, "after": after,
             "no_dip": None if math.isnan(before) or math.isnan(after) else after >= before,
             "no_dip_every_seed": all(r["no_dip"] for r in runs) if runs else None}
-
-
-def after_handover(folders: list[Path], steps: int, bins: int = 10) -> list[float]:
-    """Training return (the step-weighted windows above) in ``bins`` equal windows from the
-    handover to the end of the run, mean over seeds: "never below the plain agent's after
-    the handover" compares these window by window."""
-    handover = int(json.loads((folders[0] / "config.json").read_text())["tau_decay_steps"])
-    edges = [handover + (steps - handover) * i / bins for i in range(bins + 1)]
-    eps = [episodes(f) for f in folders]
-    out = []
-    for lo, hi in itertools.pairwise(edges):
-        xs = [x for e in eps if not math.isnan(x := window_return(e, lo, hi))]
-        out.append(statistics.fmean(xs) if xs else math.nan)
-    return out
 
 
 # ------------------------------------------------------------------------- MountainCar runs

@@ -2,7 +2,8 @@
 
 ``knowfn sweep SPEC.yaml`` is :func:`load_sweep` → :func:`plan` → a backend
 (:class:`LocalBackend` or :class:`RayBackend`) → :func:`write_results`; :func:`run_sweep` is
-the same from Python. Layout of a sweep folder::
+the same from Python. :func:`aggregate` puts the finished runs of several sweep folders (and
+runs kept only as records, :class:`RunResult`) into one table. Layout of a sweep folder::
 
     SWEEP_OUT/
       sweep.yaml            the sweep file as it was run
@@ -33,7 +34,18 @@ from knowfn.sweep.backends import (
 )
 from knowfn.sweep.curves import CI_LEVELS, band, curve, mean_ci, plot_curves, t_quantile
 from knowfn.sweep.plan import EVALS_FILE, Job, eval_names, finished, plan, update_processes
-from knowfn.sweep.results import publish, summarise, write_results
+from knowfn.sweep.results import (
+    SPEC_COPY,
+    ResultsError,
+    RunResult,
+    aggregate,
+    collect,
+    machine,
+    publish,
+    summarise,
+    sweep_runs,
+    write_results,
+)
 from knowfn.sweep.runner import JobError, run_job
 from knowfn.sweep.spec import (
     FORMAT_KEY,
@@ -48,14 +60,12 @@ from knowfn.sweep.spec import (
 
 __all__ = [
     "CI_LEVELS", "EVALS_FILE", "FORMAT_KEY", "RAY_HINT", "Backend", "Evaluation", "Job",
-    "JobError", "LocalBackend", "Progress", "RayBackend", "Sweep", "SweepResult", "SweepSpec",
-    "Variant", "backend_named", "band", "cores", "curve", "eval_names", "finished",
-    "is_sweep_file", "load_sweep", "mean_ci", "override_problems", "plan", "plot_curves",
-    "publish", "run_job", "run_sweep", "summarise", "t_quantile", "update_processes",
-    "write_results",
+    "JobError", "LocalBackend", "Progress", "RayBackend", "ResultsError", "RunResult", "Sweep",
+    "SweepResult", "SweepSpec", "Variant", "aggregate", "backend_named", "band", "collect",
+    "cores", "curve", "eval_names", "finished", "is_sweep_file", "load_sweep", "machine",
+    "mean_ci", "override_problems", "plan", "plot_curves", "publish", "run_job", "run_sweep",
+    "summarise", "sweep_runs", "t_quantile", "update_processes", "write_results",
 ]
-
-SPEC_COPY = "sweep.yaml"
 
 
 class SweepResult(dict[str, Any]):
@@ -80,7 +90,7 @@ def run_sweep(sweep: Sweep, out: Path, backend: Backend, *, progress: Progress |
     result = SweepResult(jobs=jobs, outcomes=outcomes, failed=failed, results=None, wall_s=wall)
     if not failed:
         trained = [o for o in outcomes.values() if not o.get("skipped")]
-        info = {"spec": str(sweep.file), "wall_s": wall, "cores": cores(),
+        info = {"spec": str(sweep.file), "wall_s": wall, "cores": cores(), **machine(),
                 "backend": type(backend).__name__.removesuffix("Backend").lower(),
                 "runs_trained": len(trained), "runs_reused": len(outcomes) - len(trained),
                 "seconds_per_run": (sum(o["train_s"] + o["eval_s"] for o in trained)

@@ -1,76 +1,338 @@
 """A sweep's results: one table per sweep, the curves, and the published copy.
 
-Per variant, mean over seeds ± 90% Student-t half-width of: the mean training return over the
-first 25% / 50% / 100% of steps (the "good from the first step" claim), each evaluation of
-the learned policy alone (and of the tutor alone), and each rule's effective weight at the
-end of the run (report.json). Everything is read from the run folders through
-:mod:`knowfn.runs`, so results need no torch and come out the same whichever backend ran.
+Per variant, mean over seeds ± 90% Student-t half-width of:
+
+* the mean training return over the first 25% / 50% / 100% of steps (the "good from the first
+  step" claim: each episode ending inside the window counts once);
+* each evaluation of the learned policy alone (and of the tutor alone);
+* the **handover windows**: the training return over the 10% of steps before tau reaches 0
+  (``tau_decay_steps``) and the 10% after, each episode weighted by how many of its steps
+  fall inside the window (an episode spans ``(step - length, step]``, so a long game that
+  straddles the edge still counts) — "no dip" is ``after >= before``; and the same
+  step-weighted return in 10 equal windows from the handover to the end of the run;
+* each rule's prior, learned weight, policy agreement, advantage, coverage and blocks at the
+  end of the run (report.json).
+
+Everything is computed once per run (:class:`RunResult`, from the run folder through
+:mod:`knowfn.runs`: no torch), so the results come out the same whichever backend ran, and
+results can combine runs from several sweep folders (:func:`collect`, :func:`aggregate`) and
+runs kept only as a record (:meth:`RunResult.from_record`: the numbers without the
+episodes, which then draw no curve).
 """
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
+import os
 import statistics
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from knowfn.runs import REPORT_JSON, RunError, RunFolder
+from knowfn.errors import KnowfnError
+from knowfn.rules.loader import read_document
+from knowfn.runs import CONFIG_FILE, REPORT_JSON, RUN_FILE, RunError, RunFolder
 from knowfn.sweep.curves import mean_ci, plot_curves
 from knowfn.sweep.plan import EVALS_FILE, Job, read_json
-from knowfn.sweep.spec import Sweep
+from knowfn.sweep.spec import Evaluation, Sweep
 
 WINDOWS = (0.25, 0.5, 1.0)
+HANDOVER_FRAC = 0.1
+AFTER_BINS = 10
 RULE_COLUMNS = ("weight", "prior", "policy_agreement", "advantage", "coverage", "blocked")
 PUBLISHED = ("curves.png", "results.md", "results.json")
+LEGACY_EVALS = "experiment-evals.json"
+"""The evaluations file of runs made by the old bench/experiment.py (read when a run folder
+has no sweep-evals.json)."""
+SPEC_COPY = "sweep.yaml"
+
+Episode = tuple[int, int, float]
+"""(end step, length, return) of one finished training episode."""
+
+
+class ResultsError(KnowfnError):
+    """Runs that cannot be put in one table (the message names them and the fix)."""
+
+
+# ------------------------------------------------------------------------ per-run metrics
+def episode_records(folder: Path) -> list[Episode]:
+    """(end step, length, return) of each episode the run finished ([] without metrics)."""
+    try:
+        rows = RunFolder(folder).metrics("episode")
+    except RunError:
+        return []
+    return [(int(r["step"]), int(r.get("length") or 0), float(r["return"])) for r in rows]
 
 
 def episodes(folder: Path) -> list[tuple[int, float]]:
     """(step, return) of each episode the run finished."""
-    try:
-        return [(int(r["step"]), float(r["return"])) for r in RunFolder(folder).metrics("episode")]
-    except RunError:
-        return []
+    return [(s, r) for s, _, r in episode_records(folder)]
 
 
-def _window(eps: list[tuple[int, float]], hi: float) -> float:
-    vals = [r for s, r in eps if s <= hi]
+def train_window(eps: Sequence[Episode], hi: float) -> float:
+    """Mean return of the episodes that ended by step ``hi`` (NaN: none did)."""
+    vals = [r for s, _, r in eps if s <= hi]
     return statistics.fmean(vals) if vals else math.nan
 
 
-def _rules(mine: list[Job]) -> dict[str, dict[str, Any]]:
+def window_return(eps: Sequence[Episode], lo: float, hi: float) -> float:
+    """Mean return over the steps (lo, hi]: each episode weighted by its steps inside."""
+    total = weight = 0.0
+    for end, length, ret in eps:
+        inside = min(end, hi) - max(end - max(length, 1), lo)
+        if inside > 0:
+            total += inside * ret
+            weight += inside
+    return total / weight if weight else math.nan
+
+
+def handover_windows(eps: Sequence[Episode], handover: int, total: int,
+                     frac: float = HANDOVER_FRAC) -> dict[str, Any]:
+    """The training return over the ``frac`` of steps before tau reaches 0 and after."""
+    w = frac * total
+    before = window_return(eps, max(0.0, handover - w), handover)
+    after = window_return(eps, handover, min(float(total), handover + w))
+    return {"handover_step": handover, "window": w, "before": before, "after": after,
+            "no_dip": None if math.isnan(before) or math.isnan(after) else after >= before}
+
+
+def after_handover(eps: Sequence[Episode], handover: int, total: int,
+                   bins: int = AFTER_BINS) -> list[float]:
+    """The step-weighted training return in ``bins`` equal windows, handover → end."""
+    edges = [handover + (total - handover) * i / bins for i in range(bins + 1)]
+    return [window_return(eps, lo, hi) for lo, hi in itertools.pairwise(edges)]
+
+
+def _config(folder: Path, info: dict[str, Any]) -> dict[str, Any]:
+    config = (info.get("settings") or {}).get("config")
+    if isinstance(config, dict):
+        return config
+    return read_json(folder / CONFIG_FILE)
+
+
+@dataclass
+class RunResult:
+    """One (variant, seed): every number the table needs, computed once."""
+
+    variant: str
+    seed: int
+    steps: int
+    source: str
+    tutored: bool = True
+    episodes: list[Episode] = field(default_factory=list)
+    n_episodes: int | None = None
+    windows: dict[str, float] = field(default_factory=dict)
+    evals: dict[str, dict[str, Any]] = field(default_factory=dict)
+    rules: list[dict[str, Any]] = field(default_factory=list)
+    handover: dict[str, Any] | None = None
+    after_handover: list[float] = field(default_factory=list)
+
+    @property
+    def key(self) -> str:
+        return f"{self.variant}/seed{self.seed}"
+
+    @classmethod
+    def from_folder(cls, folder: Path, variant: str | None = None, seed: int | None = None,
+                    steps: int | None = None) -> RunResult:
+        """Read a run folder (variant: its label; seed and steps: its run.json)."""
+        folder = Path(folder)
+        try:
+            info = RunFolder(folder).info()
+        except RunError as exc:
+            raise ResultsError(str(exc)) from None
+        steps = int(steps or info.get("total_steps") or info.get("steps_done") or 0)
+        eps = episode_records(folder)
+        config = _config(folder, info)
+        evals = read_json(folder / EVALS_FILE) or read_json(folder / LEGACY_EVALS)
+        rows = [r for r in (read_json(folder / REPORT_JSON).get("rows") or [])
+                if isinstance(r, dict) and r.get("kind") in ("guide", "constrain")]
+        out = cls(variant=variant or str(info.get("label") or folder.parent.name),
+                  seed=int(seed if seed is not None else info.get("seed") or 0), steps=steps,
+                  source=str(folder), tutored=bool(info.get("tutor")), episodes=eps,
+                  n_episodes=len(eps),
+                  windows={f"train_{int(f * 100)}": train_window(eps, f * steps)
+                           for f in WINDOWS},
+                  evals={n: e for n, e in evals.items() if isinstance(e, dict) and "mean" in e},
+                  rules=rows)
+        handover = config.get("tau_decay_steps")
+        if isinstance(handover, int) and 0 < handover < steps:
+            out.handover = handover_windows(eps, handover, steps)
+            out.after_handover = after_handover(eps, handover, steps)
+        return out
+
+    @classmethod
+    def from_job(cls, job: Job) -> RunResult:
+        return cls.from_folder(job.folder, job.variant, job.seed, job.steps)
+
+    def to_record(self) -> dict[str, Any]:
+        """The numbers without the episodes (what :meth:`from_record` reads back)."""
+        return _clean({"variant": self.variant, "seed": self.seed, "steps": self.steps,
+                       "source": self.source, "tutored": self.tutored,
+                       "n_episodes": self.n_episodes, "windows": self.windows,
+                       "evals": self.evals, "rules": self.rules, "handover": self.handover,
+                       "after_handover": self.after_handover})
+
+    @classmethod
+    def from_record(cls, record: dict[str, Any], source: str = "record") -> RunResult:
+        """A run kept only as numbers (:meth:`to_record`; null reads as NaN)."""
+        try:
+            handover = record.get("handover")
+            return cls(variant=str(record["variant"]), seed=int(record["seed"]),
+                       steps=int(record["steps"]), source=str(record.get("source") or source),
+                       tutored=bool(record.get("tutored", True)),
+                       n_episodes=record.get("n_episodes"),
+                       windows={k: _num(v) for k, v in (record.get("windows") or {}).items()},
+                       evals=dict(record.get("evals") or {}),
+                       rules=list(record.get("rules") or []),
+                       handover=None if handover is None else {
+                           **handover, "before": _num(handover.get("before")),
+                           "after": _num(handover.get("after"))},
+                       after_handover=[_num(x) for x in record.get("after_handover") or []])
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise ResultsError(f"{source}: not a run record ({type(exc).__name__}: {exc}); "
+                               f"a record needs variant, seed, steps and may have windows, "
+                               f"evals, rules, handover, after_handover "
+                               f"(RunResult.to_record writes one)") from None
+
+
+def _num(x: Any) -> float:
+    return math.nan if x is None else float(x)
+
+
+# ------------------------------------------------------------ several sweeps, one table
+def variant_order(folder: Path) -> list[str]:
+    """The variants of a sweep folder in its sweep file's order (the copy it keeps), else
+    its subfolders' names sorted."""
+    try:
+        data = read_document(folder / SPEC_COPY).data
+        names = [str(v["name"]) for v in data.get("variants") or [] if isinstance(v, dict)]
+    except Exception:  # noqa: BLE001 - no copy, or one that does not parse: fall back
+        names = []
+    found = sorted(p.name for p in folder.iterdir() if p.is_dir()) if folder.is_dir() else []
+    return [n for n in names if n in found] + [n for n in found if n not in names]
+
+
+def spec_copy(folder: Path) -> dict[str, Any]:
+    """The sweep file a sweep folder was run with, as data ({} without one)."""
+    try:
+        data = read_document(folder / SPEC_COPY).data
+    except Exception:  # noqa: BLE001
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def sweep_runs(folder: Path) -> tuple[list[RunResult], list[str]]:
+    """The finished runs of a sweep folder (``VARIANT/seedN``), and what was left out and
+    why (a run still training, or never started)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ResultsError(f"{folder}: no such sweep folder")
+    runs, left_out = [], []
+    for variant in variant_order(folder):
+        seeds = sorted((p for p in (folder / variant).glob("seed*") if p.name[4:].isdigit()),
+                       key=lambda p: int(p.name[4:]))
+        for path in seeds:
+            if not (path / RUN_FILE).is_file():
+                left_out.append(f"{variant}/{path.name}: not started")
+                continue
+            try:
+                info = RunFolder(path).info()
+            except RunError as exc:
+                left_out.append(f"{variant}/{path.name}: {exc}")
+                continue
+            done, total = int(info.get("steps_done") or 0), int(info.get("total_steps") or 0)
+            if info.get("status") != "finished" or done < total:
+                left_out.append(f"{variant}/{path.name}: {info.get('status')} at {done:,} of "
+                                f"{total:,} steps")
+                continue
+            runs.append(RunResult.from_folder(path, variant, int(path.name[4:]), total))
+    return runs, left_out
+
+
+def collect(folders: Iterable[Path], records: Iterable[RunResult] = ()) -> tuple[
+        list[RunResult], list[str]]:
+    """The finished runs of several sweep folders and the given records, for one table.
+    Refuses a (variant, seed) found twice and runs of different lengths."""
+    runs: list[RunResult] = []
+    left_out: list[str] = []
+    for f in folders:
+        found, skipped = sweep_runs(Path(f).resolve())
+        runs += found
+        left_out += [f"{f}: {s}" for s in skipped]
+    runs += list(records)
+    seen: dict[str, str] = {}
+    for r in runs:
+        if r.key in seen:
+            raise ResultsError(f"{r.key} is in both {seen[r.key]} and {r.source}; give each "
+                               f"(variant, seed) once")
+        seen[r.key] = r.source
+    lengths = {r.steps for r in runs}
+    if len(lengths) > 1:
+        by = {n: next(r.source for r in runs if r.steps == n) for n in sorted(lengths)}
+        raise ResultsError("runs of different lengths cannot share a table: " + ", ".join(
+            f"{n:,} steps ({src})" for n, src in by.items()))
+    return runs, left_out
+
+
+# --------------------------------------------------------------------------- the table
+def _rules(mine: list[RunResult]) -> dict[str, dict[str, Any]]:
     rows: dict[str, list[dict[str, Any]]] = {}
-    for j in mine:
-        data = read_json(j.folder / REPORT_JSON)
-        for r in data.get("rows") or []:
-            if r.get("kind") not in ("guide", "constrain"):
-                continue  # features have rows too (coverage), but no weight
-            rows.setdefault(str(r.get("name")), []).append(r)
-    out: dict[str, dict[str, Any]] = {}
-    for name, rs in rows.items():
-        out[name] = {k: mean_ci([float(r[k]) for r in rs if isinstance(r.get(k), (int, float))])
-                     for k in RULE_COLUMNS if any(isinstance(r.get(k), (int, float)) for r in rs)}
-    return out
+    for r in mine:
+        for row in r.rules:
+            rows.setdefault(str(row.get("name")), []).append(row)
+    return {name: {k: mean_ci([float(r[k]) for r in rs if _isnum(r.get(k))])
+                   for k in RULE_COLUMNS if any(_isnum(r.get(k)) for r in rs)}
+            for name, rs in rows.items()}
 
 
-def summarise(jobs: list[Job]) -> dict[str, Any]:
-    """Per variant (in the sweep's order) the numbers of the table; per seed kept too."""
+def _isnum(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _handover(mine: list[RunResult]) -> dict[str, Any] | None:
+    per = [{"seed": r.seed, **r.handover} for r in mine if r.handover]
+    if not per:
+        return None
+    before = mean_ci([p["before"] for p in per])
+    after = mean_ci([p["after"] for p in per])
+    known = [p["no_dip"] for p in per if p["no_dip"] is not None]
+    bins = [r.after_handover for r in mine if r.after_handover]
+    return {"per_seed": per, "before": before, "after": after,
+            "no_dip": None if math.isnan(before[0]) or math.isnan(after[0])
+            else after[0] >= before[0],
+            "no_dip_every_seed": all(known) if known else None,
+            "after_handover": [statistics.fmean(xs) if (xs := [x for x in col
+                                                              if not math.isnan(x)])
+                               else math.nan for col in zip(*bins, strict=True)]
+            if bins and len({len(b) for b in bins}) == 1 else []}
+
+
+def summarise(runs: Sequence[RunResult | Job]) -> dict[str, Any]:
+    """Per variant (in order of first appearance) the numbers of the table; per seed kept."""
+    results = [r if isinstance(r, RunResult) else RunResult.from_job(r) for r in runs]
     out: dict[str, Any] = {}
-    for variant in dict.fromkeys(j.variant for j in jobs):
-        mine = [j for j in jobs if j.variant == variant]
-        eps = [episodes(j.folder) for j in mine]
-        row: dict[str, Any] = {"seeds": [j.seed for j in mine],
-                               "episodes": [len(e) for e in eps]}
+    for variant in dict.fromkeys(r.variant for r in results):
+        mine = [r for r in results if r.variant == variant]
+        row: dict[str, Any] = {"seeds": [r.seed for r in mine],
+                               "episodes": [r.n_episodes for r in mine],
+                               "tutored": any(r.tutored for r in mine)}
         for frac in WINDOWS:
-            per = [_window(e, frac * j.steps) for e, j in zip(eps, mine, strict=True)]
-            row[f"train_{int(frac * 100)}"] = {"mean": mean_ci(per), "per_seed": per}
-        loaded = [(j.seed, read_json(j.folder / EVALS_FILE)) for j in mine]
-        names = [n for n, _ in mine[0].evals]
+            k = f"train_{int(frac * 100)}"
+            per = [r.windows.get(k, math.nan) for r in mine]
+            row[k] = {"mean": mean_ci(per), "per_seed": per}
+        names = list(dict.fromkeys(n for r in mine for n in r.evals))
+        names.sort(key=lambda n: n == "learned@det")
         row["evals"] = {}
         for name in names:
-            per_seed = {str(s): float(ev[name]["mean"]) for s, ev in loaded if name in ev}
+            per_seed = {str(r.seed): float(r.evals[name]["mean"]) for r in mine
+                        if name in r.evals}
             row["evals"][name] = {"mean": mean_ci(list(per_seed.values())),
                                   "per_seed": per_seed}
+        row["handover"] = _handover(mine)
         row["rules"] = _rules(mine)
         out[variant] = row
     return out
@@ -81,32 +343,67 @@ def _fmt(mc: Any) -> str:
     return "–" if m is None or math.isnan(m) else f"{m:.2f} ± {h:.2f}"
 
 
-def markdown(sweep: Sweep, summary: dict[str, Any], meta: dict[str, Any]) -> str:
-    spec = sweep.spec
-    ev = spec.evaluation
-    lines = [f"# {spec.name}: {len(summary)} variants × seeds, {spec.steps:,} steps per run",
-             "", f"Sweep file: `{meta['spec']}`. Command: `{meta['command']}`.", "",
-             f"Wall time: {meta['wall_s']:.0f} s on {meta['cores']} cores ({meta['backend']} "
-             f"backend); {meta['runs_trained']} runs trained now, {meta['runs_reused']} reused.",
-             "", "Mean training return per episode over the first 25% / 50% / 100% of steps; "
-             "mean over seeds ± 90% CI half-width (Student t).", "",
-             "| variant | seeds | episodes | first 25% | first 50% | all |",
-             "|---|---|---|---|---|---|"]
+def _eval_text(ev: Evaluation | None) -> str:
+    if ev is None:
+        return "tau = 0"
+    return (f"{ev.episodes} episodes per seed at epsilon {ev.epsilon:g}, tau = 0"
+            + (f"; `@sticky`: repeat-action probability {ev.sticky:g}" if ev.sticky else ""))
+
+
+def markdown(summary: dict[str, Any], meta: dict[str, Any], *, title: str, steps: int,
+             evaluation: Evaluation | None = None) -> str:
+    lines = [f"# {title}: {len(summary)} variants × seeds, {steps:,} steps per run", ""]
+    if meta.get("spec"):
+        lines += [f"Sweep file: `{meta['spec']}`. Command: `{meta['command']}`.", ""]
+    elif meta.get("command"):
+        lines += [f"Command: `{meta['command']}`.", ""]
+    if "wall_s" in meta:
+        lines += [f"Wall time: {meta['wall_s']:.0f} s on {meta['cores']} cores "
+                  f"({meta['backend']} backend; {meta.get('cpu', 'CPU unknown')}; load "
+                  f"{meta.get('load', '?')}; {meta.get('date', '')}); "
+                  f"{meta['runs_trained']} runs trained now, {meta['runs_reused']} reused.",
+                  ""]
+    for src in meta.get("sources") or []:
+        lines.append(f"- from {src}")
+    for skipped in meta.get("left_out") or []:
+        lines.append(f"- left out: {skipped}")
+    if meta.get("sources") or meta.get("left_out"):
+        lines.append("")
+    lines += ["Mean training return per episode over the first 25% / 50% / 100% of steps; "
+              "mean over seeds ± 90% CI half-width (Student t).", "",
+              "| variant | seeds | episodes | first 25% | first 50% | all |",
+              "|---|---|---|---|---|---|"]
     for v, r in summary.items():
-        lines.append(f"| {v} | {len(r['seeds'])} | {sum(r['episodes'])} | "
+        n_eps = sum(n for n in r["episodes"] if n is not None)
+        lines.append(f"| {v} | {len(r['seeds'])} | {n_eps} | "
                      + " | ".join(_fmt(r[f"train_{int(f * 100)}"]["mean"]) for f in WINDOWS)
                      + " |")
     names = list(dict.fromkeys(n for r in summary.values() for n in r["evals"]))
     if names:
-        lines += ["", f"Evaluation: {ev.episodes} episodes per seed at epsilon "
-                  f"{ev.epsilon:g}, tau = 0 (`learned`: the policy alone with the constrain "
-                  f"masks; `no-masks`: without them; `tutor-alone`: the tutor playing; "
-                  f"`@sticky`: repeat-action probability {ev.sticky or 0:g}). Mean over seeds "
-                  f"± 90% CI.", "", "| variant | " + " | ".join(names) + " |",
-                  "|---" * (len(names) + 1) + "|"]
+        lines += ["", f"Evaluation ({_eval_text(evaluation)}): `learned`, the policy alone "
+                  f"with the constrain masks; `no-masks`, without them; `tutor-alone`, the "
+                  f"tutor playing. Mean over seeds ± 90% CI.", "",
+                  "| variant | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
         for v, r in summary.items():
             cells = [_fmt(r["evals"][n]["mean"]) if n in r["evals"] else "–" for n in names]
             lines.append(f"| {v} | " + " | ".join(cells) + " |")
+    if any(r["handover"] for r in summary.values()):
+        lines += ["", f"Handover: the training return over the {HANDOVER_FRAC:.0%} of steps "
+                  f"before tau reaches 0 and the {HANDOVER_FRAC:.0%} after, each episode "
+                  f"weighted by its steps inside; mean over seeds ± 90% CI (an untutored "
+                  f"variant: its config's tau_decay_steps, the same windows, for reference).", "",
+                  "| variant | tau reaches 0 at | before | after | no dip (mean) | "
+                  "no dip (every seed) |", "|---|---|---|---|---|---|"]
+        for v, r in summary.items():
+            h = r["handover"]
+            if not h:
+                continue
+            at = ", ".join(f"{x:,}" for x in sorted({p["handover_step"]
+                                                     for p in h["per_seed"]}))
+            dips = (f"{_yes(h['no_dip'])} | {_yes(h['no_dip_every_seed'])}" if r["tutored"]
+                    else "no tutor | no tutor")
+            lines.append(f"| {v} | {at} | {_fmt(h['before'])} | {_fmt(h['after'])} | "
+                         f"{dips} |")
     if any(r["rules"] for r in summary.values()):
         lines += ["", "Rules at the end of the runs (report.json; mean over seeds ± 90% CI):",
                   "", "| variant | rule | prior | learned weight | policy agreement | "
@@ -121,19 +418,74 @@ def markdown(sweep: Sweep, summary: dict[str, Any], meta: dict[str, Any]) -> str
     return "\n".join(lines)
 
 
-def write_results(sweep: Sweep, jobs: list[Job], out: Path, meta: dict[str, Any]) -> Path:
-    """``results.md``, ``results.json`` and ``curves.png`` into the sweep folder; returns the
-    markdown's path."""
-    summary = summarise(jobs)
-    groups = {v: [episodes(j.folder) for j in jobs if j.variant == v] for v in summary}
-    plot_curves(groups, out / "curves.png", window=20, level=90,
-                steps=dict.fromkeys(groups, sweep.spec.steps),
-                title=f"{sweep.spec.name} (band: 90% CI over seeds)")
-    (out / "results.md").write_text(markdown(sweep, summary, meta), encoding="utf-8")
-    (out / "results.json").write_text(json.dumps(_clean({"meta": meta, "summary": summary}),
-                                                 indent=2) + "\n",
+def _yes(x: bool | None) -> str:
+    return "–" if x is None else ("yes" if x else "**no**")
+
+
+def machine() -> dict[str, str]:
+    """The CPU model, the load (1, 5, 15 min) and the time, for the results' header."""
+    cpu = "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        load = " ".join(f"{x:.2f}" for x in os.getloadavg())
+    except OSError:
+        load = "unknown"
+    return {"cpu": cpu, "load": load,
+            "date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")}
+
+
+def report(runs: Sequence[RunResult], out: Path, meta: dict[str, Any], *, title: str,
+           steps: int, evaluation: Evaluation | None = None) -> Path:
+    """``results.md``, ``results.json`` (with every run's record) and ``curves.png`` into
+    ``out``; returns the markdown's path."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = summarise(runs)
+    groups = {v: [[(s, ret) for s, _, ret in r.episodes] for r in runs
+                  if r.variant == v and r.episodes] for v in summary}
+    plot_curves({v: g for v, g in groups.items() if g}, out / "curves.png", window=20,
+                level=90, steps=dict.fromkeys(groups, steps),
+                title=f"{title} (band: 90% CI over seeds)")
+    (out / "results.md").write_text(markdown(summary, meta, title=title, steps=steps,
+                                             evaluation=evaluation), encoding="utf-8")
+    data = {"meta": meta, "summary": summary, "runs": [r.to_record() for r in runs]}
+    (out / "results.json").write_text(json.dumps(_clean(data), indent=2) + "\n",
                                       encoding="utf-8")
     return out / "results.md"
+
+
+def write_results(sweep: Sweep, jobs: list[Job], out: Path, meta: dict[str, Any]) -> Path:
+    """A sweep's own results, into its folder."""
+    return report([RunResult.from_job(j) for j in jobs], out, meta, title=sweep.spec.name,
+                  steps=sweep.spec.steps, evaluation=sweep.spec.evaluation)
+
+
+def aggregate(folders: Sequence[Path], out: Path, *, records: Sequence[RunResult] = (),
+              meta: dict[str, Any] | None = None, title: str | None = None) -> Path:
+    """One table from the finished runs of several sweep folders (and records): the results
+    of :func:`report` into ``out``. Title and evaluation come from the first folder's sweep
+    file."""
+    folders = [Path(f).resolve() for f in folders]
+    runs, left_out = collect(folders, records)
+    if not runs:
+        raise ResultsError("no finished runs in " + ", ".join(str(f) for f in folders)
+                           + (f" (left out: {'; '.join(left_out)})" if left_out else ""))
+    data = next((d for f in folders if (d := spec_copy(Path(f)))), {})
+    try:
+        evaluation = Evaluation.model_validate(data.get("evaluation") or {})
+    except ValueError:
+        evaluation = None
+    sources = [f"{f} ({sum(Path(r.source).parent.parent == f for r in runs)} runs)"
+               for f in folders] + [f"{r.source} ({r.key}, a record)" for r in records]
+    info = {**(meta or {}), "sources": sources, "left_out": left_out, **machine()}
+    return report(runs, out, info, title=title or str(data.get("name") or "sweep"),
+                  steps=runs[0].steps, evaluation=evaluation)
 
 
 def _clean(x: Any) -> Any:

@@ -1,0 +1,163 @@
+"""Sweep results without training: the handover windows, several sweep folders in one table,
+run records, and bench/experiment.py's checks on top (hand-made run folders, milliseconds)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from knowfn.sweep import EVALS_FILE, ResultsError, RunResult, aggregate, collect, summarise
+from knowfn.sweep.results import after_handover, handover_windows, window_return
+from tests.sweep.conftest import ROOT
+
+STEPS = 1000
+
+
+def _run(folder: Path, *, label: str, seed: int, returns: list[tuple[int, int, float]],
+         evals: dict[str, float], tutor: bool = True, status: str = "finished",
+         done: int = STEPS, handover: int = 500, weight: float | None = None) -> Path:
+    """A run folder as knowfn train and the sweep leave it (only the files results read)."""
+    folder.mkdir(parents=True)
+    info = {"env": "CartPole-v1", "seed": seed, "label": label, "status": status,
+            "steps_done": done, "total_steps": STEPS, "tutor": tutor, "env_kwargs": {},
+            "settings": {"config": {"tau_decay_steps": handover, "total_steps": STEPS}}}
+    (folder / "run.json").write_text(json.dumps(info))
+    (folder / "metrics.jsonl").write_text("".join(
+        json.dumps({"type": "episode", "step": s, "length": n, "return": r}) + "\n"
+        for s, n, r in returns))
+    (folder / EVALS_FILE).write_text(json.dumps(
+        {k: {"mean": v, "returns": [v], "steps_trained": done} for k, v in evals.items()}))
+    if weight is not None:
+        (folder / "report.json").write_text(json.dumps({"rows": [
+            {"name": "push", "kind": "guide", "weight": weight, "prior": 1.0},
+            {"name": "x", "kind": "feature", "coverage": 1.0}]}))
+    return folder
+
+
+def _episodes(ret_before: float, ret_after: float) -> list[tuple[int, int, float]]:
+    """100-step episodes: ``ret_before`` up to step 500, ``ret_after`` from there on."""
+    return [(s, 100, ret_before if s <= 500 else ret_after) for s in range(100, 1001, 100)]
+
+
+def _sweep(base: Path, runs: dict[str, dict[str, Any]]) -> Path:
+    for key, kw in runs.items():
+        variant, seed = key.split("/seed")
+        _run(base / variant / f"seed{seed}", label=variant, seed=int(seed), **kw)
+    return base
+
+
+def test_window_return_weights_episodes_by_their_steps_inside() -> None:
+    eps = [(100, 100, 10.0), (400, 300, 40.0)]  # steps (0, 100] and (100, 400]
+    assert window_return(eps, 50, 150) == pytest.approx((50 * 10 + 50 * 40) / 100)
+    assert window_return(eps, 0, 400) == pytest.approx((100 * 10 + 300 * 40) / 400)
+    assert math.isnan(window_return(eps, 400, 500))  # nothing overlaps
+    h = handover_windows(_episodes(5.0, 8.0), 500, STEPS)
+    assert (h["before"], h["after"], h["no_dip"]) == (5.0, 8.0, True)
+    assert handover_windows(_episodes(5.0, 2.0), 500, STEPS)["no_dip"] is False
+    assert after_handover(_episodes(5.0, 8.0), 500, STEPS, bins=5) == [8.0] * 5
+
+
+def test_several_sweep_folders_make_one_table(tmp_path: Path) -> None:
+    a = _sweep(tmp_path / "a", {
+        "tutor/seed1": {"returns": _episodes(10, 12), "evals": {"learned@det": 40},
+                        "weight": 1.5},
+        "tutor/seed2": {"returns": _episodes(20, 14), "evals": {"learned@det": 60},
+                        "weight": 2.5},
+        "tutor/seed3": {"returns": _episodes(1, 1), "evals": {}, "status": "running",
+                        "done": 300}})
+    b = _sweep(tmp_path / "b", {
+        "plain/seed0": {"returns": _episodes(1, 2), "evals": {"learned@det": 5},
+                        "tutor": False}})
+    runs, left_out = collect([a, b])
+    assert sorted(r.key for r in runs) == ["plain/seed0", "tutor/seed1", "tutor/seed2"]
+    assert left_out == [f"{a}: tutor/seed3: interrupted at 300 of 1,000 steps"]  # no lock held
+    summary = summarise(runs)
+    tutor = summary["tutor"]
+    assert tutor["seeds"] == [1, 2]
+    assert tutor["evals"]["learned@det"]["per_seed"] == {"1": 40.0, "2": 60.0}
+    assert tutor["evals"]["learned@det"]["mean"][0] == 50.0
+    assert tutor["train_25"]["per_seed"] == [10.0, 20.0]
+    assert tutor["handover"]["before"][0] == 15.0 and tutor["handover"]["after"][0] == 13.0
+    assert tutor["handover"]["no_dip"] is False  # mean after < mean before
+    assert tutor["handover"]["no_dip_every_seed"] is False  # seed 2 dips
+    assert tutor["rules"]["push"]["weight"][0] == 2.0 and "x" not in tutor["rules"]
+    assert summary["plain"]["tutored"] is False
+
+    md = aggregate([a, b], tmp_path / "all", meta={"command": "test"})
+    text = md.read_text()
+    assert "| tutor | 2 |" in text and "| plain | 1 |" in text
+    assert f"left out: {a}: tutor/seed3" in text and "no tutor" in text
+    data = json.loads((tmp_path / "all" / "results.json").read_text())
+    assert data["summary"]["tutor"]["evals"]["learned@det"]["per_seed"] == {"1": 40.0,
+                                                                          "2": 60.0}
+    assert len(data["runs"]) == 3
+    assert (tmp_path / "all" / "curves.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_a_record_counts_as_one_more_run(tmp_path: Path) -> None:
+    a = _sweep(tmp_path / "a", {
+        "tutor/seed1": {"returns": _episodes(10, 12), "evals": {"learned@det": 40}}})
+    runs, _ = collect([a])
+    record = runs[0].to_record()
+    again = RunResult.from_record(json.loads(json.dumps({**record, "seed": 7})), "r.json")
+    assert again.windows == runs[0].windows and again.handover == runs[0].handover
+    assert not again.episodes  # a record keeps the numbers, not the curve
+    both, _ = collect([a], [again])
+    assert summarise(both)["tutor"]["seeds"] == [1, 7]
+    with pytest.raises(ResultsError, match=r"tutor/seed1 is in both"):
+        collect([a], [RunResult.from_record(record)])
+    with pytest.raises(ResultsError, match=r"different lengths"):
+        collect([a], [RunResult.from_record({**record, "seed": 8, "steps": 5})])
+    with pytest.raises(ResultsError, match=r"not a run record"):
+        RunResult.from_record({"seed": 1}, "bad.json")
+
+
+def _bench() -> Any:
+    spec = importlib.util.spec_from_file_location("experiment", ROOT / "bench" /
+                                                  "experiment.py")
+    assert spec and spec.loader
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["experiment"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_experiment_checks_issue_15_on_combined_sweeps(tmp_path: Path) -> None:
+    a = _sweep(tmp_path / "a", {
+        "tutor/seed1": {"returns": _episodes(30, 35), "evals": {"learned@det": 40,
+                                                                 "tutor-alone@det": 90}},
+        "plain/seed1": {"returns": _episodes(2, 3), "evals": {"learned@det": 10},
+                        "tutor": False}})
+    b = _sweep(tmp_path / "b", {
+        "plain/seed0": {"returns": _episodes(1, 2), "evals": {"learned@det": 8},
+                        "tutor": False}})
+    legacy = json.loads((ROOT / "docs" / "experiment" / "breakout_100k_seed0.json").read_text())
+    assert legacy["evaluations"]["learned@det"]["mean"] == 68.0
+    exp = _bench()
+    rec = exp.legacy_record(ROOT / "docs" / "experiment" / "breakout_100k_seed0.json",
+                            "tutor", 0)
+    assert rec.steps == 100_000 and rec.windows["train_25"] == 78.75
+    assert (rec.handover["handover_step"], rec.handover["before"], rec.handover["after"]) == (
+        50_000, 18.94, 16.94)
+    # the record is 100k steps, the hand-made runs 1,000: one table refuses them
+    assert exp.main(["--from", str(a), "--from", str(b), "--record",
+                     f"tutor:0:{ROOT / 'docs/experiment/breakout_100k_seed0.json'}",
+                     "--out", str(tmp_path / "x")]) == 1
+    out = tmp_path / "all"
+    assert exp.main(["--from", str(a), "--from", str(b), "--out", str(out),
+                     "--publish", str(tmp_path / "docs")]) == 0
+    rows = {r["check"]: r for r in json.loads((out / "acceptance.json").read_text())}
+    assert rows["tutor: learned policy alone ≥ 30 (det)"]["holds"] is True
+    same = rows["tutor ≥ 3× plain, learned policy alone, same seeds (det)"]
+    assert same["value"] == "40.00 vs 10.00" and same["holds"] is True  # seed 1 only
+    assert rows["tutor: training return, first 25% ≥ 10× plain"]["holds"] is True
+    assert rows["tutor: no handover dip (10% after ≥ 10% before, mean over seeds)"]["holds"]
+    assert rows["tutor: learned policy alone ≥ 30 (sticky)"]["holds"] is None  # not run
+    assert sorted(p.name for p in (tmp_path / "docs").iterdir()) == [
+        "acceptance.json", "acceptance.md", "curves.png", "results.json", "results.md"]
