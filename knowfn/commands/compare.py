@@ -20,6 +20,7 @@ from typing import Any
 from knowfn.commands import _args
 from knowfn.sweep.curves import (  # band, curve, t_quantile: re-exported (bench, tests)
     CI_LEVELS,
+    RETURN_RANGE,
     band,  # noqa: F401
     curve,  # noqa: F401
     plot_curves,
@@ -137,14 +138,6 @@ def _expand(run_dirs: list[str]) -> list[str]:
             out.append(d)
     return out
 
-
-#: The possible episode returns of envs whose range is known (bands are clipped to it):
-#: Breakout's maximum game score is 864 (two walls of 432), CartPole-v1 ends at 500 steps,
-#: MountainCar-v0 at 200 (-1 a step), Acrobot-v1 at 500.
-RETURN_RANGE: dict[str, tuple[float, float]] = {
-    "breakout": (0.0, 864.0), "ALE/Breakout-v5": (0.0, 864.0), "CartPole-v1": (0.0, 500.0),
-    "CartPole-v0": (0.0, 200.0), "MountainCar-v0": (-200.0, 0.0), "Acrobot-v1": (-500.0, 0.0),
-}
 
 #: Config fields that differ between the seeds of one setup, left out of its hash.
 _PER_RUN = ("seed",)

@@ -16,6 +16,15 @@ CI_LEVELS: tuple[int, ...] = (90, 95)
 """Confidence levels (percent) the bands offer (``--ci``)."""
 
 
+#: The possible episode returns of envs whose range is known (bands are clipped to it):
+#: Breakout's maximum game score is 864 (two walls of 432), CartPole-v1 ends at 500 steps,
+#: MountainCar-v0 at 200 (-1 a step), Acrobot-v1 at 500.
+RETURN_RANGE: dict[str, tuple[float, float]] = {
+    "breakout": (0.0, 864.0), "ALE/Breakout-v5": (0.0, 864.0), "CartPole-v1": (0.0, 500.0),
+    "CartPole-v0": (0.0, 200.0), "MountainCar-v0": (-200.0, 0.0), "Acrobot-v1": (-500.0, 0.0),
+}
+
+
 def t_quantile(dof: int, level: int = 90) -> float:
     """Two-sided Student t quantile for a ``level`` % interval (0 for no degrees of freedom):
     :func:`knowfn.stats.t_quantile`, with the level in percent as ``--ci`` gives it."""

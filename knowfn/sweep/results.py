@@ -36,7 +36,7 @@ from typing import Any
 from knowfn.errors import KnowfnError
 from knowfn.rules.loader import read_document
 from knowfn.runs import CONFIG_FILE, REPORT_JSON, RUN_FILE, RunError, RunFolder
-from knowfn.sweep.curves import mean_ci, plot_curves
+from knowfn.sweep.curves import RETURN_RANGE, mean_ci, plot_curves
 from knowfn.sweep.plan import EVALS_FILE, Job, read_json
 from knowfn.sweep.spec import Evaluation, Sweep
 
@@ -441,9 +441,10 @@ def machine() -> dict[str, str]:
 
 
 def report(runs: Sequence[RunResult], out: Path, meta: dict[str, Any], *, title: str,
-           steps: int, evaluation: Evaluation | None = None) -> Path:
+           steps: int, evaluation: Evaluation | None = None, env: str | None = None) -> Path:
     """``results.md``, ``results.json`` (with every run's record) and ``curves.png`` into
-    ``out``; returns the markdown's path."""
+    ``out``; returns the markdown's path. ``env``: the sweep's env, whose possible returns
+    (where known) clip the curves' bands."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     summary = summarise(runs)
@@ -451,7 +452,8 @@ def report(runs: Sequence[RunResult], out: Path, meta: dict[str, Any], *, title:
                   if r.variant == v and r.episodes] for v in summary}
     plot_curves({v: g for v, g in groups.items() if g}, out / "curves.png", window=20,
                 level=90, steps=dict.fromkeys(groups, steps),
-                title=f"{title} (band: 90% CI over seeds)")
+                title=f"{title} (band: 90% CI over seeds)",
+                bounds=RETURN_RANGE.get(env) if env else None)
     (out / "results.md").write_text(markdown(summary, meta, title=title, steps=steps,
                                              evaluation=evaluation), encoding="utf-8")
     data = {"meta": meta, "summary": summary, "runs": [r.to_record() for r in runs]}
@@ -463,7 +465,7 @@ def report(runs: Sequence[RunResult], out: Path, meta: dict[str, Any], *, title:
 def write_results(sweep: Sweep, jobs: list[Job], out: Path, meta: dict[str, Any]) -> Path:
     """A sweep's own results, into its folder."""
     return report([RunResult.from_job(j) for j in jobs], out, meta, title=sweep.spec.name,
-                  steps=sweep.spec.steps, evaluation=sweep.spec.evaluation)
+                  steps=sweep.spec.steps, evaluation=sweep.spec.evaluation, env=sweep.spec.env)
 
 
 def aggregate(folders: Sequence[Path], out: Path, *, records: Sequence[RunResult] = (),
@@ -485,7 +487,8 @@ def aggregate(folders: Sequence[Path], out: Path, *, records: Sequence[RunResult
                for f in folders] + [f"{r.source} ({r.key}, a record)" for r in records]
     info = {**(meta or {}), "sources": sources, "left_out": left_out, **machine()}
     return report(runs, out, info, title=title or str(data.get("name") or "sweep"),
-                  steps=runs[0].steps, evaluation=evaluation)
+                  steps=runs[0].steps, evaluation=evaluation,
+                  env=str(data["env"]) if data.get("env") else None)
 
 
 def _clean(x: Any) -> Any:

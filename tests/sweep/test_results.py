@@ -161,3 +161,20 @@ def test_the_experiment_checks_issue_15_on_combined_sweeps(tmp_path: Path) -> No
     assert rows["tutor: learned policy alone ≥ 30 (sticky)"]["holds"] is None  # not run
     assert sorted(p.name for p in (tmp_path / "docs").iterdir()) == [
         "acceptance.json", "acceptance.md", "curves.png", "results.json", "results.md"]
+
+
+def test_the_curves_bands_are_clipped_to_the_envs_possible_returns(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # two CartPole seeds far apart: a band past 500 says nothing more than 500 itself
+    import knowfn.sweep.results as results
+
+    seen: list[Any] = []
+    monkeypatch.setattr(results, "plot_curves", lambda *a, **kw: seen.append(kw["bounds"]))
+    a = _sweep(tmp_path / "a", {
+        "tutor/seed0": {"returns": _episodes(10, 500), "evals": {}},
+        "tutor/seed1": {"returns": _episodes(10, 20), "evals": {}}})
+    runs, _ = collect([a])
+    for env, bounds in (("CartPole-v1", (0.0, 500.0)), ("breakout", (0.0, 864.0)),
+                        ("MyEnv-v0", None), (None, None)):
+        results.report(runs, tmp_path / "out", {}, title="t", steps=STEPS, env=env)
+        assert seen.pop() == bounds
