@@ -10,7 +10,10 @@ state. To record again (only when a change is *meant* to change the numbers):
     OMP_NUM_THREADS=1 python tests/agents/reference_runs.py --write
 
 The numbers hold on the machine kind they were recorded on (CPU model and flags, torch
-version: float kernels differ across them); elsewhere the test skips.
+version: float kernels differ across them), so the record keeps one entry per machine kind
+(``--write`` adds or replaces this machine's). On a machine without an entry the test checks
+what holds everywhere instead: each seeded run, run again, gives the same numbers, and the
+overlapped schedule gives the same numbers forked and in-process.
 """
 
 from __future__ import annotations
@@ -163,6 +166,28 @@ RUNS: dict[str, Callable[[], dict[str, Any]]] = {
 }
 
 
+def load_record() -> dict[str, Any]:
+    """The record, ``{"machines": {machine(): {"cpu": ..., "runs": {name: record}}}}`` (the
+    first format, one machine's ``{"machine", "runs"}``, read as that)."""
+    data: dict[str, Any] = json.loads(RECORD.read_text()) if RECORD.exists() else {}
+    if "machines" not in data:
+        data = {"machines": {data["machine"]: {"runs": data["runs"]}} if data else {}}
+    return data
+
+
+def run_one(name: str) -> dict[str, Any]:
+    """One reference run at one torch thread, as JSON would give it back."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        result: dict[str, Any] = json.loads(json.dumps(RUNS[name]()))
+    finally:
+        torch.set_num_threads(threads)
+    return result
+
+
 def run_all() -> dict[str, Any]:
     import torch
 
@@ -178,7 +203,18 @@ def main() -> int:
     import agents
 
     print(f"agents from {Path(agents.__file__).parent}", file=sys.stderr)
-    record = {"machine": machine(), "runs": run_all()}
+    import platform
+    import time
+
+    import torch
+
+    from agents import speed
+
+    record = load_record()
+    record["machines"][machine()] = {
+        "cpu": speed.cpu_info().model, "flags": speed.cpu_info().short_flags(),
+        "torch": torch.__version__, "python": platform.python_version(),
+        "recorded": time.strftime("%Y-%m-%d"), "runs": run_all()}
     text = json.dumps(record, indent=1, sort_keys=True) + "\n"
     if a.write or a.out:
         (a.out or RECORD).write_text(text)

@@ -1,6 +1,9 @@
 """Bit-identical results: short seeded runs (CartPole with a tutor, a CNN three ways, Breakout
-with the paper's rules) equal the numbers recorded before the agent was split into loop,
-learner, updater and tutoring (``reference_runs.py`` says how they were recorded)."""
+with the paper's rules) equal the numbers recorded for this machine kind — first before the
+agent was split into loop, learner, updater and tutoring (``reference_runs.py`` says how they
+were recorded). On a machine kind without a record, each run is compared with a second run
+of itself instead (seeded runs are reproducible), and the overlapped schedule's forked and
+in-process runs with each other: what holds on every CPU."""
 
 from __future__ import annotations
 
@@ -9,32 +12,27 @@ from typing import Any
 
 import pytest
 
-from agents import overlap
 from tests.agents import reference_runs as ref
 
-RECORD: dict[str, Any] = json.loads(ref.RECORD.read_text())
+RECORDED: dict[str, Any] | None = ref.load_record()["machines"].get(ref.machine())
 
 
-@pytest.fixture(autouse=True)
-def _same_machine() -> None:
-    if RECORD["machine"] != ref.machine():
-        pytest.skip("the reference numbers were recorded on another CPU or torch version")
-
-
-@pytest.mark.parametrize("name", sorted(ref.RUNS))
-def test_a_seeded_run_equals_its_recorded_numbers(name: str) -> None:
-    if name.endswith("forked") and not overlap.available():
-        pytest.skip("needs the fork start method")
-    import torch
-
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        got = json.loads(json.dumps(ref.RUNS[name]()))
-    finally:
-        torch.set_num_threads(threads)
-    want = RECORD["runs"][name]
+def _same(got: dict[str, Any], want: dict[str, Any]) -> None:
     assert got["updates"] == want["updates"] > 0
     for key in sorted(want):  # one field at a time: the first that differs is named
         assert json.dumps(got[key], sort_keys=True) == json.dumps(want[key], sort_keys=True), key
     assert sorted(got) == sorted(want)
+
+
+@pytest.mark.parametrize("name", sorted(ref.RUNS))
+def test_a_seeded_run_equals_its_recorded_numbers(name: str) -> None:
+    got = ref.run_one(name)
+    _same(got, RECORDED["runs"][name] if RECORDED is not None else ref.run_one(name))
+
+
+def test_the_overlapped_schedule_gives_the_same_numbers_forked_and_in_process() -> None:
+    forked = ref.run_one("images_forked")
+    _same(ref.run_one("images_lagged_in_process"), forked)
+    sequential = ref.run_one("images_sequential")  # a different schedule: different numbers
+    assert sequential["updates"] == forked["updates"]
+    assert sequential["q_net"] != forked["q_net"]

@@ -351,13 +351,13 @@ def test_the_direct_huber_kernel_is_torchs_smooth_l1_loss() -> None:
 
 
 def test_measured_choice_counts_cpu_time_not_time_spent_waiting_for_a_core(
-        monkeypatch: pytest.MonkeyPatch) -> None:
+        monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
     # "preempted" spends its round off the CPU (as when another process holds the core):
     # with one torch thread that time is not its cost, so it is not judged the slower one
     import time as _time
 
     monkeypatch.setattr(speed, "_torch_threads", lambda: 1)
-    monkeypatch.setattr(speed, "cache_path", lambda: Path("/nonexistent-dir/x.json"))
+    monkeypatch.setattr(speed, "cache_path", lambda: tmp_path / "speed-choices.json")
 
     def preempted() -> None:
         _time.sleep(0.02)
