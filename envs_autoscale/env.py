@@ -19,18 +19,30 @@ Observation (float32, :data:`OBS_NAMES` in this order):
   5 ``latency``      p95 latency / SLO                                  [0, 10] (clipped)
   6 ``hour_sin``, 7 ``hour_cos``   the time of day on the unit circle    [-1, 1]
   8 ``calm``         intervals since the last SLO breach / 10           [0, 1] (1: ≥ 10 or never)
+  9 ``trend``        the request rate's change over the last interval,
+                     (rate − previous rate) / previous rate              [-1, 1] (clipped)
 
 ``reset()`` shows the interval before the episode (served by the initial replicas, by default
 enough for 70% utilisation at the first rate), and its backlog carries into the first step.
 
-Reward: −(``replica_cost`` × (ready + starting) + ``slo_penalty`` × [p95 > SLO]).
+Reward: −``reward_scale`` × (``replica_cost`` × (ready + starting) + ``slo_penalty`` ×
+[p95 > SLO]); defaults 0.01 × (1 per replica-interval + 1,000 per SLO-violating interval).
+``info`` has the raw ``cost`` and ``penalty``. The penalty prices one violating interval at
+1,000 replica-intervals (docs/autoscale.md has the measurements): at 20, HPA's target at 60%
+instead of 40% (a third fewer replicas) paid for itself even with 2.7× as many violations, so
+a learner optimising that reward learned to violate more than the autoscalers it is compared
+with. ``reward_scale`` only rescales what
+a learner sees: value estimates of O(10), not O(1000), are what a DQN's default learning rate
+and Huber loss are made for.
 
 ``info`` holds the raw, named values (rules read these through :mod:`envs_autoscale.features`):
 ``replicas, starting, total, min_replicas, max_replicas, utilisation, request_rate, queue,
-latency_p95, latency_mean, slo, violation, breach_age, hour, needed, mu, cost, penalty,
-unsafe, out_of_bounds, delta``. ``needed`` is the fewest replicas that keep utilisation at or
-under ``safe_utilisation`` at the last measured rate (what the operator sees, not the future);
-an action is ``unsafe`` when it scales down to fewer than ``needed`` replicas in total.
+latency_p95, latency_mean, slo, violation, breach_age, hour, needed, mu, previous_rate, cost,
+penalty, unsafe, out_of_bounds, delta`` (``previous_rate``: the request rate of the interval
+before the last one, so a rule can see the rate rising). ``needed`` is the fewest replicas
+that keep utilisation at or under ``safe_utilisation`` at the last measured rate (what the
+operator sees, not the future); an action is ``unsafe`` when it scales down to fewer than
+``needed`` replicas in total.
 """
 
 from __future__ import annotations
@@ -49,9 +61,9 @@ from envs_autoscale.traces import DT, Trace
 ACTIONS: tuple[str, ...] = ("down2", "down1", "hold", "up1", "up2")
 DELTAS: tuple[int, ...] = (-2, -1, 0, 1, 2)
 OBS_NAMES: tuple[str, ...] = ("replicas", "starting", "utilisation", "load", "queue",
-                              "latency", "hour_sin", "hour_cos", "calm")
-_HIGH = np.array([1, 1, 1, 4, 1, 10, 1, 1, 1], np.float32)
-_LOW = np.array([0, 0, 0, 0, 0, 0, -1, -1, 0], np.float32)
+                              "latency", "hour_sin", "hour_cos", "calm", "trend")
+_HIGH = np.array([1, 1, 1, 4, 1, 10, 1, 1, 1, 1], np.float32)
+_LOW = np.array([0, 0, 0, 0, 0, 0, -1, -1, 0, -1], np.float32)
 NEVER = 10**9
 """``breach_age`` before the first breach."""
 
@@ -63,13 +75,16 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
 
     def __init__(self, traces: Any, *, mu: float = 10.0, slo: float = 0.5, startup: int = 3,
                  min_replicas: int = 1, max_replicas: int = 40, initial: int | None = None,
-                 replica_cost: float = 1.0, slo_penalty: float = 20.0,
-                 safe_utilisation: float = 0.9, dt: float = DT) -> None:
+                 replica_cost: float = 1.0, slo_penalty: float = 1000.0,
+                 safe_utilisation: float = 0.9, dt: float = DT,
+                 reward_scale: float = 0.01) -> None:
         """``traces`` is a :class:`Trace` (every episode replays it) or a callable
         ``seed -> Trace`` (each episode draws the next seed's trace)."""
         if not 1 <= min_replicas <= max_replicas:
             raise ValueError(f"need 1 <= min_replicas <= max_replicas, got {min_replicas} and "
                              f"{max_replicas}")
+        if not (math.isfinite(reward_scale) and reward_scale > 0):
+            raise ValueError(f"reward_scale must be a positive number, got {reward_scale}")
         if startup < 0 or mu <= 0 or slo <= 0 or dt <= 0:
             raise ValueError(f"startup >= 0, mu > 0, slo > 0, dt > 0 expected; got startup="
                              f"{startup}, mu={mu}, slo={slo}, dt={dt}")
@@ -79,6 +94,7 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
         self.initial = initial
         self.replica_cost, self.slo_penalty = float(replica_cost), float(slo_penalty)
         self.safe_utilisation = float(safe_utilisation)
+        self.reward_scale = float(reward_scale)
         self.action_space = spaces.Discrete(len(ACTIONS))  # type: ignore[assignment]
         self.observation_space = spaces.Box(_LOW, _HIGH, dtype=np.float32)
         self._episode_seed = 0
@@ -128,7 +144,7 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
         info.update(cost=cost, penalty=penalty, unsafe=unsafe, out_of_bounds=out_of_bounds,
                     delta=applied)
         truncated = self._t >= len(self._rates)
-        return self._obs(), -(cost + penalty), False, bool(truncated), info
+        return self._obs(), -self.reward_scale * (cost + penalty), False, bool(truncated), info
 
     # -- state --------------------------------------------------------------------------
     def _trace(self, seed: int) -> Trace:
@@ -151,7 +167,7 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
         self._pending = [0] * self.startup
         self._backlog = 0.0
         self._breach_age = NEVER
-        self._p95 = self._mean = self._util = self._lam = 0.0
+        self._p95 = self._mean = self._util = self._lam = self._lam_prev = 0.0
         self._violation = False
         self._needed = need0
 
@@ -175,6 +191,7 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
 
     def _measure(self, lam: float) -> None:
         r = step_one(lam, self._ready, self._backlog, mu=self.mu, dt=self.dt)
+        self._lam_prev = self._lam if self._t > 0 else lam  # (reset: no earlier interval)
         self._lam, self._p95, self._mean, self._util = lam, r.p95, r.mean, r.utilisation
         self._backlog = r.backlog
         self._violation = r.p95 > self.slo
@@ -192,7 +209,12 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
             min(4.0, self._lam / (m * self.mu)),
             min(1.0, math.log10(1.0 + self._backlog) / 6.0),
             min(10.0, self._p95 / self.slo), math.sin(angle), math.cos(angle),
-            min(1.0, self._breach_age / 10.0)], np.float32)
+            min(1.0, self._breach_age / 10.0), self._trend()], np.float32)
+
+    def _trend(self) -> float:
+        if self._lam_prev <= 0.0:
+            return 0.0
+        return max(-1.0, min(1.0, self._lam / self._lam_prev - 1.0))
 
     def _info(self) -> dict[str, Any]:
         starting = sum(self._pending)
@@ -202,5 +224,6 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
                 "latency_p95": self._p95, "latency_mean": self._mean, "slo": self.slo,
                 "violation": self._violation, "breach_age": self._breach_age,
                 "hour": self._hour(), "needed": self._needed, "mu": self.mu,
+                "previous_rate": self._lam_prev,
                 "cost": 0.0, "penalty": 0.0, "unsafe": False, "out_of_bounds": False,
                 "delta": 0}

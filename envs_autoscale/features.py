@@ -82,6 +82,27 @@ def breach_age(info: Mapping[str, Any]) -> int:
     return int(_get(info, "breach_age"))
 
 
+@knowfn.feature
+def previous_rate(info: Mapping[str, Any]) -> float:
+    """Requests/s over the interval before the last one."""
+    return float(_get(info, "previous_rate"))
+
+
+@knowfn.feature
+def rate_growth(request_rate: float, previous_rate: float) -> float:
+    """How much the request rate grew over the last interval: rate / previous rate − 1
+    (0 when there was no traffic before)."""
+    return request_rate / previous_rate - 1.0 if previous_rate > 0 else 0.0
+
+
+@knowfn.feature
+def capacity_util(request_rate: float, total: int, info: Mapping[str, Any]) -> float:
+    """The utilisation the last interval's load would give once every replica asked for
+    (ready + starting) serves: request rate / (total × per-replica capacity ``mu``). Unlike
+    ``utilisation`` it does not saturate at 1 and counts capacity already on its way."""
+    return request_rate / (max(1, total) * float(_get(info, "mu")))
+
+
 def _after(util: float, ready: int, remove: int) -> float | None:
     left = ready - remove
     return None if left <= 0 else util * ready / left
@@ -103,4 +124,5 @@ def util_after_down2(utilisation: float, replicas: int) -> float | None:
 #: Every feature of this module.
 FEATURES: tuple[knowfn.Feature, ...] = (replicas, starting, total, min_replicas, max_replicas,
                                         utilisation, request_rate, queue, p95_ratio,
-                                        breach_age, util_after_down1, util_after_down2)
+                                        breach_age, previous_rate, rate_growth, capacity_util,
+                                        util_after_down1, util_after_down2)

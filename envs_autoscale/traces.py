@@ -202,6 +202,19 @@ class Scenario:
         return self.make(rng, self.steps)
 
 
+@dataclass(frozen=True)
+class MixScenario(Scenario):
+    """Several scenarios in turn: env seed ``s`` plays ``parts[s % len(parts)]``'s trace for
+    seed ``s`` (consecutive seeds cycle through the parts; an agent's hashed reset seeds mix
+    them uniformly at random)."""
+
+    parts: tuple[str, ...] = ()
+
+    def trace(self, seed: int) -> Trace:
+        part = SCENARIOS[self.parts[int(seed) % len(self.parts)]]
+        return part.trace(seed)
+
+
 def _scenarios() -> dict[str, Scenario]:
     def s(name: str, pattern: str, make: Callable[[np.random.Generator, int], Trace],
           steps: int, base: int) -> Scenario:
@@ -229,9 +242,18 @@ def _scenarios() -> dict[str, Scenario]:
     )}
 
 
+def _mix(name: str, parts: tuple[str, ...]) -> MixScenario:
+    return MixScenario(name, "mix", lambda r, n: SCENARIOS[parts[0]].make(r, n),
+                       max(SCENARIOS[p].steps for p in parts), 0, parts)
+
+
 SCENARIOS: dict[str, Scenario] = _scenarios()
 TRAIN: tuple[str, ...] = tuple(n for n in SCENARIOS if n.startswith("train-"))
+"""The five training scenarios, one per workload pattern."""
 EVAL: tuple[str, ...] = tuple(n for n in SCENARIOS if n.startswith("eval-"))
+"""The five held-out evaluation scenarios, in the same pattern order as :data:`TRAIN`."""
+SCENARIOS["train-mix"] = _mix("train-mix", TRAIN)
+"""``train-mix``: every training scenario in turn (the multi-scenario training env)."""
 
 
 def scenario(name: str) -> Scenario:

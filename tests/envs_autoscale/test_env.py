@@ -44,7 +44,7 @@ def test_scale_up_waits_for_startup_and_costs_at_once() -> None:
     env.reset(seed=0)
     _, reward, _, _, info = env.step(UP2)
     assert (info["replicas"], info["starting"], info["cost"]) == (5, 2, 7.0)
-    assert reward == -7.0 and not info["violation"]
+    assert reward == pytest.approx(-0.07) and not info["violation"]   # 0.01 × 7 replicas
     for _ in range(2):
         _, _, _, _, info = env.step(HOLD)
     assert (info["replicas"], info["starting"]) == (7, 0)   # ready after 3 intervals
@@ -71,7 +71,8 @@ def test_bounds_clip_and_are_reported() -> None:
 
 
 def test_overload_violates_the_slo_and_is_penalised() -> None:
-    env = AutoscaleEnv(_const(100.0), initial=5, startup=0, slo_penalty=20.0)
+    env = AutoscaleEnv(_const(100.0), initial=5, startup=0, slo_penalty=20.0,
+                       reward_scale=1.0)
     _, info = env.reset(seed=0)                    # reset shows the interval before:
     assert info["queue"] == pytest.approx(1500.0)  # 100 req/s on 5 × 10 req/s, 30 s
     _, reward, _, _, info = env.step(HOLD)
@@ -148,3 +149,37 @@ def test_make_env_takes_a_trace_or_a_scaled_scenario() -> None:
     for _ in range(9):
         *_, trunc, _ = env.step(HOLD)
     assert trunc                                    # the trace's end truncates the episode
+
+
+def test_trend_and_previous_rate_show_a_rising_load() -> None:
+    env = AutoscaleEnv(Trace(np.array([20.0, 20.0, 30.0, 30.0])), initial=5)
+    obs, info = env.reset(seed=0)
+    assert info["previous_rate"] == 20.0 and obs[OBS_NAMES.index("trend")] == 0.0
+    env.step(HOLD)                                  # (the first step serves rates[0] again)
+    env.step(HOLD)
+    obs, _, _, _, info = env.step(HOLD)             # the interval served at 30 req/s
+    assert (info["previous_rate"], info["request_rate"]) == (20.0, 30.0)
+    assert obs[OBS_NAMES.index("trend")] == pytest.approx(0.5)
+
+
+def test_reward_scale_scales_the_reward_not_the_raw_cost() -> None:
+    raw, scaled = (AutoscaleEnv(_const(100.0), initial=5, startup=0, slo_penalty=20.0,
+                                reward_scale=s) for s in (1.0, 0.01))
+    for env in (raw, scaled):
+        env.reset(seed=0)
+    (_, r1, _, _, i1), (_, r2, _, _, i2) = raw.step(HOLD), scaled.step(HOLD)
+    assert (i1["cost"], i1["penalty"]) == (i2["cost"], i2["penalty"]) == (5.0, 20.0)
+    assert r2 == pytest.approx(0.01 * r1) and r1 == -25.0
+    _, r3, _, _, i3 = make_env(_const(100.0), initial=5, startup=0, seed=0).step(HOLD)
+    assert i3["penalty"] == 1000.0 and r3 == pytest.approx(-(5 + 1000) / 100)  # the defaults
+    with pytest.raises(ValueError, match="reward_scale"):
+        AutoscaleEnv(_const(1.0), reward_scale=0.0)
+
+
+def test_train_mix_cycles_the_training_scenarios() -> None:
+    assert "train-mix" in SCENARIOS and "train-mix" not in TRAIN
+    env = make_env("train-mix")
+    for seed in range(2 * len(TRAIN)):
+        env.reset(seed=seed)
+        part = SCENARIOS[TRAIN[seed % len(TRAIN)]]
+        assert np.array_equal(env._rates, part.trace(seed).rates)
