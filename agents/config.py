@@ -32,7 +32,7 @@ from agents.overrides import (
 )
 
 #: Where each preset comes from (recorded in the run folder's config.json).
-PRESETS: tuple[str, ...] = ("classic", "paper", "cpu", "atari")
+PRESETS: tuple[str, ...] = ("classic", "paper", "cpu", "atari", "autoscale")
 
 #: Knowledge transfer in the ``cpu`` preset (docs/transfer.md has the measurements that chose
 #: it): imitation of the tutor on every state with uniform label weights (trust weights fed
@@ -249,6 +249,22 @@ class DQNConfig:
         return cls(**{**CLASSIC_TRANSFER, **overrides})
 
     @classmethod
+    def autoscale(cls, **overrides: Any) -> DQNConfig:
+        """``envs_autoscale`` (issue 18's experiment, docs/autoscale.md): ``classic`` with
+        its knowledge transfer, a 128×128 dueling MLP, gamma 0.95 (episodes are 720–1,440
+        30-second intervals and a replica starts in 3: a 20-step horizon is enough, and it
+        trains faster than 0.99), lr 1e-3, batch 64, an update every 4 steps, epsilon 1 →
+        0.05 and tau 1 → 0 over the first half of the run, greedy evaluation; 100,000 steps."""
+        values: dict[str, Any] = dict(
+            total_steps=100_000, mlp_hidden=(128, 128), dueling=True, gamma=0.95, lr=1e-3,
+            batch_size=64, train_freq=4, learning_starts=1_000, target_update_interval=500,
+            epsilon_start=1.0, epsilon_end=0.05, epsilon_decay_fraction=0.5,
+            tau_start=1.0, tau_end=0.0, tau_decay_fraction=0.5, eval_epsilon=0.0,
+            preset="autoscale")
+        values.update(overrides)
+        return cls.classic(**values)
+
+    @classmethod
     def paper(cls, **overrides: Any) -> DQNConfig:
         """Table 1 of Tutor4RL (AAAI-MAKE 2020) for Breakout.
 
@@ -320,7 +336,8 @@ class DQNConfig:
 
     @classmethod
     def preset_named(cls, name: str, **overrides: Any) -> DQNConfig:
-        """``classic``, ``paper``, ``cpu`` or ``atari`` (``cpu`` scales to ``total_steps``)."""
+        """``classic``, ``paper``, ``cpu``, ``atari`` or ``autoscale`` (``cpu`` scales to
+        ``total_steps``)."""
         if name not in PRESETS:
             raise ConfigError(f"unknown preset {name!r}; expected one of {', '.join(PRESETS)}")
         factory = getattr(cls, name)

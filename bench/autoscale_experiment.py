@@ -42,14 +42,14 @@ TRAIN_ENV = "train-mix"
 #: costs as much as 1,000 replica-intervals, and rewards are scaled to O(1) per step (the env's
 #: defaults, written out so the experiment doesn't move when they do).
 ENV_OPTIONS: dict[str, Any] = {"slo_penalty": 1000.0, "reward_scale": 0.01}
-#: DQN settings over the ``classic`` preset (imitation of the tutor, n-step returns, DQfD
-#: pre-training; they act only with a tutor). Episodes are 720-1,440 steps, start-up delays
+#: The DQN settings: ``DQNConfig.autoscale`` (the ``autoscale`` preset: ``classic``'s
+#: imitation of the tutor, n-step returns and DQfD pre-training, which act only with a tutor,
+#: plus these fields, which the results print). Episodes are 720-1,440 steps, start-up delays
 #: 3 steps: gamma 0.95 (a 20-step horizon) is enough and trains faster than 0.99.
-DQN_SETTINGS: dict[str, Any] = dict(
-    mlp_hidden=(128, 128), dueling=True, gamma=0.95, lr=1e-3, batch_size=64, train_freq=4,
-    learning_starts=1_000, target_update_interval=500, epsilon_start=1.0, epsilon_end=0.05,
-    epsilon_decay_fraction=0.5, tau_start=1.0, tau_end=0.0, tau_decay_fraction=0.5,
-    eval_epsilon=0.0)
+DQN_SETTINGS: tuple[str, ...] = (
+    "mlp_hidden", "dueling", "gamma", "lr", "batch_size", "train_freq", "learning_starts",
+    "target_update_interval", "epsilon_start", "epsilon_end", "epsilon_decay_fraction",
+    "tau_start", "tau_end", "tau_decay_fraction", "eval_epsilon")
 VARIANTS = ("plain", "tutored")
 BASELINES = ("rules", "hpa-calibrated", "hpa-default")
 EVAL_SEEDS = (0, 1, 2)
@@ -62,7 +62,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--steps", type=int, default=100_000)
     p.add_argument("--out", type=Path, default=ROOT / "docs" / "autoscale")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                   help="DQNConfig overrides on top of DQN_SETTINGS (repeatable)")
+                   help="DQNConfig overrides on top of the autoscale preset (repeatable)")
     p.add_argument("--rules", type=Path, default=RULES)
     p.add_argument("--penalty", type=float, default=None,
                    help="slo_penalty for this run (default: ENV_OPTIONS')")
@@ -77,7 +77,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
 def config(seed: int, steps: int, overrides: list[str]) -> Any:
     from agents import DQNConfig
 
-    cfg = DQNConfig.classic(total_steps=steps, seed=seed, **DQN_SETTINGS)
+    cfg = DQNConfig.autoscale(total_steps=steps, seed=seed)
     return cfg.with_overrides(overrides) if overrides else cfg
 
 

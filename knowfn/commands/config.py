@@ -32,7 +32,7 @@ from typing import Any
 from knowfn.commands import _args
 
 HELP = "print a config preset as commented YAML (edit it, then knowfn train --config FILE.yaml)"
-PRESETS = ("classic", "paper", "cpu", "atari")
+PRESETS = ("classic", "paper", "cpu", "atari", "autoscale")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

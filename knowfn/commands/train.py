@@ -36,9 +36,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="run folder")
     parser.add_argument("--seed", type=_args.seed, default=None,
                         help="seed, 0 to 2**32 - 1 (default 0)")
-    parser.add_argument("--preset", choices=("classic", "paper", "cpu", "atari"), default=None,
-                        help="config preset (default: paper for breakout, classic otherwise; "
-                        "cpu = Table 1 scaled to --steps)")
+    parser.add_argument("--preset", choices=("classic", "paper", "cpu", "atari", "autoscale"),
+                        default=None,
+                        help="config preset (default: paper for breakout, autoscale for "
+                        "autoscale[:SCENARIO], classic otherwise; cpu = Table 1 scaled to "
+                        "--steps)")
     parser.add_argument("--config", metavar="FILE.yaml", type=_args.path,
                         help="hyperparameters from a YAML file of DQNConfig fields (SB3's "
                         "names too; a run's config.json works; an RL Zoo hyperparams file "
@@ -172,6 +174,7 @@ def build_config(args: argparse.Namespace, resumed: RunFolder | None) -> DQNConf
     from agents.config import PRESETS
     from agents.overrides import RunLengthWarning, run_length_problems
     from knowfn.commands import config as config_file
+    from knowfn.sweep.spec import default_preset
 
     changes: dict[str, Any] = {}
     if args.config:  # a flat file of fields, or RL Zoo's sections keyed by env id
@@ -195,7 +198,7 @@ def build_config(args: argparse.Namespace, resumed: RunFolder | None) -> DQNConf
         if resumed is not None and preset is None:
             base = resumed.config()  # resuming: the run's own config, unless told otherwise
         else:
-            preset = preset or ("paper" if args.env.lower() == "breakout" else "classic")
+            preset = preset or default_preset(args.env)
             steps = changes.get("total_steps")
             base = DQNConfig.preset_named(preset, **(
                 {"total_steps": steps} if preset == "cpu" and steps else {}))

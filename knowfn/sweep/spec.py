@@ -49,7 +49,7 @@ from knowfn.suggest import did_you_mean
 
 FORMAT_KEY = "knowfn-sweep"
 FORMAT_VERSION = 1
-PRESETS = ("classic", "paper", "cpu", "atari")
+PRESETS = ("classic", "paper", "cpu", "atari", "autoscale")
 NAME_RE = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"
 
 Scalar = bool | int | float | str | None
@@ -76,7 +76,7 @@ class Variant(_Strict):
     name: Annotated[str, Field(pattern=NAME_RE)]
     rules: Annotated[str, Field(min_length=1)] | None = None
     tutor: bool = True
-    preset: Literal["classic", "paper", "cpu", "atari"] | None = None
+    preset: Literal["classic", "paper", "cpu", "atari", "autoscale"] | None = None
     set: dict[str, Setting] = Field(default_factory=dict)
     env_args: dict[str, Scalar] = Field(default_factory=dict)
     seeds: Annotated[int, Field(ge=1, le=1000)] | None = None
@@ -101,7 +101,7 @@ class SweepSpec(_Strict):
     seeds: Annotated[int, Field(ge=1, le=1000)] | Annotated[list[Annotated[int, Field(
         ge=0, lt=2**32)]], Field(min_length=1)] = 1
     first_seed: Annotated[int, Field(ge=0, lt=2**32)] = 0
-    preset: Literal["classic", "paper", "cpu", "atari"] | None = None
+    preset: Literal["classic", "paper", "cpu", "atari", "autoscale"] | None = None
     set: dict[str, Setting] = Field(default_factory=dict)
     out: str | None = None
     variants: Annotated[list[Variant], Field(min_length=1)]
@@ -264,9 +264,9 @@ def override_problems(sweep: Sweep, check: Any) -> list[Problem]:
     spec = sweep.spec
     out: list[Problem] = []
     entries: list[tuple[DataPath, str, str, Setting]] = [
-        (("set", k), spec.preset or _default_preset(spec.env), k, v) for k, v in spec.set.items()]
+        (("set", k), spec.preset or default_preset(spec.env), k, v) for k, v in spec.set.items()]
     for i, variant in enumerate(spec.variants):
-        preset = variant.preset or spec.preset or _default_preset(spec.env)
+        preset = variant.preset or spec.preset or default_preset(spec.env)
         entries += [(("variants", i, "set", k), preset, k, v) for k, v in variant.set.items()]
     for path, preset, key, value in entries:
         why = check(preset, [f"{key}={setting_text(value)}"])
@@ -275,13 +275,17 @@ def override_problems(sweep: Sweep, check: Any) -> list[Problem]:
     return out
 
 
-def _default_preset(env: str) -> str:
-    """``knowfn train``'s default: paper for breakout, classic otherwise."""
-    return "paper" if env.lower() == "breakout" else "classic"
+def default_preset(env: str) -> str:
+    """The preset an env gets without ``--preset`` (``knowfn train`` and sweeps alike): the
+    paper's for Breakout, ``autoscale`` for ``autoscale[:SCENARIO]``, else ``classic``."""
+    name = env.lower()
+    if name == "breakout":
+        return "paper"
+    return "autoscale" if name.split(":", 1)[0] == "autoscale" else "classic"
 
 
 def preset_of(spec: SweepSpec, variant: Variant) -> str:
-    return variant.preset or spec.preset or _default_preset(spec.env)
+    return variant.preset or spec.preset or default_preset(spec.env)
 
 
 def raise_if(problems: list[Problem]) -> None:

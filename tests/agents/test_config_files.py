@@ -126,7 +126,7 @@ def test_set_reads_sb3_names_and_says_what_a_field_expects() -> None:
 
 
 # --- config files ---------------------------------------------------------------------------
-@pytest.mark.parametrize("preset", ["classic", "paper", "cpu", "atari"])
+@pytest.mark.parametrize("preset", ["classic", "paper", "cpu", "atari", "autoscale"])
 def test_config_show_loads_back_unchanged(preset: str, tmp_path: Path,
                                           capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["config", "show", "--preset", preset]) == 0
@@ -186,3 +186,26 @@ def test_train_with_a_bad_config_file_is_one_error_line(tmp_path: Path,
                    f"'abc' (str)"]
     assert not (tmp_path / "r" / "config.json").exists()
     json.dumps(err)
+
+
+def test_the_autoscale_preset_is_issue_18s_experiment_and_autoscale_envs_default_to_it(
+        tmp_path: Path) -> None:
+    from knowfn.cli import build_parser
+
+    root = Path(__file__).resolve().parents[2]
+    recorded = json.loads((root / "docs" / "autoscale" / "results.json").read_text())["config"]
+    preset = DQNConfig.autoscale(total_steps=recorded["total_steps"]).to_dict()
+    for key in ("mlp_hidden", "dueling", "gamma", "lr", "batch_size", "train_freq",
+                "learning_starts", "target_update_interval", "epsilon_decay_fraction",
+                "tau_decay_fraction", "eval_epsilon", "imitation", "n_step",
+                "pretrain_updates"):
+        assert preset[key] == recorded[key], key  # the published numbers came from it
+    assert preset["preset"] == "autoscale" and DQNConfig.preset_named("autoscale").preset \
+        == "autoscale"
+    for env, want in (("autoscale", "autoscale"), ("autoscale:train-flash", "autoscale"),
+                      ("CartPole-v1", "classic"), ("breakout", "paper")):
+        args = build_parser().parse_args(["train", "--env", env, "--no-tutor", "--out",
+                                          str(tmp_path / "r")])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RunLengthWarning)
+            assert build_config(args, None).preset == want, env
