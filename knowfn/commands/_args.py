@@ -106,3 +106,14 @@ def check_output_file(file: str | Path, what: str) -> None:
         why = "the file is read-only"
     if why is not None:
         raise KnowfnError(f"{what} {p}: cannot write there ({why}); choose another place")
+
+
+def add_video_arguments(parser: argparse.ArgumentParser, unit: str) -> None:
+    """``--video FILE.mp4`` and ``--video-episodes N`` (``knowfn eval`` and ``play``; ``unit``:
+    what the help calls one episode)."""
+    parser.add_argument("--video", metavar="FILE.mp4", type=path, default=None,
+                        help=f"also record the first {unit} into this MP4 file (Gymnasium's "
+                        "RecordVideo; needs pip install 'knowfn[video]')")
+    parser.add_argument("--video-episodes", type=at_least(1), default=None, metavar="N",
+                        help=f"with --video: record the first N {unit}s, one after the other "
+                        "in the one file (default 1; at most --episodes)")

@@ -66,12 +66,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="play the run's tutor (or --rules) instead of the learned "
                         "policy: its action where it advises one, else a random allowed "
                         "action, under the same epsilon; masks apply. Writes no eval.json")
-    parser.add_argument("--video", metavar="FILE.mp4", type=_args.path, default=None,
-                        help="also record the first episode into this MP4 file (Gymnasium's "
-                        "RecordVideo; needs pip install 'knowfn[video]')")
-    parser.add_argument("--video-episodes", type=_args.at_least(1), default=None, metavar="N",
-                        help="with --video: record the first N episodes, one after the other "
-                        "in the one file (default 1; at most --episodes)")
+    _args.add_video_arguments(parser, "episode")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
 
 

@@ -70,12 +70,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--format", choices=("table", "markdown", "json", "csv"),
                         default="table", help="format of the report (default table; with "
                                               "--ablate: table or json)")
-    parser.add_argument("--video", metavar="FILE.mp4", type=_args.path, default=None,
-                        help="also record the first game into this MP4 file (Gymnasium's "
-                             "RecordVideo; needs pip install 'knowfn[video]')")
-    parser.add_argument("--video-episodes", type=_args.at_least(1), default=None, metavar="N",
-                        help="with --video: record the first N games into the one file "
-                             "(default 1; at most --episodes)")
+    _args.add_video_arguments(parser, "game")
     parser.add_argument("--ablate", action="store_true",
                         help="instead of the games: the effect of each rule on the return "
                              "(each left out in turn, on the same games; 90%% interval over "
