@@ -84,7 +84,7 @@ def _env_kwargs(name: str, kwargs: dict[str, Any], sticky: float | None,
     """The run's env keywords with ``--sticky`` under the name the env's factory takes:
     ``sticky_actions`` for knowfn's breakout, ``repeat_action_probability`` for Gymnasium's
     ALE ids; any other env has no sticky actions, which is an error."""
-    from knowfn.commands.config import is_atari_env
+    from knowfn.commands._config_file import is_atari_env
     from knowfn.errors import KnowfnError
 
     if sticky is None:

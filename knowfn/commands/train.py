@@ -173,7 +173,7 @@ def build_config(args: argparse.Namespace, resumed: RunFolder | None) -> DQNConf
     from agents import DQNConfig
     from agents.config import PRESETS
     from agents.overrides import RunLengthWarning, run_length_problems
-    from knowfn.commands import config as config_file
+    from knowfn.commands import _config_file as config_file
     from knowfn.sweep.spec import default_preset
 
     changes: dict[str, Any] = {}

@@ -14,7 +14,7 @@ from agents import DQNConfig
 from agents.errors import ConfigError
 from agents.overrides import RunLengthWarning, run_length_problems
 from knowfn.cli import main
-from knowfn.commands import config as config_cmd
+from knowfn.commands import _config_file as config_file
 from knowfn.commands.train import build_config
 from knowfn.rules.problems import RuleError
 
@@ -132,7 +132,7 @@ def test_config_show_loads_back_unchanged(preset: str, tmp_path: Path,
     assert main(["config", "show", "--preset", preset]) == 0
     file = tmp_path / f"{preset}.yaml"
     file.write_text(capsys.readouterr().out)
-    values = config_cmd.read_file(file)
+    values = config_file.read_file(file)
     assert DQNConfig.from_dict(values) == DQNConfig.preset_named(preset)
 
 
@@ -170,7 +170,7 @@ def test_config_file_errors_name_the_line(text: str, where: str, words: str,
     file = tmp_path / "bad.yaml"
     file.write_text(text)
     with pytest.raises(RuleError) as err:
-        config_cmd.read_file(file)
+        config_file.read_file(file)
     assert f"{file}{where}" in str(err.value) and words in str(err.value), str(err.value)
 
 

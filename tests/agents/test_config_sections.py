@@ -11,6 +11,7 @@ import pytest
 
 from agents import DQNConfig
 from knowfn.cli import build_parser, main
+from knowfn.commands import _config_file as config_file
 from knowfn.commands import config as config_cmd
 from knowfn.commands.train import build_config
 from knowfn.rules.problems import RuleError
@@ -66,14 +67,14 @@ def test_steps_and_set_still_win_over_the_section(tmp_path: Path) -> None:
 
 
 def test_other_sections_and_their_rl_zoo_keys() -> None:
-    mc = config_cmd.read(ZOO, env="MountainCar-v0")
+    mc = config_file.read(ZOO, env="MountainCar-v0")
     assert (mc.section, mc.values["train_freq"], mc.values["total_steps"]) == (
         "MountainCar-v0", 2, 120_000)
-    ll = config_cmd.read(ZOO, env="LunarLander-v2")  # gradient_steps -1: one per step
+    ll = config_file.read(ZOO, env="LunarLander-v2")  # gradient_steps -1: one per step
     assert ll.values["train_freq"] == 1 and ll.values["learning_starts"] == 0
     assert any("gradient_steps: -1 (one update per env step collected) read as train_freq: 1"
                in n for n in ll.notes)
-    atari = config_cmd.read(ZOO, env="breakout")
+    atari = config_file.read(ZOO, env="breakout")
     assert atari.section == "atari"
     assert (atari.values["total_steps"], atari.values["learning_starts"],
             atari.values["epsilon_end"], atari.values["train_freq"]) == (
@@ -86,27 +87,27 @@ def test_other_sections_and_their_rl_zoo_keys() -> None:
 
 
 def test_sections_are_looked_up_as_rl_zoo_does(tmp_path: Path) -> None:
-    assert config_cmd.section_names("breakout") == [
+    assert config_file.section_names("breakout") == [
         "breakout", "BreakoutNoFrameskip-v4", "ALE/Breakout-v5", "atari"]
-    assert config_cmd.section_names("ALE/Pong-v5") == ["ALE/Pong-v5", "PongNoFrameskip-v4",
+    assert config_file.section_names("ALE/Pong-v5") == ["ALE/Pong-v5", "PongNoFrameskip-v4",
                                                        "atari"]
-    assert config_cmd.section_names("autoscale:eval-flash") == ["autoscale:eval-flash",
+    assert config_file.section_names("autoscale:eval-flash") == ["autoscale:eval-flash",
                                                                 "autoscale"]
-    assert config_cmd.section_names("CartPole-v1") == ["CartPole-v1"]
+    assert config_file.section_names("CartPole-v1") == ["CartPole-v1"]
     file = tmp_path / "hp.yml"
     file.write_text("atari:\n  batch_size: 8\nBreakoutNoFrameskip-v4:\n  batch_size: 16\n"
                     "Breakout:\n  batch_size: 24\nautoscale:\n  gamma: 0.9\n")
-    assert config_cmd.read(file, env="breakout").values == {"batch_size": 24}
-    assert config_cmd.read(file, env="ALE/Pong-v5").values == {"batch_size": 8}
-    assert config_cmd.read(file, env="autoscale:eval-flash").values == {"gamma": 0.9}
+    assert config_file.read(file, env="breakout").values == {"batch_size": 24}
+    assert config_file.read(file, env="ALE/Pong-v5").values == {"batch_size": 8}
+    assert config_file.read(file, env="autoscale:eval-flash").values == {"gamma": 0.9}
     file.write_text("atari:\n  batch_size: 8\nBreakoutNoFrameskip-v4:\n  batch_size: 16\n")
-    assert config_cmd.read(file, env="breakout").section == "BreakoutNoFrameskip-v4"
+    assert config_file.read(file, env="breakout").section == "BreakoutNoFrameskip-v4"
 
 
 def test_no_section_for_the_env_names_the_sections_there_are(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(RuleError) as err:
-        config_cmd.read(ZOO, env="Acrobot-v1")
+        config_file.read(ZOO, env="Acrobot-v1")
     text = ZOO.read_text()
     first = text.splitlines().index("atari:") + 1
     cartpole = text.splitlines().index("CartPole-v1:") + 1
@@ -115,7 +116,7 @@ def test_no_section_for_the_env_names_the_sections_there_are(
         f"has: atari (line {first}), CartPole-v1 (line {cartpole}), ")
     assert "Add the section Acrobot-v1: to the file" in str(err.value)
     with pytest.raises(RuleError, match=r"this file has a section per env .*--env ENV picks"):
-        config_cmd.read(ZOO)
+        config_file.read(ZOO)
     # through the CLI: one error line, no run folder
     assert main(["train", "--env", "Acrobot-v1", "--no-tutor", "--config", str(ZOO),
                  "--out", str(tmp_path / "r")]) == 1
@@ -154,7 +155,7 @@ def test_rl_zoo_keys_knowfn_cannot_honour_say_what_to_use(
     text = f"# hyperparameters\n{section}:\n  batch_size: 32\n{body}"
     file.write_text(text)
     with pytest.raises(RuleError) as err:
-        config_cmd.read(file, env=env)
+        config_file.read(file, env=env)
     assert str(err.value).startswith(f"{file}:{_at(text, section, key)}: "), str(err.value)
     assert words in str(err.value), str(err.value)
 
@@ -163,7 +164,7 @@ def test_keys_read_as_rl_zoo_means_them(tmp_path: Path) -> None:
     file = tmp_path / "hp.yml"
     file.write_text("atari:\n  frame_stack: 2\n  n_envs: 8\n  tau: 1.0\n  normalize: false\n"
                     "  policy_kwargs:\n    net_arch: [32]\n  batch_size: !!float 16\n")
-    read = config_cmd.read(file, env="breakout", env_kwargs={"stack": 2})
+    read = config_file.read(file, env="breakout", env_kwargs={"stack": 2})
     assert read.values == {"mlp_hidden": (32,), "batch_size": 16}
     said = "\n".join(read.notes)
     assert "frame_stack: ignored: breakout already stacks 2 frames" in said
@@ -175,11 +176,11 @@ def test_a_key_outside_the_sections_is_an_error(tmp_path: Path) -> None:
     file = tmp_path / "hp.yml"
     file.write_text("CartPole-v1:\n  batch_size: 32\nlr: 0.001\n")
     with pytest.raises(RuleError) as err:
-        config_cmd.read(file, env="CartPole-v1")
+        config_file.read(file, env="CartPole-v1")
     assert str(err.value).startswith(f"{file}:3:1: 'lr' is not an env section")
     file.write_text("CartPole-v1:\n  batch_size: 32\n  gamma: 1.5\n")
     with pytest.raises(RuleError, match=r":3:10: gamma must be in 0\.\.1, got 1\.5"):
-        config_cmd.read(file, env="CartPole-v1")
+        config_file.read(file, env="CartPole-v1")
 
 
 def test_flat_files_stay_knowfns_own(tmp_path: Path) -> None:
@@ -188,9 +189,9 @@ def test_flat_files_stay_knowfns_own(tmp_path: Path) -> None:
     file = tmp_path / "flat.yml"
     file.write_text("policy: MlpPolicy\n")
     with pytest.raises(RuleError, match="knowfn picks the network"):
-        config_cmd.read(file, env="CartPole-v1")
+        config_file.read(file, env="CartPole-v1")
     file.write_text("n_timesteps: 3000\ntrain_freq: 4\n")
-    assert config_cmd.read(file, env="CartPole-v1") == config_cmd.ConfigFile(
+    assert config_file.read(file, env="CartPole-v1") == config_file.ConfigFile(
         {"total_steps": 3000, "train_freq": 4})
 
 
