@@ -1,4 +1,4 @@
-"""Issue 15's handover dip on MountainCar-v0 (the metric: :mod:`knowfn.sweep.results`).
+"""Issue 15's handover dip on MountainCar-v0 (the metric: :mod:`knowfn.sweep.metrics`).
 
 The dip: when tau reaches 0 the tutor stops playing, and today the training return falls
 (MountainCar: about -120 while the tutor plays, -200 at the handover). The metric compares the
@@ -40,7 +40,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from knowfn.sweep.results import episode_records, handover_windows  # noqa: E402
+from knowfn.sweep.metrics import episode_records, handover_windows  # noqa: E402
 
 RULES = "rules/mountaincar.yaml"
 #: The paper's tutoring, the transfer parts off (issue 15's "today's behaviour").
@@ -57,7 +57,7 @@ DEFAULT_VARIANTS = ("tutor", "tutor-paper")
 # ----------------------------------------------------------------------------- the metric
 def handover_dip(folder: Path, frac: float = 0.1) -> dict[str, Any]:
     """The metric of the module docstring for one run folder (its config.json says when tau
-    reaches 0 and how long the run is): :func:`knowfn.sweep.results.handover_windows`."""
+    reaches 0 and how long the run is): :func:`knowfn.sweep.metrics.handover_windows`."""
     config = json.loads((folder / "config.json").read_text())
     handover, total = int(config["tau_decay_steps"]), int(config["total_steps"])
     return handover_windows(episode_records(folder), handover, total, frac)

@@ -13,7 +13,7 @@ from typing import Any
 import pytest
 
 from knowfn.sweep import EVALS_FILE, ResultsError, RunResult, aggregate, collect, summarise
-from knowfn.sweep.results import after_handover, handover_windows, window_return
+from knowfn.sweep.metrics import after_handover, handover_windows, window_return
 from tests.sweep.conftest import ROOT
 
 STEPS = 1000
