@@ -99,10 +99,11 @@ def plot_curves(groups: dict[str, list[list[tuple[int, float]]]], path: Any, *,
 
 def mean_ci(xs: list[float], level: int = 90) -> tuple[float, float]:
     """Mean over seeds and the half-width of its ``level`` % Student-t interval (NaNs left
-    out; NaN, NaN when nothing is left; a half-width of 0 for one value)."""
+    out; NaN, NaN when nothing is left; a NaN half-width for one value: one seed gives no
+    interval, and "± 0" would claim certainty)."""
     xs = [x for x in xs if not math.isnan(x)]
     if not xs:
         return math.nan, math.nan
     half = (t_quantile(len(xs) - 1, level) * statistics.stdev(xs) / math.sqrt(len(xs))
-            if len(xs) > 1 else 0.0)
+            if len(xs) > 1 else math.nan)
     return statistics.fmean(xs), half

@@ -186,7 +186,9 @@ def summarise(runs: Sequence[RunResult | Job]) -> dict[str, Any]:
 
 def _fmt(mc: Any) -> str:
     m, h = mc
-    return "–" if m is None or math.isnan(m) else f"{m:.2f} ± {h:.2f}"
+    if m is None or math.isnan(m):
+        return "–"
+    return f"{m:.2f} (one seed)" if h is None or math.isnan(h) else f"{m:.2f} ± {h:.2f}"
 
 
 def _eval_text(ev: Evaluation | None) -> str:

@@ -178,3 +178,13 @@ def test_the_curves_bands_are_clipped_to_the_envs_possible_returns(
                         ("MyEnv-v0", None), (None, None)):
         results.report(runs, tmp_path / "out", {}, title="t", steps=STEPS, env=env)
         assert seen.pop() == bounds
+
+
+def test_one_seed_gives_no_interval_rather_than_plus_or_minus_zero() -> None:
+    from knowfn.sweep.curves import mean_ci
+    from knowfn.sweep.results import _fmt
+
+    mean, half = mean_ci([40.0])
+    assert mean == 40.0 and math.isnan(half)
+    assert _fmt((mean, half)) == "40.00 (one seed)"
+    assert _fmt(mean_ci([40.0, 60.0])).startswith("50.00 ± ")
