@@ -85,3 +85,17 @@ rules:
     when: obs[1] > 1.5
     forbid: [right]
 """
+
+
+def train_cartpole_run(tmp: Any, steps: int) -> Any:
+    """A small finished CartPole run folder with CARTPOLE_RULES as its tutor, trained through
+    the CLI (``tmp``: a folder; returns ``tmp / "run"``)."""
+    from knowfn.cli import main
+
+    rules = tmp / "cartpole.yaml"
+    rules.write_text(CARTPOLE_RULES)
+    out = tmp / "run"
+    assert main(["train", "--env", "CartPole-v1", "--rules", str(rules), "--steps", str(steps),
+                 "--set", "learning_starts=100", "--set", "mlp_hidden=16",
+                 "--set", "batch_size=16", "--out", str(out), "--no-progress"]) == 0
+    return out

@@ -11,20 +11,12 @@ import pytest
 
 from agents import DQN, DQNConfig
 from agents.errors import CheckpointError, EnvError
-from knowfn.cli import main
-from tests.agents.fakes import CARTPOLE_RULES, FakeTutor
+from tests.agents.fakes import FakeTutor, train_cartpole_run
 
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    tmp = tmp_path_factory.mktemp("model")
-    rules = tmp / "cartpole.yaml"
-    rules.write_text(CARTPOLE_RULES)
-    out = tmp / "run"
-    assert main(["train", "--env", "CartPole-v1", "--rules", str(rules), "--steps", "400",
-                 "--set", "learning_starts=100", "--set", "mlp_hidden=16",
-                 "--set", "batch_size=16", "--out", str(out), "--no-progress"]) == 0
-    return out
+    return train_cartpole_run(tmp_path_factory.mktemp("model"), 400)
 
 
 def _obs(seed: int = 0) -> np.ndarray:

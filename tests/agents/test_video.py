@@ -19,19 +19,12 @@ from knowfn import video
 from knowfn.cli import main
 from knowfn.commands import eval as eval_cmd
 from knowfn.errors import KnowfnError
-from tests.agents.fakes import CARTPOLE_RULES
+from tests.agents.fakes import train_cartpole_run
 
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    tmp = tmp_path_factory.mktemp("video")
-    rules = tmp / "cartpole.yaml"
-    rules.write_text(CARTPOLE_RULES)
-    out = tmp / "run"
-    assert main(["train", "--env", "CartPole-v1", "--rules", str(rules), "--steps", "300",
-                 "--set", "learning_starts=100", "--set", "mlp_hidden=16",
-                 "--set", "batch_size=16", "--out", str(out), "--no-progress"]) == 0
-    return out
+    return train_cartpole_run(tmp_path_factory.mktemp("video"), 300)
 
 
 def _frames(path: Path) -> list[np.ndarray]:
