@@ -316,7 +316,8 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         records = [_record(r) for r in args.record]
         try:
-            aggregate(args.sources, args.out, records=records, meta={"command": command})
+            aggregate(args.sources, args.out, records=records, meta={"command": command},
+                      spec=args.spec)
         except ResultsError as exc:
             print(f"bench/experiment.py: {exc}", file=sys.stderr)
             return 1

@@ -91,7 +91,11 @@ def plot_curves(groups: dict[str, list[list[tuple[int, float]]]], path: Any, *,
     ax.set_ylabel(f"episode return (rolling mean of {window})")
     ax.set_title(title or f"learning curves (band: {level}% CI over runs)")
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper left", fontsize="small")
+    if ax.get_lines():
+        ax.legend(loc="upper left", fontsize="small")
+    else:  # only run records (they keep the numbers, not the curve): say so, don't warn
+        ax.text(0.5, 0.5, "no episode curves in these runs", ha="center", va="center",
+                transform=ax.transAxes)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

@@ -226,7 +226,7 @@ def markdown(summary: dict[str, Any], meta: dict[str, Any], *, title: str, steps
         lines.append(f"| {v} | {len(r['seeds'])} | {n_eps} | "
                      + " | ".join(_fmt(r[f"train_{int(f * 100)}"]["mean"]) for f in WINDOWS)
                      + " |")
-    names = list(dict.fromkeys(n for r in summary.values() for n in r["evals"]))
+    names = sorted(dict.fromkeys(n for r in summary.values() for n in r["evals"]), key=_eval_order)
     if names:
         lines += ["", f"Evaluation ({_eval_text(evaluation)}): `learned`, the policy alone "
                   f"with the constrain masks; `no-masks`, without them; `tutor-alone`, the "
@@ -317,16 +317,20 @@ def write_results(sweep: Sweep, jobs: list[Job], out: Path, meta: dict[str, Any]
 
 
 def aggregate(folders: Sequence[Path], out: Path, *, records: Sequence[RunResult] = (),
-              meta: dict[str, Any] | None = None, title: str | None = None) -> Path:
+              meta: dict[str, Any] | None = None, title: str | None = None,
+              spec: Path | None = None) -> Path:
     """One table from the finished runs of several sweep folders (and records): the results
     of :func:`report` into ``out``. Title and evaluation come from the first folder's sweep
-    file."""
+    file, or from ``spec`` (a sweep file) when no folder has one: records alone keep no
+    sweep file, and without it the table would lose the sticky-action column names."""
     folders = [Path(f).resolve() for f in folders]
     runs, left_out = collect(folders, records)
     if not runs:
         raise ResultsError("no finished runs in " + ", ".join(str(f) for f in folders)
                            + (f" (left out: {'; '.join(left_out)})" if left_out else ""))
     data = next((d for f in folders if (d := spec_copy(Path(f)))), {})
+    if not data and spec is not None:
+        data = read_document(spec).data
     try:
         evaluation = Evaluation.model_validate(data.get("evaluation") or {})
     except ValueError:
@@ -337,6 +341,17 @@ def aggregate(folders: Sequence[Path], out: Path, *, records: Sequence[RunResult
     return report(runs, out, info, title=title or str(data.get("name") or "sweep"),
                   steps=runs[0].steps, evaluation=evaluation,
                   env=str(data["env"]) if data.get("env") else None)
+
+
+_POLICIES = ("learned", "no-masks", "tutor-alone")
+
+
+def _eval_order(name: str) -> tuple[int, str, str]:
+    """Table columns in one order whatever order the runs recorded them in: the learned
+    policy first, then without masks, then the tutor; each deterministic before sticky."""
+    policy, _, mode = name.partition("@")
+    rank = _POLICIES.index(policy) if policy in _POLICIES else len(_POLICIES)
+    return rank, policy, "" if mode == "det" else mode
 
 
 def publish(out: Path, where: Path) -> list[Path]:

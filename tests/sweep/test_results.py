@@ -118,6 +118,23 @@ def test_a_record_counts_as_one_more_run(tmp_path: Path) -> None:
         RunResult.from_record({"seed": 1}, "bad.json")
 
 
+def test_records_alone_take_title_and_evaluation_from_the_sweep_file(tmp_path: Path) -> None:
+    a = _sweep(tmp_path / "a", {
+        "tutor/seed1": {"returns": _episodes(10, 12),
+                        "evals": {"tutor-alone@sticky": 9, "learned@sticky": 3,
+                                  "no-masks@det": 4, "learned@det": 5}}})
+    record = RunResult.from_record(collect([a])[0][0].to_record(), "r.json")
+    spec = tmp_path / "s.yaml"
+    spec.write_text("knowfn-sweep: 1\nname: the experiment\nenv: breakout\nsteps: 1000\n"
+                    "seeds: 1\nvariants: [{name: tutor, rules: r.yaml}]\n"
+                    "evaluation: {episodes: 2, sticky: 0.25}\n")
+    text = aggregate([], tmp_path / "all", records=[record], spec=spec).read_text()
+    assert text.startswith("# the experiment:") and "repeat-action probability 0.25" in text
+    # one column order whatever order the run recorded them in: policy, then det before sticky
+    assert ("| variant | learned@det | learned@sticky | no-masks@det | tutor-alone@sticky |"
+            in text)
+
+
 def _bench() -> Any:
     spec = importlib.util.spec_from_file_location("experiment", ROOT / "bench" /
                                                   "experiment.py")
