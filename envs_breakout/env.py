@@ -86,6 +86,7 @@ class BreakoutEnv(gym.Env[npt.NDArray[np.uint8], int]):
         self._grey = np.zeros((2, 210, 160), np.uint8)
         self._rgb: npt.NDArray[np.uint8] | None = None
         self._rng = np.random.default_rng()
+        self._rom_loaded = False
         self._steps = 0
 
     # -- Gymnasium API ------------------------------------------------------------------
@@ -98,7 +99,16 @@ class BreakoutEnv(gym.Env[npt.NDArray[np.uint8], int]):
         if seed is not None:
             self._rng = np.random.default_rng(seed)
             self.action_space.seed(seed)
-        self._atari.reset(seed=None if seed is None else int(seed))
+        if seed is not None and (self.sticky_actions > 0.0 or not self._rom_loaded):
+            self._atari.reset(seed=int(seed))  # seeds the ALE's RNG: it reloads the ROM
+            self._rom_loaded = True
+        else:
+            # Without sticky actions the ALE draws no random numbers: the game after
+            # reset_game is the same whatever the seed and the history (RAM compared frame by
+            # frame in tests/envs_breakout), so a seeded reset need not reload the ROM, which
+            # takes ~0.1 s: the agent seeds every episode (exact resume), and the reloads were
+            # 7% of a plain Breakout run's loop (docs/speed.md).
+            self._atari.reset()
         noops = int(self._rng.integers(1, self.noop_max + 1)) if self.noop_max > 0 else 0
         for _ in range(noops):
             self.ale.act(self._actions[0])

@@ -78,6 +78,31 @@ def test_seeded_runs_repeat_exactly() -> None:
     assert run(5) == run(5)
 
 
+def test_a_seeded_reset_is_the_same_game_whatever_came_before() -> None:
+    """Without sticky actions a seeded reset skips the ROM reload (0.1 s an episode): the
+    game it starts must be the one a fresh env starts, RAM for RAM, after any history."""
+    def ram_trace(env: BreakoutEnv, seed: int) -> list[bytes]:
+        env.reset(seed=seed)
+        out = [env.ale.getRAM().tobytes()]
+        for a in _actions(200):
+            env.step(a)
+            out.append(env.ale.getRAM().tobytes())
+        return out
+
+    used = make_env("standard", seed=3)
+    for a in _actions(700, seed=2):  # a history: part of a game, lives lost
+        used.step(a)
+    reloads = []
+    used._atari.load_game = lambda: reloads.append(1)  # type: ignore[method-assign]
+    for seed in (11, 12, 11):
+        assert ram_trace(used, seed) == ram_trace(make_env("standard"), seed), seed
+    assert reloads == []  # the used env never reloaded its ROM
+    sticky = make_env("standard", seed=3, sticky_actions=0.25)  # its ALE RNG is seeded
+    sticky._atari.load_game = lambda: reloads.append(1)  # type: ignore[method-assign]
+    sticky.reset(seed=4)
+    assert reloads == [1]
+
+
 def test_whole_games_unclipped_points(game: list[Record]) -> None:
     """A lost life does not end the episode; bricks higher up are worth more than 1."""
     lives = [r.lives for r in game]
