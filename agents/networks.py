@@ -38,6 +38,9 @@ class DuelingHead(nn.Module):
         return out
 
 
+_LINEAR, _RELU, _MODULE = 0, 1, 2  # MLP plan steps
+
+
 class MLP(nn.Module):
     """Flatten → ReLU hidden layers → Q-values (or a dueling head)."""
 
@@ -53,24 +56,40 @@ class MLP(nn.Module):
         self.body = nn.Sequential(*layers)
         self.head: nn.Module = (DuelingHead(width, n_actions, hidden[-1] if hidden else 64)
                                 if dueling else nn.Linear(width, n_actions))
+        self._plan = self._make_plan()
+
+    def _make_plan(self) -> tuple[tuple[Any, ...], ...]:
+        """The forward as a tuple of steps holding the Parameter objects themselves."""
+        plan: list[tuple[Any, ...]] = []
+        for m in (*self.body, self.head):
+            if type(m) is nn.Linear:
+                plan.append((_LINEAR, m.weight, m.bias))
+            elif type(m) is nn.ReLU:
+                plan.append((_RELU,))
+            elif type(m) is not nn.Flatten:
+                plan.append((_MODULE, m))
+        return tuple(plan)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        # The layers' functions called directly, not through nn.Module.__call__: for a small
-        # MLP the per-module dispatch (hooks, profiler) costs about as much as the matmuls.
-        # The same parameters and state_dict; module hooks on the layers are not run.
-        h = x.float().flatten(1)
-        for m in self.body:
-            if type(m) is nn.Linear:
-                h = F.linear(h, m.weight, m.bias)
-            elif type(m) is nn.ReLU:
+        # The layers' functions called directly, not through nn.Module.__call__, from a plan
+        # made once (no per-layer attribute lookups): for a small MLP the per-module dispatch
+        # (hooks, profiler, __getattr__) costs about as much as the matmuls (~20 us of ~60 per
+        # forward at batch 64, 4 forwards a step: docs/speed.md). The same parameters,
+        # operations and state_dict; module hooks on the layers are not run. The plan holds
+        # the Parameter objects, which load_state_dict, .to(), share() and deepcopy keep (or
+        # map); whoever assigns a new Parameter to a layer must call _make_plan again.
+        h = x if x.dtype == torch.float32 else x.float()  # (each no-op call is a dispatch)
+        if h.dim() != 2:
+            h = h.flatten(1)
+        for step in self._plan:
+            kind = step[0]
+            if kind == _LINEAR:
+                h = F.linear(h, step[1], step[2])
+            elif kind == _RELU:
                 h = torch.relu(h)
-            elif type(m) is not nn.Flatten:
-                h = m(h)
-        head = self.head
-        if type(head) is nn.Linear:
-            return F.linear(h, head.weight, head.bias)
-        out: torch.Tensor = head(h)
-        return out
+            else:
+                h = step[1](h)
+        return h
 
 
 class OneHotMLP(nn.Module):

@@ -171,11 +171,11 @@ class _Common(ReplayBuffer):
         ids = rng.integers(self.oldest, self.count, size=batch_size, dtype=np.int64)
         slots = ids % self.capacity
         o = self._out
-        np.take(self.actions, slots, out=o["actions"])
-        np.take(self.from_tutor, slots, out=o["from_tutor"])
-        np.take(self.tutor_weight, slots, out=o["tutor_weight"])
-        np.take(self.labels, slots, out=o["labels"])
-        np.take(self.label_weight, slots, out=o["label_weight"])
+        self.actions.take(slots, out=o["actions"])
+        self.from_tutor.take(slots, out=o["from_tutor"])
+        self.tutor_weight.take(slots, out=o["tutor_weight"])
+        self.labels.take(slots, out=o["labels"])
+        self.label_weight.take(slots, out=o["label_weight"])
         next_slots = slots
         if self.n_step > 1:
             ns = nstep(ids, self.count, self.capacity, rewards=self.rewards, dones=self.dones,
@@ -185,10 +185,10 @@ class _Common(ReplayBuffer):
             o["dones"][:] = ns.dones
             o["discounts"][:] = ns.discounts
         else:
-            np.take(self.rewards, slots, out=o["rewards"])
-            np.take(self.dones, slots, out=o["dones"])
+            self.rewards.take(slots, out=o["rewards"])
+            self.dones.take(slots, out=o["dones"])
         if self.store_masks:
-            np.take(self.next_mask, next_slots, axis=0, out=o["next_mask"])
+            self.next_mask.take(next_slots, axis=0, out=o["next_mask"])
         return slots, next_slots
 
     def _batch(self) -> Batch:
@@ -257,8 +257,8 @@ class VectorReplay(_Common):
     def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
         self._buffers(batch_size, self.obs_shape, self.obs_dtype)
         slots, next_slots = self._sample_common(batch_size, rng)
-        np.take(self.obs, slots, axis=0, out=self._out["obs"])
-        np.take(self.next_obs, next_slots, axis=0, out=self._out["next_obs"])
+        self.obs.take(slots, axis=0, out=self._out["obs"])
+        self.next_obs.take(next_slots, axis=0, out=self._out["next_obs"])
         return self._batch()
 
     def state_dict(self) -> dict[str, Any]:
@@ -332,10 +332,10 @@ class FrameReplay(_Common):
         self._buffers(batch_size, self.obs_shape, np.uint8)
         slots, next_slots = self._sample_common(batch_size, rng)
         pos = (self.end[slots][:, None] + self._offsets[None, :]) % self.frame_capacity
-        np.take(self.frames, pos, axis=0, out=self._out["obs"])
+        self.frames.take(pos, axis=0, out=self._out["obs"])
         if next_slots is not slots:
             pos = (self.end[next_slots][:, None] + self._offsets[None, :]) % self.frame_capacity
-        np.take(self.frames, (pos + 1) % self.frame_capacity, axis=0, out=self._out["next_obs"])
+        self.frames.take((pos + 1) % self.frame_capacity, axis=0, out=self._out["next_obs"])
         return self._batch()
 
     def state_dict(self) -> dict[str, Any]:

@@ -108,6 +108,34 @@ def test_networks() -> None:
     assert default_q_network(spaces.Discrete(16), 4)(torch.tensor([3, 15])).shape == (2, 4)
 
 
+@pytest.mark.parametrize("dueling", [False, True])
+def test_the_mlp_forward_is_the_layers_and_follows_its_own_parameters(dueling: bool) -> None:
+    """MLP.forward runs a plan made once (speed): the result must be the layers' own, and a
+    copy, a loaded state or weights moved to shared memory must be what it reads."""
+    import copy
+
+    from agents import overlap
+
+    torch.manual_seed(0)
+    net, x = MLP(4, 2, (16, 16), dueling=dueling), torch.randn(8, 4)
+    h = x
+    for m in net.body:
+        h = m(h)
+    assert torch.equal(net(x), net.head(h))  # nn.Sequential's own forward
+    y = net(x)
+    twin = copy.deepcopy(net)
+    with torch.no_grad():
+        twin.body[1].weight.add_(1.0)
+    assert not torch.equal(twin(x), y) and torch.equal(net(x), y)
+    other = MLP(4, 2, (16, 16), dueling=dueling)
+    other.load_state_dict(net.state_dict())
+    overlap.share(other)
+    assert torch.equal(other(x), y)
+    with torch.no_grad():
+        other.body[1].weight.zero_()
+    assert not torch.equal(other(x), y)
+
+
 def test_discrete_observations_train() -> None:
     from agents import DQN
 
