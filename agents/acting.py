@@ -7,6 +7,7 @@ Q-values stop training with an error naming the likely fix, as a non-finite loss
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -20,18 +21,21 @@ from agents.errors import NonFiniteError
 class QReader:
     """``QReader(obs_shape, obs_dtype, lr)``; ``reader(obs, net, step)`` → Q(obs, ·)."""
 
-    __slots__ = ("_obs_np", "_obs_t", "lr")
+    __slots__ = ("_obs_np", "_obs_row", "_obs_t", "lr")
 
     def __init__(self, obs_shape: tuple[int, ...], obs_dtype: np.dtype[Any], lr: float) -> None:
         self._obs_np = np.zeros((1, *obs_shape), obs_dtype)
+        self._obs_row = self._obs_np[0, ...]  # [0, ...]: a view also for shape ()
         self._obs_t = torch.from_numpy(self._obs_np)
         self.lr = lr
 
     def __call__(self, obs: Any, net: nn.Module, step: int) -> npt.NDArray[np.float32]:
-        np.copyto(self._obs_np[0, ...], obs, casting="unsafe")  # [0, ...]: a view also for shape ()
+        # numpy indexing and one sum for the finiteness check: a few microseconds less than
+        # torch indexing and np.isfinite(q).all(), on the path of every greedy step
+        np.copyto(self._obs_row, obs, casting="unsafe")
         with torch.inference_mode():
-            q: npt.NDArray[np.float32] = net(self._obs_t)[0].numpy()
-        if not np.isfinite(q).all():
+            q: npt.NDArray[np.float32] = net(self._obs_t).numpy()[0]
+        if not math.isfinite(q.sum()):  # inf - inf is nan; a sum past float32's range is too
             raise NonFiniteError(
                 f"non-finite Q-values {q.tolist()} at step {step}: the network diverged "
                 f"(or the observation holds NaN/inf). Likely fix: lower lr (now "
