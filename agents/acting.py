@@ -7,7 +7,6 @@ Q-values stop training with an error naming the likely fix, as a non-finite loss
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -30,12 +29,11 @@ class QReader:
         self.lr = lr
 
     def __call__(self, obs: Any, net: nn.Module, step: int) -> npt.NDArray[np.float32]:
-        # numpy indexing and one sum for the finiteness check: a few microseconds less than
-        # torch indexing and np.isfinite(q).all(), on the path of every greedy step
+        # numpy indexing, not torch's: a few microseconds less on every greedy step
         np.copyto(self._obs_row, obs, casting="unsafe")
         with torch.inference_mode():
             q: npt.NDArray[np.float32] = net(self._obs_t).numpy()[0]
-        if not math.isfinite(q.sum()):  # inf - inf is nan; a sum past float32's range is too
+        if not np.isfinite(q).all():  # (a sum would be cheaper but warns on inf - inf)
             raise NonFiniteError(
                 f"non-finite Q-values {q.tolist()} at step {step}: the network diverged "
                 f"(or the observation holds NaN/inf). Likely fix: lower lr (now "

@@ -16,6 +16,10 @@ from agents.schedules import AgentState, Constant
 from tests.agents.envs import Recorder, RewardAt, StackEnv
 from tests.agents.fakes import FakeTutor, good_cartpole
 
+# The runs here are shorter than FAST's fixed 1,500-step decays on purpose (the tests read
+# epsilon and tau part-way); the library's warning about that is right and only noise here.
+pytestmark = pytest.mark.filterwarnings("ignore::agents.overrides.RunLengthWarning")
+
 FAST = dict(learning_starts=300, batch_size=32, train_freq=2, target_update_interval=200,
             mlp_hidden=(64, 64), tau_decay_steps=1500, epsilon_decay_steps=1500)
 
