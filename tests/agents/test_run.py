@@ -17,6 +17,10 @@ from agents.run import RulesInfo, RunError, RunFolder, load_agent, train
 from tests.agents.envs import RewardAt
 from tests.agents.fakes import FakeTutor, good_cartpole
 
+# Runs here stop part-way through CFG's 1,500 steps (resume tests) with its fixed decays on
+# purpose; the library's warning about that is right and only noise here.
+pytestmark = pytest.mark.filterwarnings("ignore::agents.overrides.RunLengthWarning")
+
 CFG = DQNConfig(total_steps=1500, learning_starts=300, batch_size=32, train_freq=2,
                 target_update_interval=200, mlp_hidden=(32, 32), tau_decay_steps=1200,
                 epsilon_decay_steps=1200, checkpoint_interval=400, log_interval=250, seed=5)
