@@ -41,6 +41,10 @@ class DuelingHead(nn.Module):
 _LINEAR, _RELU, _MODULE = 0, 1, 2  # MLP plan steps
 
 
+def _replan_hook(module: nn.Module, _incompatible: Any) -> None:
+    cast(MLP, module)._replan()
+
+
 class MLP(nn.Module):
     """Flatten → ReLU hidden layers → Q-values (or a dueling head)."""
 
@@ -56,6 +60,11 @@ class MLP(nn.Module):
         self.body = nn.Sequential(*layers)
         self.head: nn.Module = (DuelingHead(width, n_actions, hidden[-1] if hidden else 64)
                                 if dueling else nn.Linear(width, n_actions))
+        self._plan = self._make_plan()
+        # load_state_dict(assign=True) puts new Parameter objects in the layers: plan again
+        self.register_load_state_dict_post_hook(_replan_hook)  # (module-level: picklable)
+
+    def _replan(self) -> None:
         self._plan = self._make_plan()
 
     def _make_plan(self) -> tuple[tuple[Any, ...], ...]:
@@ -77,7 +86,8 @@ class MLP(nn.Module):
         # forward at batch 64, 4 forwards a step: docs/speed.md). The same parameters,
         # operations and state_dict; module hooks on the layers are not run. The plan holds
         # the Parameter objects, which load_state_dict, .to(), share() and deepcopy keep (or
-        # map); whoever assigns a new Parameter to a layer must call _make_plan again.
+        # map; load_state_dict(assign=True) plans again); whoever assigns a new Parameter to
+        # a layer by hand must call _replan().
         h = x if x.dtype == torch.float32 else x.float()  # (each no-op call is a dispatch)
         if h.dim() != 2:
             h = h.flatten(1)

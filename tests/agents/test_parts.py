@@ -134,6 +134,12 @@ def test_the_mlp_forward_is_the_layers_and_follows_its_own_parameters(dueling: b
     with torch.no_grad():
         other.body[1].weight.zero_()
     assert not torch.equal(other(x), y)
+    fresh = MLP(4, 2, (16, 16), dueling=dueling)
+    fresh.load_state_dict(net.state_dict(), assign=True)  # new Parameter objects: planned again
+    assert torch.equal(fresh(x), y)
+    import pickle
+
+    assert torch.equal(pickle.loads(pickle.dumps(net))(x), y)  # torch.save(model) pickles it
 
 
 def test_discrete_observations_train() -> None:
