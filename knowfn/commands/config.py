@@ -14,9 +14,9 @@ import re
 from typing import Any
 
 from knowfn.commands import _args
+from knowfn.sweep.spec import PRESETS
 
 HELP = "print a config preset as commented YAML (edit it, then knowfn train --config FILE.yaml)"
-PRESETS = ("classic", "paper", "cpu", "atari", "autoscale")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from knowfn.commands import _args
+from knowfn.sweep.spec import PRESETS, default_preset
 
 if TYPE_CHECKING:
     from agents import DQNConfig
@@ -36,8 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="run folder")
     parser.add_argument("--seed", type=_args.seed, default=None,
                         help="seed, 0 to 2**32 - 1 (default 0)")
-    parser.add_argument("--preset", choices=("classic", "paper", "cpu", "atari", "autoscale"),
-                        default=None,
+    parser.add_argument("--preset", choices=PRESETS, default=None,
                         help="config preset (default: paper for breakout, autoscale for "
                         "autoscale[:SCENARIO], classic otherwise; cpu = Table 1 scaled to "
                         "--steps)")
@@ -171,10 +171,8 @@ def build_config(args: argparse.Namespace, resumed: RunFolder | None) -> DQNConf
     import warnings
 
     from agents import DQNConfig
-    from agents.config import PRESETS
     from agents.overrides import RunLengthWarning, run_length_problems
     from knowfn.commands import _config_file as config_file
-    from knowfn.sweep.spec import default_preset
 
     changes: dict[str, Any] = {}
     if args.config:  # a flat file of fields, or RL Zoo's sections keyed by env id

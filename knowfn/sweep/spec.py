@@ -39,7 +39,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
@@ -49,7 +49,10 @@ from knowfn.suggest import did_you_mean
 
 FORMAT_KEY = "knowfn-sweep"
 FORMAT_VERSION = 1
-PRESETS = ("classic", "paper", "cpu", "atari", "autoscale")
+#: DQNConfig's presets (agents.config.PRESETS; knowfn may not import agents, so the list is
+#: here too, for the sweep files and the CLI; tests/sweep/test_spec.py keeps the two equal).
+PresetName = Literal["classic", "paper", "cpu", "atari", "autoscale"]
+PRESETS: tuple[str, ...] = get_args(PresetName)
 NAME_RE = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"
 
 Scalar = bool | int | float | str | None
@@ -76,7 +79,7 @@ class Variant(_Strict):
     name: Annotated[str, Field(pattern=NAME_RE)]
     rules: Annotated[str, Field(min_length=1)] | None = None
     tutor: bool = True
-    preset: Literal["classic", "paper", "cpu", "atari", "autoscale"] | None = None
+    preset: PresetName | None = None
     set: dict[str, Setting] = Field(default_factory=dict)
     env_args: dict[str, Scalar] = Field(default_factory=dict)
     seeds: Annotated[int, Field(ge=1, le=1000)] | None = None
@@ -101,7 +104,7 @@ class SweepSpec(_Strict):
     seeds: Annotated[int, Field(ge=1, le=1000)] | Annotated[list[Annotated[int, Field(
         ge=0, lt=2**32)]], Field(min_length=1)] = 1
     first_seed: Annotated[int, Field(ge=0, lt=2**32)] = 0
-    preset: Literal["classic", "paper", "cpu", "atari", "autoscale"] | None = None
+    preset: PresetName | None = None
     set: dict[str, Setting] = Field(default_factory=dict)
     out: str | None = None
     variants: Annotated[list[Variant], Field(min_length=1)]

@@ -9,7 +9,7 @@ import pytest
 
 from knowfn.rules import RuleError
 from knowfn.sweep import is_sweep_file, load_sweep, plan
-from knowfn.sweep.spec import override_problems
+from knowfn.sweep.spec import PRESETS, override_problems
 from tests.sweep.conftest import ROOT, run_command
 
 
@@ -117,3 +117,10 @@ def test_unknown_config_fields_fail_before_any_run(tiny_spec: Path, tmp_path: Pa
     assert run_command(str(tiny_spec), "--out", str(out)) == 1
     assert f"{tiny_spec}:{line}:11:" in capsys.readouterr().err
     assert not out.exists()  # nothing ran
+
+
+def test_the_preset_names_are_agents_own() -> None:
+    """knowfn may not import agents, so sweep files and the CLI keep their own list."""
+    from agents.config import PRESETS as AGENT_PRESETS
+
+    assert PRESETS == AGENT_PRESETS
