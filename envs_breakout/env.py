@@ -86,7 +86,6 @@ class BreakoutEnv(gym.Env[npt.NDArray[np.uint8], int]):
         self._grey = np.zeros((2, 210, 160), np.uint8)
         self._rgb: npt.NDArray[np.uint8] | None = None
         self._rng = np.random.default_rng()
-        self._rom_loaded = False
         self._steps = 0
 
     # -- Gymnasium API ------------------------------------------------------------------
@@ -99,9 +98,8 @@ class BreakoutEnv(gym.Env[npt.NDArray[np.uint8], int]):
         if seed is not None:
             self._rng = np.random.default_rng(seed)
             self.action_space.seed(seed)
-        if seed is not None and (self.sticky_actions > 0.0 or not self._rom_loaded):
+        if seed is not None and self.sticky_actions > 0.0:
             self._atari.reset(seed=int(seed))  # seeds the ALE's RNG: it reloads the ROM
-            self._rom_loaded = True
         else:
             # Without sticky actions the ALE draws no random numbers: the game after
             # reset_game is the same whatever the seed and the history (RAM compared frame by

@@ -80,7 +80,8 @@ def test_seeded_runs_repeat_exactly() -> None:
 
 def test_a_seeded_reset_is_the_same_game_whatever_came_before() -> None:
     """Without sticky actions a seeded reset skips the ROM reload (0.1 s an episode): the
-    game it starts must be the one a fresh env starts, RAM for RAM, after any history."""
+    game it starts must be the one a fresh env starts, RAM for RAM, after any history and
+    whatever seed the ALE got when the env loaded its ROM."""
     def ram_trace(env: BreakoutEnv, seed: int) -> list[bytes]:
         env.reset(seed=seed)
         out = [env.ale.getRAM().tobytes()]
