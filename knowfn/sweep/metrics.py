@@ -145,22 +145,27 @@ class RunResult:
         return cls.from_folder(job.folder, job.variant, job.seed, job.steps)
 
     def to_record(self) -> dict[str, Any]:
-        """The numbers without the episodes (what :meth:`from_record` reads back)."""
+        """The numbers and the episodes (``[end step, length, return]`` each, so a record
+        still draws its curve once the run folder is gone): what :meth:`from_record` reads
+        back."""
         return clean_json({"variant": self.variant, "seed": self.seed, "steps": self.steps,
                        "source": self.source, "tutored": self.tutored,
                        "n_episodes": self.n_episodes, "windows": self.windows,
                        "evals": self.evals, "rules": self.rules, "handover": self.handover,
-                       "after_handover": self.after_handover})
+                       "after_handover": self.after_handover,
+                       "episodes": [list(e) for e in self.episodes]})
 
     @classmethod
     def from_record(cls, record: dict[str, Any], source: str = "record") -> RunResult:
-        """A run kept only as numbers (:meth:`to_record`; null reads as NaN)."""
+        """A run kept only as a record (:meth:`to_record`; null reads as NaN). Records
+        written before episodes were kept have none, and draw no curve."""
         try:
             handover = record.get("handover")
+            eps = [(int(e[0]), int(e[1]), float(e[2])) for e in record.get("episodes") or []]
             return cls(variant=str(record["variant"]), seed=int(record["seed"]),
                        steps=int(record["steps"]), source=str(record.get("source") or source),
-                       tutored=bool(record.get("tutored", True)),
-                       n_episodes=record.get("n_episodes"),
+                       tutored=bool(record.get("tutored", True)), episodes=eps,
+                       n_episodes=record.get("n_episodes", len(eps) or None),
                        windows={k: _num(v) for k, v in (record.get("windows") or {}).items()},
                        evals=dict(record.get("evals") or {}),
                        rules=list(record.get("rules") or []),
@@ -168,10 +173,11 @@ class RunResult:
                            **handover, "before": _num(handover.get("before")),
                            "after": _num(handover.get("after"))},
                        after_handover=[_num(x) for x in record.get("after_handover") or []])
-        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
             raise ResultsError(f"{source}: not a run record ({type(exc).__name__}: {exc}); "
                                f"a record needs variant, seed, steps and may have windows, "
-                               f"evals, rules, handover, after_handover "
+                               f"evals, rules, handover, after_handover, episodes "
+                               f"([end step, length, return] each) "
                                f"(RunResult.to_record writes one)") from None
 
 

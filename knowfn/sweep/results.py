@@ -16,8 +16,8 @@ Per variant, mean over seeds ± 90% Student-t half-width of:
 Everything is computed once per run (:class:`RunResult`, from the run folder through
 :mod:`knowfn.runs`: no torch), so the results come out the same whichever backend ran, and
 results can combine runs from several sweep folders (:func:`collect`, :func:`aggregate`) and
-runs kept only as a record (:meth:`RunResult.from_record`: the numbers without the
-episodes, which then draw no curve).
+runs kept only as a record (:meth:`RunResult.from_record`: the numbers and the episodes;
+an older record without episodes draws no curve).
 """
 
 from __future__ import annotations

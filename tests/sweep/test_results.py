@@ -107,7 +107,10 @@ def test_a_record_counts_as_one_more_run(tmp_path: Path) -> None:
     record = runs[0].to_record()
     again = RunResult.from_record(json.loads(json.dumps({**record, "seed": 7})), "r.json")
     assert again.windows == runs[0].windows and again.handover == runs[0].handover
-    assert not again.episodes  # a record keeps the numbers, not the curve
+    # a record keeps the episodes too, so it still draws its curve once the folder is gone
+    assert again.episodes == runs[0].episodes and again.n_episodes == len(runs[0].episodes)
+    older = RunResult.from_record({k: v for k, v in record.items() if k != "episodes"})
+    assert not older.episodes and older.windows == runs[0].windows  # (older records)
     both, _ = collect([a], [again])
     assert summarise(both)["tutor"]["seeds"] == [1, 7]
     with pytest.raises(ResultsError, match=r"tutor/seed1 is in both"):
@@ -116,6 +119,8 @@ def test_a_record_counts_as_one_more_run(tmp_path: Path) -> None:
         collect([a], [RunResult.from_record({**record, "seed": 8, "steps": 5})])
     with pytest.raises(ResultsError, match=r"not a run record"):
         RunResult.from_record({"seed": 1}, "bad.json")
+    with pytest.raises(ResultsError, match=r"bad\.json: not a run record.*episodes"):
+        RunResult.from_record({**record, "episodes": [[1, 2]]}, "bad.json")
 
 
 def test_records_alone_take_title_and_evaluation_from_the_sweep_file(tmp_path: Path) -> None:
