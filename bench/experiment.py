@@ -154,11 +154,14 @@ def _common(a: dict[str, Any], b: dict[str, Any], name_a: str,
 
 def acceptance(summary: dict[str, Any]) -> list[dict[str, Any]]:
     """Issue 15's acceptance points, each with its numbers, on a sweep's summary
-    (results.json); ``holds`` is None where a variant it needs was not run."""
+    (results.json); ``holds`` is None where a variant it needs was not run. ``issue``: the
+    point is the issue's own (False: the same check on the follower, whose training return
+    the issue does not bound — shown, not required)."""
     rows: list[dict[str, Any]] = []
 
     def add(check: str, value: str, holds: bool | None, *nums: float) -> None:
-        rows.append({"check": check, "value": value,
+        rows.append({"check": check, "value": value, "issue": not check.startswith(
+                         "follower: training") and not check.startswith("follower: no"),
                      "holds": None if any(math.isnan(x) for x in nums) else holds})
 
     tutor, plain, follower = (summary.get(v) for v in ("tutor", "plain", "follower"))
@@ -198,11 +201,13 @@ def acceptance(summary: dict[str, Any]) -> list[dict[str, Any]]:
 
 def acceptance_markdown(rows: list[dict[str, Any]], source: str) -> str:
     lines = ["# Issue 15's acceptance points", "",
-             f"On the sweep's results (`{source}`); – : a variant it needs was not run.", "",
-             "| check | numbers | holds |", "|---|---|---|"]
+             f"On the sweep's results (`{source}`); – : a variant it needs was not run. "
+             "\"shown\": the same check on the follower, which the issue does not ask for.", "",
+             "| check | numbers | holds | asked by the issue |", "|---|---|---|---|"]
     for a in rows:
         holds = "–" if a["holds"] is None else ("yes" if a["holds"] else "**no**")
-        lines.append(f"| {a['check']} | {a['value']} | {holds} |")
+        lines.append(f"| {a['check']} | {a['value']} | {holds} | "
+                     f"{'yes' if a.get('issue', True) else 'shown'} |")
     return "\n".join(lines) + "\n"
 
 

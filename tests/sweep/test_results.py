@@ -155,7 +155,9 @@ def test_the_experiment_checks_issue_15_on_combined_sweeps(tmp_path: Path) -> No
         "tutor/seed1": {"returns": _episodes(30, 35), "evals": {"learned@det": 40,
                                                                  "tutor-alone@det": 90}},
         "plain/seed1": {"returns": _episodes(2, 3), "evals": {"learned@det": 10},
-                        "tutor": False}})
+                        "tutor": False},
+        "follower/seed1": {"returns": _episodes(20, 25), "evals": {"learned@det": 30,
+                                                                    "tutor-alone@det": 20}}})
     b = _sweep(tmp_path / "b", {
         "plain/seed0": {"returns": _episodes(1, 2), "evals": {"learned@det": 8},
                         "tutor": False}})
@@ -181,6 +183,11 @@ def test_the_experiment_checks_issue_15_on_combined_sweeps(tmp_path: Path) -> No
     assert rows["tutor: training return, first 25% ≥ 10× plain"]["holds"] is True
     assert rows["tutor: no handover dip (10% after ≥ 10% before, mean over seeds)"]["holds"]
     assert rows["tutor: learned policy alone ≥ 30 (sticky)"]["holds"] is None  # not run
+    # the follower's training-return rows are shown, not the issue's own points
+    assert rows["tutor: training return, first 25% ≥ 10× plain"]["issue"] is True
+    follower = [r for c, r in rows.items() if c.startswith("follower: training")]
+    assert len(follower) == 2 and not any(r["issue"] for r in follower)
+    assert rows["follower: learned policy alone ≥ its tutor alone (det)"]["issue"] is True
     assert sorted(p.name for p in (tmp_path / "docs").iterdir()) == [
         "acceptance.json", "acceptance.md", "curves.png", "results.json", "results.md"]
 
