@@ -22,8 +22,9 @@ Three ways in::
     # run (or finish: finished runs are reused, interrupted ones resume) a sweep, then check
     python bench/experiment.py --steps 30000 --seeds 1 --variants tutor,plain --out runs/x
     # one table and the checks over the finished runs of several sweep folders, and runs kept
-    # only as a record (VARIANT:SEED:FILE, e.g. docs/experiment/breakout_100k_seed0.json)
-    python bench/experiment.py --from runs/a --from runs/b --record tutor:0:FILE --out runs/all
+    # only as a record (FILE; VARIANT:SEED:FILE for one that does not name its run, e.g.
+    # docs/experiment/breakout_100k_seed0.json)
+    python bench/experiment.py --from runs/a --from runs/b --record FILE --out runs/all
 
 Without ``--steps``/``--seeds``/``--variants``/``--paper``/``--set`` the sweep file is run as
 it is; with them a derived sweep file is written to ``OUT/experiment.yaml`` and run.
@@ -264,12 +265,25 @@ def legacy_record(path: Path, variant: str, seed: int) -> RunResult:
 
 
 def _record(spec: str) -> RunResult:
+    """``VARIANT:SEED:FILE``, or ``FILE`` alone for a record that names its own variant and
+    seed (:meth:`RunResult.to_record` writes them)."""
     variant, _, rest = spec.partition(":")
     seed, _, file = rest.partition(":")
-    if not (variant and seed.isdigit() and file):
-        raise SystemExit(f"bench/experiment.py: --record expects VARIANT:SEED:FILE, got "
-                         f"{spec!r}")
-    return legacy_record(Path(file), variant, int(seed))
+    if variant and seed.isdigit() and file:
+        return legacy_record(Path(file), variant, int(seed))
+    path = Path(spec)
+    if path.is_file():
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise SystemExit(f"bench/experiment.py: --record {spec}: not JSON ({exc})") from None
+        if isinstance(data, dict) and "variant" in data and "seed" in data:
+            return legacy_record(path, str(data["variant"]), int(data["seed"]))
+        raise SystemExit(f"bench/experiment.py: --record {spec}: the file does not name its "
+                         f"variant and seed (an earlier session's record): give "
+                         f"VARIANT:SEED:{spec}")
+    raise SystemExit(f"bench/experiment.py: --record expects VARIANT:SEED:FILE or the FILE of "
+                     f"a record that names its variant and seed, got {spec!r}")
 
 
 # ------------------------------------------------------------------------------- main
@@ -293,8 +307,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--from", dest="sources", action="append", type=Path, default=[],
                     metavar="SWEEP_DIR", help="no training: one table and the checks from the "
                     "finished runs of these sweep folders (repeat it) into --out")
-    ap.add_argument("--record", action="append", default=[], metavar="VARIANT:SEED:FILE",
-                    help="with --from: one more run, kept only as a JSON record")
+    ap.add_argument("--record", action="append", default=[], metavar="[VARIANT:SEED:]FILE",
+                    help="one more run, kept only as a JSON record (VARIANT:SEED: for a "
+                    "record that does not name them)")
     ap.add_argument("--publish", type=Path, default=None,
                     help="also copy results.md/json, curves.png and acceptance.md/json here")
     ap.add_argument("--dry-run", action="store_true",

@@ -337,10 +337,19 @@ def aggregate(folders: Sequence[Path], out: Path, *, records: Sequence[RunResult
         evaluation = None
     sources = [f"{f} ({sum(Path(r.source).parent.parent == f for r in runs)} runs)"
                for f in folders] + [f"{r.source} ({r.key}, a record)" for r in records]
+    runs = _in_file_order(runs, data)
     info = {**(meta or {}), "sources": sources, "left_out": left_out, **machine()}
     return report(runs, out, info, title=title or str(data.get("name") or "sweep"),
                   steps=runs[0].steps, evaluation=evaluation,
                   env=str(data["env"]) if data.get("env") else None)
+
+
+def _in_file_order(runs: list[RunResult], data: dict[str, Any]) -> list[RunResult]:
+    """Runs in the sweep file's variant order, then by seed (variants it lacks last), so
+    the table's rows do not depend on the order the folders and records were given in."""
+    names = [v.get("name") for v in data.get("variants") or [] if isinstance(v, dict)]
+    rank = {n: i for i, n in enumerate(names)}
+    return sorted(runs, key=lambda r: (rank.get(r.variant, len(rank)), r.variant, r.seed))
 
 
 _POLICIES = ("learned", "no-masks", "tutor-alone")

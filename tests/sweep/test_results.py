@@ -217,3 +217,48 @@ def test_one_seed_gives_no_interval_rather_than_plus_or_minus_zero() -> None:
     assert mean == 40.0 and math.isnan(half)
     assert _fmt((mean, half)) == "40.00 (one seed)"
     assert _fmt(mean_ci([40.0, 60.0])).startswith("50.00 ± ")
+
+
+def test_a_record_file_that_names_its_run_needs_no_variant_and_seed(tmp_path: Path) -> None:
+    a = _sweep(tmp_path / "a", {
+        "tutor/seed1": {"returns": _episodes(10, 12), "evals": {"learned@det": 40}},
+        "plain/seed4": {"returns": _episodes(1, 2), "evals": {"learned@det": 8},
+                        "tutor": False}})
+    runs, _ = collect([a])
+    files = []
+    for r in runs:
+        files.append(tmp_path / f"{r.variant}{r.seed}.json")
+        files[-1].write_text(json.dumps(r.to_record()))
+    exp = _bench()
+    args = [a for f in files for a in ("--record", str(f))]
+    assert exp.main([*args, "--out", str(tmp_path / "all")]) == 0
+    data = json.loads((tmp_path / "all" / "results.json").read_text())
+    assert {(r["variant"], r["seed"]) for r in data["runs"]} == {("tutor", 1), ("plain", 4)}
+    # a record that does not say which run it is: the message asks for VARIANT:SEED:FILE
+    legacy = tmp_path / "old.json"
+    legacy.write_text(json.dumps({"evaluations": {}, "training_return": {}}))
+    with pytest.raises(SystemExit, match=r"old\.json: the file does not name its variant.*"
+                                         r"VARIANT:SEED:"):
+        exp.main(["--record", str(legacy), "--out", str(tmp_path / "x")])
+    with pytest.raises(SystemExit, match=r"--record expects VARIANT:SEED:FILE or the FILE"):
+        exp.main(["--record", str(tmp_path / "missing.json"), "--out", str(tmp_path / "y")])
+
+
+def test_combined_rows_follow_the_sweep_files_variant_order(tmp_path: Path) -> None:
+    a = _sweep(tmp_path / "a", {
+        "tutor/seed1": {"returns": _episodes(10, 12), "evals": {"learned@det": 40}},
+        "plain/seed2": {"returns": _episodes(1, 2), "evals": {"learned@det": 8},
+                        "tutor": False},
+        "plain/seed0": {"returns": _episodes(1, 2), "evals": {"learned@det": 9},
+                        "tutor": False}})
+    runs, _ = collect([a])
+    spec = tmp_path / "s.yaml"
+    spec.write_text("knowfn-sweep: 1\nname: t\nenv: CartPole-v1\nsteps: 1000\n"
+                    "variants:\n  - name: plain\n    tutor: false\n  - name: tutor\n")
+    for order in (runs, runs[::-1]):
+        out = tmp_path / f"all{len(list(tmp_path.iterdir()))}"
+        aggregate([], out, records=order, spec=spec)
+        data = json.loads((out / "results.json").read_text())
+        assert list(data["summary"]) == ["plain", "tutor"]
+        assert [(r["variant"], r["seed"]) for r in data["runs"]] == [
+            ("plain", 0), ("plain", 2), ("tutor", 1)]
