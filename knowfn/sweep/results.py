@@ -304,10 +304,18 @@ def report(runs: Sequence[RunResult], out: Path, meta: dict[str, Any], *, title:
                 bounds=RETURN_RANGE.get(env) if env else None)
     (out / "results.md").write_text(markdown(summary, meta, title=title, steps=steps,
                                              evaluation=evaluation), encoding="utf-8")
-    data = {"meta": meta, "summary": summary, "runs": [r.to_record() for r in runs]}
-    (out / "results.json").write_text(json.dumps(clean_json(data), indent=2) + "\n",
-                                      encoding="utf-8")
+    (out / "results.json").write_text(results_json(meta, summary, runs), encoding="utf-8")
     return out / "results.md"
+
+
+def results_json(meta: dict[str, Any], summary: dict[str, Any],
+                 runs: Sequence[RunResult]) -> str:
+    """``{"meta", "summary", "runs"}`` as JSON: the summary indented, each run's record (with
+    its episodes: hundreds of triples) on one line, so the file stays readable and small."""
+    head = json.dumps(clean_json({"meta": meta, "summary": summary}), indent=2)
+    lines = [json.dumps(clean_json(r.to_record())) for r in runs]
+    body = ",\n".join(f"    {line}" for line in lines)
+    return f'{head[:-2]},\n  "runs": [\n{body}\n  ]\n}}\n'
 
 
 def write_results(sweep: Sweep, jobs: list[Job], out: Path, meta: dict[str, Any]) -> Path:

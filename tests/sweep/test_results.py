@@ -14,6 +14,7 @@ import pytest
 
 from knowfn.sweep import EVALS_FILE, ResultsError, RunResult, aggregate, collect, summarise
 from knowfn.sweep.metrics import after_handover, handover_windows, window_return
+from knowfn.sweep.results import results_json
 from tests.sweep.conftest import ROOT
 
 STEPS = 1000
@@ -262,3 +263,19 @@ def test_combined_rows_follow_the_sweep_files_variant_order(tmp_path: Path) -> N
         assert list(data["summary"]) == ["plain", "tutor"]
         assert [(r["variant"], r["seed"]) for r in data["runs"]] == [
             ("plain", 0), ("plain", 2), ("tutor", 1)]
+
+
+def test_results_json_is_json_with_one_line_per_run(tmp_path: Path) -> None:
+    a = _sweep(tmp_path / "a", {
+        "tutor/seed1": {"returns": _episodes(10, 12), "evals": {"learned@det": 40}},
+        "plain/seed2": {"returns": _episodes(1, 2), "evals": {"learned@det": 8},
+                        "tutor": False}})
+    runs, _ = collect([a])
+    text = results_json({"x": 1}, {"tutor": {"seeds": [1]}}, runs)
+    data = json.loads(text)
+    assert data["meta"] == {"x": 1} and data["summary"] == {"tutor": {"seeds": [1]}}
+    assert [RunResult.from_record(r).episodes for r in data["runs"]] == [
+        r.episodes for r in runs]
+    run_lines = [line for line in text.splitlines() if '"episodes": [[' in line]
+    assert len(run_lines) == 2
+    assert results_json({}, {}, []) and json.loads(results_json({}, {}, []))["runs"] == []
