@@ -220,12 +220,17 @@ def test_one_seed_gives_no_interval_rather_than_plus_or_minus_zero() -> None:
     assert _fmt(mean_ci([40.0, 60.0])).startswith("50.00 ± ")
 
 
-def test_a_record_file_that_names_its_run_needs_no_variant_and_seed(tmp_path: Path) -> None:
+def _tutor_and_plain(tmp_path: Path, plain_seed: int) -> list[RunResult]:
+    """Two finished runs (tutor seed 1, plain ``plain_seed``), read back."""
     a = _sweep(tmp_path / "a", {
         "tutor/seed1": {"returns": _episodes(10, 12), "evals": {"learned@det": 40}},
-        "plain/seed4": {"returns": _episodes(1, 2), "evals": {"learned@det": 8},
-                        "tutor": False}})
-    runs, _ = collect([a])
+        f"plain/seed{plain_seed}": {"returns": _episodes(1, 2), "evals": {"learned@det": 8},
+                                    "tutor": False}})
+    return collect([a])[0]
+
+
+def test_a_record_file_that_names_its_run_needs_no_variant_and_seed(tmp_path: Path) -> None:
+    runs = _tutor_and_plain(tmp_path, plain_seed=4)
     files = []
     for r in runs:
         files.append(tmp_path / f"{r.variant}{r.seed}.json")
@@ -266,11 +271,7 @@ def test_combined_rows_follow_the_sweep_files_variant_order(tmp_path: Path) -> N
 
 
 def test_results_json_is_json_with_one_line_per_run(tmp_path: Path) -> None:
-    a = _sweep(tmp_path / "a", {
-        "tutor/seed1": {"returns": _episodes(10, 12), "evals": {"learned@det": 40}},
-        "plain/seed2": {"returns": _episodes(1, 2), "evals": {"learned@det": 8},
-                        "tutor": False}})
-    runs, _ = collect([a])
+    runs = _tutor_and_plain(tmp_path, plain_seed=2)
     text = results_json({"x": 1}, {"tutor": {"seeds": [1]}}, runs)
     data = json.loads(text)
     assert data["meta"] == {"x": 1} and data["summary"] == {"tutor": {"seeds": [1]}}
