@@ -160,9 +160,9 @@ def acceptance(summary: dict[str, Any]) -> list[dict[str, Any]]:
     the issue does not bound — shown, not required)."""
     rows: list[dict[str, Any]] = []
 
-    def add(check: str, value: str, holds: bool | None, *nums: float) -> None:
-        rows.append({"check": check, "value": value, "issue": not check.startswith(
-                         "follower: training") and not check.startswith("follower: no"),
+    def add(check: str, value: str, holds: bool | None, *nums: float,
+            issue: bool = True) -> None:
+        rows.append({"check": check, "value": value, "issue": issue,
                      "holds": None if any(math.isnan(x) for x in nums) else holds})
 
     tutor, plain, follower = (summary.get(v) for v in ("tutor", "plain", "follower"))
@@ -180,23 +180,24 @@ def acceptance(summary: dict[str, Any]) -> list[dict[str, Any]]:
                 f"{f:.2f} vs {ft:.2f}", f >= ft, f, ft)
     for name in ("tutor", "follower"):
         row = summary.get(name)
+        asked = name == "tutor"  # the issue bounds the tutored agent's training return only
         if row and plain:
             t, p = _n(row["train_25"]["mean"][0]), _n(plain["train_25"]["mean"][0])
             add(f"{name}: training return, first 25% ≥ 10× plain", f"{t:.2f} vs {p:.2f}",
-                t >= 10 * p and t > 0, t, p)
+                t >= 10 * p and t > 0, t, p, issue=asked)
             mine = (row.get("handover") or {}).get("after_handover") or []
             base = (plain.get("handover") or {}).get("after_handover") or []
             gaps = [_n(a) - _n(b) for a, b in zip(mine, base, strict=False)]
             gaps = [g for g in gaps if not math.isnan(g)]
             low = min(gaps) if gaps else math.nan
             add(f"{name}: training return ≥ plain after the handover (each of "
-                f"{len(gaps)} windows)", f"lowest gap {low:+.2f}", low >= 0, low)
+                f"{len(gaps)} windows)", f"lowest gap {low:+.2f}", low >= 0, low, issue=asked)
         h = (row or {}).get("handover")
         if h:
             before, after = _n(h["before"][0]), _n(h["after"][0])
             add(f"{name}: no handover dip (10% after ≥ 10% before, mean over seeds)",
                 f"{after:.2f} vs {before:.2f} (every seed: {h['no_dip_every_seed']})",
-                after >= before, after, before)
+                after >= before, after, before, issue=asked)
     return rows
 
 
@@ -234,10 +235,22 @@ def check(out: Path, publish_to: Path | None) -> int:
 _WINDOW_AT = re.compile(r"\((\d+)k-(\d+)k\)")
 
 
-def legacy_record(path: Path, variant: str, seed: int) -> RunResult:
+def legacy_record(path: Path, variant: str | None = None, seed: int | None = None
+                  ) -> RunResult:
     """A run record of an earlier session (docs/experiment/breakout_100k_seed0.json: its
-    ``evaluations`` and ``training_return`` windows, no episodes), or a RunResult record."""
-    data = json.loads(path.read_text(encoding="utf-8"))
+    ``evaluations`` and ``training_return`` windows, no episodes), or a RunResult record.
+    ``variant``/``seed`` may be left out for a record that names its own."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise SystemExit(f"bench/experiment.py: --record {path}: not JSON ({exc})") from None
+    named = isinstance(data, dict) and "variant" in data and "seed" in data
+    if variant is None or seed is None:
+        if not named:
+            raise SystemExit(f"bench/experiment.py: --record {path}: the file does not name "
+                             f"its variant and seed (an earlier session's record): give "
+                             f"VARIANT:SEED:{path}")
+        return RunResult.from_record(data, str(path))
     if "windows" in data or "variant" in data:
         return RunResult.from_record({"variant": variant, "seed": seed, **data}, str(path))
     train = data.get("training_return") or {}
@@ -271,17 +284,8 @@ def _record(spec: str) -> RunResult:
     seed, _, file = rest.partition(":")
     if variant and seed.isdigit() and file:
         return legacy_record(Path(file), variant, int(seed))
-    path = Path(spec)
-    if path.is_file():
-        try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError) as exc:
-            raise SystemExit(f"bench/experiment.py: --record {spec}: not JSON ({exc})") from None
-        if isinstance(data, dict) and "variant" in data and "seed" in data:
-            return legacy_record(path, str(data["variant"]), int(data["seed"]))
-        raise SystemExit(f"bench/experiment.py: --record {spec}: the file does not name its "
-                         f"variant and seed (an earlier session's record): give "
-                         f"VARIANT:SEED:{spec}")
+    if Path(spec).is_file():
+        return legacy_record(Path(spec))
     raise SystemExit(f"bench/experiment.py: --record expects VARIANT:SEED:FILE or the FILE of "
                      f"a record that names its variant and seed, got {spec!r}")
 
