@@ -21,6 +21,11 @@ Observation (float32, :data:`OBS_NAMES` in this order):
   8 ``calm``         intervals since the last SLO breach / 10           [0, 1] (1: ≥ 10 or never)
   9 ``trend``        the request rate's change over the last interval,
                      (rate − previous rate) / previous rate              [-1, 1] (clipped)
+  10 ``vs_hour``     the request rate / its median over the last hour    [0, 4] (clipped)
+                     (120 intervals, fewer early in the episode): below 1 the load is
+                     falling from a level it held for a while, e.g. a crowd's decay, which
+                     one interval's ``trend`` cannot tell from the quiet after a short burst
+                     (a median ignores bursts shorter than half the hour; an average would not)
 
 ``reset()`` shows the interval before the episode (served by the initial replicas, by default
 enough for 70% utilisation at the first rate), and its backlog carries into the first step.
@@ -37,17 +42,20 @@ and Huber loss are made for.
 
 ``info`` holds the raw, named values (rules read these through :mod:`envs_autoscale.features`):
 ``replicas, starting, total, min_replicas, max_replicas, utilisation, request_rate, queue,
-latency_p95, latency_mean, slo, violation, breach_age, hour, needed, mu, previous_rate, cost,
-penalty, unsafe, out_of_bounds, delta`` (``previous_rate``: the request rate of the interval
-before the last one, so a rule can see the rate rising). ``needed`` is the fewest replicas
-that keep utilisation at or under ``safe_utilisation`` at the last measured rate (what the
-operator sees, not the future); an action is ``unsafe`` when it scales down to fewer than
-``needed`` replicas in total.
+latency_p95, latency_mean, slo, violation, breach_age, hour, needed, mu, previous_rate,
+hour_rate, cost, penalty, unsafe, out_of_bounds, delta`` (``previous_rate``: the request rate of
+the interval before the last one, so a rule can see the rate rising; ``hour_rate``: the
+median request rate of the intervals in the last hour, this one included). ``needed`` is the
+fewest replicas that keep utilisation at or under ``safe_utilisation`` at the last measured
+rate (what the operator sees, not the future); an action is ``unsafe`` when it scales down
+to fewer than ``needed`` replicas in total.
 """
 
 from __future__ import annotations
 
+import bisect
 import math
+from collections import deque
 from typing import Any
 
 import gymnasium as gym
@@ -61,9 +69,11 @@ from envs_autoscale.traces import DT, Trace
 ACTIONS: tuple[str, ...] = ("down2", "down1", "hold", "up1", "up2")
 DELTAS: tuple[int, ...] = (-2, -1, 0, 1, 2)
 OBS_NAMES: tuple[str, ...] = ("replicas", "starting", "utilisation", "load", "queue",
-                              "latency", "hour_sin", "hour_cos", "calm", "trend")
-_HIGH = np.array([1, 1, 1, 4, 1, 10, 1, 1, 1, 1], np.float32)
-_LOW = np.array([0, 0, 0, 0, 0, 0, -1, -1, 0, -1], np.float32)
+                              "latency", "hour_sin", "hour_cos", "calm", "trend", "vs_hour")
+_HIGH = np.array([1, 1, 1, 4, 1, 10, 1, 1, 1, 1, 4], np.float32)
+_LOW = np.array([0, 0, 0, 0, 0, 0, -1, -1, 0, -1, 0], np.float32)
+HOUR_S = 3600.0
+"""The window of ``hour_rate``, the median request rate (seconds of simulated time)."""
 NEVER = 10**9
 """``breach_age`` before the first breach."""
 
@@ -168,6 +178,8 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
         self._backlog = 0.0
         self._breach_age = NEVER
         self._p95 = self._mean = self._util = self._lam = self._lam_prev = 0.0
+        self._hour_window: deque[float] = deque()  # the last hour's rates, in order
+        self._hour_sorted: list[float] = []          # the same, sorted (for the median)
         self._violation = False
         self._needed = need0
 
@@ -192,6 +204,7 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
     def _measure(self, lam: float) -> None:
         r = step_one(lam, self._ready, self._backlog, mu=self.mu, dt=self.dt)
         self._lam_prev = self._lam if self._t > 0 else lam  # (reset: no earlier interval)
+        self._remember(lam)
         self._lam, self._p95, self._mean, self._util = lam, r.p95, r.mean, r.utilisation
         self._backlog = r.backlog
         self._violation = r.p95 > self.slo
@@ -209,12 +222,30 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
             min(4.0, self._lam / (m * self.mu)),
             min(1.0, math.log10(1.0 + self._backlog) / 6.0),
             min(10.0, self._p95 / self.slo), math.sin(angle), math.cos(angle),
-            min(1.0, self._breach_age / 10.0), self._trend()], np.float32)
+            min(1.0, self._breach_age / 10.0), self._trend(), self._vs_hour()], np.float32)
 
     def _trend(self) -> float:
         if self._lam_prev <= 0.0:
             return 0.0
         return max(-1.0, min(1.0, self._lam / self._lam_prev - 1.0))
+
+    def _remember(self, lam: float) -> None:
+        """Add the interval's rate to the hour's window (sorted insert: ~1 µs, no numpy)."""
+        self._hour_window.append(lam)
+        bisect.insort(self._hour_sorted, lam)
+        if len(self._hour_window) > max(1, round(HOUR_S / self.dt)):
+            old = self._hour_window.popleft()
+            del self._hour_sorted[bisect.bisect_left(self._hour_sorted, old)]
+
+    def _hour_rate(self) -> float:
+        s, n = self._hour_sorted, len(self._hour_sorted)
+        if n == 0:
+            return 0.0
+        return s[n // 2] if n % 2 else 0.5 * (s[n // 2 - 1] + s[n // 2])
+
+    def _vs_hour(self) -> float:
+        median = self._hour_rate()
+        return 1.0 if median <= 0.0 else min(4.0, self._lam / median)
 
     def _info(self) -> dict[str, Any]:
         starting = sum(self._pending)
@@ -224,6 +255,6 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
                 "latency_p95": self._p95, "latency_mean": self._mean, "slo": self.slo,
                 "violation": self._violation, "breach_age": self._breach_age,
                 "hour": self._hour(), "needed": self._needed, "mu": self.mu,
-                "previous_rate": self._lam_prev,
+                "previous_rate": self._lam_prev, "hour_rate": self._hour_rate(),
                 "cost": 0.0, "penalty": 0.0, "unsafe": False, "out_of_bounds": False,
                 "delta": 0}

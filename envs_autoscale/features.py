@@ -96,6 +96,20 @@ def rate_growth(request_rate: float, previous_rate: float) -> float:
 
 
 @knowfn.feature
+def hour_rate(info: Mapping[str, Any]) -> float:
+    """The median request rate over the last hour (120 intervals, this one included)."""
+    return float(_get(info, "hour_rate"))
+
+
+@knowfn.feature
+def rate_vs_hour(request_rate: float, hour_rate: float) -> float:
+    """The request rate against the last hour's median: below 1 the load is falling from a
+    level it held for a while (a crowd's decay); about 1 after a short burst, which a median
+    ignores (1 with no traffic)."""
+    return request_rate / hour_rate if hour_rate > 0 else 1.0
+
+
+@knowfn.feature
 def capacity_util(request_rate: float, total: int, info: Mapping[str, Any]) -> float:
     """The utilisation the last interval's load would give once every replica asked for
     (ready + starting) serves: request rate / (total × per-replica capacity ``mu``). Unlike
@@ -124,5 +138,6 @@ def util_after_down2(utilisation: float, replicas: int) -> float | None:
 #: Every feature of this module.
 FEATURES: tuple[knowfn.Feature, ...] = (replicas, starting, total, min_replicas, max_replicas,
                                         utilisation, request_rate, queue, p95_ratio,
-                                        breach_age, previous_rate, rate_growth, capacity_util,
+                                        breach_age, previous_rate, rate_growth, hour_rate,
+                                        rate_vs_hour, capacity_util,
                                         util_after_down1, util_after_down2)

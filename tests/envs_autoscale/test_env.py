@@ -162,6 +162,24 @@ def test_trend_and_previous_rate_show_a_rising_load() -> None:
     assert obs[OBS_NAMES.index("trend")] == pytest.approx(0.5)
 
 
+def test_hour_rate_is_the_median_of_the_last_hour_and_ignores_a_short_burst() -> None:
+    rates = np.full(200, 40.0)
+    rates[130:140] = 100.0                          # a 10-interval burst (5 minutes)
+    rates[140:] = 30.0
+    env = AutoscaleEnv(Trace(rates), initial=10)
+    obs, info = env.reset(seed=0)
+    assert info["hour_rate"] == 40.0 and obs[OBS_NAMES.index("vs_hour")] == 1.0
+    for _ in range(139):                            # served rates[0..138]
+        obs, _, _, _, info = env.step(HOLD)
+    assert info["request_rate"] == 100.0 and info["hour_rate"] == 40.0  # the burst: ignored
+    assert obs[OBS_NAMES.index("vs_hour")] == pytest.approx(2.5)
+    for _ in range(60):                             # the 120-interval window's median falls
+        obs, _, _, _, info = env.step(HOLD)
+    window = np.concatenate([[40.0], rates[:199]])[-120:]   # (reset served rates[0] once)
+    assert info["hour_rate"] == np.median(window)
+    assert obs[OBS_NAMES.index("vs_hour")] == pytest.approx(30.0 / np.median(window))
+
+
 def test_reward_scale_scales_the_reward_not_the_raw_cost() -> None:
     raw, scaled = (AutoscaleEnv(_const(100.0), initial=5, startup=0, slo_penalty=20.0,
                                 reward_scale=s) for s in (1.0, 0.01))
