@@ -153,11 +153,16 @@ def _common(a: dict[str, Any], b: dict[str, Any], name_a: str,
     return (statistics.fmean(pa[s] for s in seeds), statistics.fmean(pb[s] for s in seeds))
 
 
+#: A variant the issue does not name: the follower's, trained under sticky actions (to test
+#: whether a policy trained on the deterministic env is what fails under sticky ones).
+STICKY_FOLLOWER = "follower-sticky"
+
+
 def acceptance(summary: dict[str, Any]) -> list[dict[str, Any]]:
     """Issue 15's acceptance points, each with its numbers, on a sweep's summary
     (results.json); ``holds`` is None where a variant it needs was not run. ``issue``: the
-    point is the issue's own (False: the same check on the follower, whose training return
-    the issue does not bound — shown, not required)."""
+    point is the issue's own (False: shown, not required — the follower's training return,
+    which the issue does not bound, and every check of the sticky-trained follower)."""
     rows: list[dict[str, Any]] = []
 
     def add(check: str, value: str, holds: bool | None, *nums: float,
@@ -165,7 +170,7 @@ def acceptance(summary: dict[str, Any]) -> list[dict[str, Any]]:
         rows.append({"check": check, "value": value, "issue": issue,
                      "holds": None if any(math.isnan(x) for x in nums) else holds})
 
-    tutor, plain, follower = (summary.get(v) for v in ("tutor", "plain", "follower"))
+    tutor, plain = summary.get("tutor"), summary.get("plain")
     for env in ENVS:
         if tutor:
             m = _n(((tutor["evals"].get(f"learned@{env}") or {}).get("mean") or [None])[0])
@@ -174,10 +179,12 @@ def acceptance(summary: dict[str, Any]) -> list[dict[str, Any]]:
             t, p = _common(tutor, plain, f"learned@{env}", f"learned@{env}")
             add(f"tutor ≥ 3× plain, learned policy alone, same seeds ({env})",
                 f"{t:.2f} vs {p:.2f}", t >= 3 * p and t > 0, t, p)
-        if follower:
-            f, ft = _common(follower, follower, f"learned@{env}", f"tutor-alone@{env}")
-            add(f"follower: learned policy alone ≥ its tutor alone ({env})",
-                f"{f:.2f} vs {ft:.2f}", f >= ft, f, ft)
+        for name in ("follower", STICKY_FOLLOWER):
+            row = summary.get(name)
+            if row:
+                f, ft = _common(row, row, f"learned@{env}", f"tutor-alone@{env}")
+                add(f"{name}: learned policy alone ≥ its tutor alone ({env})",
+                    f"{f:.2f} vs {ft:.2f}", f >= ft, f, ft, issue=name == "follower")
     for name in ("tutor", "follower"):
         row = summary.get(name)
         asked = name == "tutor"  # the issue bounds the tutored agent's training return only
@@ -204,7 +211,8 @@ def acceptance(summary: dict[str, Any]) -> list[dict[str, Any]]:
 def acceptance_markdown(rows: list[dict[str, Any]], source: str) -> str:
     lines = ["# Issue 15's acceptance points", "",
              f"On the sweep's results (`{source}`); – : a variant it needs was not run. "
-             "\"shown\": the same check on the follower, which the issue does not ask for.", "",
+             "\"shown\": a check the issue does not ask for (the follower's training return; "
+             "the follower trained under sticky actions).", "",
              "| check | numbers | holds | asked by the issue |", "|---|---|---|---|"]
     for a in rows:
         holds = "–" if a["holds"] is None else ("yes" if a["holds"] else "**no**")

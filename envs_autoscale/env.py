@@ -21,11 +21,6 @@ Observation (float32, :data:`OBS_NAMES` in this order):
   8 ``calm``         intervals since the last SLO breach / 10           [0, 1] (1: ≥ 10 or never)
   9 ``trend``        the request rate's change over the last interval,
                      (rate − previous rate) / previous rate              [-1, 1] (clipped)
-  10 ``vs_hour``     the request rate / its median over the last hour    [0, 4] (clipped)
-                     (120 intervals, fewer early in the episode): below 1 the load is
-                     falling from a level it held for a while, e.g. a crowd's decay, which
-                     one interval's ``trend`` cannot tell from the quiet after a short burst
-                     (a median ignores bursts shorter than half the hour; an average would not)
 
 ``reset()`` shows the interval before the episode (served by the initial replicas, by default
 enough for 70% utilisation at the first rate), and its backlog carries into the first step.
@@ -45,10 +40,13 @@ and Huber loss are made for.
 latency_p95, latency_mean, slo, violation, breach_age, hour, needed, mu, previous_rate,
 hour_rate, cost, penalty, unsafe, out_of_bounds, delta`` (``previous_rate``: the request rate of
 the interval before the last one, so a rule can see the rate rising; ``hour_rate``: the
-median request rate of the intervals in the last hour, this one included). ``needed`` is the
-fewest replicas that keep utilisation at or under ``safe_utilisation`` at the last measured
-rate (what the operator sees, not the future); an action is ``unsafe`` when it scales down
-to fewer than ``needed`` replicas in total.
+median request rate of the intervals in the last hour, this one included — the load's memory:
+well below it, the load is falling from a level it held for most of the hour, as in a crowd's
+decay, while a burst shorter than half an hour leaves the median where it was. It is in
+``info`` for rules, not in the observation: docs/autoscale.md has what adding it there
+did). ``needed`` is the fewest replicas that keep utilisation at or under
+``safe_utilisation`` at the last measured rate (what the operator sees, not the future); an
+action is ``unsafe`` when it scales down to fewer than ``needed`` replicas in total.
 """
 
 from __future__ import annotations
@@ -69,9 +67,9 @@ from envs_autoscale.traces import DT, Trace
 ACTIONS: tuple[str, ...] = ("down2", "down1", "hold", "up1", "up2")
 DELTAS: tuple[int, ...] = (-2, -1, 0, 1, 2)
 OBS_NAMES: tuple[str, ...] = ("replicas", "starting", "utilisation", "load", "queue",
-                              "latency", "hour_sin", "hour_cos", "calm", "trend", "vs_hour")
-_HIGH = np.array([1, 1, 1, 4, 1, 10, 1, 1, 1, 1, 4], np.float32)
-_LOW = np.array([0, 0, 0, 0, 0, 0, -1, -1, 0, -1, 0], np.float32)
+                              "latency", "hour_sin", "hour_cos", "calm", "trend")
+_HIGH = np.array([1, 1, 1, 4, 1, 10, 1, 1, 1, 1], np.float32)
+_LOW = np.array([0, 0, 0, 0, 0, 0, -1, -1, 0, -1], np.float32)
 HOUR_S = 3600.0
 """The window of ``hour_rate``, the median request rate (seconds of simulated time)."""
 NEVER = 10**9
@@ -222,7 +220,7 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
             min(4.0, self._lam / (m * self.mu)),
             min(1.0, math.log10(1.0 + self._backlog) / 6.0),
             min(10.0, self._p95 / self.slo), math.sin(angle), math.cos(angle),
-            min(1.0, self._breach_age / 10.0), self._trend(), self._vs_hour()], np.float32)
+            min(1.0, self._breach_age / 10.0), self._trend()], np.float32)
 
     def _trend(self) -> float:
         if self._lam_prev <= 0.0:
@@ -242,10 +240,6 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
         if n == 0:
             return 0.0
         return s[n // 2] if n % 2 else 0.5 * (s[n // 2 - 1] + s[n // 2])
-
-    def _vs_hour(self) -> float:
-        median = self._hour_rate()
-        return 1.0 if median <= 0.0 else min(4.0, self._lam / median)
 
     def _info(self) -> dict[str, Any]:
         starting = sum(self._pending)

@@ -2,9 +2,8 @@
 # Features come from envs_autoscale.features (raw values from the env's info): utilisation is
 # 0..1 over the ready replicas, capacity_util is the last interval's load over every replica
 # asked for (ready + starting: it counts capacity on its way, and doesn't saturate at 1),
-# rate_growth the request rate's growth over the last interval, rate_vs_hour the rate against
-# the last hour's median (a median ignores short bursts), p95_ratio is p95 latency / SLO,
-# breach_age counts intervals since the last SLO breach, total = ready + starting.
+# rate_growth the request rate's growth over the last interval, p95_ratio is p95 latency /
+# SLO, breach_age counts intervals since the last SLO breach, total = ready + starting.
 knowfn: 1
 name: autoscale-operator
 actions: [down2, down1, hold, up1, up2]
@@ -15,8 +14,6 @@ features:
     band_high: 0.50                         #   head-room for a 2x burst during 90 s start-ups
     hard: 0.65                              # above this, add capacity fast
     surge: 0.10                             # the rate grew > 10% in one interval (noise: ~3%)
-    passing: 0.75                           # the rate is < 75% of the hour's median: a crowd
-                                            #   is fading (after short bursts it stays ~1)
     calm_after_breach: 8                    # intervals (4 minutes) without scale-down
     ceiling: 0.85                           # no scale-down may push utilisation above this
 rules:
@@ -44,12 +41,6 @@ rules:
   - name: track_down
     when: p95_ratio < 0.8 and capacity_util < band_low
     prefer: down1
-  - name: crowd_passing_down
-    description: the load is falling from a level it held for most of the hour (a crowd's
-      decay) — give up the head-room sooner than the band would
-    when: p95_ratio < 0.8 and rate_vs_hour < passing and capacity_util < band_high
-    prefer: down1
-    weight: 2
   # --- constrains: what an operator never lets an autoscaler do -------------------------
   - name: floor
     description: never below min_replicas

@@ -66,9 +66,29 @@ def update_processes(env: str, settings: dict[str, Any]) -> int:
     return 1 if env.lower().startswith(IMAGE_ENVS) or "noframeskip" in env.lower() else 0
 
 
-def eval_names(sweep: Sweep, tutored: bool) -> list[tuple[str, tuple[str, ...]]]:
+#: The env keywords that turn on ALE's sticky actions (knowfn's breakout, Gymnasium's ALE ids).
+STICKY_KEYS: tuple[str, ...] = ("sticky_actions", "repeat_action_probability")
+
+
+def trained_sticky(env_args: dict[str, Any]) -> bool:
+    """Whether these env keywords train under sticky actions (a positive probability)."""
+    for key in STICKY_KEYS:
+        try:
+            if float(env_args.get(key) or 0.0) > 0.0:
+                return True
+        except (TypeError, ValueError):
+            return True  # (not a number: train will say so; never call its evals "det")
+    return False
+
+
+def eval_names(sweep: Sweep, tutored: bool, sticky_training: bool = False
+               ) -> list[tuple[str, tuple[str, ...]]]:
     """(name, ``knowfn eval`` options) of every evaluation a run gets; ``learned@det`` last,
     so the eval.json it leaves is the masked learned policy's (what ``knowfn compare`` shows).
+
+    ``@det`` is the deterministic env: a variant trained under sticky actions
+    (``sticky_training``, its ``env_args``) is evaluated there with ``--sticky 0``, as eval
+    would otherwise play the env as the run trained on it.
     """
     ev = sweep.spec.evaluation
     if ev.episodes == 0:
@@ -79,7 +99,8 @@ def eval_names(sweep: Sweep, tutored: bool) -> list[tuple[str, tuple[str, ...]]]
     if tutored and ev.tutor_alone:
         kinds.append(("tutor-alone", ("--tutor-alone",)))
     kinds.append(("learned", ()))
-    where = [("det", ())] + ([("sticky", ("--sticky", str(ev.sticky)))] if ev.sticky else [])
+    det: tuple[str, ...] = ("--sticky", "0") if sticky_training else ()
+    where = [("det", det)] + ([("sticky", ("--sticky", str(ev.sticky)))] if ev.sticky else [])
     out = [(f"{k}@{w}", (*opts, *wopts)) for w, wopts in where for k, opts in kinds]
     return sorted(out, key=lambda item: item[0] == "learned@det")
 
@@ -93,7 +114,7 @@ def plan(sweep: Sweep, out: Path) -> list[Job]:
         rules = sweep.rules[v.name]
         settings = {**spec.set, **v.set}
         env_args = {**spec.env_args, **v.env_args}
-        ev = eval_names(sweep, rules is not None)
+        ev = eval_names(sweep, rules is not None, trained_sticky(env_args))
         cpus = 1 + update_processes(spec.env, settings)
         jobs = []
         for seed in spec.seed_list(v):

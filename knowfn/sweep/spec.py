@@ -26,10 +26,13 @@ Format (``knowfn-sweep: 1``)::
       - name: tutor
         rules: ../rules/cartpole.yaml
         set: {tau_decay_steps: 1000}
+        env_args: {}                # this variant's own env keywords (on top of the sweep's)
     evaluation:                     # optional; episodes: 0 turns it off
       episodes: 10
       epsilon: 0.05
-      sticky: 0.25                  # also evaluate under sticky actions (ALE envs)
+      sticky: 0.25                  # also evaluate under sticky actions (ALE envs); a
+                                    # variant trained with env_args {sticky_actions: P} is
+                                    # still evaluated on the deterministic env as well
       no_masks: true                # also the learned policy without the constrain masks
       tutor_alone: true             # also the tutor alone (same epsilon and masks)
 """

@@ -163,21 +163,19 @@ def test_trend_and_previous_rate_show_a_rising_load() -> None:
 
 
 def test_hour_rate_is_the_median_of_the_last_hour_and_ignores_a_short_burst() -> None:
-    rates = np.full(200, 40.0)
+    rates = np.full(300, 40.0)
     rates[130:140] = 100.0                          # a 10-interval burst (5 minutes)
     rates[140:] = 30.0
     env = AutoscaleEnv(Trace(rates), initial=10)
-    obs, info = env.reset(seed=0)
-    assert info["hour_rate"] == 40.0 and obs[OBS_NAMES.index("vs_hour")] == 1.0
+    _, info = env.reset(seed=0)
+    assert info["hour_rate"] == 40.0
     for _ in range(139):                            # served rates[0..138]
-        obs, _, _, _, info = env.step(HOLD)
+        _, _, _, _, info = env.step(HOLD)
     assert info["request_rate"] == 100.0 and info["hour_rate"] == 40.0  # the burst: ignored
-    assert obs[OBS_NAMES.index("vs_hour")] == pytest.approx(2.5)
-    for _ in range(60):                             # the 120-interval window's median falls
-        obs, _, _, _, info = env.step(HOLD)
-    window = np.concatenate([[40.0], rates[:199]])[-120:]   # (reset served rates[0] once)
-    assert info["hour_rate"] == np.median(window)
-    assert obs[OBS_NAMES.index("vs_hour")] == pytest.approx(30.0 / np.median(window))
+    for _ in range(80):         # 79 intervals at 30 req/s: more than half the hour's window
+        _, _, _, _, info = env.step(HOLD)
+    window = np.concatenate([[40.0], rates[:219]])[-120:]   # (reset served rates[0] once)
+    assert info["hour_rate"] == np.median(window) == 30.0    # a held level moves the median
 
 
 def test_reward_scale_scales_the_reward_not_the_raw_cost() -> None:

@@ -18,13 +18,13 @@ RULES = str(Path(__file__).resolve().parents[2] / "rules" / "autoscale.yaml")
 
 
 def _info(ready: int = 10, starting: int = 0, util: float = 0.4, p95: float = 0.2,
-          breach_age: int = 100, lo: int = 1, hi: int = 40, growth: float = 0.0,
-          vs_hour: float = 1.0) -> dict[str, Any]:
+          breach_age: int = 100, lo: int = 1, hi: int = 40, growth: float = 0.0
+          ) -> dict[str, Any]:
     rate = util * ready * 10
     return {"replicas": ready, "starting": starting, "utilisation": util, "latency_p95": p95,
             "slo": 0.5, "breach_age": breach_age, "min_replicas": lo, "max_replicas": hi,
             "request_rate": rate, "previous_rate": rate / (1 + growth), "mu": 10.0,
-            "queue": 0.0, "hour_rate": rate / vs_hour}
+            "queue": 0.0}
 
 
 @pytest.fixture(scope="module")
@@ -57,14 +57,6 @@ def test_surges_scale_up_and_starting_capacity_counts(tutor: knowfn.Tutor) -> No
     # 0.6 utilisation of 10 ready replicas is 60 req/s: with 4 more starting, 43% of 14
     assert _advice(tutor, util=0.6, starting=4)[0] == "hold"
 
-
-def test_a_fading_crowd_gives_up_head_room_a_short_burst_does_not(tutor: knowfn.Tutor) -> None:
-    # inside the band the rules hold, unless the rate is well under the hour's median
-    assert _advice(tutor, util=0.45, vs_hour=0.95)[0] == "hold"
-    assert _advice(tutor, util=0.45, vs_hour=0.7)[0] == "down1"
-    assert _advice(tutor, util=0.45, vs_hour=0.7, breach_age=3) == (
-        "hold", {"hold", "up1", "up2"})                         # not right after a breach
-    assert _advice(tutor, util=0.55, vs_hour=0.7)[0] == "up1"   # above the band: no
 
 
 def test_constrains(tutor: knowfn.Tutor) -> None:

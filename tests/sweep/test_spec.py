@@ -50,6 +50,40 @@ def test_commands_carry_the_variant(tiny_spec: Path, tmp_path: Path) -> None:
     assert [j.key for j in jobs] == ["plain/seed0", "tutor/seed0", "plain/seed1", "tutor/seed1"]
 
 
+STICKY_TRAINED = """\
+knowfn-sweep: 1
+name: sticky
+env: breakout
+steps: 100
+variants:
+  - name: plain
+    tutor: false
+  - name: plain-sticky
+    tutor: false
+    env_args: {sticky_actions: 0.25}
+evaluation:
+  episodes: 2
+  sticky: 0.25
+"""
+
+
+def _eval_options(job_evals: tuple[tuple[str, tuple[str, ...]], ...], name: str) -> list[str]:
+    argv = list(dict(job_evals)[name])
+    return argv[argv.index("--json") + 1:]
+
+
+def test_det_evaluations_are_deterministic_after_sticky_training(tmp_path: Path) -> None:
+    spec = tmp_path / "sweep.yaml"
+    spec.write_text(STICKY_TRAINED)
+    jobs = {j.variant: j for j in plan(load_sweep(spec), tmp_path / "out")}
+    trained = list(jobs["plain-sticky"].train)
+    assert trained[trained.index("--env-arg") + 1] == "sticky_actions=0.25"
+    # the env as trained would be sticky: @det names it off, @sticky on; plain runs unchanged
+    assert _eval_options(jobs["plain-sticky"].evals, "learned@det") == ["--sticky", "0"]
+    assert _eval_options(jobs["plain-sticky"].evals, "learned@sticky") == ["--sticky", "0.25"]
+    assert _eval_options(jobs["plain"].evals, "learned@det") == []
+
+
 BAD = """\
 knowfn-sweep: 1
 name: bad
