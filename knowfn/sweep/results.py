@@ -199,7 +199,10 @@ def _eval_text(ev: Evaluation | None) -> str:
 
 
 def markdown(summary: dict[str, Any], meta: dict[str, Any], *, title: str, steps: int,
-             evaluation: Evaluation | None = None) -> str:
+             evaluation: Evaluation | None = None,
+             drawn: dict[str, list[int]] | None = None) -> str:
+    """The results page. ``drawn``: the seeds whose episodes the curves draw, per variant
+    (older records kept none); where it is not every seed, the page says which it is."""
     lines = [f"# {title}: {len(summary)} variants × seeds, {steps:,} steps per run", ""]
     if meta.get("spec"):
         lines += [f"Sweep file: `{meta['spec']}`. Command: `{meta['command']}`.", ""]
@@ -263,7 +266,17 @@ def markdown(summary: dict[str, Any], meta: dict[str, Any], *, title: str, steps
                           "blocked")]
                 lines.append(f"| {v} | {name} | " + " | ".join(cells) + " |")
     lines += ["", "![learning curves](curves.png)", ""]
+    drawn = drawn or {}
+    if any(len(s) < len(summary[v]["seeds"]) for v, s in drawn.items()):
+        parts = [f"{v} {_seed_list(drawn[v]) if drawn[v] else 'none'} "
+                 f"(of {len(summary[v]['seeds'])})" for v in summary if v in drawn]
+        lines += ["The curves draw only the runs that kept their episodes (records written "
+                  "before records kept them have none): " + "; ".join(parts) + ".", ""]
     return "\n".join(lines)
+
+
+def _seed_list(seeds: list[int]) -> str:
+    return ("seed " if len(seeds) == 1 else "seeds ") + ", ".join(str(s) for s in seeds)
 
 
 def _yes(x: bool | None) -> str:
@@ -302,8 +315,10 @@ def report(runs: Sequence[RunResult], out: Path, meta: dict[str, Any], *, title:
                 level=90, steps=dict.fromkeys(groups, steps),
                 title=f"{title} (band: 90% CI over seeds)",
                 bounds=RETURN_RANGE.get(env) if env else None)
+    drawn = {v: [r.seed for r in runs if r.variant == v and r.episodes] for v in summary}
     (out / "results.md").write_text(markdown(summary, meta, title=title, steps=steps,
-                                             evaluation=evaluation), encoding="utf-8")
+                                             evaluation=evaluation, drawn=drawn),
+                                    encoding="utf-8")
     (out / "results.json").write_text(results_json(meta, summary, runs), encoding="utf-8")
     return out / "results.md"
 

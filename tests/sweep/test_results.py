@@ -124,6 +124,18 @@ def test_a_record_counts_as_one_more_run(tmp_path: Path) -> None:
         RunResult.from_record({**record, "episodes": [[1, 2]]}, "bad.json")
 
 
+def test_the_page_says_which_runs_the_curves_draw(tmp_path: Path) -> None:
+    a = _sweep(tmp_path / "a", {
+        "tutor/seed1": {"returns": _episodes(10, 12), "evals": {"learned@det": 40}}})
+    record = collect([a])[0][0].to_record()
+    older = RunResult.from_record({**{k: v for k, v in record.items() if k != "episodes"},
+                                   "seed": 3}, "old.json")
+    text = aggregate([a], tmp_path / "all", records=[older]).read_text()
+    assert ("The curves draw only the runs that kept their episodes (records written before "
+            "records kept them have none): tutor seed 1 (of 2)." in text)
+    assert "curves draw only" not in aggregate([a], tmp_path / "one").read_text()
+
+
 def test_records_alone_take_title_and_evaluation_from_the_sweep_file(tmp_path: Path) -> None:
     a = _sweep(tmp_path / "a", {
         "tutor/seed1": {"returns": _episodes(10, 12),
