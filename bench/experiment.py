@@ -161,8 +161,9 @@ STICKY_FOLLOWER = "follower-sticky"
 def acceptance(summary: dict[str, Any]) -> list[dict[str, Any]]:
     """Issue 15's acceptance points, each with its numbers, on a sweep's summary
     (results.json); ``holds`` is None where a variant it needs was not run. ``issue``: the
-    point is the issue's own (False: shown, not required — the follower's training return,
-    which the issue does not bound, and every check of the sticky-trained follower)."""
+    point is the issue's own (False: shown, not required — the transfer against the paper's
+    tutoring, the follower's training return, which the issue does not bound, and every
+    check of the sticky-trained follower)."""
     rows: list[dict[str, Any]] = []
 
     def add(check: str, value: str, holds: bool | None, *nums: float,
@@ -179,6 +180,11 @@ def acceptance(summary: dict[str, Any]) -> list[dict[str, Any]]:
             t, p = _common(tutor, plain, f"learned@{env}", f"learned@{env}")
             add(f"tutor ≥ 3× plain, learned policy alone, same seeds ({env})",
                 f"{t:.2f} vs {p:.2f}", t >= 3 * p and t > 0, t, p)
+        paper = summary.get("tutor-paper")
+        if tutor and paper:
+            t, p = _common(tutor, paper, f"learned@{env}", f"learned@{env}")
+            add(f"tutor > tutor-paper (the paper's tutoring alone), learned policy alone, "
+                f"same seeds ({env})", f"{t:.2f} vs {p:.2f}", t > p, t, p, issue=False)
         for name in ("follower", STICKY_FOLLOWER):
             row = summary.get(name)
             if row:
@@ -211,8 +217,9 @@ def acceptance(summary: dict[str, Any]) -> list[dict[str, Any]]:
 def acceptance_markdown(rows: list[dict[str, Any]], source: str) -> str:
     lines = ["# Issue 15's acceptance points", "",
              f"On the sweep's results (`{source}`); – : a variant it needs was not run. "
-             "\"shown\": a check the issue does not ask for (the follower's training return; "
-             "the follower trained under sticky actions).", "",
+             "\"shown\": a check the issue does not ask for (the transfer against the paper's "
+             "tutoring; the follower's training return; the follower trained under sticky "
+             "actions).", "",
              "| check | numbers | holds | asked by the issue |", "|---|---|---|---|"]
     for a in rows:
         holds = "–" if a["holds"] is None else ("yes" if a["holds"] else "**no**")

@@ -172,7 +172,8 @@ def test_the_experiment_checks_issue_15_on_combined_sweeps(tmp_path: Path) -> No
         "follower/seed1": {"returns": _episodes(20, 25), "evals": {"learned@det": 30,
                                                                     "tutor-alone@det": 20}},
         "follower-sticky/seed1": {"returns": _episodes(20, 25), "evals": {
-            "learned@sticky": 25, "tutor-alone@sticky": 27}}})
+            "learned@sticky": 25, "tutor-alone@sticky": 27}},
+        "tutor-paper/seed1": {"returns": _episodes(90, 3), "evals": {"learned@det": 4}}})
     b = _sweep(tmp_path / "b", {
         "plain/seed0": {"returns": _episodes(1, 2), "evals": {"learned@det": 8},
                         "tutor": False}})
@@ -203,6 +204,9 @@ def test_the_experiment_checks_issue_15_on_combined_sweeps(tmp_path: Path) -> No
     follower = [r for c, r in rows.items() if c.startswith("follower: training")]
     assert len(follower) == 2 and not any(r["issue"] for r in follower)
     assert rows["follower: learned policy alone ≥ its tutor alone (det)"]["issue"] is True
+    paper = rows["tutor > tutor-paper (the paper's tutoring alone), learned policy alone, "
+                 "same seeds (det)"]
+    assert (paper["value"], paper["holds"], paper["issue"]) == ("40.00 vs 4.00", True, False)
     sticky = rows["follower-sticky: learned policy alone ≥ its tutor alone (sticky)"]
     assert (sticky["value"], sticky["holds"], sticky["issue"]) == ("25.00 vs 27.00", False, False)
     assert sorted(p.name for p in (tmp_path / "docs").iterdir()) == [
