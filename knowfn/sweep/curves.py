@@ -65,7 +65,9 @@ def plot_curves(groups: dict[str, list[list[tuple[int, float]]]], path: Any, *,
     """Learning curves as a PNG: per group the mean over its runs of each run's rolling
     mean of ``window`` episode returns, with a ``level`` % confidence band over runs.
     ``bounds`` (the env's possible returns, where known) clips the bands: an interval that
-    reaches past what the env can return says nothing more than the bound itself."""
+    reaches past what the env can return says nothing more than the bound itself. The y axis
+    fits the mean curves (up to 1.5× the highest): a band past that, as two seeds' 90%
+    interval often is, runs off the top rather than flattening every curve to the floor."""
     lo_b, hi_b = bounds if bounds is not None else (-math.inf, math.inf)
     import matplotlib
 
@@ -85,8 +87,11 @@ def plot_curves(groups: dict[str, list[list[tuple[int, float]]]], path: Any, *,
             ax.fill_between(grid, [max(lo_b, a - b) for a, b in zip(mean, half, strict=True)],
                             [min(hi_b, a + b) for a, b in zip(mean, half, strict=True)],
                             color=line.get_color(), alpha=0.2, linewidth=0)
-    if all(m >= 0 for m in means_seen if not math.isnan(m)):
+    finite = [m for m in means_seen if not math.isnan(m)]
+    if finite and all(m >= 0 for m in finite):
         ax.set_ylim(bottom=0)  # scores are never negative: a band below 0 only hides the curves
+    if finite and max(finite) > 0 and ax.get_ylim()[1] > 1.5 * max(finite):
+        ax.set_ylim(top=1.5 * max(finite))
     ax.set_xlabel("env steps")
     ax.set_ylabel(f"episode return (rolling mean of {window})")
     ax.set_title(title or f"learning curves (band: {level}% CI over runs)")

@@ -230,6 +230,25 @@ def test_the_curves_bands_are_clipped_to_the_envs_possible_returns(
         assert seen.pop() == bounds
 
 
+def test_the_y_axis_fits_the_curves_not_a_two_seed_band(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import matplotlib.figure
+
+    from knowfn.sweep.curves import plot_curves
+
+    limits: list[tuple[float, float]] = []
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig",
+                        lambda fig, *a, **kw: limits.append(fig.axes[0].get_ylim()))
+    far_apart = [[(s, 0.0) for s in range(100, 1001, 100)],
+                 [(s, 40.0) for s in range(100, 1001, 100)]]   # mean 20, 90% band ±126
+    plot_curves({"tutor": far_apart}, tmp_path / "c.png", window=1, bounds=(0.0, 864.0))
+    assert limits.pop() == (0.0, 30.0)                          # 1.5× the highest mean
+    close = [[(s, 19.0) for s in range(100, 1001, 100)],
+             [(s, 21.0) for s in range(100, 1001, 100)]]
+    plot_curves({"tutor": close}, tmp_path / "c.png", window=1)
+    assert 21.0 < limits.pop()[1] < 30.0                        # matplotlib's own fit
+
+
 def test_one_seed_gives_no_interval_rather_than_plus_or_minus_zero() -> None:
     from knowfn.sweep.curves import mean_ci
     from knowfn.sweep.results import _fmt
