@@ -171,7 +171,7 @@ def acceptance(summary: dict[str, Any]) -> list[dict[str, Any]]:
         rows.append({"check": check, "value": value, "issue": issue,
                      "holds": None if any(math.isnan(x) for x in nums) else holds})
 
-    tutor, plain = summary.get("tutor"), summary.get("plain")
+    tutor, plain, paper = (summary.get(v) for v in ("tutor", "plain", "tutor-paper"))
     for env in ENVS:
         if tutor:
             m = _n(((tutor["evals"].get(f"learned@{env}") or {}).get("mean") or [None])[0])
@@ -180,7 +180,6 @@ def acceptance(summary: dict[str, Any]) -> list[dict[str, Any]]:
             t, p = _common(tutor, plain, f"learned@{env}", f"learned@{env}")
             add(f"tutor ≥ 3× plain, learned policy alone, same seeds ({env})",
                 f"{t:.2f} vs {p:.2f}", t >= 3 * p and t > 0, t, p)
-        paper = summary.get("tutor-paper")
         if tutor and paper:
             t, p = _common(tutor, paper, f"learned@{env}", f"learned@{env}")
             add(f"tutor > tutor-paper (the paper's tutoring alone), learned policy alone, "

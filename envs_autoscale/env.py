@@ -103,6 +103,7 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
         self.replica_cost, self.slo_penalty = float(replica_cost), float(slo_penalty)
         self.safe_utilisation = float(safe_utilisation)
         self.reward_scale = float(reward_scale)
+        self._hour_len = max(1, round(HOUR_S / self.dt))  # intervals in hour_rate's window
         self.action_space = spaces.Discrete(len(ACTIONS))  # type: ignore[assignment]
         self.observation_space = spaces.Box(_LOW, _HIGH, dtype=np.float32)
         self._episode_seed = 0
@@ -231,7 +232,7 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
         """Add the interval's rate to the hour's window (sorted insert: ~1 µs, no numpy)."""
         self._hour_window.append(lam)
         bisect.insort(self._hour_sorted, lam)
-        if len(self._hour_window) > max(1, round(HOUR_S / self.dt)):
+        if len(self._hour_window) > self._hour_len:
             old = self._hour_window.popleft()
             del self._hour_sorted[bisect.bisect_left(self._hour_sorted, old)]
 

@@ -58,7 +58,6 @@ def test_surges_scale_up_and_starting_capacity_counts(tutor: knowfn.Tutor) -> No
     assert _advice(tutor, util=0.6, starting=4)[0] == "hold"
 
 
-
 def test_constrains(tutor: knowfn.Tutor) -> None:
     downs = {"down1", "down2"}
     assert not downs & _advice(tutor, util=0.3, starting=1)[1]          # starting replicas
