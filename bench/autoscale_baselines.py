@@ -6,6 +6,12 @@ baselines, on the held-out evaluation scenarios (docs/autoscale.md quotes its ou
 HPA's target is calibrated on the training scenarios (:func:`calibrate_hpa`: the cheapest
 target with at most 1% SLO-violating intervals), then every policy plays each ``eval-*``
 scenario for seeds 0..N-1. Prints one markdown table per policy.
+
+    OMP_NUM_THREADS=1 .venv/bin/python bench/autoscale_baselines.py --targets 0.35,0.4,0.5
+
+prints instead HPA at each target on the steady and flash scenarios, training (seeds
+100-101, as ``autoscale_experiment.py --tune``) and held out (seeds 0..N-1): what "10%
+cheaper on steady load" and "no more violations in a flash crowd" ask of one policy.
 """
 
 from __future__ import annotations
@@ -26,7 +32,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--train-seeds", type=int, default=2)
+    parser.add_argument("--targets", default=None, metavar="T1,T2,...",
+                        help="HPA at these targets on steady and flash, train and eval")
     args = parser.parse_args()
+    if args.targets:
+        frontier([float(t) for t in args.targets.split(",")], range(args.seeds))
+        return
     seeds = range(args.seeds)
     hpa, grid = b.calibrate_hpa(TRAIN, range(args.train_seeds))
     print("calibration on", ", ".join(TRAIN), "(mean cost, mean SLO violation %):")
@@ -41,6 +52,21 @@ def main() -> None:
     for policy, name in policies:
         print()
         print(b.evaluate_policy(policy, EVAL, seeds, name=name))
+
+
+def frontier(targets: list[float], seeds: range) -> None:
+    """One markdown row per HPA target: cost / violation % on steady and flash."""
+    plays = ((("train-steady", "train-flash"), range(100, 102)), (("eval-steady", "eval-flash"),
+                                                                  seeds))
+    print("| HPA target | train-steady | train-flash | eval-steady | eval-flash |")
+    print("|---|---|---|---|---|")
+    for target in targets:
+        cells = []
+        for names, on in plays:
+            table = b.evaluate_policy(b.HPA(target), names, on)
+            cells += [f"{table.row(n).cost:,.0f} / {table.row(n).slo_violation_pct:.2f}"
+                      for n in names]
+        print(f"| {target:.2f} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":

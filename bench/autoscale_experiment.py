@@ -37,6 +37,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 ROOT = Path(__file__).resolve().parents[1]
 RULES = ROOT / "rules" / "autoscale.yaml"
 TRAIN_ENV = "train-mix"
+TRAIN_TEXT = {"train-mix": "the five `train-*` scenarios in turn",
+              "train-mix-crowds": "the `train-*` scenarios, bursty and flash twice as often"}
 #: The env options every policy plays under (the metrics are raw cost and violation %; the
 #: penalty and scale only shape what the learner's reward says): an SLO-violating interval
 #: costs as much as 1,000 replica-intervals, and rewards are scaled to O(1) per step (the env's
@@ -64,6 +66,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="DQNConfig overrides on top of the autoscale preset (repeatable)")
     p.add_argument("--rules", type=Path, default=RULES)
+    p.add_argument("--train-env", default=TRAIN_ENV, metavar="SCENARIO",
+                   help=f"the scenario the agents train on (default {TRAIN_ENV})")
     p.add_argument("--penalty", type=float, default=None,
                    help="slo_penalty for this run (default: ENV_OPTIONS')")
     p.add_argument("--tune", action="store_true",
@@ -121,11 +125,12 @@ class Ledger:
                 "forbidden_actions": int(sum(self.forbidden)), "steps": len(self.cost)}
 
 
-def replay(policy: Any, seeds: list[int], steps: int, checker: Any) -> Ledger:
+def replay(policy: Any, seeds: list[int], steps: int, checker: Any, env: str = TRAIN_ENV
+           ) -> Ledger:
     """``policy`` on the traces of ``seeds`` (one episode each, in order) for ``steps``."""
     from envs_autoscale import make_env
 
-    ledger = Ledger(make_env(TRAIN_ENV, **ENV_OPTIONS), checker)
+    ledger = Ledger(make_env(env, **ENV_OPTIONS), checker)
     reset = getattr(policy, "reset", None)
     for seed in seeds:
         if callable(reset):
@@ -147,7 +152,7 @@ def train(variant: str, seed: int, args: argparse.Namespace) -> tuple[Any, Ledge
 
     rules = knowfn.load_rules(args.rules)
     tutor = knowfn.Tutor(rules, seed=seed) if variant == "tutored" else None
-    ledger = Ledger(make_env(TRAIN_ENV, **ENV_OPTIONS), knowfn.Tutor(rules, seed=seed))
+    ledger = Ledger(make_env(args.train_env, **ENV_OPTIONS), knowfn.Tutor(rules, seed=seed))
     agent = DQN(ledger.env, config(seed, args.steps, args.set), tutor=tutor)
     started = time.perf_counter()
     agent.learn()
@@ -271,10 +276,11 @@ def acceptance(result: Mapping[str, Any]) -> dict[str, Any]:
 def markdown(result: Mapping[str, Any]) -> str:
     acc = acceptance(result)
     n = result["seeds"]
+    mix = TRAIN_TEXT.get(result["train_env"], "see envs_autoscale.traces")
     lines = [f"# Autoscaling: issue 18's experiment ({n} seeds, {result['steps']:,} steps)", "",
              f"`{result['command']}` — {result['cpu']}, load {' '.join(result['loadavg'])}, "
              f"{result['date']}, {result['wall_seconds'] / 60:.1f} min wall.", "",
-             f"Training env `{result['train_env']}` (the five `train-*` scenarios in turn), env "
+             f"Training env `{result['train_env']}` ({mix}), env "
              f"options {result['env_options']}; HPA calibrated on `train-*` (seeds 0–1): "
              f"target {result['hpa_calibrated_target']:.2f}. Config: "
              + ", ".join(f"{k}={result['config'][k]}" for k in sorted(DQN_SETTINGS))
@@ -393,7 +399,7 @@ def write_report(result: Mapping[str, Any], out: Path) -> None:
 # --- the run ------------------------------------------------------------------------------
 def plan(args: argparse.Namespace) -> str:
     cfg = config(0, args.steps, args.set)
-    lines = [f"autoscale experiment: {args.seeds} seeds x {VARIANTS} on {TRAIN_ENV}, "
+    lines = [f"autoscale experiment: {args.seeds} seeds x {VARIANTS} on {args.train_env}, "
              f"{args.steps} steps each; baselines {BASELINES} on the same traces",
              f"env options {ENV_OPTIONS}; rules {args.rules}",
              f"DQN: {json.dumps({k: cfg.to_dict()[k] for k in sorted(DQN_SETTINGS)})}",
@@ -477,7 +483,8 @@ def main(argv: list[str] | None = None) -> int:
         assert seeds_played[:len(ledgers["tutored"].seeds)] == ledgers["tutored"].seeds, \
             "the variants saw different traces"
         for name, make in baseline_policies.items():
-            led = replay(make(), seeds_played, args.steps, knowfn.Tutor(rules, seed=seed))
+            led = replay(make(), seeds_played, args.steps, knowfn.Tutor(rules, seed=seed),
+                         args.train_env)
             ledgers[name] = led
             runs.append({"seed": seed, "variant": name, "training": led.totals(),
                          "curves": {"violations": curve(led.violation),
@@ -491,7 +498,7 @@ def main(argv: list[str] | None = None) -> int:
               "cpu": cpu_name(), "loadavg": Path("/proc/loadavg").read_text().split()[:3],
               "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
               "wall_seconds": time.time() - t0, "steps": args.steps, "seeds": args.seeds,
-              "env_options": ENV_OPTIONS, "train_env": TRAIN_ENV,
+              "env_options": ENV_OPTIONS, "train_env": args.train_env,
               "config": config(0, args.steps, args.set).to_dict(),
               "hpa_calibrated_target": hpa.target, "eval_seeds": list(EVAL_SEEDS),
               "held_out_baselines": held, "runs": runs}

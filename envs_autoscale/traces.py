@@ -254,6 +254,11 @@ EVAL: tuple[str, ...] = tuple(n for n in SCENARIOS if n.startswith("eval-"))
 """The five held-out evaluation scenarios, in the same pattern order as :data:`TRAIN`."""
 SCENARIOS["train-mix"] = _mix("train-mix", TRAIN)
 """``train-mix``: every training scenario in turn (the multi-scenario training env)."""
+SCENARIOS["train-mix-crowds"] = _mix("train-mix-crowds", (
+    "train-steady", "train-diurnal", "train-bursty", "train-bursty", "train-flash", "train-flash",
+    "train-ramp"))
+"""``train-mix-crowds``: the training scenarios with bursts and flash crowds twice as often
+(a quarter of the steps each, against a sixth in ``train-mix``)."""
 
 
 def scenario(name: str) -> Scenario:

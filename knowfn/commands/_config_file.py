@@ -40,6 +40,15 @@ def is_atari_env(name: str) -> bool:
     return name.lower() == "breakout" or name.startswith("ALE/")
 
 
+def sticky_key(name: str) -> str | None:
+    """The keyword that sets ALE's sticky actions in env ``name``'s factory:
+    ``sticky_actions`` for knowfn's breakout, ``repeat_action_probability`` for Gymnasium's
+    ALE ids, None for an env without them (``knowfn.sweep.plan.STICKY_KEYS`` reads both)."""
+    if name.startswith("ALE/"):
+        return "repeat_action_probability"
+    return "sticky_actions" if name.lower() == "breakout" else None
+
+
 def section_names(env: str) -> list[str]:
     """The sections of an RL Zoo hyperparams file that apply to ``--env``, best first: the
     env's own id (as RL Zoo looks it up), the ids of the same game, then ``atari``."""

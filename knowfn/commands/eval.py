@@ -84,18 +84,17 @@ def _env_kwargs(name: str, kwargs: dict[str, Any], sticky: float | None,
     """The run's env keywords with ``--sticky`` under the name the env's factory takes:
     ``sticky_actions`` for knowfn's breakout, ``repeat_action_probability`` for Gymnasium's
     ALE ids; any other env has no sticky actions, which is an error."""
-    from knowfn.commands._config_file import is_atari_env
+    from knowfn.commands._config_file import sticky_key
     from knowfn.errors import KnowfnError
 
     if sticky is None:
         return kwargs
-    if not is_atari_env(name):
+    key = sticky_key(name)
+    if key is None:
         raise KnowfnError(f"--sticky {sticky:g} is ALE's repeat_action_probability; {name!r} "
                           f"(the run's env, {where}) is not an Atari env (--sticky is for "
                           f"Atari envs only: breakout or an ALE/... id); leave it out")
-    if name.startswith("ALE/"):
-        return {**kwargs, "repeat_action_probability": sticky}
-    return {**kwargs, "sticky_actions": sticky}
+    return {**kwargs, key: sticky}
 
 
 def run(args: argparse.Namespace) -> int:

@@ -88,6 +88,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _env_options(args: argparse.Namespace) -> dict[str, Any]:
+    from knowfn.commands._config_file import sticky_key
     from knowfn.errors import KnowfnError
 
     is_breakout = args.env.lower() == "breakout"
@@ -99,13 +100,11 @@ def _env_options(args: argparse.Namespace) -> dict[str, Any]:
     if args.sticky is not None:
         if not 0.0 <= args.sticky < 1.0:
             raise KnowfnError(f"--sticky is a probability in [0, 1), got {args.sticky}")
-        if is_breakout:
-            opts["sticky_actions"] = args.sticky
-        elif args.env.startswith("ALE/"):
-            opts["repeat_action_probability"] = args.sticky
-        else:
+        key = sticky_key(args.env)
+        if key is None:
             raise KnowfnError(f"--sticky applies to Atari envs (breakout, ALE/...), not "
                               f"{args.env!r}")
+        opts[key] = args.sticky
     return opts
 
 

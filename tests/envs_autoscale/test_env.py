@@ -199,3 +199,14 @@ def test_train_mix_cycles_the_training_scenarios() -> None:
         env.reset(seed=seed)
         part = SCENARIOS[TRAIN[seed % len(TRAIN)]]
         assert np.array_equal(env._rates, part.trace(seed).rates)
+
+
+def test_train_mix_crowds_plays_bursts_and_crowds_twice_as_often() -> None:
+    mix = SCENARIOS["train-mix-crowds"]
+    assert "train-mix-crowds" not in TRAIN
+    parts = [SCENARIOS[p].pattern for p in mix.parts]  # type: ignore[attr-defined]
+    assert {p: parts.count(p) for p in parts} == {
+        "steady": 1, "diurnal": 1, "bursty": 2, "flash": 2, "ramp": 1}
+    env = make_env("train-mix-crowds")
+    env.reset(seed=3)  # the fourth part: the second bursty
+    assert np.array_equal(env._rates, SCENARIOS["train-bursty"].trace(3).rates)
