@@ -39,7 +39,6 @@ import math
 import re
 import statistics
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +46,9 @@ import yaml
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+from machine import scratch_dir  # noqa: E402
 
 from knowfn.rules import RuleError  # noqa: E402
 from knowfn.rules.loader import read_document  # noqa: E402
@@ -128,7 +130,7 @@ def sweep_for(args: argparse.Namespace) -> Any:
     data = derived_spec(args.spec, args)
     if data is None:
         return validate(str(args.spec))
-    where = Path(tempfile.mkdtemp(prefix="experiment-")) if args.dry_run else args.out
+    where = scratch_dir("experiment-") if args.dry_run else args.out
     where.mkdir(parents=True, exist_ok=True)
     path = where / DERIVED
     text = yaml.safe_dump(data, sort_keys=False, allow_unicode=True)

@@ -15,3 +15,14 @@ def cpu_name() -> str:
     except OSError:
         pass
     return platform.processor() or platform.machine() or "unknown CPU"
+
+
+def scratch_dir(prefix: str) -> Path:
+    """A scratch folder (a ``--dry-run``'s derived files), removed when the process exits."""
+    import atexit
+    import shutil
+    import tempfile
+
+    where = tempfile.mkdtemp(prefix=prefix)
+    atexit.register(shutil.rmtree, where, ignore_errors=True)
+    return Path(where)

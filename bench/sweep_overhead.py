@@ -27,7 +27,6 @@ import json
 import shutil
 import statistics
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -36,6 +35,9 @@ import yaml
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+from machine import scratch_dir  # noqa: E402
 
 from knowfn.rules.loader import read_document  # noqa: E402
 from knowfn.sweep import (  # noqa: E402
@@ -105,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     out = args.out.resolve()
     order = [("local", "ray") if i % 2 == 0 else ("ray", "local") for i in range(args.repeats)]
-    where = Path(tempfile.mkdtemp(prefix="sweep-overhead-")) if args.dry_run else out
+    where = scratch_dir("sweep-overhead-") if args.dry_run else out
     sweep = load_sweep(spec_file(args.spec, args.steps, where))
     runs = len(plan(sweep, out))
     print(f"{args.spec}: {runs} runs of {args.steps:,} steps, {args.repeats} repeats per "

@@ -2,13 +2,19 @@
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import tempfile
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
-# agents.speed caches measured choices per machine: tests start from an empty cache of
-# their own, never the user's
-os.environ["KNOWFN_CACHE_DIR"] = tempfile.mkdtemp(prefix="knowfn-test-cache-")
+# One scratch folder per test process, removed when it exits: agents.speed caches measured
+# choices per machine (tests start from an empty cache of their own, never the user's), and
+# every SB3 learn() makes a log folder (SB3_LOGDIR, else a new /tmp/SB3-<time> each call).
+_SCRATCH = tempfile.mkdtemp(prefix="knowfn-test-")
+atexit.register(shutil.rmtree, _SCRATCH, ignore_errors=True)
+os.environ["KNOWFN_CACHE_DIR"] = os.path.join(_SCRATCH, "cache")
+os.environ["SB3_LOGDIR"] = os.path.join(_SCRATCH, "sb3")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 try:  # torch is only needed by the agent tests; the knowfn core never imports it
