@@ -235,7 +235,8 @@ def check(out: Path, publish_to: Path | None) -> int:
     summary = json.loads(results.read_text(encoding="utf-8"))["summary"]
     rows = acceptance(summary)
     (out / "acceptance.json").write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
-    (out / "acceptance.md").write_text(acceptance_markdown(rows, str(results)),
+    shown = results.relative_to(Path.cwd()) if results.is_relative_to(Path.cwd()) else results
+    (out / "acceptance.md").write_text(acceptance_markdown(rows, str(shown)),
                                        encoding="utf-8")
     print((out / "acceptance.md").read_text(encoding="utf-8"))
     if publish_to:
