@@ -28,15 +28,27 @@ from envs_autoscale import baselines as b
 RULES = Path(__file__).resolve().parents[1] / "rules" / "autoscale.yaml"
 
 
+def _targets(text: str) -> list[float]:
+    try:
+        targets = [float(t) for t in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected utilisation targets like 0.35,0.4,0.5; "
+                                         f"got {text!r}") from None
+    if not all(0.0 < t <= 1.0 for t in targets):
+        raise argparse.ArgumentTypeError(f"HPA targets are utilisations in (0, 1]; got {text!r}")
+    return targets
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--train-seeds", type=int, default=2)
-    parser.add_argument("--targets", default=None, metavar="T1,T2,...",
-                        help="HPA at these targets on steady and flash, train and eval")
+    parser.add_argument("--targets", default=None, metavar="T1,T2,...", type=_targets,
+                        help="HPA at these targets on steady and flash: training seeds "
+                             "100-101 (as autoscale_experiment.py --tune), eval seeds 0..N-1")
     args = parser.parse_args()
     if args.targets:
-        frontier([float(t) for t in args.targets.split(",")], range(args.seeds))
+        frontier(args.targets, range(args.seeds))
         return
     seeds = range(args.seeds)
     hpa, grid = b.calibrate_hpa(TRAIN, range(args.train_seeds))

@@ -1,7 +1,8 @@
 """Issue 18's experiment: what learning to autoscale costs the operator, and what it learns.
 
 Over ``--seeds`` seeds, each: plain DQN and DQN + ``rules/autoscale.yaml`` train on
-``train-mix`` (every ``train-*`` scenario in turn) for ``--steps`` steps; the rules alone,
+``train-mix`` (every ``train-*`` scenario in turn; ``--train-env`` picks another training
+scenario) for ``--steps`` steps; the rules alone,
 the calibrated HPA and the default HPA play **the same traces** (the agents' reset seeds, which
 do not depend on the variant) for the same number of steps. Then the learned policies alone
 (tau = 0, greedy ε = 0 — and ε = 0.05 — with the constrain masks for the tutored agent, as a
@@ -58,6 +59,17 @@ EVAL_SEEDS = (0, 1, 2)
 CURVE_EVERY = 100
 
 
+def _train_scenario(name: str) -> str:
+    """A training scenario's name: never a held-out ``eval-*`` one, checked before hours of
+    baselines run."""
+    from envs_autoscale import SCENARIOS
+
+    if not name.startswith("train-") or name not in SCENARIOS:
+        known = ", ".join(n for n in SCENARIOS if n.startswith("train-"))
+        raise argparse.ArgumentTypeError(f"{name!r} is not a training scenario; known: {known}")
+    return name
+
+
 def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=3)
@@ -66,8 +78,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="DQNConfig overrides on top of the autoscale preset (repeatable)")
     p.add_argument("--rules", type=Path, default=RULES)
-    p.add_argument("--train-env", default=TRAIN_ENV, metavar="SCENARIO",
-                   help=f"the scenario the agents train on (default {TRAIN_ENV})")
+    p.add_argument("--train-env", default=TRAIN_ENV, metavar="SCENARIO", type=_train_scenario,
+                   help=f"the train-* scenario the agents train on (default {TRAIN_ENV})")
     p.add_argument("--penalty", type=float, default=None,
                    help="slo_penalty for this run (default: ENV_OPTIONS')")
     p.add_argument("--tune", action="store_true",
@@ -125,8 +137,7 @@ class Ledger:
                 "forbidden_actions": int(sum(self.forbidden)), "steps": len(self.cost)}
 
 
-def replay(policy: Any, seeds: list[int], steps: int, checker: Any, env: str = TRAIN_ENV
-           ) -> Ledger:
+def replay(policy: Any, seeds: list[int], steps: int, checker: Any, env: str) -> Ledger:
     """``policy`` on the traces of ``seeds`` (one episode each, in order) for ``steps``."""
     from envs_autoscale import make_env
 

@@ -217,7 +217,8 @@ def acceptance(summary: dict[str, Any]) -> list[dict[str, Any]]:
 
 def acceptance_markdown(rows: list[dict[str, Any]], source: str) -> str:
     lines = ["# Issue 15's acceptance points", "",
-             f"On the sweep's results (`{source}`); – : a variant it needs was not run. "
+             f"On the sweep's results (`results.json` beside this file, made in `{source}`); "
+             "– : a variant it needs was not run. "
              "\"shown\": a check the issue does not ask for (the transfer against the paper's "
              "tutoring; the follower's training return; the follower trained under sticky "
              "actions).", "",
@@ -235,8 +236,9 @@ def check(out: Path, publish_to: Path | None) -> int:
     summary = json.loads(results.read_text(encoding="utf-8"))["summary"]
     rows = acceptance(summary)
     (out / "acceptance.json").write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
-    shown = results.relative_to(Path.cwd()) if results.is_relative_to(Path.cwd()) else results
-    (out / "acceptance.md").write_text(acceptance_markdown(rows, str(shown)),
+    shown = results.resolve()
+    shown = shown.relative_to(ROOT) if shown.is_relative_to(ROOT) else shown
+    (out / "acceptance.md").write_text(acceptance_markdown(rows, str(shown.parent)),
                                        encoding="utf-8")
     print((out / "acceptance.md").read_text(encoding="utf-8"))
     if publish_to:

@@ -238,15 +238,23 @@ def main(argv: list[str] | None = None) -> int:
     if a.quick:
         a.rounds, a.steps = 1, 2_000
     # rows: (key, worker kind, label, extra overrides)
-    rows = [(k.strip(), k.strip(), LABELS[k.strip()], []) for k in a.kinds.split(",")
-            if k.strip() and k.strip() != "base"]
+    rows: list[tuple[str, str, str, list[str]]] = [
+        (k.strip(), k.strip(), LABELS[k.strip()], []) for k in a.kinds.split(",")
+        if k.strip() and k.strip() != "base"]
     for v in a.variant:
         label, _, sets = v.partition(":")
         rows.append((label, "ours", f"knowfn DQN, {label}", [x for x in sets.split(",") if x]))
     if a.baseline:
         rows.append(("base", "base", LABELS["base"], []))
     sys.path.insert(0, str(ROOT))
+    sys.path.insert(0, str(ROOT / "bench"))
+    from machine import scratch_dir
+
     from agents.speed import cpu_info
+
+    # SB3's learn() makes a log folder each call (/tmp/SB3-<time>, unless SB3_LOGDIR): the
+    # workers inherit one scratch folder, removed when this process exits
+    os.environ.setdefault("SB3_LOGDIR", str(scratch_dir("sps-sb3-")))
 
     cpu = cpu_info()
     what = ("CartPole-v1, 128×128 MLP, batch 64, train every step" if a.env == "cartpole"

@@ -11,7 +11,7 @@ from gymnasium.utils.env_checker import check_env
 import knowfn.envs
 from envs_autoscale import ACTIONS, EVAL, OBS_NAMES, SCENARIOS, TRAIN, Trace, make_env
 from envs_autoscale.env import AutoscaleEnv
-from envs_autoscale.traces import UnknownScenario
+from envs_autoscale.traces import MixScenario, UnknownScenario
 
 HOLD, UP1, UP2, DOWN1, DOWN2 = (ACTIONS.index(a) for a in ("hold", "up1", "up2", "down1",
                                                              "down2"))
@@ -203,8 +203,8 @@ def test_train_mix_cycles_the_training_scenarios() -> None:
 
 def test_train_mix_crowds_plays_bursts_and_crowds_twice_as_often() -> None:
     mix = SCENARIOS["train-mix-crowds"]
-    assert "train-mix-crowds" not in TRAIN
-    parts = [SCENARIOS[p].pattern for p in mix.parts]  # type: ignore[attr-defined]
+    assert isinstance(mix, MixScenario) and "train-mix-crowds" not in TRAIN
+    parts = [SCENARIOS[p].pattern for p in mix.parts]
     assert {p: parts.count(p) for p in parts} == {
         "steady": 1, "diurnal": 1, "bursty": 2, "flash": 2, "ramp": 1}
     env = make_env("train-mix-crowds")
