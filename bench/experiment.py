@@ -23,7 +23,7 @@ Three ways in::
     python bench/experiment.py --steps 30000 --seeds 1 --variants tutor,plain --out runs/x
     # one table and the checks over the finished runs of several sweep folders, and runs kept
     # only as a record (FILE; VARIANT:SEED:FILE for one that does not name its run, e.g.
-    # docs/experiment/breakout_100k_seed0.json)
+    # docs/experiment/breakout_100k_seed1.json)
     python bench/experiment.py --from runs/a --from runs/b --record FILE --out runs/all
 
 Without ``--steps``/``--seeds``/``--variants``/``--paper``/``--set`` the sweep file is run as
@@ -256,7 +256,7 @@ _WINDOW_AT = re.compile(r"\((\d+)k-(\d+)k\)")
 
 def legacy_record(path: Path, variant: str | None = None, seed: int | None = None
                   ) -> RunResult:
-    """A run record of an earlier session (docs/experiment/breakout_100k_seed0.json: its
+    """A run record of an earlier session (docs/experiment/breakout_100k_seed0_2026-12-18.json: its
     ``evaluations`` and ``training_return`` windows, no episodes), or a RunResult record.
     ``variant``/``seed`` may be left out for a record that names its own."""
     try:

@@ -177,17 +177,17 @@ def test_the_experiment_checks_issue_15_on_combined_sweeps(tmp_path: Path) -> No
     b = _sweep(tmp_path / "b", {
         "plain/seed0": {"returns": _episodes(1, 2), "evals": {"learned@det": 8},
                         "tutor": False}})
-    legacy = json.loads((ROOT / "docs" / "experiment" / "breakout_100k_seed0.json").read_text())
+    old = ROOT / "docs" / "experiment" / "breakout_100k_seed0_2026-12-18.json"  # the first run
+    legacy = json.loads(old.read_text())
     assert legacy["evaluations"]["learned@det"]["mean"] == 68.0
     exp = _bench()
-    rec = exp.legacy_record(ROOT / "docs" / "experiment" / "breakout_100k_seed0.json",
-                            "tutor", 0)
+    rec = exp.legacy_record(old, "tutor", 0)
     assert rec.steps == 100_000 and rec.windows["train_25"] == 78.75
     assert (rec.handover["handover_step"], rec.handover["before"], rec.handover["after"]) == (
         50_000, 18.94, 16.94)
     # the record is 100k steps, the hand-made runs 1,000: one table refuses them
     assert exp.main(["--from", str(a), "--from", str(b), "--record",
-                     f"tutor:0:{ROOT / 'docs/experiment/breakout_100k_seed0.json'}",
+                     f"tutor:0:{old}",
                      "--out", str(tmp_path / "x")]) == 1
     out = tmp_path / "all"
     assert exp.main(["--from", str(a), "--from", str(b), "--out", str(out),
