@@ -144,6 +144,10 @@ def _n(x: Any) -> float:
     return math.nan if x is None else float(x)
 
 
+def _yes_no(flag: bool | None) -> str:
+    return "–" if flag is None else ("yes" if flag else "no")
+
+
 def _common(a: dict[str, Any], b: dict[str, Any], name_a: str,
             name_b: str) -> tuple[float, float]:
     """Means over the seeds both rows have, of eval ``name_a`` of ``a`` and ``name_b`` of b."""
@@ -210,7 +214,8 @@ def acceptance(summary: dict[str, Any]) -> list[dict[str, Any]]:
         if h:
             before, after = _n(h["before"][0]), _n(h["after"][0])
             add(f"{name}: no handover dip (10% after ≥ 10% before, mean over seeds)",
-                f"{after:.2f} vs {before:.2f} (every seed: {h['no_dip_every_seed']})",
+                f"{after:.2f} vs {before:.2f} (no dip on every seed: "
+                f"{_yes_no(h['no_dip_every_seed'])})",
                 after >= before, after, before, issue=asked)
     return rows
 
