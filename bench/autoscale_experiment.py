@@ -38,8 +38,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 ROOT = Path(__file__).resolve().parents[1]
 RULES = ROOT / "rules" / "autoscale.yaml"
 TRAIN_ENV = "train-mix"
-TRAIN_TEXT = {"train-mix": "the five `train-*` scenarios in turn",
-              "train-mix-crowds": "the `train-*` scenarios, bursty and flash twice as often"}
 #: The env options every policy plays under (the metrics are raw cost and violation %; the
 #: penalty and scale only shape what the learner's reward says): an SLO-violating interval
 #: costs as much as 1,000 replica-intervals, and rewards are scaled to O(1) per step (the env's
@@ -68,6 +66,14 @@ def _train_scenario(name: str) -> str:
         known = ", ".join(n for n in SCENARIOS if n.startswith("train-"))
         raise argparse.ArgumentTypeError(f"{name!r} is not a training scenario; known: {known}")
     return name
+
+
+def _scenario_text(name: str) -> str:
+    """What the training env plays, from the scenario itself: a mix's parts in turn."""
+    from envs_autoscale import SCENARIOS
+
+    parts = getattr(SCENARIOS.get(name), "parts", ())
+    return f"{', '.join(f'`{p}`' for p in parts)} in turn" if parts else "one scenario"
 
 
 def parse(argv: list[str] | None = None) -> argparse.Namespace:
@@ -287,7 +293,7 @@ def acceptance(result: Mapping[str, Any]) -> dict[str, Any]:
 def markdown(result: Mapping[str, Any]) -> str:
     acc = acceptance(result)
     n = result["seeds"]
-    mix = TRAIN_TEXT.get(result["train_env"], "see envs_autoscale.traces")
+    mix = _scenario_text(result["train_env"])
     lines = [f"# Autoscaling: issue 18's experiment ({n} seeds, {result['steps']:,} steps)", "",
              f"`{result['command']}` — {result['cpu']}, load {' '.join(result['loadavg'])}, "
              f"{result['date']}, {result['wall_seconds'] / 60:.1f} min wall.", "",

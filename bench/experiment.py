@@ -63,6 +63,7 @@ from knowfn.sweep import (  # noqa: E402
     publish,
     run_sweep,
 )
+from knowfn.sweep.results import _yes  # noqa: E402  (the results page's yes / **no** / –)
 
 SPEC = ROOT / "sweeps" / "breakout.yaml"
 ENVS = ("det", "sticky")
@@ -144,10 +145,6 @@ def _n(x: Any) -> float:
     return math.nan if x is None else float(x)
 
 
-def _yes_no(flag: bool | None) -> str:
-    return "–" if flag is None else ("yes" if flag else "no")
-
-
 def _common(a: dict[str, Any], b: dict[str, Any], name_a: str,
             name_b: str) -> tuple[float, float]:
     """Means over the seeds both rows have, of eval ``name_a`` of ``a`` and ``name_b`` of b."""
@@ -215,7 +212,7 @@ def acceptance(summary: dict[str, Any]) -> list[dict[str, Any]]:
             before, after = _n(h["before"][0]), _n(h["after"][0])
             add(f"{name}: no handover dip (10% after ≥ 10% before, mean over seeds)",
                 f"{after:.2f} vs {before:.2f} (no dip on every seed: "
-                f"{_yes_no(h['no_dip_every_seed'])})",
+                f"{_yes(h['no_dip_every_seed'])})",
                 after >= before, after, before, issue=asked)
     return rows
 
@@ -229,8 +226,7 @@ def acceptance_markdown(rows: list[dict[str, Any]], source: str) -> str:
              "actions).", "",
              "| check | numbers | holds | asked by the issue |", "|---|---|---|---|"]
     for a in rows:
-        holds = "–" if a["holds"] is None else ("yes" if a["holds"] else "**no**")
-        lines.append(f"| {a['check']} | {a['value']} | {holds} | "
+        lines.append(f"| {a['check']} | {a['value']} | {_yes(a['holds'])} | "
                      f"{'yes' if a.get('issue', True) else 'shown'} |")
     return "\n".join(lines) + "\n"
 

@@ -37,7 +37,7 @@ _NETWORK_POLICIES = ("MlpPolicy", "CnnPolicy")
 def is_atari_env(name: str) -> bool:
     """knowfn's ``breakout`` or a Gymnasium ALE id (``ALE/Breakout-v5``): the envs ALE's
     sticky actions and RL Zoo's ``atari`` section apply to."""
-    return name.lower() == "breakout" or name.startswith("ALE/")
+    return sticky_key(name) is not None
 
 
 def sticky_key(name: str) -> str | None:
