@@ -62,6 +62,15 @@ def probability(text: str) -> float:
     return value
 
 
+def repeat_probability(text: str) -> float:
+    """``--sticky``: ALE's repeat-action probability, 0 <= P < 1 (ALE refuses 1)."""
+    value = probability(text)
+    if value >= 1.0:
+        raise argparse.ArgumentTypeError(f"a repeat-action probability is below 1 (1 would "
+                                         f"repeat the first action forever), got {text}")
+    return value
+
+
 def at_least(minimum: int) -> Callable[[str], int]:
     """An integer type that must be >= ``minimum``."""
 

@@ -49,6 +49,41 @@ def sticky_key(name: str) -> str | None:
     return "sticky_actions" if name.lower() == "breakout" else None
 
 
+def with_sticky(name: str, kwargs: dict[str, Any], sticky: float | None,
+                where: str) -> dict[str, Any]:
+    """Env ``name``'s keywords with ``--sticky`` under the name its factory takes
+    (:func:`sticky_key`); ``where`` says where ``name`` came from, for the error an env
+    without sticky actions gets (``eval``, ``play`` and the ablations share it)."""
+    from knowfn.errors import KnowfnError
+
+    if sticky is None:
+        return kwargs
+    key = sticky_key(name)
+    if key is None:
+        raise KnowfnError(f"--sticky {sticky:g} is ALE's repeat_action_probability; {name!r} "
+                          f"({where}) is not an Atari env (--sticky is for Atari envs only: "
+                          f"breakout or an ALE/... id); leave it out")
+    return {**kwargs, key: sticky}
+
+
+#: The sticky-action probability a Breakout ablation uses unless one is given (ALE v5's):
+#: knowfn's breakout is deterministic, so without it every seed replays one game.
+ABLATE_BREAKOUT_STICKY = 0.25
+
+
+def ablation_sticky(name: str, kwargs: dict[str, Any]) -> tuple[dict[str, Any], float | None]:
+    """The env keywords an ablation plays ``name`` with, and the sticky-action probability
+    its report records: the given one, else :data:`ABLATE_BREAKOUT_STICKY` on breakout."""
+    key = sticky_key(name)
+    if key is None:
+        return kwargs, None
+    if key in kwargs:
+        return kwargs, float(kwargs[key])
+    if name.lower() == "breakout":
+        return {**kwargs, key: ABLATE_BREAKOUT_STICKY}, ABLATE_BREAKOUT_STICKY
+    return kwargs, None
+
+
 def section_names(env: str) -> list[str]:
     """The sections of an RL Zoo hyperparams file that apply to ``--env``, best first: the
     env's own id (as RL Zoo looks it up), the ids of the same game, then ``atari``."""

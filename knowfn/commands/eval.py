@@ -58,7 +58,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="seed of the evaluation episodes (default: the run's seed + 1)")
     parser.add_argument("--threads", type=_args.at_least(1), default=1,
                         help="torch threads (1)")
-    parser.add_argument("--sticky", type=_sticky, default=None, metavar="P",
+    parser.add_argument("--sticky", type=_args.repeat_probability, default=None, metavar="P",
                         help="ALE's repeat-action probability for the eval env, 0 <= P < 1 "
                         "(0.25 in Machado et al. 2018; default: the env as the run trained "
                         "on it). Atari envs only: breakout, ALE/...")
@@ -70,39 +70,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
-def _sticky(text: str) -> float:
-    """``--sticky``: a repeat-action probability, 0 <= P < 1 (ALE refuses 1)."""
-    value = _args.probability(text)
-    if value >= 1.0:
-        raise argparse.ArgumentTypeError(f"a repeat-action probability is below 1 (1 would "
-                                         f"repeat the first action forever), got {text}")
-    return value
-
-
-def _env_kwargs(name: str, kwargs: dict[str, Any], sticky: float | None,
-                where: str) -> dict[str, Any]:
-    """The run's env keywords with ``--sticky`` under the name the env's factory takes:
-    ``sticky_actions`` for knowfn's breakout, ``repeat_action_probability`` for Gymnasium's
-    ALE ids; any other env has no sticky actions, which is an error."""
-    from knowfn.commands._config_file import sticky_key
-    from knowfn.errors import KnowfnError
-
-    if sticky is None:
-        return kwargs
-    key = sticky_key(name)
-    if key is None:
-        raise KnowfnError(f"--sticky {sticky:g} is ALE's repeat_action_probability; {name!r} "
-                          f"(the run's env, {where}) is not an Atari env (--sticky is for "
-                          f"Atari envs only: breakout or an ALE/... id); leave it out")
-    return {**kwargs, key: sticky}
-
-
 def run(args: argparse.Namespace) -> int:
     import torch
 
     from agents import AgentError
     from agents.run import RunFolder, load_agent
     from knowfn import video
+    from knowfn.commands._config_file import with_sticky
     from knowfn.commands.train import make_env
     from knowfn.errors import KnowfnError
     from knowfn.runs import EVAL_FILE, RUN_FILE
@@ -123,8 +97,8 @@ def run(args: argparse.Namespace) -> int:
         if not isinstance(info.get("env"), str):
             raise KnowfnError(f"{folder.file(RUN_FILE)}: field 'env' is missing")
         where = f"{folder.file(RUN_FILE)} env_kwargs"
-        kwargs = _env_kwargs(info["env"], dict(info.get("env_kwargs") or {}), args.sticky,
-                             f"{folder.file(RUN_FILE)}")
+        kwargs = with_sticky(info["env"], dict(info.get("env_kwargs") or {}), args.sticky,
+                             f"the run's env, {folder.file(RUN_FILE)}")
         tutor = run_tutor(args, folder, info, config.seed)
         if args.tutor_alone and tutor is None:
             raise KnowfnError(f"{folder.path} was trained without a tutor: --tutor-alone "

@@ -34,12 +34,11 @@ from typing import Any
 
 from knowfn import playing as _playing
 from knowfn.commands import _args
+from knowfn.commands._config_file import ABLATE_BREAKOUT_STICKY, ablation_sticky, with_sticky
 
 HELP = "the tutor alone plays the env: each game's score, their mean, and the tutor's report"
 
 DEFAULT_MAX_STEPS = _playing.DEFAULT_MAX_STEPS
-#: The sticky-action probability a Breakout ablation uses unless --sticky is given (ALE v5's).
-ABLATE_BREAKOUT_STICKY = 0.25
 #: Seeds an ablation plays unless --seeds is given.
 ABLATE_SEEDS = 3
 
@@ -54,7 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="games to play (default 10; with --ablate: per seed)")
     parser.add_argument("--seed", type=_args.seed, default=0,
                         help="seeds the env, tutor and fallback (0 to 2**32 - 1)")
-    parser.add_argument("--sticky", type=float, default=None, metavar="P",
+    parser.add_argument("--sticky", type=_args.repeat_probability, default=None, metavar="P",
                         help="sticky-action probability for Atari envs (default: the env's; "
                              f"breakout: 0, or {ABLATE_BREAKOUT_STICKY} with --ablate)")
     parser.add_argument("--preset", choices=("paper", "standard"), default=None,
@@ -88,24 +87,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _env_options(args: argparse.Namespace) -> dict[str, Any]:
-    from knowfn.commands._config_file import sticky_key
     from knowfn.errors import KnowfnError
 
-    is_breakout = args.env.lower() == "breakout"
     opts: dict[str, Any] = {}
     if args.preset is not None:
-        if not is_breakout:
+        if args.env.lower() != "breakout":
             raise KnowfnError(f"--preset is for --env breakout, not {args.env!r}")
         opts["preset"] = args.preset
-    if args.sticky is not None:
-        if not 0.0 <= args.sticky < 1.0:
-            raise KnowfnError(f"--sticky is a probability in [0, 1), got {args.sticky}")
-        key = sticky_key(args.env)
-        if key is None:
-            raise KnowfnError(f"--sticky applies to Atari envs (breakout, ALE/...), not "
-                              f"{args.env!r}")
-        opts[key] = args.sticky
-    return opts
+    return with_sticky(args.env, opts, args.sticky, "--env")
 
 
 def _check_actions(tutor_actions: tuple[str, ...], env_actions: tuple[str, ...],
@@ -186,10 +175,8 @@ def _ablate(args: argparse.Namespace, functions: list[Any], actions: tuple[str, 
     from knowfn import envs
     from knowfn.ablation import ablate
 
-    opts = _env_options(args)
-    sticky = args.sticky
-    if args.env.lower() == "breakout" and sticky is None:
-        sticky = opts["sticky_actions"] = ABLATE_BREAKOUT_STICKY
+    opts, sticky = ablation_sticky(args.env, _env_options(args))
+    if args.sticky is None and sticky is not None:
         print(f"ablate: breakout's paper preset is deterministic; playing with sticky "
               f"actions {sticky} (--sticky P to choose) so that games differ",
               file=sys.stderr, flush=True)

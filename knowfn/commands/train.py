@@ -81,17 +81,14 @@ def _ablate(args: argparse.Namespace, tutor: Any, env_kwargs: dict[str, Any]) ->
     on the run's env, before any training step (a rule that breaks the env fails fast)."""
     import knowfn.envs
     from knowfn.ablation import ablate
-    from knowfn.commands.play import ABLATE_BREAKOUT_STICKY
+    from knowfn.commands._config_file import ablation_sticky
     from knowfn.errors import KnowfnError
     from knowfn.sources import load_knowledge
 
     if tutor is None or not args.rules:
         raise KnowfnError("--ablate measures the rules' effects: give --rules (not --no-tutor)")
     k = load_knowledge(args.rules)  # the source itself: a rule set brings its features
-    kwargs = dict(env_kwargs)
-    sticky = None
-    if args.env.lower() == "breakout" and "sticky_actions" not in kwargs:
-        sticky = kwargs["sticky_actions"] = ABLATE_BREAKOUT_STICKY  # else one game, replayed
+    kwargs, sticky = ablation_sticky(args.env, dict(env_kwargs))  # breakout: else one game
     return ablate(k.rules if k.rules is not None else list(k.functions),
                   lambda: knowfn.envs.make(args.env, **kwargs), actions=tutor.actions,
                   features=k.features, episodes=args.ablate, env_name=args.env,

@@ -184,12 +184,12 @@ def test_eval_sticky_reaches_the_env_factory(trained: tuple[Path, Path], tmp_pat
     import gymnasium as gym
 
     import knowfn.envs
-    from knowfn.commands.eval import _env_kwargs
+    from knowfn.commands._config_file import with_sticky
 
-    assert _env_kwargs("breakout", {"preset": "paper"}, 0.25, "x") == {
+    assert with_sticky("breakout", {"preset": "paper"}, 0.25, "x") == {
         "preset": "paper", "sticky_actions": 0.25}
-    assert _env_kwargs("ALE/Breakout-v5", {}, 0.1, "x") == {"repeat_action_probability": 0.1}
-    assert _env_kwargs("CartPole-v1", {"a": 1}, None, "x") == {"a": 1}
+    assert with_sticky("ALE/Breakout-v5", {}, 0.1, "x") == {"repeat_action_probability": 0.1}
+    assert with_sticky("CartPole-v1", {"a": 1}, None, "x") == {"a": 1}
     _, out = trained
     run = tmp_path / "run"
     shutil.copytree(out, run)

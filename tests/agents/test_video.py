@@ -17,7 +17,7 @@ import pytest
 
 from knowfn import video
 from knowfn.cli import main
-from knowfn.commands import eval as eval_cmd
+from knowfn.commands._config_file import with_sticky
 from knowfn.errors import KnowfnError
 from tests.agents.fakes import train_cartpole_run
 
@@ -184,9 +184,9 @@ def test_eval_sticky_on_an_env_that_is_not_atari_is_an_error(
     assert "is not an Atari env" in err
     for name in ("autoscale", "autoscale:eval-flash", "MountainCar-v0"):
         with pytest.raises(KnowfnError, match=f"'{re.escape(name)}' .* is not an Atari env"):
-            eval_cmd._env_kwargs(name, {}, 0.25, "run.json")
-    assert eval_cmd._env_kwargs("breakout", {"preset": "paper"}, 0.25, "x") == {
+            with_sticky(name, {}, 0.25, "run.json")
+    assert with_sticky("breakout", {"preset": "paper"}, 0.25, "x") == {
         "preset": "paper", "sticky_actions": 0.25}
-    assert eval_cmd._env_kwargs("ALE/Pong-v5", {}, 0.1, "x") == {
+    assert with_sticky("ALE/Pong-v5", {}, 0.1, "x") == {
         "repeat_action_probability": 0.1}
-    assert eval_cmd._env_kwargs("autoscale", {"a": 1}, None, "x") == {"a": 1}
+    assert with_sticky("autoscale", {"a": 1}, None, "x") == {"a": 1}

@@ -72,7 +72,8 @@ def test_play_errors_are_one_clear_line(tmp_path: Path, capsys: pytest.CaptureFi
     assert main(["play", "--env", "breakout", "--rules", str(rules)]) == 1
     assert "declares actions ['push_left', 'push_right']" in capsys.readouterr().err
     assert main(["play", "--env", "CartPole-v1", "--rules", str(rules), "--sticky", "0.2"]) == 1
-    assert "--sticky applies to Atari envs" in capsys.readouterr().err
+    assert ("--sticky 0.2 is ALE's repeat_action_probability; 'CartPole-v1' (--env) is not an "
+            "Atari env") in capsys.readouterr().err
     assert main(["play", "--env", "breakout", "--rules", "no.such.module"]) == 1
     assert "not an importable module" in capsys.readouterr().err
 

@@ -306,3 +306,26 @@ def test_t_interval() -> None:
     assert mean == 2.5 and lo == pytest.approx(2.5 - half, abs=1e-3)
     assert hi == pytest.approx(2.5 + half, abs=1e-3)
     assert t_interval([5.0, 5.0]) == (5.0, 5.0, 5.0)
+
+
+def test_ablation_sticky_is_the_given_probability_else_breakouts_default() -> None:
+    """``play --ablate`` and ``train --ablate`` share one rule: breakout (deterministic) plays
+    with sticky actions 0.25 unless the caller chose a probability, which the report records;
+    an ALE id keeps its own default and an env without sticky actions records none."""
+    from knowfn.commands._config_file import ABLATE_BREAKOUT_STICKY, ablation_sticky
+
+    assert ablation_sticky("breakout", {"preset": "paper"}) == (
+        {"preset": "paper", "sticky_actions": ABLATE_BREAKOUT_STICKY}, ABLATE_BREAKOUT_STICKY)
+    assert ablation_sticky("breakout", {"sticky_actions": 0.0}) == ({"sticky_actions": 0.0}, 0.0)
+    assert ablation_sticky("ALE/Pong-v5", {}) == ({}, None)
+    assert ablation_sticky("ALE/Pong-v5", {"repeat_action_probability": 0.1}) == (
+        {"repeat_action_probability": 0.1}, 0.1)
+    assert ablation_sticky("CartPole-v1", {"a": 1}) == ({"a": 1}, None)
+
+
+def test_play_sticky_of_one_is_refused_before_anything_runs(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    root = Path(__file__).resolve().parents[2]
+    code, _, err = cli(capsys, "play", "--env", "breakout", "--rules",
+                       str(root / "rules" / "breakout-follower.yaml"), "--sticky", "1")
+    assert code == 2 and "argument --sticky: a repeat-action probability is below 1" in err
