@@ -15,6 +15,10 @@ from typing import Any
 from agents.errors import ConfigError
 from knowfn.suggest import closest
 
+#: The largest seed: Gymnasium's ``reset(seed=)`` and NumPy's legacy seeding take 0..2**32 - 1
+#: (``knowfn train --seed`` has the same bound).
+SEED_MAX = 2**32 - 1
+
 
 class RunLengthWarning(UserWarning):
     """A config whose warm-up or schedule is longer than its run (``total_steps``)."""
@@ -170,6 +174,9 @@ def check_fields(c: Any) -> None:
     for name in positive:
         if getattr(c, name) <= 0:
             raise ConfigError(f"{name} must be > 0, got {getattr(c, name)!r}")
+    if not (isinstance(c.seed, int) and 0 <= c.seed <= SEED_MAX):
+        raise ConfigError(f"seed is an integer from 0 to {SEED_MAX} (2**32 - 1: what "
+                          f"Gymnasium's and NumPy's seeding take), got {c.seed!r}")
     for name in ("learning_starts", "epsilon_decay_steps", "tau_decay_steps"):
         if (getattr(c, name) or 0) < 0:
             raise ConfigError(f"{name} must be >= 0, got {getattr(c, name)!r}")

@@ -96,6 +96,10 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
         if startup < 0 or mu <= 0 or slo <= 0 or dt <= 0:
             raise ValueError(f"startup >= 0, mu > 0, slo > 0, dt > 0 expected; got startup="
                              f"{startup}, mu={mu}, slo={slo}, dt={dt}")
+        if not 0 < safe_utilisation <= 1:
+            raise ValueError(f"safe_utilisation is the utilisation a replica may safely run at "
+                             f"(what 'needed' and unsafe scale-downs are sized by), in (0, 1]; "
+                             f"got {safe_utilisation}")
         self.traces = traces
         self.mu, self.slo, self.startup, self.dt = float(mu), float(slo), int(startup), float(dt)
         self.min_replicas, self.max_replicas = int(min_replicas), int(max_replicas)

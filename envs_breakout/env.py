@@ -64,6 +64,9 @@ class BreakoutEnv(gym.Env[npt.NDArray[np.uint8], int]):
                              f"action, in [0, 1); got {sticky_actions!r} (v5 uses 0.25)")
         if stack < 1:
             raise ValueError(f"stack must be >= 1 frames, got {stack}")
+        if size is not None and int(size) < 1:
+            raise ValueError(f"size is the side of the square frame in pixels, >= 1 (84: DQN's, "
+                             f"105: the paper's); got {size}")
         self.preset = preset
         self.sticky_actions = sticky
         self.size = int(size if size is not None else p["size"])

@@ -47,14 +47,29 @@ def make(name: str, *, seed: int | None = None, **kwargs: Any) -> Any:
         gym.register_envs(ale_py)
     try:
         env = gym.make(name, **kwargs)
-    except gym.error.Error as exc:
-        known = ", ".join(sorted(FACTORIES))
-        raise KnowfnError(f"unknown environment {name!r} ({exc}); use {known} or a "
-                          f"Gymnasium id such as CartPole-v1") from None
+    except (gym.error.Error, ModuleNotFoundError) as exc:
+        raise KnowfnError(_unknown(name, exc)) from None
     if seed is not None:
         env.reset(seed=seed)
         env.action_space.seed(seed)
     return env
+
+
+def _unknown(name: str, exc: BaseException) -> str:
+    """``name`` is no env knowfn or Gymnasium knows: what it took it for, and what to use."""
+    known = ", ".join(sorted(FACTORIES))
+    base, sep, _arg = name.partition(":")
+    if sep and base.lower() in ARGUMENTS:  # (only an empty argument gets here)
+        return (f"unknown environment {name!r}: {base.lower()} needs a "
+                f"{ARGUMENTS[base.lower()]} after the colon, e.g. autoscale:eval-flash")
+    if sep and base.lower() in FACTORIES:
+        return (f"unknown environment {name!r}: {base.lower()} takes nothing after a colon; "
+                f"its options are keywords (knowfn train --env-arg KEY=VALUE, e.g. "
+                f"--env-arg preset=standard; knowfn play --preset)")
+    why = (f"Gymnasium read {base!r} as a module to import and found none" if sep and
+           isinstance(exc, ModuleNotFoundError) else str(exc))
+    return (f"unknown environment {name!r} ({why}); use {known} or a Gymnasium id such as "
+            f"CartPole-v1")
 
 
 #: The extra that brings each env's packages (``pip install 'knowfn[EXTRA]'``).
@@ -75,5 +90,12 @@ def action_names(env: Any) -> tuple[str, ...]:
     get = getattr(base, "get_action_meanings", None)
     if callable(get):
         return tuple(str(a) for a in get())
-    n = int(env.action_space.n)
-    return tuple(str(i) for i in range(n))
+    space = getattr(env, "action_space", None)
+    if not hasattr(space, "n"):
+        from knowfn.errors import KnowfnError
+
+        raise KnowfnError(f"rules choose among discrete actions (gymnasium.spaces.Discrete), but "
+                          f"this env's action space is {space!r}; discretise it (e.g. "
+                          f"gymnasium.wrappers.DiscretizeAction) or use an env with discrete "
+                          f"actions")
+    return tuple(str(i) for i in range(int(space.n)))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -73,7 +74,7 @@ class Ablation:
         """Write ``path`` atomically (a folder: ``ablation.json`` in it); returns the file."""
         from knowfn.runs.atomic import atomic_write
 
-        file = _file(path)
+        file = ablation_file(path)
         atomic_write(file, self.to_json() + "\n")
         return file
 
@@ -82,7 +83,7 @@ class Ablation:
         """Read ``path`` (a folder: its ``ablation.json``); a damaged file is one KnowfnError."""
         import json
 
-        file = _file(path)
+        file = ablation_file(path)
         try:
             doc = json.loads(file.read_text(encoding="utf-8"))
         except (OSError, UnicodeDecodeError, ValueError) as exc:
@@ -148,9 +149,12 @@ def _count(n: int, what: str) -> str:
     return f"{n} {what}" + ("" if n == 1 else "s")
 
 
-def _file(path: str | Path) -> Path:
+def ablation_file(path: str | Path) -> Path:
+    """The ablation file ``path`` names: ``ablation.json`` in it when it is a folder, or is
+    written as one (``out/``: ``Path`` would drop the slash and make ``out`` the file)."""
     p = Path(path)
-    return p / ABLATION_FILE if p.is_dir() else p
+    folder = p.is_dir() or (isinstance(path, str) and path.endswith(("/", os.sep)))
+    return p / ABLATION_FILE if folder else p
 
 
 def _why(exc: BaseException) -> str:

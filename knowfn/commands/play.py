@@ -161,13 +161,9 @@ def _check_ablate_options(args: argparse.Namespace) -> None:
         raise KnowfnError(f"--seed {args.seed} with --seeds {args.seeds or ABLATE_SEEDS} "
                           f"reaches seed {last}, above {_args.SEED_MAX}; lower --seed")
     if args.save is not None:
-        from pathlib import Path
+        from knowfn.ablation.result import ablation_file
 
-        from knowfn.ablation import ABLATION_FILE
-
-        target = Path(args.save)
-        _args.check_output_file(target / ABLATION_FILE if target.is_dir() else target,
-                                "--save")
+        _args.check_output_file(ablation_file(args.save), "--save")
 
 
 def _ablate(args: argparse.Namespace, functions: list[Any], actions: tuple[str, ...]) -> int:

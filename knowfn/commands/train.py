@@ -145,18 +145,21 @@ def load_tutor(source: str, *, seed: int, text: str | None = None,
 
 def make_env(name: str, seed: int, kwargs: dict[str, Any], where: str) -> Any:
     """``knowfn.envs.make`` with the env factory's refusal of a keyword as one clear error
-    (``where`` says where the keywords came from: ``--env-arg`` or a run.json)."""
+    (``where`` says where the keywords came from: ``--env-arg`` or a run.json). Any failure
+    to build the env counts, not only TypeError/ValueError: a value the factory does not
+    check fails deeper down (a division, OpenCV's resize), before any training step."""
     import knowfn.envs
     from knowfn.errors import KnowfnError
 
     try:
         return knowfn.envs.make(name, seed=seed, **kwargs)
-    except (TypeError, ValueError) as exc:
-        if isinstance(exc, KnowfnError):
-            raise
+    except KnowfnError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - one line naming the keywords, not a traceback
         shown = ", ".join(f"{k}={v!r}" for k, v in kwargs.items()) or "no keywords"
+        why = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
         raise KnowfnError(f"{where}: the env {name!r} refused {shown} "
-                          f"({type(exc).__name__}: {exc})") from None
+                          f"({type(exc).__name__}: {why})") from None
 
 
 def build_config(args: argparse.Namespace, resumed: RunFolder | None) -> DQNConfig:

@@ -349,3 +349,61 @@ def test_resuming_a_module_run_asks_for_the_module(tmp_path: Path,
     line = _fails_in_one_line(capsys, [*base, "--steps", "150"])
     assert "--rules knowfn_cp_rules" in line and "run.json" in line
     assert main([*base, "--steps", "150", "--rules", "knowfn_cp_rules"]) == 0
+
+
+# --- env names, action spaces and env options that fail deep down -------------------------
+@pytest.mark.parametrize(("env", "says"), [
+    ("breakout:standard", "breakout takes nothing after a colon"),
+    ("autoscale:", "autoscale needs a scenario after the colon"),
+    ("nosuchpkg:Thing-v0", "Gymnasium read 'nosuchpkg' as a module to import and found none"),
+])
+def test_env_names_with_a_colon_are_one_line(tmp_path: Path, env: str, says: str,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    # (gym.make reads "x:Y" as "import x, then make Y": its ModuleNotFoundError was a traceback)
+    for argv in (["play", "--env", env, "--rules", "breakout", "--episodes", "1"],
+                 ["train", "--env", env, "--no-tutor", "--steps", "50", "--out",
+                  str(tmp_path / "r"), "--no-progress"]):
+        line = _fails_in_one_line(capsys, argv)
+        assert f"unknown environment {env!r}" in line and says in line, line
+    assert not (tmp_path / "r").exists()
+
+
+def test_play_on_continuous_actions_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    for extra in ([], ["--ablate", "--seeds", "1"]):
+        line = _fails_in_one_line(capsys, ["play", "--env", "Pendulum-v1", "--rules", "cartpole",
+                                           "--episodes", "1", *extra])
+        assert "rules choose among discrete actions" in line and "Box(" in line
+        assert "DiscretizeAction" in line
+
+
+@pytest.mark.parametrize(("env", "arg", "says"), [
+    ("autoscale", "safe_utilisation=0", "safe_utilisation"),   # was a ZeroDivisionError
+    ("breakout", "size=0", "size is the side of the square frame"),  # was cv2.error
+])
+def test_env_arg_values_the_env_cannot_use(tmp_path: Path, env: str, arg: str, says: str,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    line = _fails_in_one_line(capsys, ["train", "--env", env, "--no-tutor", "--steps", "50",
+                                       "--out", str(tmp_path / "r"), "--no-progress",
+                                       "--env-arg", arg])
+    assert line.startswith("knowfn train: error: --env-arg: the env") and says in line
+
+
+def test_a_seed_out_of_range_from_set_is_one_line(tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    # --seed was checked; the config field (--set, --config) reached Gymnasium's reset
+    for value in ("-1", str(2**32)):
+        line = _fails_in_one_line(capsys, _train(str(tmp_path / "r"), "--set", f"seed={value}"))
+        assert "seed is an integer from 0 to 4294967295" in line and value in line
+    assert not (tmp_path / "r").exists()
+
+
+def test_ablate_save_to_a_name_ending_in_a_slash_is_a_folder(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["play", "--env", "CartPole-v1", "--rules", "cartpole", "--ablate", "--episodes", "1",
+            "--seeds", "2", "--max-steps", "20", "--save"]
+    line = _fails_in_one_line(capsys, [*argv, f"{tmp_path / 'new'}/"])
+    assert "the folder" in line and "does not exist" in line
+    assert not (tmp_path / "new").exists()  # (it was written as a file named 'new')
+    (tmp_path / "new").mkdir()
+    assert main([*argv, f"{tmp_path / 'new'}/"]) == 0
+    assert json.loads((tmp_path / "new" / "ablation.json").read_text())["rules"]
