@@ -90,7 +90,7 @@ def action_names(env: Any) -> tuple[str, ...]:
     get = getattr(base, "get_action_meanings", None)
     if callable(get):
         return tuple(str(a) for a in get())
-    space = getattr(env, "action_space", None)
+    space: Any = getattr(env, "action_space", None)
     if not hasattr(space, "n"):
         from knowfn.errors import KnowfnError
 
