@@ -26,7 +26,7 @@ from agents import agent_state, checkpoint, evaluation, model, speed, updaters
 from agents.acting import QReader
 from agents.config import DQNConfig
 from agents.episodes import Episode
-from agents.errors import EnvError
+from agents.errors import ConfigError
 from agents.handover import Handover
 from agents.imitation import label_weight
 from agents.learner import Learner, LoopSettings, UpdateStats
@@ -38,7 +38,7 @@ from agents.pretrain import pretrain
 from agents.replay import ReplayBuffer, make_replay
 from agents.schedules import AgentState, Schedule
 from agents.schedules import make as make_schedule
-from agents.tutoring import Tutoring, greedy, random_action
+from agents.tutoring import Tutoring, check_tutor, greedy, random_action
 from knowfn.protocol import TutorProtocol
 
 EpisodeHook = Callable[["DQN", int, float, int, float], None]
@@ -64,12 +64,14 @@ class DQN(model.Model):
                  epsilon_schedule: Schedule | None = None,
                  replay: ReplayBuffer | None = None) -> None:
         self.env = env
+        if config is not None and not isinstance(config, DQNConfig):
+            raise ConfigError(f"config= takes an agents.DQNConfig, got {type(config).__name__}"
+                              f"; the order is DQN(env, config, tutor) (or name them: "
+                              f"DQN(env, tutor=...))")
         self.config = cfg = (config or DQNConfig()).resolved()  # (fractions → steps)
         self.n_actions, obs_shape, obs_dtype = env_spaces(env)
-        if tutor is not None and len(tutor.actions) != self.n_actions:
-            raise EnvError(f"the tutor knows {len(tutor.actions)} actions "
-                           f"{list(tutor.actions)}, the env has {self.n_actions}; write the "
-                           f"rules' actions in the env's order (knowfn.envs.action_names(env))")
+        if tutor is not None:
+            check_tutor(tutor, env, self.n_actions)
         self.obs_space = env.observation_space
         torch.manual_seed(cfg.seed)
         act_seq, replay_seq = np.random.SeedSequence(cfg.seed).spawn(2)

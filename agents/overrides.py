@@ -7,8 +7,13 @@ docstrings and the presets only.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
+import numbers
 import sys
+import types
+import typing
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -166,9 +171,63 @@ def run_length_problems(c: Any) -> list[str]:
     return out
 
 
+@functools.cache
+def _field_types(cls: type) -> tuple[tuple[str, Any], ...]:
+    hints = typing.get_type_hints(cls)
+    return tuple((f.name, hints[f.name]) for f in dataclasses.fields(cls))
+
+
+def _fits(value: Any, want: Any) -> bool:
+    """``value`` is of the annotated type: int (not bool), a finite float (an int will do),
+    bool, str, ``X | None``, ``tuple[int, ...]`` (a list will do: JSON has no tuples)."""
+    if isinstance(want, types.UnionType):
+        return any(_fits(value, t) for t in typing.get_args(want))
+    if want is type(None):
+        return value is None
+    if want is bool:
+        return isinstance(value, bool)
+    if want is int:
+        return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+    if want is float:
+        return (isinstance(value, numbers.Real) and not isinstance(value, bool)
+                and math.isfinite(value))
+    if want is str:
+        return isinstance(value, str)
+    if typing.get_origin(want) is tuple:
+        return isinstance(value, (tuple, list)) and all(_fits(v, int) for v in value)
+    return True  # (a type this check does not know: the range checks below decide)
+
+
+def _type_words(want: Any) -> str:
+    if isinstance(want, types.UnionType):
+        return " or ".join(_type_words(t) for t in typing.get_args(want))
+    return {bool: "True or False", int: "an integer", float: "a finite number", str: "a string",
+            type(None): "None"}.get(want, "a tuple of integers (e.g. (128, 128))")
+
+
+def _check_types(c: Any) -> None:
+    """The first field whose value is not of its annotated type, as a ConfigError: a string
+    for a number (``lr="1e-3"``), a float where a count goes (``buffer_size=5e3``,
+    ``train_freq=0.5``), NaN or infinity (``max_grad_norm=nan`` would turn clipping off)."""
+    for name, want in _field_types(type(c)):
+        value = getattr(c, name)
+        if name == "channels_last" or _fits(value, want):
+            continue  # (channels_last: older run folders wrote booleans; normalised below)
+        fix = ""
+        if want in (int, int | None) and isinstance(value, float) and value.is_integer():
+            fix = f"; write {int(value)}"
+        elif isinstance(value, str):
+            fix = "; pass the value itself, not its text (knowfn train --set parses text)"
+        raise ConfigError(f"{name} must be {_type_words(want)}, got {value!r} "
+                          f"({type(value).__name__}){fix}")
+
+
 def check_fields(c: Any) -> None:
     """Raise a ConfigError naming the first field of ``c`` (a ``DQNConfig``; not imported:
-    it imports this module) whose value is out of range."""
+    it imports this module) whose value is of the wrong type or out of range."""
+    _check_types(c)
+    if isinstance(c.mlp_hidden, list):  # (a list from JSON or the caller: the field's tuple)
+        object.__setattr__(c, "mlp_hidden", tuple(c.mlp_hidden))
     positive = ("total_steps", "buffer_size", "batch_size", "train_freq",
                 "target_update_interval", "checkpoint_interval", "log_interval")
     for name in positive:
@@ -225,6 +284,11 @@ def check_fields(c: Any) -> None:
         raise ConfigError(f"handover must be 'coin' or 'stretch', got {c.handover!r}")
     if c.advise not in ("always", "while_tau"):
         raise ConfigError(f"advise must be 'always' or 'while_tau', got {c.advise!r}")
+    if c.huber_delta <= 0 or c.adam_eps <= 0:
+        raise ConfigError(f"huber_delta and adam_eps must be > 0, got {c.huber_delta!r} and "
+                          f"{c.adam_eps!r}")
+    if any(h <= 0 for h in c.mlp_hidden):
+        raise ConfigError(f"mlp_hidden lists layer widths, each > 0, got {c.mlp_hidden!r}")
     if c.max_grad_norm is not None and c.max_grad_norm <= 0:
         raise ConfigError(f"max_grad_norm must be > 0 or None, got {c.max_grad_norm!r}")
     if c.batch_size > c.buffer_size:

@@ -189,3 +189,33 @@ def random_action(rng: np.random.Generator, mask: npt.NDArray[np.bool_] | None,
     if mask is None:
         return int(rng.integers(n_actions))
     return int(rng.choice(np.flatnonzero(mask)))
+
+
+def check_tutor(tutor: Any, env: Any, n_actions: int) -> None:
+    """Raise an EnvError unless ``tutor`` is a tutor that fits ``env``: it has the three
+    members the agent uses (``actions``, ``advise``, ``feedback``: :class:`TutorProtocol`),
+    as many actions as the env, and — where the env names its actions (ALE's
+    ``get_action_meanings``) — the same names in the same order, so that rule ``LEFT``
+    means the env's LEFT (``knowfn play`` refuses the same mismatch)."""
+    from agents.errors import EnvError
+
+    missing = [m for m in ("actions", "advise", "feedback") if not hasattr(tutor, m)]
+    if missing:
+        raise EnvError(f"tutor= takes a tutor (knowfn.Tutor, or any object with actions, "
+                       f"advise and feedback: knowfn.protocol.TutorProtocol); got "
+                       f"{type(tutor).__name__}, which has no {', '.join(missing)}. Build one "
+                       f"from rules or knowledge functions: knowfn.Tutor(knowfn.load_rules("
+                       f"path)) or knowfn.Tutor([fn, ...])")
+    actions = tuple(tutor.actions)
+    if len(actions) != n_actions:
+        raise EnvError(f"the tutor knows {len(actions)} actions {list(actions)}, the env has "
+                       f"{n_actions}; write the rules' actions in the env's order "
+                       f"(knowfn.envs.action_names(env))")
+    meanings = (getattr(env, "get_action_meanings", None)
+                or getattr(getattr(env, "unwrapped", env), "get_action_meanings", None))
+    names = tuple(str(a) for a in meanings()) if callable(meanings) else None
+    if names is not None and len(names) == n_actions and actions != names:
+        raise EnvError(f"the tutor's actions {list(actions)} are not the env's "
+                       f"{list(names)}: each rule would act on the action at its position, "
+                       f"not the one it names; write the rules' actions as "
+                       f"[{', '.join(names)}] (the env's names, in its order)")

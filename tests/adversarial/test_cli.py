@@ -407,3 +407,16 @@ def test_ablate_save_to_a_name_ending_in_a_slash_is_a_folder(
     (tmp_path / "new").mkdir()
     assert main([*argv, f"{tmp_path / 'new'}/"]) == 0
     assert json.loads((tmp_path / "new" / "ablation.json").read_text())["rules"]
+
+
+def test_train_refuses_rules_whose_actions_are_the_envs_in_another_order(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # it trained before, each rule moving the paddle the way it did not name
+    rules = tmp_path / "swapped.yaml"
+    rules.write_text((ROOT / "rules" / "breakout.yaml").read_text().replace(
+        "actions: [NOOP, FIRE, RIGHT, LEFT]", "actions: [NOOP, FIRE, LEFT, RIGHT]"))
+    line = _fails_in_one_line(capsys, ["train", "--env", "breakout", "--rules", str(rules),
+                                       "--steps", "50", "--out", str(tmp_path / "r"),
+                                       "--no-progress"])
+    assert "are not the env's ['NOOP', 'FIRE', 'RIGHT', 'LEFT']" in line
+    assert "[NOOP, FIRE, RIGHT, LEFT]" in line

@@ -307,3 +307,32 @@ def test_a_third_party_tutors_empty_mask_is_counted_warned_once_and_read_as_all_
     assert len([w for w in caught if "forbids every action" in str(w.message)]) == 1
     assert agent.empty_masks > 0 and agent.step == 400
     assert agent.updates > 0 and np.isfinite(agent.pop_metrics()["loss"])  # no -inf targets
+
+
+class _NamedActions(gym.Wrapper[Any, Any, Any, Any]):
+    """CartPole with ALE-style action names, as Breakout's env has them."""
+
+    def get_action_meanings(self) -> list[str]:
+        return ["LEFT", "RIGHT"]
+
+
+def test_a_tutor_that_does_not_fit_is_refused_at_construction() -> None:
+    """Before any step: not a tutor at all (a rule set, a list: ``knowfn.Tutor(...)`` builds
+    one), the config slot given a tutor, too few actions, or the env's action names in
+    another order (each rule would move the paddle the other way)."""
+    import knowfn
+
+    env = gym.make("CartPole-v1")
+    rules = knowfn.load_rules("rules/cartpole.yaml")
+    for wrong in (rules, list(rules), "rules/cartpole.yaml"):
+        with pytest.raises(EnvError, match=r"tutor= takes a tutor .*knowfn\.Tutor\("):
+            DQN(env, cfg(total_steps=100), tutor=wrong)  # type: ignore[arg-type]
+    with pytest.raises(EnvError, match="the tutor knows 3 actions"):
+        DQN(env, cfg(total_steps=100), tutor=FakeTutor(actions=("a", "b", "c")))
+    with pytest.raises(ValueError, match=r"config= takes an agents\.DQNConfig, got Tutor"):
+        DQN(env, knowfn.Tutor(rules))  # type: ignore[arg-type]
+    named = _NamedActions(gym.make("CartPole-v1"))
+    with pytest.raises(EnvError, match=r"not the env's \['LEFT', 'RIGHT'\].*\[LEFT, RIGHT\]"):
+        DQN(named, cfg(total_steps=100), tutor=FakeTutor(actions=("RIGHT", "LEFT")))
+    agent = DQN(named, cfg(total_steps=100), tutor=FakeTutor(actions=("LEFT", "RIGHT")))
+    assert agent.n_actions == 2

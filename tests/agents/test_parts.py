@@ -66,6 +66,33 @@ def test_config_is_frozen_validated_and_documented() -> None:
         assert after.startswith('"""'), f"{f.name} has no docstring"
 
 
+@pytest.mark.parametrize(("values", "says"), [
+    ({"lr": "1e-3"}, "lr must be a finite number, got '1e-3' (str); pass the value itself"),
+    ({"buffer_size": 5e3}, "buffer_size must be an integer, got 5000.0 (float); write 5000"),
+    ({"batch_size": 32.0}, "batch_size must be an integer"),   # crashed at the first update
+    ({"train_freq": 0.5}, "train_freq must be an integer"),    # updated every step
+    ({"n_step": 2.5}, "n_step must be an integer"),            # became 2
+    ({"max_grad_norm": float("nan")}, "max_grad_norm must be a finite number or None"),
+    ({"margin_loss": float("inf")}, "margin_loss must be a finite number"),
+    ({"huber_delta": -1.0}, "huber_delta and adam_eps must be > 0"),  # became an L1 loss
+    ({"adam_eps": -1.0}, "huber_delta and adam_eps must be > 0"),
+    ({"mlp_hidden": 128}, "mlp_hidden must be a tuple of integers"),
+    ({"mlp_hidden": (64, 0)}, "mlp_hidden lists layer widths, each > 0"),
+    ({"dueling": 1}, "dueling must be True or False"),
+    ({"total_steps": True}, "total_steps must be an integer, got True (bool)"),
+])
+def test_config_values_of_the_wrong_type_are_refused_by_name(values: dict[str, object],
+                                                              says: str) -> None:
+    with pytest.raises(ConfigError) as err:
+        DQNConfig(**values)  # type: ignore[arg-type]
+    assert says in str(err.value)
+
+
+def test_config_takes_a_list_for_a_tuple_and_ints_for_floats() -> None:
+    c = DQNConfig(mlp_hidden=[64, 64], lr=1, gamma=1)  # type: ignore[arg-type]
+    assert c.mlp_hidden == (64, 64) and c.lr == 1 and c == DQNConfig.from_dict(c.to_dict())
+
+
 # --- schedules ------------------------------------------------------------------------------
 def test_schedules() -> None:
     st = AgentState()
