@@ -209,7 +209,8 @@ def _check_types(c: Any) -> None:
     """The first field whose value is not of its annotated type, as a ConfigError: a string
     for a number (``lr="1e-3"``), a float where a count goes (``buffer_size=5e3``,
     ``train_freq=0.5``), NaN or infinity (``max_grad_norm=nan`` would turn clipping off)."""
-    for name, want in _field_types(type(c)):
+    cls: Any = type(c)
+    for name, want in _field_types(cls):
         value = getattr(c, name)
         if name == "channels_last" or _fits(value, want):
             continue  # (channels_last: older run folders wrote booleans; normalised below)
