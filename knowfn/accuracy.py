@@ -173,6 +173,10 @@ class AccuracyTracker:
     _decay: float = field(init=False, repr=False, default=1.0)
 
     def __post_init__(self) -> None:
+        for name in ("half_life", "prior_strength", "block_size"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"{name} must be a finite number, got {v!r}")
         if self.half_life <= 0 or self.prior_strength <= 0 or self.block_size < 1:
             raise ValueError(f"half_life and prior_strength must be > 0 and block_size >= 1, "
                              f"got {self.half_life}, {self.prior_strength}, {self.block_size}")

@@ -222,13 +222,30 @@ def _doc(fn: Callable[..., Any]) -> str:
     return inspect.cleandoc(fn.__doc__).split("\n\n")[0] if fn.__doc__ else ""
 
 
+def _names(value: Any, field: str, what: str) -> tuple[Any, ...]:
+    """``actions=`` / ``tags=`` as a tuple: a list of names, not one string (which would be
+    its letters) nor a non-iterable."""
+    if isinstance(value, str):
+        raise DefinitionError(f"{what}: {field} must be a list of names, got the string "
+                              f"{value!r}; write {field}=[{value!r}, ...]")
+    try:
+        return tuple(value)
+    except TypeError:
+        raise DefinitionError(f"{what}: {field} must be a list of names, got {value!r}; "
+                              f"write {field}=[...]") from None
+
+
+def _check_text(name: str | None, description: str | None, what: str) -> None:
+    if name is not None and not (isinstance(name, str) and name):
+        raise DefinitionError(f"{what}: name= must be a non-empty string, got {name!r}")
+    if description is not None and not isinstance(description, str):
+        raise DefinitionError(f"{what}: description= must be a string, got {description!r}")
+
+
 def _check_actions(actions: Iterable[str] | None, what: str) -> tuple[str, ...] | None:
     if actions is None:
         return None
-    if isinstance(actions, str):
-        raise DefinitionError(f"{what}: actions must be a list of names, got the string "
-                              f"{actions!r}; write actions=[{actions!r}, ...]")
-    out = tuple(actions)
+    out = _names(actions, "actions", what)
     bad = [a for a in out if not isinstance(a, str) or not a]
     if bad:
         raise DefinitionError(f"{what}: action names must be non-empty strings, got {bad!r}")
@@ -256,12 +273,19 @@ def make_function(
         raise DefinitionError(f"{fn!r} is already decorated; decorate the plain function once")
     if not callable(fn):
         raise DefinitionError(f"@knowfn.{kind.value} expects a function, got {fn!r}")
+    _check_text(name, description, f"@knowfn.{kind.value}")
     fname = name or getattr(fn, "__name__", None)
     if not fname or fname == "<lambda>":
         raise DefinitionError(f"@knowfn.{kind.value}: give a lambda a name=...")
     what = f"{kind.value} {fname!r}"
     params, positional = _params_of(fn, what)
-    carried = tuple(features)
+    if isinstance(features, Feature):
+        raise DefinitionError(f"{what}: features=... takes a list of @knowfn.feature objects, "
+                              f"got one; write features=[{features.name}]")
+    carried = _names(features, "features", what)
+    tags = _names(tags, "tags", what)
+    if not all(isinstance(t, str) and t for t in tags):
+        raise DefinitionError(f"{what}: tags must be non-empty strings, got {list(tags)!r}")
     bad = [f for f in carried if not isinstance(f, Feature)]
     if bad:
         raise DefinitionError(f"{what}: features=... must hold @knowfn.feature objects, got "
@@ -269,7 +293,7 @@ def make_function(
     return KnowledgeFunction(
         name=fname, kind=kind, fn=fn, actions=_check_actions(actions, what), weight=weight,
         params=params, description=_doc(fn) if description is None else description,
-        source=SourceLocation.of(fn), features=carried, tags=tuple(tags), positional=positional,
+        source=SourceLocation.of(fn), features=carried, tags=tags, positional=positional,
     )
 
 
@@ -280,6 +304,7 @@ def make_feature(fn: Callable[..., Any], *, name: str | None = None,
         raise DefinitionError(f"{fn!r} is already decorated; decorate the plain function once")
     if not callable(fn):
         raise DefinitionError(f"@knowfn.feature expects a function, got {fn!r}")
+    _check_text(name, description, "@knowfn.feature")
     fname = name or getattr(fn, "__name__", None)
     if not fname or fname == "<lambda>":
         raise DefinitionError("@knowfn.feature: give a lambda a name=...")

@@ -206,6 +206,9 @@ def tutor_actions(fns: Sequence[KnowledgeFunction], given: Sequence[str] | None,
                               "Tutor (e.g. the env's action names)")
     if not actions or len(set(actions)) != len(actions):
         raise ResolutionError(f"actions must be non-empty and unique, got {list(actions)}")
+    if not all(isinstance(a, str) and a for a in actions):
+        raise ResolutionError(f"action names must be non-empty strings, got {list(actions)!r}; "
+                              f"name them, e.g. actions=['left', 'right'] (the env's order)")
     for f, acts in declared:
         if acts != actions:
             raise ResolutionError(
@@ -226,6 +229,9 @@ def feature_labels(features: Sequence[Feature]) -> list[str]:
 def checked_functions(functions: Iterable[Any]) -> list[KnowledgeFunction]:
     """The functions a tutor is built from: knowledge functions only, uniquely named, at
     least one."""
+    if isinstance(functions, KnowledgeFunction):
+        raise ResolutionError(f"Tutor takes a list of knowledge functions, got one: write "
+                              f"Tutor([{functions.name}])")
     fns = list(functions)
     for f in fns:
         if not isinstance(f, KnowledgeFunction):

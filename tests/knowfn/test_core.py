@@ -106,3 +106,41 @@ def test_non_module_objects_pickle_by_value() -> None:
     back = pickle.loads(pickle.dumps(kf))
     assert back is not kf and back.name == "copy" and back.params == kf.params
     assert back(obs=[0, 0, 7, 0]) == 7
+
+
+def _plain(obs: object) -> None:
+    return None
+
+
+@pytest.mark.parametrize(("options", "says"), [
+    ({"tags": "safety"}, "tags must be a list of names, got the string 'safety'"),  # was letters
+    ({"tags": 5}, "tags must be a list of names, got 5"),
+    ({"tags": ["a", ""]}, "tags must be non-empty strings"),
+    ({"actions": 5}, "actions must be a list of names, got 5"),
+    ({"name": 3}, "name= must be a non-empty string, got 3"),
+    ({"description": 3}, "description= must be a string, got 3"),
+])
+def test_decorator_options_of_the_wrong_kind_are_definition_errors(options: dict[str, object],
+                                                                    says: str) -> None:
+    with pytest.raises(DefinitionError) as err:
+        knowfn.guide(**options)(_plain)  # type: ignore[call-overload]
+    assert says in str(err.value)
+
+
+def test_features_and_tutor_take_lists_not_one_object() -> None:
+    from knowfn.errors import ResolutionError
+
+    @knowfn.feature
+    def speed(obs: object) -> float:
+        return 1.0
+
+    with pytest.raises(DefinitionError, match=r"got one; write features=\[speed\]"):
+        knowfn.guide(features=speed)(_plain)  # type: ignore[call-overload]
+    g = knowfn.guide(actions=["a", "b"])(_plain)
+    with pytest.raises(ResolutionError, match=r"got one: write Tutor\(\[_plain\]\)"):
+        knowfn.Tutor(g)  # type: ignore[arg-type]
+    for actions in ([0, 1], ["", "L"]):
+        with pytest.raises(ResolutionError, match="action names must be non-empty strings"):
+            knowfn.Tutor([knowfn.guide(_plain)], actions=actions)  # type: ignore[list-item]
+    with pytest.raises(ValueError, match="half_life must be a finite number, got 'x'"):
+        knowfn.Tutor([g], half_life="x")  # type: ignore[arg-type]
