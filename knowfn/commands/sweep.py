@@ -61,13 +61,54 @@ def config_check(steps: int) -> Any:
 
 
 def validate(spec: str) -> Any:
-    """The sweep, with every problem (overrides included) raised as one RuleError."""
+    """The sweep, with every problem (overrides, rule files, the env) raised as one
+    RuleError, before any run starts."""
     from knowfn.sweep import load_sweep, override_problems
     from knowfn.sweep.spec import raise_if
 
     sweep = load_sweep(spec)
-    raise_if(override_problems(sweep, config_check(sweep.spec.steps)))
+    raise_if([*override_problems(sweep, config_check(sweep.spec.steps)),
+              *rule_problems(sweep)])
     return sweep
+
+
+def rule_problems(sweep: Any) -> list[Any]:
+    """Each variant's rule file loads (its own problems, at its own lines), and declares the
+    env's actions (as ``knowfn play`` checks them): what each run's ``knowfn train`` would
+    refuse, said once here instead of once per run."""
+    import knowfn.envs
+    from knowfn.commands.play import _check_actions
+    from knowfn.errors import KnowfnError
+    from knowfn.rules import RuleError, load_rules
+
+    out: list[Any] = []
+    loaded: dict[Path, Any] = {}
+    for path in dict.fromkeys(p for p in sweep.rules.values() if p is not None):
+        try:
+            loaded[path] = load_rules(path)
+        except RuleError as exc:
+            out += exc.problems
+    spec = sweep.spec
+    try:
+        env = knowfn.envs.make(spec.env, **spec.env_args)
+    except Exception as exc:  # noqa: BLE001 - one problem at the env's line, not a traceback
+        why = exc if isinstance(exc, KnowfnError) else f"{type(exc).__name__}: {exc}"
+        return [*out, sweep.problem(("env",), f"env {spec.env!r}: {why}")]
+    try:
+        names = knowfn.envs.action_names(env)
+    except KnowfnError as exc:
+        return [*out, sweep.problem(("env",), f"env {spec.env!r}: {exc}")]
+    finally:
+        env.close()
+    for i, variant in enumerate(spec.variants):
+        rules = loaded.get(sweep.rules.get(variant.name))
+        if rules is None:
+            continue
+        try:
+            _check_actions(rules.actions, names, str(variant.rules), spec.env)
+        except KnowfnError as exc:
+            out.append(sweep.problem(("variants", i, "rules"), str(exc)))
+    return out
 
 
 def run(args: argparse.Namespace) -> int:

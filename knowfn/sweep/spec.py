@@ -50,6 +50,9 @@ from knowfn.rules.loader import DataPath, Document, read_document, short_repr
 from knowfn.rules.problems import Problem, RuleError
 from knowfn.suggest import did_you_mean
 
+#: The largest seed a run takes (2**32 - 1: Gymnasium and NumPy seeding; knowfn train --seed).
+SEED_MAX = 2**32 - 1
+
 FORMAT_KEY = "knowfn-sweep"
 FORMAT_VERSION = 1
 #: DQNConfig's presets (agents.config.PRESETS; knowfn may not import agents, so the list is
@@ -224,7 +227,28 @@ def _semantic(doc: Document, spec: SweepSpec, base: Path) -> tuple[list[Problem]
                                         f"relative to the sweep file's folder)"))
     if isinstance(spec.seeds, list) and len(set(spec.seeds)) != len(spec.seeds):
         problems.append(doc.problem(("seeds",), "seeds: a seed is listed twice"))
+    top = max((max(spec.seed_list(v)) for v in spec.variants), default=0)
+    if top > SEED_MAX:
+        problems.append(doc.problem(("first_seed",) if "first_seed" in doc.data else ("seeds",),
+                                    f"the seeds reach {top}, above {SEED_MAX} (2**32 - 1, the "
+                                    f"largest seed a run takes); lower first_seed"))
+    problems += _owned_settings(doc, spec)
     return problems, rules
+
+
+#: The run settings a sweep sets itself (``steps:`` and the seeds): a ``set:`` entry for one
+#: would be overridden without a word, so it is refused.
+OWNED = {"total_steps": "steps:", "seed": "seeds: (and first_seed:)"}
+
+
+def _owned_settings(doc: Document, spec: SweepSpec) -> list[Problem]:
+    places: list[tuple[DataPath, str]] = [(("set", k), k) for k in spec.set]
+    for i, v in enumerate(spec.variants):
+        places += [(("variants", i, "set", k), k) for k in v.set]
+    return [doc.problem(path, f"set.{key}: each run's {key} comes from the sweep's "
+                              f"{OWNED[key]}, which would override this; remove it from set: "
+                              f"and change {OWNED[key].split(' ')[0]} instead", key=True)
+            for path, key in places if key in OWNED]
 
 
 def load_sweep(path: str | Path) -> Sweep:
@@ -265,20 +289,46 @@ def setting_text(value: Setting) -> str:
 
 
 def override_problems(sweep: Sweep, check: Any) -> list[Problem]:
-    """Each ``set:`` entry checked by ``check(preset, ["name=value"]) -> str | None`` (the
-    command passes one built on :class:`agents.DQNConfig`), a complaint placed at its line."""
+    """Each variant's settings — the sweep's ``set:`` under its own — checked together, as
+    its runs get them, by ``check(preset, ["name=value", ...]) -> str | None`` (the command
+    passes one built on :class:`agents.DQNConfig`): ``buffer_size: 50`` with ``batch_size:
+    32`` is fine, a sweep-level ``batch_size`` larger than a variant's ``buffer_size`` is
+    not. A complaint is placed at the entry it names (the variant's first), each once."""
     spec = sweep.spec
     out: list[Problem] = []
-    entries: list[tuple[DataPath, str, str, Setting]] = [
-        (("set", k), spec.preset or default_preset(spec.env), k, v) for k, v in spec.set.items()]
+    seen: set[tuple[DataPath, str]] = set()
     for i, variant in enumerate(spec.variants):
-        preset = variant.preset or spec.preset or default_preset(spec.env)
-        entries += [(("variants", i, "set", k), preset, k, v) for k, v in variant.set.items()]
-    for path, preset, key, value in entries:
-        why = check(preset, [f"{key}={setting_text(value)}"])
-        if why:
-            out.append(sweep.problem(path, f"set.{key}: {why}", key=True))
+        entries: dict[str, tuple[DataPath, Setting]] = {
+            k: (("set", k), v) for k, v in spec.set.items() if k not in OWNED}
+        entries.update({k: (("variants", i, "set", k), v) for k, v in variant.set.items()
+                        if k not in OWNED})
+        preset = preset_of(spec, variant)
+        alone = {k: check(preset, [_assign(k, v)]) for k, (_p, v) in entries.items()}
+        good = [_assign(k, v) for k, (_p, v) in entries.items() if not alone[k]]
+        for key, (path, value) in entries.items():
+            if alone[key]:  # bad alone: still bad beside the good ones (else a pair that fits)?
+                _complain(sweep, out, seen, path, key, check(preset, [*good, _assign(key,
+                                                                                     value)]))
+        why = check(preset, good)
+        if why:  # each fine alone, not together: placed at the entry the message names
+            ok = {k: entries[k] for k in entries if not alone[k]}
+            named = [k for k in sorted(ok, key=lambda k: len(ok[k][0]), reverse=True)
+                     if re.search(rf"\b{re.escape(k)}\b", why)]
+            key = named[0] if named else next(iter(ok))
+            _complain(sweep, out, seen, ok[key][0], key, why)
     return out
+
+
+def _assign(key: str, value: Setting) -> str:
+    return f"{key}={setting_text(value)}"
+
+
+def _complain(sweep: Sweep, out: list[Problem], seen: set[tuple[DataPath, str]],
+              path: DataPath, key: str, why: str | None) -> bool:
+    if why and (path, why) not in seen:
+        seen.add((path, why))
+        out.append(sweep.problem(path, f"set.{key}: {why}", key=True))
+    return bool(why)
 
 
 def default_preset(env: str) -> str:

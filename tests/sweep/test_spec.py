@@ -158,3 +158,64 @@ def test_the_preset_names_are_agents_own() -> None:
     from agents.config import PRESETS as AGENT_PRESETS
 
     assert PRESETS == AGENT_PRESETS
+
+
+def _validate(path: Path) -> list[str]:
+    from knowfn.commands.sweep import validate
+
+    try:
+        validate(str(path))
+    except RuleError as exc:
+        return [str(p) for p in exc.problems]
+    return []
+
+
+def test_set_entries_are_checked_together_as_each_variants_runs_get_them(
+        tiny_spec: Path) -> None:
+    """buffer_size 50 fits with batch_size 32 beside it (each alone against the preset's 64
+    did not); a sweep-level batch_size over a variant's buffer_size does not fit."""
+    text = tiny_spec.read_text()
+    tiny_spec.write_text(text.replace("  buffer_size: 1000\n", "  buffer_size: 50\n"
+                                      "  batch_size: 32\n"))
+    assert _validate(tiny_spec) == []
+    tiny_spec.write_text(text.replace("  buffer_size: 1000\n", "  batch_size: 128\n").replace(
+        "set: {tau_decay_steps: 300}", "set: {tau_decay_steps: 300, buffer_size: 100}"))
+    found = _validate(tiny_spec)
+    line = tiny_spec.read_text().splitlines().index(
+        "    set: {tau_decay_steps: 300, buffer_size: 100}") + 1
+    assert len(found) == 1 and found[0].startswith(f"{tiny_spec}:{line}:")
+    assert "set.buffer_size: batch_size (128) exceeds buffer_size (100)" in found[0]
+
+
+def test_settings_the_sweep_owns_and_seeds_past_the_limit_are_refused(tiny_spec: Path) -> None:
+    text = tiny_spec.read_text().replace("seeds: 2\n", "seeds: 2\nfirst_seed: 4294967295\n")
+    tiny_spec.write_text(text.replace("  buffer_size: 1000\n", "  buffer_size: 1000\n"
+                                      "  total_steps: 50\n  seed: 3\n"))
+    found = _problems(tiny_spec)
+    assert any(":6:13:" in p and "the seeds reach 4294967296, above 4294967295" in p
+               for p in found), found
+    assert any("set.total_steps: each run's total_steps comes from the sweep's steps:" in p
+               for p in found), found
+    assert any("set.seed: each run's seed comes from the sweep's seeds:" in p for p in found)
+
+
+def test_rule_files_and_the_env_are_checked_before_any_run(tiny_spec: Path,
+                                                           tmp_path: Path) -> None:
+    rules = tmp_path / "three.yaml"
+    rules.write_text((ROOT / "rules" / "cartpole.yaml").read_text().replace(
+        "actions: [left, right]", "actions: [left, right, up]"))
+    text = tiny_spec.read_text().replace(str(ROOT / "rules" / "cartpole.yaml"), str(rules))
+    tiny_spec.write_text(text)
+    found = _validate(tiny_spec)
+    assert len(found) == 1 and "three.yaml declares actions ['left', 'right', 'up'], but " \
+        "CartPole-v1 has ['0', '1']" in found[0], found
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("knowfn: 1\nactions: [left, right]\nrules:\n  - name: r\n    when: obs[0] > 0\n"
+                   "    prefer: jump\n")
+    tiny_spec.write_text(text.replace(str(rules), str(bad)))
+    found = _validate(tiny_spec)
+    assert len(found) == 1 and found[0].startswith(f"{bad}:6:") and "jump" in found[0], found
+    tiny_spec.write_text(text.replace("env: CartPole-v1", "env: CartPoel-v1"))
+    found = _validate(tiny_spec)
+    assert len(found) == 1 and found[0].startswith(f"{tiny_spec}:3:")
+    assert "unknown environment 'CartPoel-v1'" in found[0]
