@@ -51,8 +51,9 @@ def _n(count: int, noun: str) -> str:
 
 
 def _check_sweep(file: str, quiet: bool) -> int:
-    """A sweep file (``knowfn-sweep: 1``): its structure and rule files (``knowfn sweep``
-    also checks its ``set:`` entries against the agent's config, which needs torch)."""
+    """A sweep file (``knowfn-sweep: 1``): its structure and that its rule files exist
+    (``knowfn sweep --dry-run`` also checks its ``set:`` entries against the agent's config,
+    which needs torch, and loads the rule files against the env, which it builds)."""
     from knowfn.rules import RuleError
     from knowfn.sweep import load_sweep
 
