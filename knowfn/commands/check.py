@@ -50,15 +50,23 @@ def _n(count: int, noun: str) -> str:
     return f"{count} {noun}{'' if count == 1 else 's'}"
 
 
-def _check_sweep(file: str, quiet: bool) -> int:
-    """A sweep file (``knowfn-sweep: 1``): its structure and that its rule files exist
+def _check_sweep(file: str, quiet: bool, allow_imports: bool) -> int:
+    """A sweep file (``knowfn-sweep: 1``): its structure and its rule files, each loaded
     (``knowfn sweep --dry-run`` also checks its ``set:`` entries against the agent's config,
-    which needs torch, and loads the rule files against the env, which it builds)."""
-    from knowfn.rules import RuleError
+    which needs torch, and the rule files' actions against the env, which it builds)."""
+    from knowfn.rules import RuleError, load_rules
     from knowfn.sweep import load_sweep
 
     try:
         sweep = load_sweep(file)
+        problems = []
+        for path in dict.fromkeys(p for p in sweep.rules.values() if p is not None):
+            try:
+                load_rules(path, allow_imports=allow_imports)
+            except RuleError as exc:
+                problems += exc.problems
+        if problems:
+            raise RuleError(problems)
     except RuleError as exc:
         for p in exc.problems:
             print(p, file=sys.stderr)
@@ -81,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
             status = 1
             continue
         if is_sweep_file(file):
-            status = max(status, _check_sweep(file, args.quiet))
+            status = max(status, _check_sweep(file, args.quiet, not args.no_imports))
             continue
         try:
             rules = load_rules(file, allow_imports=not args.no_imports)

@@ -219,3 +219,20 @@ def test_rule_files_and_the_env_are_checked_before_any_run(tiny_spec: Path,
     found = _validate(tiny_spec)
     assert len(found) == 1 and found[0].startswith(f"{tiny_spec}:3:")
     assert "unknown environment 'CartPoel-v1'" in found[0]
+
+
+def test_knowfn_check_on_a_sweep_file_loads_its_rule_files(tiny_spec: Path, tmp_path: Path,
+                                                           capsys: pytest.CaptureFixture[str]
+                                                           ) -> None:
+    from knowfn.cli import main
+
+    assert main(["check", str(tiny_spec)]) == 0
+    assert "ok (sweep: 2 variants, 4 runs)" in capsys.readouterr().out
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("knowfn: 1\nactions: [left, right]\nrules:\n  - name: r\n    when: obs[0] > 0\n"
+                   "    prefer: jump\n")
+    tiny_spec.write_text(tiny_spec.read_text().replace(str(ROOT / "rules" / "cartpole.yaml"),
+                                                       str(bad)))
+    assert main(["check", str(tiny_spec)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"{bad}:6:") and "unknown action 'jump'" in err[0]
