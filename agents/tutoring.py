@@ -34,7 +34,7 @@ import numpy as np
 import numpy.typing as npt
 
 from agents.schedules import AgentState
-from knowfn.protocol import Advice, TutorProtocol
+from knowfn.protocol import Advice, TutorProtocol, action_names_problem
 
 
 @dataclass(slots=True)
@@ -211,11 +211,6 @@ def check_tutor(tutor: Any, env: Any, n_actions: int) -> None:
         raise EnvError(f"the tutor knows {len(actions)} actions {list(actions)}, the env has "
                        f"{n_actions}; write the rules' actions in the env's order "
                        f"(knowfn.envs.action_names(env))")
-    meanings = (getattr(env, "get_action_meanings", None)
-                or getattr(getattr(env, "unwrapped", env), "get_action_meanings", None))
-    names = tuple(str(a) for a in meanings()) if callable(meanings) else None
-    if names is not None and len(names) == n_actions and actions != names:
-        raise EnvError(f"the tutor's actions {list(actions)} are not the env's "
-                       f"{list(names)}: each rule would act on the action at its position, "
-                       f"not the one it names; write the rules' actions as "
-                       f"[{', '.join(names)}] (the env's names, in its order)")
+    problem = action_names_problem(actions, env)
+    if problem is not None:
+        raise EnvError(problem)

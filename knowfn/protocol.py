@@ -112,3 +112,18 @@ class StatefulTutor(Protocol):
     def state_dict(self) -> dict[str, Any]: ...
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None: ...
+
+
+def action_names_problem(actions: Sequence[str], env: Any) -> str | None:
+    """Why a tutor's ``actions`` do not name ``env``'s actions, or None. Only an env that
+    names its actions (ALE's ``get_action_meanings``) can be checked: there each rule must
+    name the action at its position, or ``LEFT`` would press the env's RIGHT. Agents call it
+    at construction (``agents.DQN``, :class:`knowfn.integrations.TutorAdvice`)."""
+    meanings = (getattr(env, "get_action_meanings", None)
+                or getattr(getattr(env, "unwrapped", env), "get_action_meanings", None))
+    names = tuple(str(a) for a in meanings()) if callable(meanings) else None
+    if names is None or len(names) != len(actions) or tuple(actions) == names:
+        return None
+    return (f"the tutor's actions {list(actions)} are not the env's {list(names)}: each rule "
+            f"would act on the action at its position, not the one it names; write the rules' "
+            f"actions as [{', '.join(names)}] (the env's names, in its order)")

@@ -33,7 +33,7 @@ import gymnasium as gym
 import numpy as np
 import numpy.typing as npt
 
-from knowfn.protocol import Advice, TutorProtocol
+from knowfn.protocol import Advice, TutorProtocol, action_names_problem
 
 KEY = "knowfn"
 """The ``info`` key that holds the advice for the state returned with it."""
@@ -70,6 +70,9 @@ class TutorAdvice(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructorAr
                 f"{type(self).__name__}: the env's action space is {space}, the tutor has {n} "
                 f"actions {list(tutor.actions)}; expected Discrete({n}) — give the rules the "
                 f"env's actions in its order (a rule file's `actions:` list)")
+        problem = action_names_problem(tutor.actions, env)
+        if problem is not None:
+            raise ValueError(f"{type(self).__name__}: {problem}")
         self.tutor = tutor
         self.advice: Advice | None = None
         self.empty_masks = 0

@@ -113,6 +113,22 @@ def test_wrong_action_space_is_a_clear_error() -> None:
         TutorAdvice(gym.make("Acrobot-v1"), tutor())
 
 
+class _Named(gym.Wrapper[Any, Any, Any, Any]):
+    """CartPole with ALE-style action names."""
+
+    def get_action_meanings(self) -> list[str]:
+        return ["LEFT", "RIGHT"]
+
+
+def test_actions_named_in_another_order_are_a_clear_error() -> None:
+    @knowfn.guide(actions=["RIGHT", "LEFT"])
+    def lean(obs: Any) -> str:
+        return "RIGHT" if obs[2] > 0 else "LEFT"
+
+    with pytest.raises(ValueError, match=r"not the env's \['LEFT', 'RIGHT'\]"):
+        TutorAdvice(_Named(gym.make("CartPole-v1")), knowfn.Tutor([lean]))
+
+
 def test_action_masks_before_reset_says_what_to_do() -> None:
     with pytest.raises(RuntimeError, match=r"call env\.reset"):
         ConstrainMask(gym.make("CartPole-v1"), tutor()).action_masks()
