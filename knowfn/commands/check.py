@@ -55,20 +55,21 @@ def _check_sweep(file: str, quiet: bool, allow_imports: bool) -> int:
     (``knowfn sweep --dry-run`` also checks its ``set:`` entries against the agent's config,
     which needs torch, and the rule files' actions against the env, which it builds)."""
     from knowfn.rules import RuleError, load_rules
-    from knowfn.sweep import load_sweep
+    from knowfn.sweep.spec import read_sweep
 
+    sweep = None
     try:
-        sweep = load_sweep(file)
-        problems = []
-        for path in dict.fromkeys(p for p in sweep.rules.values() if p is not None):
+        sweep, problems = read_sweep(file)
+        for path in dict.fromkeys(p for p in (sweep.rules.values() if sweep else ())
+                                  if p is not None and p.is_file()):
             try:
                 load_rules(path, allow_imports=allow_imports)
             except RuleError as exc:
                 problems += exc.problems
-        if problems:
-            raise RuleError(problems)
     except RuleError as exc:
-        for p in exc.problems:
+        problems = list(exc.problems)
+    if problems or sweep is None:
+        for p in problems:
             print(p, file=sys.stderr)
         return 1
     if not quiet:

@@ -63,12 +63,14 @@ def config_check(steps: int) -> Any:
 def validate(spec: str) -> Any:
     """The sweep, with every problem (overrides, rule files, the env) raised as one
     RuleError, before any run starts."""
-    from knowfn.sweep import load_sweep, override_problems
-    from knowfn.sweep.spec import raise_if
+    from knowfn.sweep import override_problems
+    from knowfn.sweep.spec import raise_if, read_sweep
 
-    sweep = load_sweep(spec)
-    raise_if([*override_problems(sweep, config_check(sweep.spec.steps)),
-              *rule_problems(sweep)])
+    sweep, problems = read_sweep(spec)
+    if sweep is not None:
+        problems += [*override_problems(sweep, config_check(sweep.spec.steps)),
+                     *rule_problems(sweep)]
+    raise_if(problems)
     return sweep
 
 
@@ -83,7 +85,7 @@ def rule_problems(sweep: Any) -> list[Any]:
 
     out: list[Any] = []
     loaded: dict[Path, Any] = {}
-    for path in dict.fromkeys(p for p in sweep.rules.values() if p is not None):
+    for path in dict.fromkeys(p for p in sweep.rules.values() if p is not None and p.is_file()):
         try:
             loaded[path] = load_rules(path)
         except RuleError as exc:

@@ -253,15 +253,24 @@ def _owned_settings(doc: Document, spec: SweepSpec) -> list[Problem]:
 
 def load_sweep(path: str | Path) -> Sweep:
     """Read and validate a sweep file; raise :class:`RuleError` listing every problem."""
+    sweep, problems = read_sweep(path)
+    raise_if(problems)
+    assert sweep is not None  # (read_sweep gives a sweep or problems)
+    return sweep
+
+
+def read_sweep(path: str | Path) -> tuple[Sweep | None, list[Problem]]:
+    """The sweep file and its problems, without raising for those found after its structure
+    parsed: a caller that checks more (``knowfn sweep``: the ``set:`` entries, the rule
+    files) reports everything at once. The sweep is None when the structure itself is wrong
+    (a missing field, a wrong type); a file that cannot be read still raises."""
     doc = read_document(path)
     try:
         spec = SweepSpec.model_validate(doc.data)
     except ValidationError as exc:
-        raise RuleError([_message(doc, dict(e)) for e in exc.errors()]) from None
+        return None, [_message(doc, dict(e)) for e in exc.errors()]
     problems, rules = _semantic(doc, spec, Path(path).resolve().parent)
-    if problems:
-        raise RuleError(problems)
-    return Sweep(spec, Path(path).resolve(), doc, rules)
+    return Sweep(spec, Path(path).resolve(), doc, rules), problems
 
 
 def is_sweep_file(path: str | Path) -> bool:

@@ -236,3 +236,14 @@ def test_knowfn_check_on_a_sweep_file_loads_its_rule_files(tiny_spec: Path, tmp_
     assert main(["check", str(tiny_spec)]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"{bad}:6:") and "unknown action 'jump'" in err[0]
+
+
+def test_every_stage_of_problems_is_reported_at_once(tiny_spec: Path, tmp_path: Path) -> None:
+    """A missing rule file no longer hides a set: typo (the file's own problems, then the
+    overrides, then the rule files were three rounds of fix-and-rerun)."""
+    text = tiny_spec.read_text().replace("tau_decay_steps: 300", "tau_decay_stepz: 300")
+    tiny_spec.write_text(text.replace(str(ROOT / "rules" / "cartpole.yaml"),
+                                      str(tmp_path / "missing.yaml")))
+    found = _validate(tiny_spec)
+    assert any("rule file" in p and "missing.yaml' not found" in p for p in found), found
+    assert any("set.tau_decay_stepz: " in p for p in found), found
