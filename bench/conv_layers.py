@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -32,16 +31,10 @@ LAYERS = (("conv1", 4, 32, 8, 4, 84), ("conv2", 32, 64, 4, 2, 20), ("conv3", 64,
 
 
 def cpu_ms(fn: Callable[[], Any], calls: int, blocks: int) -> float:
-    """The best block's milliseconds of CPU per call (after two warm-up calls)."""
-    fn()
-    fn()
-    best = float("inf")
-    for _ in range(blocks):
-        start = time.process_time()
-        for _ in range(calls):
-            fn()
-        best = min(best, (time.process_time() - start) / calls * 1e3)
-    return best
+    """The best block's milliseconds of CPU per call (:func:`machine.cpu_ms`)."""
+    from machine import cpu_ms as per_block
+
+    return min(per_block(fn, calls, blocks))
 
 
 def space_to_depth(x: Any, r: int) -> Any:

@@ -4,7 +4,10 @@ families, and a figure without its CPU cannot be compared)."""
 from __future__ import annotations
 
 import platform
+import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 
 def cpu_name() -> str:
@@ -15,6 +18,21 @@ def cpu_name() -> str:
     except OSError:
         pass
     return platform.processor() or platform.machine() or "unknown CPU"
+
+
+def cpu_ms(fn: Callable[[], Any], calls: int, blocks: int) -> list[float]:
+    """Milliseconds of this process's CPU per call of ``fn``, one figure per block of
+    ``calls`` (after two warm-up calls): with one torch thread, the call's own work whatever
+    else the machine runs."""
+    fn()
+    fn()
+    out = []
+    for _ in range(blocks):
+        start = time.process_time()
+        for _ in range(calls):
+            fn()
+        out.append((time.process_time() - start) / calls * 1e3)
+    return out
 
 
 def scratch_dir(prefix: str) -> Path:

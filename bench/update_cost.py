@@ -14,25 +14,10 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent
 sys.path[:0] = [str(ROOT.parent), str(ROOT)]
-
-
-def cpu_ms(fn: Callable[[], None], updates: int, blocks: int) -> list[float]:
-    """Milliseconds of CPU per call, one figure per block (after two warm-up calls)."""
-    fn()
-    fn()
-    out = []
-    for _ in range(blocks):
-        start = time.process_time()
-        for _ in range(updates):
-            fn()
-        out.append((time.process_time() - start) / updates * 1e3)
-    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -48,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
         print("\n".join(rows))
         return 0
     import torch
-    from machine import cpu_name
+    from machine import cpu_ms, cpu_name
 
     import envs_breakout
     from agents import DQN, DQNConfig
