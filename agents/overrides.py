@@ -18,11 +18,8 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from agents.errors import ConfigError
+from knowfn.runs.folder import SEED_MAX
 from knowfn.suggest import closest
-
-#: The largest seed: Gymnasium's ``reset(seed=)`` and NumPy's legacy seeding take 0..2**32 - 1
-#: (``knowfn train --seed`` has the same bound).
-SEED_MAX = 2**32 - 1
 
 
 class RunLengthWarning(UserWarning):

@@ -21,10 +21,8 @@ from pathlib import Path
 
 from knowfn.errors import KnowfnError
 from knowfn.runs.atomic import unwritable_reason
+from knowfn.runs.folder import SEED_MAX  # (re-exported: the --seed types' bound)
 
-#: Seeds are 32-bit unsigned integers: every RNG knowfn seeds (NumPy, torch, Python's,
-#: Gymnasium's) accepts them.
-SEED_MAX = 2**32 - 1
 #: A bound far above any run (a 10M-step Atari run is 1e7) that keeps step counts int64.
 STEPS_MAX = 10**12
 

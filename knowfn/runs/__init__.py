@@ -71,6 +71,7 @@ from knowfn.runs.folder import (
     RULES_COPY,
     RUN_FILE,
     SB3_MODEL,
+    SEED_MAX,
     TIMING_FIELDS,
     TIMING_FILE,
     MetricsWriter,
@@ -94,8 +95,8 @@ from knowfn.runs.resume import (
 __all__ = [
     "ARITHMETIC_FIELDS", "BOOKKEEPING_FIELDS", "CHECKPOINT_FILE", "CONFIG_FILE", "DISCARDED",
     "EVAL_FILE", "LOCK_FILE", "METRICS_FILE", "OWNED", "REPORT_HTML", "REPORT_JSON",
-    "REPORT_MD", "RESUMABLE_FIELDS", "RULES_COPY", "RUN_FILE", "SB3_MODEL", "TIMING_FIELDS",
-    "TIMING_FILE", "Change", "MetricsWriter", "RulesInfo", "RunError", "RunFolder",
+    "REPORT_MD", "RESUMABLE_FIELDS", "RULES_COPY", "RUN_FILE", "SB3_MODEL", "SEED_MAX",
+    "TIMING_FIELDS", "TIMING_FILE", "Change", "MetricsWriter", "RulesInfo", "RunError", "RunFolder",
     "atomic_file", "atomic_write", "check_resumable", "check_writable_dir", "lock_held",
     "rules_copy_name", "settings", "temp_path", "unwritable_reason", "with_new_fields",
 ]

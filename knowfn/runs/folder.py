@@ -21,6 +21,11 @@ import filelock
 from knowfn.errors import KnowfnError
 from knowfn.runs.atomic import TMP_SUFFIX, atomic_write, unwritable_reason
 
+#: The largest seed a run takes: every RNG a run seeds (NumPy, torch, Python's, Gymnasium's
+#: ``reset(seed=)``) accepts 0..2**32 - 1. ``knowfn train --seed``, ``DQNConfig.seed`` and a
+#: sweep's seeds are held to it.
+SEED_MAX = 2**32 - 1
+
 RUN_FILE = "run.json"
 CONFIG_FILE = "config.json"
 METRICS_FILE = "metrics.jsonl"

@@ -48,10 +48,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from knowfn.rules.loader import DataPath, Document, read_document, short_repr
 from knowfn.rules.problems import Problem, RuleError
+from knowfn.runs.folder import SEED_MAX
 from knowfn.suggest import did_you_mean
-
-#: The largest seed a run takes (2**32 - 1: Gymnasium and NumPy seeding; knowfn train --seed).
-SEED_MAX = 2**32 - 1
 
 FORMAT_KEY = "knowfn-sweep"
 FORMAT_VERSION = 1
@@ -108,8 +106,8 @@ class SweepSpec(_Strict):
     env_args: dict[str, Scalar] = Field(default_factory=dict)
     steps: Annotated[int, Field(ge=1, le=10**10)]
     seeds: Annotated[int, Field(ge=1, le=1000)] | Annotated[list[Annotated[int, Field(
-        ge=0, lt=2**32)]], Field(min_length=1)] = 1
-    first_seed: Annotated[int, Field(ge=0, lt=2**32)] = 0
+        ge=0, lt=SEED_MAX + 1)]], Field(min_length=1)] = 1
+    first_seed: Annotated[int, Field(ge=0, lt=SEED_MAX + 1)] = 0
     preset: PresetName | None = None
     set: dict[str, Setting] = Field(default_factory=dict)
     out: str | None = None
