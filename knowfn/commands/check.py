@@ -54,18 +54,14 @@ def _check_sweep(file: str, quiet: bool, allow_imports: bool) -> int:
     """A sweep file (``knowfn-sweep: 1``): its structure and its rule files, each loaded
     (``knowfn sweep --dry-run`` also checks its ``set:`` entries against the agent's config,
     which needs torch, and the rule files' actions against the env, which it builds)."""
-    from knowfn.rules import RuleError, load_rules
-    from knowfn.sweep.spec import read_sweep
+    from knowfn.rules import RuleError
+    from knowfn.sweep.spec import load_rule_files, read_sweep
 
     sweep = None
     try:
         sweep, problems = read_sweep(file)
-        for path in dict.fromkeys(p for p in (sweep.rules.values() if sweep else ())
-                                  if p is not None and p.is_file()):
-            try:
-                load_rules(path, allow_imports=allow_imports)
-            except RuleError as exc:
-                problems += exc.problems
+        if sweep is not None:
+            problems += load_rule_files(sweep, allow_imports=allow_imports)[1]
     except RuleError as exc:
         problems = list(exc.problems)
     if problems or sweep is None:

@@ -80,22 +80,16 @@ def rule_problems(sweep: Any) -> list[Any]:
     refuse, said once here instead of once per run."""
     import knowfn.envs
     from knowfn.commands.play import _check_actions
+    from knowfn.commands.train import make_env
     from knowfn.errors import KnowfnError
-    from knowfn.rules import RuleError, load_rules
+    from knowfn.sweep.spec import load_rule_files
 
-    out: list[Any] = []
-    loaded: dict[Path, Any] = {}
-    for path in dict.fromkeys(p for p in sweep.rules.values() if p is not None and p.is_file()):
-        try:
-            loaded[path] = load_rules(path)
-        except RuleError as exc:
-            out += exc.problems
+    loaded, out = load_rule_files(sweep)
     spec = sweep.spec
-    try:
-        env = knowfn.envs.make(spec.env, **spec.env_args)
-    except Exception as exc:  # noqa: BLE001 - one problem at the env's line, not a traceback
-        why = exc if isinstance(exc, KnowfnError) else f"{type(exc).__name__}: {exc}"
-        return [*out, sweep.problem(("env",), f"env {spec.env!r}: {why}")]
+    try:  # (as each run's knowfn train builds it: any failure is one KnowfnError)
+        env = make_env(spec.env, 0, dict(spec.env_args), "env_args")
+    except KnowfnError as exc:
+        return [*out, sweep.problem(("env",), f"env {spec.env!r}: {exc}")]
     try:
         names = knowfn.envs.action_names(env)
     except KnowfnError as exc:

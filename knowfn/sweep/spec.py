@@ -271,6 +271,22 @@ def read_sweep(path: str | Path) -> tuple[Sweep | None, list[Problem]]:
     return Sweep(spec, Path(path).resolve(), doc, rules), problems
 
 
+def load_rule_files(sweep: Sweep, *, allow_imports: bool = True
+                    ) -> tuple[dict[Path, Any], list[Problem]]:
+    """Each rule file the variants name, loaded once (a missing one is already a problem of
+    the sweep file's): the rule sets by path, and their own ``FILE:LINE:COL`` problems."""
+    from knowfn.rules import load_rules
+
+    loaded: dict[Path, Any] = {}
+    problems: list[Problem] = []
+    for path in dict.fromkeys(p for p in sweep.rules.values() if p is not None and p.is_file()):
+        try:
+            loaded[path] = load_rules(path, allow_imports=allow_imports)
+        except RuleError as exc:
+            problems += exc.problems
+    return loaded, problems
+
+
 def is_sweep_file(path: str | Path) -> bool:
     """Whether a YAML file declares itself a sweep file (``knowfn-sweep:`` at its top), read
     cheaply for ``knowfn check``, which validates sweep and rule files alike."""
@@ -311,14 +327,14 @@ def override_problems(sweep: Sweep, check: Any) -> list[Problem]:
                         if k not in OWNED})
         preset = preset_of(spec, variant)
         alone = {k: check(preset, [_assign(k, v)]) for k, (_p, v) in entries.items()}
-        good = [_assign(k, v) for k, (_p, v) in entries.items() if not alone[k]]
+        ok = {k: e for k, e in entries.items() if not alone[k]}
+        good = [_assign(k, v) for k, (_p, v) in ok.items()]
         for key, (path, value) in entries.items():
             if alone[key]:  # bad alone: still bad beside the good ones (else a pair that fits)?
                 _complain(sweep, out, seen, path, key, check(preset, [*good, _assign(key,
                                                                                      value)]))
         why = check(preset, good)
         if why:  # each fine alone, not together: placed at the entry the message names
-            ok = {k: entries[k] for k in entries if not alone[k]}
             named = [k for k in sorted(ok, key=lambda k: len(ok[k][0]), reverse=True)
                      if re.search(rf"\b{re.escape(k)}\b", why)]
             key = named[0] if named else next(iter(ok))
@@ -331,11 +347,10 @@ def _assign(key: str, value: Setting) -> str:
 
 
 def _complain(sweep: Sweep, out: list[Problem], seen: set[tuple[DataPath, str]],
-              path: DataPath, key: str, why: str | None) -> bool:
+              path: DataPath, key: str, why: str | None) -> None:
     if why and (path, why) not in seen:
         seen.add((path, why))
         out.append(sweep.problem(path, f"set.{key}: {why}", key=True))
-    return bool(why)
 
 
 def default_preset(env: str) -> str:
