@@ -86,10 +86,11 @@ def _missing(name: str, exc: ImportError) -> str:
 
 def action_names(env: Any) -> tuple[str, ...]:
     """The env's action names: ALE's meanings where it has them, else "0", "1", ..."""
-    base = getattr(env, "unwrapped", env)
-    get = getattr(base, "get_action_meanings", None)
-    if callable(get):
-        return tuple(str(a) for a in get())
+    from knowfn.protocol import env_action_names
+
+    names = env_action_names(env)
+    if names is not None:
+        return names
     space: Any = getattr(env, "action_space", None)
     if not hasattr(space, "n"):
         from knowfn.errors import KnowfnError

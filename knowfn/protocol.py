@@ -114,14 +114,20 @@ class StatefulTutor(Protocol):
     def load_state_dict(self, state: Mapping[str, Any]) -> None: ...
 
 
+def env_action_names(env: Any) -> tuple[str, ...] | None:
+    """The names ``env`` gives its actions (ALE's ``get_action_meanings``, on the env or the
+    one it wraps), or None for an env that only numbers them."""
+    meanings = (getattr(env, "get_action_meanings", None)
+                or getattr(getattr(env, "unwrapped", env), "get_action_meanings", None))
+    return tuple(str(a) for a in meanings()) if callable(meanings) else None
+
+
 def action_names_problem(actions: Sequence[str], env: Any) -> str | None:
     """Why a tutor's ``actions`` do not name ``env``'s actions, or None. Only an env that
     names its actions (ALE's ``get_action_meanings``) can be checked: there each rule must
     name the action at its position, or ``LEFT`` would press the env's RIGHT. Agents call it
     at construction (``agents.DQN``, :class:`knowfn.integrations.TutorAdvice`)."""
-    meanings = (getattr(env, "get_action_meanings", None)
-                or getattr(getattr(env, "unwrapped", env), "get_action_meanings", None))
-    names = tuple(str(a) for a in meanings()) if callable(meanings) else None
+    names = env_action_names(env)
     if names is None or len(names) != len(actions) or tuple(actions) == names:
         return None
     return (f"the tutor's actions {list(actions)} are not the env's {list(names)}: each rule "
