@@ -242,14 +242,17 @@ def _check_text(name: str | None, description: str | None, what: str) -> None:
         raise DefinitionError(f"{what}: description= must be a string, got {description!r}")
 
 
-def _check_actions(actions: Iterable[str] | None, what: str) -> tuple[str, ...] | None:
-    if actions is None:
-        return None
-    out = _names(actions, "actions", what)
+def _strings(value: Any, field: str, label: str, what: str) -> tuple[str, ...]:
+    """:func:`_names` whose every entry is a non-empty string (``label`` names them)."""
+    out = _names(value, field, what)
     bad = [a for a in out if not isinstance(a, str) or not a]
     if bad:
-        raise DefinitionError(f"{what}: action names must be non-empty strings, got {bad!r}")
+        raise DefinitionError(f"{what}: {label} must be non-empty strings, got {bad!r}")
     return out
+
+
+def _check_actions(actions: Iterable[str] | None, what: str) -> tuple[str, ...] | None:
+    return None if actions is None else _strings(actions, "actions", "action names", what)
 
 
 def make_function(
@@ -283,9 +286,7 @@ def make_function(
         raise DefinitionError(f"{what}: features=... takes a list of @knowfn.feature objects, "
                               f"got one; write features=[{features.name}]")
     carried = _names(features, "features", what)
-    tags = _names(tags, "tags", what)
-    if not all(isinstance(t, str) and t for t in tags):
-        raise DefinitionError(f"{what}: tags must be non-empty strings, got {list(tags)!r}")
+    tags = _strings(tags, "tags", "tags", what)
     bad = [f for f in carried if not isinstance(f, Feature)]
     if bad:
         raise DefinitionError(f"{what}: features=... must hold @knowfn.feature objects, got "
