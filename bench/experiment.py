@@ -63,7 +63,7 @@ from knowfn.sweep import (  # noqa: E402
     publish,
     run_sweep,
 )
-from knowfn.sweep.results import _yes  # noqa: E402  (the results page's yes / **no** / –)
+from knowfn.sweep.results import yes_no  # noqa: E402  (the results page's cells)
 
 SPEC = ROOT / "sweeps" / "breakout.yaml"
 ENVS = ("det", "sticky")
@@ -212,7 +212,7 @@ def acceptance(summary: dict[str, Any]) -> list[dict[str, Any]]:
             before, after = _n(h["before"][0]), _n(h["after"][0])
             add(f"{name}: no handover dip (10% after ≥ 10% before, mean over seeds)",
                 f"{after:.2f} vs {before:.2f} (no dip on every seed: "
-                f"{_yes(h['no_dip_every_seed'])})",
+                f"{yes_no(h['no_dip_every_seed'])})",
                 after >= before, after, before, issue=asked)
     return rows
 
@@ -226,7 +226,7 @@ def acceptance_markdown(rows: list[dict[str, Any]], source: str) -> str:
              "actions).", "",
              "| check | numbers | holds | asked by the issue |", "|---|---|---|---|"]
     for a in rows:
-        lines.append(f"| {a['check']} | {a['value']} | {_yes(a['holds'])} | "
+        lines.append(f"| {a['check']} | {a['value']} | {yes_no(a['holds'])} | "
                      f"{'yes' if a.get('issue', True) else 'shown'} |")
     return "\n".join(lines) + "\n"
 

@@ -251,7 +251,7 @@ def markdown(summary: dict[str, Any], meta: dict[str, Any], *, title: str, steps
                 continue
             at = ", ".join(f"{x:,}" for x in sorted({p["handover_step"]
                                                      for p in h["per_seed"]}))
-            dips = (f"{_yes(h['no_dip'])} | {_yes(h['no_dip_every_seed'])}" if r["tutored"]
+            dips = (f"{yes_no(h['no_dip'])} | {yes_no(h['no_dip_every_seed'])}" if r["tutored"]
                     else "no tutor | no tutor")
             lines.append(f"| {v} | {at} | {_fmt(h['before'])} | {_fmt(h['after'])} | "
                          f"{dips} |")
@@ -279,7 +279,8 @@ def _seed_list(seeds: list[int]) -> str:
     return ("seed " if len(seeds) == 1 else "seeds ") + ", ".join(str(s) for s in seeds)
 
 
-def _yes(x: bool | None) -> str:
+def yes_no(x: bool | None) -> str:
+    """A results table's cell: yes, **no** (bold: a check that fails), or – (not measured)."""
     return "–" if x is None else ("yes" if x else "**no**")
 
 
