@@ -34,7 +34,7 @@ import numpy as np
 import numpy.typing as npt
 
 from agents.schedules import AgentState
-from knowfn.protocol import Advice, TutorProtocol, action_names_problem
+from knowfn.protocol import Advice, TutorProtocol, actions_problem, env_action_names
 
 
 @dataclass(slots=True)
@@ -206,11 +206,6 @@ def check_tutor(tutor: Any, env: Any, n_actions: int) -> None:
                        f"{type(tutor).__name__}, which has no {', '.join(missing)}. Build one "
                        f"from rules or knowledge functions: knowfn.Tutor(knowfn.load_rules("
                        f"path)) or knowfn.Tutor([fn, ...])")
-    actions = tuple(tutor.actions)
-    if len(actions) != n_actions:
-        raise EnvError(f"the tutor knows {len(actions)} actions {list(actions)}, the env has "
-                       f"{n_actions}; write the rules' actions in the env's order "
-                       f"(knowfn.envs.action_names(env))")
-    problem = action_names_problem(actions, env)
+    problem = actions_problem(tuple(tutor.actions), n_actions, env_action_names(env))
     if problem is not None:
         raise EnvError(problem)

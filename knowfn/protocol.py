@@ -122,14 +122,28 @@ def env_action_names(env: Any) -> tuple[str, ...] | None:
     return tuple(str(a) for a in meanings()) if callable(meanings) else None
 
 
-def action_names_problem(actions: Sequence[str], env: Any) -> str | None:
-    """Why a tutor's ``actions`` do not name ``env``'s actions, or None. Only an env that
-    names its actions (ALE's ``get_action_meanings``) can be checked: there each rule must
-    name the action at its position, or ``LEFT`` would press the env's RIGHT. Agents call it
-    at construction (``agents.DQN``, :class:`knowfn.integrations.TutorAdvice`)."""
-    names = env_action_names(env)
-    if names is None or len(names) != len(actions) or tuple(actions) == names:
+def actions_problem(actions: Sequence[str], n_actions: int,
+                    env_names: Sequence[str] | None) -> str | None:
+    """Why a tutor's ``actions`` do not fit an env of ``n_actions`` actions, or None — the one
+    check of a tutor against its env, for ``agents.DQN``, the SB3 wrappers
+    (:class:`knowfn.integrations.TutorAdvice`), ``knowfn play`` and ``knowfn sweep``.
+    ``env_names``: the names the env gives its actions (:func:`env_action_names`), None for an
+    env that only numbers them. Where the env names them, each rule must name the action at
+    its position, or ``LEFT`` would press the env's RIGHT; elsewhere only the count is
+    checked. The text says what to write in the rule file's ``actions:``."""
+    got, n = [str(a) for a in actions], int(n_actions)
+    if env_names is not None:
+        names = [str(a) for a in env_names]
+        if got == names:
+            return None
+        fix = f"write the rules' actions as [{', '.join(names)}] (the env's names, in its order)"
+        if len(got) != len(names):
+            return f"the tutor knows {len(got)} actions {got}, the env has {n} {names}; {fix}"
+        return (f"the tutor's actions {got} are not the env's {names}: each rule would act on "
+                f"the action at its position, not the one it names; {fix}")
+    if len(got) == n:
         return None
-    return (f"the tutor's actions {list(actions)} are not the env's {list(names)}: each rule "
-            f"would act on the action at its position, not the one it names; write the rules' "
-            f"actions as [{', '.join(names)}] (the env's names, in its order)")
+    # (a numbered env's actions still need names: `actions: [0, 1]` is not a valid rule file)
+    return (f"the tutor knows {len(got)} actions {got}, the env has {n} (numbered 0..{n - 1}); "
+            f"write {n} action names, one per env action in its order, e.g. "
+            f"`actions: [{', '.join(f'a{i}' for i in range(n))}]`")

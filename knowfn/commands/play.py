@@ -97,20 +97,16 @@ def _env_options(args: argparse.Namespace) -> dict[str, Any]:
     return with_sticky(args.env, opts, args.sticky, "--env")
 
 
-def _check_actions(tutor_actions: tuple[str, ...], env_actions: tuple[str, ...],
-                   rules: str, env: str) -> None:
-    """The rule file's actions must be the env's: by name where the env names them."""
+def _check_actions(tutor_actions: tuple[str, ...], env: Any, rules: str, env_name: str) -> None:
+    """The rule file's actions must fit the env's (:func:`knowfn.protocol.actions_problem`)."""
+    from knowfn import envs
     from knowfn.errors import KnowfnError
+    from knowfn.protocol import actions_problem, env_action_names
 
-    numbered = env_actions == tuple(str(i) for i in range(len(env_actions)))
-    if len(tutor_actions) != len(env_actions) or (not numbered and tutor_actions != env_actions):
-        n = len(env_actions)
-        # A numbered env's actions need names (`actions: [0, 1]` is not a valid rule file).
-        hint = (f"write {n} action names, one per env action in its order 0..{n - 1}, e.g. "
-                f"`actions: [{', '.join(f'a{i}' for i in range(n))}]`" if numbered else
-                f"write `actions: [{', '.join(env_actions)}]` (same order)")
-        raise KnowfnError(f"{rules} declares actions {list(tutor_actions)}, but {env} has "
-                          f"{list(env_actions)}; {hint} in the rule file")
+    n = len(envs.action_names(env))  # (refuses an env without discrete actions)
+    problem = actions_problem(tutor_actions, n, env_action_names(env))
+    if problem is not None:
+        raise KnowfnError(f"{rules}, for {env_name}: {problem}")
 
 
 def _load(source: str) -> tuple[list[Any], tuple[str, ...] | None]:
@@ -178,7 +174,7 @@ def _ablate(args: argparse.Namespace, functions: list[Any], actions: tuple[str, 
               file=sys.stderr, flush=True)
     env = envs.make(args.env, seed=None, **opts)
     try:
-        _check_actions(actions, envs.action_names(env), args.rules, args.env)
+        _check_actions(actions, env, args.rules, args.env)
     except BaseException:
         env.close()
         raise
@@ -217,7 +213,7 @@ def run(args: argparse.Namespace) -> int:
     env = envs.make(args.env, seed=None, **_env_options(args), **render)
     recording: Any = None
     try:
-        _check_actions(tutor.actions, envs.action_names(env), args.rules, args.env)
+        _check_actions(tutor.actions, env, args.rules, args.env)
         if target is not None:
             video.check_renders(env, args.env)
             recording = video.Recording(env, target, video_episodes)

@@ -79,9 +79,9 @@ def rule_problems(sweep: Any) -> list[Any]:
     env's actions (as ``knowfn play`` checks them): what each run's ``knowfn train`` would
     refuse, said once here instead of once per run."""
     import knowfn.envs
-    from knowfn.commands.play import _check_actions
     from knowfn.commands.train import make_env
     from knowfn.errors import KnowfnError
+    from knowfn.protocol import actions_problem, env_action_names
     from knowfn.sweep.spec import load_rule_files
 
     loaded, out = load_rule_files(sweep)
@@ -91,7 +91,7 @@ def rule_problems(sweep: Any) -> list[Any]:
     except KnowfnError as exc:
         return [*out, sweep.problem(("env",), f"env {spec.env!r}: {exc}")]
     try:
-        names = knowfn.envs.action_names(env)
+        n, names = len(knowfn.envs.action_names(env)), env_action_names(env)
     except KnowfnError as exc:
         return [*out, sweep.problem(("env",), f"env {spec.env!r}: {exc}")]
     finally:
@@ -100,10 +100,9 @@ def rule_problems(sweep: Any) -> list[Any]:
         rules = loaded.get(sweep.rules.get(variant.name))
         if rules is None:
             continue
-        try:
-            _check_actions(rules.actions, names, str(variant.rules), spec.env)
-        except KnowfnError as exc:
-            out.append(sweep.problem(("variants", i, "rules"), str(exc)))
+        problem = actions_problem(rules.actions, n, names)
+        if problem is not None:
+            out.append(sweep.problem(("variants", i, "rules"), f"{variant.rules}: {problem}"))
     return out
 
 

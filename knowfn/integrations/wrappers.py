@@ -33,7 +33,7 @@ import gymnasium as gym
 import numpy as np
 import numpy.typing as npt
 
-from knowfn.protocol import Advice, TutorProtocol, action_names_problem
+from knowfn.protocol import Advice, TutorProtocol, actions_problem, env_action_names
 
 KEY = "knowfn"
 """The ``info`` key that holds the advice for the state returned with it."""
@@ -65,12 +65,12 @@ class TutorAdvice(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructorAr
         gym.Wrapper.__init__(self, env)
         space = env.action_space
         n = len(tutor.actions)
-        if not isinstance(space, gym.spaces.Discrete) or int(space.n) != n:
+        if not isinstance(space, gym.spaces.Discrete):
             raise ValueError(
                 f"{type(self).__name__}: the env's action space is {space}, the tutor has {n} "
-                f"actions {list(tutor.actions)}; expected Discrete({n}) — give the rules the "
-                f"env's actions in its order (a rule file's `actions:` list)")
-        problem = action_names_problem(tutor.actions, env)
+                f"actions {list(tutor.actions)}; expected Discrete({n}) — rules choose among "
+                f"discrete actions (discretise it, e.g. gymnasium.wrappers.DiscretizeAction)")
+        problem = actions_problem(tutor.actions, int(space.n), env_action_names(env))
         if problem is not None:
             raise ValueError(f"{type(self).__name__}: {problem}")
         self.tutor = tutor

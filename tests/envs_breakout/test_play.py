@@ -70,7 +70,9 @@ def test_play_errors_are_one_clear_line(tmp_path: Path, capsys: pytest.CaptureFi
     rules = tmp_path / "cartpole.yaml"
     rules.write_text(CARTPOLE)
     assert main(["play", "--env", "breakout", "--rules", str(rules)]) == 1
-    assert "declares actions ['push_left', 'push_right']" in capsys.readouterr().err
+    assert ("cartpole.yaml, for breakout: the tutor knows 2 actions ['push_left', 'push_right'], "
+            "the env has 4 ['NOOP', 'FIRE', 'RIGHT', 'LEFT']; write the rules' actions as [NOOP, "
+            "FIRE, RIGHT, LEFT]") in capsys.readouterr().err
     assert main(["play", "--env", "CartPole-v1", "--rules", str(rules), "--sticky", "0.2"]) == 1
     assert ("--sticky 0.2 is ALE's repeat_action_probability; 'CartPole-v1' (--env) is not an "
             "Atari env") in capsys.readouterr().err

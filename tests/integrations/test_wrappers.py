@@ -109,8 +109,10 @@ def test_masks_follow_the_constrain_and_info_is_plain_fresh_data() -> None:
 
 
 def test_wrong_action_space_is_a_clear_error() -> None:
-    with pytest.raises(ValueError, match=r"Discrete\(2\).*actions:"):
+    with pytest.raises(ValueError, match=r"knows 2 actions.*has 3 .*`actions: \[a0, a1, a2\]`"):
         TutorAdvice(gym.make("Acrobot-v1"), tutor())
+    with pytest.raises(ValueError, match=r"Box.*expected Discrete\(2\).*DiscretizeAction"):
+        TutorAdvice(gym.make("MountainCarContinuous-v0"), tutor())
 
 
 class _Named(gym.Wrapper[Any, Any, Any, Any]):

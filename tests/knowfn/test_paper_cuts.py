@@ -9,8 +9,7 @@ import pytest
 
 import knowfn
 from knowfn.cli import main
-from knowfn.commands.play import _check_actions
-from knowfn.errors import KnowfnError
+from knowfn.protocol import actions_problem
 
 
 def test_features_may_be_a_module_of_features() -> None:
@@ -29,9 +28,9 @@ def test_features_may_be_a_module_of_features() -> None:
 
 
 def test_the_action_count_suggestion_is_a_valid_rule_file(tmp_path: Path, capsys: Any) -> None:
-    with pytest.raises(KnowfnError) as err:
-        _check_actions(("left", "right"), ("0", "1", "2"), "r.yaml", "MountainCar-v0")
-    line = str(err.value).split("`")[1]
+    problem = actions_problem(("left", "right"), 3, None)
+    assert problem is not None
+    line = problem.split("`")[1]
     assert line == "actions: [a0, a1, a2]"
     path = tmp_path / "r.yaml"
     path.write_text(f"knowfn: 1\nname: r\n{line}\nrules:\n  - name: go\n    when: obs[1] > 0\n"
@@ -46,3 +45,19 @@ def test_play_says_the_paper_env_is_deterministic(capsys: Any) -> None:
     assert main(["play", "--env", "breakout", "--rules", "rules/breakout.yaml", "--episodes",
                  "1", "--max-steps", "20", "--sticky", "0.25"]) == 0
     assert "deterministic" not in capsys.readouterr().err
+
+
+def test_one_check_of_a_tutors_actions_against_its_env() -> None:
+    ale = ["NOOP", "FIRE", "RIGHT", "LEFT"]
+    assert actions_problem(ale, 4, ale) is None
+    assert actions_problem(["a", "b"], 2, None) is None  # a numbered env: the count only
+    swapped = actions_problem(["NOOP", "FIRE", "LEFT", "RIGHT"], 4, ale)
+    assert swapped is not None and "at its position" in swapped
+    assert swapped.endswith("write the rules' actions as [NOOP, FIRE, RIGHT, LEFT] (the env's "
+                            "names, in its order)")
+    fewer = actions_problem(["NOOP", "FIRE"], 4, ale)
+    assert fewer is not None and fewer.startswith("the tutor knows 2 actions ['NOOP', 'FIRE'], "
+                                                  "the env has 4 ['NOOP'")
+    assert "at its position" not in fewer  # (a count mismatch is not a reordering)
+    more = actions_problem(["a", "b", "c"], 2, None)
+    assert more is not None and "the env has 2 (numbered 0..1)" in more

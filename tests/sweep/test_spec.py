@@ -207,8 +207,8 @@ def test_rule_files_and_the_env_are_checked_before_any_run(tiny_spec: Path,
     text = tiny_spec.read_text().replace(str(ROOT / "rules" / "cartpole.yaml"), str(rules))
     tiny_spec.write_text(text)
     found = _validate(tiny_spec)
-    assert len(found) == 1 and "three.yaml declares actions ['left', 'right', 'up'], but " \
-        "CartPole-v1 has ['0', '1']" in found[0], found
+    assert len(found) == 1 and "three.yaml: the tutor knows 3 actions ['left', 'right', 'up'], " \
+        "the env has 2 (numbered 0..1)" in found[0], found
     bad = tmp_path / "bad.yaml"
     bad.write_text("knowfn: 1\nactions: [left, right]\nrules:\n  - name: r\n    when: obs[0] > 0\n"
                    "    prefer: jump\n")
