@@ -86,7 +86,17 @@ def _type_ok(value: Any, hint: Any) -> bool:
 
 def read_config(folder: runs.RunFolder) -> DQNConfig:
     """The run's DQNConfig from its config.json, each field's type checked (a RunError that
-    names the file and the field for an edited or damaged one)."""
+    names the file and the field for an edited or damaged one). An SB3 run's config is
+    SB3's keywords: refused as such, not as a list of unknown fields."""
+    info = folder.info() if folder.exists() else {}
+    algo = info.get("algo")
+    if algo not in (None, "dqn"):
+        cls = "TutoredMaskablePPO" if algo == "maskable-ppo" else "TutoredDQN"
+        raise RunError(f"{folder.file(runs.RUN_FILE)}: an --algo {algo} run "
+                       f"(Stable-Baselines3), not a knowfn DQN run: knowfn eval, scorecard and "
+                       f"train --resume read DQN runs (knowfn report and compare read both); "
+                       f"load its sb3_model.zip with knowfn.integrations.{cls}.load(path, "
+                       f"env=..., tutor=...), or train into another --out (--force replaces it)")
     data = folder.config_data()
     p = folder.file(CONFIG_FILE)
     hints = typing.get_type_hints(DQNConfig)

@@ -34,7 +34,7 @@ import numpy as np
 import numpy.typing as npt
 
 from agents.schedules import AgentState
-from knowfn.protocol import Advice, TutorProtocol, actions_problem, env_action_names
+from knowfn.protocol import Advice, TutorProtocol, actions_problem, env_action_names, tutor_problem
 
 
 @dataclass(slots=True)
@@ -199,13 +199,9 @@ def check_tutor(tutor: Any, env: Any, n_actions: int) -> None:
     means the env's LEFT (``knowfn play`` refuses the same mismatch)."""
     from agents.errors import EnvError
 
-    missing = [m for m in ("actions", "advise", "feedback") if not hasattr(tutor, m)]
-    if missing:
-        raise EnvError(f"tutor= takes a tutor (knowfn.Tutor, or any object with actions, "
-                       f"advise and feedback: knowfn.protocol.TutorProtocol); got "
-                       f"{type(tutor).__name__}, which has no {', '.join(missing)}. Build one "
-                       f"from rules or knowledge functions: knowfn.Tutor(knowfn.load_rules("
-                       f"path)) or knowfn.Tutor([fn, ...])")
+    problem = tutor_problem(tutor)
+    if problem is not None:
+        raise EnvError(problem)
     problem = actions_problem(tuple(tutor.actions), n_actions, env_action_names(env))
     if problem is not None:
         raise EnvError(problem)

@@ -122,6 +122,20 @@ def env_action_names(env: Any) -> tuple[str, ...] | None:
     return tuple(str(a) for a in meanings()) if callable(meanings) else None
 
 
+def tutor_problem(tutor: Any) -> str | None:
+    """Why ``tutor`` is not a tutor, or None: it lacks a member of :class:`TutorProtocol`
+    that agents call (``actions``, ``advise``, ``feedback``) — a RuleSet, a list of knowledge
+    functions or a path passed where a ``knowfn.Tutor`` belongs would otherwise fail at the
+    first step, deep inside the agent."""
+    missing = [m for m in ("actions", "advise", "feedback") if not hasattr(tutor, m)]
+    if not missing:
+        return None
+    return (f"tutor= takes a tutor (knowfn.Tutor, or any object with actions, advise and "
+            f"feedback: knowfn.protocol.TutorProtocol); got {type(tutor).__name__}, which has "
+            f"no {', '.join(missing)}. Build one from rules or knowledge functions: "
+            f"knowfn.Tutor(knowfn.load_rules(path)) or knowfn.Tutor([fn, ...])")
+
+
 def actions_problem(actions: Sequence[str], n_actions: int,
                     env_names: Sequence[str] | None) -> str | None:
     """Why a tutor's ``actions`` do not fit an env of ``n_actions`` actions, or None — the one

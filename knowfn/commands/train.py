@@ -209,7 +209,6 @@ def build_config(args: argparse.Namespace, resumed: RunFolder | None) -> DQNConf
 def _train_sb3(args: argparse.Namespace) -> int:
     """``--algo sb3-dqn|maskable-ppo``: :func:`knowfn.integrations.sb3.train` into the same
     run folder layout, so report, compare and the HTML report read it."""
-    import knowfn.envs
     from knowfn.errors import KnowfnError
 
     for flag, given in (("--preset", args.preset), ("--config", args.config),
@@ -222,19 +221,29 @@ def _train_sb3(args: argparse.Namespace) -> int:
         raise KnowfnError("give --rules FILE or --no-tutor")
     try:
         from knowfn.integrations import sb3
+        if args.algo == "maskable-ppo":
+            import sb3_contrib  # noqa: F401 - MaskablePPO's package, asked for here once
     except ImportError as exc:
-        raise KnowfnError(f"--algo {args.algo} needs Stable-Baselines3 ({exc}); "
-                          f"pip install 'knowfn[sb3]'") from None
+        raise KnowfnError(f"--algo {args.algo} needs Stable-Baselines3 and sb3-contrib "
+                          f"({exc}); pip install 'knowfn[sb3]'") from None
     seed = args.seed or 0
     env_kwargs = parse_kv(args.env_args, "--env-arg")
+    make_env(args.env, seed, env_kwargs, "--env-arg").close()  # refused here, in one line
 
     def make() -> Any:
-        return knowfn.envs.make(args.env, seed=seed, **env_kwargs)
+        return make_env(args.env, seed, env_kwargs, "--env-arg")
 
     make.__name__ = args.env  # the run folder records the env by this name
-    sb3.train(args.out, make, algo=args.algo, rules=args.rules, seed=seed,
-              steps=args.steps or 20_000, algo_kwargs=parse_kv(args.overrides, "--set"),
-              label=args.label, force=args.force, log=lambda m: print(m, file=sys.stderr))
+    try:
+        sb3.train(args.out, make, algo=args.algo, rules=args.rules, seed=seed,
+                  steps=args.steps or 20_000, algo_kwargs=parse_kv(args.overrides, "--set"),
+                  env_kwargs=env_kwargs, label=args.label, force=args.force,
+                  log=lambda m: print(m, file=sys.stderr))
+    except sb3.ModelError as exc:
+        model = "MaskablePPO" if args.algo == "maskable-ppo" else "DQN"
+        raise KnowfnError(f"--set: {exc}; with --algo {args.algo}, --set takes the keywords "
+                          f"of SB3's {model} constructor (e.g. --set learning_rate=1e-3) and "
+                          f"knowfn's tau_start/tau_end/tau_fraction") from None
     print(f"trained {args.out} with {args.algo}: knowfn report {args.out}")
     return 0
 

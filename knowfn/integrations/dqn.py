@@ -32,7 +32,7 @@ from stable_baselines3 import DQN
 from stable_baselines3.common.buffers import ReplayBuffer
 
 from knowfn.integrations.tau import TauSchedule, with_feedback
-from knowfn.integrations.vecadvice import VecAdvice
+from knowfn.integrations.vecadvice import VecAdvice, check_fits
 from knowfn.integrations.wrappers import KEY
 from knowfn.protocol import TutorProtocol
 
@@ -144,6 +144,8 @@ class TutoredDQN(DQN):
         self.knowfn_q: tuple[Any, npt.NDArray[np.float32]] | None = None
         kwargs.setdefault("replay_buffer_class", MaskedReplayBuffer)
         super().__init__(policy, env, **kwargs)
+        if tutor is not None and self.env is not None:
+            check_fits(tutor, self.env, type(self).__name__)
 
     @property
     def tutor_tau(self) -> float:

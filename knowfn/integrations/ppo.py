@@ -34,7 +34,7 @@ from sb3_contrib import MaskablePPO
 from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
 
 from knowfn.integrations.tau import TauSchedule, with_feedback
-from knowfn.integrations.vecadvice import VecAdvice
+from knowfn.integrations.vecadvice import VecAdvice, check_fits
 from knowfn.protocol import TutorProtocol
 
 
@@ -104,6 +104,8 @@ class TutoredMaskablePPO(MaskablePPO):
         self.feedback_starts = feedback_starts
         self.knowfn_vec: VecAdvice | None = None
         super().__init__(policy, env, **kwargs)
+        if tutor is not None and self.env is not None:
+            check_fits(tutor, self.env, type(self).__name__)
 
     @property
     def tutor_tau(self) -> float:

@@ -37,8 +37,8 @@ ALGOS = ("sb3-dqn", "maskable-ppo")
 MODEL_FILE = "sb3_model.zip"
 """The SB3 model in a run folder (SB3's zip format)."""
 
-__all__ = ["ALGOS", "MODEL_FILE", "MaskedReplayBuffer", "RunRecords", "TutorFeedback",
-           "TutoredDQN", "make_model", "train"]
+__all__ = ["ALGOS", "MODEL_FILE", "MaskedReplayBuffer", "ModelError", "RunRecords",
+           "TutorFeedback", "TutoredDQN", "make_model", "train"]
 
 
 def _now() -> str:
@@ -122,13 +122,35 @@ def _tutor_from(rules: str | Path | None, tutor: TutorProtocol | None, seed: int
         k.name, k.text, k.sha256)
 
 
-def _prepare(folder: runs.RunFolder, force: bool) -> None:
-    """Refuse to overwrite a run unless ``force`` (then discard it), after preflight."""
+class ModelError(ValueError):
+    """The SB3 model could not be built from the keywords and env given (an unknown or
+    ill-typed keyword, a tutor that does not fit the env); raised before the run folder is
+    written, so a previous run there is untouched."""
+
+
+def _build(algo: str, venv: Any, tutor: TutorProtocol | None, seed: int,
+           algo_kwargs: Mapping[str, Any]) -> Any:
+    """:func:`make_model`, its refusal as a :class:`ModelError` that names the keywords."""
+    try:
+        return make_model(algo, venv, tutor, seed, algo_kwargs)
+    except (TypeError, ValueError, AssertionError, KeyError) as exc:
+        shown = ", ".join(f"{k}={v!r}" for k, v in algo_kwargs.items()) or "no keywords"
+        why = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        raise ModelError(f"{algo}: the model could not be built with {shown} "
+                         f"({type(exc).__name__}: {why})") from exc
+
+
+def _refuse_existing(folder: runs.RunFolder, force: bool) -> None:
+    """Refuse to overwrite a run unless ``force``, after preflight; nothing is written."""
     folder.preflight()
+    if folder.exists() and not force:
+        raise runs.RunError(f"{folder.path} already holds a run; use force=True (--force) to "
+                            f"overwrite it (SB3 runs are not resumable)")
+
+
+def _discard(folder: runs.RunFolder) -> None:
+    """``force``: drop the previous run (only once the new model has been built)."""
     if folder.exists():
-        if not force:
-            raise runs.RunError(f"{folder.path} already holds a run; use force=True (--force) to "
-                                f"overwrite it (SB3 runs are not resumable)")
         folder.discard_previous_run()
         for name in (runs.METRICS_FILE, runs.TIMING_FILE):
             if folder.file(name).is_file():
@@ -149,7 +171,11 @@ def train(run_dir: str | Path, env: str | Callable[[], gym.Env[Any, Any]], *,
     ``rules``: a rule file or ``python:module`` source (its text is copied into the folder);
     ``tutor``: a ready tutor (with ``rules`` too, ``rules`` is only recorded). Neither: a plain
     SB3 DQN baseline. ``algo_kwargs`` go to the SB3 constructor (``learning_starts``,
-    ``tau_start``...). The env is wrapped as ``Monitor(ConstrainMask(env, tutor))``.
+    ``tau_start``...); a model they cannot build is a :class:`ModelError`, before anything is
+    written. ``env_kwargs`` with a function: recorded in run.json only (what the function
+    builds the env with, for ``knowfn scorecard`` and the report). The env is wrapped as
+    ``Monitor(ConstrainMask(env, tutor))``. An interrupted or failed run keeps what it
+    learned: the model so far and the tutor's report are saved, run.json says why it ended.
     """
     if algo not in ALGOS:
         raise ValueError(f"unknown algo {algo!r}; expected one of {', '.join(ALGOS)}")
@@ -158,14 +184,15 @@ def train(run_dir: str | Path, env: str | Callable[[], gym.Env[Any, Any]], *,
     folder = runs.RunFolder(run_dir)
     folder.lock()
     try:
-        _prepare(folder, force)
+        _refuse_existing(folder, force)
 
         def make() -> gym.Env[Any, Any]:
             e = gym.make(env, **dict(env_kwargs or {})) if isinstance(env, str) else env()
             return Monitor(ConstrainMask(e, tutor) if tutor is not None else e)
 
         venv = DummyVecEnv([make])
-        model = make_model(algo, venv, tutor, seed, dict(algo_kwargs or {}))
+        model = _build(algo, venv, tutor, seed, dict(algo_kwargs or {}))
+        _discard(folder)
         config = {"algo": algo, "total_steps": steps, "seed": seed, "log_interval": log_interval,
                   **{k: v for k, v in (algo_kwargs or {}).items()
                      if isinstance(v, (int, float, str, bool, type(None)))}}
@@ -209,17 +236,42 @@ def _learn(folder: runs.RunFolder, model: Any, tutor: TutorProtocol | None, step
             model.learn(steps, callback=records)
         finally:
             writer.close()
-        if tutor is not None:
-            folder.write_report(tutor.report())
-        model.save(str(folder.file(MODEL_FILE)))
+        _save(folder, model, tutor)
         info.update(status="finished", steps_done=int(model.num_timesteps), updated=_now())
         folder.write_info(info)
         log(f"{folder.path}: {model.num_timesteps:,} steps, {records.episodes} episodes")
-    except KeyboardInterrupt:
-        info.update(status="interrupted", steps_done=int(model.num_timesteps), updated=_now())
+    except BaseException as exc:
+        stopped = isinstance(exc, KeyboardInterrupt)
+        info.update(status="interrupted" if stopped else "failed",
+                    steps_done=int(model.num_timesteps), updated=_now())
+        if not stopped:
+            info["error"] = f"{type(exc).__name__}: {exc}"
+        if isinstance(exc, Exception) or stopped:  # (not on SystemExit or the like)
+            kept = _save(folder, model, tutor, partial=True)
+            if kept:
+                info["kept"] = kept
+                log(f"{folder.path}: {info['status']} at {model.num_timesteps:,} steps; kept "
+                    f"{', '.join(kept)} (SB3 runs are not resumable)")
         folder.write_info(info)
         raise
-    except Exception as exc:
-        info.update(status="failed", error=f"{type(exc).__name__}: {exc}", updated=_now())
-        folder.write_info(info)
-        raise
+
+
+def _save(folder: runs.RunFolder, model: Any, tutor: TutorProtocol | None,
+          partial: bool = False) -> list[str]:
+    """The tutor's report and the model into the folder; what was written. ``partial``
+    (after an interruption or a failure): each save is tried on its own, and one that
+    fails is skipped rather than hiding the error that ended the run."""
+    saves: list[tuple[str, Callable[[], None]]] = [
+        ("sb3_model.zip", lambda: model.save(str(folder.file(MODEL_FILE))))]
+    if tutor is not None:
+        saves.insert(0, ("the tutor's report", lambda: folder.write_report(tutor.report())))
+    kept: list[str] = []
+    for what, save in saves:
+        try:
+            save()
+        except Exception:
+            if not partial:
+                raise
+            continue  # (the run's own error is the one to raise)
+        kept.append(what)
+    return kept

@@ -33,7 +33,7 @@ import gymnasium as gym
 import numpy as np
 import numpy.typing as npt
 
-from knowfn.protocol import Advice, TutorProtocol, actions_problem, env_action_names
+from knowfn.protocol import Advice, TutorProtocol, actions_problem, env_action_names, tutor_problem
 
 KEY = "knowfn"
 """The ``info`` key that holds the advice for the state returned with it."""
@@ -63,6 +63,9 @@ class TutorAdvice(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructorAr
         # (check_env does), with the same tutor object
         gym.utils.RecordConstructorArgs.__init__(self, tutor=tutor)
         gym.Wrapper.__init__(self, env)
+        problem = tutor_problem(tutor)
+        if problem is not None:
+            raise TypeError(f"{type(self).__name__}: {problem}")
         space = env.action_space
         n = len(tutor.actions)
         if not isinstance(space, gym.spaces.Discrete):

@@ -91,3 +91,38 @@ def test_tutored_dqn_triples_the_plain_dqn_over_the_first_4000_steps() -> None:
     mean_t, mean_p = np.mean(tutored.get_episode_rewards()), np.mean(plain.get_episode_rewards())
     assert rec.violations == 0 and rec.binding > 100
     assert mean_t >= 3 * mean_p, (mean_t, mean_p)
+
+
+def test_a_tutor_that_does_not_fit_the_env_is_refused_when_the_model_is_built() -> None:
+    import knowfn
+    from knowfn.integrations.ppo import TutoredMaskablePPO
+
+    @knowfn.guide(actions=["a", "b", "c"])
+    def three(obs: object) -> str:
+        return "a"
+
+    with pytest.raises(ValueError, match=r"TutoredDQN: the tutor knows 3 actions.*has 2"):
+        TutoredDQN("MlpPolicy", gym.make("CartPole-v1"), tutor=knowfn.Tutor([three]), **SMALL)
+    with pytest.raises(ValueError, match="TutoredMaskablePPO: the tutor knows 3 actions"):
+        TutoredMaskablePPO("MlpPolicy", gym.make("CartPole-v1"), tutor=knowfn.Tutor([three]))
+    rules = knowfn.load_rules("rules/cartpole.yaml")
+    with pytest.raises(TypeError, match=r"got RuleSet.*knowfn.Tutor\(knowfn.load_rules"):
+        TutoredDQN("MlpPolicy", gym.make("CartPole-v1"), tutor=rules, **SMALL)
+
+
+def test_a_tutor_naming_the_envs_actions_in_another_order_is_refused() -> None:
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    import knowfn
+
+    class Named(gym.Wrapper):  # type: ignore[type-arg]
+        def get_action_meanings(self) -> list[str]:
+            return ["LEFT", "RIGHT"]
+
+    @knowfn.guide(actions=["RIGHT", "LEFT"])
+    def lean(obs: object) -> str:
+        return "LEFT"
+
+    venv = DummyVecEnv([lambda: Named(gym.make("CartPole-v1"))])
+    with pytest.raises(ValueError, match=r"not the env's \['LEFT', 'RIGHT'\]"):
+        TutoredDQN("MlpPolicy", venv, tutor=knowfn.Tutor([lean]), **SMALL)

@@ -68,3 +68,49 @@ def test_the_readme_lines_run_as_written(monkeypatch: pytest.MonkeyPatch,
     exec(compile(block.group(1), "docs/integrations.md", "exec"), {})
     out = capsys.readouterr().out
     assert "push_under" in out and "agree%" in out
+
+
+def test_a_model_that_cannot_be_built_leaves_the_previous_run_untouched(tmp_path: Path
+                                                                         ) -> None:
+    out = _train(tmp_path, "r", algo="sb3-dqn", algo_kwargs=SMALL_DQN, rules=RULES)
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    with pytest.raises(sb3.ModelError, match=r"could not be built with .*nosuch=1"):
+        _train(tmp_path, "r", algo="sb3-dqn", algo_kwargs={"nosuch": 1}, force=True)
+    after = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    assert after == before  # (--force discards the old run only once the new model exists)
+
+
+class _StopAt:
+    """An env factory whose env raises KeyboardInterrupt (a Ctrl-C) at step ``at``."""
+
+    __name__ = "CartPole-v1"
+
+    def __init__(self, at: int) -> None:
+        self.at, self.steps = at, 0
+
+    def __call__(self) -> Any:
+        import gymnasium as gym
+
+        outer = self
+
+        class Stop(gym.Wrapper[Any, Any, Any, Any]):
+            def step(self, action: Any) -> Any:
+                outer.steps += 1
+                if outer.steps == outer.at:
+                    raise KeyboardInterrupt
+                return self.env.step(action)
+
+        return Stop(gym.make("CartPole-v1"))
+
+
+def test_an_interrupted_sb3_run_keeps_its_model_and_report(tmp_path: Path) -> None:
+    out = tmp_path / "r"
+    with pytest.raises(KeyboardInterrupt):
+        sb3.train(out, _StopAt(450), rules=RULES, steps=600, algo_kwargs=SMALL_DQN,
+                  log=lambda _: None)
+    info = runs.RunFolder(out).info()
+    assert info["status"] == "interrupted" and info["steps_done"] >= 400
+    assert info["kept"] == ["the tutor's report", sb3.MODEL_FILE]
+    assert (out / sb3.MODEL_FILE).is_file() and (out / runs.REPORT_JSON).is_file()
+    model = sb3.TutoredDQN.load(str(out / sb3.MODEL_FILE))
+    assert model.num_timesteps == info["steps_done"]

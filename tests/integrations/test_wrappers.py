@@ -152,3 +152,10 @@ def test_the_wrappers_import_neither_sb3_nor_torch() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+def test_a_rule_set_or_none_is_not_a_tutor() -> None:
+    with pytest.raises(TypeError, match=r"TutorAdvice: tutor= takes a tutor.*got RuleSet"):
+        TutorAdvice(gym.make("CartPole-v1"), knowfn.load_rules("rules/cartpole.yaml"))  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match=r"got NoneType, which has no actions, advise, feedback"):
+        TutorAdvice(gym.make("CartPole-v1"), None)  # type: ignore[arg-type]
