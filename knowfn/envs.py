@@ -26,7 +26,12 @@ def make(name: str, *, seed: int | None = None, **kwargs: Any) -> Any:
 
     base, sep, arg = name.partition(":")
     if sep and base.lower() in ARGUMENTS and arg:
-        kwargs = {ARGUMENTS[base.lower()]: arg, **kwargs}
+        key = ARGUMENTS[base.lower()]
+        if key in kwargs and kwargs[key] != arg:  # (which one was meant? say so, not guess)
+            raise KnowfnError(f"--env {name} names the {key} {arg!r}, and the env's keywords "
+                              f"(--env-arg) say {key}={kwargs[key]!r}; give it once: --env "
+                              f"{base}:{kwargs[key]}, or drop the keyword")
+        kwargs = {**kwargs, key: arg}
         name = base
     target = FACTORIES.get(name.lower())
     if target is not None:

@@ -37,3 +37,14 @@ def test_a_backend_imported_inside_the_factory_names_its_extra(
     monkeypatch.setattr(envs_breakout, "make_env", factory)
     with pytest.raises(KnowfnError, match=r"needs the 'cv2' package.*knowfn\[atari\]"):
         envs.make("breakout")
+
+
+def test_a_scenario_in_the_name_and_in_the_keywords_must_agree() -> None:
+    with pytest.raises(KnowfnError, match=r"names the scenario 'train-mix', and the env's "
+                                          r"keywords \(--env-arg\) say scenario='eval-flash'"):
+        envs.make("autoscale:train-mix", seed=0, scenario="eval-flash")
+    import numpy as np
+
+    same = envs.make("autoscale:eval-flash", seed=0, scenario="eval-flash")  # agreeing: fine
+    plain = envs.make("autoscale:eval-flash", seed=0)
+    assert np.array_equal(same.reset(seed=3)[0], plain.reset(seed=3)[0])
