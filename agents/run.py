@@ -211,6 +211,11 @@ def _resume(folder: RunFolder, spec: TrainSpec, agent: DQN
     if not folder.exists():
         if spec.resume:
             raise RunError(f"{folder.path}: nothing to resume (not a run folder)")
+        strays = folder.strays()
+        if strays and not spec.force:
+            raise RunError(f"{folder.path} holds {', '.join(strays)} but no {RUN_FILE} (a run "
+                           f"whose {RUN_FILE} was lost, or files of your own): training would "
+                           f"overwrite them. Give another --out, or --force to overwrite them")
         return "new", {}, []
     old = folder.info()
     recorded = runs.with_new_fields(old.get("settings") or {}, DQNConfig().to_dict(), spec.log)
@@ -229,6 +234,12 @@ def _resume(folder: RunFolder, spec: TrainSpec, agent: DQN
                        f"{old.get('steps_done', '?')} steps); use --force to overwrite")
     if spec.resume:
         raise RunError(f"{folder.path}: nothing to resume (no {CHECKPOINT_FILE})")
+    done, status = old.get("steps_done") or 0, old.get("status")
+    if done > 0 or status == "finished":  # (steps_done moves only at checkpoints)
+        raise RunError(f"{folder.path}: {RUN_FILE} records a {status} run of {done:,} steps, "
+                       f"but its {CHECKPOINT_FILE} is missing (deleted or moved?); put it back "
+                       f"to resume, or --force to retrain from scratch (its metrics and "
+                       f"report would be replaced)")
     return "new", {}, []  # the same run, killed before its first checkpoint: start over
 
 
@@ -379,8 +390,13 @@ def _learn(folder: RunFolder, spec: TrainSpec, agent: DQN,
     except KeyboardInterrupt:
         info.update(status="interrupted", updated=_now())
         folder.write_info(info)
-        log(f"interrupted at step {agent.step:,}; the checkpoint at step "
-            f"{info['steps_done']:,} is kept — run the same command again to resume")
+        if folder.has_checkpoint():
+            log(f"interrupted at step {agent.step:,}; the checkpoint at step "
+                f"{info['steps_done']:,} is kept — run the same command again to resume")
+        else:
+            log(f"interrupted at step {agent.step:,}, before the first checkpoint (due at "
+                f"step {next_ckpt:,}: --set checkpoint_interval=N saves more often); "
+                f"running the same command again starts over")
         raise
     except Exception as exc:
         _mark_failed(folder, info, exc, log)
@@ -409,8 +425,9 @@ def _mark_failed(folder: runs.RunFolder, info: dict[str, Any], exc: Exception,
     except (OSError, RunError) as write_exc:
         log(f"training failed ({error}) and run.json could not record it ({write_exc})")
         return
-    log(f"training failed: {error}; {folder.path} is marked failed (its checkpoint at step "
-        f"{info['steps_done']:,} is kept)")
+    kept = (f"its checkpoint at step {info['steps_done']:,} is kept" if folder.has_checkpoint()
+            else "it had no checkpoint yet")
+    log(f"training failed: {error}; {folder.path} is marked failed ({kept})")
 
 
 def _default_label(env_name: str, rules: RulesInfo | None, tutor: Any) -> str:

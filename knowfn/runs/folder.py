@@ -185,6 +185,15 @@ class RunFolder:
     def exists(self) -> bool:
         return self.file(RUN_FILE).is_file()
 
+    def strays(self) -> list[str]:
+        """The run-folder names present in a folder without run.json: a run whose run.json
+        was lost, or a folder of someone's own files; a new run would overwrite them, so
+        training refuses them unless told to (``--force``)."""
+        if self.exists() or not self.path.is_dir():
+            return []
+        return [n for n in OWNED if n != RUN_FILE and (self.file(n).exists()
+                                                       or self.file(n).is_symlink())]
+
     # --- run.json, config.json, the other whole files ------------------------------------
     def info(self) -> dict[str, Any]:
         """run.json, its field types checked; a "running" status that no process backs (no

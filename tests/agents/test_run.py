@@ -280,3 +280,45 @@ def test_train_with_a_spec_is_train_with_keywords(tmp_path: Path) -> None:
     with pytest.raises(TypeError):
         train(tmp_path / "x", gym.make("CartPole-v1"), CFG, tutor=None,
               env_name="CartPole-v1", no_such_option=True)
+
+
+def test_ctrl_c_before_the_first_checkpoint_says_none_is_kept(tmp_path: Path) -> None:
+    lines: list[str] = []
+    env = _InterruptAt(gym.make("CartPole-v1"), at=200, value=0.0)
+    with pytest.raises(KeyboardInterrupt):
+        train(tmp_path / "r", env, CFG, tutor=None, env_name="CartPole-v1", progress=False,
+              log=lines.append)
+    assert not RunFolder(tmp_path / "r").has_checkpoint()
+    assert any("before the first checkpoint (due at step 400" in m and "starts over" in m
+               for m in lines), lines
+    assert not any("is kept" in m for m in lines)
+
+
+def test_a_run_whose_checkpoint_or_run_json_is_gone_is_not_silently_retrained(
+        tmp_path: Path) -> None:
+    short = DQNConfig(**{**CFG.to_dict(), "total_steps": 500})
+    out = tmp_path / "r"
+    train(out, gym.make("CartPole-v1"), short, tutor=None, env_name="CartPole-v1",
+          progress=False, log=lambda m: None)
+    metrics = (out / "metrics.jsonl").read_bytes()
+    (out / "checkpoint.pt").unlink()
+    with pytest.raises(RunError, match=r"records a finished run of 500 steps, but its "
+                                       r"checkpoint.pt is missing.*--force"):
+        train(out, gym.make("CartPole-v1"), short, tutor=None, env_name="CartPole-v1",
+              progress=False, log=lambda m: None)
+    assert (out / "metrics.jsonl").read_bytes() == metrics  # nothing was replaced
+    (out / "run.json").unlink()
+    with pytest.raises(RunError, match=r"holds config.json, metrics.jsonl.* but no run.json"):
+        train(out, gym.make("CartPole-v1"), short, tutor=None, env_name="CartPole-v1",
+              progress=False, log=lambda m: None)
+    assert (out / "metrics.jsonl").read_bytes() == metrics
+    mine = tmp_path / "mine"  # a folder of someone's own files that happen to share a name
+    mine.mkdir()
+    (mine / "report.md").write_text("# my notes\n")
+    with pytest.raises(RunError, match=r"holds report.md but no run.json"):
+        train(mine, gym.make("CartPole-v1"), short, tutor=None, env_name="CartPole-v1",
+              progress=False, log=lambda m: None)
+    assert (mine / "report.md").read_text() == "# my notes\n"
+    train(mine, gym.make("CartPole-v1"), short, tutor=None, env_name="CartPole-v1",
+          progress=False, log=lambda m: None, force=True)  # told to: overwritten
+    assert RunFolder(mine).info()["status"] == "finished"

@@ -114,3 +114,11 @@ def test_an_interrupted_sb3_run_keeps_its_model_and_report(tmp_path: Path) -> No
     assert (out / sb3.MODEL_FILE).is_file() and (out / runs.REPORT_JSON).is_file()
     model = sb3.TutoredDQN.load(str(out / sb3.MODEL_FILE))
     assert model.num_timesteps == info["steps_done"]
+
+
+def test_a_folder_of_files_but_no_run_json_is_not_overwritten(tmp_path: Path) -> None:
+    (tmp_path / "r").mkdir()
+    (tmp_path / "r" / "config.json").write_text('{"mine": 1}')
+    with pytest.raises(runs.RunError, match=r"holds config.json but no run.json"):
+        _train(tmp_path, "r", algo="sb3-dqn")
+    assert (tmp_path / "r" / "config.json").read_text() == '{"mine": 1}'
