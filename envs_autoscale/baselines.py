@@ -26,6 +26,7 @@ so this is the one departure, and it is the env's, not the algorithm's.
 from __future__ import annotations
 
 import math
+import numbers
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -33,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from envs_autoscale.checks import count, non_empty, real
 from envs_autoscale.env import DELTAS
 
 Policy = Callable[[Any, Mapping[str, Any]], int]
@@ -77,6 +79,19 @@ class HPA:
     window: int = 10
     name: str = "hpa"
     _history: deque[int] = field(default_factory=deque, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        # ratio = utilisation / target: a target of 0 divides by zero, NaN never scales, and
+        # a negative or above-1 one (utilisation is a fraction of the CPU request, at most 1
+        # here) always scales down to the minimum; calibrate_hpa's grid is 0.30..0.95.
+        if isinstance(self.target, bool) or not isinstance(self.target, numbers.Real) \
+                or not 0 < self.target <= 1:
+            raise ValueError(f"HPA: target is the CPU utilisation to hold, a fraction in "
+                             f"(0, 1] (0.6 for 60%), got {self.target!r}")
+        self.tolerance = real("HPA: tolerance", self.tolerance,
+                              what="how far utilisation/target may stray from 1 unscaled")
+        self.window = count("HPA: window", self.window, low=0,
+                            what="scale-down stabilisation, intervals")
 
     def reset(self) -> None:
         self._history.clear()
@@ -219,7 +234,9 @@ def evaluate_policy(policy: Policy, scenarios: Iterable[str], seeds: Iterable[in
     """``policy`` on each scenario × seed (one episode each): a :class:`Table`."""
     from envs_autoscale import make_env
 
-    seeds = list(seeds)
+    scenarios, seeds = list(scenarios), list(seeds)
+    non_empty("evaluate_policy", "scenarios", scenarios, "['eval-steady']")
+    non_empty("evaluate_policy", "seeds", seeds, "range(3)")
     rows = []
     for sc in scenarios:
         env = make_env(sc, **env_options)
@@ -240,7 +257,10 @@ def calibrate_hpa(scenarios: Iterable[str], seeds: Iterable[int], *,
     SLO-violation percentage is at most ``max_violation_pct``; if no target meets the bound,
     the one with the fewest violations. Returns the HPA and every target's table.
     """
-    scenarios, seeds = list(scenarios), list(seeds)
+    scenarios, seeds, targets = list(scenarios), list(seeds), list(targets)
+    non_empty("calibrate_hpa", "scenarios", scenarios, "TRAIN")
+    non_empty("calibrate_hpa", "seeds", seeds, "range(2)")
+    non_empty("calibrate_hpa", "targets", targets, "(0.4, 0.5, 0.6)")
     tables, best, best_key = [], None, None
     for t in targets:
         table = evaluate_policy(HPA(target=float(t)), scenarios, seeds,
@@ -251,5 +271,5 @@ def calibrate_hpa(scenarios: Iterable[str], seeds: Iterable[int], *,
         key = (0, cost) if viol <= max_violation_pct else (1, viol)
         if best_key is None or key < best_key:
             best, best_key = float(t), key
-    assert best is not None, "calibrate_hpa needs at least one target"
+    assert best is not None  # (targets is not empty)
     return HPA(target=best, name=f"hpa-calibrated@{best:.2f}"), tables

@@ -23,7 +23,11 @@ Observation (float32, :data:`OBS_NAMES` in this order):
                      (rate − previous rate) / previous rate              [-1, 1] (clipped)
 
 ``reset()`` shows the interval before the episode (served by the initial replicas, by default
-enough for 70% utilisation at the first rate), and its backlog carries into the first step.
+enough for 70% utilisation at the first rate, clipped to [min_replicas, max_replicas]; an
+``initial`` given outside those bounds is refused), and its backlog carries into the first step.
+An action is what the ``Discrete(5)`` action space contains (an int or a numpy integer: a
+float, even 3.0, a bool or a string is refused rather than truncated); a step after the episode
+ended (``truncated``) is refused with ``gymnasium.error.ResetNeeded``: call ``reset()``.
 
 Reward: −``reward_scale`` × (``replica_cost`` × (ready + starting) + ``slo_penalty`` ×
 [p95 > SLO]); defaults 0.01 × (1 per replica-interval + 1,000 per SLO-violating interval).
@@ -61,6 +65,7 @@ import numpy as np
 import numpy.typing as npt
 from gymnasium import spaces
 
+from envs_autoscale.checks import count, real
 from envs_autoscale.model import step_one
 from envs_autoscale.traces import DT, Trace
 
@@ -87,24 +92,46 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
                  safe_utilisation: float = 0.9, dt: float = DT,
                  reward_scale: float = 0.01) -> None:
         """``traces`` is a :class:`Trace` (every episode replays it) or a callable
-        ``seed -> Trace`` (each episode draws the next seed's trace)."""
+        ``seed -> Trace`` (each episode draws the next seed's trace).
+
+        Every option is checked here, naming it (:mod:`envs_autoscale.checks`): replica
+        counts and ``startup`` are whole numbers (``4.0`` is 4; ``4.7`` and ``True`` are
+        refused, not truncated), ``mu``, ``slo``, ``dt`` and ``reward_scale`` finite and
+        > 0, ``replica_cost`` and ``slo_penalty`` finite and >= 0 (a negative price would
+        reward what it should cost). ``initial`` (the replicas the episode starts with) must
+        lie in [min_replicas, max_replicas]; only the default, sized for 70% utilisation at
+        the first rate, is clipped to those bounds."""
+        min_replicas = count("min_replicas", min_replicas, low=1,
+                             what="the fewest replicas the service may run")
+        max_replicas = count("max_replicas", max_replicas, low=1,
+                             what="the most replicas the service may run")
         if not 1 <= min_replicas <= max_replicas:
             raise ValueError(f"need 1 <= min_replicas <= max_replicas, got {min_replicas} and "
                              f"{max_replicas}")
         if not (math.isfinite(reward_scale) and reward_scale > 0):
             raise ValueError(f"reward_scale must be a positive number, got {reward_scale}")
-        if startup < 0 or mu <= 0 or slo <= 0 or dt <= 0:
-            raise ValueError(f"startup >= 0, mu > 0, slo > 0, dt > 0 expected; got startup="
-                             f"{startup}, mu={mu}, slo={slo}, dt={dt}")
-        if not 0 < safe_utilisation <= 1:
+        startup = count("startup", startup, low=0,
+                        what="intervals before a new replica serves")
+        mu = real("mu", mu, positive=True, what="requests/s one replica serves")
+        slo = real("slo", slo, positive=True, what="the p95 latency objective, seconds")
+        dt = real("dt", dt, positive=True, what="seconds per control interval")
+        replica_cost = real("replica_cost", replica_cost,
+                            what="the cost of one replica for one interval")
+        slo_penalty = real("slo_penalty", slo_penalty,
+                           what="the cost of one SLO-violating interval")
+        if isinstance(safe_utilisation, bool) or not 0 < safe_utilisation <= 1:
             raise ValueError(f"safe_utilisation is the utilisation a replica may safely run at "
                              f"(what 'needed' and unsafe scale-downs are sized by), in (0, 1]; "
                              f"got {safe_utilisation}")
+        if initial is not None:  # (not clipped: a start outside the bounds is a typo)
+            initial = count("initial", initial, low=min_replicas, high=max_replicas,
+                            what="the replicas the episode starts with, from min_replicas to "
+                                 "max_replicas; None: enough for 70% utilisation")
         self.traces = traces
-        self.mu, self.slo, self.startup, self.dt = float(mu), float(slo), int(startup), float(dt)
-        self.min_replicas, self.max_replicas = int(min_replicas), int(max_replicas)
+        self.mu, self.slo, self.startup, self.dt = mu, slo, startup, dt
+        self.min_replicas, self.max_replicas = min_replicas, max_replicas
         self.initial = initial
-        self.replica_cost, self.slo_penalty = float(replica_cost), float(slo_penalty)
+        self.replica_cost, self.slo_penalty = replica_cost, slo_penalty
         self.safe_utilisation = float(safe_utilisation)
         self.reward_scale = float(reward_scale)
         self._hour_len = max(1, round(HOUR_S / self.dt))  # intervals in hour_rate's window
@@ -131,13 +158,16 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
 
     def step(self, action: int) -> tuple[npt.NDArray[np.float32], float, bool, bool,
                                          dict[str, Any]]:
-        try:
-            delta = DELTAS[int(action)]
-        except (IndexError, TypeError, ValueError):
-            raise ValueError(f"autoscale actions are 0..4 ({', '.join(ACTIONS)}), got "
-                             f"{action!r}") from None
-        if int(action) < 0:
-            raise ValueError(f"autoscale actions are 0..4 ({', '.join(ACTIONS)}), got {action}")
+        if type(action) is int or isinstance(action, np.integer):  # (the hot path: one check)
+            if not 0 <= action < len(DELTAS):
+                raise ValueError(self._bad_action(action))
+        elif isinstance(action, bool) or not self.action_space.contains(action):
+            raise ValueError(self._bad_action(action))
+        if self._t >= len(self._rates):  # (the last step returned truncated)
+            raise gym.error.ResetNeeded(
+                f"the episode is over: the trace's {len(self._rates)} intervals are played "
+                f"(the last step returned truncated=True); call reset() before step()")
+        delta = DELTAS[int(action)]
         total = self._ready + sum(self._pending)
         target = min(self.max_replicas, max(self.min_replicas, total + delta))
         out_of_bounds = target != total + delta
@@ -158,6 +188,25 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
                     delta=applied)
         truncated = self._t >= len(self._rates)
         return self._obs(), -self.reward_scale * (cost + penalty), False, bool(truncated), info
+
+    def _bad_action(self, action: Any) -> str:
+        """What :meth:`step` says of an action its :class:`~gymnasium.spaces.Discrete` space
+        does not contain (the same test as ``action_space.contains``, bools refused as well: a
+        float is not an index even when integral, so ``2.7`` is not silently ``hold``)."""
+        shown = f"{action!r} ({type(action).__name__})"
+        hint = ""
+        if isinstance(action, float | np.floating):
+            hint = "; a float is not an action index: pass int(...) of the index you meant"
+        elif isinstance(action, str):
+            hint = (f"; a name is not an action: pass ACTIONS.index({action!r}) = "
+                    f"{ACTIONS.index(action)}" if action in ACTIONS else
+                    "; a string is not an action: pass the index as an int")
+        elif isinstance(action, bool):
+            hint = "; a bool is not an action index: pass an int"
+        elif isinstance(action, np.ndarray) and action.size == 1:
+            hint = "; an array is not an action: pass the one index it holds, int(a.item())"
+        return (f"autoscale actions are {self.action_space}: an int or numpy integer "
+                f"0..{len(ACTIONS) - 1} ({', '.join(ACTIONS)}), got {shown}{hint}")
 
     # -- state --------------------------------------------------------------------------
     def _trace(self, seed: int) -> Trace:

@@ -326,6 +326,9 @@ def score(policies: Sequence[Entry], scenarios: Iterable[str], seeds: Iterable[i
         raise KnowfnError("nothing to score: name a run folder, --rules FILE or --baselines")
     if not seeds:
         raise KnowfnError("--seeds: at least one seed")
+    if not scenarios:  # (else every summary row would be the mean of nothing: NaN)
+        raise KnowfnError("--scenarios: no scenario to play on; name at least one (held-out, "
+                          "train, scenario names or CSV trace files)")
     names = [e.name for e in policies]
     if len(set(names)) != len(names):
         twice = sorted({n for n in names if names.count(n) > 1})

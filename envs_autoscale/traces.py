@@ -7,15 +7,18 @@ process in log space), as real request rates are: they wander, they don't jump w
 style from one 30 s interval to the next.
 
 :func:`read_csv` replays a user's own trace: rows ``timestamp,requests`` (a header row first),
-timestamps in seconds (any number) or ISO 8601, each row the requests that arrived since that
-timestamp; rows are binned onto the control interval and can be scaled. Every bad row is an
-error naming ``FILE:LINE``, what was expected, what came, and the fix.
+timestamps in seconds (from 0 or the Unix epoch) or ISO 8601 (UTC unless it has an offset),
+each row the requests that arrived since that timestamp; rows are binned onto the control
+interval and can be scaled. Every bad row is an error naming ``FILE:LINE``, what was expected,
+what came, and the fix; so are the signs of milliseconds read as seconds (a timestamp past
+the year 9999, rows more than 6 hours apart, a trace longer than a year).
 """
 
 from __future__ import annotations
 
 import csv
 import math
+from array import array
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -120,16 +123,85 @@ class UnknownScenario(KnowfnError, KeyError):
         return str(self.args[0])
 
 
-def _timestamp(text: str, where: str) -> float:
+MIN_TIMESTAMP = -62_135_596_800.0
+"""The earliest timestamp a CSV row may have: 0001-01-01T00:00:00 UTC, in seconds."""
+MAX_TIMESTAMP = 253_402_300_799.0
+"""The latest timestamp a CSV row may have: 9999-12-31T23:59:59 UTC, in seconds (a
+millisecond Unix time such as 1700000000000 lies far beyond it)."""
+MAX_GAP_S = 6 * 3600.0
+"""The most seconds between consecutive CSV rows (6 hours). A longer gap is far more often a
+unit or typing error — milliseconds counted from 0 (0, 30000, ...) are 8.3 hours apart — than
+a real quiet period; a real one is written as rows with 0 requests, which bins the same."""
+MAX_INTERVALS = 366 * DAY
+"""The most intervals a CSV trace may bin into (1,054,080: a year of 30 s intervals, 8 MB of
+rates); more is a unit error (milliseconds read as seconds) far more often than a trace."""
+
+
+def _timestamp(text: str, where: str) -> tuple[float, bool]:
+    """The row's time in seconds, and whether it was written as a number (not ISO 8601)."""
     try:
-        return float(text)
+        ts, numeric = float(text), True
     except ValueError:
-        pass
-    try:
-        return datetime.fromisoformat(text).timestamp()
-    except ValueError:
-        raise TraceError(f"{where}: timestamp {text!r} is neither a number of seconds nor an "
-                         f"ISO 8601 time (2026-01-31T12:00:00); fix that row") from None
+        try:
+            when = datetime.fromisoformat(text)
+        except ValueError:
+            raise TraceError(f"{where}: timestamp {text!r} is neither a number of seconds nor "
+                             f"an ISO 8601 time (2026-01-31T12:00:00); fix that row") from None
+        if when.tzinfo is None:  # naive: UTC, as start_hour is (not the machine's local time)
+            when = when.replace(tzinfo=UTC)
+        ts, numeric = when.timestamp(), False
+    if not math.isfinite(ts):
+        raise TraceError(f"{where}: timestamp {text!r} is not a finite number; timestamps are "
+                         f"seconds (from 0 or the Unix epoch) or ISO 8601 times; fix that row")
+    if not MIN_TIMESTAMP <= ts <= MAX_TIMESTAMP:
+        hint = "fix that row"
+        if MIN_TIMESTAMP <= ts / 1000 <= MAX_TIMESTAMP:
+            hint = (f"it looks like milliseconds since the Unix epoch ("
+                    f"{_utc(ts / 1000)}): divide the timestamps by 1000")
+        raise TraceError(f"{where}: timestamp {text} is out of range: timestamps are seconds, "
+                         f"from {MIN_TIMESTAMP:.0f} to {MAX_TIMESTAMP:.0f} (the years 1 to "
+                         f"9999); {hint}")
+    return ts, numeric
+
+
+def _utc(ts: float) -> str:
+    return datetime.fromtimestamp(ts, tz=UTC).strftime("%Y-%m-%dT%H:%M:%S UTC")
+
+
+def _duration(seconds: float) -> str:
+    """``8.3 hours``, ``19.7 days``, ``53.9 years``."""
+    hours = seconds / 3600
+    if hours < 48:
+        return f"{hours:.1f} hours"
+    return f"{hours / 24:,.1f} days" if hours < 24 * 730 else f"{hours / 24 / 365.25:,.1f} years"
+
+
+def _gap_error(where: str, text: str, ts: float, prev: float, numeric: bool) -> TraceError:
+    """A row more than :data:`MAX_GAP_S` after the previous one: the likely unit error."""
+    gap = ts - prev
+    if numeric and gap / 1000 <= MAX_GAP_S:
+        hint = "; if the timestamps are milliseconds, divide them by 1000"
+    elif numeric and prev < 1e9 <= ts:
+        hint = (f"; this row looks like Unix time ({_utc(ts)}) after rows counted from 0: use "
+                f"one time base in the file")
+    else:
+        hint = ""
+    return TraceError(f"{where}: timestamp {text} is {gap:,.0f} s ({_duration(gap)}) after the "
+                      f"previous row's; rows more than {MAX_GAP_S / 3600:g} hours apart are "
+                      f"refused as a likely unit or typing error (timestamps are seconds, not "
+                      f"milliseconds){hint}; if the service really had no requests that long, "
+                      f"add rows with 0 requests at most {MAX_GAP_S / 3600:g} hours apart")
+
+
+def _header_error(p: Path, header: list[str] | None) -> TraceError:
+    got = header if header is not None else "an empty file"
+    text = ",".join(header or ())
+    fix = "add that header"
+    if ";" in text or "\t" in text:
+        sep = "';'" if ";" in text else "a tab"
+        fix = (f"the delimiter must be a comma, and this header holds {sep}: save the file as "
+               f"comma-separated CSV")
+    return TraceError(f"{p}:1: expected the header row 'timestamp,requests', got {got!r}; {fix}")
 
 
 def read_csv(path: str | Path, *, scale: float = 1.0, dt: float = DT,
@@ -139,47 +211,81 @@ def read_csv(path: str | Path, *, scale: float = 1.0, dt: float = DT,
     Requests in a row count from its timestamp on; rows are binned into ``dt``-second
     intervals (rate = requests in the bin / ``dt``), empty bins are 0, and every rate is
     multiplied by ``scale``. ``start_hour`` defaults to the first timestamp's hour (UTC).
+
+    Timestamps are seconds (from 0 or the Unix epoch) or ISO 8601 times; an ISO time without
+    an offset is UTC (not the machine's local time, so a file gives the same trace and
+    ``start_hour`` everywhere). A UTF-8 byte-order mark (Excel's "CSV UTF-8") is skipped.
+    Refused, naming ``FILE:LINE``: a timestamp that is not finite or not within the years 1 to
+    9999 (:data:`MIN_TIMESTAMP`, :data:`MAX_TIMESTAMP`), rows more than :data:`MAX_GAP_S`
+    apart, and a trace of more than :data:`MAX_INTERVALS` intervals — the ways milliseconds
+    read as seconds show (the messages say so when the numbers look like milliseconds).
+    The file is read row by row, its times and counts kept as packed floats (16 bytes a row).
     """
     p = Path(path)
+    if not (math.isfinite(scale) and scale > 0):
+        raise TraceError(f"{p}: scale must be a positive number, got {scale}")
+    if not (math.isfinite(dt) and dt > 0):
+        raise TraceError(f"{p}: dt (seconds per interval) must be a positive number, got {dt}")
+    if start_hour is not None and not math.isfinite(start_hour):
+        raise TraceError(f"{p}: start_hour must be an hour of the day (0..24), got "
+                         f"{start_hour}")
+    stamps, counts = array("d"), array("d")
+    numeric = False
     try:
-        text = p.read_text(encoding="utf-8")
+        with p.open(encoding="utf-8-sig", newline="") as f:
+            reader = csv.reader(f)
+            try:
+                header = next(reader, None)
+                if header is None or [c.strip().lower() for c in header] != [
+                        "timestamp", "requests"]:
+                    raise _header_error(p, header)
+                for row in reader:
+                    where = f"{p}:{reader.line_num}"
+                    if not row or all(not c.strip() for c in row):
+                        continue
+                    if len(row) != 2:
+                        raise TraceError(f"{where}: expected 2 fields (timestamp,requests), "
+                                         f"got {len(row)}: {','.join(row)!r}")
+                    ts, numeric = _timestamp(row[0].strip(), where)
+                    try:
+                        n = float(row[1])
+                    except ValueError:
+                        n = math.nan
+                    if not math.isfinite(n) or n < 0:
+                        raise TraceError(f"{where}: requests must be a finite number >= 0, "
+                                         f"got {row[1].strip()!r}")
+                    if stamps and ts <= stamps[-1]:
+                        raise TraceError(f"{where}: timestamp {row[0].strip()} is not after "
+                                         f"the previous row's; rows must be in increasing time "
+                                         f"order")
+                    if stamps and ts - stamps[-1] > MAX_GAP_S:
+                        raise _gap_error(where, row[0].strip(), ts, stamps[-1], numeric)
+                    stamps.append(ts)
+                    counts.append(n)
+            except csv.Error as exc:
+                raise TraceError(f"{p}:{reader.line_num}: not a readable CSV row ({exc}); "
+                                 f"expected rows timestamp,requests") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise TraceError(f"{p}: cannot read the trace ({exc}); expected a UTF-8 CSV file "
                          f"with rows timestamp,requests") from None
-    rows = list(csv.reader(text.splitlines()))
-    if not rows or [c.strip().lower() for c in rows[0]] != ["timestamp", "requests"]:
-        got = rows[0] if rows else "an empty file"
-        raise TraceError(f"{p}:1: expected the header row 'timestamp,requests', got {got!r}; "
-                         f"add that header")
-    stamps: list[float] = []
-    counts: list[float] = []
-    for line, row in enumerate(rows[1:], start=2):
-        where = f"{p}:{line}"
-        if not row or all(not c.strip() for c in row):
-            continue
-        if len(row) != 2:
-            raise TraceError(f"{where}: expected 2 fields (timestamp,requests), got "
-                             f"{len(row)}: {','.join(row)!r}")
-        ts = _timestamp(row[0].strip(), where)
-        try:
-            n = float(row[1])
-        except ValueError:
-            n = math.nan
-        if not math.isfinite(n) or n < 0:
-            raise TraceError(f"{where}: requests must be a finite number >= 0, got "
-                             f"{row[1].strip()!r}")
-        if stamps and ts <= stamps[-1]:
-            raise TraceError(f"{where}: timestamp {row[0].strip()} is not after the previous "
-                             f"row's; rows must be in increasing time order")
-        stamps.append(ts)
-        counts.append(n)
     if not stamps:
         raise TraceError(f"{p}: no data rows after the header; add rows timestamp,requests")
-    if not (math.isfinite(scale) and scale > 0):
-        raise TraceError(f"{p}: scale must be a positive number, got {scale}")
-    ts_a = np.asarray(stamps) - stamps[0]
+    span = stamps[-1] - stamps[0]
+    intervals = int(span // dt) + 1
+    if intervals > MAX_INTERVALS:
+        ms = (" (if they are milliseconds, divide them by 1000)"
+              if numeric and span / 1000 // dt < MAX_INTERVALS else "")
+        raise TraceError(f"{p}: the trace spans {span:,.0f} s ({_duration(span)}): "
+                         f"{intervals:,} intervals of {dt:g} s, more than the "
+                         f"{MAX_INTERVALS:,} allowed (a year of 30 s intervals); timestamps are "
+                         f"seconds{ms}; else cut the file to a shorter period")
+    ts_a = np.frombuffer(stamps, dtype=np.float64) - stamps[0]
     bins = (ts_a // dt).astype(np.int64)
-    rates = np.bincount(bins, weights=np.asarray(counts)) / dt * scale
+    rates = np.bincount(bins, weights=np.frombuffer(counts, dtype=np.float64)) / dt * scale
+    if not np.all(np.isfinite(rates)):
+        raise TraceError(f"{p}: the rates overflow (requests {max(counts):g} in one row, "
+                         f"scale {scale:g}); the requests column is a count per row, not "
+                         f"that large")
     hour = (datetime.fromtimestamp(stamps[0], tz=UTC).hour if start_hour is None
             else start_hour)
     return Trace(rates.astype(np.float64), float(hour), p.name)

@@ -1,8 +1,10 @@
 """Baselines: HPA against hand-computed cases of the Kubernetes formula, stabilisation, the
-calibration objective, static and step scaling, and evaluate_policy's table."""
+calibration objective, static and step scaling, evaluate_policy's table, and the refusal of
+bad arguments by name."""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -101,3 +103,38 @@ def test_evaluate_policy_table_and_calibration_objective() -> None:
     cheapest = min(ok, key=lambda t: by[f"hpa@{t:.2f}"].cost)
     assert hpa.target == cheapest and by["hpa@0.95"].slo_violation_pct > 1.0
     assert by["hpa@0.30"].cost > by["hpa@0.60"].cost        # a lower target costs more
+
+
+@pytest.mark.parametrize("target", [0, 0.0, -0.5, math.nan, math.inf, 1.5, True, "0.6"])
+def test_hpa_targets_outside_zero_to_one_are_refused(target: Any) -> None:
+    # 0 divided by zero, NaN failed deep inside, -0.5 silently scaled to the minimum
+    with pytest.raises(ValueError, match=r"HPA: target is the CPU utilisation to hold, a "
+                                         r"fraction in \(0, 1\] \(0.6 for 60%\), got "):
+        HPA(target=target)
+    assert HPA(target=1).target == 1 and HPA(target=np.float64(0.4)).target == 0.4
+
+
+def test_hpa_tolerance_and_window_are_checked() -> None:
+    with pytest.raises(ValueError, match=r"HPA: tolerance .* must be a finite number >= 0, "
+                                         r"got nan"):
+        HPA(tolerance=math.nan)
+    with pytest.raises(ValueError, match=r"HPA: window .* must be a whole number >= 0, got 2\.5"):
+        HPA(window=2.5)  # type: ignore[arg-type]
+    assert HPA(window=0).window == 0 and HPA(tolerance=0).tolerance == 0.0
+
+
+def test_empty_seeds_scenarios_or_targets_are_clear_errors() -> None:
+    with pytest.raises(ValueError, match=r"evaluate_policy: seeds is empty; give at least one "
+                                         r"\(e.g. seeds=range\(3\)\)"):
+        evaluate_policy(HPA(), ["train-steady"], [])               # was an IndexError
+    with pytest.raises(ValueError, match="evaluate_policy: scenarios is empty"):
+        evaluate_policy(HPA(), iter(()), [0])                        # was an empty table
+    with pytest.raises(ValueError, match=r"calibrate_hpa: targets is empty; give at least one "
+                                         r"\(e.g. targets="):
+        calibrate_hpa(["train-steady"], [0], targets=[])         # was an AssertionError
+    with pytest.raises(ValueError, match="calibrate_hpa: seeds is empty"):
+        calibrate_hpa(["train-steady"], [], targets=[0.5])
+    with pytest.raises(ValueError, match="calibrate_hpa: scenarios is empty"):
+        calibrate_hpa([], [0], targets=[0.5])
+    with pytest.raises(ValueError, match="HPA: target"):
+        calibrate_hpa(["train-steady"], [0], targets=[0.5, 0.0])

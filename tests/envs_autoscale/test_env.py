@@ -1,9 +1,12 @@
-"""make_env: the Gymnasium contract, actions and start-up delay, bounds, safety, seeding."""
+"""make_env: the Gymnasium contract, actions and start-up delay, bounds, safety, seeding, and the
+refusal of bad options and actions by name."""
 
 from __future__ import annotations
 
+import math
 import warnings
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
@@ -210,3 +213,70 @@ def test_train_mix_crowds_plays_bursts_and_crowds_twice_as_often() -> None:
     env = make_env("train-mix-crowds")
     env.reset(seed=3)  # the fourth part: the second bursty
     assert np.array_equal(env._rates, SCENARIOS["train-bursty"].trace(3).rates)
+
+
+@pytest.mark.parametrize(("option", "value", "says"), [
+    ("replica_cost", -1, "replica_cost .* must be a finite number >= 0, got -1"),
+    ("replica_cost", math.nan, "replica_cost .*got nan"),
+    ("slo_penalty", -1000, "slo_penalty .* must be a finite number >= 0, got -1000"),
+    ("slo_penalty", math.inf, "slo_penalty .*got inf"),
+    ("slo", math.nan, r"slo \(the p95 latency objective, seconds\) must be a finite number > 0"),
+    ("mu", math.inf, "mu .* must be a finite number > 0, got inf"),
+    ("mu", math.nan, "mu .*got nan"),
+    ("mu", 0, "mu .*got 0"),
+    ("dt", math.nan, "dt .* must be a finite number > 0, got nan"),
+    ("max_replicas", 4.7, "max_replicas .* must be a whole number >= 1, got 4.7; it is not "
+                          "truncated"),
+    ("startup", 2.7, "startup .* must be a whole number >= 0, got 2.7"),
+    ("startup", -1, "startup .*got -1"),
+    ("max_replicas", True, "max_replicas .*got True"),
+    ("min_replicas", 0, "min_replicas .*got 0"),
+    ("initial", -5, r"initial .* must be a whole number in \[1, 40\], got -5"),
+    ("initial", 41, r"initial .*in \[1, 40\], got 41"),
+    ("initial", 2.5, "initial .*got 2.5"),
+    ("mu", "10", r"mu .*got '10' \(str\)"),
+])
+def test_bad_options_name_the_option(option: str, value: object, says: str) -> None:
+    # each was accepted silently (a negative price, a truncated count, a clipped start) or
+    # failed deep inside (NaN latencies, round(nan))
+    with pytest.raises((ValueError, TypeError), match=says):
+        AutoscaleEnv(_const(10.0), **{option: value})  # type: ignore[arg-type]
+
+
+def test_integral_floats_and_numpy_numbers_are_the_counts_they_are() -> None:
+    env = AutoscaleEnv(_const(10.0), max_replicas=4.0, min_replicas=np.int64(2),  # type: ignore[arg-type]
+                       startup=3.0, initial=np.float64(3.0), mu=np.float32(10.0))  # type: ignore[arg-type]
+    assert (env.max_replicas, env.min_replicas, env.startup, env.initial) == (4, 2, 3, 3)
+    assert all(type(v) is int for v in (env.max_replicas, env.min_replicas, env.startup,
+                                         env.initial))
+    env.reset(seed=0)
+    assert env.step(HOLD)[4]["total"] == 3
+    with pytest.raises(ValueError, match=r"initial .*in \[2, 4\], got 5"):
+        AutoscaleEnv(_const(10.0), min_replicas=2, max_replicas=4, initial=5)
+    clipped = AutoscaleEnv(_const(1000.0), max_replicas=4)   # the default start: clipped
+    assert clipped.reset(seed=0)[1]["replicas"] == 4
+
+
+@pytest.mark.parametrize("bad", [2.7, np.float32(1.9), 3.0, "3", "hold", True,
+                                 np.array([2]), np.int64(-1), 5, -1])
+def test_an_action_must_be_what_the_discrete_space_contains(bad: object) -> None:
+    env = make_env("train-steady", seed=0)
+    with pytest.raises(ValueError, match=r"actions are Discrete\(5\): an int or numpy integer "
+                                         r"0..4 \(down2, down1, hold, up1, up2\), got "):
+        env.step(bad)  # type: ignore[arg-type]
+    assert env._t == 0                                # (nothing happened)
+    for good in (HOLD, np.int64(UP1), np.int32(DOWN1), np.array(HOLD)):
+        assert env.action_space.contains(good)
+        env.step(good)  # type: ignore[arg-type]
+    env.step(np.uint64(HOLD))  # (any numpy integer in range, as the agents' argmax gives)
+
+
+def test_a_step_after_the_episode_ended_says_reset() -> None:
+    env = AutoscaleEnv(_const(10.0, n=2), initial=2)
+    env.reset(seed=0)
+    assert not env.step(HOLD)[3] and env.step(HOLD)[3]
+    with pytest.raises(gym.error.ResetNeeded, match=r"the episode is over: the trace's 2 "
+                                                    r"intervals .*call reset\(\)"):
+        env.step(HOLD)
+    env.reset(seed=0)
+    assert not env.step(HOLD)[3]                     # reset starts the next episode

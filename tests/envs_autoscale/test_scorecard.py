@@ -124,6 +124,12 @@ def test_names_must_be_unique_and_something_must_play() -> None:
         sc.score([sc.Entry("x", hold), sc.Entry("x", hold)], ["eval-flash"], [0])
     with pytest.raises(KnowfnError, match="nothing to score"):
         sc.score([], ["eval-flash"], [0])
+    with pytest.raises(KnowfnError, match="--seeds: at least one seed"):
+        sc.score([sc.Entry("x", hold)], ["eval-flash"], [])
+    # no scenario made a summary row of NaNs (the mean of nothing)
+    with pytest.raises(KnowfnError, match="--scenarios: no scenario to play on; name at least "
+                                          "one"):
+        sc.score([sc.Entry("x", hold)], (), [0])
 
 
 def test_static_stays_within_the_env_bounds() -> None:

@@ -1,14 +1,28 @@
-"""Trace generators (seeded, shaped as named) and CSV replay with clear FILE:LINE errors."""
+"""Trace generators (seeded, shaped as named) and CSV replay with clear FILE:LINE errors
+(including the implausible timestamps of milliseconds read as seconds), read row by row."""
 
 from __future__ import annotations
 
+import math
+import time
+import tracemalloc
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from envs_autoscale import make_env, read_csv
-from envs_autoscale.traces import DAY, TraceError, bursty, diurnal, flash_crowd, ramp, steady
+from envs_autoscale.traces import (
+    DAY,
+    MAX_GAP_S,
+    MAX_INTERVALS,
+    TraceError,
+    bursty,
+    diurnal,
+    flash_crowd,
+    ramp,
+    steady,
+)
 
 
 def _rng(seed: int = 0) -> np.random.Generator:
@@ -74,3 +88,101 @@ def test_csv_without_rows_or_unreadable(tmp_path: Path) -> None:
     bad.write_bytes(b"\xff\xfe\x00")
     with pytest.raises(TraceError, match="UTF-8"):
         read_csv(bad)
+
+
+@pytest.mark.parametrize(("text", "line", "what"), [
+    ("timestamp,requests\n0,10\nnan,1\n", "3", "'nan' is not a finite number"),
+    ("timestamp,requests\ninf,1\n", "2", "'inf' is not a finite number"),
+    ("timestamp,requests\n-inf,1\n", "2", "not a finite number"),
+    ("timestamp,requests\n1e300,1\n", "2", "out of range: timestamps are seconds"),
+    ("timestamp,requests\n-1e18,1\n1e18,2\n", "2", "out of range"),
+    ("timestamp,requests\n1700000000000,1\n1700000030000,2\n", "2",
+     r"milliseconds since the Unix epoch \(2023-11-14T22:13:20 UTC\): divide .* by 1000"),
+    ("timestamp,requests\n0,100\n1700000000,5\n", "3",
+     r"53.9 years\) after the previous row's; rows more than 6 hours apart .* Unix time"),
+    ("timestamp,requests\n0,1\n30000,2\n60000,3\n", "3",
+     r"8.3 hours\).*if the timestamps are milliseconds, divide them by 1000"),
+    ("timestamp,requests\n0,1\n21601,2\n", "3", "add rows with 0 requests at most 6 hours"),
+])
+def test_implausible_timestamps_name_the_line(tmp_path: Path, text: str, line: str,
+                                              what: str) -> None:
+    # These were accepted by float() and crashed deep inside (bincount, datetime), tried to
+    # allocate petabytes, or silently made a trace of millions of intervals
+    with pytest.raises(TraceError, match=f"trace.csv:{line}: .*{what}"):
+        read_csv(_write(tmp_path, text))
+
+
+def test_a_trace_longer_than_a_year_is_refused_with_the_milliseconds_hint(
+        tmp_path: Path) -> None:
+    # milliseconds counted from 0, a row a second: 3 hours of data read as 125 days is under
+    # the bound; 12 hours (500 days) is over it
+    rows = "".join(f"{i * 1000},1\n" for i in range(12 * 3600))
+    with pytest.raises(TraceError, match=r"trace.csv: the trace spans 43,199,000 s \(500.0 "
+                                         r"days\): 1,439,967 intervals of 30 s, more than the "
+                                         r"1,054,080 allowed .*divide them by 1000"):
+        read_csv(_write(tmp_path, "timestamp,requests\n" + rows))
+    assert MAX_INTERVALS == 366 * DAY and MAX_GAP_S == 6 * 3600
+    edge = _write(tmp_path, f"timestamp,requests\n0,1\n{MAX_GAP_S:.0f},1\n")
+    assert len(read_csv(edge)) == MAX_GAP_S / 30 + 1          # (exactly 6 hours: allowed)
+
+
+def test_bad_arguments_and_overflow_are_trace_errors(tmp_path: Path) -> None:
+    p = _write(tmp_path, "timestamp,requests\n0,1e308\n1,1e308\n")
+    with pytest.raises(TraceError, match="rates overflow"):
+        read_csv(p)
+    for kwargs, what in ((dict(dt=0.0), "dt"), (dict(dt=math.nan), "dt"),
+                         (dict(scale=-1.0), "scale"), (dict(start_hour=math.nan), "start_hour")):
+        with pytest.raises(TraceError, match=f"trace.csv: {what}"):
+            read_csv(p, **kwargs)  # type: ignore[arg-type]
+
+
+def test_excel_bom_is_skipped_and_naive_iso_times_are_utc(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    bom = tmp_path / "excel.csv"
+    bom.write_bytes(b"\xef\xbb\xbftimestamp,requests\r\n0,30\r\n30,60\r\n")
+    assert read_csv(bom).rates.tolist() == [1.0, 2.0]
+    naive = _write(tmp_path, "timestamp,requests\n2026-07-01T08:00:00,30\n"
+                             "2026-07-01T08:00:30,60\n")
+    hours = []
+    for tz in ("UTC", "America/New_York", "Asia/Kolkata"):
+        monkeypatch.setenv("TZ", tz)
+        time.tzset()
+        hours.append(read_csv(naive).start_hour)
+    monkeypatch.undo()
+    time.tzset()
+    assert hours == [8.0, 8.0, 8.0]
+
+
+@pytest.mark.parametrize(("header", "says"), [
+    ("timestamp;requests\n0;1\n", "the delimiter must be a comma, and this header holds ';'"),
+    ("timestamp\trequests\n0\t1\n", "the delimiter must be a comma, and this header holds a tab"),
+])
+def test_a_semicolon_or_tab_file_is_told_to_use_commas(tmp_path: Path, header: str,
+                                                        says: str) -> None:
+    with pytest.raises(TraceError, match=f"trace.csv:1: expected the header .*{says}"):
+        read_csv(_write(tmp_path, header))
+
+
+def test_a_bad_csv_row_and_bad_bytes_late_in_the_file(tmp_path: Path) -> None:
+    p = tmp_path / "trace.csv"
+    p.write_text("timestamp,requests\n0,1\n30,\"" + "9" * 200_000 + "\"\n", encoding="utf-8")
+    with pytest.raises(TraceError, match=r"trace\.csv:3: not a readable CSV row"):
+        read_csv(p)
+    rows = "".join(f"{i},1\n" for i in range(5000)).encode()
+    p.write_bytes(b"timestamp,requests\n" + rows + b"\xff,1\n")   # (past the first chunk)
+    with pytest.raises(TraceError, match=r"cannot read the trace .*UTF-8"):
+        read_csv(p)
+
+
+def test_csv_is_streamed_not_held_as_rows(tmp_path: Path) -> None:
+    # read_text + lists of csv rows held ~30x the file size (725 MB for a 23 MB file)
+    p = _write(tmp_path, "timestamp,requests\n" + "".join(f"{i},{i % 97}\n"
+                                                          for i in range(20_000)))
+    tracemalloc.start()
+    try:
+        trace = read_csv(p)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert len(trace) == 20_000 // 30 + 1
+    assert peak < 8 * p.stat().st_size, (peak, p.stat().st_size)
