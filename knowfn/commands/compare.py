@@ -112,6 +112,8 @@ def _load(run_dir: str) -> dict[str, Any]:
     mean = data.get("mean") if data is not None else None
     evaluation = float(mean) if isinstance(mean, (int, float)) and not isinstance(
         mean, bool) and math.isfinite(mean) else None
+    left_out = _eval_left_out(folder, info, data) if data is not None and evaluation is not None \
+        else None
     label = info.get("label")
     steps_done = info.get("steps_done")
     return {"dir": str(folder.path), "setup": _setup_hash(folder, info),
@@ -119,7 +121,60 @@ def _load(run_dir: str) -> dict[str, Any]:
             "label": _args.escape_controls(str(label) if label else str(folder.path)),
             "episodes": eps, "weights": weights,
             "steps": int(steps_done or (eps[-1][0] if eps else 0)),
-            "eval": evaluation}
+            "eval": None if left_out else evaluation, "eval_left_out": left_out}
+
+
+def _eval_left_out(folder: Any, info: dict[str, Any], data: dict[str, Any]) -> str | None:
+    """Why the run's eval.json is not its eval column, or None: it evaluated an earlier
+    checkpoint (the run trained on since), or another setting than the run's own (another
+    epsilon than its ``eval_epsilon``, sticky actions, masks off for a tutored run) — each
+    ``knowfn eval`` overwrites eval.json, so the last one need not be the comparable one."""
+    trained, done = data.get("steps_trained"), info.get("steps_done")
+    if trained != done:
+        return (f"evaluated at {trained:,} steps, the run has {done:,} now" if isinstance(
+            trained, int) and isinstance(done, int) else "no steps_trained in it")
+    try:
+        own = folder.config_data().get("eval_epsilon", 0.05)
+    except Exception:  # noqa: BLE001 - an unreadable config: the epsilon can't be checked
+        own = data.get("epsilon")
+    if data.get("epsilon") != own:
+        return f"played at epsilon {data.get('epsilon')}, the run's eval_epsilon is {own}"
+    if data.get("sticky") is not None:
+        return f"played under sticky actions {data['sticky']}"
+    if info.get("tutor") and data.get("masks") is False:
+        return "played without the constrain masks (--no-masks)"
+    return None
+
+
+def _check_png(path: Any, what: str) -> None:
+    """The plots are PNGs: a path must end in .png (matplotlib would otherwise fail deep
+    inside on .txt, or write ``noext.png`` where ``noext`` was asked for)."""
+    from pathlib import Path
+
+    from knowfn.errors import KnowfnError
+
+    if Path(path).suffix.lower() != ".png" and not Path(path).is_char_device():
+        raise KnowfnError(f"{what} {path}: the plot is written as a PNG; give a file name "
+                          f"ending in .png (e.g. {Path(path).with_suffix('.png').name})")
+
+
+def _unique(run_dirs: list[str]) -> list[str]:
+    """Each run once: the same folder named twice (``runs/a``, ``./runs/a/``, a symlink
+    to it) would count as two seeds and narrow the band with copies of one run."""
+    import os
+    import sys
+
+    seen: dict[str, str] = {}
+    out: list[str] = []
+    for d in run_dirs:
+        key = os.path.realpath(d)
+        if key in seen:
+            print(_args.escape_controls(f"knowfn compare: {d} is {seen[key]} again; counted "
+                                        f"once"), file=sys.stderr)
+            continue
+        seen[key] = d
+        out.append(d)
+    return out
 
 
 def _expand(run_dirs: list[str]) -> list[str]:
@@ -205,7 +260,8 @@ def run(args: argparse.Namespace) -> int:
     for option in ("plot", "weights"):  # before any work: the plots are written last
         if getattr(args, option, None):
             _args.check_output_file(getattr(args, option), f"--{option}")
-    runs = [_load(d) for d in _expand(args.run_dirs)]
+            _check_png(getattr(args, option), f"--{option}")
+    runs = [_load(d) for d in _unique(_expand(args.run_dirs))]
     groups = _group(runs)
     empty = [r["dir"] for r in runs if not r["episodes"]]
     if len(empty) == len(runs):
@@ -235,9 +291,14 @@ def run(args: argparse.Namespace) -> int:
     for row in rows:
         print("  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)))
     print("(mean episode return during training over the run's first 10% / all / last 10% of "
-          "steps, averaged over runs; eval = mean of `knowfn eval`)")
+          "steps, averaged over runs; eval = mean of `knowfn eval` of the run as it is now, "
+          "at its own eval_epsilon with its masks)")
     if empty:
         print(_args.escape_controls("no episodes yet: " + ", ".join(empty)))
+    for r in runs:
+        if r["eval_left_out"]:
+            print(_args.escape_controls(f"eval of {r['dir']} left out: {r['eval_left_out']} "
+                                        f"(knowfn eval {r['dir']} evaluates it again)"))
 
     if args.plot:
         plot_curves({label: [r["episodes"] for r in members] for label, members in

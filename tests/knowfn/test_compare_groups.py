@@ -73,3 +73,46 @@ def test_unknown_envs_are_not_clipped() -> None:
     assert compare._bounds([{"env": "MyEnv-v0"}]) is None
     assert compare._bounds([{"env": "breakout"}, {"env": "CartPole-v1"}]) is None
     assert compare._bounds([{"env": "CartPole-v1"}]) == (0.0, 500.0)
+
+
+def _eval(path: Path, **fields: Any) -> None:
+    data = {"episodes": 2, "returns": [5.0, 7.0], "mean": 6.0, "std": 1.4, "epsilon": 0.05,
+            "masks": False, "steps_trained": 3000, "policy": "learned", "sticky": None}
+    RunFolder(path).write_evaluation({**data, **fields})
+
+
+def _eval_cell(out: str) -> str:
+    return next(line for line in out.splitlines() if line.startswith("tutor")).split()[-1]
+
+
+def test_an_eval_of_an_earlier_checkpoint_or_another_setting_is_left_out(
+        tmp_path: Path, capsys: Any) -> None:
+    a = _run(tmp_path / "a", seed=0, lr=1e-4)
+    _eval(a)
+    assert main(["compare", str(a)]) == 0
+    assert _eval_cell(capsys.readouterr().out) == "6.0"
+    for fields, why in (({"steps_trained": 1000}, "evaluated at 1,000 steps, the run has 3,000"),
+                        ({"epsilon": 1.0}, "played at epsilon 1.0, the run's eval_epsilon is"),
+                        ({"sticky": 0.25}, "played under sticky actions 0.25")):
+        _eval(a, **fields)
+        assert main(["compare", str(a)]) == 0
+        out = capsys.readouterr().out
+        assert _eval_cell(out) == "-" and f"eval of {a} left out: {why}" in out, out
+
+
+def test_the_same_run_named_twice_counts_once(tmp_path: Path, capsys: Any) -> None:
+    a = _run(tmp_path / "a", seed=0, lr=1e-4)
+    (tmp_path / "link").symlink_to(a)
+    assert main(["compare", str(a), f"{a}/", str(tmp_path / "link")]) == 0
+    out, err = capsys.readouterr()
+    row = next(line for line in out.splitlines() if line.startswith("tutor"))
+    assert row.split()[1] == "1" and err.count("counted once") == 2
+
+
+def test_plots_must_be_pngs(tmp_path: Path, capsys: Any) -> None:
+    a = _run(tmp_path / "a", seed=0, lr=1e-4)
+    for option in ("--plot", "--weights"):
+        assert main(["compare", str(a), option, str(tmp_path / "out.txt")]) == 1
+        err = capsys.readouterr().err
+        assert "the plot is written as a PNG" in err and "out.png" in err
+        assert "Traceback" not in err
