@@ -185,6 +185,10 @@ class AccuracyReport:
         except (ValueError, KeyError, TypeError) as exc:
             raise KnowfnError(f"{source}: not a knowfn report ({exc}); expected the JSON "
                               f"written by AccuracyReport.to_json()") from None
+        problem = _record_problem(rows, meta)
+        if problem is not None:
+            raise KnowfnError(f"{source}: {problem}; the file was edited or damaged (training "
+                              f"or `knowfn eval` writes it again)")
         return cls.from_records(rows, meta)
 
     @classmethod
@@ -197,6 +201,52 @@ class AccuracyReport:
         from knowfn.runs.atomic import atomic_write
 
         atomic_write(path, self.to_json() + "\n")
+
+
+KINDS = ("guide", "constrain", "feature")
+"""The ``kind`` of a report row."""
+_META_COUNTS = ("advised", "no_advice", "all_forbidden", "feedback", "evidence_steps",
+                "dropped_q", "informed_min", "handover_feedback")
+
+
+def _finite(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _record_problem(rows: Sequence[Mapping[str, Any]], meta: Any) -> str | None:
+    """What in a report file's rows or meta has the wrong type, or None — so that a damaged
+    report.json is one line naming the row and field, not a format error in the table code.
+    Unknown keys are allowed (a newer knowfn may add columns)."""
+    for i, row in enumerate(rows):
+        where = f"rows[{i}]" + (f" ({row['name']!r})" if isinstance(row.get("name"), str)
+                                else "")
+        if not isinstance(row.get("name"), str):
+            return f"{where}: 'name' must be a string, got {row.get('name')!r}"
+        if row.get("kind") not in KINDS:
+            return f"{where}: 'kind' must be one of {', '.join(KINDS)}, got {row.get('kind')!r}"
+        for key in COLUMNS[2:]:
+            value = row.get(key)
+            if value is None:
+                continue
+            if key == "polarity":
+                if not (isinstance(value, Mapping) and all(
+                        isinstance(a, str) and _finite(v) for a, v in value.items())):
+                    return f"{where}: 'polarity' must map action names to numbers, got {value!r}"
+            elif not _finite(value):
+                return f"{where}: {key!r} must be a finite number or null, got {value!r}"
+    if not isinstance(meta, Mapping):
+        return f"'meta' must be an object, got {meta!r}"
+    for key in _META_COUNTS:
+        value = meta.get(key)
+        if value is not None and not (isinstance(value, int) and not isinstance(value, bool)):
+            return f"meta.{key} must be a whole number or null, got {value!r}"
+    taken, actions = meta.get("taken"), meta.get("actions")
+    if taken is not None and not isinstance(taken, Mapping):
+        return f"meta.taken must be an object, got {taken!r}"
+    if actions is not None and not (isinstance(actions, list)
+                                    and all(isinstance(a, str) for a in actions)):
+        return f"meta.actions must be a list of action names, got {actions!r}"
+    return None
 
 
 def _fractions(counts: Sequence[int], total: int, actions: Sequence[str]

@@ -5,6 +5,8 @@ from __future__ import annotations
 import csv
 import io
 import json
+from collections.abc import Callable
+from typing import Any
 
 import pytest
 
@@ -243,3 +245,21 @@ def test_to_pandas_without_pandas_names_the_install(monkeypatch: pytest.MonkeyPa
     monkeypatch.setattr(importlib, "import_module", no_pandas)
     with pytest.raises(KnowfnError, match="pip install pandas"):
         breakout_like().to_pandas()
+
+
+@pytest.mark.parametrize(("edit", "said"), [
+    (lambda d: d["rows"][0].update(coverage="abc"), "'coverage' must be a finite number"),
+    (lambda d: d["rows"][0].update(polarity=3), "'polarity' must map action names"),
+    (lambda d: d["rows"][0].update(kind="wizard"), "'kind' must be one of guide, constrain"),
+    (lambda d: d["meta"].update(advised="x"), "meta.advised must be a whole number"),
+    (lambda d: d.update(meta=[1]), "'meta' must be an object"),
+])
+def test_a_damaged_report_file_is_one_line_naming_the_field(
+        edit: Callable[[dict[str, Any]], None], said: str) -> None:
+    row = {"name": "lean", "kind": "guide", "coverage": 0.5, "polarity": {"a": 1.0}}
+    data: dict[str, Any] = {"rows": [row], "meta": {"advised": 10, "actions": ["a", "b"]}}
+    AccuracyReport.from_json(json.dumps(data))  # (the undamaged file loads)
+    edit(data)
+    with pytest.raises(KnowfnError, match="edited or damaged") as err:
+        AccuracyReport.from_json(json.dumps(data), source="r/report.json")
+    assert str(err.value).startswith("r/report.json: ") and said in str(err.value)
