@@ -11,9 +11,11 @@ target copy. ARCHITECTURE.md draws one step's path through these modules.
 
 from __future__ import annotations
 
+import contextlib
 import copy
+import errno
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +49,23 @@ LogHook = Callable[["DQN", dict[str, float]], None]
 """``(agent, metrics)`` every ``config.log_interval`` steps."""
 
 
+@contextlib.contextmanager
+def _out_of_memory(field: str, value: Any, what: str, fix: str) -> Iterator[None]:
+    """An allocation that fails inside the block is a ConfigError naming the config field
+    that sized it, not torch's or mmap's "cannot allocate memory" with no field in it."""
+    try:
+        yield
+    except (MemoryError, OSError, RuntimeError) as exc:
+        text = str(exc)
+        if isinstance(exc, RuntimeError) and "allocate" not in text:
+            raise
+        if isinstance(exc, OSError) and exc.errno != errno.ENOMEM:
+            raise
+        why = text.strip().splitlines()[-1] if text.strip() else type(exc).__name__
+        raise ConfigError(f"{field}={value!r}: {what} does not fit in this machine's memory "
+                          f"({why[:220]}); use {fix}") from None
+
+
 class DQN(model.Model):
     """``DQN(env, config=None, tutor=None, q_network=None)``; see the module docstring.
     ``DQN.load(path)`` and ``agent.predict(obs)`` as in SB3: :class:`agents.model.Model`.
@@ -77,9 +96,11 @@ class DQN(model.Model):
         act_seq, replay_seq = np.random.SeedSequence(cfg.seed).spawn(2)
         self.rng = np.random.default_rng(act_seq)  # tau/epsilon draws and random actions
         self.replay_rng = np.random.default_rng(replay_seq)  # minibatch sampling
-        q_net = default_q_network(self.obs_space, self.n_actions, dueling=cfg.dueling,
-                                  mlp_hidden=cfg.mlp_hidden) if q_network is None \
-            else q_network(self.obs_space, self.n_actions)
+        with _out_of_memory("mlp_hidden", cfg.mlp_hidden, "the Q-network",
+                            "smaller layers, e.g. mlp_hidden=[256, 256]"):
+            q_net = default_q_network(self.obs_space, self.n_actions, dueling=cfg.dueling,
+                                      mlp_hidden=cfg.mlp_hidden) if q_network is None \
+                else q_network(self.obs_space, self.n_actions)
         check_network(q_net, obs_shape, obs_dtype, self.n_actions)
         self.speed = speed.SpeedPlan()  # each setting detected or measured (agents.speed)
         self.learner = Learner.build(q_net, cfg, self.speed, obs_shape, obs_dtype)
@@ -93,8 +114,11 @@ class DQN(model.Model):
             self.learner, acting, self._account, self.speed, lagged=self.overlap)
 
         self.masks_on = tutor is not None and cfg.use_masks
-        self.replay = replay or make_replay(self.obs_space, self.n_actions, cfg.buffer_size,
-                                            store_masks=self.masks_on)
+        with _out_of_memory("buffer_size", cfg.buffer_size, "the replay buffer",
+                            f"a smaller buffer_size (more than total_steps="
+                            f"{cfg.total_steps:,} is never filled)"):
+            self.replay = replay or make_replay(self.obs_space, self.n_actions,
+                                                cfg.buffer_size, store_masks=self.masks_on)
         self.replay.set_n_step(cfg.n_step, cfg.gamma)
         self.handover = Handover(cfg.handover)
         self.tau_schedule = tau_schedule or make_schedule(

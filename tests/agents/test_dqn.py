@@ -336,3 +336,29 @@ def test_a_tutor_that_does_not_fit_is_refused_at_construction() -> None:
         DQN(named, cfg(total_steps=100), tutor=FakeTutor(actions=("RIGHT", "LEFT")))
     agent = DQN(named, cfg(total_steps=100), tutor=FakeTutor(actions=("LEFT", "RIGHT")))
     assert agent.n_actions == 2
+
+
+def test_a_network_or_replay_too_big_for_memory_names_its_field(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import errno
+
+    import agents.dqn
+    from agents import ConfigError
+
+    def no_memory(*args: Any, **kwargs: Any) -> Any:  # (what torch says; no 40 GB asked for)
+        raise RuntimeError("[enforce fail at alloc_cpu.cpp:127] DefaultCPUAllocator: can't "
+                           "allocate memory: you tried to allocate 40000000000 bytes")
+
+    with monkeypatch.context() as m:
+        m.setattr(agents.dqn, "default_q_network", no_memory)
+        with pytest.raises(ConfigError, match=r"mlp_hidden=\(100000, 100000\): the Q-network "
+                                              r"does not fit .*40000000000 bytes.*smaller layers"):
+            DQN(gym.make("CartPole-v1"), DQNConfig(total_steps=300, mlp_hidden=(100_000,) * 2))
+
+    def no_mapping(*args: Any, **kwargs: Any) -> Any:  # (what mmap says)
+        raise OSError(errno.ENOMEM, "Cannot allocate memory")
+
+    monkeypatch.setattr(agents.dqn, "make_replay", no_mapping)
+    with pytest.raises(ConfigError, match=r"buffer_size=100000000000000: the replay buffer .*"
+                                          r"more than total_steps=300 is never filled"):
+        DQN(gym.make("CartPole-v1"), DQNConfig(total_steps=300, buffer_size=10**14))
