@@ -443,6 +443,10 @@ def load_agent(run_dir: str | Path, env: Any, tutor: TutorProtocol | None,
     folder = RunFolder(run_dir)
     config = folder.config()
     if not folder.has_checkpoint():
+        if folder.is_locked():
+            raise RunError(f"{folder.path}: no {CHECKPOINT_FILE} yet: the run is training now "
+                           f"and has not reached its first checkpoint (every "
+                           f"{config.checkpoint_interval:,} steps); try again after it")
         raise RunError(f"{folder.path}: no {CHECKPOINT_FILE} yet (the run was stopped before "
                        f"its first checkpoint); train it further first")
     agent = DQN(env, config, tutor=tutor)

@@ -116,7 +116,7 @@ class AccuracyReport:
         return ", ".join(f"{k}={v}" for k, v in self.meta.items() if not isinstance(v, dict))
 
     def to_markdown(self) -> str:
-        grid = self._grid()
+        grid = [[c.replace("|", "\\|") for c in row] for row in self._grid()]  # (a|b: a cell)
         lines = ["| " + " | ".join(grid[0]) + " |",
                  "|" + "|".join("---" if i < 2 else "---:" for i in range(len(COLUMNS))) + "|"]
         lines += ["| " + " | ".join(row) + " |" for row in grid[1:]]

@@ -322,3 +322,20 @@ def test_a_run_whose_checkpoint_or_run_json_is_gone_is_not_silently_retrained(
     train(mine, gym.make("CartPole-v1"), short, tutor=None, env_name="CartPole-v1",
           progress=False, log=lambda m: None, force=True)  # told to: overwritten
     assert RunFolder(mine).info()["status"] == "finished"
+
+
+def test_loading_a_run_that_trains_now_without_a_checkpoint_says_so(tmp_path: Path) -> None:
+    short = DQNConfig(**{**CFG.to_dict(), "total_steps": 300})
+    train(tmp_path / "r", gym.make("CartPole-v1"), short, tutor=None, env_name="CartPole-v1",
+          progress=False, log=lambda m: None)
+    (tmp_path / "r" / "checkpoint.pt").unlink()
+    folder = RunFolder(tmp_path / "r")
+    folder.lock()  # (as the training process holds it)
+    try:
+        with pytest.raises(RunError, match="the run is training now and has not reached its "
+                                           "first checkpoint"):
+            load_agent(tmp_path / "r", gym.make("CartPole-v1"), None)
+    finally:
+        folder.unlock()
+    with pytest.raises(RunError, match="stopped before its first checkpoint"):
+        load_agent(tmp_path / "r", gym.make("CartPole-v1"), None)

@@ -263,3 +263,13 @@ def test_a_damaged_report_file_is_one_line_naming_the_field(
     with pytest.raises(KnowfnError, match="edited or damaged") as err:
         AccuracyReport.from_json(json.dumps(data), source="r/report.json")
     assert str(err.value).startswith("r/report.json: ") and said in str(err.value)
+
+
+def test_a_pipe_in_a_rule_name_stays_one_markdown_cell() -> None:
+    @knowfn.guide(actions=A, name="left|right")
+    def rule(obs: Any) -> str:
+        return "a"
+
+    row = knowfn.Tutor([rule]).report().to_markdown().splitlines()[2]
+    assert row.startswith("| left\\|right | guide |")
+    assert row.count(" | ") == len(COLUMNS) - 1  # (one cell per column)
