@@ -325,7 +325,10 @@ class RunFolder:
     def lock(self) -> None:
         """Claim the folder for one training process: an OS file lock (``flock`` through
         ``filelock``) that dies with its process, so a kill -9 leaves no stale lock and a
-        leftover ``train.lock`` (of any content) blocks nobody."""
+        leftover ``train.lock`` (of any content) blocks nobody. A folder this call created is
+        removed again by :meth:`unlock` when nothing but the lock was written into it (a run
+        refused before its first file leaves no empty folder behind)."""
+        created = not self.path.exists()
         try:
             self.path.mkdir(parents=True, exist_ok=True)
         except FileExistsError:
@@ -348,12 +351,22 @@ class RunFolder:
             raise RunError(f"cannot write into {self.path} ({exc.strerror or exc}); "
                            f"nothing was changed") from None
         self._lock = lock
+        self._created = created
 
     def unlock(self) -> None:
         lock = getattr(self, "_lock", None)
-        if lock is not None:
-            lock.release()
-            self._lock = None
+        if lock is None:
+            return
+        if getattr(self, "_created", False):  # (removed while still held: no one else
+            try:                                #  can have claimed it in between)
+                if [p.name for p in self.path.iterdir()] == [LOCK_FILE]:
+                    self.file(LOCK_FILE).unlink()
+                    self.path.rmdir()
+            except OSError:
+                pass  # (a folder that can't be tidied is only untidy)
+        lock.release()
+        self._lock = None
+        self._created = False
 
     def is_locked(self) -> bool:
         """Whether a process trains this folder right now (holds ``train.lock``)."""

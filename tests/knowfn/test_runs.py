@@ -195,3 +195,20 @@ sys.exit(1 if bad else 0)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "lean" in proc.stdout and "by hand" in proc.stdout
     assert "IMPORTED: []" in proc.stdout
+
+
+def test_a_folder_the_lock_created_goes_again_when_nothing_was_written(tmp_path: Path) -> None:
+    new = RunFolder(tmp_path / "new")
+    new.lock()
+    new.unlock()  # (a run refused before its first file)
+    assert not (tmp_path / "new").exists()
+    kept = RunFolder(tmp_path / "kept")
+    kept.lock()
+    kept.write_text("config.json", "{}")
+    kept.unlock()
+    assert (tmp_path / "kept" / "config.json").is_file()
+    (tmp_path / "mine").mkdir()  # an empty folder of the user's: not the lock's to remove
+    mine = RunFolder(tmp_path / "mine")
+    mine.lock()
+    mine.unlock()
+    assert (tmp_path / "mine").is_dir()
