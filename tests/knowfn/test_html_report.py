@@ -249,3 +249,12 @@ def test_non_finite_weights_are_written_as_null(tmp_path: Path) -> None:
     writer.close()
     assert "NaN" not in folder.file("metrics.jsonl").read_text()
     assert folder.metrics("train")[-1]["weights"] == {"g": None, "h": 2.0}
+
+
+def test_a_folder_where_report_html_goes_is_one_line(tmp_path: Path) -> None:
+    from knowfn.runs import RunError
+
+    folder = make_run(tmp_path / "r")
+    (folder.path / "report.html").mkdir()
+    with pytest.raises(RunError, match=r"report.html is not a regular file .*move it away"):
+        write_html(folder.path)
