@@ -130,7 +130,8 @@ class TrainSpec:
 
     What: ``env`` (built with ``env_name`` and ``env_kwargs``, recorded for eval), ``config``,
     ``tutor`` (None: the plain DQN), ``rules`` (the tutor's source, copied into the folder),
-    ``label`` (for ``knowfn compare``; default env + rules name) and ``q_network``.
+    ``env_sha256`` (the hash of a file the env reads, e.g. a CSV trace: a resume on an edited
+    one is refused), ``label`` (for ``knowfn compare``; default env + rules name) and ``q_network``.
     How: ``resume`` (None = automatic: resume if the folder holds a checkpoint of the same
     run; True = require one; False = refuse to touch an existing run unless ``force``),
     ``force`` (discard the folder's run and start over), ``progress`` (a progress bar),
@@ -145,6 +146,7 @@ class TrainSpec:
     tutor: TutorProtocol | None = None
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
     rules: RulesInfo | None = None
+    env_sha256: str | None = None
     label: str | None = None
     q_network: Any = None
     resume: bool | None = None
@@ -157,7 +159,8 @@ class TrainSpec:
     def settings(self) -> dict[str, Any]:
         """What a resume must match (:func:`knowfn.runs.settings`)."""
         return runs.settings(self.env_name, self.env_kwargs,
-                             self.rules.sha256 if self.rules else None, self.config.to_dict())
+                             self.rules.sha256 if self.rules else None, self.config.to_dict(),
+                             self.env_sha256)
 
 
 def train(run_dir: str | Path, env: Any, config: DQNConfig, *, tutor: TutorProtocol | None,

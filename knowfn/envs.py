@@ -60,6 +60,22 @@ def make(name: str, *, seed: int | None = None, **kwargs: Any) -> Any:
     return env
 
 
+def file_sha256(name: str) -> str | None:
+    """The sha256 of the file an env named ``name`` reads (``autoscale:FILE.csv``: the
+    trace), or None for an env that reads none. Recorded with a run, so that resuming or
+    evaluating it on an edited file is not silent."""
+    import hashlib
+    from pathlib import Path
+
+    base, sep, arg = name.partition(":")
+    if not (sep and base.lower() == "autoscale" and arg.lower().endswith(".csv")):
+        return None
+    try:
+        return hashlib.sha256(Path(arg).read_bytes()).hexdigest()
+    except OSError:
+        return None  # (building the env says what is wrong with the path)
+
+
 def _unknown(name: str, exc: BaseException) -> str:
     """``name`` is no env knowfn or Gymnasium knows: what it took it for, and what to use."""
     known = ", ".join(sorted(FACTORIES))

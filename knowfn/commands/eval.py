@@ -107,6 +107,7 @@ def run(args: argparse.Namespace) -> int:
             kwargs = {**kwargs, **video.render_kwargs(info["env"])}
         env = make_env(info["env"], config.seed + 1, kwargs,
                        "--sticky" if args.sticky is not None else where)
+        _warn_if_edited(info)
         if target is not None:
             video.check_renders(env, info["env"])
             recording = video.Recording(env, target, video_episodes)
@@ -161,6 +162,19 @@ def run(args: argparse.Namespace) -> int:
     if written is not None:
         print(written)
     return 0
+
+
+def _warn_if_edited(info: dict[str, Any]) -> None:
+    """Say so when the file the run's env reads (a CSV trace) is not the one it trained on:
+    the scores are then the edited trace's (a resume on it is refused outright)."""
+    import knowfn.envs
+
+    recorded = (info.get("settings") or {}).get("env_sha256")
+    now = knowfn.envs.file_sha256(str(info["env"]))
+    if isinstance(recorded, str) and now is not None and now != recorded:
+        print(f"knowfn eval: warning: {str(info['env']).partition(':')[2]} has changed since "
+              f"the run trained on it (sha256 {recorded[:12]}... then, {now[:12]}... now); "
+              f"these scores are on the edited file", file=sys.stderr)
 
 
 def _play_tutor(tutor: Any, env: Any, episodes: int, epsilon: float, seed: int) -> list[float]:

@@ -264,6 +264,7 @@ def run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     import torch
 
+    import knowfn.envs
     from agents import AgentError
     from agents.run import RunFolder, TrainSpec, train_with
     from knowfn.errors import KnowfnError
@@ -306,7 +307,8 @@ def _run(args: argparse.Namespace) -> int:
         env = make_env(args.env, config.seed, env_kwargs, where)
         spec = TrainSpec(
             env, config, args.env, tutor, env_kwargs=env_kwargs, rules=rules,
-            label=args.label, resume=True if args.resume else None, force=args.force,
+            env_sha256=knowfn.envs.file_sha256(args.env), label=args.label,
+            resume=True if args.resume else None, force=args.force,
             progress=not args.no_progress and sys.stderr.isatty(),
             tensorboard=args.tensorboard, log=lambda m: print(m, file=sys.stderr))
         ablation = _ablate(args, tutor, env_kwargs) if args.ablate else None

@@ -78,12 +78,17 @@ class Change:
 
 
 def settings(env_name: str, env_kwargs: Mapping[str, Any], rules_sha256: str | None,
-             config: Mapping[str, Any]) -> dict[str, Any]:
-    """The settings a run folder records, from a config dict (``DQNConfig.to_dict()``)."""
+             config: Mapping[str, Any], env_sha256: str | None = None) -> dict[str, Any]:
+    """The settings a run folder records, from a config dict (``DQNConfig.to_dict()``);
+    ``env_sha256``: the hash of a file the env reads (an autoscale CSV trace), recorded only
+    for such envs, so that a resume on an edited trace is refused like one on edited rules."""
     cfg = dict(config)
     cfg.pop("total_steps", None)
-    return {"env": env_name, "env_kwargs": dict(env_kwargs), "rules_sha256": rules_sha256,
-            "config": cfg}
+    out = {"env": env_name, "env_kwargs": dict(env_kwargs), "rules_sha256": rules_sha256,
+           "config": cfg}
+    if env_sha256 is not None:
+        out["env_sha256"] = env_sha256
+    return out
 
 
 def with_new_fields(recorded: Mapping[str, Any], defaults: Mapping[str, Any],
@@ -108,7 +113,9 @@ def check_resumable(where: str, recorded: Mapping[str, Any],
     settings that may not change, when any did (``where``: the folder, for the message)."""
     refused = [(key, recorded.get(key), now.get(key))
                for key in sorted((set(recorded) | set(now)) - {"config"})
-               if recorded.get(key) != now.get(key)]
+               if recorded.get(key) != now.get(key)
+               and not (key == "env_sha256" and key not in recorded)]  # (recorded before
+    # trace hashes were: not checked)
     old, new = recorded.get("config") or {}, now.get("config") or {}
     changes = []
     for key in sorted(set(old) | set(new)):

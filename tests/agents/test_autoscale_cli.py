@@ -139,3 +139,22 @@ def test_a_copy_that_is_not_a_shipped_file_needs_trust_to_import(
     assert "--trust-run-rules" in capsys.readouterr().err
     assert main(["eval", str(run), "--episodes", "1", "--json", "--trust-run-rules"]) == 0
     assert json.loads(capsys.readouterr().out)["masks"] is True
+
+
+def test_a_run_on_a_csv_trace_notices_the_trace_being_edited(tmp_path: Path,
+                                                             capsys: pytest.CaptureFixture[str]
+                                                             ) -> None:
+    trace = tmp_path / "trace.csv"
+    trace.write_text("timestamp,requests\n" + "".join(f"{30 * i},{1200 + 30 * (i % 7)}\n"
+                                                      for i in range(400)))
+    out = tmp_path / "r"
+    base = ["train", "--env", f"autoscale:{trace}", "--no-tutor", "--out", str(out), *SMALL]
+    assert main([*base, "--steps", "400", "--set", "checkpoint_interval=200"]) == 0
+    recorded = json.loads((out / "run.json").read_text())["settings"]["env_sha256"]
+    assert len(recorded) == 64
+    capsys.readouterr()
+    trace.write_text(trace.read_text().replace(",1200\n", ",2400\n"))  # an edited trace
+    assert main([*base, "--steps", "600", "--set", "checkpoint_interval=200"]) == 1
+    assert "env_sha256" in capsys.readouterr().err  # (resuming on it: refused)
+    assert main(["eval", str(out), "--episodes", "1"]) == 0
+    assert "trace.csv has changed since the run trained on it" in capsys.readouterr().err
