@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 from knowfn.core import Feature, Kind, KnowledgeFunction, SourceLocation, constrain, feature, guide
 from knowfn.errors import (
+    ConditionRaised,
     DefinitionError,
     KnowfnError,
     KnowfnWarning,
@@ -55,7 +56,8 @@ def __getattr__(name: str) -> Any:
 
 
 __all__ = [
-    "AccuracyReport", "Advice", "DefinitionError", "Feature", "Kind", "KnowfnError",
+    "AccuracyReport", "Advice", "ConditionRaised", "DefinitionError", "Feature", "Kind",
+    "KnowfnError",
     "KnowfnWarning", "KnowledgeFault", "KnowledgeFunction", "Registry", "RegistryError",
     "ResolutionError", "RuleError", "RuleSet",
     "SourceLocation", "Tutor", "TutorProtocol", "Undefined", "constrain",

@@ -291,11 +291,19 @@ def make_function(
     if bad:
         raise DefinitionError(f"{what}: features=... must hold @knowfn.feature objects, got "
                               f"{bad[0]!r}")
-    return KnowledgeFunction(
+    kf = KnowledgeFunction(
         name=fname, kind=kind, fn=fn, actions=_check_actions(actions, what), weight=weight,
         params=params, description=_doc(fn) if description is None else description,
         source=SourceLocation.of(fn), features=carried, tags=tags, positional=positional,
     )
+    if kind is Kind.CONSTRAIN and kf.weight != 1.0:
+        # Accepted, shown by `knowfn list`, and never used: the mask is the AND of the
+        # constrains, which no weight enters. Say so rather than let it look like it counts.
+        raise DefinitionError(f"{what}: weight={weight!r} has no effect on a constrain (its "
+                              f"forbidden actions are masked, never outvoted: constrains "
+                              f"have no weight); remove weight=, or make it a @knowfn.guide "
+                              f"if it should vote")
+    return kf
 
 
 def make_feature(fn: Callable[..., Any], *, name: str | None = None,
@@ -351,8 +359,10 @@ def _decorator(kind: Kind) -> Any:
         f"Decorate a function as a {kind.value} knowledge function.\n\n"
         f"Use as ``@knowfn.{kind.value}`` or ``@knowfn.{kind.value}(actions=[...], weight=1.0)``."
         " Parameters are resolved by name: ``obs``, ``info`` or any feature (``features=[...]``"
-        " lists Feature objects the function carries, looked up first). ``weight`` is the"
-        " prior weight in the ensemble: a finite number in 0..MAX_WEIGHT (1e6)."
+        " lists Feature objects the function carries, looked up first). "
+        + ("``weight`` is the prior weight in the ensemble: a finite number in 0..MAX_WEIGHT"
+           " (1e6)." if kind is Kind.GUIDE else "A constrain has no weight (its forbidden"
+           " actions are masked, never outvoted): ``weight=`` other than 1 is an error.")
     )
     return deco
 
@@ -373,7 +383,10 @@ def feature(fn: Callable[..., Any] | None = None, /, *, name: str | None = None,
     """Decorate a function as a named state feature (``@knowfn.feature`` or with options).
 
     Its parameters name ``obs``, ``info`` or other features; return ``None`` where the
-    feature is undefined (no ball on screen).
+    feature is undefined (no ball on screen). In a tutor, a feature that returns a float NaN
+    is undefined too: the functions that read it get ``None`` (NaN compares False with
+    everything, so ``not (x > 0)`` would hold wherever ``x`` is NaN) and the report counts
+    it under ``undefined``.
     """
     if fn is not None:
         if not callable(fn):

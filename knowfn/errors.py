@@ -35,5 +35,19 @@ class Undefined(Exception):
     """
 
 
+class ConditionRaised(Undefined):
+    """A rule's ``when`` raised while being evaluated (``obs[9]`` on a shorter observation,
+    a string compared with a number, a division by zero), rather than reading a missing
+    value (a None feature, a NaN in obs).
+
+    It is still :class:`~knowfn.errors.Undefined` — the rule abstains there and the report
+    counts the state under ``undefined``, as documented — but the tutor tells the two apart:
+    a feature being None is a fact of the state, a condition that raises is usually a mistake
+    in the rule, so the tutor warns once, naming the rule and the error, and counts such
+    states (with the first message) in its report's ``meta["condition_errors"]``. Rules
+    compiled from YAML raise it; Python knowledge functions may too.
+    """
+
+
 class KnowfnWarning(UserWarning):
     """Warned once per function and problem: faults, all-forbidding masks."""

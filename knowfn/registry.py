@@ -12,8 +12,10 @@ tutor and imports nothing of it.
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable, Iterable, Iterator
-from typing import Any
+import pkgutil
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from types import ModuleType
+from typing import Any, cast
 
 from knowfn.core import Feature, Kind, KnowledgeFunction, make_feature, make_function
 from knowfn.errors import RegistryError
@@ -57,27 +59,52 @@ class Registry:
         table[obj.name] = obj  # type: ignore[assignment]
         return obj
 
-    def register(self, *items: Item | str | Iterable[Item]) -> list[Item]:
-        """Add objects, iterables of objects (a loaded rule set) or modules by import path."""
+    def register(self, *items: Item | str | ModuleType | Iterable[Item]) -> list[Item]:
+        """Add objects, iterables of objects (a loaded rule set) or modules (by import path,
+        or the module itself)."""
         added: list[Item] = []
         for item in items:
             if isinstance(item, str):
                 added += self.register_module(item)
+            elif isinstance(item, ModuleType):
+                added += self._module_items(item, item.__name__)
             elif isinstance(item, KnowledgeFunction | Feature):
                 added.append(self.add(item))
-            else:
-                for obj in item:
+            elif isinstance(item, Iterable) and not isinstance(item, bytes | bytearray | Mapping):
+                for obj in cast(Iterable[Item], item):  # (mypy keeps ModuleType here)
                     added.append(self.add(obj))
+            else:
+                raise RegistryError(f"{self.name}: register takes KnowledgeFunction and Feature "
+                                    f"objects, iterables of them (a loaded rule set) or a "
+                                    f"module's import path ('pkg.knowledge'), got "
+                                    f"{type(item).__name__} {item!r:.60}")
         return added
 
     def register_module(self, path: str) -> list[Item]:
-        """Import ``path`` and add every module-level KnowledgeFunction and Feature in it."""
+        """Import ``path`` and add every module-level KnowledgeFunction and Feature in it;
+        a module that holds none is an error (as in a rule file's ``functions.import``),
+        naming its submodules when it is a package: ``register("envs_breakout")`` means
+        ``envs_breakout.knowledge`` or ``envs_breakout.features``."""
         try:
             module = importlib.import_module(path)
         except ImportError as exc:
             raise RegistryError(f"{self.name}: cannot import module {path!r} ({exc}); check the "
                                 f"dotted path and that the package is installed") from None
+        except (Exception, SystemExit) as exc:  # noqa: BLE001 - the module's own error
+            raise RegistryError(f"{self.name}: importing module {path!r} failed "
+                                f"({type(exc).__name__}: {exc})") from None
+        return self._module_items(module, path)
+
+    def _module_items(self, module: ModuleType, path: str) -> list[Item]:
         objs = [v for v in vars(module).values() if isinstance(v, KnowledgeFunction | Feature)]
+        if not objs:
+            subs = sorted(f"{path}.{m.name}" for m in pkgutil.iter_modules(
+                getattr(module, "__path__", None) or []) if not m.name.startswith("_"))
+            hint = (f"; it is a package: register the module that defines them, e.g. "
+                    f"{', '.join(subs[:6])}" if subs else "")
+            raise RegistryError(f"{self.name}: module {path!r} holds no knowledge functions or "
+                                f"features at module level (decorate functions with "
+                                f"@knowfn.guide, @knowfn.constrain or @knowfn.feature){hint}")
         return [self.add(o) for o in objs]
 
     def _decorator(self, make: Callable[[Callable[..., Any]], Item]) -> Callable[..., Any]:
@@ -137,6 +164,6 @@ class Registry:
 default_registry = Registry("default")
 
 
-def register(*items: Item | str | Iterable[Item]) -> list[Item]:
-    """Register into the default registry (objects, rule sets or module import paths)."""
+def register(*items: Item | str | ModuleType | Iterable[Item]) -> list[Item]:
+    """Register into the default registry (objects, rule sets, modules or import paths)."""
     return default_registry.register(*items)

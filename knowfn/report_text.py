@@ -184,13 +184,22 @@ def findings(report: AccuracyReport) -> list[str]:
     need = meta.get("informed_min")
     feedback = int(meta.get("feedback") or 0)
     advised = int(meta.get("advised") or 0)
+    raised = meta.get("condition_errors")
+    raised = raised if isinstance(raised, Mapping) else {}
     for r in report.rows:
         if r.get("kind") == FEATURE:
             if r.get("faults"):
                 out.append(f"feature `{r['name']}` raised in {r['faults']} states: it is None "
                            f"there, and the rules that read it abstain")
             continue
-        out += _effect_finding(r) + _guide_findings(r, advised)
+        errors = raised.get(r["name"])
+        errors = errors if isinstance(errors, Mapping) else None
+        out += _effect_finding(r) + _guide_findings(r, advised, errors)
+        said = r.get("kind") == "guide" and advised and not r.get("coverage")  # (never voted)
+        if errors is not None and not said:
+            out.append(f"`{r['name']}`'s condition raised in {errors.get('states')} of its "
+                       f"{r.get('undefined')} undefined states (first: {errors.get('first')}); "
+                       f"fix or guard it")
         if r.get("kind") == "constrain":
             out += _constrain_findings(r, taken, need, feedback)
         if r.get("faults"):
@@ -212,7 +221,8 @@ def _effect_finding(r: Row) -> list[str]:
     return [f"`{r['name']}` raises the tutor's return by {e:.{d}f} ± {half:.{d}f}"]
 
 
-def _guide_findings(r: Row, advised: int) -> list[str]:
+def _guide_findings(r: Row, advised: int, errors: Mapping[str, Any] | None = None
+                    ) -> list[str]:
     if r.get("kind") != "guide":
         return []
     out = []
@@ -222,8 +232,13 @@ def _guide_findings(r: Row, advised: int) -> list[str]:
                    f"states (agreement {_pct(a)}%, 90% CI {_pct(r.get('agreement_lo'))}–"
                    f"{_pct(hi)}%; trust {_num(r.get('trust'), '.2f')})")
     if advised and not r.get("coverage"):
-        why = f" (undefined in {r['undefined']}: a feature it reads was None)" if r.get(
-            "undefined") else ""
+        why = ""
+        if r.get("undefined") and errors is not None:
+            why = (f" (undefined in {r['undefined']}: its condition raised in "
+                   f"{errors.get('states')} of them; first: {errors.get('first')})")
+        elif r.get("undefined"):
+            why = (f" (undefined in {r['undefined']}: a value it reads was missing, a None "
+                   f"feature or NaN)")
         out.append(f"`{r['name']}` never voted in {advised} advised states{why}: check its "
                    f"condition")
     return out

@@ -14,12 +14,17 @@ too): iterative, so a long chain of features cannot hit the recursion limit.
 from __future__ import annotations
 
 import operator
+import os
+import types
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from knowfn.core import Feature, KnowledgeFunction
-from knowfn.errors import ResolutionError
+from knowfn.errors import ConditionRaised, ResolutionError
 from knowfn.suggest import did_you_mean
 from knowfn.toposort import DepthFirst
 
@@ -187,6 +192,80 @@ def fast_caller(step: Step) -> Callable[[list[Any]], Any]:
     return lambda values: fn(*get(values))
 
 
+def function_caller(step: Step, on_raised: Callable[[ConditionRaised], None]
+                    ) -> Callable[[list[Any]], Any]:
+    """:func:`fast_caller` for a knowledge function, reporting each
+    :class:`~knowfn.core.ConditionRaised` to ``on_raised`` before it goes on (to the ballot,
+    which counts it as undefined like any :class:`~knowfn.errors.Undefined`). The ``try``
+    costs nothing unless something is raised (Python 3.11+), so the hot path is as fast."""
+    call = fast_caller(step)
+    fn, slots = step.fn, step.slots
+    if step.positional and len(slots) == 1:
+        (s,) = slots
+
+        def one(values: list[Any]) -> Any:
+            try:
+                return fn(values[s])
+            except ConditionRaised as exc:
+                on_raised(exc)
+                raise
+        return one
+    if step.positional and len(slots) > 1:
+        get = operator.itemgetter(*slots)
+
+        def several(values: list[Any]) -> Any:
+            try:
+                return fn(*get(values))
+            except ConditionRaised as exc:
+                on_raised(exc)
+                raise
+        return several
+
+    def other(values: list[Any]) -> Any:
+        try:
+            return call(values)
+        except ConditionRaised as exc:
+            on_raised(exc)
+            raise
+    return other
+
+
+#: Float types whose NaN a feature step turns into None (numpy's are not all float subclasses).
+_FLOATS = frozenset({float, np.float64, np.float32, np.float16})
+
+
+def feature_caller(step: Step) -> Callable[[list[Any]], Any]:
+    """:func:`fast_caller` for a feature: a float NaN it returns becomes None (undefined).
+
+    NaN compares False with everything, so a rule ``not (x > 0)`` would hold wherever ``x``
+    is NaN, and ``x <= 0`` would not: undefined is what such a value means, and a None
+    feature is undefined everywhere (rules abstain, Python functions get None, the report
+    counts it). One type test per feature and state; arrays and other values pass as they
+    are (``v != v`` is only asked of floats)."""
+    fn, slots = step.fn, step.slots
+    floats = _FLOATS
+    if step.positional and len(slots) == 1:
+        (s,) = slots
+
+        def one(values: list[Any]) -> Any:
+            v = fn(values[s])
+            return None if v.__class__ in floats and v != v else v
+        return one
+    if step.positional and len(slots) > 1:
+        get = operator.itemgetter(*slots)
+
+        def several(values: list[Any]) -> Any:
+            v = fn(*get(values))
+            return None if v.__class__ in floats and v != v else v
+        return several
+    call = fast_caller(step)
+
+    def other(values: list[Any]) -> Any:
+        v = call(values)
+        return None if v.__class__ in floats and v != v else v
+    return other
+
+
 def tutor_actions(fns: Sequence[KnowledgeFunction], given: Sequence[str] | None,
                   carried: Sequence[str] | None) -> tuple[str, ...]:
     """The tutor's action names: given, carried by a rule set, or declared by the functions
@@ -226,12 +305,44 @@ def feature_labels(features: Sequence[Feature]) -> list[str]:
             for f in features]
 
 
+def _not_functions(functions: Any) -> str | None:
+    """Why ``functions`` is not a collection of knowledge functions (a path, a module, a
+    single object...), or None. A string is iterable (its letters), a Path is not: without
+    this check both end in a message about one letter, or in Python's own TypeError."""
+    if isinstance(functions, KnowledgeFunction):
+        return (f"Tutor takes a list of knowledge functions, got one: write "
+                f"Tutor([{functions.name}])")
+    if isinstance(functions, str | os.PathLike):
+        path = os.fspath(functions)
+        what = "the string" if isinstance(functions, str) else "the path"
+        head = f"Tutor takes knowledge functions or a RuleSet, got {what} {path!r}"
+        rule_file = f"to use a rule file: knowfn.Tutor(knowfn.load_rules({path!r}))"
+        if not isinstance(path, str) or Path(path).suffix in (".yaml", ".yml"):
+            return f"{head}; {rule_file}"
+        if path.endswith(".py") or all(p.isidentifier() for p in path.split(".")):
+            return (f"{head}; for Python knowledge (a .py file or a module): "
+                    f"knowfn.sources.load_knowledge({path!r}).tutor(); {rule_file}")
+        return f"{head}; {rule_file}"
+    if isinstance(functions, bytes | bytearray):
+        return (f"Tutor takes knowledge functions or a RuleSet, got {type(functions).__name__}; "
+                f"to use rules held in memory: knowfn.Tutor(knowfn.load_rules(text=..., "
+                f"name=...))")
+    if isinstance(functions, types.ModuleType):
+        return (f"Tutor takes knowledge functions or a RuleSet, got the module "
+                f"{functions.__name__}; pass its functions, e.g. "
+                f"knowfn.sources.load_knowledge({functions.__name__!r}).tutor()")
+    if isinstance(functions, Mapping) or not isinstance(functions, Iterable):
+        return (f"Tutor takes knowledge functions or a RuleSet (a list, "
+                f"knowfn.load_rules(path)), got {type(functions).__name__} {functions!r:.60}")
+    return None
+
+
 def checked_functions(functions: Iterable[Any]) -> list[KnowledgeFunction]:
     """The functions a tutor is built from: knowledge functions only, uniquely named, at
     least one."""
-    if isinstance(functions, KnowledgeFunction):
-        raise ResolutionError(f"Tutor takes a list of knowledge functions, got one: write "
-                              f"Tutor([{functions.name}])")
+    why = _not_functions(functions)
+    if why:
+        raise ResolutionError(why)
     fns = list(functions)
     for f in fns:
         if not isinstance(f, KnowledgeFunction):
@@ -246,5 +357,8 @@ def checked_functions(functions: Iterable[Any]) -> list[KnowledgeFunction]:
                                   f"rename one")
         seen[f.name] = f
     if not fns:
-        raise ResolutionError("a Tutor needs at least one guide or constrain function")
+        empty = getattr(functions, "empty_reason", None)  # a RuleSet: name its file
+        why = empty() if callable(empty) else None
+        raise ResolutionError(why or "a Tutor needs at least one guide or constrain "
+                                     "function, got an empty list")
     return fns

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import importlib
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -156,8 +157,33 @@ def load_knowledge(source: str, *, text: str | None = None, copy: str | Path | N
     ``copy``: a run folder's copy of the rule file, loaded instead of ``source`` (its errors
     name the copy; the result keeps ``source``'s name). ``text`` replaces a rule file's
     contents (errors then name ``source``). ``allow_imports=False`` refuses module sources
-    and rule files that import Python (see the module docstring).
+    and rule files that import Python (see the module docstring). ``require_functions``: a
+    source with no knowledge function (a module without any, a rule file whose rules are
+    all ``enabled: false`` or that has none) is an error naming it, rather than a tutor
+    that fails later without saying which file.
     """
+    for flag, value in (("allow_imports", allow_imports), ("require_functions",
+                                                           require_functions)):
+        if type(value) is not bool:
+            # allow_imports is the trust switch: "no" must not mean yes.
+            raise TypeError(f"load_knowledge({flag}=...) takes True or False, got "
+                            f"{type(value).__name__} {value!r:.60}")
+    if isinstance(source, os.PathLike):
+        source = os.fspath(source)
+    if not isinstance(source, str):
+        raise TypeError(f"load_knowledge takes a source as a str: a rule file's path, a "
+                        f"shipped rule file's name or a module's import path, got "
+                        f"{type(source).__name__} {source!r:.60}")
+    knowledge = _load_knowledge(source, text, copy, what, require_functions, allow_imports)
+    empty = knowledge.rules.empty_reason() if knowledge.rules is not None else None
+    if require_functions and empty:
+        raise KnowfnError(f"{what} {source}: {empty.removeprefix(f'rule file {source}: ')}")
+    return knowledge
+
+
+def _load_knowledge(source: str, text: str | None, copy: str | Path | None, what: str,
+                    require_functions: bool, allow_imports: bool) -> Knowledge:
+    """:func:`load_knowledge`, its arguments checked."""
     if source.startswith(MODULE_PREFIX):
         source, text, copy = source.removeprefix(MODULE_PREFIX), None, None
         if not allow_imports:
@@ -251,7 +277,45 @@ def _from_module(module: Any, source: str, name: str, require_functions: bool,
     if require_functions and not fns:
         raise KnowfnError(f"{what} {source}: the module defines no knowledge functions "
                           f"(@knowfn.guide / @knowfn.constrain)")
-    file = getattr(module, "__file__", None)
-    src = Path(file).read_text(encoding="utf-8") if file else ""
+    src = _module_source(module, source, what)
     return Knowledge(source, name, fns, feats, None, src,
                      hashlib.sha256(src.encode("utf-8")).hexdigest())
+
+
+def _module_source(module: Any, source: str, what: str) -> str:
+    """The Python source text of ``module`` ("" for a namespace package, which has none).
+
+    Read as Python reads it: in the encoding its ``# -*- coding: ... -*-`` line declares
+    (:func:`tokenize.open`), not always UTF-8. A module without Python source — built in
+    (``sys``), a C extension (``math``, ``_json``: a ``.so``), frozen, or compiled only
+    (``.pyc``) — cannot hold decorated knowledge functions, and is one clear error.
+    """
+    import importlib.machinery
+    import tokenize
+
+    spec = getattr(module, "__spec__", None)
+    file = getattr(module, "__file__", None)
+    if file is None and spec is not None and spec.submodule_search_locations is not None \
+            and spec.origin in (None, "namespace"):
+        return ""  # a namespace package (a folder without __init__.py)
+    kind = None
+    loader = getattr(spec, "loader", None)
+    if isinstance(loader, importlib.machinery.ExtensionFileLoader) or (
+            isinstance(file, str) and file.endswith(tuple(importlib.machinery.EXTENSION_SUFFIXES))):
+        kind = "a C-extension module"
+    elif not isinstance(file, str):
+        kind = "a built-in or frozen module"
+    elif not file.endswith(".py"):
+        kind = f"a module without Python source ({Path(file).name})"
+    if kind or not isinstance(file, str):
+        raise KnowfnError(f"{what} {source}: {module.__name__} is {kind} with no Python "
+                          f"source; knowledge functions live in a .py module (a file of "
+                          f"@knowfn.guide / @knowfn.constrain functions)")
+    try:
+        with tokenize.open(file) as f:
+            return f.read()
+    except (OSError, SyntaxError, UnicodeDecodeError) as exc:
+        # (SyntaxError: a coding line naming an unknown encoding; Python could import it
+        # from a cache, the source itself is unreadable)
+        raise KnowfnError(f"{what} {source}: cannot read the module's source {file} "
+                          f"({type(exc).__name__}: {exc})") from None

@@ -29,6 +29,15 @@ the test in ``tests/adversarial/test_tutor_guarantees.py`` that checks it):
 * **Nothing a function does ends training**: every exception, ``SystemExit`` included, is
   a counted fault, except ``KeyboardInterrupt`` and ``GeneratorExit`` (``strict=True``
   raises :class:`~knowfn.errors.KnowledgeFault` instead).
+* **Missing values are undefined, mistakes are visible**: a feature that returns a float
+  NaN is None (undefined) for everything that reads it — NaN compares False with
+  everything, so ``not (x > 0)`` would hold wherever ``x`` is NaN — and a rule reading a
+  NaN element of ``obs`` is undefined there (:mod:`knowfn.rules.runtime`). A rule whose
+  condition *raises* (``obs[9]`` on a 4-value observation; :class:`knowfn.core.
+  ConditionRaised`) is undefined too, as documented, but warned about once by name with the
+  error, and counted apart with its first message in ``report().meta["condition_errors"]``
+  (absent when none raised). The cost: a type test per feature and state, and per
+  function only where it raises (Undefined included).
 * **Slow functions are visible**: calls are timed in the first 64 advised states and in
   one in 16 after that (separate timed callers: the other states pay nothing);
   ``report(timing=True)`` fills ``us_per_call``, and a function (or all together) slower
@@ -38,6 +47,7 @@ the test in ``tests/adversarial/test_tutor_guarantees.py`` that checks it):
 from __future__ import annotations
 
 import math
+import numbers
 import operator
 import random
 import warnings
@@ -50,7 +60,7 @@ from knowfn.accuracy import AccuracyTracker
 from knowfn.analysis import FEATURE, VoteLog
 from knowfn.ballot import Ballot, choose, compute_features, vote_weights
 from knowfn.core import Feature, Kind, KnowledgeFunction
-from knowfn.errors import KnowfnWarning, KnowledgeFault
+from knowfn.errors import ConditionRaised, KnowfnWarning, KnowledgeFault
 from knowfn.guard import clean_weight, describe_exception, readonly, readonly_array
 from knowfn.protocol import Advice
 from knowfn.registry import Registry, default_registry
@@ -58,8 +68,9 @@ from knowfn.report import AccuracyReport, tutor_report
 from knowfn.resolve import (
     build_plan,
     checked_functions,
-    fast_caller,
+    feature_caller,
     feature_labels,
+    function_caller,
     tutor_actions,
 )
 from knowfn.timing import CallTimer
@@ -79,7 +90,9 @@ class Tutor:
     warn once about a function whose mean time per call exceeds it (the tutor cannot know
     the env's step time: 5 ms is a tenth of a slow simulator's step and 100 times a typical
     rule's cost); None never warns. Constrains are applied in the order given: list the
-    one that matters most first (see the module docstring).
+    one that matters most first (see the module docstring). Options of the wrong type
+    (``strict="no"``, a float ``seed``, a path as ``functions``) are a TypeError (or
+    :class:`~knowfn.errors.ResolutionError`) saying what each one takes.
     """
 
     def __init__(
@@ -95,10 +108,11 @@ class Tutor:
         prior_strength: float = 20.0,
         slow_call_ms: float | None = 5.0,
     ):
-        if slow_call_ms is not None and not (isinstance(slow_call_ms, int | float)
-                                             and slow_call_ms > 0):
+        if slow_call_ms is not None and (isinstance(slow_call_ms, bool) or not (
+                isinstance(slow_call_ms, int | float) and slow_call_ms > 0)):
             raise ValueError(f"slow_call_ms must be a positive number of milliseconds or None "
                              f"(never warn), got {slow_call_ms!r}")
+        _check_options(strict, seed, registry)
         fns = checked_functions(functions)
         self._functions = tuple(fns)
         self._options: dict[str, Any] = dict(
@@ -113,16 +127,23 @@ class Tutor:
         # every feature the plan found (in a registry or a module that may not be there).
         self._options.update(actions=self._actions, features=tuple(
             s.feature for s in plan.features if s.feature is not None))
-        self._feature_steps = [(s.name, fast_caller(s)) for s in plan.features]
+        self._feature_steps = [(s.name, feature_caller(s)) for s in plan.features]
         self._blank = [None] * len(plan.features)
-        self._calls = [(f.name, f.kind is Kind.GUIDE, fast_caller(s))
-                       for f, s in zip(fns, plan.functions, strict=True)]
+        # Conditions that raised in the state being advised (function position, exception):
+        # reported by the callers, folded into the counts once the ballot is cast.
+        self._raised_now: list[tuple[int, ConditionRaised]] = []
+        self._calls = [(f.name, f.kind is Kind.GUIDE, function_caller(s, self._on_raised(i)))
+                       for i, (f, s) in enumerate(zip(fns, plan.functions, strict=True))]
+        # Per function: states where its condition raised (a subset of its 'undefined'),
+        # and the first message (see knowfn.core.ConditionRaised).
+        self._condition_errors: dict[str, list[Any]] = {}
         self._guide_pos = {f.name: i for i, f in enumerate(fns) if f.is_guide}
         self._by_name = {f.name: f for f in fns}
         self._w = [clean_weight(f.weight) if f.is_guide else 0.0 for f in fns]
         self._vw = self._w  # the weights the vote uses (see _refresh_vote_weights)
         self._refresh_vote_weights()
         self.strict = strict
+        seed = None if seed is None else operator.index(seed)  # numpy integers too
         self._rng = random.Random(seed)
         self._eval_rng = random.Random(seed)
         self._tracker = AccuracyTracker.for_functions(
@@ -190,6 +211,7 @@ class Tutor:
         fn = self._by_name[name]
         what = f"{fn.kind} {name!r} ({fn.source or '?'})"
         if self.strict:
+            self._raised_now.clear()  # this state is abandoned: nothing of it is counted
             raise KnowledgeFault(f"{what}: {detail}") from exc
         self._warn_once(name, f"{what}: {detail}. It abstains wherever this happens, and the "
                               f"report counts it under 'faults' (warned once).", 5)
@@ -199,6 +221,27 @@ class Tutor:
             raise KnowledgeFault(f"feature {name!r} {describe_exception(exc)}") from exc
         self._warn_once("feature:" + name, f"feature {name!r} {describe_exception(exc)}; it "
                                            f"is None wherever this happens (warned once)", 5)
+
+    def _on_raised(self, i: int) -> Any:
+        pending = self._raised_now
+        return lambda exc: pending.append((i, exc))
+
+    def _conditions_raised(self, record: bool) -> None:
+        """Fold the conditions that raised in this state: counted (when recording), the
+        first message kept, and each function warned about once — a feature being None is
+        a fact of the state, a condition that raises (``obs[9]`` on a 4-value observation)
+        is usually a mistake in the rule, and would otherwise only read as 'undefined'."""
+        for i, exc in self._raised_now:
+            fn = self._functions[i]
+            if record:
+                entry = self._condition_errors.setdefault(fn.name, [0, str(exc)])
+                entry[0] += 1
+            self._warn_once("raised:" + fn.name, (
+                f"{exc}; the {fn.kind} abstains wherever this happens and is counted under "
+                f"'undefined' (the report's meta 'condition_errors' counts these states and "
+                f"keeps this first message). A condition that raises in every state is a "
+                f"mistake in the rule; fix it, or guard it (warned once)"))
+        self._raised_now.clear()
 
     def _refresh_vote_weights(self) -> None:
         """Keep the vote finite (see :func:`knowfn.ballot.vote_weights`)."""
@@ -228,6 +271,9 @@ class Tutor:
         ``record=False``: an evaluation query — nothing is counted and ties are broken by a
         separate RNG, so the report and the training run are as if it never happened.
         """
+        if record is not True and record is not False:
+            raise TypeError(f"advise(record=...) takes True or False, got "
+                            f"{type(record).__name__} {record!r:.40}")
         # Read-only state (see the module docstring); an ndarray costs one view, no copy.
         ro_obs = readonly_array(obs) if type(obs) is np.ndarray else readonly(obs)
         ro_info = None if info is None else readonly(info)
@@ -238,6 +284,8 @@ class Tutor:
         combined, allowed, votes, forbidden, overruled, status = self._ballot.cast(
             self._timed_calls if timing else self._calls, values, self._vw, self._fault,
             self._overrule)
+        if self._raised_now:
+            self._conditions_raised(record)
         if timing and self._timer.timed_one():
             self._check_slow()
         if overruled and record:
@@ -258,11 +306,27 @@ class Tutor:
     # -- learning ------------------------------------------------------------------------
     def feedback(self, advice: Advice, *, action: int, q_values: Any = None,
                  followed: bool = False, td_advantage: float | None = None) -> None:
-        """What the agent knows about the state ``advice`` was for (see TutorProtocol)."""
+        """What the agent knows about the state ``advice`` was for (see TutorProtocol).
+
+        Arguments of the wrong type are a TypeError that says what each one takes (a few
+        type tests per call: feedback runs on every step)."""
+        if advice.__class__ is not Advice and not isinstance(advice, Advice):
+            raise TypeError(f"feedback(advice, ...) takes the Advice that tutor.advise() "
+                            f"returned for the state, got {type(advice).__name__} "
+                            f"{advice!r:.60}")
+        if action.__class__ is not int:
+            action = _action_index(action, self._actions)
+        if followed is not True and followed is not False and followed.__class__ is not np.bool_:
+            raise TypeError(f"feedback(followed=...) takes True or False (whether the agent "
+                            f"took the tutor's advice), got {type(followed).__name__} "
+                            f"{followed!r:.40}")
+        if td_advantage is not None and td_advantage.__class__ is not float and (
+                isinstance(td_advantage, bool) or not isinstance(td_advantage, numbers.Real)):
+            raise TypeError(f"feedback(td_advantage=...) takes a number or None, got "
+                            f"{type(td_advantage).__name__} {td_advantage!r:.40}")
         q: list[float] | None = None
         if q_values is not None:
-            q = q_values.tolist() if isinstance(q_values, np.ndarray) else [
-                float(x) for x in q_values]
+            q = q_values.tolist() if isinstance(q_values, np.ndarray) else _q_list(q_values)
             if len(q) != len(self._actions):
                 raise ValueError(f"feedback got {len(q)} Q-values, the tutor has "
                                  f"{len(self._actions)} actions {list(self._actions)}")
@@ -273,7 +337,6 @@ class Tutor:
                 self._warn_once("__nonfinite_q__", f"feedback got non-finite Q-values {q}; "
                                 f"they are ignored (counted as dropped_q, warned once)")
                 q = None
-        action = operator.index(action)
         if td_advantage is not None and not math.isfinite(td_advantage):
             td_advantage = None
         if not 0 <= action < len(self._actions):
@@ -299,14 +362,22 @@ class Tutor:
         process, evaluation queries included). It is off by default because timings vary
         from run to run, and a report is a reproducible artefact (same seed, same report).
         """
+        if type(timing) is not bool:
+            raise TypeError(f"report(timing=...) takes True or False, got "
+                            f"{type(timing).__name__} {timing!r:.40}")
         us = self._timer.us_per_call() if timing else [None] * len(self._timer.ns)
         t = self._tracker
-        meta = {"advised": len(self._log), "no_advice": self._no_advice,
-                "all_forbidden": self._all_forbidden, "feedback": t.feedback_calls,
-                "evidence_steps": t.step, "dropped_q": self._dropped_q,
-                "handover_feedback": t.handover_at, "informed_min": t.informed_min(),
-                "taken": dict(zip(self._actions, t.taken, strict=False)),
-                "actions": list(self._actions)}
+        meta: dict[str, Any] = {"advised": len(self._log), "no_advice": self._no_advice,
+                                "all_forbidden": self._all_forbidden,
+                                "feedback": t.feedback_calls, "evidence_steps": t.step,
+                                "dropped_q": self._dropped_q,
+                                "handover_feedback": t.handover_at,
+                                "informed_min": t.informed_min(),
+                                "taken": dict(zip(self._actions, t.taken, strict=False)),
+                                "actions": list(self._actions)}
+        if self._condition_errors:  # (absent when none raised: reports stay as they were)
+            meta["condition_errors"] = {n: {"states": c, "first": m}
+                                        for n, (c, m) in self._condition_errors.items()}
         return tutor_report(self._functions, self._feature_names, self._log.summaries(), t,
                             self.weights(), self._overruled, us, meta,
                             polarity=self._log.polarity(), forbade=self._forbade)
@@ -315,12 +386,15 @@ class Tutor:
     def state_dict(self) -> dict[str, Any]:
         """JSON-compatible values plus one int16 array (the votes not yet folded)."""
         version, internal, gauss = self._rng.getstate()
-        return {"version": STATE_VERSION, "functions": [f.name for f in self._functions],
-                "tracker": self._tracker.state_dict(), "votes": self._log.state_dict(),
-                "rng": [version, list(internal), gauss], "no_advice": self._no_advice,
-                "all_forbidden": self._all_forbidden, "dropped_q": self._dropped_q,
-                "overruled": list(self._overruled),
-                "forbade": {n: list(c) for n, c in self._forbade.items()}}
+        state = {"version": STATE_VERSION, "functions": [f.name for f in self._functions],
+                 "tracker": self._tracker.state_dict(), "votes": self._log.state_dict(),
+                 "rng": [version, list(internal), gauss], "no_advice": self._no_advice,
+                 "all_forbidden": self._all_forbidden, "dropped_q": self._dropped_q,
+                 "overruled": list(self._overruled),
+                 "forbade": {n: list(c) for n, c in self._forbade.items()}}
+        if self._condition_errors:  # optional: a state without it loads as "none raised"
+            state["condition_errors"] = {n: list(v) for n, v in self._condition_errors.items()}
+        return state
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         names = [f.name for f in self._functions]
@@ -343,12 +417,55 @@ class Tutor:
         forbade = state.get("forbade", {})
         self._forbade = {n: [int(x) for x in forbade[n]] if len(forbade.get(n, ())) == len(c)
                          else [0] * len(c) for n, c in self._forbade.items()}
+        errors = state.get("condition_errors") or {}
+        self._condition_errors = {n: [int(errors[n][0]), str(errors[n][1])]
+                                  for n in names if n in errors}
         for name in self._guide_pos:
             self._w[self._guide_pos[name]] = clean_weight(self._tracker.effective_weight(name))
         self._refresh_vote_weights()
 
     def __reduce__(self) -> Any:
         return (_rebuild, (self._functions, self._options, self.state_dict()))
+
+
+def _check_options(strict: Any, seed: Any, registry: Any) -> None:
+    """The Tutor's options of fixed types: a truthy string (``strict="no"``) must not turn a
+    switch on, nor a float or string seed the tie-breaking, nor a name pose as a registry."""
+    if type(strict) is not bool:
+        raise TypeError(f"Tutor(strict=...) takes True or False, got {type(strict).__name__} "
+                        f"{strict!r:.40}")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, numbers.Integral)):
+        raise TypeError(f"Tutor(seed=...) takes an integer, got {type(seed).__name__} "
+                        f"{seed!r:.40}")
+    if registry is not None and not isinstance(registry, Registry):
+        raise TypeError(f"Tutor(registry=...) takes a knowfn.Registry (or None: the default "
+                        f"one), got {type(registry).__name__} {registry!r:.40}; to use a "
+                        f"module's functions, pass them: knowfn.sources.load_knowledge("
+                        f"'pkg.mod').tutor()")
+
+
+def _action_index(action: Any, actions: tuple[str, ...]) -> int:
+    """``feedback(action=...)``: the index of the action taken (numpy integers too)."""
+    if not isinstance(action, bool):
+        try:
+            return operator.index(action)
+        except TypeError:
+            pass
+    hint = (f"; for an action name, pass tutor.actions.index({action!r})"
+            if isinstance(action, str) and action in actions else "")
+    raise TypeError(f"feedback(action=...) takes the index of the action the agent took, an "
+                    f"int in 0..{len(actions) - 1} ({', '.join(actions)}), got "
+                    f"{type(action).__name__} {action!r:.40}{hint}")
+
+
+def _q_list(q_values: Any) -> list[float]:
+    """``feedback(q_values=...)`` given as a sequence (an ndarray takes the fast path)."""
+    try:
+        return [float(x) for x in q_values]
+    except (TypeError, ValueError):
+        raise TypeError(f"feedback(q_values=...) takes one number per action (a list or "
+                        f"array), or None while the agent's Q is untrained, got "
+                        f"{type(q_values).__name__} {q_values!r:.60}") from None
 
 
 def _features_of(features: Any) -> tuple[Feature, ...]:

@@ -99,4 +99,8 @@ def run(args: argparse.Namespace) -> int:
             extra = f", {len(rules.disabled)} disabled" if rules.disabled else ""
             print(f"{file}: ok ({_n(len(rules), 'rule')}{extra}, "
                   f"{_n(len(rules.features), 'feature')}, {_n(len(rules.actions), 'action')})")
+        empty = rules.empty_reason()
+        if empty is not None:  # (valid, but knowfn play / train would refuse it)
+            print(f"knowfn check: warning: {empty}; knowfn play and train refuse it",
+                  file=sys.stderr)
     return status

@@ -90,7 +90,8 @@ def run(args: argparse.Namespace) -> int:
         print(_escape(header))
         rows = [["NAME", "KIND", "WEIGHT", "ACTIONS", "READS", "SOURCE", "ADVICE"]]
         for f in fns:
-            rows.append([f.name, f.kind.value, f"{f.weight:g}",
+            rows.append([f.name, f.kind.value,
+                         f"{f.weight:g}" if f.kind.value == "guide" else "-",  # (no weight)
                          ",".join(f.actions) if f.actions else "(tutor's)",
                          ",".join(f.params), _where(f.source), _does(f.fn)])
         for ft in feats:

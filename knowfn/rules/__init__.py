@@ -8,12 +8,12 @@ line each.
 
 The stages, bottom-up: :mod:`~knowfn.rules.compose` (YAML events to nodes) and
 :mod:`~knowfn.rules.loader` (nodes to values with positions); :mod:`~knowfn.rules.schema`
-(types); :mod:`~knowfn.rules.syntax`, :mod:`~knowfn.rules.expr` and
+(types); :mod:`~knowfn.rules.syntax`, :mod:`~knowfn.rules.expr`, :mod:`~knowfn.rules.sense` and
 :mod:`~knowfn.rules.runtime` (the expression language: parsing, the allow-list checker and
-code generator, what generated code may call) and :mod:`~knowfn.rules.program` (compiling
-it); :mod:`~knowfn.rules.imports` (modules a file names), :mod:`~knowfn.rules.graph` (its
-features), :mod:`~knowfn.rules.compile` (its rules, and the pipeline), sharing one
-:mod:`~knowfn.rules.context` of problems and budgets.
+code generator, expressions that could never be evaluated, what generated code may call)
+and :mod:`~knowfn.rules.program` (compiling it); :mod:`~knowfn.rules.imports` (modules a
+file names), :mod:`~knowfn.rules.graph` (its features), :mod:`~knowfn.rules.compile` (its
+rules, and the pipeline), sharing one :mod:`~knowfn.rules.context` of problems and budgets.
 """
 
 from __future__ import annotations

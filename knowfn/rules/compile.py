@@ -138,6 +138,26 @@ class RuleCompiler:
             return None
         return Kind.CONSTRAIN, forbidden
 
+    def explicit_nulls(self, path: DataPath, r: RuleSpec) -> set[str]:
+        """Refuse ``when:`` (or ``prefer:``, ``forbid:``, ``allow:``) written with no value.
+
+        YAML reads an empty value as null, which the models cannot tell from an absent key,
+        so a ``when:`` whose condition was left out would silently mean "always" (and an
+        empty ``prefer:`` next to a ``forbid:`` would vanish). An absent ``when`` does mean
+        always (docs/rules.md); an empty one is a problem at its line. Returns those keys.
+        """
+        raw = self.doc.data["rules"][path[1]]
+        found: set[str] = set()
+        for key in ("when", "prefer", "forbid", "allow"):
+            if key in raw and raw[key] is None:
+                found.add(key)
+                fix = ("write a condition (when: ball_x < paddle_left), or remove the 'when:' "
+                       "line for a rule that always applies" if key == "when" else
+                       "give the actions, or remove the line")
+                self.fail((*path, key), f"{key}: has no value (YAML reads an empty value as "
+                                        f"null); {fix}", key=True, rule=r.name)
+        return found
+
     def rules(self, actions: tuple[str, ...], taken: dict[str, DataPath]
               ) -> tuple[list[KnowledgeFunction], list[KnowledgeFunction]]:
         enabled: list[KnowledgeFunction] = []
@@ -145,6 +165,7 @@ class RuleCompiler:
         known = set(self.graph.nodes)
         for k, r in enumerate(self.spec.rules):
             path: DataPath = ("rules", self.rule_index[k])
+            nulls = self.explicit_nulls(path, r)
             if r.name in taken:
                 line = self.doc.position(taken[r.name])[0]
                 self.fail((*path, "name"), f"duplicate rule name {r.name!r} (also at line "
@@ -152,7 +173,15 @@ class RuleCompiler:
                           rule=r.name)
             else:
                 taken[r.name] = (*path, "name")
-            res = self.result(r, path, actions)
+            # (an empty prefer/forbid/allow is reported above; "needs one of" would repeat it)
+            res = None if nulls - {"when"} else self.result(r, path, actions)
+            if res is not None and res[0] is Kind.CONSTRAIN and "weight" in r.model_fields_set:
+                self.fail((*path, "weight"), "weight: a constrain has no weight (its forbidden "
+                                             "actions are masked, never outvoted), so this "
+                                             "would have no effect; remove it, or use prefer: "
+                                             "(a guide) if the rule should vote",
+                          key=True, rule=r.name)
+                res = None
             checked = None
             if r.when is not None:
                 source = r.when if isinstance(r.when, str) else short_repr(r.when)
@@ -300,9 +329,24 @@ def load_rules(path: str | os.PathLike[str] | None = None, *, text: str | None =
     imported and every import entry is a problem saying so (``docs/security.md``). Whatever
     the file holds, loading does bounded, linear work (:mod:`knowfn.rules.limits`).
     """
+    if type(allow_imports) is not bool:
+        # The trust switch: a truthy string such as "no" or "false" must not turn imports on.
+        raise TypeError(f"load_rules(allow_imports=...) takes True or False, got "
+                        f"{type(allow_imports).__name__} {short_repr(allow_imports)}"
+                        + (" (any non-empty string is true, so it would have allowed imports)"
+                           if isinstance(allow_imports, str) else "")
+                        + "; allow_imports=False refuses every import (docs/security.md)")
     if (path is None) == (text is None):
         raise TypeError("load_rules takes a path or text=..., exactly one of them: "
                         "load_rules('rules.yaml') or load_rules(text=..., name='rules.yaml')")
+    if path is not None and not isinstance(path, str | os.PathLike):
+        hint = ("; for rules held in memory, decode them and pass load_rules(text=..., "
+                "name=...)" if isinstance(path, bytes | bytearray) else "")
+        raise TypeError(f"load_rules takes the path of a rule file (a str or pathlib.Path), "
+                        f"got {type(path).__name__} {short_repr(path)}{hint}")
+    if path is not None and not isinstance(os.fspath(path), str):
+        raise TypeError(f"load_rules takes the path of a rule file as a str or pathlib.Path, "
+                        f"got a path of bytes {short_repr(os.fspath(path))}; decode it first")
     if text is not None:
         if not isinstance(text, str):
             raise TypeError(f"load_rules(text=...) takes the rules as a str, got "

@@ -11,8 +11,11 @@ Why generated code and not closures: a closure per node costs a Python call per 
 state; generated code costs one call per rule. The runtime guards that matter (a ``None``
 feature in arithmetic, division by zero, an index off the end of ``obs``) come from Python
 itself raising ``TypeError``/``ZeroDivisionError``/``IndexError``, which the caller turns into
-:class:`knowfn.errors.Undefined` with one ``try`` around the whole body. The functions the
-generated code may call live in :mod:`~knowfn.rules.runtime` (re-exported here).
+:class:`knowfn.errors.Undefined` with one ``try`` around the whole body (a missing value — a
+None feature, a NaN element of obs, tested inline — apart from the expression raising). The
+functions the generated code may call live in :mod:`~knowfn.rules.runtime` (re-exported
+here); what is in the language but could never be evaluated is refused by
+:mod:`~knowfn.rules.sense`.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import math
 from collections.abc import Collection
 from dataclasses import dataclass
 
+from knowfn.rules import sense
 from knowfn.rules.runtime import (
     FOLD,
     HELPER_OPS,
@@ -30,6 +34,7 @@ from knowfn.rules.runtime import (
     MAX_INT_BITS,
     RUNTIME_ERRORS,
     namespace,
+    nan_guarded,
 )
 from knowfn.rules.syntax import MAX_SOURCE, ExprError, char_offset, parse
 from knowfn.suggest import did_you_mean
@@ -50,7 +55,6 @@ FUNCTIONS: dict[str, tuple[int, int]] = {
     "clip": (3, 3),
 }
 RESERVED = frozenset({"obs", "info", "True", "False", "None"})
-
 _BINOPS: dict[type[ast.operator], str] = {
     ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.FloorDiv: "//",
     ast.Mod: "%", ast.Pow: "**",
@@ -148,7 +152,7 @@ class _Checker:
             if isinstance(node.op, ast.Invert):
                 raise self.fail(node, f"operator {_FORBIDDEN_OPS[ast.Invert]} is not allowed")
             op = {ast.USub: "-", ast.UAdd: "+", ast.Not: "not "}[type(node.op)]
-            if op != "not " and self._is_str(node.operand):
+            if op != "not " and sense.is_str(node.operand):
                 raise self.fail(node, "arithmetic on strings is not allowed (strings can only "
                                       "be compared: mode == 'serve')")
             code = f"({op}{self.emit(node.operand)})"
@@ -198,10 +202,13 @@ class _Checker:
     def name(self, node: ast.Name) -> str:
         n = node.id
         if n == "info":
-            raise self.fail(node, "'info' cannot be read in rule expressions; compute what you "
-                                  "need from it in a Python @knowfn.feature")
+            raise self.fail(node, sense.info_message(self.known))
         if n.startswith(HELPER_PREFIX):
             raise self.fail(node, f"names starting with {HELPER_PREFIX!r} are reserved")
+        if n == "obs" and id(node) not in self.unguarded:
+            # (obs[i] is emitted by subscript(); only a bare obs gets here.) An array's truth
+            # value is ambiguous: a rule reading it whole would be undefined in every state.
+            raise self.fail(node, sense.BARE_OBS)
         if n == "obs" or n in self.known:
             self.params.setdefault(n, None)
             if n == "obs" or id(node) in self.unguarded:
@@ -229,16 +236,12 @@ class _Checker:
             return sign * node.value
         return None
 
-    @staticmethod
-    def _is_str(node: ast.AST) -> bool:
-        return isinstance(node, ast.Constant) and isinstance(node.value, str)
-
     def binop(self, node: ast.BinOp) -> str:
         op = type(node.op)
         if op not in _BINOPS:
             raise self.fail(node, f"operator {_FORBIDDEN_OPS.get(op, op.__name__)} is not "
                                   f"allowed")
-        if self._is_str(node.left) or self._is_str(node.right):
+        if sense.is_str(node.left) or sense.is_str(node.right):
             raise self.fail(node, "arithmetic on strings is not allowed (strings can only be "
                                   "compared: mode == 'serve')")
         left, right = self.emit(node.left), self.emit(node.right)
@@ -301,7 +304,7 @@ class _Checker:
 
         for i, x in enumerate(operands):
             near = [j for j in (i - 1, i) if 0 <= j < len(node.ops)]
-            if isinstance(x, ast.Name) and all(none_test(j) for j in near):
+            if isinstance(x, ast.Name | ast.Subscript) and all(none_test(j) for j in near):
                 self.unguarded.add(id(x))
         parts = [self.emit(node.left)]
         for i, (op, right) in enumerate(zip(node.ops, node.comparators, strict=True)):
@@ -309,6 +312,7 @@ class _Checker:
             if t not in _CMPOPS:
                 raise self.fail(node, f"operator {_FORBIDDEN_OPS.get(t, t.__name__)} is not "
                                       f"allowed")
+            self.refuse(sense.string_number(operands[i], _CMPOPS[t], right))
             if t in (ast.Is, ast.IsNot):
                 left = operands[i]
                 nones = [isinstance(x, ast.Constant) and x.value is None for x in (left, right)]
@@ -344,25 +348,31 @@ class _Checker:
                 raise self.fail(node.args[1], "round(x, n) needs a constant integer n between "
                                               "-15 and 15")
         args = ", ".join(self.emit(a) for a in node.args)
+        self.refuse(sense.never_defined_call(fname, node.args, self.values))
         return f"{HELPER_PREFIX}{fname}({args})"
 
+    def refuse(self, finding: sense.Finding | None) -> None:
+        """Raise a :mod:`~knowfn.rules.sense` finding as a positioned error."""
+        if finding is not None:
+            raise self.fail(*finding)
+
     def subscript(self, node: ast.Subscript) -> str:
-        base = node
+        self.refuse(sense.not_obs(node, self.known))  # first: info["x"] is about info
         indices: list[str] = []
-        while isinstance(base, ast.Subscript):
-            k = self._number(base.slice)
+        part: ast.AST = node
+        while isinstance(part, ast.Subscript):
+            k = self._number(part.slice)
             if not isinstance(k, int):
-                raise self.fail(base.slice, "obs can only be indexed with constant integers: "
+                raise self.fail(part.slice, "obs can only be indexed with constant integers: "
                                             "obs[0], obs[1][2]")
             indices.append(str(k))
-            base = base.value  # type: ignore[assignment]
-        if not (isinstance(base, ast.Name) and base.id == "obs"):
-            raise self.fail(node, "only obs can be indexed (obs[0], obs[1][2]); features are "
-                                  "plain values")
+            part = part.value
         if len(indices) > 4:
             raise self.fail(node, "obs can be indexed at most 4 levels deep")
         self.params.setdefault("obs", None)
-        return "obs" + "".join(f"[{i}]" for i in reversed(indices))
+        read = "obs" + "".join(f"[{i}]" for i in reversed(indices))
+        # The operand of 'is None' is read as it is; elsewhere a NaN element is undefined.
+        return read if id(node) in self.unguarded else nan_guarded(read)
 
 
 def check(source: str, known: Collection[str]) -> Checked:

@@ -16,8 +16,9 @@ import warnings
 from types import MethodType
 from typing import Any, Literal
 
-from knowfn.errors import Undefined
+from knowfn.errors import ConditionRaised, Undefined
 from knowfn.rules.expr import HELPER_PREFIX, RUNTIME_ERRORS, Checked, ExprError, check, namespace
+from knowfn.rules.runtime import Missing
 
 Mode = Literal["feature", "guide", "constrain"]
 _P = HELPER_PREFIX
@@ -55,10 +56,21 @@ def generate(mode: Mode, code: str | None, params: tuple[str, ...], result: Any)
     value = _literal(result)
     if code is None:
         return head + f"    return {value}\n"
+    # A missing value (a None feature, a NaN in obs) and the condition itself raising are
+    # both undefined; the second is a ConditionRaised, which the tutor warns about and
+    # counts apart (see knowfn.core.ConditionRaised).
     return (head + f"    try:\n        if {code}:\n            return {value}\n"
-            f"    except {_P}errors as {_P}e:\n"
+            f"    except {_P}missing as {_P}e:\n"
             f"        raise {_P}Undefined({_P}label + {_P}str({_P}e)) from None\n"
+            f"    except {_P}errors as {_P}e:\n"
+            f"        raise {_P}raised({_P}label, {_P}e) from None\n"
             f"    return None\n")
+
+
+def _raised(label: str, exc: BaseException) -> ConditionRaised:
+    """The Undefined a condition that raised gives: the label and what Python said."""
+    text = str(exc)
+    return ConditionRaised(f"{label}{type(exc).__name__}" + (f": {text}" if text else ""))
 
 
 class Program:
@@ -67,7 +79,9 @@ class Program:
     A feature program returns the expression's value, or ``None`` where it cannot be
     evaluated (features are None when undefined). A guide/constrain program returns
     ``result`` where the condition holds, ``None`` where it does not, and raises
-    :class:`~knowfn.errors.Undefined` where the condition cannot be evaluated.
+    :class:`~knowfn.errors.Undefined` where the condition cannot be evaluated: plain
+    ``Undefined`` where a value it reads is missing (a None feature, a NaN element of obs),
+    :class:`~knowfn.core.ConditionRaised` where the condition itself raised.
     """
 
     __slots__ = ("label", "mode", "params", "result", "run", "source", "text")
@@ -98,6 +112,8 @@ class Program:
         ns = namespace()
         ns[f"{_P}Undefined"] = Undefined
         ns[f"{_P}errors"] = RUNTIME_ERRORS
+        ns[f"{_P}missing"] = Missing
+        ns[f"{_P}raised"] = _raised
         ns[f"{_P}label"] = label
         ns[f"{_P}str"] = str
         with warnings.catch_warnings():  # e.g. SyntaxWarning for "None is not 's'"

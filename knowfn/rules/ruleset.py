@@ -42,6 +42,25 @@ class RuleSet(list[KnowledgeFunction]):
         self.sha256 = hashlib.sha256(source_text.encode("utf-8")).hexdigest()
         self.disabled = tuple(disabled)
 
+    def empty_reason(self) -> str | None:
+        """Why this rule set gives a tutor nothing to do, naming the file and the fix; None
+        when it holds a function. ``knowfn check`` accepts such a file (it is valid), but a
+        Tutor needs at least one function, and "needs at least one" alone would not say
+        which file, nor that its rules are all ``enabled: false``."""
+        if len(self):
+            return None
+        where = f"rule file {self.path}" if self.path else f"rule set {self.name!r}"
+        if self.disabled:
+            names = [f.name for f in self.disabled]
+            shown = ", ".join(names[:8]) + (f", ... ({len(names)} in all)" if len(names) > 8
+                                            else "")
+            return (f"{where}: every rule is disabled (enabled: false: {shown}), so a tutor "
+                    f"has nothing to use; set enabled: true on the rules to use (or remove "
+                    f"the 'enabled: false' lines)")
+        return (f"{where}: there are no rules (its 'rules:' list is empty or missing), so a "
+                f"tutor has nothing to use; add at least one rule (name, when, "
+                f"prefer/forbid/allow)")
+
     def get(self, name: str) -> KnowledgeFunction | None:
         """The function called ``name`` (enabled ones only), or None."""
         return next((f for f in self if f.name == name), None)

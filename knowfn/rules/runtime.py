@@ -87,8 +87,20 @@ def _pow(a: Any, b: Any) -> Any:
     return _small(value)
 
 
+class Missing(TypeError):
+    """A value the expression reads is missing in this state: a feature that is None, or an
+    element of obs that is NaN. Generated rule code tells it apart from the expression
+    itself raising (:class:`knowfn.core.ConditionRaised`): the first is a fact of the state,
+    the second usually a mistake in the rule, which the report and a warning show. A
+    ``TypeError``, so inline features (which are None where undefined) treat both alike."""
+
+
 def _none(name: str) -> Any:
-    raise TypeError(f"feature {name!r} is None")
+    raise Missing(f"feature {name!r} is None")
+
+
+def _nan(read: str) -> Any:
+    raise Missing(f"{read} is NaN")
 
 
 def _clip(x: Any, lo: Any, hi: Any) -> Any:
@@ -103,10 +115,20 @@ def _sqrt(x: Any) -> float:
     return math.sqrt(x)
 
 
+def nan_guarded(read: str) -> str:
+    """Generated code for reading ``read`` (``obs[0]``), undefined where it is NaN.
+
+    NaN compares False with everything, so ``not (obs[0] > 0)`` would hold wherever obs[0]
+    is NaN: a NaN element is a missing value, like a None feature. The test is inline
+    (``x == x`` is False only for NaN) and calls out only when it fails."""
+    t = f"{HELPER_PREFIX}v"
+    return f"({t} if ({t} := {read}) == {t} else {HELPER_PREFIX}nan({read!r}))"
+
+
 HELPERS: dict[str, Callable[..., Any]] = {
     "abs": abs, "min": min, "max": max, "round": round, "sqrt": _sqrt, "clip": _clip,
     "div": _div, "floordiv": _floordiv, "mod": _mod, "mul": _mul, "add": _add, "pow": _pow,
-    "none": _none,
+    "none": _none, "nan": _nan,
 }
 
 HELPER_OPS: dict[type[ast.operator], str] = {

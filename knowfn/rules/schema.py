@@ -15,6 +15,7 @@ from collections import defaultdict
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic.json_schema import SkipJsonSchema
 
 from knowfn.core import MAX_WEIGHT
 from knowfn.rules.loader import DataPath, Document, rule_at, short_repr
@@ -62,7 +63,9 @@ class RuleSpec(_Strict):
         {"required": ["prefer"]}, {"required": ["forbid"]}, {"required": ["allow"]}]})
 
     name: Name = Field(description="Unique within the file; names the rule in reports.")
-    when: Expression | bool | None = Field(
+    # None is only the default (no 'when' key: always); an explicit empty 'when:' is refused
+    # at its line (knowfn.rules.compile), so the schema does not offer null.
+    when: Expression | bool | SkipJsonSchema[None] = Field(
         default=None, description="Condition; the rule applies only where it holds. "
                                   "Omitted: always.")
     prefer: Name | list[Name] | dict[Name, Weight] | None = Field(
@@ -74,7 +77,8 @@ class RuleSpec(_Strict):
     allow: list[Name] | None = Field(default=None,
                                      description="Constrain: only these actions are allowed "
                                                  "when 'when' holds.")
-    weight: Weight = Field(default=1.0, description="Prior weight in the ensemble.")
+    weight: Weight = Field(default=1.0, description="Prior weight of a guide in the "
+                                                    "ensemble (a constrain has none).")
     description: str = ""
     tags: list[Name] = Field(default_factory=list)
     enabled: bool = Field(default=True, description="false: validated but left out.")

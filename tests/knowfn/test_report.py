@@ -273,3 +273,22 @@ def test_a_pipe_in_a_rule_name_stays_one_markdown_cell() -> None:
     row = knowfn.Tutor([rule]).report().to_markdown().splitlines()[2]
     assert row.startswith("| left\\|right | guide |")
     assert row.count(" | ") == len(COLUMNS) - 1  # (one cell per column)
+
+
+def test_findings_tell_a_condition_that_raised_from_a_missing_value() -> None:
+    from knowfn.report_text import findings
+
+    row = {c: None for c in COLUMNS} | {"name": "far", "kind": "guide", "coverage": 0.0,
+                                        "undefined": 30}
+    first = "rule 'far' (r.yaml:5:5): cannot evaluate 'when': IndexError: index 9 is out of bounds"
+    raised = AccuracyReport((row,), {"advised": 30, "condition_errors": {
+        "far": {"states": 30, "first": first}}})
+    (said,) = findings(raised)
+    assert "never voted in 30 advised states (undefined in 30: its condition raised in 30 of " \
+           "them; first: rule 'far'" in said
+    (said,) = findings(AccuracyReport((row,), {"advised": 30}))
+    assert "a value it reads was missing, a None feature or NaN" in said
+    covered = AccuracyReport(({**row, "coverage": 0.5, "undefined": 10},), {
+        "advised": 30, "condition_errors": {"far": {"states": 4, "first": first}}})
+    assert any("`far`'s condition raised in 4 of its 10 undefined states" in f
+               for f in findings(covered))

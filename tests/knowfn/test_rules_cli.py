@@ -67,3 +67,18 @@ def test_list_a_plain_folder_or_a_failing_module(tmp_path: Path,
     assert lines[1] == ("knowfn list kf_cli_boom: importing the module failed "
                         "(RuntimeError: boom)")
     assert lines[2].startswith("knowfn list kf_cli_exit: importing the module failed (SystemExit")
+
+
+def test_check_warns_of_a_file_whose_rules_are_all_disabled_and_list_shows_no_constrain_weight(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    off = tmp_path / "off.yaml"
+    off.write_text("knowfn: 1\nname: off\nactions: [left, right]\nrules:\n  - name: a\n"
+                   "    enabled: false\n    when: obs[0] > 0\n    prefer: left\n")
+    assert main(["check", str(off)]) == 0  # (valid: only play and train refuse it)
+    out, err = capsys.readouterr()
+    assert "ok (0 rules, 1 disabled" in out
+    assert "warning:" in err and "every rule is disabled (enabled: false: a)" in err
+    assert main(["list", "rules/cartpole.yaml"]) == 0
+    rows = {line.split()[0]: line.split() for line in capsys.readouterr().out.splitlines()
+            if line.startswith("  ") and len(line.split()) > 3}
+    assert rows["push_under"][2] == "1" and rows["edge_right"][2] == "-"
