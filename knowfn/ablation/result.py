@@ -74,7 +74,11 @@ class Ablation:
         """Write ``path`` atomically (a folder: ``ablation.json`` in it); returns the file."""
         from knowfn.runs.atomic import atomic_write
 
-        file = ablation_file(path)
+        file = save_target(path)
+        if file.is_char_device():  # (/dev/null, /dev/stdout: written to, never replaced)
+            with open(file, "w", encoding="utf-8") as stream:
+                stream.write(self.to_json() + "\n")
+            return file
         atomic_write(file, self.to_json() + "\n")
         return file
 
@@ -155,6 +159,20 @@ def ablation_file(path: str | Path) -> Path:
     p = Path(path)
     folder = p.is_dir() or (isinstance(path, str) and path.endswith(("/", os.sep)))
     return p / ABLATION_FILE if folder else p
+
+
+def save_target(path: str | Path) -> Path:
+    """:func:`ablation_file` to write: a run folder's own file names (checkpoint.pt,
+    report.json, ...) are refused, since the ablation would replace the run's file
+    (``--save RUN_DIR`` is what was meant)."""
+    from knowfn.runs import OWNED
+
+    file = ablation_file(path)
+    if file.name in OWNED and file.name != ABLATION_FILE:
+        raise KnowfnError(f"{file}: {file.name} is a run folder's own file, and the ablation "
+                          f"would replace it; give the run folder (--save {file.parent}/: "
+                          f"its {ABLATION_FILE}, which knowfn report reads) or another name")
+    return file
 
 
 def _why(exc: BaseException) -> str:

@@ -136,7 +136,11 @@ def read(path: str | Path, *, env: str | None = None,
     from knowfn.rules.problems import Problem, RuleError
 
     file = str(path)
-    text = Path(path).read_text(encoding="utf-8-sig")
+    try:
+        text = Path(path).read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise RuleError([Problem(file, 1, 1, f"file is not UTF-8 text (byte {exc.start}: "
+                                             f"{exc.reason}); save it as UTF-8")]) from None
     if not text.strip():
         raise RuleError([Problem(file, 1, 1, "empty config file; expected a mapping of "
                                              "DQNConfig fields (knowfn config show prints one)")])

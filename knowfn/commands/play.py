@@ -157,9 +157,9 @@ def _check_ablate_options(args: argparse.Namespace) -> None:
         raise KnowfnError(f"--seed {args.seed} with --seeds {args.seeds or ABLATE_SEEDS} "
                           f"reaches seed {last}, above {_args.SEED_MAX}; lower --seed")
     if args.save is not None:
-        from knowfn.ablation.result import ablation_file
+        from knowfn.ablation.result import save_target
 
-        _args.check_output_file(ablation_file(args.save), "--save")
+        _args.check_output_file(save_target(args.save), "--save")
 
 
 def _ablate(args: argparse.Namespace, functions: list[Any], actions: tuple[str, ...]) -> int:

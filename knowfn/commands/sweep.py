@@ -35,8 +35,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--jobs", type=_args.at_least(1), default=None,
                         help="cores to use (default: all this process may use); a run that "
                              "may fork an update process counts two")
-    parser.add_argument("--retries", type=_args.at_least(0), default=3,
-                        help="Ray: times a run whose worker died is retried (it resumes)")
+    parser.add_argument("--retries", type=_args.at_least(0), default=None,
+                        help="Ray: times a run whose worker died is retried (it resumes; "
+                             "default 3)")
     parser.add_argument("--publish", metavar="DIR", type=_args.path, default=None,
                         help="also copy results.md, results.json and curves.png into DIR")
     parser.add_argument("--dry-run", action="store_true",
@@ -106,6 +107,22 @@ def rule_problems(sweep: Any) -> list[Any]:
     return out
 
 
+def _check_publish(where: Path) -> None:
+    """``--publish DIR`` must be a folder that exists or can be made, and be writable."""
+    from knowfn.errors import KnowfnError
+    from knowfn.runs.atomic import unwritable_reason
+
+    if where.exists() and not where.is_dir():
+        raise KnowfnError(f"--publish {where}: exists and is not a folder; give a folder (the "
+                          f"results are copied into it)")
+    existing = next((p for p in (where, *where.parents) if p.exists()), None)
+    why = "nothing of its path exists" if existing is None else (
+        f"{existing} is not a folder" if not existing.is_dir() else unwritable_reason(existing))
+    if why is not None:
+        raise KnowfnError(f"--publish {where}: cannot write there ({why}); choose another "
+                          f"folder")
+
+
 def run(args: argparse.Namespace) -> int:
     from knowfn.rules import RuleError
     from knowfn.sweep import backend_named, finished, plan, publish, run_sweep
@@ -119,6 +136,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else (sweep.default_out()
                                            or Path("runs/sweeps") / sweep.spec.name)
     out = out.resolve()
+    if args.publish and not args.dry_run:  # (checked now, not after hours of runs)
+        _check_publish(Path(args.publish))
     if args.dry_run:
         for job in plan(sweep, out):
             state = "done" if finished(job) else "to do"

@@ -187,11 +187,16 @@ class RayBackend:
 
 
 def backend_named(name: str, *, address: str | None = None, jobs: int | None = None,
-                  max_retries: int = 3) -> Backend:
+                  max_retries: int | None = None) -> Backend:
+    """The backend ``name``; ``max_retries`` (Ray's retries of a run whose worker died,
+    default 3) and ``address`` are Ray's, refused for the local pool rather than ignored."""
     if name == "local":
         if address:
             raise KnowfnError("--address is for --backend ray")
+        if max_retries is not None:
+            raise KnowfnError("--retries is for --backend ray (the local pool does not retry: "
+                              "rerunning the sweep resumes a run that failed)")
         return LocalBackend(jobs)
     if name == "ray":
-        return RayBackend(address, jobs, max_retries)
+        return RayBackend(address, jobs, 3 if max_retries is None else max_retries)
     raise KnowfnError(f"unknown backend {name!r}; expected local or ray")

@@ -209,3 +209,13 @@ def test_the_autoscale_preset_is_issue_18s_experiment_and_autoscale_envs_default
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RunLengthWarning)
             assert build_config(args, None).preset == want, env
+
+
+def test_a_config_file_that_is_not_utf8_is_one_line(tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "bin.yaml"
+    bad.write_bytes(b"\xff\xfe")
+    assert main(["train", "--env", "CartPole-v1", "--no-tutor", "--config", str(bad), "--out",
+                 str(tmp_path / "r")]) == 1
+    err = capsys.readouterr().err
+    assert f"{bad}:1:1: file is not UTF-8 text" in err and "Traceback" not in err

@@ -329,3 +329,14 @@ def test_play_sticky_of_one_is_refused_before_anything_runs(
     code, _, err = cli(capsys, "play", "--env", "breakout", "--rules",
                        str(root / "rules" / "breakout-follower.yaml"), "--sticky", "1")
     assert code == 2 and "argument --sticky: a repeat-action probability is below 1" in err
+
+
+def test_an_ablation_is_never_saved_over_a_run_folders_own_file(tmp_path: Path) -> None:
+    from knowfn.ablation.result import save_target
+    from knowfn.errors import KnowfnError
+
+    for name in ("checkpoint.pt", "report.json", "metrics.jsonl", "run.json"):
+        with pytest.raises(KnowfnError, match=f"{name} is a run folder's own file"):
+            save_target(tmp_path / name)
+    assert save_target(f"{tmp_path}/") == tmp_path / "ablation.json"
+    assert save_target(tmp_path / "effects.json") == tmp_path / "effects.json"

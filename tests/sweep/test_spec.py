@@ -247,3 +247,18 @@ def test_every_stage_of_problems_is_reported_at_once(tiny_spec: Path, tmp_path: 
     found = _validate(tiny_spec)
     assert any("rule file" in p and "missing.yaml' not found" in p for p in found), found
     assert any("set.tau_decay_stepz: " in p for p in found), found
+
+
+def test_ray_only_options_and_an_unusable_publish_folder_are_refused_before_any_run(
+        tiny_spec: Path, tmp_path: Path) -> None:
+    from knowfn.errors import KnowfnError
+
+    out = tmp_path / "out"
+    with pytest.raises(KnowfnError, match="--retries is for --backend ray"):
+        run_command(str(tiny_spec), "--out", str(out), "--retries", "5")
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(KnowfnError, match="exists and is not a folder"):
+        run_command(str(tiny_spec), "--out", str(out), "--publish", str(tmp_path / "afile"))
+    with pytest.raises(KnowfnError, match="cannot write there"):
+        run_command(str(tiny_spec), "--out", str(out), "--publish", "/proc/knowfn-pub")
+    assert not out.exists()  # (refused before the first run)
