@@ -132,7 +132,9 @@ class RunResult:
                   n_episodes=len(eps),
                   windows={f"train_{int(f * 100)}": train_window(eps, f * steps)
                            for f in WINDOWS},
-                  evals={n: e for n, e in evals.items() if isinstance(e, dict) and "mean" in e},
+                  # (each evaluation's command names local paths: not part of a result)
+                  evals={n: {k: v for k, v in e.items() if k != "command"}
+                         for n, e in evals.items() if isinstance(e, dict) and "mean" in e},
                   rules=rows)
         handover = config.get("tau_decay_steps")
         if isinstance(handover, int) and 0 < handover < steps:

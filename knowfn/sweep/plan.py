@@ -167,16 +167,56 @@ def identity(job: Job) -> list[str]:
 
 
 def needs_training(job: Job) -> bool:
+    """Whether ``knowfn train`` must run: too few steps, another training command than the
+    one recorded (the sweep file was edited), or rules whose content is no longer what the
+    run trained on (an edited rule file: ``knowfn train`` then refuses the changed
+    experiment, and the sweep says so, instead of reporting the old run's numbers as done).
+    A finished run without a recorded command (a sweep killed right after training) is
+    adopted as trained."""
+    done = steps_done(job)
+    if done < job.steps or _rules_changed(job):
+        return True
     recorded = read_json(job.folder / JOB_FILE).get("train")
-    return steps_done(job) < job.steps or recorded != identity(job)
+    if recorded is None:
+        return _status(job) != "finished"
+    return recorded != identity(job)
+
+
+def _status(job: Job) -> str | None:
+    try:
+        return str(RunFolder(job.folder).info().get("status"))
+    except RunError:
+        return None
+
+
+def _rules_changed(job: Job) -> bool:
+    """Whether the job's rule source now hashes otherwise than the run's recorded rules."""
+    argv = list(job.train)
+    if "--rules" not in argv or not (job.folder / RUN_FILE).is_file():
+        return False
+    try:
+        recorded = RunFolder(job.folder).info().get("rules_sha256")
+        from knowfn.sources import load_knowledge
+
+        now = load_knowledge(argv[argv.index("--rules") + 1]).sha256
+    except Exception:  # noqa: BLE001 - unreadable now: knowfn train says why, in its log
+        return True
+    return recorded is not None and now != recorded
+
+
+def eval_identity(cmd: tuple[str, ...]) -> list[str]:
+    """An evaluation's command without the interpreter (recorded with its result)."""
+    return list(cmd[3:])
 
 
 def evals_todo(job: Job) -> list[tuple[str, tuple[str, ...]]]:
-    """Evaluations not yet done at the run's step count (a run since extended is redone)."""
+    """Evaluations not yet done at the run's step count with the sweep's current options (a
+    run since extended, or an edited ``evaluation:`` — episodes, epsilon — is redone)."""
     done = steps_done(job)
     evals = read_json(job.folder / EVALS_FILE)
     return [(n, cmd) for n, cmd in job.evals
-            if (evals.get(n) or {}).get("steps_trained") != done]
+            if (evals.get(n) or {}).get("steps_trained") != done
+            or (evals.get(n) or {}).get("command", eval_identity(cmd)) != eval_identity(cmd)]
 
 
 def finished(job: Job) -> bool:

@@ -28,6 +28,7 @@ from knowfn.sweep.plan import (
     EVALS_FILE,
     JOB_FILE,
     Job,
+    eval_identity,
     evals_todo,
     identity,
     needs_training,
@@ -90,7 +91,7 @@ def run_job(job: Job) -> dict[str, Any]:
             if not lines:
                 raise JobError(f"{job.key}: evaluation {name} printed no JSON; see "
                                f"{job.folder / LOG_FILE}")
-            evals[name] = json.loads(lines[-1])
+            evals[name] = {**json.loads(lines[-1]), "command": eval_identity(cmd)}
             # atomic: an evaluation killed halfway is simply redone
             atomic_write(job.folder / EVALS_FILE, json.dumps(evals, indent=2) + "\n")
         times["eval_s"] = time.perf_counter() - t1

@@ -181,3 +181,31 @@ def test_dry_run_lists_the_plan(tiny_spec: Path, tmp_path: Path,
     assert [ln.split()[0] for ln in lines] == list(KEYS)
     assert all("to do" in ln for ln in lines)
     assert plan(load_sweep(tiny_spec), tmp_path)[0].cpus == 1
+
+
+def test_an_edited_evaluation_or_rule_file_is_not_reported_as_done(
+        reference: tuple[Path, Path], tmp_path: Path) -> None:
+    from knowfn.sweep.plan import JOB_FILE, evals_todo, finished, needs_training
+
+    spec, out = reference  # (its files are put back as they were at the end)
+    jobs = plan(load_sweep(spec), out)
+    assert all(finished(j) for j in jobs)
+    more = tmp_path / "more.yaml"  # the same sweep, its evaluation: edited
+    more.write_text(spec.read_text().replace("  episodes: 1\n", "  episodes: 2\n"))
+    edited = plan(load_sweep(more), out)
+    assert all(not needs_training(j) and evals_todo(j) for j in edited)
+    tutored = next(j for j in jobs if j.variant == "tutor")
+    plain = next(j for j in jobs if j.variant == "plain")
+    run_json, job_file = tutored.folder / "run.json", plain.folder / JOB_FILE
+    kept = run_json.read_bytes(), job_file.read_bytes()
+    try:
+        info = json.loads(kept[0])
+        info["rules_sha256"] = "0" * 64  # as if the rule file had been edited since
+        run_json.write_text(json.dumps(info))
+        assert needs_training(tutored)  # (knowfn train then refuses the changed experiment)
+        job_file.unlink()  # a sweep killed right after training: adopted, not stuck
+        assert not needs_training(plain)
+    finally:
+        run_json.write_bytes(kept[0])
+        job_file.write_bytes(kept[1])
+    assert all(finished(j) for j in jobs)
