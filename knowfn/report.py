@@ -355,7 +355,36 @@ def load_effects(report: AccuracyReport, run_dir: str | Path) -> tuple[AccuracyR
     if not path.is_file():
         return report, None
     try:
-        return attach_effects(report, json.loads(path.read_text(encoding="utf-8")),
-                              source=str(path)), None
+        ablation = json.loads(path.read_text(encoding="utf-8"))
+        attached = attach_effects(report, ablation, source=str(path))
     except (OSError, ValueError, KnowfnError) as exc:
         return report, f"rule effects: not shown, {path}: {exc}"
+    why = _mismatch(report, ablation, run_dir)
+    if why is not None:
+        return report, f"rule effects: not shown, {path}: {why}"
+    names = {r["name"] for r in report.rows}
+    damaged = [r["name"] for r in ablation["rules"] if isinstance(r, Mapping)
+               and r.get("name") in names and _number(r.get("effect")) is None]
+    return attached, (f"rule effects: {path}: no numbers for {', '.join(map(str, damaged))} "
+                      f"(damaged rows, left out)" if damaged else None)
+
+
+def _mismatch(report: AccuracyReport, ablation: Mapping[str, Any],
+              run_dir: str | Path) -> str | None:
+    """Why an ablation.json is not this run's (another env, none of its rules), or None."""
+    from knowfn.runs.folder import RunError, RunFolder
+
+    try:
+        env = RunFolder(run_dir).info().get("env")
+    except RunError:
+        env = None
+    played = ablation.get("env")
+    if isinstance(env, str) and isinstance(played, str) and played != env:
+        return (f"it was played on {played}, this run trained on {env} (knowfn play "
+                f"--env {env} --ablate --save {run_dir}/ measures this run's rules)")
+    names = {r["name"] for r in report.rows if r.get("kind") != FEATURE}
+    theirs = [r.get("name") for r in ablation["rules"] if isinstance(r, Mapping)]
+    if theirs and not names & set(theirs):
+        return (f"none of its rules ({', '.join(map(str, theirs[:5]))}) is one of this run's; "
+                f"it measured other rules")
+    return None

@@ -6,6 +6,7 @@ import csv
 import io
 import json
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -292,3 +293,24 @@ def test_findings_tell_a_condition_that_raised_from_a_missing_value() -> None:
         "advised": 30, "condition_errors": {"far": {"states": 4, "first": first}}})
     assert any("`far`'s condition raised in 4 of its 10 undefined states" in f
                for f in findings(covered))
+
+
+def test_an_ablation_of_another_env_or_other_rules_is_not_attached(tmp_path: Path) -> None:
+    from knowfn.runs import RunFolder
+
+    report = breakout_like()
+    RunFolder(tmp_path).write_info({"env": "breakout", "seed": 0, "steps_done": 1,
+                                    "status": "finished", "tutor": True})
+    for doc, said in (({**ABLATION, "env": "CartPole-v0"}, "it was played on CartPole-v0, "
+                                                           "this run trained on breakout"),
+                      ({**ABLATION, "rules": [{"name": "push_left", "effect": 1.0}]},
+                       "none of its rules (push_left) is one of this run's")):
+        (tmp_path / "ablation.json").write_text(json.dumps(doc))
+        same, note = load_effects(report, tmp_path)
+        assert same is report and note is not None and said in note
+    rules: Any = ABLATION["rules"]
+    damaged = {**ABLATION, "rules": [rules[0], {"name": "saboteur_pushes_wrong", "effect": "x"}]}
+    (tmp_path / "ablation.json").write_text(json.dumps(damaged))
+    attached, note = load_effects(report, tmp_path)
+    assert attached.row("follow_ball_when_moving")["effect"] == 12.3
+    assert note is not None and "no numbers for saboteur_pushes_wrong" in note
