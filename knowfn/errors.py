@@ -51,3 +51,13 @@ class ConditionRaised(Undefined):
 
 class KnowfnWarning(UserWarning):
     """Warned once per function and problem: faults, all-forbidding masks."""
+
+
+def not_a_bool(call: str, value: object, note: str = "", fix: str = "") -> TypeError:
+    """The one refusal of a switch that is not a real bool (``call``: ``"advise(record=...)"``;
+    ``note``: what the switch means; ``fix``: said last). A truthy string such as ``"no"``
+    must not turn a switch on; callers test ``type(x) is bool`` (or ``x is True``) inline,
+    on hot paths too, and build the error only when it fails."""
+    return TypeError(f"{call} takes True or False{note}, got {type(value).__name__} "
+                     f"{value!r:.60}{fix}")
+

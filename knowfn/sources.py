@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from knowfn.core import Feature, KnowledgeFunction
-from knowfn.errors import KnowfnError
+from knowfn.errors import KnowfnError, not_a_bool
 
 if TYPE_CHECKING:
     from knowfn.rules import RuleSet
@@ -164,10 +164,8 @@ def load_knowledge(source: str, *, text: str | None = None, copy: str | Path | N
     """
     for flag, value in (("allow_imports", allow_imports), ("require_functions",
                                                            require_functions)):
-        if type(value) is not bool:
-            # allow_imports is the trust switch: "no" must not mean yes.
-            raise TypeError(f"load_knowledge({flag}=...) takes True or False, got "
-                            f"{type(value).__name__} {value!r:.60}")
+        if type(value) is not bool:  # (allow_imports is the trust switch: "no" isn't yes)
+            raise not_a_bool(f"load_knowledge({flag}=...)", value)
     if isinstance(source, os.PathLike):
         source = os.fspath(source)
     if not isinstance(source, str):

@@ -60,7 +60,7 @@ from knowfn.accuracy import AccuracyTracker
 from knowfn.analysis import FEATURE, VoteLog
 from knowfn.ballot import Ballot, choose, compute_features, vote_weights
 from knowfn.core import Feature, Kind, KnowledgeFunction
-from knowfn.errors import ConditionRaised, KnowfnWarning, KnowledgeFault
+from knowfn.errors import ConditionRaised, KnowfnWarning, KnowledgeFault, not_a_bool
 from knowfn.guard import clean_weight, describe_exception, readonly, readonly_array
 from knowfn.protocol import Advice
 from knowfn.registry import Registry, default_registry
@@ -272,8 +272,7 @@ class Tutor:
         separate RNG, so the report and the training run are as if it never happened.
         """
         if record is not True and record is not False:
-            raise TypeError(f"advise(record=...) takes True or False, got "
-                            f"{type(record).__name__} {record!r:.40}")
+            raise not_a_bool("advise(record=...)", record)
         # Read-only state (see the module docstring); an ndarray costs one view, no copy.
         ro_obs = readonly_array(obs) if type(obs) is np.ndarray else readonly(obs)
         ro_info = None if info is None else readonly(info)
@@ -317,9 +316,8 @@ class Tutor:
         if action.__class__ is not int:
             action = _action_index(action, self._actions)
         if followed is not True and followed is not False and followed.__class__ is not np.bool_:
-            raise TypeError(f"feedback(followed=...) takes True or False (whether the agent "
-                            f"took the tutor's advice), got {type(followed).__name__} "
-                            f"{followed!r:.40}")
+            raise not_a_bool("feedback(followed=...)", followed,
+                             " (whether the agent took the tutor's advice)")
         if td_advantage is not None and td_advantage.__class__ is not float and (
                 isinstance(td_advantage, bool) or not isinstance(td_advantage, numbers.Real)):
             raise TypeError(f"feedback(td_advantage=...) takes a number or None, got "
@@ -363,8 +361,7 @@ class Tutor:
         from run to run, and a report is a reproducible artefact (same seed, same report).
         """
         if type(timing) is not bool:
-            raise TypeError(f"report(timing=...) takes True or False, got "
-                            f"{type(timing).__name__} {timing!r:.40}")
+            raise not_a_bool("report(timing=...)", timing)
         us = self._timer.us_per_call() if timing else [None] * len(self._timer.ns)
         t = self._tracker
         meta: dict[str, Any] = {"advised": len(self._log), "no_advice": self._no_advice,
@@ -432,8 +429,7 @@ def _check_options(strict: Any, seed: Any, registry: Any) -> None:
     """The Tutor's options of fixed types: a truthy string (``strict="no"``) must not turn a
     switch on, nor a float or string seed the tie-breaking, nor a name pose as a registry."""
     if type(strict) is not bool:
-        raise TypeError(f"Tutor(strict=...) takes True or False, got {type(strict).__name__} "
-                        f"{strict!r:.40}")
+        raise not_a_bool("Tutor(strict=...)", strict)
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, numbers.Integral)):
         raise TypeError(f"Tutor(seed=...) takes an integer, got {type(seed).__name__} "
                         f"{seed!r:.40}")

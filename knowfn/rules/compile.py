@@ -24,6 +24,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from knowfn.core import Kind, KnowledgeFunction
+from knowfn.errors import not_a_bool
 from knowfn.rules.context import FileContext, Skipped, listing
 from knowfn.rules.expr import ExprError
 from knowfn.rules.graph import FeatureGraph
@@ -329,13 +330,11 @@ def load_rules(path: str | os.PathLike[str] | None = None, *, text: str | None =
     imported and every import entry is a problem saying so (``docs/security.md``). Whatever
     the file holds, loading does bounded, linear work (:mod:`knowfn.rules.limits`).
     """
-    if type(allow_imports) is not bool:
-        # The trust switch: a truthy string such as "no" or "false" must not turn imports on.
-        raise TypeError(f"load_rules(allow_imports=...) takes True or False, got "
-                        f"{type(allow_imports).__name__} {short_repr(allow_imports)}"
-                        + (" (any non-empty string is true, so it would have allowed imports)"
-                           if isinstance(allow_imports, str) else "")
-                        + "; allow_imports=False refuses every import (docs/security.md)")
+    if type(allow_imports) is not bool:  # (the trust switch: "no" or "false" isn't yes)
+        raise not_a_bool("load_rules(allow_imports=...)", allow_imports, fix=(
+            " (any non-empty string is true, so it would have allowed imports)"
+            if isinstance(allow_imports, str) else "")
+            + "; allow_imports=False refuses every import (docs/security.md)")
     if (path is None) == (text is None):
         raise TypeError("load_rules takes a path or text=..., exactly one of them: "
                         "load_rules('rules.yaml') or load_rules(text=..., name='rules.yaml')")
