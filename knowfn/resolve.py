@@ -195,7 +195,7 @@ def fast_caller(step: Step) -> Callable[[list[Any]], Any]:
 def function_caller(step: Step, on_raised: Callable[[ConditionRaised], None]
                     ) -> Callable[[list[Any]], Any]:
     """:func:`fast_caller` for a knowledge function, reporting each
-    :class:`~knowfn.core.ConditionRaised` to ``on_raised`` before it goes on (to the ballot,
+    :class:`~knowfn.errors.ConditionRaised` to ``on_raised`` before it goes on (to the ballot,
     which counts it as undefined like any :class:`~knowfn.errors.Undefined`). The ``try``
     costs nothing unless something is raised (Python 3.11+), so the hot path is as fast."""
     call = fast_caller(step)

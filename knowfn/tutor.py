@@ -33,7 +33,7 @@ the test in ``tests/adversarial/test_tutor_guarantees.py`` that checks it):
   NaN is None (undefined) for everything that reads it — NaN compares False with
   everything, so ``not (x > 0)`` would hold wherever ``x`` is NaN — and a rule reading a
   NaN element of ``obs`` is undefined there (:mod:`knowfn.rules.runtime`). A rule whose
-  condition *raises* (``obs[9]`` on a 4-value observation; :class:`knowfn.core.
+  condition *raises* (``obs[9]`` on a 4-value observation; :class:`knowfn.errors.
   ConditionRaised`) is undefined too, as documented, but warned about once by name with the
   error, and counted apart with its first message in ``report().meta["condition_errors"]``
   (absent when none raised). The cost: a type test per feature and state, and per
@@ -135,7 +135,7 @@ class Tutor:
         self._calls = [(f.name, f.kind is Kind.GUIDE, function_caller(s, self._on_raised(i)))
                        for i, (f, s) in enumerate(zip(fns, plan.functions, strict=True))]
         # Per function: states where its condition raised (a subset of its 'undefined'),
-        # and the first message (see knowfn.core.ConditionRaised).
+        # and the first message (see knowfn.errors.ConditionRaised).
         self._condition_errors: dict[str, list[Any]] = {}
         self._guide_pos = {f.name: i for i, f in enumerate(fns) if f.is_guide}
         self._by_name = {f.name: f for f in fns}

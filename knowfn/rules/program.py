@@ -58,7 +58,7 @@ def generate(mode: Mode, code: str | None, params: tuple[str, ...], result: Any)
         return head + f"    return {value}\n"
     # A missing value (a None feature, a NaN in obs) and the condition itself raising are
     # both undefined; the second is a ConditionRaised, which the tutor warns about and
-    # counts apart (see knowfn.core.ConditionRaised).
+    # counts apart (see knowfn.errors.ConditionRaised).
     return (head + f"    try:\n        if {code}:\n            return {value}\n"
             f"    except {_P}missing as {_P}e:\n"
             f"        raise {_P}Undefined({_P}label + {_P}str({_P}e)) from None\n"
@@ -81,7 +81,7 @@ class Program:
     ``result`` where the condition holds, ``None`` where it does not, and raises
     :class:`~knowfn.errors.Undefined` where the condition cannot be evaluated: plain
     ``Undefined`` where a value it reads is missing (a None feature, a NaN element of obs),
-    :class:`~knowfn.core.ConditionRaised` where the condition itself raised.
+    :class:`~knowfn.errors.ConditionRaised` where the condition itself raised.
     """
 
     __slots__ = ("label", "mode", "params", "result", "run", "source", "text")

@@ -90,7 +90,7 @@ def _pow(a: Any, b: Any) -> Any:
 class Missing(TypeError):
     """A value the expression reads is missing in this state: a feature that is None, or an
     element of obs that is NaN. Generated rule code tells it apart from the expression
-    itself raising (:class:`knowfn.core.ConditionRaised`): the first is a fact of the state,
+    itself raising (:class:`knowfn.errors.ConditionRaised`): the first is a fact of the state,
     the second usually a mistake in the rule, which the report and a warning show. A
     ``TypeError``, so inline features (which are None where undefined) treat both alike."""
 
