@@ -29,8 +29,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from knowfn.integrations.wrappers import KEY
-from knowfn.protocol import Advice, TutorProtocol, actions_problem, tutor_problem
+from knowfn.integrations.wrappers import KEY, check_tutor_fits
+from knowfn.protocol import Advice, TutorProtocol
 
 
 def _clean_info(info: Mapping[str, Any] | None) -> dict[str, Any]:
@@ -46,28 +46,16 @@ def _ensure_allowed(advice: Advice) -> Advice:
 
 
 def check_fits(tutor: Any, venv: Any, who: str) -> None:
-    """Refuse, when the model is built, a tutor that does not fit ``venv`` — not a tutor, a
-    non-Discrete action space, another number of actions, or (where the env names its
-    actions, ALE's ``get_action_meanings``) the env's names in another order — instead of a
-    broadcast error at the first step or rules silently pressing the wrong buttons
-    (:func:`knowfn.protocol.actions_problem`, the check ``knowfn train`` makes)."""
-    problem = tutor_problem(tutor)
-    if problem is not None:
-        raise TypeError(f"{who}: {problem}")
-    space = venv.action_space
-    n = getattr(space, "n", None)
-    if n is None or getattr(space, "shape", None) != ():
-        raise ValueError(f"{who}: rules choose among discrete actions; the env's action space "
-                         f"is {space} (expected Discrete({len(tutor.actions)}))")
+    """:func:`~knowfn.integrations.wrappers.check_tutor_fits` for a VecEnv, when the model
+    is built: the action names are its first env's (a VecEnv forwards the call, in process
+    or to a worker)."""
     names: tuple[str, ...] | None = None
-    try:  # the first env's names (a VecEnv forwards the call, in process or to a worker)
+    try:
         if venv.has_attr("get_action_meanings"):
             names = tuple(str(a) for a in venv.env_method("get_action_meanings", indices=[0])[0])
     except Exception:  # noqa: BLE001 - an env that cannot say: only the count is checked
         names = None
-    problem = actions_problem(tutor.actions, int(n), names)
-    if problem is not None:
-        raise ValueError(f"{who}: {problem}")
+    check_tutor_fits(tutor, venv.action_space, names, who)
 
 
 class VecAdvice:

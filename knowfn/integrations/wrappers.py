@@ -48,6 +48,28 @@ def advice_info(advice: Advice | None) -> dict[str, Any] | None:
     return {"action": advice.action, "weights": advice.weights, "mask": advice.mask}
 
 
+def check_tutor_fits(tutor: Any, space: Any, names: tuple[str, ...] | None, who: str) -> None:
+    """Refuse a tutor that does not fit an env with action ``space`` and action ``names``
+    (ALE's ``get_action_meanings``; None: numbered only) — not a tutor, a non-Discrete space,
+    another number of actions, or the env's names in another order — instead of a broadcast
+    error at the first step or rules silently pressing the wrong buttons
+    (:func:`knowfn.protocol.actions_problem`, the check ``knowfn train`` makes). For the
+    wrappers here and, through :func:`knowfn.integrations.vecadvice.check_fits`, the SB3
+    models; ``who`` names the caller in the message."""
+    problem = tutor_problem(tutor)
+    if problem is not None:
+        raise TypeError(f"{who}: {problem}")
+    n = len(tutor.actions)
+    if not isinstance(space, gym.spaces.Discrete):
+        raise ValueError(
+            f"{who}: the env's action space is {space}, the tutor has {n} actions "
+            f"{list(tutor.actions)}; expected Discrete({n}) — rules choose among discrete "
+            f"actions (discretise it, e.g. gymnasium.wrappers.DiscretizeAction)")
+    problem = actions_problem(tutor.actions, int(space.n), names)
+    if problem is not None:
+        raise ValueError(f"{who}: {problem}")
+
+
 class TutorAdvice(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructorArgs):
     """``TutorAdvice(env, tutor)``: the tutor's advice for each state, in ``info[KEY]``.
 
@@ -63,19 +85,7 @@ class TutorAdvice(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructorAr
         # (check_env does), with the same tutor object
         gym.utils.RecordConstructorArgs.__init__(self, tutor=tutor)
         gym.Wrapper.__init__(self, env)
-        problem = tutor_problem(tutor)
-        if problem is not None:
-            raise TypeError(f"{type(self).__name__}: {problem}")
-        space = env.action_space
-        n = len(tutor.actions)
-        if not isinstance(space, gym.spaces.Discrete):
-            raise ValueError(
-                f"{type(self).__name__}: the env's action space is {space}, the tutor has {n} "
-                f"actions {list(tutor.actions)}; expected Discrete({n}) — rules choose among "
-                f"discrete actions (discretise it, e.g. gymnasium.wrappers.DiscretizeAction)")
-        problem = actions_problem(tutor.actions, int(space.n), env_action_names(env))
-        if problem is not None:
-            raise ValueError(f"{type(self).__name__}: {problem}")
+        check_tutor_fits(tutor, env.action_space, env_action_names(env), type(self).__name__)
         self.tutor = tutor
         self.advice: Advice | None = None
         self.empty_masks = 0
