@@ -214,11 +214,7 @@ def _resume(folder: RunFolder, spec: TrainSpec, agent: DQN
     if not folder.exists():
         if spec.resume:
             raise RunError(f"{folder.path}: nothing to resume (not a run folder)")
-        strays = folder.strays()
-        if strays and not spec.force:
-            raise RunError(f"{folder.path} holds {', '.join(strays)} but no {RUN_FILE} (a run "
-                           f"whose {RUN_FILE} was lost, or files of your own): training would "
-                           f"overwrite them. Give another --out, or --force to overwrite them")
+        folder.refuse_strays(spec.force)
         return "new", {}, []
     old = folder.info()
     recorded = runs.with_new_fields(old.get("settings") or {}, DQNConfig().to_dict(), spec.log)

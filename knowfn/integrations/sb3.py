@@ -146,11 +146,7 @@ def _refuse_existing(folder: runs.RunFolder, force: bool) -> None:
     if folder.exists() and not force:
         raise runs.RunError(f"{folder.path} already holds a run; use force=True (--force) to "
                             f"overwrite it (SB3 runs are not resumable)")
-    strays = folder.strays()
-    if strays and not force:
-        raise runs.RunError(f"{folder.path} holds {', '.join(strays)} but no {runs.RUN_FILE}: "
-                            f"training would overwrite them; give another folder, or "
-                            f"force=True (--force) to overwrite them")
+    folder.refuse_strays(force)
 
 
 def _discard(folder: runs.RunFolder) -> None:

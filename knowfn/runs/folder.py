@@ -185,14 +185,19 @@ class RunFolder:
     def exists(self) -> bool:
         return self.file(RUN_FILE).is_file()
 
-    def strays(self) -> list[str]:
-        """The run-folder names present in a folder without run.json: a run whose run.json
-        was lost, or a folder of someone's own files; a new run would overwrite them, so
-        training refuses them unless told to (``--force``)."""
-        if self.exists() or not self.path.is_dir():
-            return []
-        return [n for n in OWNED if n != RUN_FILE and (self.file(n).exists()
-                                                       or self.file(n).is_symlink())]
+    def refuse_strays(self, force: bool) -> None:
+        """Raise a RunError, unless ``force``, when a folder without run.json holds
+        run-folder names (a run whose run.json was lost, or someone's own files): a new run
+        would overwrite them. For knowfn's DQN and the SB3 recipe alike."""
+        if force or self.exists() or not self.path.is_dir():
+            return
+        strays = [n for n in OWNED if n != RUN_FILE and (self.file(n).exists()
+                                                         or self.file(n).is_symlink())]
+        if strays:
+            raise RunError(f"{self.path} holds {', '.join(strays)} but no {RUN_FILE} (a run "
+                           f"whose {RUN_FILE} was lost, or files of your own): training would "
+                           f"overwrite them. Give another --out, or --force (force=True) to "
+                           f"overwrite them")
 
     # --- run.json, config.json, the other whole files ------------------------------------
     def info(self) -> dict[str, Any]:
