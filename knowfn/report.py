@@ -209,10 +209,6 @@ _META_COUNTS = ("advised", "no_advice", "all_forbidden", "feedback", "evidence_s
                 "dropped_q", "informed_min", "handover_feedback")
 
 
-def _finite(x: Any) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-
-
 def _record_problem(rows: Sequence[Mapping[str, Any]], meta: Any) -> str | None:
     """What in a report file's rows or meta has the wrong type, or None — so that a damaged
     report.json is one line naming the row and field, not a format error in the table code.
@@ -230,9 +226,9 @@ def _record_problem(rows: Sequence[Mapping[str, Any]], meta: Any) -> str | None:
                 continue
             if key == "polarity":
                 if not (isinstance(value, Mapping) and all(
-                        isinstance(a, str) and _finite(v) for a, v in value.items())):
+                        isinstance(a, str) and _number(v) is not None for a, v in value.items())):
                     return f"{where}: 'polarity' must map action names to numbers, got {value!r}"
-            elif not _finite(value):
+            elif _number(value) is None:
                 return f"{where}: {key!r} must be a finite number or null, got {value!r}"
     if not isinstance(meta, Mapping):
         return f"'meta' must be an object, got {meta!r}"
