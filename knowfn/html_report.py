@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from knowfn.report import AccuracyReport
-from knowfn.runs.atomic import TMP_SUFFIX, atomic_write
+from knowfn.runs.atomic import atomic_write
 from knowfn.runs.folder import REPORT_HTML, RunError, RunFolder
 
 __all__ = ["render_html", "write_html"]
@@ -265,9 +265,6 @@ def write_html(run_dir: str | Path) -> Path:
     one-line :class:`knowfn.runs.RunError` that says why and what to do."""
     page = render_html(run_dir)
     path = Path(run_dir) / REPORT_HTML
-    for p in (path, path.with_name(path.name + TMP_SUFFIX)):  # (atomic_write's temp file)
-        if (p.exists() or p.is_symlink()) and not p.is_file():
-            raise RunError(f"{p} is not a regular file (a folder?); knowfn writes the HTML "
-                           f"report there: move it away")
+    RunFolder(run_dir).check_target(REPORT_HTML)
     atomic_write(path, page)
     return path

@@ -381,12 +381,16 @@ class RunFolder:
         """Raise before anything is written when a write would fail or destroy something:
         every path a run writes must be a regular file or absent, the folder writable."""
         for name in (*OWNED, LOCK_FILE):
-            for p in (self.file(name), self.file(name + TMP_SUFFIX)):
-                if (p.exists() or p.is_symlink()) and not p.is_file():
-                    raise RunError(f"{p} is not a regular file (a folder or a special file); "
-                                   f"knowfn writes that name: move it away. Nothing was "
-                                   f"changed")
+            self.check_target(name)
         check_writable_dir(self.path)
+
+    def check_target(self, name: str) -> None:
+        """Raise a RunError when ``name`` (or its atomic-write temp file) is there but not a
+        regular file: a folder or a special file that writing it would fail on or destroy."""
+        for p in (self.file(name), self.file(name + TMP_SUFFIX)):
+            if (p.exists() or p.is_symlink()) and not p.is_file():
+                raise RunError(f"{p} is not a regular file (a folder or a special file); "
+                               f"knowfn writes that name: move it away. Nothing was changed")
 
     def discard_previous_run(self) -> None:
         """``--force``: drop the previous run's checkpoint, report and eval (after
