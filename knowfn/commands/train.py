@@ -228,9 +228,8 @@ def _train_sb3(args: argparse.Namespace) -> int:
                           f"({exc}); pip install 'knowfn[sb3]'") from None
     seed = args.seed or 0
     env_kwargs = parse_kv(args.env_args, "--env-arg")
-    make_env(args.env, seed, env_kwargs, "--env-arg").close()  # refused here, in one line
 
-    def make() -> Any:
+    def make() -> Any:  # (a refusal is one line; the folder it would have made is removed)
         return make_env(args.env, seed, env_kwargs, "--env-arg")
 
     make.__name__ = args.env  # the run folder records the env by this name
