@@ -7,6 +7,7 @@ runs kept only as records, :class:`RunResult`) into one table. Layout of a sweep
 
     SWEEP_OUT/
       sweep.yaml            the sweep file as it was run
+      sweep.lock            held (an OS lock) while a sweep runs here: a second one is refused
       VARIANT/seedN/        an ordinary run folder (knowfn train) + sweep-evals.json, sweep.log
       results.md            the table (mean ± 90% CI per variant)
       results.json          the same numbers, raw (per seed too)
@@ -23,6 +24,9 @@ import time
 from pathlib import Path
 from typing import Any
 
+import filelock
+
+from knowfn.errors import KnowfnError
 from knowfn.sweep.backends import (
     RAY_HINT,
     Backend,
@@ -61,8 +65,8 @@ from knowfn.sweep.spec import (
 __all__ = [
     "CI_LEVELS", "EVALS_FILE", "FORMAT_KEY", "RAY_HINT", "Backend", "Evaluation", "Job",
     "JobError", "LocalBackend", "Progress", "RayBackend", "ResultsError", "RunResult", "Sweep",
-    "SweepResult", "SweepSpec", "Variant", "aggregate", "backend_named", "band", "collect",
-    "cores", "curve", "eval_names", "finished", "is_sweep_file", "load_sweep", "machine",
+    "SweepBusy", "SweepResult", "SweepSpec", "Variant", "aggregate", "backend_named", "band",
+    "collect", "cores", "curve", "eval_names", "finished", "is_sweep_file", "load_sweep", "machine",
     "mean_ci", "override_problems", "plan", "plot_curves", "publish", "run_job", "run_sweep",
     "summarise", "sweep_runs", "t_quantile", "update_processes", "write_results",
 ]
@@ -73,11 +77,40 @@ class SweepResult(dict[str, Any]):
     (job keys), ``results`` (the results.md path, None when a run failed) and ``wall_s``."""
 
 
+LOCK_FILE = "sweep.lock"
+
+
+class SweepBusy(KnowfnError):
+    """Another sweep is running in the same folder (it holds ``sweep.lock``)."""
+
+
 def run_sweep(sweep: Sweep, out: Path, backend: Backend, *, progress: Progress | None = None,
               meta: dict[str, Any] | None = None) -> SweepResult:
-    """Run every job not finished yet, then write the results (only when all finished)."""
+    """Run every job not finished yet, then write the results (only when all finished).
+
+    The sweep holds ``OUT/sweep.lock`` throughout: a second sweep started into the same
+    folder is refused before it writes anything (its jobs would otherwise fail on the first
+    one's run locks, interleave their logs, and overwrite its sweep.yaml and results)."""
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
+    lock = filelock.FileLock(str(out / LOCK_FILE))
+    try:
+        lock.acquire(timeout=0)
+    except filelock.Timeout:
+        raise SweepBusy(f"{out} is in use by another knowfn sweep (it holds "
+                        f"{out / LOCK_FILE}); wait for it to finish, or give this sweep "
+                        f"another folder (--out or the sweep file's out:)") from None
+    except OSError as exc:
+        raise KnowfnError(f"cannot write into the sweep folder {out} ({exc.strerror or exc}); "
+                          f"give the sweep a folder it can write (--out)") from None
+    try:
+        return _run_locked(sweep, out, backend, progress, meta)
+    finally:
+        lock.release()
+
+
+def _run_locked(sweep: Sweep, out: Path, backend: Backend, progress: Progress | None,
+                meta: dict[str, Any] | None) -> SweepResult:
     # the sweep file as last run; each run folder's sweep-job.json says what trained it
     (out / SPEC_COPY).write_text(sweep.doc.text, encoding="utf-8")
     jobs = plan(sweep, out)

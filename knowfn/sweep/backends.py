@@ -16,6 +16,7 @@ through its run folder, so they give the same numbers (same seeds, same commands
 from __future__ import annotations
 
 import os
+import socket
 import sys
 import threading
 import time
@@ -141,6 +142,20 @@ def _ray() -> Any:
     return ray
 
 
+def unreachable(address: str, timeout: float = 5.0) -> str | None:
+    """Why nothing answers at a Ray address ``HOST:PORT`` or ``ray://HOST:PORT`` (None: it
+    answers, or the address has another form, such as ``auto``). Asked first because
+    ``ray.init`` retries an address where nothing listens for minutes, silently."""
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not host or not port.isdigit():
+        return None
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
+            return None
+    except OSError as exc:
+        return exc.strerror or str(exc) or type(exc).__name__
+
+
 class RayBackend:
     """Each job a Ray Core task; ``address`` names a running cluster (``auto``, ``ray://...``)
     or, when None, ``ray.init()`` starts a local Ray (``num_cpus`` cores, default all)."""
@@ -152,6 +167,12 @@ class RayBackend:
     def run(self, jobs: Sequence[Job], progress: Progress) -> dict[str, Outcome]:
         ray = _ray()
         started_here = not ray.is_initialized()
+        why = unreachable(self.address) if started_here and self.address else None
+        if why is not None:
+            raise KnowfnError(f"--address {self.address}: no Ray cluster answers there "
+                              f"({why}); start one (`ray start --head` prints its address) "
+                              f"or check the host and port; without --address, --backend ray "
+                              f"starts a local Ray")
         if started_here:
             kwargs: dict[str, Any] = {"address": self.address} if self.address else {
                 "num_cpus": self.num_cpus or cores(), "include_dashboard": False}

@@ -209,3 +209,57 @@ def test_an_edited_evaluation_or_rule_file_is_not_reported_as_done(
         run_json.write_bytes(kept[0])
         job_file.write_bytes(kept[1])
     assert all(finished(j) for j in jobs)
+
+
+def test_a_second_sweep_into_the_same_folder_is_refused_before_it_writes(
+        tiny_spec: Path, tmp_path: Path) -> None:
+    """Two sweeps into one folder: the second used to fail on the first's run locks, append to
+    its logs and overwrite its sweep.yaml; now it is refused at once and the first runs on."""
+    import filelock
+
+    from knowfn.sweep import SweepBusy
+
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "sweep.yaml").write_text("the first sweep's copy\n")
+    holder = filelock.FileLock(str(out / "sweep.lock"))  # what a running sweep holds
+    holder.acquire()
+    try:
+        class Never:
+            def run(self, jobs: object, progress: object) -> dict[str, object]:
+                raise AssertionError("a refused sweep must not start its jobs")
+
+        with pytest.raises(SweepBusy, match=r"in use by another knowfn sweep.*sweep\.lock.*"
+                                            r"another folder"):
+            run_sweep(load_sweep(tiny_spec), out, Never())  # type: ignore[arg-type]
+        assert (out / "sweep.yaml").read_text() == "the first sweep's copy\n"
+        assert sorted(p.name for p in out.iterdir()) == ["sweep.lock", "sweep.yaml"]
+    finally:
+        holder.release()
+
+
+def test_an_address_where_no_ray_answers_is_refused_at_once(tiny_spec: Path,
+                                                            tmp_path: Path) -> None:
+    """ray.init retries such an address for minutes, printing only warnings."""
+    import socket
+
+    from knowfn.errors import KnowfnError
+    from knowfn.sweep.backends import unreachable
+
+    with socket.socket() as s:  # a port nobody listens on: bound, then closed
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    assert unreachable("auto") is None and unreachable("localhost") is None
+    assert unreachable(f"127.0.0.1:{port}") is not None
+    assert unreachable(f"ray://127.0.0.1:{port}") is not None
+    t0 = time.perf_counter()
+    with pytest.raises(KnowfnError, match=rf"--address 127\.0\.0\.1:{port}: no Ray cluster "
+                                          r"answers there .*ray start --head"):
+        run_command(str(tiny_spec), "--out", str(tmp_path / "o"), "--backend", "ray",
+                    "--address", f"127.0.0.1:{port}")
+    assert time.perf_counter() - t0 < 30
+    assert not (tmp_path / "o" / "plain").exists()
+    with socket.socket() as srv:  # something listening: not refused by the probe
+        srv.bind(("127.0.0.1", 0))
+        srv.listen()
+        assert unreachable(f"127.0.0.1:{srv.getsockname()[1]}") is None
