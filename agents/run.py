@@ -269,7 +269,7 @@ def _train(folder: RunFolder, spec: TrainSpec) -> tuple[DQN, LearnResult]:
     info = _run_info(spec, agent, old if what == "resume" else {}, changes)
     folder.write_text(CONFIG_FILE, config.to_json() + "\n")
     if spec.rules is not None:
-        folder.write_text(runs.rules_copy_name(spec.rules.name), spec.rules.source_text)
+        folder.write_rules_copy(spec.rules)
     folder.write_info(info)
     return _learn(folder, spec, agent, info)
 

@@ -200,7 +200,7 @@ def train(run_dir: str | Path, env: str | Callable[[], gym.Env[Any, Any]], *,
         info = _run_info(env_name, env_kwargs, label, info_rules, tutor, config)
         folder.write_text(runs.CONFIG_FILE, json.dumps(config, indent=2, sort_keys=True) + "\n")
         if info_rules is not None:
-            folder.write_text(runs.RULES_COPY, info_rules.source_text)
+            folder.write_rules_copy(info_rules)
         folder.write_info(info)
         _learn(folder, model, tutor, steps, log_interval, info, log)
         return model
@@ -220,7 +220,8 @@ def _run_info(env_name: str, env_kwargs: Mapping[str, Any] | None, label: str | 
             "seed": int(config["seed"]), "total_steps": int(config["total_steps"]),
             "algo": algo, "rules_file": rules.name if rules else None,
             "rules_sha256": rules.sha256 if rules else None,
-            "rules_copy": runs.RULES_COPY if rules else None, "tutor": tutor is not None,
+            "rules_copy": runs.rules_copy_name(rules.name) if rules else None,
+            "tutor": tutor is not None,
             "settings": runs.settings(env_name, dict(env_kwargs or {}),
                                       rules.sha256 if rules else None, dict(config)),
             "status": "running", "steps_done": 0, "created": _now(), "updated": _now(),

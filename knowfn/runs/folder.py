@@ -77,6 +77,21 @@ class RulesInfo:
     sha256: str
 
 
+def python_bytes(text: str) -> bytes:
+    """A Python module's source ``text`` encoded as its coding line declares (PEP 263, line 1
+    or 2; UTF-8 without one), so that Python reads the bytes back as the same text: a
+    ``latin-1`` module's copy written as UTF-8 would import as other strings (and sha256)."""
+    import io
+    import tokenize
+
+    raw = text.encode("utf-8")
+    try:
+        encoding, _ = tokenize.detect_encoding(io.BytesIO(raw).readline)
+        return text.encode(encoding)
+    except (SyntaxError, LookupError, UnicodeEncodeError):
+        return raw  # (it was read with that encoding, so this is not reached in practice)
+
+
 def _short(value: Any) -> str:
     text = json.dumps(value, default=str)
     return text if len(text) <= 60 else text[:57] + "..."
@@ -232,6 +247,14 @@ class RunFolder:
     def write_text(self, name: str, text: str) -> None:
         """Replace the folder's file ``name`` atomically (:func:`knowfn.runs.atomic_write`)."""
         atomic_write(self.file(name), text)
+
+    def write_rules_copy(self, rules: RulesInfo) -> str:
+        """Write the run's copy of its rules under :func:`rules_copy_name` and return that
+        name; Python source in the encoding it declares (:func:`python_bytes`)."""
+        name = rules_copy_name(rules.name)
+        atomic_write(self.file(name), python_bytes(rules.source_text)
+                     if name.endswith(".py") else rules.source_text)
+        return name
 
     def evaluation(self) -> dict[str, Any] | None:
         """eval.json (None before ``knowfn eval`` wrote one)."""

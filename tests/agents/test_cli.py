@@ -277,6 +277,28 @@ def test_python_rule_files_train_and_eval_reloads_their_copy(tmp_path: Path, mon
         sys.modules.pop("kf_cli_rules", None)
 
 
+def test_a_python_rules_copy_keeps_the_encoding_its_source_declares(tmp_path: Path,
+                                                                    monkeypatch, capsys) -> None:
+    """A ``latin-1`` module's copy was written as UTF-8 under its latin-1 coding line: it
+    imported as other text, and eval --trust-run-rules refused the genuine copy as edited."""
+    import sys
+
+    source = ('# -*- coding: latin-1 -*-\n"""R\xe8gles du p\xf4le."""\nimport knowfn\n\n'
+              '@knowfn.guide(actions=["left", "right"], name="pousse_\xe0_droite")\n'
+              'def push(obs):\n    return "right" if obs[2] > 0 else "left"\n').encode("latin-1")
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "kf_latin_cli.py").write_bytes(source)
+    try:
+        assert main(["train", "--env", "CartPole-v1", "--rules", "kf_latin_cli.py", "--steps",
+                     "300", "--out", "r", "--no-progress", "--set", "learning_starts=100"]) == 0
+        assert (tmp_path / "r" / "kf_latin_cli.py").read_bytes() == source
+        capsys.readouterr()
+        assert main(["eval", "r", "--episodes", "1", "--trust-run-rules"]) == 0, \
+            capsys.readouterr().err
+    finally:
+        sys.modules.pop("kf_latin_cli", None)
+
+
 def test_train_ablate_records_rule_effects_the_report_shows(tmp_path: Path, capsys) -> None:
     """Issue 16: ``knowfn train --ablate N`` measures each rule's effect before training and
     keeps it in the run folder, and ``knowfn report`` shows it (a column and findings)."""

@@ -53,6 +53,29 @@ def test_an_sb3_run_folder_reads_like_a_knowfn_one(tmp_path: Path,
         _train(tmp_path, "plain", algo="sb3-dqn")
 
 
+def test_python_rules_are_copied_under_their_own_name(tmp_path: Path,
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    """The SB3 route wrote a Python module's source into rules.yaml (and named that copy in
+    run.json), so knowfn eval --trust-run-rules read Python as YAML."""
+    import sys
+
+    source = ('# -*- coding: latin-1 -*-\nimport knowfn\n\n\n@knowfn.guide(actions=["left", '
+              '"right"], name="\xe0_droite")\ndef push(obs):\n    return "right"\n'
+              ).encode("latin-1")
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "kf_sb3_rules.py").write_bytes(source)
+    try:
+        out = _train(tmp_path, "py", algo="sb3-dqn", rules="kf_sb3_rules.py",
+                     algo_kwargs=SMALL_DQN)
+    finally:
+        sys.modules.pop("kf_sb3_rules", None)
+    info = runs.RunFolder(out).info()
+    assert info["rules_copy"] == "kf_sb3_rules.py" and info["rules_file"] == (
+        "pyfile:kf_sb3_rules.py")
+    assert (out / "kf_sb3_rules.py").read_bytes() == source
+    assert not (out / runs.RULES_COPY).exists()
+
+
 def test_unknown_algo_is_a_clear_error(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="sb3-dqn, maskable-ppo"):
         sb3.train(tmp_path / "x", "CartPole-v1", algo="a2c", steps=10)
