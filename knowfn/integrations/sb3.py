@@ -231,6 +231,11 @@ def _run_info(env_name: str, env_kwargs: Mapping[str, Any] | None, label: str | 
 
 def _learn(folder: runs.RunFolder, model: Any, tutor: TutorProtocol | None, steps: int,
            log_interval: int, info: dict[str, Any], log: Callable[[str], None]) -> None:
+    from stable_baselines3.common.logger import Logger
+
+    # the run folder is the log: without a logger of its own, SB3's learn() makes an empty
+    # folder /tmp/SB3-<date> (verbose 0, no tensorboard) on every run
+    model.set_logger(Logger(folder=None, output_formats=[]))
     writer = runs.MetricsWriter(folder)
     records = RunRecords(writer, tutor, log_interval)
     try:

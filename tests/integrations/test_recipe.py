@@ -76,6 +76,21 @@ def test_python_rules_are_copied_under_their_own_name(tmp_path: Path,
     assert not (out / runs.RULES_COPY).exists()
 
 
+def test_a_run_leaves_no_sb3_folder_in_the_temp_dir(tmp_path: Path,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """SB3's learn() made an empty /tmp/SB3-<date> folder on every knowfn run."""
+    import tempfile
+
+    temp = tmp_path / "temp"
+    temp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))
+    monkeypatch.delenv("SB3_LOGDIR", raising=False)  # (tests/conftest.py sets it)
+    out = _train(tmp_path, "t", algo="sb3-dqn", algo_kwargs={
+        k: v for k, v in SMALL_DQN.items() if k != "tau_start"})  # (no tutor)
+    assert runs.RunFolder(out).info()["status"] == "finished"
+    assert [p.name for p in temp.iterdir() if p.name.startswith("SB3-")] == []
+
+
 def test_unknown_algo_is_a_clear_error(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="sb3-dqn, maskable-ppo"):
         sb3.train(tmp_path / "x", "CartPole-v1", algo="a2c", steps=10)
