@@ -159,6 +159,9 @@ def _common(a: dict[str, Any], b: dict[str, Any], name_a: str,
 #: A variant the issue does not name: the follower's, trained under sticky actions (to test
 #: whether a policy trained on the deterministic env is what fails under sticky ones).
 STICKY_FOLLOWER = "follower-sticky"
+#: Another variant the issue does not name: the transfer defaults with JSRL's handover
+#: (``handover=stretch``) instead of the per-step coin, the comparison its point 5 asks for.
+STRETCH = "tutor-stretch"
 
 
 def acceptance(summary: dict[str, Any]) -> list[dict[str, Any]]:
@@ -187,13 +190,17 @@ def acceptance(summary: dict[str, Any]) -> list[dict[str, Any]]:
             t, p = _common(tutor, paper, f"learned@{env}", f"learned@{env}")
             add(f"tutor > tutor-paper (the paper's tutoring alone), learned policy alone, "
                 f"same seeds ({env})", f"{t:.2f} vs {p:.2f}", t > p, t, p, issue=False)
+        if tutor and summary.get(STRETCH):
+            st, t = _common(summary[STRETCH], tutor, f"learned@{env}", f"learned@{env}")
+            add(f"{STRETCH} ≥ tutor (the coin handover), learned policy alone, same seeds "
+                f"({env})", f"{st:.2f} vs {t:.2f}", st >= t, st, t, issue=False)
         for name in ("follower", STICKY_FOLLOWER):
             row = summary.get(name)
             if row:
                 f, ft = _common(row, row, f"learned@{env}", f"tutor-alone@{env}")
                 add(f"{name}: learned policy alone ≥ its tutor alone ({env})",
                     f"{f:.2f} vs {ft:.2f}", f >= ft, f, ft, issue=name == "follower")
-    for name in ("tutor", "follower"):
+    for name in ("tutor", "follower", STRETCH):
         row = summary.get(name)
         asked = name == "tutor"  # the issue bounds the tutored agent's training return only
         if row and plain:
@@ -223,7 +230,7 @@ def acceptance_markdown(rows: list[dict[str, Any]], source: str) -> str:
              "– : a variant it needs was not run. "
              "\"shown\": a check the issue does not ask for (the transfer against the paper's "
              "tutoring; the follower's training return; the follower trained under sticky "
-             "actions).", "",
+             "actions; the stretch handover).", "",
              "| check | numbers | holds | asked by the issue |", "|---|---|---|---|"]
     for a in rows:
         lines.append(f"| {a['check']} | {a['value']} | {yes_no(a['holds'])} | "

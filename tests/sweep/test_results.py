@@ -173,7 +173,8 @@ def test_the_experiment_checks_issue_15_on_combined_sweeps(tmp_path: Path) -> No
                                                                     "tutor-alone@det": 20}},
         "follower-sticky/seed1": {"returns": _episodes(20, 25), "evals": {
             "learned@sticky": 25, "tutor-alone@sticky": 27}},
-        "tutor-paper/seed1": {"returns": _episodes(90, 3), "evals": {"learned@det": 4}}})
+        "tutor-paper/seed1": {"returns": _episodes(90, 3), "evals": {"learned@det": 4}},
+        "tutor-stretch/seed1": {"returns": _episodes(30, 25), "evals": {"learned@det": 44}}})
     b = _sweep(tmp_path / "b", {
         "plain/seed0": {"returns": _episodes(1, 2), "evals": {"learned@det": 8},
                         "tutor": False}})
@@ -209,6 +210,12 @@ def test_the_experiment_checks_issue_15_on_combined_sweeps(tmp_path: Path) -> No
     assert (paper["value"], paper["holds"], paper["issue"]) == ("40.00 vs 4.00", True, False)
     sticky = rows["follower-sticky: learned policy alone ≥ its tutor alone (sticky)"]
     assert (sticky["value"], sticky["holds"], sticky["issue"]) == ("25.00 vs 27.00", False, False)
+    stretch = rows["tutor-stretch ≥ tutor (the coin handover), learned policy alone, same seeds "
+                   "(det)"]
+    assert (stretch["value"], stretch["holds"], stretch["issue"]) == ("44.00 vs 40.00", True,
+                                                                      False)
+    dip = rows["tutor-stretch: no handover dip (10% after ≥ 10% before, mean over seeds)"]
+    assert dip["holds"] is False and dip["issue"] is False
     assert sorted(p.name for p in (tmp_path / "docs").iterdir()) == [
         "acceptance.json", "acceptance.md", "curves.png", "results.json", "results.md"]
 
