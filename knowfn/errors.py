@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 
 class KnowfnError(Exception):
     """Base class of every error knowfn raises on purpose."""
@@ -61,3 +63,11 @@ def not_a_bool(call: str, value: object, note: str = "", fix: str = "") -> TypeE
     return TypeError(f"{call} takes True or False{note}, got {type(value).__name__} "
                      f"{value!r:.60}{fix}")
 
+
+
+def keywords_refused(kwargs: Mapping[str, object], exc: BaseException) -> str:
+    """``k=v, ... (TypeError: the first line of its message)``: a factory's refusal of the
+    keywords it was given, in one line (``no keywords`` where there were none)."""
+    shown = ", ".join(f"{k}={v!r}" for k, v in kwargs.items()) or "no keywords"
+    text = str(exc).strip()
+    return f"{shown} ({type(exc).__name__}: {text.splitlines()[0] if text else ''})"

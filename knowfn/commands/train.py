@@ -149,17 +149,15 @@ def make_env(name: str, seed: int, kwargs: dict[str, Any], where: str) -> Any:
     to build the env counts, not only TypeError/ValueError: a value the factory does not
     check fails deeper down (a division, OpenCV's resize), before any training step."""
     import knowfn.envs
-    from knowfn.errors import KnowfnError
+    from knowfn.errors import KnowfnError, keywords_refused
 
     try:
         return knowfn.envs.make(name, seed=seed, **kwargs)
     except KnowfnError:
         raise
     except Exception as exc:  # noqa: BLE001 - one line naming the keywords, not a traceback
-        shown = ", ".join(f"{k}={v!r}" for k, v in kwargs.items()) or "no keywords"
-        why = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-        raise KnowfnError(f"{where}: the env {name!r} refused {shown} "
-                          f"({type(exc).__name__}: {why})") from None
+        raise KnowfnError(f"{where}: the env {name!r} refused "
+                          f"{keywords_refused(kwargs, exc)}") from None
 
 
 def build_config(args: argparse.Namespace, resumed: RunFolder | None) -> DQNConfig:

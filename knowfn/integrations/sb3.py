@@ -27,6 +27,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from knowfn import runs
+from knowfn.errors import keywords_refused
 from knowfn.integrations.dqn import MaskedReplayBuffer, TutoredDQN
 from knowfn.integrations.feedback import TutorFeedback
 from knowfn.integrations.wrappers import ConstrainMask
@@ -134,10 +135,8 @@ def _build(algo: str, venv: Any, tutor: TutorProtocol | None, seed: int,
     try:
         return make_model(algo, venv, tutor, seed, algo_kwargs)
     except (TypeError, ValueError, AssertionError, KeyError) as exc:
-        shown = ", ".join(f"{k}={v!r}" for k, v in algo_kwargs.items()) or "no keywords"
-        why = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-        raise ModelError(f"{algo}: the model could not be built with {shown} "
-                         f"({type(exc).__name__}: {why})") from exc
+        raise ModelError(f"{algo}: the model could not be built with "
+                         f"{keywords_refused(algo_kwargs, exc)}") from exc
 
 
 def _refuse_existing(folder: runs.RunFolder, force: bool) -> None:
