@@ -126,9 +126,10 @@ def _load(run_dir: str) -> dict[str, Any]:
 
 def _eval_left_out(folder: Any, info: dict[str, Any], data: dict[str, Any]) -> str | None:
     """Why the run's eval.json is not its eval column, or None: it evaluated an earlier
-    checkpoint (the run trained on since), or another setting than the run's own (another
-    epsilon than its ``eval_epsilon``, sticky actions, masks off for a tutored run) — each
-    ``knowfn eval`` overwrites eval.json, so the last one need not be the comparable one."""
+    checkpoint (the run trained on since), or another setting than the run's own
+    (:func:`knowfn.runs.foreign_evaluation`: an older knowfn eval wrote every result there)."""
+    from knowfn.runs import foreign_evaluation
+
     trained, done = data.get("steps_trained"), info.get("steps_done")
     if trained != done:
         return (f"evaluated at {trained:,} steps, the run has {done:,} now" if isinstance(
@@ -137,13 +138,7 @@ def _eval_left_out(folder: Any, info: dict[str, Any], data: dict[str, Any]) -> s
         own = folder.config_data().get("eval_epsilon", 0.05)
     except Exception:  # noqa: BLE001 - an unreadable config: the epsilon can't be checked
         own = data.get("epsilon")
-    if data.get("epsilon") != own:
-        return f"played at epsilon {data.get('epsilon')}, the run's eval_epsilon is {own}"
-    if data.get("sticky") is not None:
-        return f"played under sticky actions {data['sticky']}"
-    if info.get("tutor") and data.get("masks") is False:
-        return "played without the constrain masks (--no-masks)"
-    return None
+    return foreign_evaluation(info, own, data)
 
 
 def _check_png(path: Any, what: str) -> None:

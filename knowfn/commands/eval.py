@@ -8,7 +8,9 @@ rules (``--rules SOURCE``), trusts the folder (``--trust-run-rules``), or evalua
 masks (``--no-masks``). A copy that is a shipped rule file byte for byte
 (``rules/autoscale.yaml`` imports ``envs_autoscale.features``) loads as that shipped file: the
 installed package's code. Everything eval writes (eval.json) is checked for writability
-before the first episode is played.
+before the first episode is played. eval.json is the run's own evaluation, the one ``knowfn
+compare`` shows: an evaluation under other settings (another epsilon, ``--sticky``,
+``--no-masks`` for a tutored run, another rule file's masks) is printed and not written.
 
 Two options make "the agent beats its tutor" a fair comparison (issue 15): ``--tutor-alone``
 plays the run's tutor under the same epsilon and masks as the learned policy (its advised
@@ -79,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     from knowfn.commands._config_file import with_sticky
     from knowfn.commands.train import make_env
     from knowfn.errors import KnowfnError
-    from knowfn.runs import EVAL_FILE, RUN_FILE
+    from knowfn.runs import EVAL_FILE, RUN_FILE, foreign_evaluation
 
     torch.set_num_threads(max(1, args.threads))
     if args.tutor_alone and args.no_masks:
@@ -99,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
         where = f"{folder.file(RUN_FILE)} env_kwargs"
         kwargs = with_sticky(info["env"], dict(info.get("env_kwargs") or {}), args.sticky,
                              f"the run's env, {folder.file(RUN_FILE)}")
-        tutor = run_tutor(args, folder, info, config.seed)
+        tutor, rules_sha256 = tutor_and_rules(args, folder, info, config.seed)
         if args.tutor_alone and tutor is None:
             raise KnowfnError(f"{folder.path} was trained without a tutor: --tutor-alone "
                               f"needs one, name it with --rules FILE")
@@ -131,14 +133,22 @@ def run(args: argparse.Namespace) -> int:
     std = statistics.stdev(returns) if len(returns) > 1 else 0.0
     result = {"episodes": len(returns), "returns": returns, "mean": mean, "std": std,
               "epsilon": eps, "masks": tutor is not None, "steps_trained": info.get("steps_done"),
-              "policy": "tutor" if args.tutor_alone else "learned", "sticky": args.sticky}
+              "policy": "tutor" if args.tutor_alone else "learned", "sticky": args.sticky,
+              "rules_sha256": rules_sha256}
     if written is not None:
         result["video"] = str(written.path)
     if not all(math.isfinite(r) for r in returns):
         raise KnowfnError(f"the env returned a non-finite episode return ({returns}); "
                           f"nothing was written")
-    if not args.tutor_alone:
+    # eval.json is the run's own evaluation (what compare shows): another setting's result is
+    # printed, and the file keeps the evaluation it had
+    foreign = None if args.tutor_alone else foreign_evaluation(info, config.eval_epsilon,
+                                                               result)
+    if not args.tutor_alone and foreign is None:
         folder.write_evaluation(result)
+    elif foreign is not None:
+        print(f"{folder.file(EVAL_FILE)} not written: this evaluation {foreign}, not under the "
+              f"run's own settings (it keeps the run's own evaluation)", file=sys.stderr)
     if args.json:
         if written is not None:
             print(written, file=sys.stderr)  # (stdout is the JSON)
@@ -209,21 +219,27 @@ def _play_tutor(tutor: Any, env: Any, episodes: int, epsilon: float, seed: int) 
 def run_tutor(args: argparse.Namespace, folder: Any, info: dict[str, Any], seed: int) -> Any:
     """The tutor whose constrain masks apply while playing (None: no masks). See the module
     docstring for when the run folder's own rules may import Python."""
+    return tutor_and_rules(args, folder, info, seed)[0]
+
+
+def tutor_and_rules(args: argparse.Namespace, folder: Any, info: dict[str, Any],
+                    seed: int) -> tuple[Any, str | None]:
+    """:func:`run_tutor` and the sha256 of the rules its masks come from (None: no masks)."""
     from knowfn.commands.train import load_tutor
     from knowfn.errors import KnowfnError
     from knowfn.runs import RULES_COPY, RUN_FILE
     from knowfn.sources import MODULE_PREFIX, PYFILE_PREFIX, shipped_with_text
 
     if args.no_masks:
-        return None
+        return None, None
     if args.rules:
         tutor, rules = load_tutor(args.rules, seed=seed)
         if info.get("rules_sha256") and rules.sha256 != info.get("rules_sha256"):
             print(f"note: {args.rules} differs from the rules {folder.path} was trained with "
                   f"(sha256); its masks apply", file=sys.stderr)
-        return tutor
+        return tutor, rules.sha256
     if not info.get("rules_copy"):
-        return None
+        return None, None
     source = str(info.get("rules_file") or RULES_COPY)
     run_file = folder.file(RUN_FILE)
     copy = folder.file(str(info.get("rules_copy") or RULES_COPY))
@@ -261,4 +277,4 @@ def run_tutor(args: argparse.Namespace, folder: Any, info: dict[str, Any], seed:
         raise KnowfnError(f"{copy}: its sha256 differs from run.json's rules_sha256, so it is "
                           f"not the rules the run was trained with (edited?); restore it, or "
                           f"pass --rules FILE or --no-masks")
-    return tutor
+    return tutor, rules.sha256

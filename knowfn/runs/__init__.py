@@ -79,6 +79,7 @@ from knowfn.runs.folder import (
     RunError,
     RunFolder,
     check_writable_dir,
+    foreign_evaluation,
     lock_held,
     rules_copy_name,
 )
@@ -97,6 +98,6 @@ __all__ = [
     "EVAL_FILE", "LOCK_FILE", "METRICS_FILE", "OWNED", "REPORT_HTML", "REPORT_JSON",
     "REPORT_MD", "RESUMABLE_FIELDS", "RULES_COPY", "RUN_FILE", "SB3_MODEL", "SEED_MAX",
     "TIMING_FIELDS", "TIMING_FILE", "Change", "MetricsWriter", "RulesInfo", "RunError", "RunFolder",
-    "atomic_file", "atomic_write", "check_resumable", "check_writable_dir", "lock_held",
-    "rules_copy_name", "settings", "temp_path", "unwritable_reason", "with_new_fields",
+    "atomic_file", "atomic_write", "check_resumable", "check_writable_dir", "foreign_evaluation",
+    "lock_held", "rules_copy_name", "settings", "temp_path", "unwritable_reason", "with_new_fields",
 ]

@@ -277,6 +277,33 @@ def test_python_rule_files_train_and_eval_reloads_their_copy(tmp_path: Path, mon
         sys.modules.pop("kf_cli_rules", None)
 
 
+def test_eval_writes_only_the_runs_own_evaluation_into_eval_json(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A what-if evaluation (--no-masks, another epsilon, another rule file's masks) used to
+    replace eval.json silently, and compare then showed it as the run's own."""
+    rules = tmp_path / "cartpole.yaml"
+    rules.write_text(RULES)
+    other = tmp_path / "other.yaml"
+    other.write_text(RULES.replace("push_right", "push_right_too"))
+    out = tmp_path / "run"
+    assert main(["train", "--env", "CartPole-v1", "--rules", str(rules), "--steps", "300",
+                 "--out", str(out), "--no-progress", "--set", "learning_starts=100"]) == 0
+    assert main(["eval", str(out), "--episodes", "2"]) == 0
+    own = (out / "eval.json").read_bytes()
+    assert json.loads(own)["rules_sha256"] == json.loads((out / "run.json").read_text())[
+        "rules_sha256"]
+    capsys.readouterr()
+    for extra, why in ((["--no-masks"], "without the constrain masks"),
+                       (["--epsilon", "1"], "played at epsilon 1.0"),
+                       (["--rules", str(other)], "masks of other rules")):
+        assert main(["eval", str(out), "--episodes", "1", *extra]) == 0
+        err = capsys.readouterr().err
+        assert "eval.json not written" in err and why in err, err
+        assert (out / "eval.json").read_bytes() == own
+    assert main(["eval", str(out), "--episodes", "3", "--rules", str(rules)]) == 0
+    assert json.loads((out / "eval.json").read_text())["episodes"] == 3  # its own rules
+
+
 def test_a_python_rules_copy_keeps_the_encoding_its_source_declares(tmp_path: Path,
                                                                     monkeypatch, capsys) -> None:
     """A ``latin-1`` module's copy was written as UTF-8 under its latin-1 coding line: it

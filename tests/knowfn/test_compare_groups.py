@@ -98,6 +98,14 @@ def test_an_eval_of_an_earlier_checkpoint_or_another_setting_is_left_out(
         assert main(["compare", str(a)]) == 0
         out = capsys.readouterr().out
         assert _eval_cell(out) == "-" and f"eval of {a} left out: {why}" in out, out
+    info = RunFolder(a).info()  # a tutored run: an eval under another rule file's masks
+    RunFolder(a).write_info({**info, "tutor": True, "rules_sha256": "a" * 64})
+    for fields, why in (({"rules_sha256": "b" * 64}, "played with the masks of other rules"),
+                        ({"masks": False}, "played without the constrain masks")):
+        _eval(a, **{"masks": True, **fields})
+        assert main(["compare", str(a)]) == 0
+        out = capsys.readouterr().out
+        assert _eval_cell(out) == "-" and f"eval of {a} left out: {why}" in out, out
 
 
 def test_the_same_run_named_twice_counts_once(tmp_path: Path, capsys: Any) -> None:
