@@ -208,6 +208,9 @@ def _resume(folder: RunFolder, spec: TrainSpec, agent: DQN
     run.json, changes)`` (the agent is loaded from the checkpoint) or ``("done", old, [])``
     (it had reached its steps: recorded as finished). Raises when the folder holds another
     run or the call's ``resume`` / ``force`` forbid what the folder needs."""
+    if spec.resume and spec.force:  # (before anything is discarded)
+        raise RunError("resume=True (--resume: continue the run) and force=True (--force: "
+                       "discard it and start over) contradict each other; give one of them")
     if folder.exists() and spec.force:
         folder.discard_previous_run()
         return "new", {}, []

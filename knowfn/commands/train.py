@@ -111,8 +111,16 @@ def _count(text: str) -> int:
     return value
 
 
+_WORDS = {"true": True, "yes": True, "on": True, "false": False, "no": False, "off": False,
+          "none": None, "null": None}
+"""Values that are not JSON but mean a bool or None (``False`` as Python writes it): as a
+string they would be truthy, the opposite of what was typed."""
+
+
 def parse_kv(items: list[str], what: str) -> dict[str, Any]:
-    """``KEY=VALUE`` strings → dict; values parsed as JSON scalars when they are."""
+    """``KEY=VALUE`` strings → dict; values parsed as JSON scalars when they are, and
+    true/false/yes/no/on/off/none in any case as bools and None (:data:`_WORDS`); any other
+    text stays a string. ``seed`` is refused: ``--seed`` sets it."""
     import json
 
     from knowfn.errors import KnowfnError
@@ -122,10 +130,13 @@ def parse_kv(items: list[str], what: str) -> dict[str, Any]:
         key, sep, raw = item.partition("=")
         if not sep or not key:
             raise KnowfnError(f"{what} expects KEY=VALUE, got {item!r}")
+        if key == "seed":
+            raise KnowfnError(f"{what} seed={raw}: the seed is set with --seed (the env's and "
+                              f"the agent's together), not {what}")
         try:
             out[key] = json.loads(raw)
         except ValueError:
-            out[key] = raw
+            out[key] = _WORDS.get(raw.strip().lower(), raw)
     return out
 
 
@@ -248,6 +259,11 @@ def _train_sb3(args: argparse.Namespace) -> int:
 def run(args: argparse.Namespace) -> int:
     import warnings
 
+    if args.resume and args.force:
+        from knowfn.errors import KnowfnError
+
+        raise KnowfnError("--resume (continue the run in RUN_DIR) and --force (discard it and "
+                          "start over) contradict each other; give one of them")
     if args.algo != "dqn":
         return _train_sb3(args)
 

@@ -346,3 +346,45 @@ def test_train_ablate_records_rule_effects_the_report_shows(tmp_path: Path, caps
     assert main(["train", "--env", "CartPole-v1", "--no-tutor", "--steps", "200", "--out",
                  str(tmp_path / "p"), "--no-progress", "--ablate", "2"]) == 1
     assert "give --rules" in capsys.readouterr().err
+
+
+def test_env_arg_words_mean_what_was_typed_and_seed_goes_through_seed(tmp_path: Path) -> None:
+    """--env-arg flag=False was the string "False" (truthy): CartPole's sutton_barto_reward
+    was on. --env-arg seed=3 failed deep inside with "got multiple values for keyword"."""
+    from knowfn.commands.train import parse_kv
+    from knowfn.errors import KnowfnError
+
+    assert parse_kv(["a=False", "b=TRUE", "c=no", "d=None", "e=null", "f=3", "g=standard",
+                     "h=0.5", 'i="False"'], "--env-arg") == {
+        "a": False, "b": True, "c": False, "d": None, "e": None, "f": 3, "g": "standard",
+        "h": 0.5, "i": "False"}
+    with pytest.raises(KnowfnError, match=r"--env-arg seed=3: the seed is set with --seed"):
+        parse_kv(["seed=3"], "--env-arg")
+    out = tmp_path / "r"
+    assert main(["train", "--env", "CartPole-v1", "--no-tutor", "--steps", "200", "--out",
+                 str(out), "--no-progress", "--set", "learning_starts=100", "--env-arg",
+                 "sutton_barto_reward=False"]) == 0
+    first = json.loads((out / "metrics.jsonl").read_text().splitlines()[0])
+    assert first["return"] > 0  # the usual +1 per step, not Sutton and Barto's 0 / -1
+
+
+def test_resume_and_force_together_are_refused_before_anything_is_discarded(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from agents import DQNConfig
+    from agents.run import RunError, TrainSpec, train_with
+
+    out = tmp_path / "r"
+    args = ["train", "--env", "CartPole-v1", "--no-tutor", "--steps", "200", "--out", str(out),
+            "--no-progress", "--set", "learning_starts=100"]
+    assert main(args) == 0
+    kept = (out / "run.json").read_bytes(), (out / "checkpoint.pt").read_bytes()
+    capsys.readouterr()
+    assert main([*args, "--resume", "--force"]) == 1
+    assert "--resume (continue the run in RUN_DIR) and --force" in capsys.readouterr().err
+    import gymnasium as gym
+
+    spec = TrainSpec(gym.make("CartPole-v1"), DQNConfig(total_steps=200, learning_starts=100),
+                     "CartPole-v1", resume=True, force=True)
+    with pytest.raises(RunError, match="contradict each other"):
+        train_with(out, spec)
+    assert ((out / "run.json").read_bytes(), (out / "checkpoint.pt").read_bytes()) == kept
