@@ -196,7 +196,15 @@ def _gap_error(where: str, text: str, ts: float, prev: float, numeric: bool) -> 
 def _header_error(p: Path, header: list[str] | None) -> TraceError:
     got = header if header is not None else "an empty file"
     text = ",".join(header or ())
+    names = [c.strip().lower() for c in header or ()]
     fix = "add that header"
+    if names == ["requests", "timestamp"]:
+        fix = "the columns are swapped: timestamp first, then requests"
+    elif len(names) > 2 and names[:2] == ["timestamp", "requests"]:
+        fix = (f"drop the extra column{'s' if len(names) > 3 else ''} "
+               f"({', '.join(repr(c) for c in (header or [])[2:])}): only timestamp,requests")
+    elif "timestamp" in names and "requests" in names:
+        fix = "keep only the two columns timestamp,requests, in that order"
     if ";" in text or "\t" in text:
         sep = "';'" if ";" in text else "a tab"
         fix = (f"the delimiter must be a comma, and this header holds {sep}: save the file as "

@@ -156,9 +156,13 @@ def test_excel_bom_is_skipped_and_naive_iso_times_are_utc(
 @pytest.mark.parametrize(("header", "says"), [
     ("timestamp;requests\n0;1\n", "the delimiter must be a comma, and this header holds ';'"),
     ("timestamp\trequests\n0\t1\n", "the delimiter must be a comma, and this header holds a tab"),
+    ("requests,timestamp\n1,0\n", "the columns are swapped: timestamp first, then requests"),
+    ("timestamp,requests,host\n0,1,a\n", "drop the extra column \\('host'\\): only "
+                                          "timestamp,requests"),
+    ("host,timestamp,requests\na,0,1\n", "keep only the two columns timestamp,requests"),
 ])
-def test_a_semicolon_or_tab_file_is_told_to_use_commas(tmp_path: Path, header: str,
-                                                        says: str) -> None:
+def test_a_header_that_is_not_timestamp_requests_says_the_fix(tmp_path: Path, header: str,
+                                                              says: str) -> None:
     with pytest.raises(TraceError, match=f"trace.csv:1: expected the header .*{says}"):
         read_csv(_write(tmp_path, header))
 
