@@ -73,6 +73,14 @@ class SourceLocation:
 
 def _params_of(fn: Callable[..., Any], what: str) -> tuple[tuple[str, ...], bool]:
     """The names ``fn`` reads, and whether they can all be passed positionally."""
+    kind = ("an async function (it returns a coroutine, not an action)"
+            if inspect.iscoroutinefunction(fn) or inspect.isasyncgenfunction(fn) else
+            "a generator function (it returns a generator, not an action)"
+            if inspect.isgeneratorfunction(fn) else None)
+    if kind is not None:  # (each call would fault, in every state)
+        raise DefinitionError(f"{what}: {getattr(fn, '__name__', fn)!r} is {kind}; a knowledge "
+                              f"function is called once per state and returns its answer: "
+                              f"write a plain def that returns (no async, no yield)")
     try:
         sig = inspect.signature(fn)
     except (TypeError, ValueError) as exc:

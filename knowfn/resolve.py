@@ -281,8 +281,12 @@ def tutor_actions(fns: Sequence[KnowledgeFunction], given: Sequence[str] | None,
     elif declared:
         actions = declared[0][1] or ()
     else:
-        raise ResolutionError("no function declares its actions; pass actions=[...] to the "
-                              "Tutor (e.g. the env's action names)")
+        shown = ", ".join(f"{f.kind} {f.name!r} ({f.source or '?'})" for f in fns[:3]) + (
+            f" and {len(fns) - 3} more" if len(fns) > 3 else "")
+        raise ResolutionError(f"no function declares its actions ({shown or 'no functions'}): "
+                              f"write @knowfn.guide(actions=[...]) / @knowfn.constrain("
+                              f"actions=[...]) with the env's action names in its order, or "
+                              f"pass actions=[...] to the Tutor")
     if not actions or len(set(actions)) != len(actions):
         raise ResolutionError(f"actions must be non-empty and unique, got {list(actions)}")
     if not all(isinstance(a, str) and a for a in actions):

@@ -96,6 +96,42 @@ def test_varargs_and_reserved_names_are_rejected() -> None:
         knowfn.feature(obs)
 
 
+def test_async_and_generator_functions_are_refused_at_decoration() -> None:
+    """They were accepted, then faulted in every state ("got coroutine"), with a
+    "coroutine was never awaited" warning on top."""
+    async def push(obs):
+        return "right"
+
+    def walk(obs):
+        yield "left"
+
+    async def stream(obs):
+        yield "left"
+
+    for fn, what in ((push, "an async function"), (walk, "a generator function"),
+                     (stream, "an async function")):
+        with pytest.raises(DefinitionError, match=rf"{fn.__name__}' is {what}.*write a plain "
+                                                  r"def that returns"):
+            knowfn.guide(actions=["left", "right"])(fn)
+        with pytest.raises(DefinitionError, match=what):
+            knowfn.constrain(actions=["left", "right"])(fn)
+
+
+def test_functions_without_actions_are_named_with_the_fix() -> None:
+    """A bare @knowfn.guide (no actions) said only "pass actions=[...] to the Tutor", which a
+    CLI user cannot do, and named no function."""
+    from knowfn.errors import ResolutionError
+
+    @knowfn.guide
+    def push(obs):
+        return 1
+
+    with pytest.raises(ResolutionError, match=r"no function declares its actions \(guide "
+                                              r"'push' \(.*test_core\.py:\d+\)\): write "
+                                              r"@knowfn\.guide\(actions=\[\.\.\.\]\)"):
+        knowfn.Tutor([push])
+
+
 def test_module_level_objects_pickle_by_reference() -> None:
     for obj in (kf_module.push_under, kf_module.stay_on_track, kf_module.angle):
         assert pickle.loads(pickle.dumps(obj)) is obj
