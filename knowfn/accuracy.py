@@ -246,6 +246,8 @@ class AccuracyTracker:
         spread = qa[0] - qa[-1]
         qbar = sum(qa) / len(qa)
         gap = qa[0] - qa[1] if len(qa) > 1 else 0.0
+        if not (math.isfinite(spread) and math.isfinite(qbar)):
+            return  # finite Q-values whose differences overflow: no evidence, as for inf/nan
         self.step += 1
         self.gap_mean = gap if self.step == 1 else 0.99 * self.gap_mean + 0.01 * gap
         conf = 1.0 - math.exp(-gap / self.gap_mean) if self.gap_mean > 0 else 0.0

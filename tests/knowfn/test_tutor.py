@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import pickle
 import warnings
 from typing import Any
@@ -351,6 +352,26 @@ def test_non_finite_q_values_never_poison_the_weights() -> None:
     assert t.report().meta["dropped_q"] == 2
     import json
     json.loads(t.report().to_json())  # strict JSON
+
+
+def test_q_values_whose_spread_overflows_are_no_evidence() -> None:
+    """[1e308, -1e308] is finite, but its spread is inf: trust became nan for good."""
+    t = knowfn.Tutor([returning("RIGHT", name="right"), returning("LEFT", name="left")])
+    t.feedback(t.advise(None), action=2, q_values=[1e308, -1e308, -1e308, -1e308])
+    for _ in range(50):
+        t.feedback(t.advise(None), action=2, q_values=[0.0, 0.0, 1.0, 0.0])
+    w = t.weights()
+    assert all(np.isfinite(list(w.values()))) and w["right"] > w["left"]
+    assert all(r["trust"] is None or math.isfinite(r["trust"])
+               for r in t.report().to_records())
+
+
+def test_feedback_with_another_tutors_advice_says_so() -> None:
+    t = knowfn.Tutor([returning("RIGHT", name="right")])
+    u = knowfn.Tutor([returning("LEFT", name="h")])
+    with pytest.raises(ValueError, match=r"votes of \['h'\], which this tutor does not have "
+                                         r"\(an Advice from another Tutor\?\)"):
+        t.feedback(u.advise(None), action=1, q_values=[0.0, 1.0, 0.0, 0.0], followed=True)
 
 
 def test_huge_weights_do_not_overflow_into_a_misvote() -> None:
