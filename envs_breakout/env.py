@@ -42,6 +42,11 @@ STACK = 4
 MAX_EPISODE_STEPS = 27_000
 
 
+def _whole(x: Any) -> bool:
+    """An int (numpy's too), not a bool: 2.5 frames or True steps are refused, not rounded."""
+    return isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_))
+
+
 class BreakoutEnv(gym.Env[npt.NDArray[np.uint8], int]):
     """Breakout with the paper's or the standard preprocessing (see the module doc)."""
 
@@ -62,11 +67,22 @@ class BreakoutEnv(gym.Env[npt.NDArray[np.uint8], int]):
         if not 0.0 <= sticky < 1.0:
             raise ValueError(f"sticky_actions is the probability of repeating the previous "
                              f"action, in [0, 1); got {sticky_actions!r} (v5 uses 0.25)")
-        if stack < 1:
-            raise ValueError(f"stack must be >= 1 frames, got {stack}")
-        if size is not None and int(size) < 1:
-            raise ValueError(f"size is the side of the square frame in pixels, >= 1 (84: DQN's, "
-                             f"105: the paper's); got {size}")
+        if not _whole(stack) or stack < 1:
+            raise ValueError(f"stack is the number of frames stacked, a whole number >= 1 (4: "
+                             f"DQN's and the paper's); got {stack!r}")
+        if size is not None and (not _whole(size) or size < 1):
+            raise ValueError(f"size is the side of the square frame in pixels, a whole number "
+                             f">= 1 (84: DQN's, 105: the paper's); got {size!r}")
+        if noop_max is not None and (not _whole(noop_max) or noop_max < 0):
+            raise ValueError(f"noop_max is the most no-op steps at an episode's start, a whole "
+                             f"number >= 0 (0: none, 30: DQN's); got {noop_max!r}")
+        if max_episode_steps is not None and (not _whole(max_episode_steps)
+                                              or max_episode_steps < 1):
+            raise ValueError(f"max_episode_steps is the longest episode in agent steps, a whole "
+                             f"number >= 1, or None for no limit; got {max_episode_steps!r}")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode must be None or 'rgb_array' (frames for a video), "
+                             f"got {render_mode!r}")
         self.preset = preset
         self.sticky_actions = sticky
         self.size = int(size if size is not None else p["size"])

@@ -379,6 +379,12 @@ def test_play_on_continuous_actions_is_one_line(capsys: pytest.CaptureFixture[st
 @pytest.mark.parametrize(("env", "arg", "says"), [
     ("autoscale", "safe_utilisation=0", "safe_utilisation"),   # was a ZeroDivisionError
     ("breakout", "size=0", "size is the side of the square frame"),  # was cv2.error
+    # these trained silently: 1-step episodes, noop_max=-1 as 0; 2.5 failed in Gymnasium
+    ("breakout", "max_episode_steps=0", "max_episode_steps is the longest episode"),
+    ("breakout", "max_episode_steps=-1", "a whole number >= 1, or None for no limit"),
+    ("breakout", "noop_max=-1", "noop_max is the most no-op steps"),
+    ("breakout", "stack=2.5", "stack is the number of frames stacked, a whole number"),
+    ("breakout", "render_mode=rgb", "render_mode must be None or 'rgb_array'"),
 ])
 def test_env_arg_values_the_env_cannot_use(tmp_path: Path, env: str, arg: str, says: str,
                                            capsys: pytest.CaptureFixture[str]) -> None:
