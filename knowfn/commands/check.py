@@ -19,7 +19,8 @@ HELP = "validate rule files and sweep files (exit 1 with FILE:LINE:COL errors if
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("files", nargs="+", metavar="FILE",
-                        help="rule files, or folders of *.yaml / *.yml rule files")
+                        help="rule files, folders of *.yaml / *.yml rule files, or the name "
+                             "of a shipped rule set (breakout, autoscale, ...)")
     parser.add_argument("-q", "--quiet", action="store_true",
                         help="print nothing for valid files")
     parser.add_argument("--no-imports", action="store_true",
@@ -29,7 +30,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def expand(args: list[str]) -> list[tuple[str, str | None]]:
-    """(file, problem) pairs: folders expand to their rule files; missing paths are problems."""
+    """(file, problem) pairs: folders expand to their rule files, a shipped rule set's name
+    (``breakout``) to its file; missing paths and Python files are problems."""
+    from knowfn.sources import shipped_rules
+
     out: list[tuple[str, str | None]] = []
     for a in args:
         p = Path(a)
@@ -39,6 +43,11 @@ def expand(args: list[str]) -> list[tuple[str, str | None]]:
             if not found:
                 out.append((a, f"{a}:1:1: folder holds no *.yaml or *.yml rule files"))
             out.extend((str(q), None) for q in found)
+        elif p.suffix == ".py":
+            out.append((a, f"{a}:1:1: a Python module of knowledge functions, not a YAML rule "
+                           f"file; `knowfn list {a}` loads it and lists its functions"))
+        elif not p.exists() and a in shipped_rules():
+            out.append((str(shipped_rules()[a]), None))  # a shipped name, as --rules takes
         elif not p.exists():
             out.append((a, f"{a}:1:1: no such file"))
         else:

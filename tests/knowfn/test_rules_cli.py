@@ -82,3 +82,20 @@ def test_check_warns_of_a_file_whose_rules_are_all_disabled_and_list_shows_no_co
     rows = {line.split()[0]: line.split() for line in capsys.readouterr().out.splitlines()
             if line.startswith("  ") and len(line.split()) > 3}
     assert rows["push_under"][2] == "1" and rows["edge_right"][2] == "-"
+
+
+def test_check_takes_a_shipped_name_and_sends_python_to_list(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`knowfn check autoscale` said "no such file" though --rules takes that name, and a .py
+    module got a YAML syntax error."""
+    assert main(["check", "breakout"]) == 0
+    assert "breakout.yaml: ok (" in capsys.readouterr().out
+    py = tmp_path / "good.py"
+    py.write_text("import knowfn\n\n@knowfn.guide(actions=['a', 'b'])\ndef g(obs):\n"
+                  "    return 'a'\n")
+    assert main(["check", str(py)]) == 1
+    err = capsys.readouterr().err
+    assert f"{py}:1:1: a Python module of knowledge functions, not a YAML rule file; " \
+           f"`knowfn list {py}`" in err and "YAML syntax" not in err
+    assert main(["check", "no-such-rules"]) == 1
+    assert "no-such-rules:1:1: no such file" in capsys.readouterr().err
