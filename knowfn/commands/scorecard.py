@@ -72,7 +72,11 @@ def run(args: argparse.Namespace) -> int:
     baselines = sc.baseline_names(args.baselines)
     runs = [_autoscale_run(d) for d in args.run_dirs]
     options = _env_options(runs)
-    rules = [sc.rules_policy(src) for src in args.rules]
+    # rule files of one name (an edited copy beside the original) are told apart by path,
+    # as run folders of one name are
+    stems = [Path(src).stem for src in args.rules]
+    rules = [sc.rules_policy(src, name=None if stems.count(stem) == 1 else f"rules:{src}")
+             for src, stem in zip(args.rules, stems, strict=True)]
     if not runs and not rules and not baselines:
         raise KnowfnError("nothing to score: name a RUN_DIR, --rules FILE or --baselines")
     learned = _learned(args, runs, options, scenarios[0]) if runs else []

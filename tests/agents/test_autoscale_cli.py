@@ -158,3 +158,16 @@ def test_a_run_on_a_csv_trace_notices_the_trace_being_edited(tmp_path: Path,
     assert "env_sha256" in capsys.readouterr().err  # (resuming on it: refused)
     assert main(["eval", str(out), "--episodes", "1"]) == 0
     assert "trace.csv has changed since the run trained on it" in capsys.readouterr().err
+
+
+def test_two_rule_files_of_one_name_are_told_apart_by_path(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """An edited copy beside the original: "two policies are both named 'rules:autoscale';
+    give each its own name", with no way to name one."""
+    edited = tmp_path / "v2" / "autoscale.yaml"
+    edited.parent.mkdir()
+    edited.write_text(RULES.read_text())
+    assert main(["scorecard", "--rules", str(RULES), "--rules", str(edited), "--seeds", "1",
+                 "--scenarios", "eval-steady", "--baselines", "none"]) == 0
+    out = capsys.readouterr().out
+    assert f"rules:{RULES}" in out and f"rules:{edited}" in out
