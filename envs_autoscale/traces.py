@@ -380,5 +380,10 @@ def scenario(name: str) -> Scenario:
     try:
         return SCENARIOS[name]
     except KeyError:
-        raise UnknownScenario(f"unknown autoscale scenario {name!r}; known: {', '.join(SCENARIOS)} "
-                       f"(or pass a Trace, or a path to a CSV file)") from None
+        import difflib
+
+        close = difflib.get_close_matches(str(name), list(SCENARIOS), n=1)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        raise UnknownScenario(f"unknown autoscale scenario {name!r}; {hint}known: "
+                              f"{', '.join(SCENARIOS)} (or pass a Trace, or a path to a CSV "
+                              f"file)") from None

@@ -87,6 +87,9 @@ def run(args: argparse.Namespace) -> int:
     if args.tutor_alone and args.no_masks:
         raise KnowfnError("--tutor-alone plays the tutor, whose advice always respects its "
                           "constrain masks: drop --no-masks (or --tutor-alone)")
+    if args.no_masks and args.rules:  # (--rules only gives the masks)
+        raise KnowfnError(f"--rules {args.rules} gives the constrain masks, and --no-masks "
+                          f"plays without them: drop one of them")
     target, video_episodes = video.options(args.video, args.video_episodes, args.episodes)
     recording: Any = None
     try:

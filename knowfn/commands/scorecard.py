@@ -66,6 +66,10 @@ def run(args: argparse.Namespace) -> int:
     from envs_autoscale import scorecard as sc
     from knowfn.errors import KnowfnError
 
+    for flag, on in (("--no-masks", args.no_masks), ("--trust-run-rules", args.trust_run_rules)):
+        if on and not args.run_dirs:  # (they apply to the learned policies only)
+            raise KnowfnError(f"{flag} applies to the learned policies of RUN_DIRs, and none "
+                              f"is given: name run folders, or drop {flag}")
     if args.out:
         _args.check_output_file(args.out, "--out")
     scenarios = sc.scenario_names(args.scenarios)

@@ -332,9 +332,10 @@ def _run(args: argparse.Namespace) -> int:
         print(f"rule effects (before training): {ablation.save(args.out)}", file=sys.stderr)
     returns = agent.history.episode_returns
     last = returns[-10:]
-    mean = sum(last) / len(last) if last else float("nan")
-    print(f"trained {args.out}: {agent.step:,} steps, {len(returns)} episodes, mean return "
-          f"of the last {len(last)}: {mean:.1f}, {result.sps:.0f} steps/s")
+    recent = (f"mean return of the last {len(last)}: {sum(last) / len(last):.1f}" if last
+              else "no episode finished yet")
+    print(f"trained {args.out}: {agent.step:,} steps, {len(returns)} episodes, {recent}, "
+          f"{result.sps:.0f} steps/s")
     if tutor is not None:
         print(f"accuracy report: knowfn report {args.out}")
     print(f"learned policy alone: knowfn eval {args.out}")

@@ -171,3 +171,24 @@ def test_two_rule_files_of_one_name_are_told_apart_by_path(
                  "--scenarios", "eval-steady", "--baselines", "none"]) == 0
     out = capsys.readouterr().out
     assert f"rules:{RULES}" in out and f"rules:{edited}" in out
+
+
+def test_options_that_would_be_ignored_are_refused(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    """Accepted and ignored before: scorecard's run-folder options without a run folder,
+    report's text options with --html, eval's --rules with --no-masks; and a misspelt
+    --env autoscale:NAME got no suggestion (scorecard --scenarios had one)."""
+    for argv, said in (
+            (["scorecard", "--no-masks", "--baselines", "hpa"], "--no-masks applies to the "
+             "learned policies of RUN_DIRs, and none is given"),
+            (["scorecard", "--trust-run-rules", "--baselines", "hpa"], "--trust-run-rules "
+             "applies"),
+            (["report", str(tmp_path), "--html", "--format", "json"], "--format shape the text "
+             "report; --html writes the page"),
+            (["eval", str(tmp_path), "--no-masks", "--rules", "autoscale"], "--rules autoscale "
+             "gives the constrain masks, and --no-masks plays without them"),
+            (["play", "--env", "autoscale:eval-flsh", "--rules", "autoscale", "--episodes", "1"],
+             "did you mean 'eval-flash'?")):
+        assert main(argv) == 1, argv
+        err = capsys.readouterr().err
+        assert said in err and "Traceback" not in err, err
