@@ -23,7 +23,7 @@ from types import ModuleType
 from typing import NoReturn
 
 from knowfn.commands._args import escape_controls
-from knowfn.errors import KnowfnError
+from knowfn.errors import KnowfnError, KnowfnWarning
 
 COMMANDS: tuple[str, ...] = (
     "check", "schema", "list", "play", "train", "eval", "report", "compare", "config", "sweep",
@@ -67,6 +67,23 @@ def _say(command: str, message: str) -> None:
     print(escape_controls(f"knowfn {command}: error: {message}"), file=sys.stderr)
 
 
+def _warning_format(command: str) -> object:
+    """``warnings.formatwarning`` for a command: a KnowfnWarning (a rule's fault, a mask that
+    forbade everything; it names the user's file and function itself) is one line
+    ``knowfn CMD: warning: ...``, not Python's ``knowfn/playing.py:100: KnowfnWarning: ...``
+    and a line of knowfn's own source. Only the format changes: which warnings show (once
+    each), and tests that record them, are as before."""
+    default = warnings.formatwarning
+
+    def formatted(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                  line: str | None = None) -> str:
+        if issubclass(category, KnowfnWarning):
+            return escape_controls(f"knowfn {command}: warning: {message}") + "\n"
+        return default(message, category, filename, lineno, line)
+
+    return formatted
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="knowfn",
@@ -106,6 +123,8 @@ def _main(argv: Sequence[str] | None) -> int:
         print(escape_controls(f"{exc.prog}: error: {exc} (see {exc.prog} --help)"),
               file=sys.stderr)
         return 2
+    before = warnings.formatwarning
+    warnings.formatwarning = _warning_format(args.command)  # type: ignore[assignment]
     try:
         return int(args._run(args))
     except KnowfnError as exc:
@@ -123,6 +142,8 @@ def _main(argv: Sequence[str] | None) -> int:
     except KeyboardInterrupt:
         print(f"knowfn {args.command}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        warnings.formatwarning = before
 
 
 if __name__ == "__main__":

@@ -99,3 +99,22 @@ def test_check_takes_a_shipped_name_and_sends_python_to_list(
            f"`knowfn list {py}`" in err and "YAML syntax" not in err
     assert main(["check", "no-such-rules"]) == 1
     assert "no-such-rules:1:1: no such file" in capsys.readouterr().err
+
+
+def test_knowfn_warnings_print_as_one_line_of_the_command() -> None:
+    """They printed as Python's ``knowfn/playing.py:100: KnowfnWarning: ...`` plus a line of
+    knowfn's own source, though they name the user's file and function themselves."""
+    import warnings
+
+    from knowfn.cli import _warning_format
+    from knowfn.errors import KnowfnWarning
+
+    fmt = _warning_format("play")
+    line = fmt(KnowfnWarning("guide 'g' (r.py:2): raised"), KnowfnWarning, "knowfn/x.py", 100,
+               "advice = tutor.advise(obs)")
+    assert line == "knowfn play: warning: guide 'g' (r.py:2): raised\n"
+    other = fmt(UserWarning("u"), UserWarning, "lib.py", 3, "x = 1")
+    assert other == warnings.formatwarning(UserWarning("u"), UserWarning, "lib.py", 3, "x = 1")
+    before = warnings.formatwarning
+    assert main(["check", "breakout"]) == 0
+    assert warnings.formatwarning is before  # put back after the command
