@@ -20,7 +20,9 @@ def _problems(path: Path) -> list[str]:
 
 
 def test_the_shipped_sweeps_load_and_plan(tmp_path: Path) -> None:
-    for name in ("cartpole", "breakout", "breakout-schedules", "breakout-sticky"):
+    names = sorted(p.stem for p in (ROOT / "sweeps").glob("*.yaml"))
+    assert {"cartpole", "breakout", "breakout-sticky", "breakout-stretch"} <= set(names)
+    for name in names:  # every shipped sweep file
         sweep = load_sweep(ROOT / "sweeps" / f"{name}.yaml")
         jobs = plan(sweep, tmp_path)
         assert {j.variant for j in jobs} == {v.name for v in sweep.spec.variants}
