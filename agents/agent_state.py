@@ -105,6 +105,12 @@ def load_state_dict(agent: Agent, state: Mapping[str, Any], *, weights_only: boo
     if state.get("format") != STATE_FORMAT:
         raise CheckpointError(f"checkpoint format {state.get('format')!r}, this version "
                               f"reads {STATE_FORMAT}")
+    if not weights_only:
+        _check_config(agent, state.get("config"))
+    if not weights_only and state.get("replay") is not None:
+        check = getattr(agent.replay, "check_state", None)  # (a user's buffer may lack it)
+        if check is not None:
+            check(state["replay"])  # before anything of the agent is overwritten
     agent.updater.close()  # its optimizer state is about to be replaced
     try:
         agent.learner.load_weights(state)
@@ -136,6 +142,25 @@ def load_state_dict(agent: Agent, state: Mapping[str, Any], *, weights_only: boo
     if state.get("tutor") is not None and isinstance(tutor, StatefulTutor):
         tutor.load_state_dict(state["tutor"])
     agent.abandon_episode()
+
+
+def _check_config(agent: Agent, saved: Any) -> None:
+    """A full restore continues the checkpoint's run, so the agent's config must be that
+    run's (bar :data:`knowfn.runs.RESUMABLE_FIELDS`): else the optimizer would carry the
+    checkpoint's learning rate under a config that says another, and so on, silently."""
+    from knowfn.runs import RESUMABLE_FIELDS
+
+    if not isinstance(saved, Mapping):
+        return  # (older checkpoints hold no config)
+    mine = agent.config.to_dict()
+    differ = [f"{k}: {saved[k]!r} there, {mine[k]!r} here" for k in sorted(saved)
+              if k in mine and k not in RESUMABLE_FIELDS and saved[k] != mine[k]]
+    if differ:
+        raise CheckpointError(f"the checkpoint continues a run of another config ("
+                              f"{'; '.join(differ[:4])}{'; ...' if len(differ) > 4 else ''}); "
+                              f"DQN.load(path) builds the agent from the checkpoint's own "
+                              f"config, or restore(path, weights_only=True) takes only its "
+                              f"networks")
 
 
 def _refill(target: deque[float], values: Any) -> None:

@@ -66,6 +66,18 @@ def _out_of_memory(field: str, value: Any, what: str, fix: str) -> Iterator[None
                           f"({why[:220]}); use {fix}") from None
 
 
+def _check_factory(q_network: object) -> None:
+    """``q_network=`` is a factory: a network (or its class) passed instead fails deep in
+    torch ("forward() takes 2 positional arguments but 3 were given")."""
+    if isinstance(q_network, nn.Module) or (isinstance(q_network, type)
+                                            and issubclass(q_network, nn.Module)):
+        kind = "class" if isinstance(q_network, type) else "network"
+        name = q_network.__name__ if isinstance(q_network, type) else type(q_network).__name__
+        raise ConfigError(f"q_network= takes a factory (obs_space, n_actions) -> nn.Module, "
+                          f"got the {kind} {name}; wrap it: q_network=lambda space, n: "
+                          f"{name}(...)")
+
+
 class DQN(model.Model):
     """``DQN(env, config=None, tutor=None, q_network=None)``; see the module docstring.
     ``DQN.load(path)`` and ``agent.predict(obs)`` as in SB3: :class:`agents.model.Model`.
@@ -75,6 +87,8 @@ class DQN(model.Model):
     the buffer the observation space picks. The parts: :attr:`learner` (networks, optimizer,
     loss), :attr:`updater` (where updates run), :attr:`tutoring` (advice and feedback).
     """
+
+    _tutor: TutorProtocol | None
 
     def __init__(self, env: Any, config: DQNConfig | None = None,
                  tutor: TutorProtocol | None = None,
@@ -96,6 +110,7 @@ class DQN(model.Model):
         act_seq, replay_seq = np.random.SeedSequence(cfg.seed).spawn(2)
         self.rng = np.random.default_rng(act_seq)  # tau/epsilon draws and random actions
         self.replay_rng = np.random.default_rng(replay_seq)  # minibatch sampling
+        _check_factory(q_network)
         with _out_of_memory("mlp_hidden", cfg.mlp_hidden, "the Q-network",
                             "smaller layers, e.g. mlp_hidden=[256, 256]"):
             q_net = default_q_network(self.obs_space, self.n_actions, dueling=cfg.dueling,
@@ -150,6 +165,17 @@ class DQN(model.Model):
 
     @tutor.setter
     def tutor(self, tutor: TutorProtocol | None) -> None:
+        """A tutor set after construction is checked as ``DQN(env, tutor=...)`` checks it;
+        an agent built without one has no place for constrain masks (its replay stores none,
+        its loop applies none), so one is refused rather than having its masks ignored."""
+        if tutor is not None and hasattr(self, "_tutor") and self._tutor is not tutor:
+            check_tutor(tutor, self.env, self.n_actions)
+            if self.config.use_masks and not self.masks_on:
+                raise ConfigError("this agent was built without a tutor, so it has no place "
+                                  "for a tutor's constrain masks (its replay stores none) and "
+                                  "they would be ignored: pass the tutor to DQN(env, config, "
+                                  "tutor) (or set use_masks=False in the config to use its "
+                                  "advice only)")
         self._tutor = tutor
         if tutor is None:
             self.tutoring = None

@@ -215,6 +215,11 @@ def env_spaces(env: Any) -> tuple[int, tuple[int, ...], np.dtype[Any]]:
     if space is None or not hasattr(space, "n"):
         raise EnvError(f"DQN needs a discrete action space (gymnasium.spaces.Discrete), got "
                        f"{space!r}; discretise the actions or use another algorithm")
+    if int(getattr(space, "start", 0)) != 0:  # (actions are sent as 0..n-1)
+        raise EnvError(f"DQN sends actions 0..{int(space.n) - 1}, and this env's action space "
+                       f"{space!r} starts at {int(space.start)}: wrap the env so its actions "
+                       f"are Discrete({int(space.n)}) (e.g. a gymnasium.ActionWrapper adding "
+                       f"{int(space.start)})")
     obs_space = env.observation_space
     dtype = np.dtype(obs_space.dtype or np.float32)
     if dtype == np.float64:

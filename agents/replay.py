@@ -91,6 +91,10 @@ class ReplayBuffer:
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         raise NotImplementedError
 
+    def check_state(self, state: Mapping[str, Any]) -> None:
+        """Raise :class:`CheckpointError` if ``state`` cannot be loaded into this buffer,
+        changing nothing (a restore checks before it overwrites any of the agent)."""
+
     def nbytes(self) -> int:
         """Memory held by the stored arrays (allocated lazily by the OS as they fill)."""
         return sum(int(a.nbytes) for a in vars(self).values() if isinstance(a, np.ndarray))
@@ -211,12 +215,15 @@ class _Common(ReplayBuffer):
             state["next_mask"] = self.next_mask[:n_filled]
         return state
 
-    def _load_common(self, state: Mapping[str, Any]) -> int:
+    def check_state(self, state: Mapping[str, Any]) -> None:
         if state.get("kind") != type(self).__name__ or int(state["capacity"]) != self.capacity:
             raise CheckpointError(
                 f"the checkpoint's replay buffer is a {state.get('kind')} of capacity "
                 f"{state.get('capacity')}, this agent has a {type(self).__name__} of capacity "
                 f"{self.capacity}; resume with the run's own config")
+
+    def _load_common(self, state: Mapping[str, Any]) -> int:
+        self.check_state(state)
         n = len(state["actions"])
         self.count, self.oldest = int(state["count"]), int(state["oldest"])
         self.actions[:n] = state["actions"]
@@ -347,10 +354,13 @@ class FrameReplay(_Common):
         state["end"] = self.end[:n]
         return state
 
-    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+    def check_state(self, state: Mapping[str, Any]) -> None:
         if int(state.get("frame_capacity", -1)) != self.frame_capacity:
             raise CheckpointError("the checkpoint's frame buffer has another size; resume with "
                                   "the run's own config")
+        super().check_state(state)
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
         n = self._load_common(state)
         self.frame_count = int(state["frame_count"])
         f = len(state["frames"])

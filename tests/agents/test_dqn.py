@@ -362,3 +362,52 @@ def test_a_network_or_replay_too_big_for_memory_names_its_field(
     with pytest.raises(ConfigError, match=r"buffer_size=100000000000000: the replay buffer .*"
                                           r"more than total_steps=300 is never filled"):
         DQN(gym.make("CartPole-v1"), DQNConfig(total_steps=300, buffer_size=10**14))
+
+
+def test_a_tutor_set_later_is_checked_and_not_left_without_its_masks() -> None:
+    """``agent.tutor = t`` on an agent built without one: its constrain masks were silently
+    never applied (the forbidden action taken 97 times in 200 steps), and nothing checked it."""
+    from agents import ConfigError
+
+    env = gym.make("CartPole-v1")
+    agent = DQN(env, DQNConfig(total_steps=300, learning_starts=100))
+    with pytest.raises(ConfigError, match="built without a tutor, so it has no place for a "
+                                          "tutor's constrain masks"):
+        agent.tutor = FakeTutor(good_cartpole)
+    assert agent.tutor is None
+    tutored = DQN(env, DQNConfig(total_steps=300, learning_starts=100),
+                  tutor=FakeTutor(good_cartpole))
+    other = FakeTutor(good_cartpole)
+    tutored.tutor = other  # a tutor of the same actions replaces the first
+    assert tutored.tutor is other and tutored.tutoring is not None
+    with pytest.raises((EnvError, ConfigError), match="3"):
+        tutored.tutor = FakeTutor(good_cartpole, actions=("a", "b", "c"))
+    assert tutored.tutor is other
+    plain = DQN(env, DQNConfig(total_steps=300, learning_starts=100, use_masks=False))
+    plain.tutor = other  # advice only: allowed where the config asks for no masks
+
+
+def test_a_network_or_its_class_for_q_network_says_to_pass_a_factory() -> None:
+    from agents import ConfigError
+
+    class Net(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.f = nn.Linear(4, 2)
+
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            return self.f(x)
+
+    for given, kind in ((Net(), "network"), (Net, "class")):
+        with pytest.raises(ConfigError, match=rf"q_network= takes a factory .* got the {kind} "
+                                              r"Net; wrap it: q_network=lambda space, n: Net"):
+            DQN(gym.make("CartPole-v1"), DQNConfig(total_steps=300), q_network=given)
+
+
+def test_an_action_space_not_starting_at_zero_is_refused() -> None:
+    from gymnasium import spaces
+
+    env = gym.make("CartPole-v1")
+    env.action_space = spaces.Discrete(2, start=-1)
+    with pytest.raises(EnvError, match=r"starts at -1: wrap the env"):
+        DQN(env, DQNConfig(total_steps=300))

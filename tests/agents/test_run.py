@@ -154,9 +154,12 @@ def test_checkpoint_roundtrip_restores_everything(tmp_path: Path) -> None:
     resumed.restore(tmp_path / "small.pt")
     assert resumed.step == 700 and len(resumed.replay) == 0
     resumed.learn(100)
-    with pytest.raises(CheckpointError, match="does not fit"):
+    with pytest.raises(CheckpointError, match=r"another config \(mlp_hidden: "):
         DQN(gym.make("CartPole-v1"), CFG.replace(mlp_hidden=(8,))).load_state_dict(
             checkpoint.load(tmp_path / "c.pt"))
+    with pytest.raises(CheckpointError, match="does not fit"):  # (the networks only)
+        DQN(gym.make("CartPole-v1"), CFG.replace(mlp_hidden=(8,))).load_state_dict(
+            checkpoint.load(tmp_path / "c.pt"), weights_only=True)
 
 
 def test_non_finite_loss_stops_the_run_and_never_reaches_a_checkpoint(tmp_path: Path) -> None:
@@ -339,3 +342,32 @@ def test_loading_a_run_that_trains_now_without_a_checkpoint_says_so(tmp_path: Pa
         folder.unlock()
     with pytest.raises(RunError, match="stopped before its first checkpoint"):
         load_agent(tmp_path / "r", gym.make("CartPole-v1"), None)
+
+
+def test_a_failed_restore_leaves_the_agent_as_it_was(tmp_path: Path) -> None:
+    """The replay's capacity was checked last: a refused restore had already replaced the
+    agent's weights, step and history."""
+    a = DQN(gym.make("CartPole-v1"), CFG.replace(buffer_size=500))
+    a.learn(400)
+    a.save(tmp_path / "c.pt")
+    b = DQN(gym.make("CartPole-v1"), CFG)
+    b.learn(350)
+    weights = [p.detach().clone() for p in b.q_net.parameters()]
+    with pytest.raises(CheckpointError, match="another config \\(buffer_size: 500 there"):
+        b.restore(tmp_path / "c.pt")
+    assert b.step == 350 and all(torch.equal(w, p) for w, p in zip(
+        weights, b.q_net.parameters(), strict=True))
+    state = checkpoint.load(tmp_path / "c.pt")
+    state["config"] = CFG.to_dict()  # the same config on paper, another buffer in fact
+    with pytest.raises(CheckpointError, match="replay buffer is a VectorReplay of capacity 500"):
+        b.load_state_dict(state)
+    assert b.step == 350 and all(torch.equal(w, p) for w, p in zip(
+        weights, b.q_net.parameters(), strict=True))
+    c = DQN(gym.make("CartPole-v1"), CFG.replace(lr=0.05))  # the optimizer would keep 1e-3
+    with pytest.raises(CheckpointError, match=r"lr: \S+ there, 0\.05 here"):
+        c.restore(tmp_path / "c.pt")
+    c.restore(tmp_path / "c.pt", weights_only=True)  # the networks alone: any config
+    d = DQN(gym.make("CartPole-v1"), CFG.replace(log_interval=100, total_steps=2000,
+                                                 buffer_size=500))
+    d.restore(tmp_path / "c.pt")  # bookkeeping fields may differ, as on resume
+    assert d.step == 400
