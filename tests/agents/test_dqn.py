@@ -401,7 +401,8 @@ def test_a_network_or_its_class_for_q_network_says_to_pass_a_factory() -> None:
     for given, kind in ((Net(), "network"), (Net, "class")):
         with pytest.raises(ConfigError, match=rf"q_network= takes a factory .* got the {kind} "
                                               r"Net; wrap it: q_network=lambda space, n: Net"):
-            DQN(gym.make("CartPole-v1"), DQNConfig(total_steps=300), q_network=given)
+            DQN(gym.make("CartPole-v1"), DQNConfig(total_steps=300),
+                q_network=given)  # type: ignore[arg-type]
 
 
 def test_an_action_space_not_starting_at_zero_is_refused() -> None:
