@@ -25,6 +25,7 @@ is idempotent, and made again once after a resume).
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -33,6 +34,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from agents.errors import EnvError
 from agents.schedules import AgentState
 from knowfn.protocol import Advice, TutorProtocol, actions_problem, env_action_names, tutor_problem
 
@@ -54,7 +56,7 @@ class Tutoring:
     only while tau > 0. ``state`` (the agent's) is read for the empty-mask warning only."""
 
     __slots__ = ("_tutor", "advice", "always", "empty_masks", "gamma", "handed_over",
-                 "masks_on", "pending", "state")
+                 "masks_on", "n_actions", "pending", "state")
 
     def __init__(self, tutor: TutorProtocol, state: AgentState, *, masks_on: bool,
                  gamma: float, always: bool) -> None:
@@ -81,6 +83,7 @@ class Tutoring:
         """A new tutor (a checkpoint load, ``agent.tutor = ...``) is told of the handover
         afresh (its saved state may already hold it: the call is idempotent)."""
         self._tutor = tutor
+        self.n_actions = len(tutor.actions)
         self.handed_over = False
 
     def handover(self, tau: float) -> None:
@@ -110,6 +113,8 @@ class Tutoring:
         describing training states only)."""
         advice = self.tutor.advise(obs, info) if record else \
             self.tutor.advise(obs, info, record=False)
+        if not self._fits(advice):
+            raise EnvError(bad_advice(self.tutor, advice, self.n_actions))
         if advice.mask.any():
             return advice
         self.empty_masks += 1
@@ -121,6 +126,20 @@ class Tutoring:
                           f"conflicting constrains in listed order", RuntimeWarning,
                           stacklevel=4)
         return dataclasses.replace(advice, mask=np.ones_like(advice.mask))
+
+    def _fits(self, advice: Any) -> bool:
+        """Whether a tutor's advice is an Advice the loop can use (a third-party tutor's is
+        checked too: a few attribute tests per step; :func:`bad_advice` says what is wrong)."""
+        mask = getattr(advice, "mask", None)
+        if mask.__class__ is not np.ndarray or mask.shape != (self.n_actions,) or \
+                mask.dtype != np.bool_:
+            return False
+        a = getattr(advice, "action", None)
+        if a is None:
+            return True
+        if a.__class__ is not int and not isinstance(a, np.integer):
+            return False
+        return bool(0 <= a < self.n_actions and (mask[a] or not mask.any()))
 
     def next_advice(self, obs: Any, info: Mapping[str, Any], tau: float, terminated: bool,
                     truncated: bool) -> Advice | None:
@@ -191,17 +210,51 @@ def random_action(rng: np.random.Generator, mask: npt.NDArray[np.bool_] | None,
     return int(rng.choice(np.flatnonzero(mask)))
 
 
+def bad_advice(tutor: Any, advice: Any, n_actions: int) -> str:
+    """What is wrong with ``advice`` (:class:`knowfn.protocol.Advice` is expected), in one
+    line naming the tutor."""
+    who = f"{type(tutor).__name__}.advise()"
+    mask = getattr(advice, "mask", None)
+    if not hasattr(advice, "mask") or not hasattr(advice, "action"):
+        return (f"{who} returned {type(advice).__name__} {advice!r:.60}; a tutor returns a "
+                f"knowfn.protocol.Advice (action, mask, votes, ...) for the state")
+    if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != (n_actions,):
+        got = (f"an array of {mask.dtype} shape {mask.shape}" if isinstance(mask, np.ndarray)
+               else type(mask).__name__)
+        return (f"{who}: Advice.mask must be a numpy bool array of shape ({n_actions},) (one "
+                f"entry per action, True = allowed), got {got}")
+    a = advice.action
+    if not (isinstance(a, (int, np.integer)) and not isinstance(a, bool)):
+        return (f"{who}: Advice.action must be an action index (int) or None, got "
+                f"{type(a).__name__} {a!r:.40}")
+    if not 0 <= a < n_actions:
+        return f"{who}: Advice.action {a} is out of range 0..{n_actions - 1}"
+    return (f"{who}: Advice.action {a} is forbidden by its own mask {mask.tolist()}; advise "
+            f"an allowed action, or None")
+
+
 def check_tutor(tutor: Any, env: Any, n_actions: int) -> None:
     """Raise an EnvError unless ``tutor`` is a tutor that fits ``env``: it has the three
     members the agent uses (``actions``, ``advise``, ``feedback``: :class:`TutorProtocol`),
     as many actions as the env, and — where the env names its actions (ALE's
     ``get_action_meanings``) — the same names in the same order, so that rule ``LEFT``
     means the env's LEFT (``knowfn play`` refuses the same mismatch)."""
-    from agents.errors import EnvError
-
     problem = tutor_problem(tutor)
     if problem is not None:
         raise EnvError(problem)
-    problem = actions_problem(tuple(tutor.actions), n_actions, env_action_names(env))
+    name, acts = type(tutor).__name__, tutor.actions
+    if isinstance(acts, str) or not isinstance(acts, (list, tuple)):
+        raise EnvError(f"{name}.actions must be a list or tuple of the action names, in the "
+                       f"env's order, got {type(acts).__name__} {acts!r:.60}")
+    try:
+        params = inspect.signature(tutor.advise).parameters.values()
+    except (TypeError, ValueError):  # (a builtin: nothing to read)
+        params = None
+    if params is not None and not any(p.name == "record" or p.kind is p.VAR_KEYWORD
+                                      for p in params):
+        raise EnvError(f"{name}.advise(obs, info) must also take the keyword record= (the "
+                       f"agent passes record=False for evaluation queries, which a tutor's "
+                       f"report leaves out): def advise(self, obs, info=None, *, record=True)")
+    problem = actions_problem(tuple(acts), n_actions, env_action_names(env))
     if problem is not None:
         raise EnvError(problem)

@@ -412,3 +412,57 @@ def test_an_action_space_not_starting_at_zero_is_refused() -> None:
     env.action_space = spaces.Discrete(2, start=-1)
     with pytest.raises(EnvError, match=r"starts at -1: wrap the env"):
         DQN(env, DQNConfig(total_steps=300))
+
+
+class _Odd(FakeTutor):
+    """A third-party tutor whose advise() returns ``make(real_advice)``."""
+
+    def __init__(self, make: Any) -> None:
+        super().__init__(good_cartpole)
+        self.make = make
+
+    def advise(self, obs: Any, info: Any = None, *, record: bool = True) -> Any:
+        return self.make(super().advise(obs, info, record=record))
+
+
+@pytest.mark.parametrize(("make", "says"), [
+    (lambda a: 1, "returned int 1; a tutor returns a knowfn.protocol.Advice"),
+    (lambda a: _with(a, mask=a.mask.tolist()), "Advice.mask must be a numpy bool array of "
+                                               "shape (2,)"),
+    (lambda a: _with(a, mask=np.ones(3, bool)), "bool shape (3,)"),
+    (lambda a: _with(a, action=5), "Advice.action 5 is out of range 0..1"),
+    (lambda a: _with(a, action=1.7), "must be an action index (int) or None, got float"),
+    (lambda a: _with(a, action=1, mask=np.array([True, False])),
+     "Advice.action 1 is forbidden by its own mask [True, False]"),
+])
+def test_a_third_party_tutors_bad_advice_is_one_clear_error(make: Any, says: str) -> None:
+    """Each failed deep inside (AttributeError in the loop, a broadcast in the replay, the
+    env's assert) or, for 1.7 and a forbidden action, was silently used."""
+    agent = DQN(gym.make("CartPole-v1"), DQNConfig(total_steps=200, learning_starts=100),
+                tutor=_Odd(make))
+    with pytest.raises(EnvError, match=r"_Odd\.advise\(\)") as info:
+        agent.learn(200)
+    assert says in str(info.value), str(info.value)
+
+
+def _with(advice: Any, **changes: Any) -> Any:
+    import dataclasses
+
+    return dataclasses.replace(advice, **changes)
+
+
+def test_a_tutor_without_record_or_with_odd_actions_is_refused_up_front() -> None:
+    """Without record= it trained, then evaluate() failed on advise(record=False)."""
+    class NoRecord(FakeTutor):
+        def advise(self, obs: Any, info: Any = None) -> Any:  # type: ignore[override]
+            return super().advise(obs, info)
+
+    class Letters(FakeTutor):
+        @property
+        def actions(self) -> Any:
+            return "lr"
+
+    for tutor, says in ((NoRecord(good_cartpole), "must also take the keyword record="),
+                        (Letters(good_cartpole), "Letters.actions must be a list or tuple")):
+        with pytest.raises(EnvError, match=says):
+            DQN(gym.make("CartPole-v1"), DQNConfig(total_steps=200), tutor=tutor)
