@@ -29,6 +29,8 @@ class QReader:
         self.lr = lr
 
     def __call__(self, obs: Any, net: nn.Module, step: int) -> npt.NDArray[np.float32]:
+        if getattr(obs, "shape", None) != self._obs_row.shape:  # (else copyto broadcasts)
+            check_obs(obs, self._obs_row.shape)
         # numpy indexing, not torch's: a few microseconds less on every greedy step
         np.copyto(self._obs_row, obs, casting="unsafe")
         with torch.inference_mode():
@@ -40,3 +42,23 @@ class QReader:
                 f"{self.lr:g}), set clip_rewards or max_grad_norm", step=step,
                 cause="q_values")
         return q
+
+
+def check_obs(obs: Any, shape: tuple[int, ...], where: str = "an observation") -> None:
+    """Raise an EnvError unless ``obs`` has the agent's observation ``shape`` (a list or a
+    scalar of that shape is fine): numpy would broadcast one feature into four, or fail
+    with "could not broadcast" deep inside."""
+    from agents.errors import EnvError
+
+    if isinstance(obs, tuple) and len(obs) == 2 and isinstance(obs[1], dict):
+        raise EnvError(f"{where} is an (obs, info) pair, as env.reset() returns it; pass "
+                       f"obs alone: obs, info = env.reset()")
+    try:
+        got = np.shape(obs)
+    except ValueError:  # (ragged)
+        raise EnvError(f"{where} is not an array of shape {shape}: got "
+                       f"{type(obs).__name__} {obs!r:.60}") from None
+    if got != shape:
+        batch = " (one state at a time: loop over a batch)" if got[1:] == shape else ""
+        raise EnvError(f"{where} has shape {got}, the agent's observation space has shape "
+                       f"{shape}{batch}; is it from another env?")

@@ -25,7 +25,7 @@ import torch
 from torch import nn
 
 from agents import agent_state, checkpoint, evaluation, model, speed, updaters
-from agents.acting import QReader
+from agents.acting import QReader, check_obs
 from agents.config import DQNConfig
 from agents.episodes import Episode
 from agents.errors import ConfigError
@@ -67,15 +67,27 @@ def _out_of_memory(field: str, value: Any, what: str, fix: str) -> Iterator[None
 
 
 def _check_factory(q_network: object) -> None:
-    """``q_network=`` is a factory: a network (or its class) passed instead fails deep in
-    torch ("forward() takes 2 positional arguments but 3 were given")."""
-    if isinstance(q_network, nn.Module) or (isinstance(q_network, type)
-                                            and issubclass(q_network, nn.Module)):
+    """``q_network=`` is a factory: a network passed instead, or a network class that cannot
+    be called with ``(obs_space, n_actions)``, fails deep in torch ("forward() takes 2
+    positional arguments but 3 were given")."""
+    if isinstance(q_network, nn.Module) or (isinstance(q_network, type) and issubclass(
+            q_network, nn.Module) and not _takes_two(q_network)):
         kind = "class" if isinstance(q_network, type) else "network"
         name = q_network.__name__ if isinstance(q_network, type) else type(q_network).__name__
         raise ConfigError(f"q_network= takes a factory (obs_space, n_actions) -> nn.Module, "
                           f"got the {kind} {name}; wrap it: q_network=lambda space, n: "
                           f"{name}(...)")
+
+
+def _takes_two(cls: type) -> bool:
+    """Whether ``cls(obs_space, n_actions)`` binds: a network class built so is a factory."""
+    import inspect
+
+    try:
+        inspect.signature(cls).bind(None, 0)
+    except (TypeError, ValueError):
+        return False
+    return True
 
 
 class DQN(model.Model):
@@ -103,6 +115,7 @@ class DQN(model.Model):
                               f"DQN(env, tutor=...))")
         self.config = cfg = (config or DQNConfig()).resolved()  # (fractions → steps)
         self.n_actions, obs_shape, obs_dtype = env_spaces(env)
+        self.obs_shape = obs_shape
         if tutor is not None:
             check_tutor(tutor, env, self.n_actions)
         self.obs_space = env.observation_space
@@ -364,6 +377,8 @@ class DQN(model.Model):
         seed = int(np.random.SeedSequence([self.config.seed, self.resets]).generate_state(1)[0])
         self.resets += 1
         obs, info = self.env.reset(seed=seed)
+        if getattr(obs, "shape", None) != self.obs_shape:  # (once an episode)
+            check_obs(obs, self.obs_shape, f"{type(self.env).__name__}.reset()'s observation")
         self.episode.begin(obs, info)
         if self.tutoring is not None:
             self.tutoring.start(obs, dict(info), self.last_tau)

@@ -466,3 +466,28 @@ def test_a_tutor_without_record_or_with_odd_actions_is_refused_up_front() -> Non
                         (Letters(good_cartpole), "Letters.actions must be a list or tuple")):
         with pytest.raises(EnvError, match=says):
             DQN(gym.make("CartPole-v1"), DQNConfig(total_steps=200), tutor=tutor)
+
+
+def test_an_observation_of_another_shape_is_one_clear_error() -> None:
+    """numpy broadcast one feature into four (predict answered), or failed with "could not
+    broadcast" deep inside; an (obs, info) pair from reset() was "setting an array element
+    with a sequence"."""
+    env = gym.make("CartPole-v1")
+    agent = DQN(env, DQNConfig(total_steps=200, learning_starts=100))
+    obs, _ = env.reset(seed=0)
+    assert agent.predict(obs) in (0, 1) and agent.predict(obs.tolist()) in (0, 1)
+    for given, says in (((obs, {}), r"an \(obs, info\) pair, as env\.reset\(\) returns"),
+                        (obs[:1], r"has shape \(1,\), the agent's observation space has "
+                                  r"shape \(4,\)"),
+                        (np.stack([obs] * 5), r"shape \(5, 4\).*one state at a time")):
+        with pytest.raises(EnvError, match=says):
+            agent.predict(given)
+    with pytest.raises(EnvError, match=r"an observation has shape \(2,\), the agent's"):
+        agent.evaluate(1, env=gym.make("MountainCar-v0"))
+
+    class Short(gym.ObservationWrapper):  # type: ignore[type-arg]
+        def observation(self, observation: Any) -> Any:
+            return observation[:1]
+
+    with pytest.raises(EnvError, match=r"reset\(\)'s observation has shape \(1,\)"):
+        DQN(Short(gym.make("CartPole-v1")), DQNConfig(total_steps=200)).learn(200)
