@@ -13,6 +13,7 @@ value: derive variants with :meth:`DQNConfig.replace` or ``--set name=value`` on
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import typing
 import warnings
@@ -406,3 +407,20 @@ class DQNConfig:
     def parse_overrides(cls, assignments: list[str]) -> dict[str, Any]:
         """``--set`` strings → field values (errors name the field and what it expects)."""
         return parse_assignments(assignments, typing.get_type_hints(cls), cls.field_names())
+
+
+def _checked_init(init: Any) -> Any:
+    """The dataclass ``__init__`` with unknown keywords refused as :meth:`DQNConfig.replace`
+    refuses them ("did you mean 'lr' (SB3's name: learning_rate)"), not as Python's bare
+    "unexpected keyword argument"; the presets pass their overrides through it too."""
+    @functools.wraps(init)
+    def checked(self: DQNConfig, *args: Any, **kwargs: Any) -> None:
+        unknown = sorted(set(kwargs) - set(DQNConfig.field_names()))
+        if unknown:
+            raise ConfigError(unknown_fields_message(unknown, DQNConfig.field_names()))
+        init(self, *args, **kwargs)
+
+    return checked
+
+
+DQNConfig.__init__ = _checked_init(DQNConfig.__init__)  # type: ignore[method-assign]

@@ -71,6 +71,8 @@ def unknown_fields_message(names: Sequence[str], known: Sequence[str]) -> str:
         guess = closest(n, list(spellings))
         hint = "" if guess is None else f" — did you mean {guess!r}?" if guess in known else \
             f" — did you mean {guess!r} (SB3's name for {spellings[guess]!r})?"
+        if n in SB3_ALIASES:  # (in Python, where only knowfn's names are fields)
+            hint = f" — that is SB3's name; knowfn's field is {SB3_ALIASES[n]!r}"
         parts.append(f"{n!r}{hint}")
     return f"unknown config field {', '.join(parts)}; fields are: {', '.join(known)}"
 

@@ -219,3 +219,29 @@ def test_a_config_file_that_is_not_utf8_is_one_line(tmp_path: Path,
                  str(tmp_path / "r")]) == 1
     err = capsys.readouterr().err
     assert f"{bad}:1:1: file is not UTF-8 text" in err and "Traceback" not in err
+
+
+def test_the_constructor_and_presets_name_an_unknown_field_like_replace() -> None:
+    """DQNConfig(learning_rate=...) was Python's bare "unexpected keyword argument"."""
+    with pytest.raises(ConfigError, match=r"'learning_rate' — that is SB3's name; knowfn's "
+                                          r"field is 'lr'"):
+        DQNConfig(learning_rate=1e-3)
+    with pytest.raises(ConfigError, match=r"unknown config field 'lrr' — did you mean 'lr'\?"):
+        DQNConfig.classic(lrr=1e-3)
+    assert DQNConfig(lr=1e-3).lr == 1e-3 and DQNConfig.cpu(10_000).lr > 0
+
+
+def test_learn_and_evaluate_refuse_counts_that_are_not_counts() -> None:
+    import gymnasium as gym
+
+    from agents import DQN
+
+    agent = DQN(gym.make("CartPole-v1"), DQNConfig(total_steps=200, learning_starts=100))
+    for steps in (-100, 2.5, "200", True):
+        with pytest.raises(ConfigError, match=r"learn\(steps\) takes a whole number"):
+            agent.learn(steps)  # type: ignore[arg-type]
+    for kw, says in (({"episodes": -3}, "evaluate\\(episodes\\) takes a whole number >= 1"),
+                     ({"episodes": 1, "epsilon": 3.0}, "probability of a random action")):
+        with pytest.raises(ConfigError, match=says):
+            agent.evaluate(**kw)
+    assert agent.learn(0).steps == 0
