@@ -28,7 +28,7 @@ from agents import agent_state, checkpoint, evaluation, model, speed, updaters
 from agents.acting import QReader, check_obs
 from agents.config import DQNConfig
 from agents.episodes import Episode
-from agents.errors import ConfigError
+from agents.errors import ConfigError, EnvError
 from agents.handover import Handover
 from agents.imitation import label_weight
 from agents.learner import Learner, LoopSettings, UpdateStats
@@ -77,6 +77,33 @@ def _check_factory(q_network: object) -> None:
         raise ConfigError(f"q_network= takes a factory (obs_space, n_actions) -> nn.Module, "
                           f"got the {kind} {name}; wrap it: q_network=lambda space, n: "
                           f"{name}(...)")
+
+
+def _bad_step(env: object, out: object) -> str:
+    """Why ``env.step``'s result is not Gymnasium's ``(obs, reward, terminated, truncated,
+    info)`` with a number for the reward."""
+    name = type(env).__name__
+    if not isinstance(out, tuple) or len(out) != 5:
+        size = f"a {len(out)}-tuple" if isinstance(out, tuple) else type(out).__name__
+        return (f"{name}.step() returned {size}, not (obs, reward, terminated, truncated, "
+                f"info): {'the old gym API; ' if isinstance(out, tuple) and len(out) == 4 else ''}"
+                f"Gymnasium >= 0.26 envs return that 5-tuple (shimmy's GymV26CompatibilityV0 "
+                f"wraps an old gym env)")
+    return (f"{name}.step() returned the reward {out[1]!r:.40} "
+            f"({type(out[1]).__name__}); the reward must be a number")
+
+
+def _probability(x: object) -> bool:
+    """Whether a schedule's value is a number in 0..1 (NaN and None are not)."""
+    try:
+        return 0.0 <= x <= 1.0  # type: ignore[operator]
+    except TypeError:
+        return False
+
+
+def _bad_value(name: str, schedule: Schedule, value: object, step: int) -> str:
+    return (f"{name} {type(schedule).__name__}.value() gave {value!r:.40} at step {step:,}; "
+            f"a schedule's value is a probability in 0..1")
 
 
 def _takes_two(cls: type) -> bool:
@@ -149,6 +176,12 @@ class DQN(model.Model):
                                                 cfg.buffer_size, store_masks=self.masks_on)
         self.replay.set_n_step(cfg.n_step, cfg.gamma)
         self.handover = Handover(cfg.handover)
+        for name, given in (("tau_schedule", tau_schedule),
+                            ("epsilon_schedule", epsilon_schedule)):
+            if given is not None and not isinstance(given, Schedule):
+                raise ConfigError(f"{name}= takes an agents.Schedule (subclass it and override "
+                                  f"value(state) -> a probability in 0..1), got "
+                                  f"{type(given).__name__} {given!r:.60}")
         self.tau_schedule = tau_schedule or make_schedule(
             cfg.tau_schedule, cfg.tau_start, cfg.tau_end, cfg.decay_steps("tau"))
         self.epsilon_schedule = epsilon_schedule or make_schedule(
@@ -284,6 +317,9 @@ class DQN(model.Model):
                     st.mask = advice.mask if advice is not None else None
                     st.tutor_action = advice.action if advice is not None else None
                     tau = self.last_tau = self.tau_schedule(st)
+                    if not _probability(tau):
+                        raise ConfigError(_bad_value("tau_schedule", self.tau_schedule, tau,
+                                                     self.step))
                     if ep.length == 0:
                         handover.begin(tau, self.history.episode_lengths)
                     mask = advice.mask if (advice is not None and masks_on) else None
@@ -291,6 +327,9 @@ class DQN(model.Model):
                     advice, mask = None, None
                     tau = self.last_tau = 0.0
                 eps = self.last_epsilon = self.epsilon_schedule(st)
+                if not _probability(eps):
+                    raise ConfigError(_bad_value("epsilon_schedule", self.epsilon_schedule,
+                                                 eps, self.step))
 
                 # 3. Listing 2: the tutor when the handover says so (coin: with probability
                 #    tau), else epsilon-greedy on Q (masked)
@@ -306,8 +345,12 @@ class DQN(model.Model):
                     action = greedy(q, mask)
 
                 # 4. env step; advice for the next state; store the transition
-                next_obs, reward, terminated, truncated, info = self.env.step(action)
-                reward = float(reward)
+                out = self.env.step(action)
+                try:
+                    next_obs, reward, terminated, truncated, info = out
+                    reward = float(reward)
+                except (ValueError, TypeError):
+                    raise EnvError(_bad_step(self.env, out)) from None
                 done = bool(terminated) or (cfg.terminal_on_life_loss and ep.life_lost(info))
                 r_learn = max(-1.0, min(1.0, reward)) if cfg.clip_rewards else reward
                 episode_over = bool(terminated) or bool(truncated)
@@ -381,7 +424,13 @@ class DQN(model.Model):
     def _reset(self) -> Any:
         seed = int(np.random.SeedSequence([self.config.seed, self.resets]).generate_state(1)[0])
         self.resets += 1
-        obs, info = self.env.reset(seed=seed)
+        out = self.env.reset(seed=seed)
+        if not (isinstance(out, tuple) and len(out) == 2 and isinstance(out[1], Mapping)):
+            raise EnvError(f"{type(self.env).__name__}.reset() returned {type(out).__name__} "
+                           f"{out!r:.60}, not (obs, info): the old gym API; Gymnasium >= 0.26 "
+                           f"envs return (obs, info) from reset and a 5-tuple from step "
+                           f"(shimmy's GymV26CompatibilityV0 wraps an old gym env)")
+        obs, info = out
         if getattr(obs, "shape", None) != self.obs_shape:  # (once an episode)
             check_obs(obs, self.obs_shape, f"{type(self.env).__name__}.reset()'s observation")
         self.episode.begin(obs, info)

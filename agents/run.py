@@ -187,6 +187,23 @@ def train_with(run_dir: str | Path, spec: TrainSpec) -> tuple[DQN, LearnResult]:
         folder.unlock()
 
 
+def _recorded_decays(folder: RunFolder, config: DQNConfig) -> DQNConfig:
+    """Extending the folder's run with more ``total_steps``: a decay given as a fraction (the
+    default form) keeps the step count the run recorded, as ``knowfn train`` does (it starts
+    from the run's own config). Resolved against the new total instead, it would differ, and
+    the resume be refused as another run."""
+    try:
+        old = folder.config_data() if folder.file(CONFIG_FILE).is_file() else {}
+    except Exception:  # noqa: BLE001 - a damaged config.json: the resume check says so
+        return config
+    keep = {f"{k}_decay_steps": old[f"{k}_decay_steps"] for k in ("epsilon", "tau")
+            if getattr(config, f"{k}_decay_steps") is None
+            and old.get(f"{k}_decay_fraction") == getattr(config, f"{k}_decay_fraction")
+            and isinstance(old.get(f"{k}_decay_steps"), int)
+            and old.get("total_steps") != config.total_steps}
+    return config.replace(**keep) if keep else config
+
+
 def _load_checkpoint(folder: runs.RunFolder, agent: DQN, *, weights_only: bool,
                      fit: str, edited: str) -> None:
     """Load the folder's checkpoint into ``agent``; every failure is a CheckpointError that
@@ -247,7 +264,8 @@ def _resume(folder: RunFolder, spec: TrainSpec, agent: DQN
 
 def _train(folder: RunFolder, spec: TrainSpec) -> tuple[DQN, LearnResult]:
     # Schedules given as fractions become step counts here: config.json records what ran.
-    spec = dataclasses.replace(spec, config=spec.config.resolved())
+    config = spec.config if spec.force else _recorded_decays(folder, spec.config)
+    spec = dataclasses.replace(spec, config=config.resolved())
     config, tutor, log = spec.config, spec.tutor, spec.log
     agent = DQN(spec.env, config, tutor=tutor, q_network=spec.q_network)
     folder.preflight()

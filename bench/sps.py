@@ -144,7 +144,9 @@ def worker(kind: str, size: int, warmup: int, steps: int, buffer: int, threads: 
             cfg = cfg.with_overrides(overrides)
         tutor = knowfn.Tutor(knowfn.load_rules(RULES), seed=0) if kind == "tutor" else None
         agent = DQN(env, cfg, tutor=tutor)
-        agent.learn(warmup)
+        # with a tutor the cpu preset pre-trains (pretrain_updates) on the step after the
+        # warm-up: untimed, as the warm-up is, so the row times training steps
+        agent.learn(warmup + (1 if tutor is not None and cfg.pretrain_updates else 0))
         started, cpu0 = time.perf_counter(), time.process_time()
         agent.learn(steps)
         seconds = time.perf_counter() - started

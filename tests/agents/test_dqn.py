@@ -491,3 +491,61 @@ def test_an_observation_of_another_shape_is_one_clear_error() -> None:
 
     with pytest.raises(EnvError, match=r"reset\(\)'s observation has shape \(1,\)"):
         DQN(Short(gym.make("CartPole-v1")), DQNConfig(total_steps=200)).learn(200)
+
+
+def test_schedules_that_are_not_schedules_or_give_no_probability_are_refused() -> None:
+    """A duck-typed gate failed on a missing needs_q_values; a value of 7, -3 or NaN was
+    used as tau (NaN: the tutor never acted), None failed deep in the handover."""
+    from agents import ConfigError
+
+    class Gate:  # has value(), not a Schedule
+        def value(self, state: Any) -> float:
+            return 0.5
+
+    env = gym.make("CartPole-v1")
+    for given in (Gate(), lambda s: 0.5):
+        with pytest.raises(ConfigError, match=r"tau_schedule= takes an agents\.Schedule"):
+            DQN(env, DQNConfig(total_steps=200), FakeTutor(good_cartpole),
+                tau_schedule=given)  # type: ignore[arg-type]
+
+    class Odd(Schedule):
+        def __init__(self, v: Any) -> None:
+            self.v = v
+
+        def value(self, state: Any) -> float:
+            return self.v  # type: ignore[no-any-return]
+
+    for v in (7.0, -3.0, float("nan"), None):
+        agent = DQN(env, DQNConfig(total_steps=200, learning_starts=100),
+                    FakeTutor(good_cartpole), tau_schedule=Odd(v))
+        with pytest.raises(ConfigError, match=r"tau_schedule Odd\.value\(\) gave .* at step 0; "
+                                              r"a schedule's value is a probability in 0\.\.1"):
+            agent.learn(50)
+    agent = DQN(env, DQNConfig(total_steps=200), epsilon_schedule=Odd(4.0))
+    with pytest.raises(ConfigError, match=r"epsilon_schedule Odd\.value\(\) gave 4\.0"):
+        agent.learn(50)
+
+
+def test_an_env_of_the_old_gym_api_is_named_as_such() -> None:
+    class OldReset(gym.Wrapper):  # type: ignore[type-arg]
+        def reset(self, **kw: Any) -> Any:
+            return self.env.reset(**kw)[0]
+
+    class OldStep(gym.Wrapper):  # type: ignore[type-arg]
+        def step(self, action: Any) -> Any:
+            obs, r, term, trunc, info = self.env.step(action)
+            return obs, r, term or trunc, info
+
+    class NoReward(gym.Wrapper):  # type: ignore[type-arg]
+        def step(self, action: Any) -> Any:
+            obs, _r, term, trunc, info = self.env.step(action)
+            return obs, None, term, trunc, info
+
+    for env, says in ((OldReset(gym.make("CartPole-v1")), r"reset\(\) returned ndarray .*not "
+                       r"\(obs, info\): the old gym API"),
+                      (OldStep(gym.make("CartPole-v1")), r"step\(\) returned a 4-tuple, .*the "
+                       r"old gym API"),
+                      (NoReward(gym.make("CartPole-v1")), r"returned the reward None "
+                       r"\(NoneType\); the reward must be a number")):
+        with pytest.raises(EnvError, match=says):
+            DQN(env, DQNConfig(total_steps=200, learning_starts=100)).learn(50)

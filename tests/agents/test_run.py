@@ -371,3 +371,18 @@ def test_a_failed_restore_leaves_the_agent_as_it_was(tmp_path: Path) -> None:
                                                  buffer_size=500))
     d.restore(tmp_path / "c.pt")  # bookkeeping fields may differ, as on resume
     assert d.step == 400
+
+
+def test_a_finished_run_is_extended_from_python_with_more_total_steps(tmp_path: Path) -> None:
+    """With the default fraction decays, the new total re-resolved them: "holds a different
+    run (epsilon_decay_steps: 150 there, 300 now ...); --force to overwrite it"."""
+    cfg = DQNConfig(total_steps=300, learning_starts=100, buffer_size=1000,
+                    checkpoint_interval=100, log_interval=100, seed=3)
+    assert cfg.epsilon_decay_steps is None  # the fraction form
+    train(tmp_path / "r", gym.make("CartPole-v1"), cfg, tutor=None, env_name="CartPole-v1")
+    agent, _ = train(tmp_path / "r", gym.make("CartPole-v1"), cfg.replace(total_steps=600),
+                     tutor=None, env_name="CartPole-v1")
+    assert agent.step == 600
+    saved = json.loads((tmp_path / "r" / "config.json").read_text())
+    assert saved["total_steps"] == 600 and saved["epsilon_decay_steps"] == cfg.resolved(
+        ).epsilon_decay_steps  # the run's own schedule, not 0.x of 600
