@@ -81,6 +81,12 @@ def _decode(obj: Any, tensors: list[torch.Tensor]) -> Any:
 def save(path: str | Path, state: Mapping[str, Any]) -> None:
     """Write ``state`` to ``path`` atomically (:func:`knowfn.runs.atomic_file`)."""
     p = Path(path)
+    if p.is_dir():
+        raise CheckpointError(f"save({str(path)!r}): that is a folder; give a file name, e.g. "
+                              f"{str(p / 'agent.pt')!r}")
+    if not p.parent.is_dir():
+        raise CheckpointError(f"save({str(path)!r}): the folder {str(p.parent)!r} does not "
+                              f"exist; create it first (nothing was written)")
     tensors: list[torch.Tensor] = []
     rest = {k: v for k, v in state.items() if k not in MODULE_KEYS}
     payload = {

@@ -106,6 +106,22 @@ def _bad_value(name: str, schedule: Schedule, value: object, step: int) -> str:
             f"a schedule's value is a probability in 0..1")
 
 
+def _from_factory(q_network: QNetworkFactory, space: Any, n_actions: int) -> nn.Module:
+    """``q_network(space, n_actions)``; its own failure names the factory (the cause stays
+    chained for the traceback); running out of memory is left to the caller's message."""
+    try:
+        return q_network(space, n_actions)
+    except (MemoryError, KeyboardInterrupt):
+        raise
+    except Exception as exc:
+        if isinstance(exc, RuntimeError) and "allocate" in str(exc):
+            raise
+        name = getattr(q_network, "__qualname__", type(q_network).__name__)
+        raise ConfigError(f"the q_network factory {name}(obs_space, n_actions) raised "
+                          f"{type(exc).__name__}: {str(exc)[:200]} (obs_space={space!r:.60}, "
+                          f"n_actions={n_actions})") from exc
+
+
 def _takes_two(cls: type) -> bool:
     """Whether ``cls(obs_space, n_actions)`` binds: a network class built so is a factory."""
     import inspect
@@ -155,7 +171,7 @@ class DQN(model.Model):
                             "smaller layers, e.g. mlp_hidden=[256, 256]"):
             q_net = default_q_network(self.obs_space, self.n_actions, dueling=cfg.dueling,
                                       mlp_hidden=cfg.mlp_hidden) if q_network is None \
-                else q_network(self.obs_space, self.n_actions)
+                else _from_factory(q_network, self.obs_space, self.n_actions)
         check_network(q_net, obs_shape, obs_dtype, self.n_actions)
         self.speed = speed.SpeedPlan()  # each setting detected or measured (agents.speed)
         self.learner = Learner.build(q_net, cfg, self.speed, obs_shape, obs_dtype)

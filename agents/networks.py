@@ -190,8 +190,15 @@ def default_q_network(obs_space: Any, n_actions: int, *, dueling: bool = False,
 
 def check_network(net: nn.Module, obs_shape: tuple[int, ...], dtype: np.dtype[Any],
                   n_actions: int) -> None:
-    """Raise :class:`agents.errors.EnvError` unless ``net`` maps a batch of observations of
-    ``obs_shape`` / ``dtype`` to ``(batch, n_actions)`` Q-values."""
+    """Raise :class:`agents.errors.EnvError` unless ``net`` is a module with trainable
+    parameters that maps a batch of observations of ``obs_shape`` / ``dtype`` to a
+    ``(batch, n_actions)`` tensor of Q-values."""
+    if not isinstance(net, nn.Module):
+        raise EnvError(f"the q_network factory must return a torch.nn.Module, it returned "
+                       f"{type(net).__name__} {net!r:.60}")
+    if not any(p.requires_grad for p in net.parameters()):
+        raise EnvError(f"the Q-network ({type(net).__name__}) has no trainable parameters "
+                       f"(none, or all frozen): DQN learns by training them")
     try:
         with torch.no_grad():
             out = net(torch.zeros((2, *obs_shape), dtype=torch.from_numpy(
@@ -199,6 +206,9 @@ def check_network(net: nn.Module, obs_shape: tuple[int, ...], dtype: np.dtype[An
     except Exception as exc:
         raise EnvError(f"the Q-network cannot take a batch of observations of shape "
                        f"{obs_shape} ({type(exc).__name__}: {exc})") from exc
+    if not isinstance(out, torch.Tensor):
+        raise EnvError(f"the Q-network must return a tensor of (batch, {n_actions}) Q-values, "
+                       f"it returned {type(out).__name__}")
     if tuple(out.shape) != (2, n_actions):
         raise EnvError(f"the Q-network must return (batch, {n_actions}) Q-values, it "
                        f"returned {tuple(out.shape)}")
@@ -207,6 +217,9 @@ def check_network(net: nn.Module, obs_shape: tuple[int, ...], dtype: np.dtype[An
 def env_spaces(env: Any) -> tuple[int, tuple[int, ...], np.dtype[Any]]:
     """``(n_actions, obs_shape, obs_dtype)`` of a gymnasium env, as the networks and the replay
     see them (float64 observations become float32). Needs a discrete action space."""
+    if isinstance(env, str):
+        raise EnvError(f"DQN takes an env object, got the string {env!r}: pass "
+                       f"gymnasium.make({env!r})")
     space = getattr(env, "action_space", None)
     if hasattr(env, "num_envs") and hasattr(env, "single_action_space"):
         raise EnvError(f"DQN takes one env, not a vector of {env.num_envs} "

@@ -10,7 +10,7 @@ import pytest
 import torch
 from torch import nn
 
-from agents import DQN, DQNConfig, EnvError, NonFiniteError, Schedule
+from agents import DQN, ConfigError, DQNConfig, EnvError, NonFiniteError, Schedule
 from agents.replay import FrameReplay
 from agents.schedules import AgentState, Constant
 from tests.agents.envs import Recorder, RewardAt, StackEnv
@@ -549,3 +549,48 @@ def test_an_env_of_the_old_gym_api_is_named_as_such() -> None:
                        r"\(NoneType\); the reward must be a number")):
         with pytest.raises(EnvError, match=says):
             DQN(env, DQNConfig(total_steps=200, learning_starts=100)).learn(50)
+
+
+def test_an_env_name_for_env_and_a_folder_for_save_are_named(tmp_path: Any) -> None:
+    with pytest.raises(EnvError, match=r"got the string 'CartPole-v1': pass "
+                                       r"gymnasium\.make\('CartPole-v1'\)"):
+        DQN("CartPole-v1", DQNConfig(total_steps=200))
+    from agents import CheckpointError
+
+    agent = DQN(gym.make("CartPole-v1"), DQNConfig(total_steps=200))
+    with pytest.raises(CheckpointError, match="that is a folder; give a file name"):
+        agent.save(tmp_path)
+    with pytest.raises(CheckpointError, match="does not exist; create it first"):
+        agent.save(tmp_path / "no" / "agent.pt")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_q_network_factories_that_return_or_raise_the_wrong_thing_are_named() -> None:
+    class Frozen(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.f = nn.Linear(4, 2)
+            self.f.requires_grad_(False)
+
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            return self.f(x)
+
+    class Pair(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.f = nn.Linear(4, 2)
+
+        def forward(self, x: torch.Tensor) -> Any:
+            return self.f(x), None
+
+    def broken(space: Any, n: int) -> nn.Module:
+        raise ValueError("hidden sizes?")
+
+    for factory, says in ((lambda s, n: (lambda x: x), "must return a torch.nn.Module, it "
+                           "returned function"),
+                          (lambda s, n: Frozen(), "no trainable parameters"),
+                          (lambda s, n: Pair(), "must return a tensor of .* it returned tuple"),
+                          (broken, r"the q_network factory .*broken\(obs_space, n_actions\) "
+                                   r"raised ValueError: hidden sizes\?")):
+        with pytest.raises((EnvError, ConfigError), match=says):
+            DQN(gym.make("CartPole-v1"), DQNConfig(total_steps=200), q_network=factory)
