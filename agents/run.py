@@ -27,7 +27,7 @@ from typing import Any
 from agents import checkpoint
 from agents.config import DQNConfig
 from agents.dqn import DQN, LearnResult
-from agents.errors import AgentError, CheckpointError, NonFiniteError
+from agents.errors import AgentError, CheckpointError, ConfigError, NonFiniteError
 from knowfn import runs
 from knowfn.protocol import TutorProtocol
 from knowfn.runs import (  # re-exported: agents.run was where these lived
@@ -156,11 +156,33 @@ class TrainSpec:
     log: Callable[[str], None] = print
     stop_after: int | None = None
 
+    def __post_init__(self) -> None:
+        if not isinstance(self.config, DQNConfig):
+            raise ConfigError(f"TrainSpec(config=...) takes an agents.DQNConfig, got "
+                              f"{type(self.config).__name__}; build one: DQNConfig(**values) "
+                              f"or DQNConfig.from_dict(values)")
+        if not isinstance(self.env_name, str) or not self.env_name:
+            raise ConfigError(f"TrainSpec(env_name=...) is the name the run records (eval "
+                              f"rebuilds the env by it), got {self.env_name!r}")
+        spec_id = getattr(getattr(self.env, "spec", None), "id", None)
+        if isinstance(spec_id, str) and self.env_name != spec_id and _registered(self.env_name):
+            raise ConfigError(f"TrainSpec(env_name={self.env_name!r}) names another Gymnasium "
+                              f"env than the one given ({spec_id!r}); the run would record "
+                              f"the wrong env for eval and resume: env_name={spec_id!r}")
+
     def settings(self) -> dict[str, Any]:
         """What a resume must match (:func:`knowfn.runs.settings`)."""
         return runs.settings(self.env_name, self.env_kwargs,
                              self.rules.sha256 if self.rules else None, self.config.to_dict(),
                              self.env_sha256)
+
+
+def _registered(name: str) -> bool:
+    """Whether ``name`` is a Gymnasium env id (knowfn's own names, such as ``breakout`` or
+    ``autoscale:train-mix``, are not)."""
+    import gymnasium as gym
+
+    return name in gym.registry
 
 
 def train(run_dir: str | Path, env: Any, config: DQNConfig, *, tutor: TutorProtocol | None,

@@ -386,3 +386,20 @@ def test_a_finished_run_is_extended_from_python_with_more_total_steps(tmp_path: 
     saved = json.loads((tmp_path / "r" / "config.json").read_text())
     assert saved["total_steps"] == 600 and saved["epsilon_decay_steps"] == cfg.resolved(
         ).epsilon_decay_steps  # the run's own schedule, not 0.x of 600
+
+
+def test_a_train_spec_checks_its_config_and_env_name() -> None:
+    """config={...} was an AttributeError deep in train_with; env_name 'Acrobot-v1' with a
+    CartPole env was recorded, so eval would rebuild the wrong env."""
+    from agents import ConfigError
+    from agents.run import TrainSpec
+
+    env = gym.make("CartPole-v1")
+    with pytest.raises(ConfigError, match=r"TrainSpec\(config=\.\.\.\) takes an agents\."
+                                          r"DQNConfig, got dict"):
+        TrainSpec(env, {"total_steps": 100}, "CartPole-v1")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match=r"names another Gymnasium env than the one given "
+                                          r"\('CartPole-v1'\)"):
+        TrainSpec(env, CFG, "Acrobot-v1")
+    TrainSpec(env, CFG, "CartPole-v1")
+    TrainSpec(env, CFG, "my-cartpole")  # a name of the user's own: recorded as given
