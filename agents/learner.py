@@ -199,7 +199,16 @@ class Learner:
 
     def load_weights(self, state: Mapping[str, Any]) -> None:
         """Load ``q_net`` and ``target_net`` from ``state`` (in place: shared memory stays
-        shared) and refresh the bf16 shadow; the optimizer is loaded separately."""
+        shared) and refresh the bf16 shadow; the optimizer is loaded separately. Both
+        networks' keys and shapes are compared first: torch copies the tensors that fit before
+        it raises on one that does not, so a refused load would leave a mix of two agents."""
+        for name, net in (("q_net", self.q_net), ("target_net", self.target_net)):
+            mine = {k: tuple(v.shape) for k, v in net.state_dict().items()}
+            theirs = {k: tuple(getattr(v, "shape", ())) for k, v in state[name].items()}
+            if mine != theirs:
+                odd = sorted(set(mine) ^ set(theirs)) or [
+                    f"{k} {theirs[k]} there, {mine[k]} here" for k in mine if mine[k] != theirs[k]]
+                raise RuntimeError(f"{name}: {', '.join(map(str, odd[:3]))}")
         self.q_net.load_state_dict(state["q_net"])
         self.target_net.load_state_dict(state["target_net"])
         self.sync_target(copy_online=False)

@@ -403,3 +403,15 @@ def test_a_train_spec_checks_its_config_and_env_name() -> None:
         TrainSpec(env, CFG, "Acrobot-v1")
     TrainSpec(env, CFG, "CartPole-v1")
     TrainSpec(env, CFG, "my-cartpole")  # a name of the user's own: recorded as given
+
+
+def test_a_network_that_does_not_fit_is_refused_before_any_layer_is_copied(
+        tmp_path: Path) -> None:
+    """torch copied the layers that fit before it raised on one that did not."""
+    a = DQN(gym.make("CartPole-v1"), CFG.replace(mlp_hidden=(32, 16)))
+    a.save(tmp_path / "a.pt")
+    b = DQN(gym.make("CartPole-v1"), CFG)  # (32, 32): the first layer fits, the next do not
+    before = [p.detach().clone() for p in b.q_net.parameters()]
+    with pytest.raises(CheckpointError, match="does not fit this agent"):
+        b.restore(tmp_path / "a.pt", weights_only=True)
+    assert all(torch.equal(x, p) for x, p in zip(before, b.q_net.parameters(), strict=True))
