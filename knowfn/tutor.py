@@ -339,18 +339,18 @@ class Tutor:
             td_advantage = None
         if not 0 <= action < len(self._actions):
             raise ValueError(f"feedback action {action} out of range 0..{len(self._actions) - 1}")
-        try:
-            changed = self._tracker.update(advice.votes, advice.forbidden,
-                                           advice.mask.tolist(), action, q, followed,
-                                           td_advantage)
-        except KeyError:  # (looked up only when it happens: feedback runs on every step)
-            unknown = sorted({*advice.votes} - {*self._tracker.guides}
-                             | {*advice.forbidden} - {*self._tracker.constrains})
-            if not unknown:
-                raise
+        tracker = self._tracker
+        if not (advice.votes.keys() <= tracker.guides.keys()
+                and advice.forbidden.keys() <= tracker.constrains.keys()):
+            # (checked before the tracker counts anything: with q_values=None it would never
+            # look the names up, and a KeyError part-way would leave half an update behind)
+            unknown = sorted(advice.votes.keys() - tracker.guides.keys()
+                             | advice.forbidden.keys() - tracker.constrains.keys())
             raise ValueError(f"feedback got an Advice with votes of {unknown}, which this "
                              f"tutor does not have (an Advice from another Tutor?); give it "
-                             f"the Advice this tutor's advise() returned for the state") from None
+                             f"the Advice this tutor's advise() returned for the state")
+        changed = tracker.update(advice.votes, advice.forbidden, advice.mask.tolist(), action, q,
+                                 followed, td_advantage)
         for name in changed:
             self._w[self._guide_pos[name]] = clean_weight(self._tracker.effective_weight(name))
         if changed:

@@ -372,6 +372,10 @@ def test_feedback_with_another_tutors_advice_says_so() -> None:
     with pytest.raises(ValueError, match=r"votes of \['h'\], which this tutor does not have "
                                          r"\(an Advice from another Tutor\?\)"):
         t.feedback(u.advise(None), action=1, q_values=[0.0, 1.0, 0.0, 0.0], followed=True)
+    before = t.report().meta["feedback"]
+    with pytest.raises(ValueError, match="an Advice from another Tutor"):  # (no Q: it was
+        t.feedback(u.advise(None), action=1)                               #  counted silently)
+    assert t.report().meta["feedback"] == before  # nothing of the refused call was counted
 
 
 def test_huge_weights_do_not_overflow_into_a_misvote() -> None:
