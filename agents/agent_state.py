@@ -148,19 +148,18 @@ def _check_config(agent: Agent, saved: Any) -> None:
     """A full restore continues the checkpoint's run, so the agent's config must be that
     run's (bar :data:`knowfn.runs.RESUMABLE_FIELDS`): else the optimizer would carry the
     checkpoint's learning rate under a config that says another, and so on, silently."""
-    from knowfn.runs import RESUMABLE_FIELDS
+    from knowfn.runs.resume import config_changes, differences
 
     if not isinstance(saved, Mapping):
         return  # (older checkpoints hold no config)
     mine = agent.config.to_dict()
-    differ = [f"{k}: {saved[k]!r} there, {mine[k]!r} here" for k in sorted(saved)
-              if k in mine and k not in RESUMABLE_FIELDS and saved[k] != mine[k]]
-    if differ:
+    shared = saved.keys() & mine.keys()  # (a field one version lacks is not a difference)
+    _, refused = config_changes({k: saved[k] for k in shared}, {k: mine[k] for k in shared})
+    if refused:
         raise CheckpointError(f"the checkpoint continues a run of another config ("
-                              f"{'; '.join(differ[:4])}{'; ...' if len(differ) > 4 else ''}); "
-                              f"DQN.load(path) builds the agent from the checkpoint's own "
-                              f"config, or restore(path, weights_only=True) takes only its "
-                              f"networks")
+                              f"{differences(refused, 'here')}); DQN.load(path) builds the "
+                              f"agent from the checkpoint's own config, or restore(path, "
+                              f"weights_only=True) takes only its networks")
 
 
 def _refill(target: deque[float], values: Any) -> None:

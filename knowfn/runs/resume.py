@@ -116,8 +116,23 @@ def check_resumable(where: str, recorded: Mapping[str, Any],
                if recorded.get(key) != now.get(key)
                and not (key == "env_sha256" and key not in recorded)]  # (recorded before
     # trace hashes were: not checked)
-    old, new = recorded.get("config") or {}, now.get("config") or {}
-    changes = []
+    changes, config_refused = config_changes(recorded.get("config") or {},
+                                             now.get("config") or {})
+    refused += config_refused
+    if refused:
+        raise RunError(f"{where} holds a different run ({differences(refused, 'now')}); use "
+                       f"another --out, or --force to overwrite it (only bookkeeping and "
+                       f"speed fields such as log_interval or update_threads may change on "
+                       f"resume)")
+    return changes
+
+
+def config_changes(old: Mapping[str, Any], new: Mapping[str, Any]
+                   ) -> tuple[list[Change], list[tuple[str, Any, Any]]]:
+    """The config fields that differ between ``old`` (a run's) and ``new``: those that may
+    change on resume (:data:`RESUMABLE_FIELDS`), and the others as ``(field, old, new)``."""
+    changes: list[Change] = []
+    refused: list[tuple[str, Any, Any]] = []
     for key in sorted(set(old) | set(new)):
         if old.get(key) == new.get(key):
             continue
@@ -125,11 +140,10 @@ def check_resumable(where: str, recorded: Mapping[str, Any],
             changes.append(Change(key, old.get(key), new.get(key)))
         else:
             refused.append((key, old.get(key), new.get(key)))
-    if refused:
-        parts = [f"{k}: {a!r} there, {b!r} now" for k, a, b in refused[:4]]
-        more = "; ..." if len(refused) > 4 else ""
-        raise RunError(f"{where} holds a different run ({'; '.join(parts)}{more}); use "
-                       f"another --out, or --force to overwrite it (only bookkeeping and "
-                       f"speed fields such as log_interval or update_threads may change on "
-                       f"resume)")
-    return changes
+    return changes, refused
+
+
+def differences(refused: list[tuple[str, Any, Any]], here: str) -> str:
+    """``field: old there, new <here>; ...`` for a message (the first four)."""
+    parts = [f"{k}: {a!r} there, {b!r} {here}" for k, a, b in refused[:4]]
+    return "; ".join(parts) + ("; ..." if len(refused) > 4 else "")
