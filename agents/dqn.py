@@ -79,6 +79,15 @@ def _check_factory(q_network: object) -> None:
                           f"{name}(...)")
 
 
+_GYMNASIUM_API = ("Gymnasium >= 0.26 envs return (obs, info) from reset and a 5-tuple from step "
+                  "(shimmy's GymV26CompatibilityV0 wraps an old gym env)")
+
+
+def _bad_reset(env: object, out: object) -> str:
+    return (f"{type(env).__name__}.reset() returned {type(out).__name__} {out!r:.60}, not "
+            f"(obs, info): the old gym API; {_GYMNASIUM_API}")
+
+
 def _bad_step(env: object, out: object) -> str:
     """Why ``env.step``'s result is not Gymnasium's ``(obs, reward, terminated, truncated,
     info)`` with a number for the reward."""
@@ -87,8 +96,7 @@ def _bad_step(env: object, out: object) -> str:
         size = f"a {len(out)}-tuple" if isinstance(out, tuple) else type(out).__name__
         return (f"{name}.step() returned {size}, not (obs, reward, terminated, truncated, "
                 f"info): {'the old gym API; ' if isinstance(out, tuple) and len(out) == 4 else ''}"
-                f"Gymnasium >= 0.26 envs return that 5-tuple (shimmy's GymV26CompatibilityV0 "
-                f"wraps an old gym env)")
+                f"{_GYMNASIUM_API}")
     return (f"{name}.step() returned the reward {out[1]!r:.40} "
             f"({type(out[1]).__name__}); the reward must be a number")
 
@@ -442,10 +450,7 @@ class DQN(model.Model):
         self.resets += 1
         out = self.env.reset(seed=seed)
         if not (isinstance(out, tuple) and len(out) == 2 and isinstance(out[1], Mapping)):
-            raise EnvError(f"{type(self.env).__name__}.reset() returned {type(out).__name__} "
-                           f"{out!r:.60}, not (obs, info): the old gym API; Gymnasium >= 0.26 "
-                           f"envs return (obs, info) from reset and a 5-tuple from step "
-                           f"(shimmy's GymV26CompatibilityV0 wraps an old gym env)")
+            raise EnvError(_bad_reset(self.env, out))
         obs, info = out
         if getattr(obs, "shape", None) != self.obs_shape:  # (once an episode)
             check_obs(obs, self.obs_shape, f"{type(self.env).__name__}.reset()'s observation")

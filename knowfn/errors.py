@@ -64,7 +64,6 @@ def not_a_bool(call: str, value: object, note: str = "", fix: str = "") -> TypeE
                      f"{value!r:.60}{fix}")
 
 
-
 def keywords_refused(kwargs: Mapping[str, object], exc: BaseException) -> str:
     """``k=v, ... (TypeError: the first line of its message)``: a factory's refusal of the
     keywords it was given, in one line (``no keywords`` where there were none)."""

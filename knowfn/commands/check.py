@@ -34,6 +34,7 @@ def expand(args: list[str]) -> list[tuple[str, str | None]]:
     (``breakout``) to its file; missing paths and Python files are problems."""
     from knowfn.sources import shipped_rules
 
+    shipped = shipped_rules()
     out: list[tuple[str, str | None]] = []
     for a in args:
         p = Path(a)
@@ -46,8 +47,8 @@ def expand(args: list[str]) -> list[tuple[str, str | None]]:
         elif p.suffix == ".py":
             out.append((a, f"{a}:1:1: a Python module of knowledge functions, not a YAML rule "
                            f"file; `knowfn list {a}` loads it and lists its functions"))
-        elif not p.exists() and a in shipped_rules():
-            out.append((str(shipped_rules()[a]), None))  # a shipped name, as --rules takes
+        elif not p.exists() and a in shipped:
+            out.append((str(shipped[a]), None))  # a shipped name, as --rules takes
         elif not p.exists():
             out.append((a, f"{a}:1:1: no such file"))
         else:
