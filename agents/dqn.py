@@ -36,6 +36,7 @@ from agents.margin import coefficient as margin_coefficient
 from agents.margin import stored_weight
 from agents.metrics import LearnResult, Metrics, postfix, progress_bar
 from agents.networks import QNetworkFactory, check_network, default_q_network, env_spaces
+from agents.overrides import of_type
 from agents.pretrain import pretrain
 from agents.replay import ReplayBuffer, make_replay
 from agents.schedules import AgentState, Schedule
@@ -288,7 +289,7 @@ class DQN(model.Model):
         cfg, st, tut = self.config, self.state, self.tutoring
         if steps is None:
             steps = cfg.total_steps - self.step if self.step < cfg.total_steps else 0
-        elif isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
+        elif not of_type(steps, int) or steps < 0:
             raise ConfigError(f"learn(steps) takes a whole number of env steps >= 0 (or None: "
                               f"what is left of total_steps), got {type(steps).__name__} "
                               f"{steps!r:.40}")
@@ -503,12 +504,10 @@ class DQN(model.Model):
                  max_episode_steps: int | None = None) -> list[float]:
         """Play the learned policy alone (tau = 0, no feedback to the tutor); returns each
         episode's raw return. See :func:`agents.evaluation.evaluate`."""
-        if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or \
-                episodes < 1:
+        if not of_type(episodes, int) or episodes < 1:
             raise ConfigError(f"evaluate(episodes) takes a whole number >= 1, got "
                               f"{type(episodes).__name__} {episodes!r:.40}")
-        if epsilon is not None and (isinstance(epsilon, bool) or not isinstance(
-                epsilon, (int, float, np.floating)) or not 0.0 <= epsilon <= 1.0):
+        if epsilon is not None and (not of_type(epsilon, float) or not 0.0 <= epsilon <= 1.0):
             raise ConfigError(f"evaluate(epsilon=...) is the probability of a random action, "
                               f"0..1 (or None: the config's eval_epsilon), got {epsilon!r:.40}")
         return evaluation.evaluate(self, episodes, epsilon, env=env, use_masks=use_masks,

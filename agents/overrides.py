@@ -176,11 +176,11 @@ def _field_types(cls: Any) -> tuple[tuple[str, Any], ...]:
     return tuple((f.name, hints[f.name]) for f in dataclasses.fields(cls))
 
 
-def _fits(value: Any, want: Any) -> bool:
+def of_type(value: Any, want: Any) -> bool:
     """``value`` is of the annotated type: int (not bool), a finite float (an int will do),
     bool, str, ``X | None``, ``tuple[int, ...]`` (a list will do: JSON has no tuples)."""
     if isinstance(want, types.UnionType):
-        return any(_fits(value, t) for t in typing.get_args(want))
+        return any(of_type(value, t) for t in typing.get_args(want))
     if want is type(None):
         return value is None
     if want is bool:
@@ -193,7 +193,7 @@ def _fits(value: Any, want: Any) -> bool:
     if want is str:
         return isinstance(value, str)
     if typing.get_origin(want) is tuple:
-        return isinstance(value, (tuple, list)) and all(_fits(v, int) for v in value)
+        return isinstance(value, (tuple, list)) and all(of_type(v, int) for v in value)
     return True  # (a type this check does not know: the range checks below decide)
 
 
@@ -211,7 +211,7 @@ def _check_types(c: Any) -> None:
     cls: Any = type(c)
     for name, want in _field_types(cls):
         value = getattr(c, name)
-        if name == "channels_last" or _fits(value, want):
+        if name == "channels_last" or of_type(value, want):
             continue  # (channels_last: older run folders wrote booleans; normalised below)
         fix = ""
         if want in (int, int | None) and isinstance(value, float) and value.is_integer():
