@@ -35,7 +35,13 @@ from agents.learner import Learner, LoopSettings, UpdateStats
 from agents.margin import coefficient as margin_coefficient
 from agents.margin import stored_weight
 from agents.metrics import LearnResult, Metrics, postfix, progress_bar
-from agents.networks import QNetworkFactory, check_network, default_q_network, env_spaces
+from agents.networks import (
+    QNetworkFactory,
+    check_network,
+    default_q_network,
+    env_spaces,
+    from_factory,
+)
 from agents.overrides import of_type
 from agents.pretrain import pretrain
 from agents.replay import ReplayBuffer, make_replay
@@ -65,19 +71,6 @@ def _out_of_memory(field: str, value: Any, what: str, fix: str) -> Iterator[None
         why = text.strip().splitlines()[-1] if text.strip() else type(exc).__name__
         raise ConfigError(f"{field}={value!r}: {what} does not fit in this machine's memory "
                           f"({why[:220]}); use {fix}") from None
-
-
-def _check_factory(q_network: object) -> None:
-    """``q_network=`` is a factory: a network passed instead, or a network class that cannot
-    be called with ``(obs_space, n_actions)``, fails deep in torch ("forward() takes 2
-    positional arguments but 3 were given")."""
-    if isinstance(q_network, nn.Module) or (isinstance(q_network, type) and issubclass(
-            q_network, nn.Module) and not _takes_two(q_network)):
-        kind = "class" if isinstance(q_network, type) else "network"
-        name = q_network.__name__ if isinstance(q_network, type) else type(q_network).__name__
-        raise ConfigError(f"q_network= takes a factory (obs_space, n_actions) -> nn.Module, "
-                          f"got the {kind} {name}; wrap it: q_network=lambda space, n: "
-                          f"{name}(...)")
 
 
 _GYMNASIUM_API = ("Gymnasium >= 0.26 envs return (obs, info) from reset and a 5-tuple from step "
@@ -115,33 +108,6 @@ def _bad_value(name: str, schedule: Schedule, value: object, step: int) -> str:
             f"a schedule's value is a probability in 0..1")
 
 
-def _from_factory(q_network: QNetworkFactory, space: Any, n_actions: int) -> nn.Module:
-    """``q_network(space, n_actions)``; its own failure names the factory (the cause stays
-    chained for the traceback); running out of memory is left to the caller's message."""
-    try:
-        return q_network(space, n_actions)
-    except (MemoryError, KeyboardInterrupt):
-        raise
-    except Exception as exc:
-        if isinstance(exc, RuntimeError) and "allocate" in str(exc):
-            raise
-        name = getattr(q_network, "__qualname__", type(q_network).__name__)
-        raise ConfigError(f"the q_network factory {name}(obs_space, n_actions) raised "
-                          f"{type(exc).__name__}: {str(exc)[:200]} (obs_space={space!r:.60}, "
-                          f"n_actions={n_actions})") from exc
-
-
-def _takes_two(cls: type) -> bool:
-    """Whether ``cls(obs_space, n_actions)`` binds: a network class built so is a factory."""
-    import inspect
-
-    try:
-        inspect.signature(cls).bind(None, 0)
-    except (TypeError, ValueError):
-        return False
-    return True
-
-
 class DQN(model.Model):
     """``DQN(env, config=None, tutor=None, q_network=None)``; see the module docstring.
     ``DQN.load(path)`` and ``agent.predict(obs)`` as in SB3: :class:`agents.model.Model`.
@@ -175,12 +141,11 @@ class DQN(model.Model):
         act_seq, replay_seq = np.random.SeedSequence(cfg.seed).spawn(2)
         self.rng = np.random.default_rng(act_seq)  # tau/epsilon draws and random actions
         self.replay_rng = np.random.default_rng(replay_seq)  # minibatch sampling
-        _check_factory(q_network)
         with _out_of_memory("mlp_hidden", cfg.mlp_hidden, "the Q-network",
                             "smaller layers, e.g. mlp_hidden=[256, 256]"):
             q_net = default_q_network(self.obs_space, self.n_actions, dueling=cfg.dueling,
                                       mlp_hidden=cfg.mlp_hidden) if q_network is None \
-                else _from_factory(q_network, self.obs_space, self.n_actions)
+                else from_factory(q_network, self.obs_space, self.n_actions)
         check_network(q_net, obs_shape, obs_dtype, self.n_actions)
         self.speed = speed.SpeedPlan()  # each setting detected or measured (agents.speed)
         self.learner = Learner.build(q_net, cfg, self.speed, obs_shape, obs_dtype)

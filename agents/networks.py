@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import nn
 
-from agents.errors import EnvError
+from agents.errors import ConfigError, EnvError
 
 QNetworkFactory = Callable[[Any, int], nn.Module]
 
@@ -186,6 +186,43 @@ def default_q_network(obs_space: Any, n_actions: int, *, dueling: bool = False,
             raise EnvError(f"the Nature CNN needs frames of at least 36×36, got {tuple(shape)}")
         return NatureCNN(shape, n_actions, dueling=dueling)
     return MLP(int(np.prod(shape)), n_actions, hidden=tuple(mlp_hidden), dueling=dueling)
+
+
+def from_factory(q_network: QNetworkFactory, space: Any, n_actions: int) -> nn.Module:
+    """``q_network(space, n_actions)``. A network (or a network class that cannot be called
+    with ``(obs_space, n_actions)``) passed instead of a factory fails deep in torch
+    ("forward() takes 2 positional arguments but 3 were given"): refused here; the factory's
+    own failure names it (the cause stays chained for the traceback); running out of memory
+    is left to the caller's message."""
+    if isinstance(q_network, nn.Module) or (isinstance(q_network, type) and issubclass(
+            q_network, nn.Module) and not _takes_two(q_network)):
+        kind = "class" if isinstance(q_network, type) else "network"
+        name = q_network.__name__ if isinstance(q_network, type) else type(q_network).__name__
+        raise ConfigError(f"q_network= takes a factory (obs_space, n_actions) -> nn.Module, "
+                          f"got the {kind} {name}; wrap it: q_network=lambda space, n: "
+                          f"{name}(...)")
+    try:
+        return q_network(space, n_actions)
+    except (MemoryError, KeyboardInterrupt):
+        raise
+    except Exception as exc:
+        if isinstance(exc, RuntimeError) and "allocate" in str(exc):
+            raise
+        name = getattr(q_network, "__qualname__", type(q_network).__name__)
+        raise ConfigError(f"the q_network factory {name}(obs_space, n_actions) raised "
+                          f"{type(exc).__name__}: {str(exc)[:200]} (obs_space={space!r:.60}, "
+                          f"n_actions={n_actions})") from exc
+
+
+def _takes_two(cls: type) -> bool:
+    """Whether ``cls(obs_space, n_actions)`` binds: a network class built so is a factory."""
+    import inspect
+
+    try:
+        inspect.signature(cls).bind(None, 0)
+    except (TypeError, ValueError):
+        return False
+    return True
 
 
 def check_network(net: nn.Module, obs_shape: tuple[int, ...], dtype: np.dtype[Any],
