@@ -145,13 +145,13 @@ def run(args: argparse.Namespace) -> int:
                           f"nothing was written")
     # eval.json is the run's own evaluation (what compare shows): another setting's result is
     # printed, and the file keeps the evaluation it had
-    foreign = None if args.tutor_alone else foreign_evaluation(info, config.eval_epsilon,
-                                                               result)
-    if not args.tutor_alone and foreign is None:
-        folder.write_evaluation(result)
-    elif foreign is not None:
-        print(f"{folder.file(EVAL_FILE)} not written: this evaluation {foreign}, not under the "
-              f"run's own settings (it keeps the run's own evaluation)", file=sys.stderr)
+    if not args.tutor_alone:
+        foreign = foreign_evaluation(info, config.eval_epsilon, result)
+        if foreign is None:
+            folder.write_evaluation(result)
+        else:
+            print(f"{folder.file(EVAL_FILE)} not written: this evaluation {foreign}, not under "
+                  f"the run's own settings (it keeps the run's own evaluation)", file=sys.stderr)
     if args.json:
         if written is not None:
             print(written, file=sys.stderr)  # (stdout is the JSON)
