@@ -40,6 +40,10 @@ if TYPE_CHECKING:
     from agents.config import DQNConfig
 
 
+_ENGINE_BACKWARD: Callable[..., Any] | None = getattr(torch.autograd.graph,
+                                                     "_engine_run_backward", None)
+"""What ``torch.autograd.backward`` calls once its arguments are normalised (:func:`backward`)."""
+
 _MEAN = 1  # torch's reduction enum for "mean" (torch.nn._reduction.get_enum("mean"))
 
 
@@ -173,7 +177,7 @@ class Learner:
         params = self.params
         for p in params:  # optimizer.zero_grad(set_to_none=True), without its dispatch cost
             p.grad = None
-        loss.backward()
+        backward(loss)
         if cfg.max_grad_norm is not None:
             clip_grad_norm(params, cfg.max_grad_norm)
         self.adam_step()
@@ -248,6 +252,21 @@ class Learner:
         return NonFiniteError(f"non-finite loss ({loss}) at step {step}: cause: {cause} — "
                               f"{fix}. Nothing was written to a checkpoint.",
                               step=step, cause=cause)
+
+
+def backward(loss: torch.Tensor) -> None:
+    """``loss.backward()`` for a plain scalar float loss, without ``torch.autograd.backward``'s
+    argument handling (tuples, ``_make_grads``' shape and nested-tensor checks, a
+    ``__torch_function__`` scan): the same engine call with the same seed gradient (a fresh
+    ``ones_like(loss)``), so the same gradients, ~40 us less per update — 4% of a CartPole
+    step (docs/speed.md). Anything else (a tensor subclass, a functorch transform, a torch
+    without the private entry point) goes through ``loss.backward()``."""
+    if (_ENGINE_BACKWARD is None or type(loss) is not torch.Tensor or loss.dim() != 0
+            or torch._C._are_functorch_transforms_active()):
+        loss.backward()
+        return
+    _ENGINE_BACKWARD((loss,), (torch.ones_like(loss),), False, False, (),
+                     allow_unreachable=True, accumulate_grad=True)
 
 
 def clip_grad_norm(params: list[nn.Parameter], max_norm: float) -> None:

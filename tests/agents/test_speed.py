@@ -316,6 +316,26 @@ def test_the_direct_adam_step_equals_the_optimizers_step_through_a_state_reload(
     assert not AdamStep(plain).direct  # anything but the fused case takes optimizer.step()
 
 
+def test_the_direct_backward_gives_loss_backwards_gradients() -> None:
+    from agents import learner
+
+    assert learner._ENGINE_BACKWARD is not None  # torch 2.13's entry point is there
+    a, _ = _mlp_and_grads(2)
+    b, _ = _mlp_and_grads(2)
+    x = torch.randn(7, 4)
+    for net, run in ((a, lambda loss: loss.backward()), (b, learner.backward)):
+        for _ in range(2):  # twice: gradients accumulate the same way
+            run(torch.nn.functional.smooth_l1_loss(net(x), torch.zeros(7, 3)))
+    for pa, pb in zip(a.parameters(), b.parameters(), strict=True):
+        assert pa.grad is not None and pb.grad is not None
+        assert torch.equal(pa.grad, pb.grad)
+    with pytest.raises(RuntimeError, match="does not require grad"):  # torch's own error
+        learner.backward(torch.zeros(()))
+    vector = b(x)  # not a scalar: torch's backward and its message
+    with pytest.raises(RuntimeError, match="grad can be implicitly created only for scalar"):
+        learner.backward(vector)
+
+
 @pytest.mark.parametrize("scale", [3.0, 1e-4])  # clipped, and not clipped
 def test_gradient_clipping_equals_torchs_clip_grad_norm(scale: float) -> None:
     a, grads = _mlp_and_grads(1)
