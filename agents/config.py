@@ -104,7 +104,7 @@ class DQNConfig:
 
     # --- exploration -----------------------------------------------------------------------
     epsilon_schedule: str = "linear"
-    """Schedule kind for epsilon: ``linear``, ``exponential`` or ``constant``
+    """Schedule kind for epsilon: ``linear``, ``cosine``, ``exponential`` or ``constant``
     (see :mod:`agents.schedules`; more can be registered)."""
     epsilon_start: float = 1.0
     """Epsilon at step 0."""
@@ -122,7 +122,8 @@ class DQNConfig:
     # --- the tutor (Listing 2) -------------------------------------------------------------
     tau_schedule: str = "linear"
     """Schedule kind for tau, the probability of taking the tutor's action: ``linear`` (the
-    paper's), ``exponential``, ``constant``, or the adaptive gates of :mod:`agents.adaptive`,
+    paper's), ``cosine`` (the same budget, a flat arrival at ``tau_end``), ``exponential``,
+    ``constant``, or the adaptive gates of :mod:`agents.adaptive`,
     whose budget is the linear tau below: ``uncertainty`` (ask where the agent's top-two
     Q-gap is small) and ``performance`` (tutor-led episodes while the tutor's returns beat
     the agent's)."""

@@ -9,9 +9,10 @@ gate) keep it in ``state_dict()`` (JSON values only) so a resumed run continues 
 ``decay_steps`` is always a step count here: ``DQNConfig`` resolves decays given as a fraction
 of the run (its default) before the agent builds its schedules.
 
-Built in: :class:`Linear` (the paper's), :class:`Exponential`, :class:`Constant`. New kinds
-register a factory under a name with :func:`register` and become available to
-``DQNConfig.tau_schedule`` / ``epsilon_schedule`` and the CLI without touching the loop::
+Built in: :class:`Linear` (the paper's), :class:`Cosine`, :class:`Exponential`,
+:class:`Constant`. New kinds register a factory under a name with :func:`register` and
+become available to ``DQNConfig.tau_schedule`` / ``epsilon_schedule`` and the CLI without
+touching the loop::
 
     @register("gap")
     def _gap(start, end, decay_steps):
@@ -132,6 +133,31 @@ class Exponential(Schedule):
                 "decay_steps": self.decay_steps, "rate": self.rate}
 
 
+class Cosine(Schedule):
+    """``end + (start − end) · (1 + cos(π · step / decay_steps)) / 2``, then ``end``.
+
+    The same budget as :class:`Linear` over the decay (its mean is the midpoint of ``start``
+    and ``end`` too), spent differently at both ends: it leaves ``start`` slowly, and it
+    arrives at ``end`` flat, so the last steps before tau reaches 0 hold few tutor actions
+    (over the last 20% of the decay the gap to ``end`` averages 3.2% of ``start − end``,
+    linear's 10%). A handover then removes a small share of tutor actions, not a tenth
+    (docs/transfer.md). Exactly ``end`` from ``decay_steps`` on.
+    """
+
+    def __init__(self, start: float, end: float, decay_steps: int) -> None:
+        self.start, self.end, self.decay_steps = float(start), float(end), int(decay_steps)
+
+    def value(self, state: AgentState) -> float:
+        if self.decay_steps <= 0 or state.step >= self.decay_steps:
+            return self.end
+        frac = (1.0 + math.cos(math.pi * state.step / self.decay_steps)) / 2.0
+        return self.end + (self.start - self.end) * frac
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "cosine", "start": self.start, "end": self.end,
+                "decay_steps": self.decay_steps}
+
+
 class Constant(Schedule):
     """Always ``start`` (``end`` and ``decay_steps`` are ignored)."""
 
@@ -150,6 +176,7 @@ ScheduleFactory = Callable[[float, float, int], Schedule]
 
 _REGISTRY: dict[str, ScheduleFactory] = {
     "linear": Linear,
+    "cosine": Cosine,
     "exponential": Exponential,
     "constant": Constant,
 }

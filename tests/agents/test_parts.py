@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import gymnasium as gym
 import numpy as np
@@ -106,8 +107,8 @@ def test_schedules() -> None:
     assert values[1][0] == 0.5 and 0.1 < values[1][1] < 0.5
     assert values[2] == (0.0, 0.1, 0.3) and values[3] == (0.0, 0.1, 0.3)
     assert sched.make("linear", 1, 0, 10).describe()["kind"] == "linear"
-    with pytest.raises(ConfigError, match="unknown schedule"):
-        sched.make("cosine", 1, 0, 10)
+    with pytest.raises(ConfigError, match="unknown schedule 'cosin'; expected one of"):
+        sched.make("cosin", 1, 0, 10)
 
     @sched.register("half")
     def _half(start: float, end: float, steps: int) -> sched.Schedule:
@@ -115,6 +116,28 @@ def test_schedules() -> None:
 
     assert "half" in sched.names() and sched.make("half", 1, 0, 0)(st) == 0.5
     DQNConfig(tau_schedule="half")  # usable by name in configs
+
+
+def test_the_cosine_schedule_spends_linears_budget_and_arrives_flat() -> None:
+    st = AgentState()
+    cos, lin = sched.make("cosine", 1.0, 0.0, 1000), Linear(1.0, 0.0, 1000)
+
+    def at(step: int, s: sched.Schedule) -> float:
+        st.step = step
+        return s(st)
+
+    assert (at(0, cos), at(500, cos), at(1000, cos), at(5000, cos)) == (1.0, 0.5, 0.0, 0.0)
+    assert at(250, cos) == pytest.approx((1 + math.cos(math.pi / 4)) / 2)
+    assert 0.0 < at(999, cos) < 1e-5  # flat at the end: linear is still at 0.001 there
+    mean = {s: sum(at(i, s) for i in range(1000)) / 1000 for s in (cos, lin)}
+    assert mean[cos] == pytest.approx(mean[lin], abs=1e-3)  # the same budget over the decay
+    tail = {s: sum(at(i, s) for i in range(800, 1000)) / 200 for s in (cos, lin)}
+    assert tail[cos] == pytest.approx(0.032, abs=0.001)
+    assert tail[lin] == pytest.approx(0.1, abs=0.001)
+    assert sched.make("cosine", 0.9, 0.1, 10).describe() == {
+        "kind": "cosine", "start": 0.9, "end": 0.1, "decay_steps": 10}
+    assert at(7, sched.make("cosine", 0.5, 0.5, 10)) == 0.5
+    assert DQNConfig(tau_schedule="cosine").tau_schedule == "cosine"
 
 
 # --- networks -------------------------------------------------------------------------------
