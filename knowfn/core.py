@@ -17,6 +17,7 @@ import inspect
 import math
 import numbers
 from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Set as AbstractSet
 from dataclasses import dataclass, field
 from typing import Any, overload
 
@@ -259,7 +260,20 @@ def _strings(value: Any, field: str, label: str, what: str) -> tuple[str, ...]:
     return out
 
 
+def unordered_actions(actions: Any, where: str) -> str | None:
+    """The message for ``actions`` given as a set (None if they are not): a set's order, and
+    so each name's action index, changes from run to run with Python's string hashing."""
+    if not isinstance(actions, AbstractSet):
+        return None
+    return (f"{where} must be a list in the env's action order, got a "
+            f"{type(actions).__name__}: its order (each action's index) changes from run to "
+            f"run; write actions=[...] in the env's order")
+
+
 def _check_actions(actions: Iterable[str] | None, what: str) -> tuple[str, ...] | None:
+    unordered = unordered_actions(actions, f"{what}: actions")
+    if unordered:
+        raise DefinitionError(unordered)
     return None if actions is None else _strings(actions, "actions", "action names", what)
 
 

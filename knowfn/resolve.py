@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from knowfn.core import Feature, KnowledgeFunction
+from knowfn.core import Feature, KnowledgeFunction, unordered_actions
 from knowfn.errors import ConditionRaised, ResolutionError
 from knowfn.suggest import did_you_mean
 from knowfn.toposort import DepthFirst
@@ -274,6 +274,9 @@ def tutor_actions(fns: Sequence[KnowledgeFunction], given: Sequence[str] | None,
     if isinstance(given, str):
         raise ResolutionError(f"actions must be a list of names, got the string {given!r}; "
                               f"write actions=[{given!r}, ...]")
+    unordered = unordered_actions(given, "Tutor(actions=...)")
+    if unordered:
+        raise ResolutionError(unordered)
     if given is not None:
         actions = tuple(given)
     elif carried is not None:

@@ -23,6 +23,7 @@ def run(args: argparse.Namespace) -> int:
     if args.output:
         _args.check_output_file(args.output, "schema -o")
         out = Path(args.output)
+        _refuse_to_replace(out)
         if out.is_char_device():  # /dev/null, /dev/stdout: a stream, nothing to replace
             out.write_text(text, encoding="utf-8")
         else:
@@ -32,3 +33,21 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(text, end="")
     return 0
+
+
+def _refuse_to_replace(out: Path) -> None:
+    """An existing file is replaced only if it is a JSON Schema (an older copy of this one):
+    ``knowfn schema -o rules.yaml`` would otherwise replace a rule file with the schema."""
+    from knowfn.errors import KnowfnError
+
+    if not out.is_file() or out.stat().st_size == 0:
+        return
+    try:
+        old = json.loads(out.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        old = None
+    if isinstance(old, dict) and "$schema" in old:
+        return
+    raise KnowfnError(f"schema -o {out}: the file exists and is not a JSON Schema (a rule "
+                      f"file?); it was left as it is. Write the schema to a new file, e.g. "
+                      f"-o knowfn-rules.schema.json")

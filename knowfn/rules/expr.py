@@ -33,6 +33,7 @@ from knowfn.rules.runtime import (
     HELPERS,
     MAX_INT_BITS,
     RUNTIME_ERRORS,
+    feature_read,
     namespace,
     nan_guarded,
 )
@@ -214,10 +215,10 @@ class _Checker:
             if n == "obs" or id(node) in self.unguarded:
                 return n
             # A None feature makes the expression undefined wherever it is read, except as the
-            # direct operand of ``is None`` / ``is not None``. The test is inline (no call
-            # unless the value is None), and runs only where the name is evaluated, so
-            # ``x is not None and x != 50`` short-circuits as in Python.
-            return f"({n} if {n} is not None else {HELPER_PREFIX}none({n!r}))"
+            # direct operand of ``is None`` / ``is not None``. The test runs only where the
+            # name is evaluated, so ``x is not None and x != 50`` short-circuits as in Python;
+            # a numpy scalar is read as its Python number (runtime.feature_read).
+            return feature_read(n)
         if n in FUNCTIONS:
             raise self.fail(node, f"{n!r} is a function; call it: {n}(...)")
         choices = {*self.known, "obs", "True", "False", "None"}

@@ -51,8 +51,12 @@ def generate(mode: Mode, code: str | None, params: tuple[str, ...], result: Any)
     if mode == "feature":
         if code is None:
             raise ValueError("a feature needs an expression")
+        # A missing value it reads (a None feature, a NaN in obs) makes it None, a fact of
+        # the state; its expression raising (obs[9] on a shorter obs, a division by zero) is
+        # left to raise, so the tutor counts and warns about it as a feature fault (it is
+        # None there too) instead of hiding a mistake in the rule file.
         return (head + f"    try:\n        return {code}\n"
-                f"    except {_P}errors:\n        return None\n")
+                f"    except {_P}missing:\n        return None\n")
     value = _literal(result)
     if code is None:
         return head + f"    return {value}\n"
@@ -76,8 +80,9 @@ def _raised(label: str, exc: BaseException) -> ConditionRaised:
 class Program:
     """One compiled rule or inline feature; call ``program.run(*values)``.
 
-    A feature program returns the expression's value, or ``None`` where it cannot be
-    evaluated (features are None when undefined). A guide/constrain program returns
+    A feature program returns the expression's value, or ``None`` where a value it reads is
+    missing (features are None when undefined); where the expression itself raises, it
+    raises (the tutor counts that as the feature's fault, and the feature is None there). A guide/constrain program returns
     ``result`` where the condition holds, ``None`` where it does not, and raises
     :class:`~knowfn.errors.Undefined` where the condition cannot be evaluated: plain
     ``Undefined`` where a value it reads is missing (a None feature, a NaN element of obs),

@@ -17,6 +17,8 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+
 HELPER_PREFIX = "__kf_"
 
 #: What Python raises when an expression cannot be evaluated in a state; mapped to Undefined.
@@ -115,20 +117,55 @@ def _sqrt(x: Any) -> float:
     return math.sqrt(x)
 
 
+_NUMPY_SCALAR = np.generic
+
+
+def _num(x: Any) -> Any:
+    """A numpy scalar as the Python number it holds; anything else as it is.
+
+    Rule arithmetic is Python's (docs/rules.md), and numpy's differs where it matters to a
+    rule: ``uint8`` wraps (``10 - 50`` is 216 on an Atari frame or RAM byte), float32
+    ``0 ** -1`` is ``inf`` and a negative ``** 0.5`` is NaN with a warning instead of an
+    undefined state, int64 overflows silently. Every value an expression reads (an element
+    of ``obs``, a feature) goes through here; Python functions still get the values as they
+    are."""
+    return x.item() if isinstance(x, _NUMPY_SCALAR) else x
+
+
 def nan_guarded(read: str) -> str:
     """Generated code for reading ``read`` (``obs[0]``), undefined where it is NaN.
 
     NaN compares False with everything, so ``not (obs[0] > 0)`` would hold wherever obs[0]
     is NaN: a NaN element is a missing value, like a None feature. The test is inline
-    (``x == x`` is False only for NaN) and calls out only when it fails."""
+    (``x == x`` is False only for NaN) and calls out only when it fails. The value is read
+    as a Python number (:func:`_num`)."""
     t = f"{HELPER_PREFIX}v"
-    return f"({t} if ({t} := {read}) == {t} else {HELPER_PREFIX}nan({read!r}))"
+    return (f"({t} if ({t} := {HELPER_PREFIX}num({read})) == {t} "
+            f"else {HELPER_PREFIX}nan({read!r}))")
+
+
+PLAIN = frozenset({float, int, bool, str})
+"""Types a feature's value is read as it is, with no call (the usual case)."""
+
+
+def _read(x: Any, name: str) -> Any:
+    if x is None:
+        raise Missing(f"feature {name!r} is None")
+    return _num(x)
+
+
+def feature_read(name: str) -> str:
+    """Generated code for reading feature ``name``: undefined where it is None, a numpy
+    scalar as its Python number (:func:`_num`). The test of the type is inline: a plain
+    Python value is read with no call."""
+    return (f"({name} if {HELPER_PREFIX}type({name}) in {HELPER_PREFIX}plain "
+            f"else {HELPER_PREFIX}read({name}, {name!r}))")
 
 
 HELPERS: dict[str, Callable[..., Any]] = {
     "abs": abs, "min": min, "max": max, "round": round, "sqrt": _sqrt, "clip": _clip,
     "div": _div, "floordiv": _floordiv, "mod": _mod, "mul": _mul, "add": _add, "pow": _pow,
-    "none": _none, "nan": _nan,
+    "none": _none, "nan": _nan, "num": _num, "read": _read,
 }
 
 HELPER_OPS: dict[type[ast.operator], str] = {
@@ -141,6 +178,8 @@ FOLD: dict[type[ast.operator], Callable[[Any, Any], Any]] = {
 
 
 _NAMESPACE: dict[str, Any] = {HELPER_PREFIX + k: v for k, v in HELPERS.items()}
+_NAMESPACE[HELPER_PREFIX + "plain"] = PLAIN
+_NAMESPACE[HELPER_PREFIX + "type"] = type
 
 
 def namespace() -> dict[str, Any]:

@@ -23,6 +23,38 @@ class ExprError(Exception):
         self.offset = max(0, offset)
 
 
+def blank_comments(source: str) -> str:
+    """``source`` with every ``#`` comment (outside string quotes) replaced by spaces up to
+    the end of its line. In a YAML block scalar a ``#`` is part of the text, so an expert's
+    ``obs[2] > 0   # leaning right`` reaches the expression; it means what it would in
+    Python, a comment to the end of that line."""
+    if "#" not in source:
+        return source
+    out: list[str] = []
+    quote = ""
+    i, n = 0, len(source)
+    while i < n:
+        ch = source[i]
+        if quote:
+            if ch == "\\" and i + 1 < n:
+                out.append(source[i:i + 2])
+                i += 2
+                continue
+            if ch == quote or ch == "\n":  # (an unclosed quote ends with its line)
+                quote = ""
+        elif ch in "'\"":
+            quote = ch
+        elif ch == "#":
+            end = source.find("\n", i)
+            end = n if end < 0 else end
+            out.append(" " * (end - i))
+            i = end
+            continue
+        out.append(ch)
+        i += 1
+    return "".join(out)
+
+
 def char_offset(source: str, node: ast.AST) -> int:
     """ast column offsets count UTF-8 bytes; positions in the file count characters."""
     line = getattr(node, "lineno", 1)
@@ -40,9 +72,10 @@ def parse(source: str) -> tuple[ast.Expression, str, int]:
                         f"{MAX_SOURCE}; split it into inline features", 0)
     if not source.strip():
         raise ExprError("empty expression; write a condition such as 'ball_x < paddle_left'")
-    # Newlines become spaces (same length, so offsets still match) so that long conditions can
-    # use YAML block scalars without parentheses.
-    text = source.replace("\r", " ").replace("\n", " ").replace("\t", " ")
+    # Comments end at their line (blanked, not cut: offsets still match); then newlines become
+    # spaces so that long conditions can use YAML block scalars without parentheses. (Joined
+    # first, a comment would swallow every line after it.)
+    text = blank_comments(source).replace("\r", " ").replace("\n", " ").replace("\t", " ")
     body = text.lstrip()
     lead = len(text) - len(body)
     try:

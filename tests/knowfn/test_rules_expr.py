@@ -13,7 +13,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from knowfn.errors import Undefined
-from knowfn.rules.expr import ExprError, check
+from knowfn.rules.expr import RUNTIME_ERRORS, ExprError, check
 from knowfn.rules.program import Program
 
 NAMES = ("a", "b", "c")
@@ -27,7 +27,18 @@ def feature(source: str, *values: Any, names: tuple[str, ...] = NAMES) -> Any:
     params = checked.params
     env = dict(zip(names, values, strict=False))
     env["obs"] = env.get("obs", [1.0, [2.0, 3.0], -4.0])
-    return Program("feature", source, params, None, "t: ").run(*[env[p] for p in params])
+    run = Program("feature", source, params, None, "t: ").run
+    try:
+        return run(*[env[p] for p in params])
+    except RUNTIME_ERRORS:  # the tutor's reading of a feature that raised: None (a fault)
+        return None
+
+
+def test_a_feature_is_none_where_a_value_is_missing_and_raises_where_it_raises() -> None:
+    prog = Program("feature", "a + 1", ("a",), None, "t: ")
+    assert prog.run(None) is None and prog.run(1) == 2
+    with pytest.raises(ZeroDivisionError):
+        Program("feature", "a / b", ("a", "b"), None, "t: ").run(1, 0)
 
 
 def rule(source: str, **env: Any) -> Any:
@@ -170,8 +181,11 @@ def test_offsets_count_characters_not_bytes() -> None:
 def test_code_is_generated_once_and_reads_parameters_in_order() -> None:
     c = check("b > a and obs[1] is None", set(NAMES))
     assert c.params == ("b", "a", "obs")
-    # No helper call on the hot path: only the inline None guard, which calls out when None.
-    assert "obs[1]" in c.code and "__kf_" not in c.code.replace("__kf_none", "")
+    # No helper call for a feature with a plain Python value: the inline type test calls out
+    # only for None or a numpy scalar (runtime.feature_read).
+    assert "obs[1]" in c.code
+    assert "__kf_" not in c.code.replace("__kf_plain", "").replace("__kf_read", "").replace(
+        "__kf_type", "")
 
 
 # -- fuzzing ---------------------------------------------------------------------------------
@@ -216,7 +230,8 @@ def _evaluate_safely(source: str, values: list[Any], obs: Any) -> None:
     env = {"a": values[0], "b": values[1], "c": values[2], "obs": obs}
     args = [env[p] for p in checked.params]
     start = time.perf_counter()
-    Program("feature", source, checked.params, None, "f: ").run(*args)  # never raises
+    with contextlib.suppress(*RUNTIME_ERRORS):  # (the tutor's feature fault); nothing else
+        Program("feature", source, checked.params, None, "f: ").run(*args)
     with contextlib.suppress(Undefined):
         Program("guide", source, checked.params, "FIRE", "g: ").run(*args)
     assert time.perf_counter() - start < 1.0

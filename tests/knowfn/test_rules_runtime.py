@@ -14,7 +14,7 @@ import pytest
 import knowfn
 from knowfn.protocol import ABSTAIN, UNDEFINED
 from knowfn.rules import RuleError, load_rules
-from knowfn.rules.expr import ExprError, check
+from knowfn.rules.expr import RUNTIME_ERRORS, ExprError, check
 from knowfn.rules.program import Program
 
 
@@ -28,7 +28,10 @@ def feature_values(rules: Any, obs: Any) -> dict[str, Any]:
     """Every feature of a rule set in one state (features come dependencies first)."""
     env: dict[str, Any] = {"obs": obs}
     for f in rules.features:
-        env[f.name] = f(*[env[p] for p in f.params])
+        try:
+            env[f.name] = f(*[env[p] for p in f.params])
+        except RUNTIME_ERRORS:  # raised: the tutor counts a fault, and the feature is None
+            env[f.name] = None
     return env
 
 
@@ -51,7 +54,8 @@ def chain(name: str, first: str, step: str, levels: int, when: str) -> str:
 def test_power_chain_is_bounded(tmp_path: Path) -> None:
     # 9 ** 16 ** 16 ** ... over 7 features: ~10**(10**8) digits unbounded; now float, then None
     p = write(tmp_path, chain("f", '"9"', "{p} ** 16", 7, "f7 > 0"))
-    advice, seconds = timed_advice(p, [0.0])
+    with pytest.warns(knowfn.KnowfnWarning, match=r"feature 'f3' raised OverflowError"):
+        advice, seconds = timed_advice(p, [0.0])
     assert seconds < 0.5
     assert advice.status == (UNDEFINED,)
     values = feature_values(load_rules(p), [0.0])
@@ -73,7 +77,9 @@ def test_product_chain_is_bounded(tmp_path: Path) -> None:
 def test_string_doubling_is_undefined(tmp_path: Path) -> None:
     # s{i} = s{i-1} + s{i-1}, 39 levels from 40 characters: 22 TB unbounded
     p = write(tmp_path, chain("s", "\"'" + "x" * 40 + "'\"", "{p} + {p}", 39, "s39 == 'a'"))
-    advice, seconds = timed_advice(p, [0.0])
+    with pytest.warns(knowfn.KnowfnWarning, match=r"feature 's1' raised TypeError\(\"'\+' on "
+                                                  r"strings or sequences is not allowed"):
+        advice, seconds = timed_advice(p, [0.0])
     assert seconds < 0.5
     assert advice.status == (UNDEFINED,)
     values = feature_values(load_rules(p), [0.0])
@@ -106,7 +112,10 @@ def test_string_arithmetic_is_refused_at_load(source: str) -> None:
 def test_arithmetic_helpers(source: str, values: tuple[Any, ...], expected: Any) -> None:
     names = ("a", "b")[: len(values)]
     checked = check(source, set(names))
-    got = Program("feature", source, checked.params, None, "t: ").run(*values)
+    try:
+        got = Program("feature", source, checked.params, None, "t: ").run(*values)
+    except RUNTIME_ERRORS:  # undefined: the tutor reads the feature as None (and warns)
+        got = None
     assert got == expected and type(got) is type(expected)
 
 

@@ -1,0 +1,199 @@
+"""Bad or unusual input to the knowledge layer found by the review of 2026-12-24: comments in
+multi-line expressions, numpy arithmetic in rules, unordered action sets, and more."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import knowfn
+from knowfn.rules import load_rules
+from knowfn.rules.syntax import blank_comments
+
+
+def tutor_of(text: str) -> knowfn.Tutor:
+    return knowfn.Tutor(load_rules(text=text))
+
+
+def votes(tutor: knowfn.Tutor, obs: object) -> dict[str, float]:
+    return dict(tutor.advise(obs).votes)
+
+
+# -- a '#' comment in a block scalar ends at its line -----------------------------------------
+
+COMMENTED = """knowfn: 1
+actions: [left, right]
+features:
+  define:
+    falling: |
+      obs[2]          # the angle
+      + 0.5 * obs[3]  # and where it is going
+rules:
+  - name: push_right
+    when: |
+      obs[2] > 0        # the pole leans right
+      and obs[0] < 2.0  # but not at the right edge
+    prefer: right
+  - name: falling_left
+    when: falling < 0   # plain scalar: YAML drops this comment itself
+    prefer: left
+"""
+
+
+def test_a_comment_in_a_multi_line_condition_ends_at_its_line() -> None:
+    tutor = tutor_of(COMMENTED)
+    # Before: everything after the first '#' was dropped (obs[0] < 2.0 never tested).
+    assert "push_right" not in votes(tutor, np.array([2.4, 0.0, 0.1, 0.0], np.float32))
+    assert "push_right" in votes(tutor, np.array([1.0, 0.0, 0.1, 0.0], np.float32))
+    # the inline feature keeps its second line: 0.1 + 0.5 * -1 < 0
+    assert "falling_left" in votes(tutor, np.array([0.0, 0.0, 0.1, -1.0], np.float32))
+
+
+def test_comments_are_blanked_outside_strings_only_and_offsets_hold() -> None:
+    text = "mode == '#x' and a > 1  # note\nor b"
+    out = blank_comments(text)
+    assert out == "mode == '#x' and a > 1        \nor b" and len(out) == len(text)
+    assert blank_comments('m == "a\\"#" # c') == 'm == "a\\"#"    '
+    assert blank_comments("no comment") == "no comment"
+    with pytest.raises(knowfn.rules.RuleError, match=r"<rules>:11:\d+: rule 'push_right': "
+                                                     r"invalid expression"):  # still positioned
+        load_rules(text=COMMENTED.replace("and obs[0] < 2.0", "and obs[0] <"))
+
+
+# -- rule arithmetic is Python's, whatever numpy type the values come in ----------------------
+
+ATARI = """knowfn: 1
+actions: [stay, go]
+features:
+  define:
+    dx: obs[1] - obs[0]
+rules:
+  - name: wraps
+    when: obs[1] - obs[0] > 0
+    prefer: go
+  - name: via_feature
+    when: dx > 0
+    prefer: go
+  - name: int_overflow
+    when: obs[2] * obs[2] * obs[2] == 0
+    prefer: stay
+"""
+
+
+def test_uint8_observations_do_not_wrap_in_rule_arithmetic() -> None:
+    tutor = tutor_of(ATARI)
+    obs = np.array([50, 10, 7], np.uint8)  # 10 - 50 is 216 in uint8
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # and no numpy overflow warning either
+        v = votes(tutor, obs)
+    assert "wraps" not in v and "via_feature" not in v
+    assert "wraps" in votes(tutor, np.array([10, 50, 7], np.uint8))
+    big = np.array([0, 0, 2**30], np.int64)  # int64 would wrap (2**90) to 0
+    assert "int_overflow" not in votes(tutor, big)
+
+
+def test_float32_edge_cases_are_undefined_as_in_python() -> None:
+    tutor = tutor_of("""knowfn: 1
+actions: [a, b]
+rules:
+  - name: inverse
+    when: obs[0] ** -1 > 100
+    prefer: a
+  - name: root
+    when: not (obs[1] ** 0.5 > 0)
+    prefer: b
+""")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # numpy's warnings: none
+        warnings.simplefilter("ignore", knowfn.KnowfnWarning)  # the tutor's "cannot evaluate"
+        advice = tutor.advise(np.array([0.0, -4.0], np.float32))
+    assert not advice.votes  # 0 ** -1 and (-4) ** 0.5: undefined, not inf / NaN
+    rows = {r["name"]: r for r in tutor.report().to_records()}
+    assert rows["inverse"]["undefined"] == 1 and rows["root"]["undefined"] == 1
+
+
+def test_a_python_feature_returning_a_numpy_scalar_is_read_as_a_number(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    (tmp_path / "kf_review_npfeat.py").write_text(
+        "import numpy as np\nimport knowfn\n\n"
+        "@knowfn.feature\ndef lives(obs):\n    return np.uint8(obs[0])\n\n"
+        "@knowfn.feature\ndef before(obs):\n    return np.uint8(obs[1])\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    tutor = knowfn.Tutor(load_rules(text="""knowfn: 1
+actions: [a, b]
+features:
+  import: [kf_review_npfeat]
+rules:
+  - name: lost
+    when: lives - before < 0
+    prefer: a
+""", allow_imports=True))
+    assert "lost" in votes(tutor, [2, 3])
+    assert "lost" not in votes(tutor, [3, 2])
+
+
+# -- an inline feature whose expression raises is a counted, warned fault ---------------------
+
+def test_an_inline_feature_that_raises_is_warned_not_silently_none() -> None:
+    tutor = knowfn.Tutor(load_rules(text="""knowfn: 1
+actions: [a, b]
+features:
+  define:
+    tip: obs[9]
+    speed: obs[1] if obs[1] is not None else None
+rules:
+  - name: r
+    when: tip > 0
+    prefer: a
+  - name: s
+    when: speed > 0
+    prefer: b
+""", name="r.yaml"))
+    with pytest.warns(knowfn.KnowfnWarning, match=r"feature 'tip' raised IndexError\('index 9 "
+                                                  r"is out of bounds.*warned once") as caught:
+        for _ in range(3):
+            assert not tutor.advise(np.zeros(4, np.float32)).votes
+    assert sum("tip" in str(w.message) for w in caught) == 1
+    rows = {r["name"]: r for r in tutor.report().to_records()}
+    assert rows["r"]["undefined"] == 3  # the rule reading it abstains, as before
+    # a missing value it reads is still a fact of the state, not a fault: no warning
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert "s" not in votes(tutor, np.array([0, np.nan, 0, 0, 0, 0, 0, 0, 0, 1.0]))
+        assert "s" in votes(tutor, np.array([0, 1.0, 0, 0, 0, 0, 0, 0, 0, 1.0]))
+
+
+# -- actions in a set have no order ------------------------------------------------------------
+
+@pytest.mark.parametrize("actions", [{"left", "right"}, frozenset({"left", "right"}),
+                                     {"left": 0, "right": 1}.keys()])
+def test_actions_given_as_a_set_are_refused(actions: object) -> None:
+    with pytest.raises(knowfn.errors.DefinitionError,
+                       match=r"actions must be a list in the env's action order, got a"):
+        knowfn.guide(name="g", actions=actions)(lambda obs: "left")  # type: ignore[arg-type]
+    g = knowfn.guide(name="g", actions=["left", "right"])(lambda obs: "left")
+    with pytest.raises(knowfn.errors.ResolutionError,
+                       match=r"Tutor\(actions=\.\.\.\) must be a list in the env's action "
+                             r"order.*changes from run to run"):
+        knowfn.Tutor([g], actions=actions)  # type: ignore[arg-type]
+    assert knowfn.Tutor([g], actions=("left", "right")).actions == ("left", "right")
+
+
+# -- knowfn schema -o does not replace a rule file ---------------------------------------------
+
+def test_schema_output_refuses_to_replace_a_file_that_is_not_a_schema(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from knowfn.cli import main
+
+    rules = tmp_path / "rules.yaml"
+    rules.write_text("knowfn: 1\nactions: [a]\nrules: []\n", encoding="utf-8")
+    assert main(["schema", "-o", str(rules)]) != 0
+    assert "the file exists and is not a JSON Schema" in capsys.readouterr().err
+    assert rules.read_text(encoding="utf-8").startswith("knowfn: 1")
+    out = tmp_path / "s.json"
+    assert main(["schema", "-o", str(out)]) == 0
+    assert main(["schema", "-o", str(out)]) == 0  # an older schema is replaced
+    assert '"$schema"' in out.read_text(encoding="utf-8")
