@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import importlib
 import inspect
 import math
@@ -88,7 +89,16 @@ def _params_of(fn: Callable[..., Any], what: str) -> tuple[tuple[str, ...], bool
         raise DefinitionError(f"{what}: cannot read the parameters of {fn!r} ({exc})") from None
     names: list[str] = []
     positional = True
+    bound = set(fn.keywords) if isinstance(fn, functools.partial) else set()
     for p in sig.parameters.values():
+        if p.name in bound:  # functools.partial(f, margin=5): configuration, not a feature
+            continue
+        if p.default is not p.empty:
+            raise DefinitionError(
+                f"{what}: parameter {p.name!r} has a default ({p.default!r}), but every "
+                f"parameter is filled by name (obs, info or a feature), so the default would "
+                f"never be used, or would hide a feature that is missing; drop the default, "
+                f"or bind settings with functools.partial(fn, {p.name}=...)")
         if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
             raise DefinitionError(
                 f"{what}: parameters are resolved by name (obs, info or a feature), so "
@@ -100,6 +110,15 @@ def _params_of(fn: Callable[..., Any], what: str) -> tuple[tuple[str, ...], bool
             positional = False
         names.append(p.name)
     return tuple(names), positional
+
+
+def _unnamed(fn: Callable[..., Any]) -> str:
+    """What a function without a usable ``__name__`` is, for "give it a name=..."."""
+    if isinstance(fn, functools.partial):
+        return f"a functools.partial (of {getattr(fn.func, '__name__', fn.func)!r})"
+    if getattr(fn, "__name__", None) == "<lambda>":
+        return "a lambda"
+    return f"a callable {type(fn).__name__} object"
 
 
 def _import_object(module: str, qualname: str) -> Any:
@@ -301,7 +320,7 @@ def make_function(
     _check_text(name, description, f"@knowfn.{kind.value}")
     fname = name or getattr(fn, "__name__", None)
     if not fname or fname == "<lambda>":
-        raise DefinitionError(f"@knowfn.{kind.value}: give a lambda a name=...")
+        raise DefinitionError(f"@knowfn.{kind.value}: give {_unnamed(fn)} a name=...")
     what = f"{kind.value} {fname!r}"
     params, positional = _params_of(fn, what)
     if isinstance(features, Feature):
@@ -338,7 +357,7 @@ def make_feature(fn: Callable[..., Any], *, name: str | None = None,
     _check_text(name, description, "@knowfn.feature")
     fname = name or getattr(fn, "__name__", None)
     if not fname or fname == "<lambda>":
-        raise DefinitionError("@knowfn.feature: give a lambda a name=...")
+        raise DefinitionError(f"@knowfn.feature: give {_unnamed(fn)} a name=...")
     if fname in RESERVED_PARAMS:
         raise DefinitionError(f"feature {fname!r}: 'obs' and 'info' are reserved names")
     params, positional = _params_of(fn, f"feature {fname!r}")

@@ -67,6 +67,23 @@ def _module_scope(fn: Callable[..., Any]) -> Mapping[str, Any]:
     return getattr(fn, "__globals__", None) or {}
 
 
+def _module_feature(fn: Callable[..., Any], name: str, who: str) -> Feature | None:
+    """The feature ``name`` defined next to ``fn`` (at its module's top level): the Feature
+    held under that variable name, else the one whose ``name=`` it is
+    (``@knowfn.feature(name="ball_x") def compute_ball_x(obs)``)."""
+    scope = _module_scope(fn)
+    found = scope.get(name)
+    if isinstance(found, Feature):
+        return found
+    named = list({id(v): v for v in scope.values()
+                  if isinstance(v, Feature) and v.name == name}.values())
+    if len(named) > 1:
+        raise ResolutionError(f"{who} reads {name!r}, and {len(named)} features next to it "
+                              f"have that name ({', '.join(str(f.source or '?') for f in named)});"
+                              f" rename one")
+    return named[0] if named else None
+
+
 class _Resolver:
     def __init__(self, explicit: Iterable[Feature], registry_features: Iterable[Feature]):
         self.explicit = self._by_name(explicit, "features=")
@@ -98,11 +115,18 @@ class _Resolver:
 
     def lookup(self, name: str, local: Mapping[str, Feature], fn: Callable[..., Any],
                who: str) -> Feature:
-        for scope in (local, self.explicit, self.registry):
+        for scope in (local, self.explicit):
             if name in scope:
                 return scope[name]
-        found = _module_scope(fn).get(name)
-        if isinstance(found, Feature):
+        beside = _module_feature(fn, name, who)
+        registered = self.registry.get(name)
+        if beside is not None and registered is not None and beside is not registered:
+            raise ResolutionError(
+                f"{who} reads {name!r}, and two different features have that name: "
+                f"{registered.source or '?'} (registered) and {beside.source or '?'} (next to "
+                f"the function); rename one, or pass the one you mean in features=[...]")
+        found = registered or beside
+        if found is not None:
             return found
         hint = did_you_mean(name, {*local, *self.explicit, *self.registry, "obs", "info"})
         raise ResolutionError(

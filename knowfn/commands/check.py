@@ -13,6 +13,10 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from knowfn.rules import RuleSet
 
 HELP = "validate rule files and sweep files (exit 1 with FILE:LINE:COL errors if any is bad)"
 
@@ -85,6 +89,23 @@ def _check_sweep(file: str, quiet: bool, allow_imports: bool) -> int:
     return 0
 
 
+def _unresolved(rules: RuleSet, file: str) -> str | None:
+    """Why ``knowfn play`` / ``train`` could not build a tutor from ``rules`` (a function the
+    file imports reads a feature nothing defines), or None. The loader checks the file's own
+    rules and features; the Python functions it imports are resolved by the Tutor, so check
+    builds one, as play and train will."""
+    from knowfn.errors import ResolutionError
+    from knowfn.tutor import Tutor
+
+    if rules.empty_reason() is not None:
+        return None
+    try:
+        Tutor(rules)
+    except ResolutionError as exc:
+        return f"{file}: functions.import: {exc}"
+    return None
+
+
 def run(args: argparse.Namespace) -> int:
     from knowfn.rules import RuleError, load_rules
     from knowfn.sweep import is_sweep_file
@@ -103,6 +124,11 @@ def run(args: argparse.Namespace) -> int:
         except RuleError as exc:
             for p in exc.problems:
                 print(p, file=sys.stderr)
+            status = 1
+            continue
+        unresolved = _unresolved(rules, file)
+        if unresolved is not None:
+            print(unresolved, file=sys.stderr)
             status = 1
             continue
         if not args.quiet:

@@ -82,11 +82,12 @@ class Program:
 
     A feature program returns the expression's value, or ``None`` where a value it reads is
     missing (features are None when undefined); where the expression itself raises, it
-    raises (the tutor counts that as the feature's fault, and the feature is None there). A guide/constrain program returns
-    ``result`` where the condition holds, ``None`` where it does not, and raises
-    :class:`~knowfn.errors.Undefined` where the condition cannot be evaluated: plain
-    ``Undefined`` where a value it reads is missing (a None feature, a NaN element of obs),
-    :class:`~knowfn.errors.ConditionRaised` where the condition itself raised.
+    raises (the tutor counts that as the feature's fault, and the feature is None there).
+    A guide/constrain program returns ``result`` where the condition holds, ``None`` where
+    it does not, and raises :class:`~knowfn.errors.Undefined` where the condition cannot be
+    evaluated: plain ``Undefined`` where a value it reads is missing (a None feature, a NaN
+    element of obs), :class:`~knowfn.errors.ConditionRaised` where the condition itself
+    raised.
     """
 
     __slots__ = ("label", "mode", "params", "result", "run", "source", "text")

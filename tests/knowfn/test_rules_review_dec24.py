@@ -18,7 +18,7 @@ def tutor_of(text: str) -> knowfn.Tutor:
     return knowfn.Tutor(load_rules(text=text))
 
 
-def votes(tutor: knowfn.Tutor, obs: object) -> dict[str, float]:
+def votes(tutor: knowfn.Tutor, obs: object) -> dict[str, object]:
     return dict(tutor.advise(obs).votes)
 
 
@@ -173,7 +173,7 @@ rules:
 def test_actions_given_as_a_set_are_refused(actions: object) -> None:
     with pytest.raises(knowfn.errors.DefinitionError,
                        match=r"actions must be a list in the env's action order, got a"):
-        knowfn.guide(name="g", actions=actions)(lambda obs: "left")  # type: ignore[arg-type]
+        knowfn.guide(name="g", actions=actions)(lambda obs: "left")
     g = knowfn.guide(name="g", actions=["left", "right"])(lambda obs: "left")
     with pytest.raises(knowfn.errors.ResolutionError,
                        match=r"Tutor\(actions=\.\.\.\) must be a list in the env's action "
@@ -197,3 +197,74 @@ def test_schema_output_refuses_to_replace_a_file_that_is_not_a_schema(
     assert main(["schema", "-o", str(out)]) == 0
     assert main(["schema", "-o", str(out)]) == 0  # an older schema is replaced
     assert '"$schema"' in out.read_text(encoding="utf-8")
+
+
+# -- knowfn check resolves the Python functions a file imports, as play and train will --------
+
+def test_check_refuses_an_imported_function_reading_a_feature_nothing_defines(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+        ) -> None:
+    from knowfn.cli import main
+
+    (tmp_path / "kf_review_nofeat.py").write_text(
+        "import knowfn\n\n@knowfn.guide(actions=['left', 'right'])\n"
+        "def follow(speed):\n    return 'right' if speed > 0 else 'left'\n")
+    rules = tmp_path / "r.yaml"
+    rules.write_text("knowfn: 1\nactions: [left, right]\nfunctions:\n"
+                     "  import: [kf_review_nofeat]\nrules: []\n", encoding="utf-8")
+    monkeypatch.chdir(tmp_path)
+    assert main(["check", str(rules)]) == 1
+    err = capsys.readouterr().err
+    assert f"{rules}: functions.import: guide 'follow' reads 'speed', which is not obs" in err
+
+
+# -- features next to a function: by their name=, and never silently shadowed ---------------
+
+def test_a_feature_named_with_name_is_found_next_to_the_function() -> None:
+    scope: dict[str, object] = {"knowfn": knowfn}
+    exec("@knowfn.feature(name='ball_x')\ndef compute_ball_x(obs):\n    return obs[0]\n\n"
+         "@knowfn.guide(actions=['left', 'right'])\n"
+         "def follow(ball_x):\n    return 'right' if ball_x > 0 else 'left'\n", scope)
+    tutor = knowfn.Tutor([scope["follow"]])  # type: ignore[list-item]
+    assert tutor.advise([1.0]).action == 1
+    assert tutor.advise([-1.0]).action == 0
+
+
+def test_a_registered_feature_does_not_silently_shadow_the_one_next_to_the_function() -> None:
+    registry = knowfn.Registry()
+    registry.register(knowfn.feature(name="speed")(lambda obs: 1.0))
+    scope: dict[str, object] = {"knowfn": knowfn}
+    exec("@knowfn.feature\ndef speed(obs):\n    return -1.0\n\n"
+         "@knowfn.guide(actions=['slow', 'fast'])\n"
+         "def g(speed):\n    return 'fast' if speed > 0 else 'slow'\n", scope)
+    with pytest.raises(knowfn.errors.ResolutionError,
+                       match=r"guide 'g' reads 'speed', and two different features have that "
+                             r"name: .*\(registered\) and .*\(next to the function\); rename one"):
+        knowfn.Tutor([scope["g"]], registry=registry)  # type: ignore[list-item]
+    # named explicitly, the choice is the user's
+    tutor = knowfn.Tutor([scope["g"]], registry=registry,  # type: ignore[list-item]
+                         features=[scope["speed"]])  # type: ignore[list-item]
+    assert tutor.advise([0.0]).action == 0
+
+
+# -- settings bound with functools.partial; defaults refused -----------------------------------
+
+def test_partial_keywords_are_settings_and_defaults_are_refused() -> None:
+    import functools
+
+    def near(obs: list[float], margin: float) -> str:
+        return "left" if obs[0] < margin else "right"
+
+    g = knowfn.guide(name="near5", actions=["left", "right"])(functools.partial(near, margin=5))
+    assert g.params == ("obs",)
+    assert knowfn.Tutor([g]).advise([3.0]).action == 0
+    with pytest.raises(knowfn.errors.DefinitionError,
+                       match=r"give a functools.partial \(of 'near'\) a name="):
+        knowfn.guide(actions=["left", "right"])(functools.partial(near, margin=5))
+
+    def defaulted(obs: list[float], margin: float = 5) -> str:
+        return "left"
+
+    with pytest.raises(knowfn.errors.DefinitionError,
+                       match=r"parameter 'margin' has a default \(5\).*functools.partial"):
+        knowfn.guide(actions=["left", "right"])(defaulted)
