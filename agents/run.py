@@ -329,7 +329,9 @@ def _run_info(spec: TrainSpec, agent: DQN, old: Mapping[str, Any],
                 if c.field != "total_steps"]
     info: dict[str, Any] = {
         "env": spec.env_name, "env_kwargs": dict(spec.env_kwargs),
-        "label": spec.label or _default_label(spec.env_name, rules, spec.tutor),
+        # a resumed run keeps its label unless this call names one (compare groups by it)
+        "label": (spec.label or (old.get("label") if isinstance(old.get("label"), str) else None)
+                  or _default_label(spec.env_name, rules, spec.tutor)),
         "seed": config.seed, "total_steps": config.total_steps,
         "rules_file": rules.name if rules else None,
         "rules_sha256": rules.sha256 if rules else None,

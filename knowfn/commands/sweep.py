@@ -125,7 +125,7 @@ def _check_publish(where: Path) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from knowfn.rules import RuleError
-    from knowfn.sweep import backend_named, finished, plan, publish, run_sweep
+    from knowfn.sweep import backend_named, conflict, finished, plan, publish, run_sweep
 
     try:
         sweep = validate(args.spec)
@@ -139,10 +139,22 @@ def run(args: argparse.Namespace) -> int:
     if args.publish and not args.dry_run:  # (checked now, not after hours of runs)
         _check_publish(Path(args.publish))
     if args.dry_run:
+        clashes = 0
         for job in plan(sweep, out):
-            state = "done" if finished(job) else "to do"
+            clash = conflict(job)
+            state = "conflict" if clash else "done" if finished(job) else "to do"
             print(f"{job.key:<30} {state:<6} {job.cpus} core(s)  {job.folder}")
-        return 0
+            if clash:
+                clashes += 1
+                print(f"  {clash}", file=sys.stderr)
+        return 1 if clashes else 0
+    found = [c for c in (conflict(job) for job in plan(sweep, out)) if c is not None]
+    if found:  # (before any run starts, not after hours of the others)
+        for clash in found:
+            print(f"knowfn sweep: {clash}", file=sys.stderr)
+        print(f"knowfn sweep: nothing was run ({len(found)} of the runs conflict with what "
+              f"{out} holds)", file=sys.stderr)
+        return 1
     backend = backend_named(args.backend, address=args.address, jobs=args.jobs,
                             max_retries=args.retries)
     result = run_sweep(sweep, out, backend, meta={

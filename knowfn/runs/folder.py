@@ -437,11 +437,22 @@ class RunFolder:
     def discard_previous_run(self) -> None:
         """``--force``: drop the previous run's checkpoint, report and eval (after
         :meth:`preflight`); run.json, config.json and the metrics are overwritten in place."""
-        python_copies = [p.name for p in self.path.glob("*.py")]  # rules_copy_name's
-        for name in (*DISCARDED, *python_copies):
+        for name in (*DISCARDED, *self._python_rules_copy()):
             for p in (self.file(name), self.file(name + TMP_SUFFIX)):
                 if p.is_file():
                     p.unlink()
+
+
+    def _python_rules_copy(self) -> list[str]:
+        """The previous run's copy of its Python rules, as its run.json names it (only that
+        file: other ``.py`` files in the folder are the user's)."""
+        try:
+            name = json.loads(self.file(RUN_FILE).read_text(encoding="utf-8")).get("rules_copy")
+        except (OSError, ValueError, AttributeError):
+            return []
+        if isinstance(name, str) and name.endswith(".py") and Path(name).name == name:
+            return [name]
+        return []
 
 
 class MetricsWriter:

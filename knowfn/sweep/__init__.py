@@ -37,7 +37,15 @@ from knowfn.sweep.backends import (
     cores,
 )
 from knowfn.sweep.curves import CI_LEVELS, band, curve, mean_ci, plot_curves, t_quantile
-from knowfn.sweep.plan import EVALS_FILE, Job, eval_names, finished, plan, update_processes
+from knowfn.sweep.plan import (
+    EVALS_FILE,
+    Job,
+    conflict,
+    eval_names,
+    finished,
+    plan,
+    update_processes,
+)
 from knowfn.sweep.results import (
     SPEC_COPY,
     ResultsError,
@@ -66,9 +74,10 @@ __all__ = [
     "CI_LEVELS", "EVALS_FILE", "FORMAT_KEY", "RAY_HINT", "Backend", "Evaluation", "Job",
     "JobError", "LocalBackend", "Progress", "RayBackend", "ResultsError", "RunResult", "Sweep",
     "SweepBusy", "SweepResult", "SweepSpec", "Variant", "aggregate", "backend_named", "band",
-    "collect", "cores", "curve", "eval_names", "finished", "is_sweep_file", "load_sweep", "machine",
-    "mean_ci", "override_problems", "plan", "plot_curves", "publish", "run_job", "run_sweep",
-    "summarise", "sweep_runs", "t_quantile", "update_processes", "write_results",
+    "collect", "conflict", "cores", "curve", "eval_names", "finished", "is_sweep_file",
+    "load_sweep", "machine", "mean_ci", "override_problems", "plan", "plot_curves", "publish",
+    "run_job", "run_sweep", "summarise", "sweep_runs", "t_quantile", "update_processes",
+    "write_results",
 ]
 
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -159,24 +160,84 @@ def steps_done(job: Job) -> int:
     return int(info.get("steps_done") or 0)
 
 
-def identity(job: Job) -> list[str]:
-    """The job's training command without its step count (a run may grow)."""
+#: ``knowfn train`` options that say where and how a run is made, not what it is: the step
+#: count (a run may grow), the folder, and the rule file's path (its content is compared by
+#: sha256: :func:`_rules_changed`), so a moved folder or repository is the same experiment.
+_NOT_IDENTITY = ("--steps", "--out", "--rules")
+_MANY = ("--set", "--env-arg")  # repeatable NAME=VALUE options: their order means nothing
+
+
+def canonical(argv: Sequence[str]) -> dict[str, Any]:
+    """What defines the experiment of a ``train ...`` command line (the interpreter and
+    ``-m knowfn`` removed): its options by name, the repeatable ones as sorted mappings, so
+    that the order of keys in a sweep file's ``set:`` or a folder's path do not make a
+    finished run look like another experiment."""
+    out: dict[str, Any] = {"command": argv[0] if argv else "", "rules": "--rules" in argv}
+    many: dict[str, dict[str, str]] = {k: {} for k in _MANY}
+    i = 1
+    while i < len(argv):
+        flag = argv[i]
+        has_value = i + 1 < len(argv) and not argv[i + 1].startswith("--")
+        value = argv[i + 1] if has_value else True
+        i += 2 if has_value else 1
+        if flag in _NOT_IDENTITY:
+            continue
+        if flag in many and isinstance(value, str):
+            key, _, text = value.partition("=")
+            many[flag][key] = text
+        else:
+            out[flag] = value
+    out.update({k: dict(sorted(v.items())) for k, v in many.items()})
+    return out
+
+
+def identity(job: Job) -> dict[str, Any]:
+    """The job's experiment (:func:`canonical` of its training command)."""
     argv = list(job.train)
-    i = argv.index("--steps")
-    return argv[3:i] + argv[i + 2:]  # no interpreter path: a cluster's python may differ
+    return canonical(argv[argv.index("train"):])
+
+
+def _recorded_identity(job: Job) -> dict[str, Any] | None:
+    """The identity recorded when the job last trained (older sweeps recorded the command
+    itself, a list: read the same way)."""
+    recorded = read_json(job.folder / JOB_FILE).get("train")
+    if isinstance(recorded, list) and all(isinstance(a, str) for a in recorded):
+        return canonical(recorded)
+    return recorded if isinstance(recorded, dict) else None
+
+
+def conflict(job: Job) -> str | None:
+    """Why the job's folder holds a finished run that ``knowfn train`` will not turn into
+    this job's (more steps than asked for, or other settings), or None. Training it again
+    would be refused, so the sweep says so before it starts, with what to do."""
+    done = steps_done(job)
+    if done == 0 or _status(job) != "finished":
+        return None
+    if done > job.steps:
+        return (f"{job.key}: {job.folder} holds a finished run of {done:,} steps, and the "
+                f"sweep asks for {job.steps:,}; its numbers would mix the two lengths. Use "
+                f"another out: folder (or --out), or delete the run to train it again")
+    recorded = _recorded_identity(job)
+    if recorded is not None and recorded != identity(job):
+        mine = identity(job)
+        diff = sorted(k for k in {*recorded, *mine} if recorded.get(k) != mine.get(k))
+        return (f"{job.key}: {job.folder} holds a finished run made with other settings "
+                f"({', '.join(diff)} differ from the sweep file's); use another out: folder "
+                f"(or --out), or delete the run to train it again")
+    return None
 
 
 def needs_training(job: Job) -> bool:
-    """Whether ``knowfn train`` must run: too few steps, another training command than the
-    one recorded (the sweep file was edited), or rules whose content is no longer what the
-    run trained on (an edited rule file: ``knowfn train`` then refuses the changed
-    experiment, and the sweep says so, instead of reporting the old run's numbers as done).
-    A finished run without a recorded command (a sweep killed right after training) is
-    adopted as trained."""
+    """Whether ``knowfn train`` must run: too few steps, another experiment than the one
+    recorded (the sweep file was edited: :func:`conflict` says so where the run is
+    finished), or rules whose content is no longer what the run trained on (an edited rule
+    file: ``knowfn train`` then refuses the changed experiment, and the sweep says so,
+    instead of reporting the old run's numbers as done). A finished run without a recorded
+    command (a sweep killed right after training) is adopted as trained."""
     done = steps_done(job)
-    if done < job.steps or _rules_changed(job):
+    if done != job.steps or _rules_changed(job):
         return True
-    recorded = read_json(job.folder / JOB_FILE).get("train")
+    recorded = _recorded_identity(job)
     if recorded is None:
         return _status(job) != "finished"
     return recorded != identity(job)
@@ -209,14 +270,29 @@ def eval_identity(cmd: tuple[str, ...]) -> list[str]:
     return list(cmd[3:])
 
 
+def _eval_options(args: Sequence[str]) -> list[str]:
+    """What an evaluation is, from its recorded command (``eval RUN_DIR OPTIONS``): the
+    options, without the run folder's path or the rule file's (a moved folder or repository
+    holds the same evaluation; an edited rule file retrains the run: :func:`_rules_changed`)."""
+    out = [a for i, a in enumerate(args) if i != 1]
+    return [("" if i > 0 and out[i - 1] == "--rules" else a) for i, a in enumerate(out)]
+
+
 def evals_todo(job: Job) -> list[tuple[str, tuple[str, ...]]]:
     """Evaluations not yet done at the run's step count with the sweep's current options (a
     run since extended, or an edited ``evaluation:`` — episodes, epsilon — is redone)."""
     done = steps_done(job)
     evals = read_json(job.folder / EVALS_FILE)
+
+    def same(recorded: Any, cmd: tuple[str, ...]) -> bool:
+        mine = eval_identity(cmd)
+        if not isinstance(recorded, list):
+            return recorded is None  # (an older record without its command: as it was)
+        return _eval_options(recorded) == _eval_options(mine)
+
     return [(n, cmd) for n, cmd in job.evals
             if (evals.get(n) or {}).get("steps_trained") != done
-            or (evals.get(n) or {}).get("command", eval_identity(cmd)) != eval_identity(cmd)]
+            or not same((evals.get(n) or {}).get("command"), cmd)]
 
 
 def finished(job: Job) -> bool:

@@ -28,6 +28,7 @@ from knowfn.sweep.plan import (
     EVALS_FILE,
     JOB_FILE,
     Job,
+    conflict,
     eval_identity,
     evals_todo,
     identity,
@@ -73,6 +74,9 @@ def run_job(job: Job) -> dict[str, Any]:
     """Train and evaluate ``job`` where it is not done yet; return its timings (seconds) and
     whether anything was left to do. Raises :class:`JobError` when a command fails."""
     t0 = time.perf_counter()
+    clash = conflict(job)
+    if clash is not None:  # (knowfn train would refuse it: say why, and what to do)
+        raise JobError(clash)
     todo_train = needs_training(job)
     if not todo_train and not evals_todo(job):
         return {"job": job.key, "skipped": True, "train_s": 0.0, "eval_s": 0.0}

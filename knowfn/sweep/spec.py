@@ -123,7 +123,10 @@ class SweepSpec(_Strict):
                  else [self.first_seed + i for i in range(self.seeds)])
         if variant.seeds is None:
             return seeds
-        extra = [seeds[-1] + 1 + i for i in range(max(0, variant.seeds - len(seeds)))]
+        # more seeds than the sweep's: the next ones after its largest (never one it has:
+        # seeds [1, 0] and 3 of them are 1, 0, 2, not 1, 0, 1)
+        start = max(seeds, default=-1) + 1
+        extra = [start + i for i in range(max(0, variant.seeds - len(seeds)))]
         return (seeds + extra)[:variant.seeds]
 
 

@@ -263,3 +263,45 @@ def test_an_address_where_no_ray_answers_is_refused_at_once(tiny_spec: Path,
         srv.bind(("127.0.0.1", 0))
         srv.listen()
         assert unreachable(f"127.0.0.1:{srv.getsockname()[1]}") is None
+
+
+def test_a_finished_sweep_reads_as_done_whatever_its_key_order_or_folder(
+        reference: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+        ) -> None:
+    import shutil
+
+    from knowfn.sweep.plan import JOB_FILE, conflict, finished
+
+    spec, out = reference
+    text = spec.read_text()
+    # the same sweep, its set: keys in another order, and its folder moved (a path with a
+    # space and a non-ASCII letter): the same experiment, nothing to train
+    swapped = tmp_path / "swapped.yaml"
+    swapped.write_text(text.replace("  learning_starts: 200\n  log_interval: 100\n",
+                                    "  log_interval: 100\n  learning_starts: 200\n"))
+    moved = tmp_path / "moved dir ü"
+    shutil.copytree(out, moved)
+    for job in plan(load_sweep(swapped), moved):
+        assert finished(job) and conflict(job) is None, job.key
+    # a job file written by an older knowfn (the command itself, a list) reads the same
+    job = plan(load_sweep(spec), moved)[0]
+    argv = list(job.train)
+    i = argv.index("--steps")
+    (job.folder / JOB_FILE).write_text(json.dumps({"train": argv[3:i] + argv[i + 2:]}))
+    assert finished(job)
+    # fewer steps than the runs hold, or another setting: a conflict, said before any run
+    shorter = tmp_path / "shorter.yaml"
+    shorter.write_text(text.replace("steps: 600", "steps: 300"))
+    other = tmp_path / "other.yaml"
+    other.write_text(text.replace("  buffer_size: 1000\n", "  buffer_size: 900\n"))
+    for edited, says in ((shorter, "holds a finished run of 600 steps, and the sweep asks "
+                                   "for 300"),
+                         (other, "holds a finished run made with other settings (--set "
+                                 "differ from the sweep file's)")):
+        before = _numbers(moved)
+        assert run_command(str(edited), "--out", str(moved), "--dry-run") == 1
+        assert says in capsys.readouterr().err
+        assert run_command(str(edited), "--out", str(moved)) == 1
+        err = capsys.readouterr().err
+        assert says in err and "nothing was run (4 of the runs conflict" in err
+        assert _numbers(moved) == before

@@ -10,7 +10,7 @@ import pytest
 from knowfn.rules import RuleError
 from knowfn.sweep import is_sweep_file, load_sweep, plan
 from knowfn.sweep.spec import PRESETS, override_problems
-from tests.sweep.conftest import ROOT, run_command
+from tests.sweep.conftest import ROOT, TINY, run_command
 
 
 def _problems(path: Path) -> list[str]:
@@ -264,3 +264,13 @@ def test_ray_only_options_and_an_unusable_publish_folder_are_refused_before_any_
     with pytest.raises(KnowfnError, match="cannot write there"):
         run_command(str(tiny_spec), "--out", str(out), "--publish", "/proc/knowfn-pub")
     assert not out.exists()  # (refused before the first run)
+
+
+def test_a_variants_extra_seeds_never_repeat_the_sweeps(tmp_path: Path) -> None:
+    path = tmp_path / "s.yaml"
+    path.write_text(TINY.replace("seeds: 2", "seeds: [1, 0]").replace(
+        "  - name: plain\n    tutor: false\n", "  - name: plain\n    tutor: false\n    seeds: 3\n"))
+    sweep = load_sweep(path)
+    plain, tutor = sweep.spec.variants
+    assert sweep.spec.seed_list(plain) == [1, 0, 2]  # was [1, 0, 1]: seed 1 counted twice
+    assert sweep.spec.seed_list(tutor) == [1, 0]
