@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from knowfn.report import AccuracyReport
+from knowfn.report import AccuracyReport, load_effects
 from knowfn.runs.atomic import atomic_write
 from knowfn.runs.folder import REPORT_HTML, RunError, RunFolder
 
@@ -212,7 +212,9 @@ def render_html(run_dir: str | Path) -> str:
     folder = RunFolder(run_dir)
     info = folder.info()
     report_path = folder.report_file()
-    report = AccuracyReport.load(report_path)
+    # the rows every other format shows: sorted, with the ablation's effects when there is
+    # one (knowfn play --ablate --save RUN_DIR), and its note when it cannot be used
+    report, effects_note = load_effects(AccuracyReport.load(report_path).sorted(), run_dir)
     rows = report.to_records()
     rules = [r for r in rows if r.get("kind") != "feature"]
     features = [r for r in rows if r.get("kind") == "feature"]
@@ -225,6 +227,7 @@ def render_html(run_dir: str | Path) -> str:
              _table([{"name": k, "value": cell(v)} for k, v in facts], "facts"),
              f"<h2>Rules ({len(rules)})</h2>", _table(rules) if rules else
              '<p class="note">no rules in the report.</p>',
+             *([f'<p class="note">{text(effects_note)}</p>'] if effects_note else []),
              "<h2>Guide weights over training</h2>",
              svg_plot(weights, title="learned weight of each guide", xlabel="env steps",
                       ylabel="weight") if weights else

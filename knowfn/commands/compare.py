@@ -15,6 +15,7 @@ import argparse
 import math
 import statistics
 from collections import defaultdict
+from collections.abc import Mapping
 from typing import Any
 
 from knowfn.commands import _args
@@ -57,7 +58,7 @@ def mean_weights(logs: list[WeightLog]) -> dict[str, list[tuple[int, float]]]:
             for name, w in weights.items():
                 if w is not None and math.isfinite(w):
                     values[name][step].append(w)
-    return {name: [(s, statistics.fmean(v)) for s, v in sorted(by_step.items())]
+    return {name: [(s, _fmean(v)) for s, v in sorted(by_step.items())]
             for name, by_step in values.items()}
 
 
@@ -121,6 +122,8 @@ def _load(run_dir: str) -> dict[str, Any]:
             "label": _args.escape_controls(str(label) if label else str(folder.path)),
             "episodes": eps, "weights": weights,
             "steps": int(steps_done or (eps[-1][0] if eps else 0)),
+            "seed": info.get("seed"), "status": info.get("status"),
+            "total_steps": info.get("total_steps"),
             "eval": None if left_out else evaluation, "eval_left_out": left_out}
 
 
@@ -240,13 +243,49 @@ def _group(runs: list[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
     return groups
 
 
+def _check_members(groups: Mapping[str, list[dict[str, Any]]]) -> None:
+    """A group averages its seeds: the same seed twice (a copied folder) is refused, and a
+    run that stopped short (interrupted), which cuts the whole group to its steps, is named."""
+    import sys
+
+    from knowfn.errors import KnowfnError
+
+    for label, members in groups.items():
+        by_seed: dict[Any, list[str]] = defaultdict(list)
+        for r in members:
+            by_seed[r["seed"]].append(r["dir"])
+        twice = {seed: dirs for seed, dirs in by_seed.items() if len(dirs) > 1 and seed is not None}
+        if twice:
+            seed, dirs = next(iter(twice.items()))
+            raise KnowfnError(_args.escape_controls(
+                f"{' and '.join(dirs)} are the same seed ({seed}) of {label!r}, with the same "
+                f"setup (a copy?); a group's mean and band count each seed once: leave one "
+                f"out, or give it its own --label"))
+        longest = max(r["steps"] for r in members)
+        for r in members:
+            if r["steps"] < longest and r["status"] != "finished":
+                print(_args.escape_controls(
+                    f"knowfn compare: note: {r['dir']} ({label}) is {r['status'] or 'unfinished'}"
+                    f" at {r['steps']:,} steps; the group is compared over its first "
+                    f"{min(m['steps'] for m in members):,} steps"), file=sys.stderr)
+
+
 def _fmt(x: float | None) -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.1f}"
 
 
 def _mean_in(episodes: list[tuple[int, float]], lo: float, hi: float) -> float:
     vals = [r for s, r in episodes if lo < s <= hi]
-    return statistics.fmean(vals) if vals else math.nan
+    return _fmean(vals) if vals else math.nan
+
+
+def _fmean(vals: list[float]) -> float:
+    """``statistics.fmean``, also for finite values near the float limit (a broken env's
+    returns), whose sum overflows: there it raises OverflowError, not a table."""
+    try:
+        return statistics.fmean(vals)
+    except OverflowError:
+        return sum(v / len(vals) for v in vals)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -262,6 +301,7 @@ def run(args: argparse.Namespace) -> int:
     if len(empty) == len(runs):
         raise KnowfnError("none of the runs has finished an episode yet; nothing to compare")
 
+    _check_members(groups)
     rows = []
     for label, members in groups.items():
         steps = min(r["steps"] for r in members)
@@ -272,13 +312,13 @@ def run(args: argparse.Namespace) -> int:
 
         def m(xs: list[float]) -> float:
             xs = [x for x in xs if not math.isnan(x)]
-            return statistics.fmean(xs) if xs else math.nan
+            return _fmean(xs) if xs else math.nan
 
         rows.append([label, str(len(members)), f"{steps:,}",
-                     str(round(statistics.fmean(
-                         sum(1 for s, _ in r["episodes"] if s <= steps) for r in members))),
+                     str(round(_fmean(
+                         [sum(1 for s, _ in r["episodes"] if s <= steps) for r in members]))),
                      _fmt(m(early)), _fmt(m(overall)), _fmt(m(late)),
-                     _fmt(statistics.fmean(evals)) if evals else "-"])
+                     _fmt(_fmean(evals)) if evals else "-"])
     header = ["label", "runs", "steps", "episodes", "first 10%", "all", "last 10%", "eval"]
     widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(header)]
     print("  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True)))

@@ -96,9 +96,6 @@ def run(args: argparse.Namespace) -> int:
         folder = RunFolder(args.run_dir)
         info = folder.info()
         config = folder.config()
-        # eval.json is written after every episode was played: check that it can be, first
-        if not args.tutor_alone:
-            _args.check_output_file(folder.file(EVAL_FILE), "eval")
         if not isinstance(info.get("env"), str):
             raise KnowfnError(f"{folder.file(RUN_FILE)}: field 'env' is missing")
         where = f"{folder.file(RUN_FILE)} env_kwargs"
@@ -108,6 +105,13 @@ def run(args: argparse.Namespace) -> int:
         if args.tutor_alone and tutor is None:
             raise KnowfnError(f"{folder.path} was trained without a tutor: --tutor-alone "
                               f"needs one, name it with --rules FILE")
+        eps = config.eval_epsilon if args.epsilon is None else args.epsilon
+        # eval.json is written after every episode was played, and only for the run's own
+        # settings: where it will be, check that it can be, first
+        if not args.tutor_alone and foreign_evaluation(info, config.eval_epsilon, {
+                "epsilon": eps, "sticky": args.sticky, "masks": tutor is not None,
+                "rules_sha256": rules_sha256}) is None:
+            _args.check_output_file(folder.file(EVAL_FILE), "eval")
         if target is not None:
             kwargs = {**kwargs, **video.render_kwargs(info["env"])}
         env = make_env(info["env"], config.seed + 1, kwargs,
@@ -117,7 +121,6 @@ def run(args: argparse.Namespace) -> int:
             video.check_renders(env, info["env"])
             recording = video.Recording(env, target, video_episodes)
             env = recording.env
-        eps = config.eval_epsilon if args.epsilon is None else args.epsilon
         seed = config.seed + 1 if args.seed is None else args.seed
         if args.tutor_alone:
             returns = _play_tutor(tutor, env, args.episodes, eps, seed)

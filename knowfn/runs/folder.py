@@ -341,9 +341,10 @@ class RunFolder:
             for key in (*_FLOAT_FIELDS, *TIMING_FIELDS):
                 v = rec.get(key)
                 if v is not None and not (isinstance(v, (int, float))
-                                          and not isinstance(v, bool)):
-                    raise RunError(f"{p}:{n}: field {key!r} must be a number or null, got "
-                                   f"{_short(v)}; the file was edited or damaged")
+                                          and not isinstance(v, bool) and math.isfinite(v)):
+                    # (json reads NaN / Infinity, which knowfn never writes: _clean)
+                    raise RunError(f"{p}:{n}: field {key!r} must be a finite number or null, "
+                                   f"got {_short(v)}; the file was edited or damaged")
             why = _check_weights(rec["weights"]) if "weights" in rec else None
             if why is not None:
                 raise RunError(f"{p}:{n}: field 'weights' {why}; the file was edited or "

@@ -44,12 +44,13 @@ def _rows() -> list[dict[str, Any]]:
     ]
 
 
-def make_run(path: Path, *, weights: bool = True, episodes: int = 30) -> RunFolder:
+def make_run(path: Path, *, weights: bool = True, episodes: int = 30, seed: int = 7
+             ) -> RunFolder:
     """A run folder as agents/run.py writes one (run.json, config.json, report.json,
     metrics.jsonl), built by hand so these tests need no torch."""
     folder = RunFolder(path)
     path.mkdir(parents=True)
-    folder.write_info({"env": "CartPole-v1", "label": f"cartpole {EVIL}", "seed": 7,
+    folder.write_info({"env": "CartPole-v1", "label": f"cartpole {EVIL}", "seed": seed,
                        "total_steps": 3000, "steps_done": 3000, "status": "finished",
                        "tutor": True, "rules_file": "cartpole.yaml",
                        "rules_sha256": "ab" * 32})
@@ -212,7 +213,7 @@ def test_compare_plots_weights_and_tolerates_runs_without(tmp_path: Path,
     from knowfn.commands.compare import WeightLog, mean_weights
 
     with_w = make_run(tmp_path / "a")
-    without = make_run(tmp_path / "b", weights=False)
+    without = make_run(tmp_path / "b", weights=False, seed=8)  # (one group: each seed once)
     png = tmp_path / "w.png"
     assert main(["compare", str(with_w.path), str(without.path), "--weights", str(png)]) == 0
     out = capsys.readouterr().out
