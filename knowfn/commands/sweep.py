@@ -80,6 +80,7 @@ def rule_problems(sweep: Any) -> list[Any]:
     env's actions (as ``knowfn play`` checks them): what each run's ``knowfn train`` would
     refuse, said once here instead of once per run."""
     import knowfn.envs
+    from knowfn.commands._config_file import with_sticky
     from knowfn.commands.train import make_env
     from knowfn.errors import KnowfnError
     from knowfn.protocol import actions_problem, env_action_names
@@ -91,6 +92,19 @@ def rule_problems(sweep: Any) -> list[Any]:
         env = make_env(spec.env, 0, dict(spec.env_args), "env_args")
     except KnowfnError as exc:
         return [*out, sweep.problem(("env",), f"env {spec.env!r}: {exc}")]
+    for i, variant in enumerate(spec.variants):  # a variant's own env keywords, as its runs
+        if not variant.env_args:
+            continue
+        try:
+            make_env(spec.env, 0, {**spec.env_args, **variant.env_args}, "env_args").close()
+        except KnowfnError as exc:
+            out.append(sweep.problem(("variants", i, "env_args"), f"env {spec.env!r}: {exc}"))
+    if spec.evaluation.sticky:  # (each run's sticky evaluation would fail after training)
+        try:
+            with_sticky(spec.env, dict(spec.env_args), spec.evaluation.sticky,
+                        f"the sweep's env {spec.env!r}")
+        except KnowfnError as exc:
+            out.append(sweep.problem(("evaluation", "sticky"), str(exc)))
     try:
         n, names = len(knowfn.envs.action_names(env)), env_action_names(env)
     except KnowfnError as exc:

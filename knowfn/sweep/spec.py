@@ -270,8 +270,21 @@ def read_sweep(path: str | Path) -> tuple[Sweep | None, list[Problem]]:
         spec = SweepSpec.model_validate(doc.data)
     except ValidationError as exc:
         return None, [_message(doc, dict(e)) for e in exc.errors()]
-    problems, rules = _semantic(doc, spec, Path(path).resolve().parent)
+    folder = Path(path).resolve().parent
+    spec = _trace_beside(spec, folder)
+    problems, rules = _semantic(doc, spec, folder)
     return Sweep(spec, Path(path).resolve(), doc, rules), problems
+
+
+def _trace_beside(spec: SweepSpec, folder: Path) -> SweepSpec:
+    """``env: autoscale:TRACE.csv`` with a relative path names the trace beside the sweep
+    file, as its rule paths do (not in whatever folder the sweep is started from); the runs
+    get, and record, its absolute path."""
+    base, sep, arg = spec.env.partition(":")
+    if not (sep and base.lower() == "autoscale" and arg.lower().endswith(".csv")
+            and not Path(arg).expanduser().is_absolute()):
+        return spec
+    return spec.model_copy(update={"env": f"{base}:{folder / arg}"})
 
 
 def load_rule_files(sweep: Sweep, *, allow_imports: bool = True

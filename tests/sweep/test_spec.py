@@ -274,3 +274,36 @@ def test_a_variants_extra_seeds_never_repeat_the_sweeps(tmp_path: Path) -> None:
     plain, tutor = sweep.spec.variants
     assert sweep.spec.seed_list(plain) == [1, 0, 2]  # was [1, 0, 1]: seed 1 counted twice
     assert sweep.spec.seed_list(tutor) == [1, 0]
+
+
+def test_a_variants_env_args_and_a_sticky_evaluation_are_checked_before_any_run(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "s.yaml"
+    path.write_text(TINY.replace(
+        "  - name: plain\n    tutor: false\n",
+        "  - name: plain\n    tutor: false\n    env_args: {bogus_kw: 3}\n").replace(
+        "  tutor_alone: false\n", "  tutor_alone: false\n  sticky: 0.25\n"))
+    assert run_command(str(path), "--dry-run", "--out", str(tmp_path / "out")) == 1
+    err = capsys.readouterr().err
+    assert re.search(r"s\.yaml:\d+:\d+: env 'CartPole-v1': env_args: the env 'CartPole-v1' "
+                     r"refused bogus_kw=3", err)
+    assert re.search(r"s\.yaml:\d+:\d+: --sticky 0\.25 is ALE's repeat_action_probability; "
+                     r"'CartPole-v1' .* is not an Atari env", err)
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_csv_trace_env_is_found_beside_the_sweep_file(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    folder = tmp_path / "exp"
+    folder.mkdir()
+    (folder / "trace.csv").write_text("timestamp,requests\n" + "".join(
+        f"{60 * i},{100 + 10 * i}\n" for i in range(40)))
+    (folder / "auto.yaml").write_text("knowfn-sweep: 1\nname: auto\nenv: autoscale:trace.csv\n"
+                                      "steps: 300\nvariants:\n  - name: plain\n    tutor: false\n"
+                                      "evaluation:\n  episodes: 1\n")
+    monkeypatch.chdir(tmp_path)  # not the sweep file's folder
+    sweep = load_sweep(folder / "auto.yaml")
+    assert sweep.spec.env == f"autoscale:{folder / 'trace.csv'}"
+    assert run_command(str(folder / "auto.yaml"), "--dry-run", "--out", str(tmp_path / "o")) == 0
+    job = plan(sweep, tmp_path / "o")[0]
+    assert job.train[job.train.index("--env") + 1] == f"autoscale:{folder / 'trace.csv'}"
