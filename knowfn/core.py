@@ -198,6 +198,7 @@ class KnowledgeFunction:
     positional: bool = field(default=True, repr=False)
 
     def __post_init__(self) -> None:
+        self._check_fields()
         what = f"{self.kind} {self.name!r}" + (f" ({self.source})" if self.source else "")
         if not isinstance(self.weight, numbers.Real) or isinstance(self.weight, bool):
             raise DefinitionError(f"{what}: weight must be a number, got {self.weight!r}")
@@ -212,6 +213,44 @@ class KnowledgeFunction:
                 len(self.actions) == 0 or len(set(self.actions)) != len(self.actions)):
             raise DefinitionError(f"{what}: actions must be a non-empty list of unique names, "
                                   f"got {list(self.actions)!r}")
+
+    def _check_fields(self) -> None:
+        """The fields' types, for objects built directly (``KnowledgeFunction(...)``, which
+        is exported) as the decorators build them: ``kind`` may be given as its name."""
+        what = "KnowledgeFunction(...)"
+        if not (isinstance(self.name, str) and self.name):
+            raise DefinitionError(f"{what}: name must be a non-empty string, got {self.name!r}")
+        what = f"KnowledgeFunction({self.name!r}, ...)"
+        if not isinstance(self.kind, Kind):
+            try:
+                object.__setattr__(self, "kind", Kind(self.kind))
+            except ValueError:
+                raise DefinitionError(
+                    f"{what}: kind must be 'guide' or 'constrain' (or knowfn.core.Kind), got "
+                    f"{self.kind!r}") from None
+        if not callable(self.fn):
+            raise DefinitionError(f"{what}: fn must be callable, got {self.fn!r}")
+        for field_name, label in (("actions", "action names"), ("params", "parameter names"),
+                                  ("tags", "tags")):
+            value = getattr(self, field_name)
+            if value is None and field_name == "actions":
+                continue
+            unordered = unordered_actions(value, f"{what}: {field_name}") \
+                if field_name == "actions" else None
+            if unordered:
+                raise DefinitionError(unordered)
+            names = _strings(value, field_name, label, what)
+            if field_name == "params" and not all(n.isidentifier() for n in names):
+                raise DefinitionError(f"{what}: params must be identifiers (the names the "
+                                      f"function reads), got {list(names)!r}")
+            object.__setattr__(self, field_name, names)
+        if not isinstance(self.features, tuple) or not all(
+                isinstance(f, Feature) for f in self.features):
+            features = tuple(self.features) if isinstance(self.features, (list, tuple)) else None
+            if features is None or not all(isinstance(f, Feature) for f in features):
+                raise DefinitionError(f"{what}: features must be knowfn.Feature objects, got "
+                                      f"{self.features!r}")
+            object.__setattr__(self, "features", features)
 
     def __call__(self, *args: Any, **kwargs: Any) -> Any:
         return self.fn(*args, **kwargs)

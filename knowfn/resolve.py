@@ -312,8 +312,10 @@ def tutor_actions(fns: Sequence[KnowledgeFunction], given: Sequence[str] | None,
             f" and {len(fns) - 3} more" if len(fns) > 3 else "")
         raise ResolutionError(f"no function declares its actions ({shown or 'no functions'}): "
                               f"write @knowfn.guide(actions=[...]) / @knowfn.constrain("
-                              f"actions=[...]) with the env's action names in its order, or "
-                              f"pass actions=[...] to the Tutor")
+                              f"actions=[...]) with the env's action names in its order (on "
+                              f"one function is enough: the others use the tutor's; that is "
+                              f"the way for knowfn play / train), or pass actions=[...] to "
+                              f"the Tutor")
     if not actions or len(set(actions)) != len(actions):
         raise ResolutionError(f"actions must be non-empty and unique, got {list(actions)}")
     if not all(isinstance(a, str) and a for a in actions):

@@ -27,13 +27,13 @@ from dataclasses import dataclass
 
 from knowfn.rules import sense
 from knowfn.rules.runtime import (
-    FOLD,
     HELPER_OPS,
     HELPER_PREFIX,
     HELPERS,
     MAX_INT_BITS,
     RUNTIME_ERRORS,
     feature_read,
+    fold,
     namespace,
     nan_guarded,
 )
@@ -153,6 +153,8 @@ class _Checker:
             if isinstance(node.op, ast.Invert):
                 raise self.fail(node, f"operator {_FORBIDDEN_OPS[ast.Invert]} is not allowed")
             op = {ast.USub: "-", ast.UAdd: "+", ast.Not: "not "}[type(node.op)]
+            if op != "not ":
+                self.refuse(sense.none_operand([node.operand], f"'{op}None'"))
             if op != "not " and sense.is_str(node.operand):
                 raise self.fail(node, "arithmetic on strings is not allowed (strings can only "
                                       "be compared: mode == 'serve')")
@@ -245,6 +247,8 @@ class _Checker:
         if sense.is_str(node.left) or sense.is_str(node.right):
             raise self.fail(node, "arithmetic on strings is not allowed (strings can only be "
                                   "compared: mode == 'serve')")
+        self.refuse(sense.none_operand([node.left, node.right],
+                                       f"'{sense.short(node)}' (arithmetic on None)"))
         left, right = self.emit(node.left), self.emit(node.right)
         k = self._number(node.right)
         if op is ast.Pow and k is not None:
@@ -262,9 +266,11 @@ class _Checker:
             if power > MAX_POWER_PRODUCT:
                 raise self.fail(node, f"nested powers multiply to more than "
                                       f"x**{MAX_POWER_PRODUCT}; simplify")
-        if op in (ast.Div, ast.FloorDiv, ast.Mod) and k is not None and k == 0:
+        if op in (ast.Div, ast.FloorDiv, ast.Mod) and (
+                (k is not None and k == 0) or self.values.get(id(node.right)) == 0):
+            # (a literal 0, or a constant that folds to it: obs[0] / (1 - 1))
             raise self.fail(node.right, "division by the constant zero")
-        folded = self.fold(op, self.values.get(id(node.left)), self.values.get(id(node.right)))
+        folded = fold(op, self.values.get(id(node.left)), self.values.get(id(node.right)))
         if folded is not None:
             self.values[id(node)] = folded
             return f"({folded!r})"
@@ -273,25 +279,6 @@ class _Checker:
         if op in (ast.Div, ast.FloorDiv) and k is None:
             return f"{HELPER_PREFIX}{'div' if op is ast.Div else 'floordiv'}({left}, {right})"
         return f"({left} {_BINOPS[op]} {right})"
-
-    @staticmethod
-    def fold(op: type[ast.operator], a: int | float | None,
-             b: int | float | None) -> int | float | None:
-        """Constant-fold ``+ - * ** / // %`` on two numeric constants (literals, possibly
-        negated, or folded already), with the runtime helpers' semantics (a huge integer
-        becomes a float); None where an operand is not constant or the value is undefined
-        (the helper then says so at run time). The operands' values were recorded when they
-        were emitted, so folding a chain of n operators costs O(n), not O(n²)."""
-        if a is None or b is None:
-            return None
-        try:
-            value = FOLD[op](a, b)
-        except RUNTIME_ERRORS:
-            return None
-        if type(value) not in (int, float) or (type(value) is float
-                                               and not math.isfinite(value)):
-            return None
-        return value
 
     def compare(self, node: ast.Compare) -> str:
         operands = [node.left, *node.comparators]
@@ -314,6 +301,9 @@ class _Checker:
                 raise self.fail(node, f"operator {_FORBIDDEN_OPS.get(t, t.__name__)} is not "
                                       f"allowed")
             self.refuse(sense.string_number(operands[i], _CMPOPS[t], right))
+            if t in (ast.Lt, ast.LtE, ast.Gt, ast.GtE):
+                self.refuse(sense.none_operand([operands[i], right],
+                                               f"'{_CMPOPS[t]}' with None"))
             if t in (ast.Is, ast.IsNot):
                 left = operands[i]
                 nones = [isinstance(x, ast.Constant) and x.value is None for x in (left, right)]
@@ -348,8 +338,11 @@ class _Checker:
             if not isinstance(digits, int) or abs(digits) > 15:
                 raise self.fail(node.args[1], "round(x, n) needs a constant integer n between "
                                               "-15 and 15")
+        self.refuse(sense.none_operand(list(node.args), f"{fname}() of None"))
         args = ", ".join(self.emit(a) for a in node.args)
         self.refuse(sense.never_defined_call(fname, node.args, self.values))
+        if fname == "clip":
+            self.refuse(sense.empty_clip(node.args, self.values))
         return f"{HELPER_PREFIX}{fname}({args})"
 
     def refuse(self, finding: sense.Finding | None) -> None:

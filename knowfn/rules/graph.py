@@ -13,6 +13,7 @@ it reads, transitively, in one order for the whole file.
 from __future__ import annotations
 
 import keyword
+import math
 import unicodedata
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -151,6 +152,11 @@ class FeatureGraph:
             if not node.inline:
                 continue
             value = defined[str(node.path[-1])]
+            if isinstance(value, float) and not math.isfinite(value):  # (.nan, .inf, 1e400)
+                self.ctx.fail(node.path, f"feature {node.name!r}: {value!r} is not a finite "
+                                         f"number; give a finite constant or an expression")
+                self.broken.add(node.name)
+                continue
             # short_repr: repr() of an integer of more than 4,300 digits raises ValueError
             # (the reader bounds number literals; this keeps any value safe to show).
             source = value if isinstance(value, str) else short_repr(value, MAX_SOURCE + 1)

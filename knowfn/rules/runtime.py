@@ -187,3 +187,21 @@ def namespace() -> dict[str, Any]:
     ns = _NAMESPACE.copy()
     ns["__builtins__"] = {}
     return ns
+
+
+def fold(op: type[ast.operator], a: int | float | None,
+         b: int | float | None) -> int | float | None:
+    """Constant-fold ``+ - * ** / // %`` on two numeric constants (literals, possibly
+    negated, or folded already), with the runtime helpers' semantics (a huge integer becomes
+    a float); None where an operand is not constant or the value is undefined (the helper
+    then says so at run time). The checker records the operands' values as it emits them, so
+    folding a chain of n operators costs O(n), not O(n²)."""
+    if a is None or b is None:
+        return None
+    try:
+        value = FOLD[op](a, b)
+    except RUNTIME_ERRORS:
+        return None
+    if type(value) not in (int, float) or (type(value) is float and not math.isfinite(value)):
+        return None
+    return value

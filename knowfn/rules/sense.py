@@ -105,3 +105,30 @@ def not_obs(node: ast.Subscript, known: Collection[str]) -> Finding | None:
     if not (isinstance(base, ast.Name) and base.id == "obs"):
         return node, "only obs can be indexed (obs[0], obs[1][2]); features are plain values"
     return None
+
+
+def is_none(node: ast.AST) -> bool:
+    """The literal ``None``."""
+    return isinstance(node, ast.Constant) and node.value is None
+
+
+NONE_OPERAND = ("None is not a number: {what} could never be evaluated (undefined in every "
+                "state); to test for a missing value write 'x is None' / 'x is not None'")
+
+
+def none_operand(operands: list[ast.expr], what: str) -> Finding | None:
+    """``None`` as an operand of arithmetic, of an ordering (``<``), or an argument of a
+    function: the expression raises in every state."""
+    for x in operands:
+        if is_none(x):
+            return x, NONE_OPERAND.format(what=what)
+    return None
+
+
+def empty_clip(args: list[ast.expr], values: Mapping[int, int | float]) -> Finding | None:
+    """``clip(x, lo, hi)`` with constant bounds the wrong way round."""
+    lo, hi = values.get(id(args[1])), values.get(id(args[2]))
+    if lo is not None and hi is not None and lo > hi:
+        return args[1], (f"clip(x, {lo!r}, {hi!r}): the lower bound is above the upper one; "
+                         f"write clip(x, {hi!r}, {lo!r})")
+    return None

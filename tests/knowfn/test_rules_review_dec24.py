@@ -3,6 +3,7 @@ multi-line expressions, numpy arithmetic in rules, unordered action sets, and mo
 
 from __future__ import annotations
 
+import re
 import warnings
 from pathlib import Path
 
@@ -268,3 +269,58 @@ def test_partial_keywords_are_settings_and_defaults_are_refused() -> None:
     with pytest.raises(knowfn.errors.DefinitionError,
                        match=r"parameter 'margin' has a default \(5\).*functools.partial"):
         knowfn.guide(actions=["left", "right"])(defaulted)
+
+
+# -- KnowledgeFunction(...) built directly checks its fields ----------------------------------
+
+def test_a_knowledge_function_built_directly_checks_its_fields() -> None:
+    from knowfn.core import Kind, KnowledgeFunction
+
+    kf = KnowledgeFunction("g", "guide", lambda obs: "b",  # type: ignore[arg-type]
+                           actions=("a", "b"), params=("obs",))
+    assert kf.kind is Kind.GUIDE and kf.is_guide and "kind=guide" in repr(kf)
+    assert knowfn.Tutor([kf]).advise([0]).action == 1
+    base = {"name": "g", "kind": "guide", "fn": lambda obs: "b", "actions": ("a", "b"),
+            "params": ("obs",)}
+    for bad, says in ((dict(name=None), "name must be a non-empty string"),
+                      (dict(fn=3), "fn must be callable"),
+                      (dict(kind="guid"), "kind must be 'guide' or 'constrain'"),
+                      (dict(actions="ab"), "actions must be a list of names, got the string"),
+                      (dict(actions={"a", "b"}), "must be a list in the env's action order"),
+                      (dict(params="obs"), "params must be a list of names, got the string"),
+                      (dict(params=("o b",)), "params must be identifiers"),
+                      (dict(features=[3]), "features must be knowfn.Feature objects")):
+        with pytest.raises(knowfn.errors.DefinitionError, match=says):
+            KnowledgeFunction(**{**base, **bad})  # type: ignore[arg-type]
+
+
+# -- rules that could never be evaluated are refused at load ----------------------------------
+
+@pytest.mark.parametrize(("when", "says"), [
+    ("obs[0] > None", "None is not a number: '>' with None could never be evaluated"),
+    ("abs(None) > 0", "None is not a number: abs() of None"),
+    ("None + 1 > 0", "None is not a number: 'None + 1' (arithmetic on None)"),
+    ("round(None) > 0", "None is not a number: round() of None"),
+    ("-None > 0", "None is not a number: '-None'"),
+    ("obs[0] / (1 - 1) > 0", "division by the constant zero"),
+    ("clip(obs[0], 1, 0) > 0", "clip(x, 1, 0): the lower bound is above the upper one"),
+])
+def test_never_evaluable_conditions_are_refused_at_load(when: str, says: str) -> None:
+    with pytest.raises(knowfn.rules.RuleError, match=r"<rules>:5:\d+: .*" + re.escape(says)):
+        load_rules(text=f"knowfn: 1\nactions: [a]\nrules:\n  - name: r\n    when: {when}\n"
+                        f"    prefer: a\n")
+
+
+@pytest.mark.parametrize("when", ["obs[0] == None", "obs[0] is None", "obs[0] / (2 - 1) > 0",
+                                  "clip(obs[0], 0, 1) > 0.5"])
+def test_what_may_hold_still_loads(when: str) -> None:
+    load_rules(text=f"knowfn: 1\nactions: [a]\nrules:\n  - name: r\n    when: {when}\n"
+                    f"    prefer: a\n")
+
+
+@pytest.mark.parametrize("value", [".nan", ".inf", "-.inf", "1e400"])
+def test_an_inline_feature_that_is_not_a_finite_number_is_refused(value: str) -> None:
+    with pytest.raises(knowfn.rules.RuleError,
+                       match=r"<rules>:5:\d+: feature 'k': -?(nan|inf) is not a finite number"):
+        load_rules(text=f"knowfn: 1\nactions: [a]\nfeatures:\n  define:\n    k: {value}\n"
+                        f"rules:\n  - name: r\n    when: k > 0\n    prefer: a\n")
