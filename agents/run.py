@@ -300,6 +300,10 @@ def _train(folder: RunFolder, spec: TrainSpec) -> tuple[DQN, LearnResult]:
         log(f"{folder.path} had reached its {agent.step:,} steps; recorded it as finished")
         return agent, LearnResult()
     folder.path.mkdir(parents=True, exist_ok=True)
+    if what == "resume":
+        lost = folder.missing_episodes(agent.step, len(agent.history.episode_returns))
+        if lost is not None:
+            raise runs.RunError(lost)
     folder.truncate_metrics(agent.step if what == "resume" else -1)
     if what == "resume":
         log(f"resuming {folder.path} from its checkpoint at step {agent.step:,} "

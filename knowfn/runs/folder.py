@@ -361,6 +361,19 @@ class RunFolder:
         """The wall-clock records (``sps``) of timing.jsonl."""
         return [rec for _, rec in self._lines(TIMING_FILE)]
 
+    def missing_episodes(self, step: int, episodes: int) -> str | None:
+        """Why metrics.jsonl cannot be the record of a run resumed at ``step`` whose checkpoint
+        counts ``episodes`` finished episodes (it holds fewer up to that step: emptied, cut
+        or edited by hand), or None. Resuming would append to a record that misses them, and
+        report, compare and the sweep would read the shorter run."""
+        have = sum(1 for _, rec in self._lines(METRICS_FILE)
+                   if rec.get("type") == "episode" and rec["step"] <= step)
+        if have >= episodes:
+            return None
+        return (f"{self.file(METRICS_FILE)} holds {have} of the {episodes} episodes the "
+                f"checkpoint at step {step:,} has finished (the file was emptied, cut or "
+                f"edited): restore it, or train the run anew with --force")
+
     def truncate_metrics(self, step: int) -> None:
         """Drop metric (and timing) lines after ``step``: written after the checkpoint we
         resume from. The kept lines are kept byte for byte."""

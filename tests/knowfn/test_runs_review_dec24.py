@@ -115,3 +115,20 @@ def test_eval_checks_eval_json_is_writable_only_where_it_will_write_it(
         assert not any(c.endswith("eval.json") for c in checked), extra
     assert main(["eval", str(run), "--episodes", "1"]) == 0
     assert any(c.endswith("eval.json") for c in checked)
+
+
+def test_resuming_over_an_emptied_metrics_file_is_refused(
+        tutored_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    run = tmp_path / "r"
+    shutil.copytree(tutored_run, run)
+    kept = (run / "metrics.jsonl").read_text()
+    (run / "metrics.jsonl").write_text("")
+    assert main(["train", *QUICK, "--rules", str(CARTPOLE), "--steps", "400",
+                 "--out", str(run)]) != 0
+    err = capsys.readouterr().err
+    assert "metrics.jsonl holds 0 of the" in err and "episodes the checkpoint at step 300" in err
+    assert (run / "metrics.jsonl").read_text() == ""  # nothing appended, nothing trained
+    (run / "metrics.jsonl").write_text(kept)  # restored: the run resumes
+    assert main(["train", *QUICK, "--rules", str(CARTPOLE), "--steps", "400",
+                 "--out", str(run)]) == 0
+    assert json.loads((run / "run.json").read_text())["steps_done"] == 400
