@@ -177,9 +177,11 @@ class AccuracyTracker:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ValueError(f"{name} must be a finite number, got {v!r}")
-        if self.half_life <= 0 or self.prior_strength <= 0 or self.block_size < 1:
-            raise ValueError(f"half_life and prior_strength must be > 0 and block_size >= 1, "
-                             f"got {self.half_life}, {self.prior_strength}, {self.block_size}")
+        for name in ("half_life", "prior_strength"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if self.block_size < 1:
+            raise ValueError(f"block_size must be >= 1, got {self.block_size!r}")
         self._decay = 2.0 ** (-1.0 / self.half_life)
         self.untried = {n: self.untried.get(n, 0) for n in self.constrains}
 

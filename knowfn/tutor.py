@@ -324,7 +324,8 @@ class Tutor:
                             f"{type(td_advantage).__name__} {td_advantage!r:.40}")
         q: list[float] | None = None
         if q_values is not None:
-            q = q_values.tolist() if isinstance(q_values, np.ndarray) else _q_list(q_values)
+            q = _q_array_list(q_values, len(self._actions)) if isinstance(
+                q_values, np.ndarray) else _q_list(q_values)
             if len(q) != len(self._actions):
                 raise ValueError(f"feedback got {len(q)} Q-values, the tutor has "
                                  f"{len(self._actions)} actions {list(self._actions)}")
@@ -462,6 +463,20 @@ def _action_index(action: Any, actions: tuple[str, ...]) -> int:
     raise TypeError(f"feedback(action=...) takes the index of the action the agent took, an "
                     f"int in 0..{len(actions) - 1} ({', '.join(actions)}), got "
                     f"{type(action).__name__} {action!r:.40}{hint}")
+
+
+def _q_array_list(q: np.ndarray, n: int) -> list[float]:
+    """A numpy array of Q-values as floats: one state's, shape (n,) (a batch of one,
+    (1, n), is told to pass its row; a non-real dtype is a TypeError, not a crash in the
+    arithmetic after)."""
+    if q.dtype.kind not in "biuf":
+        raise TypeError(f"feedback(q_values=...) takes real numbers, got a {q.dtype} array")
+    if q.ndim != 1:
+        hint = " (a batch of one state: pass q_values[0])" if q.shape[:1] == (1,) else ""
+        raise ValueError(f"feedback(q_values=...) takes one state's {n} Q-values, shape ({n},),"
+                         f" got shape {q.shape}{hint}")
+    values: list[float] = q.tolist()
+    return values
 
 
 def _q_list(q_values: Any) -> list[float]:

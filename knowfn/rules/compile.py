@@ -357,4 +357,9 @@ def load_rules(path: str | os.PathLike[str] | None = None, *, text: str | None =
                         "as text=...; a file is named by its path")
     assert path is not None
     p = Path(path)
+    if p.suffix == ".py" and p.is_file():  # (as knowfn check says it)
+        raise RuleError([Problem(str(p), 1, 1, (
+            f"a Python module of knowledge functions, not a YAML rule file: import it and "
+            f"pass its functions to knowfn.Tutor([...]), or load it with knowfn.sources."
+            f"load_knowledge({str(p)!r}) (`knowfn list {p}` lists them)"))])
     return _compile(read_document(p), p.parent.resolve(), allow_imports, p.stem)

@@ -262,6 +262,9 @@ def _one(doc: Document, err: dict[str, Any], cache: _KeyNames | None = None) -> 
         owner = _label(path[:-1], in_rule) or ("rule" if in_rule else "document")
         return doc.problem(path, f"{owner}: key {_got(err['input'])}: {msg}", key=True,
                            rule=rule)
+    if kind == "string_type" and len(path) == 2 and path[0] == "actions":
+        msg += (" (actions are named, in the env's order, e.g. actions: [left, right]; "
+                "rules then prefer and forbid them by name)")
     return doc.problem(path, f"{label}: {msg}, got {_got(err['input'])}", rule=rule)
 
 

@@ -324,3 +324,36 @@ def test_an_inline_feature_that_is_not_a_finite_number_is_refused(value: str) ->
                        match=r"<rules>:5:\d+: feature 'k': -?(nan|inf) is not a finite number"):
         load_rules(text=f"knowfn: 1\nactions: [a]\nfeatures:\n  define:\n    k: {value}\n"
                         f"rules:\n  - name: r\n    when: k > 0\n    prefer: a\n")
+
+
+# -- smaller messages ---------------------------------------------------------------------------
+
+def test_feedback_q_values_of_the_wrong_shape_or_type_are_named() -> None:
+    g = knowfn.guide(name="g", actions=["a", "b"])(lambda obs: "a")
+    tutor = knowfn.Tutor([g])
+    advice = tutor.advise([0])
+    for q, error, says in ((np.array([1, 2], dtype=object), TypeError, "takes real numbers"),
+                           (np.array([1 + 1j, 2]), TypeError, "takes real numbers"),
+                           (np.zeros((1, 2)), ValueError,
+                            r"shape \(2,\), got shape \(1, 2\) \(a batch of one state: pass "
+                            r"q_values\[0\]\)")):
+        with pytest.raises(error, match=says):
+            tutor.feedback(advice, action=0, followed=True, q_values=q)
+    tutor.feedback(advice, action=0, followed=True, q_values=np.array([1.0, 2.0]))
+    one = knowfn.Tutor([knowfn.guide(name="g", actions=["a"])(lambda obs: "a")])
+    with pytest.raises(ValueError, match=r"got shape \(1, 1\)"):
+        one.feedback(one.advise([0]), action=0, followed=True, q_values=np.zeros((1, 1)))
+
+
+def test_small_messages_name_the_right_thing(tmp_path: Path) -> None:
+    g = knowfn.guide(name="g", actions=["a", "b"])(lambda obs: "a")
+    with pytest.raises(ValueError, match=r"^half_life must be > 0, got -1$"):
+        knowfn.Tutor([g], half_life=-1)
+    module = tmp_path / "mine.py"
+    module.write_text("import knowfn\n")
+    with pytest.raises(knowfn.rules.RuleError, match=r"mine\.py:1:1: a Python module of "
+                                                     r"knowledge functions, not a YAML rule"):
+        load_rules(module)
+    with pytest.raises(knowfn.rules.RuleError, match=r"actions\[0\]: expected a valid string "
+                                                     r"\(actions are named, in the env's order"):
+        load_rules(text="knowfn: 1\nactions: [0, 1]\nrules:\n  - name: r\n    prefer: 0\n")
