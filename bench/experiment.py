@@ -162,6 +162,10 @@ STICKY_FOLLOWER = "follower-sticky"
 #: Another variant the issue does not name: the transfer defaults with JSRL's handover
 #: (``handover=stretch``) instead of the per-step coin, the comparison its point 5 asks for.
 STRETCH = "tutor-stretch"
+#: And the coin with a cosine tau (``tau_schedule=cosine``: linear's budget, a flat arrival at
+#: 0, so that the handover removes few tutor actions).
+COSINE = "tutor-cosine"
+HANDOVERS = (STRETCH, COSINE)
 
 
 def acceptance(summary: dict[str, Any]) -> list[dict[str, Any]]:
@@ -190,17 +194,18 @@ def acceptance(summary: dict[str, Any]) -> list[dict[str, Any]]:
             t, p = _common(tutor, paper, f"learned@{env}", f"learned@{env}")
             add(f"tutor > tutor-paper (the paper's tutoring alone), learned policy alone, "
                 f"same seeds ({env})", f"{t:.2f} vs {p:.2f}", t > p, t, p, issue=False)
-        if tutor and summary.get(STRETCH):
-            st, t = _common(summary[STRETCH], tutor, f"learned@{env}", f"learned@{env}")
-            add(f"{STRETCH} ≥ tutor (the coin handover), learned policy alone, same seeds "
-                f"({env})", f"{st:.2f} vs {t:.2f}", st >= t, st, t, issue=False)
+        for name in HANDOVERS:
+            if tutor and summary.get(name):
+                st, t = _common(summary[name], tutor, f"learned@{env}", f"learned@{env}")
+                add(f"{name} ≥ tutor (the coin handover, linear tau), learned policy alone, "
+                    f"same seeds ({env})", f"{st:.2f} vs {t:.2f}", st >= t, st, t, issue=False)
         for name in ("follower", STICKY_FOLLOWER):
             row = summary.get(name)
             if row:
                 f, ft = _common(row, row, f"learned@{env}", f"tutor-alone@{env}")
                 add(f"{name}: learned policy alone ≥ its tutor alone ({env})",
                     f"{f:.2f} vs {ft:.2f}", f >= ft, f, ft, issue=name == "follower")
-    for name in ("tutor", "follower", STRETCH):
+    for name in ("tutor", "follower", *HANDOVERS):
         row = summary.get(name)
         asked = name == "tutor"  # the issue bounds the tutored agent's training return only
         if row and plain:
@@ -230,7 +235,7 @@ def acceptance_markdown(rows: list[dict[str, Any]], source: str) -> str:
              "– : a variant it needs was not run. "
              "\"shown\": a check the issue does not ask for (the transfer against the paper's "
              "tutoring; the follower's training return; the follower trained under sticky "
-             "actions; the stretch handover).", "",
+             "actions; the stretch handover and the cosine tau).", "",
              "| check | numbers | holds | asked by the issue |", "|---|---|---|---|"]
     for a in rows:
         lines.append(f"| {a['check']} | {a['value']} | {yes_no(a['holds'])} | "

@@ -210,7 +210,8 @@ def test_the_experiment_checks_issue_15_on_combined_sweeps(tmp_path: Path) -> No
     assert (paper["value"], paper["holds"], paper["issue"]) == ("40.00 vs 4.00", True, False)
     sticky = rows["follower-sticky: learned policy alone ≥ its tutor alone (sticky)"]
     assert (sticky["value"], sticky["holds"], sticky["issue"]) == ("25.00 vs 27.00", False, False)
-    stretch = rows["tutor-stretch ≥ tutor (the coin handover), learned policy alone, same seeds "
+    stretch = rows["tutor-stretch ≥ tutor (the coin handover, linear tau), learned policy alone, "
+                   "same seeds "
                    "(det)"]
     assert (stretch["value"], stretch["holds"], stretch["issue"]) == ("44.00 vs 40.00", True,
                                                                       False)
