@@ -15,8 +15,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from envs_autoscale.checks import real
 from envs_autoscale.env import ACTIONS, DELTAS, OBS_NAMES, AutoscaleEnv
-from envs_autoscale.traces import EVAL, SCENARIOS, TRAIN, Scenario, Trace, read_csv, scenario
+from envs_autoscale.traces import DT, EVAL, SCENARIOS, TRAIN, Scenario, Trace, read_csv, scenario
 
 
 def make_env(scenario: str | Trace | Path = "train-diurnal", seed: int | None = None,
@@ -31,12 +32,21 @@ def make_env(scenario: str | Trace | Path = "train-diurnal", seed: int | None = 
     ``replica_cost``, ``slo_penalty``, ...).
     """
     traces: Any
+    scale = real("scale", scale, positive=True, what="the factor every request rate is "
+                                                    "multiplied by")
+    dt = options.get("dt", DT)
     if isinstance(scenario, Trace):
         traces = scenario.scaled(scale) if scale != 1.0 else scenario
-    elif isinstance(scenario, Path) or str(scenario).endswith(".csv"):
-        traces = read_csv(scenario, scale=scale)
+    elif isinstance(scenario, Path) or str(scenario).lower().endswith(".csv"):
+        traces = read_csv(scenario, scale=scale, dt=real("dt", dt, positive=True,
+                                                          what="seconds per control interval"))
     else:
         sc = _scenario(str(scenario))
+        if dt != DT:  # (the generators make 30 s intervals: another dt would replay them
+            #            at the wrong speed, the day's peak at the wrong hour)
+            raise ValueError(f"dt={dt!r}: the named scenarios are made of {DT:g} s intervals; "
+                             f"leave dt at {DT:g} for {sc.name!r}, or replay a CSV trace, "
+                             f"which is binned onto any dt")
         traces = sc.trace if scale == 1.0 else (lambda s: sc.trace(s).scaled(scale))
     env = AutoscaleEnv(traces, **options)
     if seed is not None:

@@ -76,6 +76,8 @@ OBS_NAMES: tuple[str, ...] = ("replicas", "starting", "utilisation", "load", "qu
 _HIGH = np.array([1, 1, 1, 4, 1, 10, 1, 1, 1, 1], np.float32)
 _LOW = np.array([0, 0, 0, 0, 0, 0, -1, -1, 0, -1], np.float32)
 HOUR_S = 3600.0
+MAX_COST = 1e12
+"""The most negative reward an interval may have (-MAX_COST): past it, costs are typos."""
 """The window of ``hour_rate``, the median request rate (seconds of simulated time)."""
 NEVER = 10**9
 """``breach_age`` before the first breach."""
@@ -108,8 +110,8 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
         if not 1 <= min_replicas <= max_replicas:
             raise ValueError(f"need 1 <= min_replicas <= max_replicas, got {min_replicas} and "
                              f"{max_replicas}")
-        if not (math.isfinite(reward_scale) and reward_scale > 0):
-            raise ValueError(f"reward_scale must be a positive number, got {reward_scale}")
+        reward_scale = real("reward_scale", reward_scale, positive=True,
+                            what="the factor from cost to reward")
         startup = count("startup", startup, low=0,
                         what="intervals before a new replica serves")
         mu = real("mu", mu, positive=True, what="requests/s one replica serves")
@@ -119,7 +121,14 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
                             what="the cost of one replica for one interval")
         slo_penalty = real("slo_penalty", slo_penalty,
                            what="the cost of one SLO-violating interval")
-        if isinstance(safe_utilisation, bool) or not 0 < safe_utilisation <= 1:
+        worst = (max_replicas * replica_cost + slo_penalty) * reward_scale
+        if not worst < MAX_COST:  # (a reward of -inf would poison any learner's TD target)
+            raise ValueError(f"replica_cost, slo_penalty and reward_scale make an interval's "
+                             f"reward as low as -{worst:g}, past -{MAX_COST:g}; scale them down "
+                             f"(they only matter relative to each other)")
+        safe_utilisation = real("safe_utilisation", safe_utilisation, positive=True,
+                                what="the utilisation a replica may safely run at")
+        if not 0 < safe_utilisation <= 1:
             raise ValueError(f"safe_utilisation is the utilisation a replica may safely run at "
                              f"(what 'needed' and unsafe scale-downs are sized by), in (0, 1]; "
                              f"got {safe_utilisation}")
@@ -138,6 +147,7 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
         self.action_space = spaces.Discrete(len(ACTIONS))  # type: ignore[assignment]
         self.observation_space = spaces.Box(_LOW, _HIGH, dtype=np.float32)
         self._episode_seed = 0
+        self._seeded = False  # (reset() without a seed, first: a random episode seed)
         self._new_state(self._trace(0))
 
     # -- Gymnasium API ------------------------------------------------------------------
@@ -146,10 +156,16 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[npt.NDArray[np.float32], dict[str, Any]]:
+        if options:  # (a silently ignored option is a wrong experiment)
+            raise ValueError(f"reset(options={options!r}): this env takes no reset options; "
+                             f"its settings are make_env(...) keywords (initial=, mu=, ...)")
         super().reset(seed=seed)
         if seed is not None:
             self._episode_seed = int(seed)
             self.action_space.seed(seed)
+        elif not self._seeded:  # never seeded: a random first episode, as Gymnasium's envs
+            self._episode_seed = int(self.np_random.integers(2**31))
+        self._seeded = True
         trace = self._trace(self._episode_seed)
         self._episode_seed += 1
         self._new_state(trace)

@@ -79,7 +79,7 @@ def scenario_names(spec: str | Iterable[str]) -> tuple[str, ...]:
             out.extend(GROUPS[item])
         elif item in SCENARIOS:
             out.append(item)
-        elif item.endswith(".csv"):
+        elif item.lower().endswith(".csv"):
             if not Path(item).is_file():
                 raise KnowfnError(f"--scenarios {item}: no such CSV trace file")
             out.append(item)
@@ -128,9 +128,11 @@ def baseline(name: str, *, env_options: Mapping[str, Any] | None = None,
         hpa, tables = b.calibrate_hpa(TRAIN, seeds, **opts)
         chosen = next(t for t in tables if t.policy == f"hpa@{hpa.target:.2f}")
         viol = float(np.mean([r.slo_violation_pct for r in chosen.rows]))
+        how = (f"the cheapest with <= 1% SLO-violating intervals there ({viol:.2f}%)"
+               if viol <= 1.0 else f"no target met <= 1% SLO-violating intervals there; "
+                                   f"the one with the fewest ({viol:.2f}%)")
         return Entry(name, hpa, f"Kubernetes HPA, target {hpa.target:.2f} calibrated on "
-                                f"train-* ({_seed_text(seeds)}): the cheapest with "
-                                f"<= 1% SLO-violating intervals there ({viol:.2f}%)")
+                                f"train-* ({_seed_text(seeds)}): {how}")
     if name == "static":
         static = static_baseline(opts)
         return Entry(name, static, f"static {static.replicas} replicas (the train-* peak at "
@@ -196,7 +198,7 @@ class ScoreRow:
     constrain_violations: float
     """Unsafe scale-downs + steps past min/max replicas, per episode."""
     reward: float
-    """The env's return per episode (−cost − SLO penalties)."""
+    """The env's return per episode: −(replica cost + SLO penalties) × reward_scale."""
     cost_vs_reference_pct: float | None = None
     """(cost − the calibrated HPA's) / the calibrated HPA's, in percent; None without it."""
     slo_vs_reference_pp: float | None = None

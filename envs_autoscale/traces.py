@@ -8,10 +8,11 @@ style from one 30 s interval to the next.
 
 :func:`read_csv` replays a user's own trace: rows ``timestamp,requests`` (a header row first),
 timestamps in seconds (from 0 or the Unix epoch) or ISO 8601 (UTC unless it has an offset),
-each row the requests that arrived since that timestamp; rows are binned onto the control
-interval and can be scaled. Every bad row is an error naming ``FILE:LINE``, what was expected,
-what came, and the fix; so are the signs of milliseconds read as seconds (a timestamp past
-the year 9999, rows more than 6 hours apart, a trace longer than a year).
+each row the requests that arrived since that timestamp (until the next row's: they are
+spread over that span), binned onto the control interval and scaled. Every bad row is an
+error naming ``FILE:LINE``, what was expected, what came, and the fix; so are the signs of
+milliseconds read as seconds (a timestamp past the year 9999, rows more than 6 hours apart,
+a trace longer than a year).
 """
 
 from __future__ import annotations
@@ -44,6 +45,17 @@ class Trace:
     name: str = "trace"
 
     def __post_init__(self) -> None:
+        try:  # (a list of numbers is fine; strings or objects are not rates)
+            rates = np.asarray(self.rates, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"trace {self.name!r}: rates must be numbers (requests/s per "
+                             f"interval), got {type(self.rates).__name__}") from None
+        object.__setattr__(self, "rates", rates)
+        if isinstance(self.start_hour, bool) or not isinstance(self.start_hour, int | float) \
+                or not math.isfinite(self.start_hour):
+            raise ValueError(f"trace {self.name!r}: start_hour must be a finite hour of the "
+                             f"day (0..24), got {self.start_hour!r}")
+        object.__setattr__(self, "start_hour", float(self.start_hour))
         if self.rates.ndim != 1 or len(self.rates) == 0:
             raise ValueError(f"trace {self.name!r}: rates must be a non-empty 1-D array, got "
                              f"shape {self.rates.shape}")
@@ -133,6 +145,9 @@ MAX_GAP_S = 6 * 3600.0
 unit or typing error — milliseconds counted from 0 (0, 30000, ...) are 8.3 hours apart — than
 a real quiet period; a real one is written as rows with 0 requests, which bins the same."""
 MAX_INTERVALS = 366 * DAY
+MAX_RATE = 1e9
+"""Requests per second a trace may reach (ten times the busiest services' peaks): past it,
+the model's floating-point arithmetic stops meaning anything."""
 """The most intervals a CSV trace may bin into (1,054,080: a year of 30 s intervals, 8 MB of
 rates); more is a unit error (milliseconds read as seconds) far more often than a trace."""
 
@@ -262,12 +277,14 @@ def read_csv(path: str | Path, *, scale: float = 1.0, dt: float = DT,
                     if not math.isfinite(n) or n < 0:
                         raise TraceError(f"{where}: requests must be a finite number >= 0, "
                                          f"got {row[1].strip()!r}")
-                    if stamps and ts <= stamps[-1]:
-                        raise TraceError(f"{where}: timestamp {row[0].strip()} is not after "
-                                         f"the previous row's; rows must be in increasing time "
-                                         f"order")
+                    if stamps and ts < stamps[-1]:
+                        raise TraceError(f"{where}: timestamp {row[0].strip()} is before "
+                                         f"the previous row's; rows must be in time order")
                     if stamps and ts - stamps[-1] > MAX_GAP_S:
                         raise _gap_error(where, row[0].strip(), ts, stamps[-1], numeric)
+                    if stamps and ts == stamps[-1]:  # (a log at 1 s resolution): one row
+                        counts[-1] += n
+                        continue
                     stamps.append(ts)
                     counts.append(n)
             except csv.Error as exc:
@@ -278,8 +295,12 @@ def read_csv(path: str | Path, *, scale: float = 1.0, dt: float = DT,
                          f"with rows timestamp,requests") from None
     if not stamps:
         raise TraceError(f"{p}: no data rows after the header; add rows timestamp,requests")
-    span = stamps[-1] - stamps[0]
-    intervals = int(span // dt) + 1
+    # Each row's requests arrived over [its timestamp, the next row's): spread over that span
+    # (a per-minute export is a steady load, not one busy 30 s interval and one idle). The
+    # last row spans what the row before it did (one interval for a one-row file).
+    last = stamps[-1] - stamps[-2] if len(stamps) > 1 else dt
+    span = stamps[-1] + last - stamps[0]
+    intervals = max(1, math.ceil(span / dt - 1e-9))
     if intervals > MAX_INTERVALS:
         ms = (" (if they are milliseconds, divide them by 1000)"
               if numeric and span / 1000 // dt < MAX_INTERVALS else "")
@@ -287,14 +308,24 @@ def read_csv(path: str | Path, *, scale: float = 1.0, dt: float = DT,
                          f"{intervals:,} intervals of {dt:g} s, more than the "
                          f"{MAX_INTERVALS:,} allowed (a year of 30 s intervals); timestamps are "
                          f"seconds{ms}; else cut the file to a shorter period")
-    ts_a = np.frombuffer(stamps, dtype=np.float64) - stamps[0]
-    bins = (ts_a // dt).astype(np.int64)
-    rates = np.bincount(bins, weights=np.frombuffer(counts, dtype=np.float64)) / dt * scale
-    if not np.all(np.isfinite(rates)):
-        raise TraceError(f"{p}: the rates overflow (requests {max(counts):g} in one row, "
-                         f"scale {scale:g}); the requests column is a count per row, not "
-                         f"that large")
-    hour = (datetime.fromtimestamp(stamps[0], tz=UTC).hour if start_hour is None
+    if intervals < 2:
+        raise TraceError(f"{p}: the trace covers {span:g} s, less than two control intervals "
+                         f"of {dt:g} s; an episode needs more (add rows, or lower dt)")
+    # the requests that arrived by time t, piecewise linear between the rows' timestamps;
+    # a bin holds what arrived between its edges
+    knots = np.append(np.frombuffer(stamps, dtype=np.float64) - stamps[0], span)
+    with np.errstate(over="ignore", invalid="ignore"):  # (an overflow is refused just below)
+        arrived = np.concatenate(([0.0], np.cumsum(np.frombuffer(counts, dtype=np.float64))))
+        edges = np.arange(intervals + 1, dtype=np.float64) * dt
+        rates = np.diff(np.interp(edges, knots, arrived)) / dt * scale
+        rates = np.maximum(rates, 0.0)  # (rounding in the differences of a cumulative sum)
+    if not np.all(np.isfinite(rates)) or float(rates.max()) > MAX_RATE:
+        raise TraceError(f"{p}: the rates reach {float(np.nanmax(rates)):g} requests/s "
+                         f"(requests {max(counts):g} in one row, scale {scale:g}), above "
+                         f"{MAX_RATE:g} (envs_autoscale.traces.MAX_RATE); the requests column is "
+                         f"a count per row, not that large")
+    first = datetime.fromtimestamp(stamps[0], tz=UTC)
+    hour = (first.hour + first.minute / 60 + first.second / 3600 if start_hour is None
             else start_hour)
     return Trace(rates.astype(np.float64), float(hour), p.name)
 

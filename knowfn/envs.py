@@ -60,6 +60,19 @@ def make(name: str, *, seed: int | None = None, **kwargs: Any) -> Any:
     return env
 
 
+def with_absolute_trace(name: str) -> str:
+    """``autoscale:REL.csv`` with the trace's absolute path (any other env name as it is): a
+    run records its env by name, and ``knowfn eval`` or ``scorecard`` started from another
+    folder must find the same file."""
+    from pathlib import Path
+
+    base, sep, arg = name.partition(":")
+    if not (sep and base.lower() == "autoscale" and arg.lower().endswith(".csv")):
+        return name
+    path = Path(arg).expanduser()
+    return name if path.is_absolute() else f"{base}:{path.resolve()}"
+
+
 def file_sha256(name: str) -> str | None:
     """The sha256 of the file an env named ``name`` reads (``autoscale:FILE.csv``: the
     trace), or None for an env that reads none. Recorded with a run, so that resuming or

@@ -2,8 +2,10 @@
 
 No agent is involved: in every state the tutor's advice is the action. Where the tutor has no
 advice (every guide abstains, or every action a guide voted for is forbidden) the player takes
-a *fallback* action, always within the constrains' mask: ``noop`` takes action 0 if it is
-allowed and otherwise the first allowed action; ``random`` takes a uniformly random allowed
+a *fallback* action, always within the constrains' mask: ``noop`` takes the env's no-op if
+it is allowed — the action named ``hold``, ``noop``, ``stay``, ``idle`` or ``none`` (any
+case; autoscaling's ``hold``), else action 0, which is the no-op of Atari and Gymnasium's
+classic envs — and otherwise the first allowed action; ``random`` takes a uniformly random allowed
 action from the ``rng`` it is given. Either way the game goes on (the report's ``no_advice``
 count says how often it happened).
 
@@ -70,12 +72,26 @@ class Game:
     """True when the game was stopped at ``max_steps`` rather than ended by the env."""
 
 
-def fallback_action(mask: Any, fallback: str, rng: random.Random) -> int:
-    """The action taken where the tutor has no advice, inside ``mask`` (see the docstring)."""
+NOOP_NAMES = frozenset({"hold", "noop", "stay", "idle", "none"})
+"""Action names that mean "change nothing" (compared in lower case)."""
+
+
+def noop_index(actions: Any) -> int:
+    """The no-op among the tutor's action names (see the module docstring), else 0: in the
+    autoscaling env action 0 is ``down2``, which a no-op must not be."""
+    for i, name in enumerate(actions or ()):
+        if isinstance(name, str) and name.lower() in NOOP_NAMES:
+            return i
+    return 0
+
+
+def fallback_action(mask: Any, fallback: str, rng: random.Random, noop: int = 0) -> int:
+    """The action taken where the tutor has no advice, inside ``mask`` (see the docstring);
+    ``noop``: the no-op's index (:func:`noop_index`)."""
     allowed = np.flatnonzero(mask).tolist()
     if fallback == "random":
         return int(rng.choice(allowed))
-    return 0 if mask[0] else int(allowed[0])
+    return noop if mask[noop] else int(allowed[0])
 
 
 def check_fallback(fallback: str) -> None:
@@ -94,13 +110,14 @@ def play_game(tutor: Advisor, env: Any, *, seed: int | None, max_steps: int,
     if max_steps < 1:
         raise KnowfnError(f"max_steps must be at least 1, got {max_steps}")
     draw = rng if rng is not None else random.Random(seed)
+    noop = noop_index(getattr(tutor, "actions", None))
     obs, info = env.reset(seed=seed)
     score, steps, done = 0.0, 0, False
     while not done and steps < max_steps:
         advice = tutor.advise(obs, info)
         action = advice.action
         if action is None:
-            action = fallback_action(advice.mask, fallback, draw)
+            action = fallback_action(advice.mask, fallback, draw, noop)
         tutor.feedback(advice, action=action, followed=advice.action is not None)
         obs, reward, terminated, truncated, info = env.step(action)
         score += float(reward)

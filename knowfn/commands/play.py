@@ -6,8 +6,9 @@ given names or tags.
 
 No agent is involved: in every state the tutor's advice is the action. Where the tutor has
 no advice (every guide abstains, or every action a guide voted for is forbidden) the player
-takes a *fallback* action, always within the constrains' mask: ``noop`` (default) takes action
-0 if it is allowed and otherwise the first allowed action; ``random`` takes a uniformly random
+takes a *fallback* action, always within the constrains' mask: ``noop`` (default) takes the
+env's no-op (an action named hold/noop/stay/idle/none, else action 0) if it is allowed and
+otherwise the first allowed action; ``random`` takes a uniformly random
 allowed action from an RNG seeded by ``--seed``. Either way the game goes on, and the report's
 ``no_advice`` count says how often it happened. The loop is :func:`knowfn.playing.play_game`.
 
@@ -62,7 +63,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         metavar="M",
                         help=f"cap per game in agent steps (default {DEFAULT_MAX_STEPS})")
     parser.add_argument("--fallback", choices=("noop", "random"), default="noop",
-                        help="action when the tutor has no advice (default noop)")
+                        help="action when the tutor has no advice (default noop: the action "
+                        "named hold/noop/stay/idle/none, else action 0)")
     parser.add_argument("--only", default=None, metavar="NAMES",
                         help="play only the rules/functions with these names or tags "
                              "(comma-separated), e.g. --only follow_ball,wall")

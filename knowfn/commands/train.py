@@ -264,6 +264,11 @@ def run(args: argparse.Namespace) -> int:
 
         raise KnowfnError("--resume (continue the run in RUN_DIR) and --force (discard it and "
                           "start over) contradict each other; give one of them")
+    from knowfn.envs import with_absolute_trace
+    from knowfn.runs import RUN_FILE
+
+    if not (Path(args.out) / RUN_FILE).is_file():  # (a run resumed keeps the name it recorded)
+        args.env = with_absolute_trace(args.env)
     if args.algo != "dqn":
         return _train_sb3(args)
 

@@ -50,9 +50,12 @@ def _write(tmp_path: Path, text: str) -> Path:
 
 
 def test_csv_is_binned_scaled_and_replayed(tmp_path: Path) -> None:
+    # each row's requests arrived over [its timestamp, the next row's), the last row over
+    # what the one before it spanned (45 s): spread over 30 s intervals, then scaled by 2
     p = _write(tmp_path, "timestamp,requests\n0,300\n10,300\n30,600\n75,1200\n")
     t = read_csv(p, scale=2.0, start_hour=5)
-    assert t.rates.tolist() == [40.0, 40.0, 80.0] and t.start_hour == 5
+    assert t.rates.tolist() == pytest.approx([40.0, 2 * 400 / 30, 2 * 600 / 30, 2 * 800 / 30])
+    assert t.start_hour == 5
     env = make_env(p, seed=0)
     env.reset(seed=0)
     _, _, _, trunc, info = env.step(2)
@@ -70,7 +73,8 @@ def test_csv_is_binned_scaled_and_replayed(tmp_path: Path) -> None:
     ("timestamp,requests\n0,10\n30,nan\n", "3", "finite number"),
     ("timestamp,requests\n0,10\n30\n", "3", "2 fields"),
     ("timestamp,requests\n0,10\n30,1,2\n", "3", "2 fields"),
-    ("timestamp,requests\n0,10\n60,1\n30,1\n", "4", "increasing time"),
+    ("timestamp,requests\n0,10\n60,1\n30,1\n", "4", "before the previous row's; rows must "
+                                                      "be in time order"),
     ("timestamp,requests\n0,10\nyesterday,1\n", "3", "ISO 8601"),
 ])
 def test_bad_csv_names_the_line(tmp_path: Path, text: str, line: str, what: str) -> None:
@@ -117,18 +121,19 @@ def test_a_trace_longer_than_a_year_is_refused_with_the_milliseconds_hint(
     # milliseconds counted from 0, a row a second: 3 hours of data read as 125 days is under
     # the bound; 12 hours (500 days) is over it
     rows = "".join(f"{i * 1000},1\n" for i in range(12 * 3600))
-    with pytest.raises(TraceError, match=r"trace.csv: the trace spans 43,199,000 s \(500.0 "
-                                         r"days\): 1,439,967 intervals of 30 s, more than the "
+    with pytest.raises(TraceError, match=r"trace.csv: the trace spans 43,200,000 s \(500.0 "
+                                         r"days\): 1,440,000 intervals of 30 s, more than the "
                                          r"1,054,080 allowed .*divide them by 1000"):
         read_csv(_write(tmp_path, "timestamp,requests\n" + rows))
     assert MAX_INTERVALS == 366 * DAY and MAX_GAP_S == 6 * 3600
     edge = _write(tmp_path, f"timestamp,requests\n0,1\n{MAX_GAP_S:.0f},1\n")
-    assert len(read_csv(edge)) == MAX_GAP_S / 30 + 1          # (exactly 6 hours: allowed)
+    assert len(read_csv(edge)) == 2 * MAX_GAP_S / 30  # (exactly 6 hours: allowed; the last
+    #                                                   row spans the 6 hours before it too)
 
 
 def test_bad_arguments_and_overflow_are_trace_errors(tmp_path: Path) -> None:
-    p = _write(tmp_path, "timestamp,requests\n0,1e308\n1,1e308\n")
-    with pytest.raises(TraceError, match="rates overflow"):
+    p = _write(tmp_path, "timestamp,requests\n0,1e308\n30,1e308\n")
+    with pytest.raises(TraceError, match=r"the rates reach (inf|nan) requests/s .*above 1e\+09"):
         read_csv(p)
     for kwargs, what in ((dict(dt=0.0), "dt"), (dict(dt=math.nan), "dt"),
                          (dict(scale=-1.0), "scale"), (dict(start_hour=math.nan), "start_hour")):
@@ -190,3 +195,20 @@ def test_csv_is_streamed_not_held_as_rows(tmp_path: Path) -> None:
         tracemalloc.stop()
     assert len(trace) == 20_000 // 30 + 1
     assert peak < 8 * p.stat().st_size, (peak, p.stat().st_size)
+
+
+def test_rows_further_apart_than_an_interval_are_spread_not_bunched(tmp_path: Path) -> None:
+    # a per-minute export of a steady 50 requests/s: 3,000 per row
+    minute = _write(tmp_path, "timestamp,requests\n" + "".join(f"{60 * k},3000\n"
+                                                            for k in range(120)))
+    t = read_csv(minute)
+    assert len(t) == 240 and t.rates.tolist() == [50.0] * 240  # was 100, 0, 100, 0, ...
+    # rows at one timestamp (a log at 1 s resolution) share it; a start at 10:45 is 10.75
+    log = _write(tmp_path, "timestamp,requests\n2026-03-01T10:45:00,30\n"
+                           "2026-03-01T10:45:00,30\n2026-03-01T10:45:30,60\n")
+    t = read_csv(log)
+    assert t.rates.tolist() == [2.0, 2.0] and t.start_hour == 10.75
+    with pytest.raises(TraceError, match=r"less than two control intervals"):
+        read_csv(_write(tmp_path, "timestamp,requests\n0,30\n"))
+    with pytest.raises(TraceError, match=r"the rates reach 2e\+10 requests/s"):
+        read_csv(_write(tmp_path, "timestamp,requests\n0,6e11\n30,6e11\n"))
