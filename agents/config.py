@@ -31,6 +31,7 @@ from agents.overrides import (
     run_length_problems,
     unknown_fields_message,
 )
+from knowfn.suggest import closest
 
 #: Where each preset comes from (recorded in the run folder's config.json).
 PRESETS: tuple[str, ...] = ("classic", "paper", "cpu", "atari", "autoscale")
@@ -239,6 +240,13 @@ class DQNConfig:
 
     def __post_init__(self) -> None:
         check_fields(self)
+        if self.preset not in PRESETS:  # (informational, but a wrong name mislabels the run)
+            guess = closest(str(self.preset), list(PRESETS))
+            hint = f" (did you mean {guess!r}?)" if guess else ""
+            raise ConfigError(f"preset must be one of {', '.join(PRESETS)}, got "
+                              f"{self.preset!r}{hint}; the values come from the preset's "
+                              f"constructor (DQNConfig.cpu(), knowfn train --preset cpu): "
+                              f"setting the field alone only relabels them")
         for message in run_length_problems(self):
             warnings.warn(message, RunLengthWarning,
                           stacklevel=caller_level((__file__, dataclasses.__file__, "<string>")))
@@ -395,9 +403,7 @@ class DQNConfig:
         unknown = sorted(set(values) - set(cls.field_names()))
         if unknown:
             raise ConfigError(unknown_fields_message(unknown, cls.field_names()))
-        if "mlp_hidden" in values:
-            values["mlp_hidden"] = tuple(int(x) for x in values["mlp_hidden"])
-        return cls(**values)
+        return cls(**values)  # (check_fields reads mlp_hidden's list as its tuple)
 
     def with_overrides(self, assignments: list[str]) -> DQNConfig:
         """Apply ``name=value`` strings (the CLI's ``--set``), parsed by the field's type;
@@ -406,8 +412,14 @@ class DQNConfig:
 
     @classmethod
     def parse_overrides(cls, assignments: list[str]) -> dict[str, Any]:
-        """``--set`` strings → field values (errors name the field and what it expects)."""
-        return parse_assignments(assignments, typing.get_type_hints(cls), cls.field_names())
+        """``--set`` strings → field values (errors name the field and what it expects).
+        ``preset`` is refused: setting it changes no value, only the run's label."""
+        changes = parse_assignments(assignments, typing.get_type_hints(cls), cls.field_names())
+        if "preset" in changes:
+            raise ConfigError(f"--set preset={changes['preset']}: a preset is chosen with "
+                              f"--preset NAME (it sets that preset's values); --set preset= "
+                              f"would only relabel these")
+        return changes
 
 
 def _checked_init(init: Any) -> Any:

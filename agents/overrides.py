@@ -49,6 +49,7 @@ def apply_aliases(values: Mapping[str, Any], *, where: str = "") -> dict[str, An
     """``values`` with SB3's names renamed to knowfn's; a ConfigError for an SB3 name knowfn
     has no field for (saying what to do instead) or a name given twice."""
     out: dict[str, Any] = {}
+    written: dict[str, str] = {}  # field -> the name it was given under
     for name, value in values.items():
         if name == "gradient_steps" and str(value).strip() in ("1", "1.0"):
             continue  # what knowfn does anyway
@@ -56,9 +57,10 @@ def apply_aliases(values: Mapping[str, Any], *, where: str = "") -> dict[str, An
             raise ConfigError(f"{where}{name}: {SB3_POINTERS[name]}")
         target = SB3_ALIASES.get(name, name)
         if target in out:
-            raise ConfigError(f"{where}{name} and {target} are the same field ({name} is "
-                              f"SB3's name for {target}); give it once")
-        out[target] = value
+            alias = name if name != target else written[target]
+            raise ConfigError(f"{where}{written[target]} and {name} are the same field "
+                              f"({alias} is SB3's name for {target}); give it once")
+        out[target], written[target] = value, name
     return out
 
 

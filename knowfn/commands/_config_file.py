@@ -395,18 +395,24 @@ def _rename(doc: Any, items: list[tuple[tuple[Any, ...], Any]]
 
     values: dict[str, Any] = {}
     origin: dict[str, tuple[Any, ...]] = {}
+    written: dict[str, str] = {}  # field -> the key the file gave it under
     problems = []
     for path, value in items:
         key, where = str(path[-1]), path[:2]  # (a mapped key: the file's key, e.g.
         # (section, "policy_kwargs", "mlp_hidden") is mlp_hidden, written as policy_kwargs)
         try:
-            renamed = apply_aliases({**{k: None for k in values}, key: value})
+            renamed = apply_aliases({key: value})
         except ConfigError as exc:
             problems.append(doc.problem(where, str(exc), key=True))
             continue
-        for name in renamed:
-            if name not in values:
-                values[name], origin[name] = renamed[name], where
+        for name, new in renamed.items():
+            if name in values:  # (learning_rate, then lr: in either order, one is refused)
+                first = written[name]
+                problems.append(doc.problem(where, f"{first} and {where[-1]} are the same "
+                                                   f"field, {name} (SB3's or RL Zoo's name "
+                                                   f"and knowfn's); give it once", key=True))
+                continue
+            values[name], origin[name], written[name] = new, where, str(where[-1])
     return values, origin, problems
 
 

@@ -140,6 +140,42 @@ def parse_kv(items: list[str], what: str) -> dict[str, Any]:
     return out
 
 
+def sb3_keywords(items: list[str], algo: str) -> dict[str, Any]:
+    """``--set`` for ``--algo sb3-dqn|maskable-ppo``: :func:`parse_kv`, then each value of a
+    keyword whose default in the SB3 constructor is a number or a bool read as one, with
+    knowfn's own grammar (``1_000``, ``.99``, ``32.0`` for an integer; ``none`` only where
+    the default is None), so a value SB3 would only trip over inside learn() is one line
+    here, naming the keyword."""
+    import inspect
+
+    from agents.overrides import parse_value
+    from knowfn.errors import KnowfnError
+
+    values = parse_kv(items, "--set")
+    from knowfn.integrations.dqn import TutoredDQN
+
+    model: type = TutoredDQN
+    if algo == "maskable-ppo":
+        from knowfn.integrations.ppo import TutoredMaskablePPO
+
+        model = TutoredMaskablePPO
+    params = {name: p.default for cls in reversed(model.__mro__)
+              if "__init__" in vars(cls)
+              for name, p in inspect.signature(vars(cls)["__init__"]).parameters.items()}
+    kinds = {bool: bool, int: int, float: float}
+    raw = dict(item.partition("=")[::2] for item in items)
+    for key, value in list(values.items()):
+        kind = kinds.get(type(params.get(key)))
+        if kind is None or type(value) is kind:
+            continue
+        try:
+            values[key] = parse_value(key, kind, str(raw[key]).strip())
+        except Exception as exc:  # noqa: BLE001 - agents' ConfigError: one line either way
+            raise KnowfnError(f"--set {key}={raw[key]}: {exc} (SB3's default is "
+                              f"{params[key]!r})") from None
+    return values
+
+
 def load_tutor(source: str, *, seed: int, text: str | None = None,
                copy: str | Path | None = None, allow_imports: bool = True) -> tuple[Any, Any]:
     """(tutor, RulesInfo) from a YAML file or a module of knowledge functions.
@@ -244,10 +280,12 @@ def _train_sb3(args: argparse.Namespace) -> int:
     make.__name__ = args.env  # the run folder records the env by this name
     try:
         sb3.train(args.out, make, algo=args.algo, rules=args.rules, seed=seed,
-                  steps=args.steps or 20_000, algo_kwargs=parse_kv(args.overrides, "--set"),
+                  steps=args.steps or 20_000, algo_kwargs=sb3_keywords(args.overrides, args.algo),
                   env_kwargs=env_kwargs, label=args.label, force=args.force,
                   log=lambda m: print(m, file=sys.stderr))
     except sb3.ModelError as exc:
+        if not exc.keywords:
+            raise KnowfnError(str(exc)) from None
         model = "MaskablePPO" if args.algo == "maskable-ppo" else "DQN"
         raise KnowfnError(f"--set: {exc}; with --algo {args.algo}, --set takes the keywords "
                           f"of SB3's {model} constructor (e.g. --set learning_rate=1e-3) and "

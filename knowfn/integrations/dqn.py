@@ -31,7 +31,7 @@ from gymnasium import spaces
 from stable_baselines3 import DQN
 from stable_baselines3.common.buffers import ReplayBuffer
 
-from knowfn.integrations.tau import TauSchedule, with_feedback
+from knowfn.integrations.tau import TauSchedule, after_load, with_feedback
 from knowfn.integrations.vecadvice import VecAdvice, check_fits
 from knowfn.integrations.wrappers import KEY
 from knowfn.protocol import TutorProtocol
@@ -142,6 +142,12 @@ class TutoredDQN(DQN):
         self.knowfn_vec: VecAdvice | None = None
         self.knowfn_followed: npt.NDArray[np.bool_] | None = None
         self.knowfn_q: tuple[Any, npt.NDArray[np.float32]] | None = None
+        if int(kwargs.get("n_steps", 1)) > 1 and "replay_buffer_class" not in kwargs:
+            # SB3 would warn and train on 1-step returns (its n-step buffer is not the masked
+            # one), while a plain DQN with the same keywords uses n steps: an unfair pair
+            raise ValueError(f"n_steps={kwargs['n_steps']}: TutoredDQN's masked replay buffer "
+                             f"has no n-step returns; train with n_steps=1, or use knowfn's "
+                             f"DQN (--algo dqn, --set n_step=...), whose replay has them")
         kwargs.setdefault("replay_buffer_class", MaskedReplayBuffer)
         super().__init__(policy, env, **kwargs)
         if tutor is not None and self.env is not None:
@@ -165,6 +171,12 @@ class TutoredDQN(DQN):
             # parameters, which the wrapper shares)
             masked = _MaskedTarget(self.policy.q_net_target, self.replay_buffer)
             self.q_net_target = masked  # type: ignore[assignment]
+
+    @classmethod
+    def load(cls, path: Any, env: Any = None, *args: Any, **kwargs: Any) -> Any:
+        """SB3's ``load``, then the ``tau_*`` keywords given here applied to the schedule and
+        a tutor given here checked against the env (:func:`knowfn.integrations.tau.after_load`)."""
+        return after_load(super().load(path, env, *args, **kwargs), kwargs)
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), *self._knowfn_excluded]

@@ -33,7 +33,7 @@ import torch as th
 from sb3_contrib import MaskablePPO
 from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
 
-from knowfn.integrations.tau import TauSchedule, with_feedback
+from knowfn.integrations.tau import TauSchedule, after_load, with_feedback
 from knowfn.integrations.vecadvice import VecAdvice, check_fits
 from knowfn.protocol import TutorProtocol
 
@@ -115,6 +115,12 @@ class TutoredMaskablePPO(MaskablePPO):
     @property
     def knowfn_followed(self) -> npt.NDArray[np.bool_] | None:
         return getattr(self.policy, "last_followed", None)
+
+    @classmethod
+    def load(cls, path: Any, env: Any = None, *args: Any, **kwargs: Any) -> Any:
+        """SB3's ``load``, then the ``tau_*`` keywords given here applied to the schedule and
+        a tutor given here checked against the env (:func:`knowfn.integrations.tau.after_load`)."""
+        return after_load(super().load(path, env, *args, **kwargs), kwargs)
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "tutor", "knowfn_vec"]

@@ -15,6 +15,7 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import platform
+import shutil
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -98,17 +99,23 @@ class RunRecords(BaseCallback):
 def make_model(algo: str, env: Any, tutor: TutorProtocol | None, seed: int,
                algo_kwargs: Mapping[str, Any]) -> Any:
     """The SB3 model of ``algo`` over ``env`` (tutored when ``tutor`` is given)."""
+    from stable_baselines3.common.preprocessing import is_image_space
+
     kw = {"seed": seed, "verbose": 0, **algo_kwargs}
+    # SB3's CNN for image observations (Breakout's frames), its MLP otherwise; policy=...
+    # (--set policy=MlpPolicy) chooses
+    policy = kw.pop("policy", None) or ("CnnPolicy" if is_image_space(
+        env.observation_space, check_channels=False) else "MlpPolicy")
     if algo == "sb3-dqn":
-        return (TutoredDQN("MlpPolicy", env, tutor=tutor, **kw) if tutor is not None
-                else DQN("MlpPolicy", env, **kw))
+        return (TutoredDQN(policy, env, tutor=tutor, **kw) if tutor is not None
+                else DQN(policy, env, **kw))
     if algo == "maskable-ppo":
         if tutor is None:
             raise ValueError("algo 'maskable-ppo' needs rules (its masks are the constrains); "
                              "use 'sb3-dqn' without rules for a plain baseline")
         from knowfn.integrations.ppo import TutoredMaskablePPO
 
-        return TutoredMaskablePPO("MlpPolicy", env, tutor=tutor, **kw)
+        return TutoredMaskablePPO(policy, env, tutor=tutor, **kw)
     raise ValueError(f"unknown algo {algo!r}; expected one of {', '.join(ALGOS)}")
 
 
@@ -125,18 +132,31 @@ def _tutor_from(rules: str | Path | None, tutor: TutorProtocol | None, seed: int
 
 class ModelError(ValueError):
     """The SB3 model could not be built from the keywords and env given (an unknown or
-    ill-typed keyword, a tutor that does not fit the env); raised before the run folder is
-    written, so a previous run there is untouched."""
+    ill-typed keyword, a tutor that does not fit the env), raised before the run folder is
+    written, or its training failed (a previous run there is put back). ``keywords``:
+    whether the keywords (``--set``) are the likely cause, else the env or the tutor."""
+
+    def __init__(self, message: str, *, keywords: bool = True) -> None:
+        super().__init__(message)
+        self.keywords = keywords
 
 
-def _build(algo: str, venv: Any, tutor: TutorProtocol | None, seed: int,
-           algo_kwargs: Mapping[str, Any]) -> Any:
-    """:func:`make_model`, its refusal as a :class:`ModelError` that names the keywords."""
+def _build(algo: str, make: Callable[[], gym.Env[Any, Any]], tutor: TutorProtocol | None,
+           seed: int, algo_kwargs: Mapping[str, Any]) -> Any:
+    """:func:`make_model` over a one-env ``DummyVecEnv`` of ``make``; any refusal (a keyword
+    SB3 or torch refuses, a tutor that does not fit the env) is a :class:`ModelError` that
+    names the keywords, before anything of a previous run is touched."""
+    try:
+        venv = DummyVecEnv([make])
+    except Exception as exc:  # (the env or ConstrainMask: one line, its message)
+        raise ModelError(f"{algo}: the env could not be set up ({exc})", keywords=False) \
+            from exc
     try:
         return make_model(algo, venv, tutor, seed, algo_kwargs)
-    except (TypeError, ValueError, AssertionError, KeyError) as exc:
+    except Exception as exc:  # (SB3's and torch's refusals are of every kind)
         raise ModelError(f"{algo}: the model could not be built with "
-                         f"{keywords_refused(algo_kwargs, exc)}") from exc
+                         f"{keywords_refused(algo_kwargs, exc)}",
+                         keywords=bool(algo_kwargs)) from exc
 
 
 def _refuse_existing(folder: runs.RunFolder, force: bool) -> None:
@@ -148,13 +168,45 @@ def _refuse_existing(folder: runs.RunFolder, force: bool) -> None:
     folder.refuse_strays(force)
 
 
-def _discard(folder: runs.RunFolder) -> None:
-    """``force``: drop the previous run (only once the new model has been built)."""
-    if folder.exists():
-        folder.discard_previous_run()
-        for name in (runs.METRICS_FILE, runs.TIMING_FILE):
-            if folder.file(name).is_file():
-                folder.file(name).unlink()
+PREVIOUS = ".knowfn-previous-run"
+"""Where ``force`` keeps the previous run's files while the new run trains: put back if the
+new one fails (a keyword SB3 only refuses once learning starts), deleted once it finished."""
+
+
+def _set_aside(folder: runs.RunFolder) -> Path | None:
+    """``force``: move the previous run's files aside (only once the new model was built)."""
+    if not folder.exists():
+        return None
+    aside = folder.path / PREVIOUS
+    if aside.exists():
+        shutil.rmtree(aside)
+    aside.mkdir()
+    for name in (*runs.OWNED, *_python_copy(folder)):
+        p = folder.file(name)
+        if p.is_file():
+            p.replace(aside / name)
+    return aside
+
+
+def _python_copy(folder: runs.RunFolder) -> list[str]:
+    try:
+        name = json.loads(folder.file(runs.RUN_FILE).read_text(encoding="utf-8")).get(
+            "rules_copy")
+    except (OSError, ValueError, AttributeError):
+        return []
+    return [name] if isinstance(name, str) and name.endswith(".py") and Path(name).name == name \
+        else []
+
+
+def _put_back(folder: runs.RunFolder, aside: Path) -> None:
+    """The new run failed: its files go, the previous run's come back."""
+    for name in runs.OWNED:
+        p = folder.file(name)
+        if p.is_file():
+            p.unlink()
+    for p in aside.iterdir():
+        p.replace(folder.path / p.name)
+    aside.rmdir()
 
 
 def train(run_dir: str | Path, env: str | Callable[[], gym.Env[Any, Any]], *,
@@ -190,21 +242,41 @@ def train(run_dir: str | Path, env: str | Callable[[], gym.Env[Any, Any]], *,
             e = gym.make(env, **dict(env_kwargs or {})) if isinstance(env, str) else env()
             return Monitor(ConstrainMask(e, tutor) if tutor is not None else e)
 
-        venv = DummyVecEnv([make])
-        model = _build(algo, venv, tutor, seed, dict(algo_kwargs or {}))
-        _discard(folder)
+        model = _build(algo, make, tutor, seed, dict(algo_kwargs or {}))
+        aside = _set_aside(folder)
         config = {"algo": algo, "total_steps": steps, "seed": seed, "log_interval": log_interval,
-                  **{k: v for k, v in (algo_kwargs or {}).items()
-                     if isinstance(v, (int, float, str, bool, type(None)))}}
+                  **{k: v for k, v in (algo_kwargs or {}).items() if _recordable(v)}}
         info = _run_info(env_name, env_kwargs, label, info_rules, tutor, config)
-        folder.write_text(runs.CONFIG_FILE, json.dumps(config, indent=2, sort_keys=True) + "\n")
-        if info_rules is not None:
-            folder.write_rules_copy(info_rules)
-        folder.write_info(info)
-        _learn(folder, model, tutor, steps, log_interval, info, log)
+        try:
+            folder.write_text(runs.CONFIG_FILE,
+                              json.dumps(config, indent=2, sort_keys=True) + "\n")
+            if info_rules is not None:
+                folder.write_rules_copy(info_rules)
+            folder.write_info(info)
+            _learn(folder, model, tutor, steps, log_interval, info, log)
+        except BaseException as exc:
+            if aside is not None:  # (the previous run is not lost to a failed --force)
+                _put_back(folder, aside)
+                log(f"the new run failed; {folder.path} holds the previous run again")
+            if isinstance(exc, Exception) and not isinstance(exc, runs.RunError):
+                raise ModelError(f"{algo}: training failed at its start or on the way "
+                                 f"({type(exc).__name__}: {exc})") from exc
+            raise
+        if aside is not None:
+            shutil.rmtree(aside)
         return model
     finally:
         folder.unlock()
+
+
+def _recordable(value: Any) -> bool:
+    """A keyword's value that config.json can hold as it is (JSON: numbers, strings, None,
+    and lists / mappings of them, e.g. policy_kwargs={"net_arch": [64, 64]})."""
+    try:
+        json.dumps(value, allow_nan=False)
+    except (TypeError, ValueError):
+        return False
+    return True
 
 
 def _run_info(env_name: str, env_kwargs: Mapping[str, Any] | None, label: str | None,

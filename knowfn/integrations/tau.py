@@ -57,6 +57,9 @@ def with_feedback(model: Any, tutor: TutorProtocol | None, callback: Any,
                          f"when building it (or to {type(model).__name__}.load(..., tutor=...))")
     if isinstance(callback, TutorFeedback) and callback.tutor is tutor:
         return callback, callback
+    mine = _feedback_in(callback, tutor)
+    if mine is not None:  # (inside a list or CallbackList: it sends the feedback, alone)
+        return (CallbackList(callback) if isinstance(callback, list) else callback), mine
     feedback = TutorFeedback(tutor, feedback_starts=feedback_starts)
     if callback is None:
         return feedback, feedback
@@ -65,3 +68,39 @@ def with_feedback(model: Any, tutor: TutorProtocol | None, callback: Any,
     elif not isinstance(callback, BaseCallback):
         callback = ConvertCallback(callback)
     return CallbackList([feedback, callback]), feedback
+
+
+def _feedback_in(callback: Any, tutor: TutorProtocol) -> TutorFeedback | None:
+    """The caller's own TutorFeedback for ``tutor`` inside a list or CallbackList (nested
+    too), or None."""
+    items = callback if isinstance(callback, list) else getattr(callback, "callbacks", None)
+    if not isinstance(items, list):
+        return None
+    for item in items:
+        if isinstance(item, TutorFeedback) and item.tutor is tutor:
+            return item
+        found = _feedback_in(item, tutor)
+        if found is not None:
+            return found
+    return None
+
+
+TAU_KEYWORDS = {"tau_start": "start", "tau_end": "end", "tau_fraction": "fraction",
+                "tau_decay_steps": "decay_steps"}
+
+
+def after_load(model: Any, kwargs: dict[str, Any]) -> Any:
+    """A loaded tutored model as the keywords given to ``load`` ask: SB3's ``load`` sets
+    them as plain attributes, so ``tau_start=0`` would leave the saved schedule in charge;
+    the schedule is rebuilt from them (the rest as saved), and a tutor given at load is
+    checked against the env, as the constructor checks it."""
+    from dataclasses import replace
+
+    from knowfn.integrations.vecadvice import check_fits
+
+    changes = {TAU_KEYWORDS[k]: v for k, v in kwargs.items() if k in TAU_KEYWORDS}
+    if changes:
+        model.tau_schedule = replace(model.tau_schedule, **changes)
+    if getattr(model, "tutor", None) is not None and model.env is not None:
+        check_fits(model.tutor, model.env, f"{type(model).__name__}.load")
+    return model

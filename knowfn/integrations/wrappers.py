@@ -65,6 +65,11 @@ def check_tutor_fits(tutor: Any, space: Any, names: tuple[str, ...] | None, who:
             f"{who}: the env's action space is {space}, the tutor has {n} actions "
             f"{list(tutor.actions)}; expected Discrete({n}) — rules choose among discrete "
             f"actions (discretise it, e.g. gymnasium.wrappers.DiscretizeAction)")
+    if int(space.start) != 0:  # (action i of the tutor would be the env's action i + start)
+        raise ValueError(
+            f"{who}: the env's action space is {space}, which starts at {int(space.start)}; "
+            f"the tutor's actions are indices from 0 — wrap the env so its actions start at 0 "
+            f"(e.g. a gymnasium.ActionWrapper that adds {int(space.start)})")
     problem = actions_problem(tutor.actions, int(space.n), names)
     if problem is not None:
         raise ValueError(f"{who}: {problem}")

@@ -245,3 +245,34 @@ def test_learn_and_evaluate_refuse_counts_that_are_not_counts() -> None:
         with pytest.raises(ConfigError, match=says):
             agent.evaluate(**kw)
     assert agent.learn(0).steps == 0
+
+
+def test_an_sb3_name_and_knowfns_in_one_file_are_refused_in_either_order(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    for text, line in (("learning_rate: 1e-3\nlr: 1e-4\n", 2),
+                       ("lr: 1e-4\nlearning_rate: 1e-3\n", 2),
+                       ("CartPole-v1:\n  policy_kwargs: \"dict(net_arch=[256, 256])\"\n"
+                        "  mlp_hidden: [64, 64]\n", 3)):
+        cfg = tmp_path / "c.yaml"
+        cfg.write_text(text)
+        assert main(["train", "--env", "CartPole-v1", "--no-tutor", "--config", str(cfg),
+                     "--steps", "100", "--out", str(tmp_path / "r")]) == 1
+        err = capsys.readouterr().err
+        assert f"c.yaml:{line}:" in err and "are the same field" in err, err
+    assert not (tmp_path / "r").exists()
+
+
+def test_preset_names_are_checked_and_set_preset_is_refused() -> None:
+    with pytest.raises(ConfigError, match=r"preset must be one of .*got 'papr' \(did you mean "
+                                          r"'paper'\?\)"):
+        DQNConfig.from_dict({"preset": "papr"})
+    with pytest.raises(ConfigError, match=r"--set preset=paper: a preset is chosen with "
+                                          r"--preset NAME"):
+        DQNConfig().with_overrides(["preset=paper"])
+    for bad in ("256,256", 256, None, [256.7, 64], [True, 2], ["64", "64"]):
+        with pytest.raises(ConfigError, match="mlp_hidden must be a tuple of integers"):
+            DQNConfig.from_dict({"mlp_hidden": bad})
+    assert DQNConfig.from_dict({"mlp_hidden": [64, 64]}).mlp_hidden == (64, 64)
+    with pytest.raises(ConfigError, match=r"^learning_rate and lr are the same field "
+                                          r"\(learning_rate is SB3's name for lr\)"):
+        DQNConfig.from_dict({"learning_rate": 1e-3, "lr": 1e-3})
