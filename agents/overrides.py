@@ -129,6 +129,9 @@ def parse_assignments(assignments: Sequence[str], hints: Mapping[str, Any],
     """``--set name=value`` strings → field values, each parsed by its field's type
     (``hints``); SB3's names read as knowfn's; one error names the field, what it expects
     (with an example) and what came."""
+    if isinstance(assignments, str):  # (its letters would be read as assignments)
+        raise ConfigError(f"overrides are a list of 'name=value' strings, got the string "
+                          f"{assignments!r}; write [{assignments!r}]")
     changes: dict[str, Any] = {}
     for text in assignments:
         name, sep, raw = text.partition("=")
@@ -235,6 +238,8 @@ def check_fields(c: Any) -> None:
     for name in positive:
         if getattr(c, name) <= 0:
             raise ConfigError(f"{name} must be > 0, got {getattr(c, name)!r}")
+    if c.total_steps > 10**12:  # (knowfn train --steps's bound: a typo, not a run)
+        raise ConfigError(f"total_steps must be at most 10**12, got {c.total_steps!r}")
     if not (isinstance(c.seed, int) and 0 <= c.seed <= SEED_MAX):
         raise ConfigError(f"seed is an integer from 0 to {SEED_MAX} (2**32 - 1: what "
                           f"Gymnasium's and NumPy's seeding take), got {c.seed!r}")

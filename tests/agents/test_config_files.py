@@ -276,3 +276,11 @@ def test_preset_names_are_checked_and_set_preset_is_refused() -> None:
     with pytest.raises(ConfigError, match=r"^learning_rate and lr are the same field "
                                           r"\(learning_rate is SB3's name for lr\)"):
         DQNConfig.from_dict({"learning_rate": 1e-3, "lr": 1e-3})
+
+
+def test_overrides_as_one_string_and_a_huge_total_steps_are_refused() -> None:
+    with pytest.raises(ConfigError, match=r"overrides are a list of 'name=value' strings, got "
+                                          r"the string 'lr=1e-3'"):
+        DQNConfig().with_overrides("lr=1e-3")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match=r"total_steps must be at most 10\*\*12"):
+        DQNConfig().with_overrides(["total_steps=1e30"])
