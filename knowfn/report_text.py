@@ -66,6 +66,9 @@ def _pm(v: Any, lo: Any, hi: Any) -> str:
     if lo is None or hi is None:
         return f"{v:+.3g}"
     half = (hi - lo) / 2
+    if half >= 10 and math.isfinite(half):  # one significant digit: +20±30, not +23±32
+        place = 10 ** math.floor(math.log10(half))
+        return f"{round(v / place) * place:+.0f}±{round(half / place) * place:.0f}"
     d = _decimals(half)
     return f"{v:+.{d}f}±{half:.{d}f}"
 
