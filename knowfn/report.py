@@ -113,7 +113,10 @@ class AccuracyReport:
         return [list(COLUMNS)] + [[_cell(k, r.get(k)) for k in COLUMNS] for r in self.rows]
 
     def _meta_line(self) -> str:
-        return ", ".join(f"{k}={v}" for k, v in self.meta.items() if not isinstance(v, dict))
+        """The run's counts as the terminal table shows them (one line, unwrapped)."""
+        from knowfn.report_text import meta_parts
+
+        return ", ".join(meta_parts(self.meta))
 
     def to_markdown(self) -> str:
         grid = [[c.replace("|", "\\|") for c in row] for row in self._grid()]  # (a|b: a cell)

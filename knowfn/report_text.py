@@ -267,14 +267,21 @@ def _constrain_findings(r: Row, taken: Mapping[str, Any] | None, need: Any,
     return out
 
 
-def _meta_lines(meta: Mapping[str, Any], width: int) -> list[str]:
+def meta_parts(meta: Mapping[str, Any]) -> list[str]:
+    """The run's counts, ``name=value`` each, as every text format shows them (the table and
+    markdown alike): the usual counts first, None left out, the actions as a list."""
     keys = ("advised", "no_advice", "all_forbidden", "feedback", "evidence_steps",
             "dropped_q", "handover_feedback")
     parts = [f"{k}={meta[k]}" for k in keys if meta.get(k) is not None]
     parts += [f"{k}={v}" for k, v in meta.items() if k not in keys and k != "informed_min"
-              and not isinstance(v, Mapping | list)]
+              and v is not None and not isinstance(v, Mapping | list)]
     if isinstance(meta.get("actions"), list):
         parts.append("actions=" + ",".join(map(str, meta["actions"])))
+    return parts
+
+
+def _meta_lines(meta: Mapping[str, Any], width: int) -> list[str]:
+    parts = meta_parts(meta)
     return textwrap.wrap(", ".join(parts), width) if parts else []
 
 

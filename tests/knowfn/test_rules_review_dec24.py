@@ -365,3 +365,13 @@ def test_a_wide_interval_shows_one_significant_digit() -> None:
     assert (_pm(23, -9, 55), _pm(-344, -522, -166)) == ("+20±30", "-300±200")
     assert (_pm(12, 8, 16), _pm(0.012, 0.008, 0.016), _pm(95, 90, 100)) == (
         "+12±4", "+0.012±0.004", "+95±5")
+
+
+def test_markdown_shows_the_runs_counts_as_the_table_does() -> None:
+    g = knowfn.guide(name="g", actions=["L", "R", "N"])(lambda obs: "L")
+    tutor = knowfn.Tutor([g])
+    tutor.advise([0.0])
+    report = tutor.report()
+    last = report.to_markdown().strip().splitlines()[-1]
+    assert "handover_feedback=None" not in last and "informed_min" not in last
+    assert last.endswith("actions=L,R,N") and "actions=L,R,N" in report.to_table()
