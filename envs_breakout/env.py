@@ -193,6 +193,9 @@ def make_env(preset: Preset = "paper", seed: int | None = None, *,
     ``sticky_actions`` is ALE's repeat-action probability (0 unless given). ``options`` go
     to :class:`BreakoutEnv` (``size``, ``stack``, ``noop_max``, ``max_episode_steps``).
     """
+    if seed is not None and not (_whole(seed) and 0 <= seed < 2**32):
+        raise ValueError(f"seed must be an integer from 0 to 2**32 - 1 (or None), got "
+                         f"{seed!r} ({type(seed).__name__})")
     env = BreakoutEnv(preset, sticky_actions=sticky_actions, **options)
     if seed is not None:
         env.reset(seed=int(seed))

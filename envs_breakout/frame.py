@@ -87,11 +87,12 @@ class Frame:
 
 
 def _check(rgb: object) -> npt.NDArray[np.uint8]:
-    if not isinstance(rgb, np.ndarray) or rgb.shape != FRAME_SHAPE:
+    if not isinstance(rgb, np.ndarray) or rgb.shape != FRAME_SHAPE or rgb.dtype != np.uint8:
         shape = getattr(rgb, "shape", None)
         raise ValueError(
             f"parse_frame expects a raw ALE Breakout frame, a uint8 array of shape {FRAME_SHAPE}, "
-            f"got {type(rgb).__name__} with shape {shape}; pass info['rgb'] from "
+            f"got {type(rgb).__name__} with shape {shape} ({getattr(rgb, 'dtype', '')}); pass "
+            f"info['rgb'] from "
             f"envs_breakout.make_env (the agent's observation is the downscaled grey stack)"
         )
     return rgb

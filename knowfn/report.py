@@ -381,6 +381,18 @@ def _mismatch(report: AccuracyReport, ablation: Mapping[str, Any],
     if isinstance(env, str) and isinstance(played, str) and played != env:
         return (f"it was played on {played}, this run trained on {env} (knowfn play "
                 f"--env {env} --ablate --save {run_dir}/ measures this run's rules)")
+    try:
+        own = RunFolder(run_dir).info().get("rules_sha256")
+    except RunError:
+        own = None
+    measured = ablation.get("rules_sha256")
+    if isinstance(measured, str) and isinstance(own, str) and measured != own:
+        return ("it measured other rules than this run trained with (their sha256 differ); "
+                f"knowfn play --rules <the run's rule file> --ablate --save {run_dir}/ "
+                f"measures this run's")
+    if isinstance(ablation.get("only"), list):
+        return (f"it measured a subset of the rules (--only {','.join(map(str, ablation['only']))})"
+                f"; an effect within a subset is not its effect within the run's rules")
     names = {r["name"] for r in report.rows if r.get("kind") != FEATURE}
     theirs = [r.get("name") for r in ablation["rules"] if isinstance(r, Mapping)]
     if theirs and not names & set(theirs):

@@ -153,8 +153,13 @@ def _env_name(env: Any) -> str:
     return str(getattr(spec, "id", None) or type(getattr(env, "unwrapped", env)).__name__)
 
 
+def _count(x: Any) -> bool:
+    """A whole number (numpy's too), not a bool (True episodes would be written as true)."""
+    return isinstance(x, Integral) and not isinstance(x, bool)
+
+
 def _check_games(episodes: int, seeds: tuple[int, ...], max_steps: int) -> None:
-    if not isinstance(episodes, int) or not 1 <= episodes < EPISODE_STRIDE:
+    if not _count(episodes) or not 1 <= episodes < EPISODE_STRIDE:
         raise KnowfnError(f"episodes must be an integer from 1 to {EPISODE_STRIDE - 1}, got "
                           f"{episodes!r}")
     if not seeds or any(not isinstance(s, Integral) or isinstance(s, bool) or s < 0
@@ -166,7 +171,7 @@ def _check_games(episodes: int, seeds: tuple[int, ...], max_steps: int) -> None:
                           f"{list(seeds)}")
     if episodes * len(seeds) < 2:
         raise KnowfnError("an interval needs at least 2 games: play more episodes or seeds")
-    if not isinstance(max_steps, int) or max_steps < 1:
+    if not _count(max_steps) or max_steps < 1:
         raise KnowfnError(f"max_steps must be an integer >= 1, got {max_steps!r}")
 
 
@@ -195,6 +200,7 @@ def ablate(functions: Sequence[KnowledgeFunction], make_env: Callable[[], Any], 
         raise KnowfnError("ablate needs at least one rule")
     seeds = tuple(int(s) if isinstance(s, Integral) else s for s in seeds)
     _check_games(episodes, seeds, max_steps)
+    episodes, max_steps = int(episodes), int(max_steps)  # (numpy's: plain ints for the JSON)
     check_fallback(fallback)
     if method not in ("auto", LEAVE_ONE_OUT, SHAPLEY):
         raise KnowfnError(f"method must be 'auto', {LEAVE_ONE_OUT!r} or {SHAPLEY!r}, got "

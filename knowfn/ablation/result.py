@@ -36,6 +36,8 @@ def _num(x: float, half: float, sign: str = "") -> str:
     if half <= 0 or not math.isfinite(half):
         return f"{x:{sign}.6g}" if x != int(x) else f"{x:{sign}.0f}"
     decimals = max(0, min(3, -math.floor(math.log10(half))))
+    if round(x, decimals) == 0:  # (-0.2 at 0 decimals is 0, not "-0")
+        x, sign = 0.0, ""
     return f"{x:{sign}.{decimals}f}"
 
 
@@ -54,16 +56,27 @@ class Ablation:
     env: str
     sticky: float | None
     """The sticky-action probability the env was built with, when the caller said."""
+    rules_sha256: str | None = None
+    """The sha256 of the rule source the rules came from (``knowfn play``/``train`` record
+    it): ``knowfn report`` shows the effects only for a run trained on those rules."""
+    only: tuple[str, ...] | None = None
+    """``--only``: the subset of the rules that was played (None: all of them). An effect
+    within a subset is not its effect within the whole set."""
 
     # -- JSON ----------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         """The ``ablation.json`` document: ``kind`` (``knowfn-ablation``), ``version`` (1),
         ``method``, ``env``, ``episodes``, ``seeds``, ``sticky`` (float or null),
         ``baseline`` {mean, lo, hi} and ``rules`` [{name, kind, effect, lo, hi, n}]."""
-        return {"kind": "knowfn-ablation", "version": 1, "method": self.method,
-                "env": self.env, "episodes": self.episodes, "seeds": list(self.seeds),
-                "sticky": self.sticky, "baseline": self.baseline._asdict(),
-                "rules": [r._asdict() for r in self.rows]}
+        doc = {"kind": "knowfn-ablation", "version": 1, "method": self.method,
+               "env": self.env, "episodes": self.episodes, "seeds": list(self.seeds),
+               "sticky": self.sticky, "baseline": self.baseline._asdict(),
+               "rules": [r._asdict() for r in self.rows]}
+        if self.rules_sha256 is not None:
+            doc["rules_sha256"] = self.rules_sha256
+        if self.only is not None:
+            doc["only"] = list(self.only)
+        return doc
 
     def to_json(self) -> str:
         import json
@@ -75,12 +88,37 @@ class Ablation:
         from knowfn.runs.atomic import atomic_write
 
         file = save_target(path)
+        foreign = self._not_for_run(file.parent)
+        if foreign is not None:
+            raise KnowfnError(f"{file}: {foreign}; it was not written (the run's ablation.json "
+                              f"is kept): save it elsewhere, or ablate the run's own rules")
         if file.is_char_device():  # (/dev/null, /dev/stdout: written to, never replaced)
             with open(file, "w", encoding="utf-8") as stream:
                 stream.write(self.to_json() + "\n")
             return file
         atomic_write(file, self.to_json() + "\n")
         return file
+
+    def _not_for_run(self, folder: Path) -> str | None:
+        """Why this ablation is not of the run in ``folder`` (another env, other rules), or
+        None (no run there, or one it fits)."""
+        import json
+
+        from knowfn.runs import RUN_FILE
+
+        try:
+            info = json.loads((folder / RUN_FILE).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return None
+        if not isinstance(info, dict):
+            return None
+        if isinstance(info.get("env"), str) and info["env"] != self.env:
+            return f"it was played on {self.env}, the run in {folder} on {info['env']}"
+        theirs = info.get("rules_sha256")
+        if self.rules_sha256 and isinstance(theirs, str) and theirs != self.rules_sha256:
+            return (f"it measured other rules than the run in {folder} trained with (their "
+                    f"sha256 differ)")
+        return None
 
     @classmethod
     def load(cls, path: str | Path) -> Ablation:
@@ -172,7 +210,20 @@ def save_target(path: str | Path) -> Path:
         raise KnowfnError(f"{file}: {file.name} is a run folder's own file, and the ablation "
                           f"would replace it; give the run folder (--save {file.parent}/: "
                           f"its {ABLATION_FILE}, which knowfn report reads) or another name")
+    if file.is_file() and file.stat().st_size and not _is_ablation(file):
+        raise KnowfnError(f"{file}: the file exists and is not a knowfn ablation (a rule "
+                          f"file?); it was left as it is: give a new file name or a folder")
     return file
+
+
+def _is_ablation(file: Path) -> bool:
+    import json
+
+    try:
+        doc = json.loads(file.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return False
+    return isinstance(doc, dict) and doc.get("kind") == "knowfn-ablation"
 
 
 def _why(exc: BaseException) -> str:
@@ -222,7 +273,14 @@ def _from_dict(doc: Any, file: Path) -> Ablation:
                       f"n}}")
         rows.append(RuleEffect(r["name"], r["kind"], float(r["effect"]), float(r["lo"]),
                                float(r["hi"]), int(r["n"])))
+    sha, only = doc.get("rules_sha256"), doc.get("only")
+    if sha is not None and not isinstance(sha, str):
+        raise bad(f"rules_sha256 must be a string, got {sha!r}")
+    if only is not None and not (isinstance(only, list) and all(isinstance(o, str)
+                                                               for o in only)):
+        raise bad(f"only must be a list of rule names, got {only!r}")
     return Ablation(Interval(*(float(base[k]) for k in Interval._fields)), tuple(rows),
                     doc["method"], episodes, tuple(seeds), doc["env"],
-                    None if sticky is None else float(sticky))
+                    None if sticky is None else float(sticky), sha,
+                    None if only is None else tuple(only))
 

@@ -79,7 +79,8 @@ def ablation_sticky(name: str, kwargs: dict[str, Any]) -> tuple[dict[str, Any], 
         return kwargs, None
     if key in kwargs:
         return kwargs, float(kwargs[key])
-    if name.lower() == "breakout":
+    if name.lower() == "breakout" and kwargs.get("preset", "paper") == "paper":
+        # (the standard preset's noop starts already make its games differ)
         return {**kwargs, key: ABLATE_BREAKOUT_STICKY}, ABLATE_BREAKOUT_STICKY
     return kwargs, None
 

@@ -186,6 +186,13 @@ def _ablate(args: argparse.Namespace, functions: list[Any], actions: tuple[str, 
                     fallback=args.fallback, shapley_samples=args.shapley, env_name=args.env,
                     sticky=sticky, progress=lambda line: print(f"ablate: {line}",
                                                                file=sys.stderr, flush=True))
+    import dataclasses
+
+    from knowfn.sources import load_knowledge
+
+    result = dataclasses.replace(result, rules_sha256=load_knowledge(args.rules).sha256,
+                                 only=None if args.only is None else tuple(
+                                     w.strip() for w in args.only.split(",") if w.strip()))
     text = result.to_json() if args.format == "json" else str(result)
     print(_args.escape_controls(text))
     if args.save is not None:
@@ -223,7 +230,8 @@ def run(args: argparse.Namespace) -> int:
     except BaseException:
         env.close()
         raise
-    if args.env.lower() == "breakout" and not args.sticky and args.fallback == "noop":
+    if (args.env.lower() == "breakout" and not args.sticky and args.fallback == "noop"
+            and (args.preset or "paper") == "paper"):  # (standard: noop starts differ)
         print("note: the paper's Breakout is deterministic: games (and --seed) differ only "
               "where the tutor breaks a tie, often nowhere; --sticky 0.25 (or --fallback "
               "random) makes games differ", file=sys.stderr)

@@ -89,10 +89,26 @@ def _ablate(args: argparse.Namespace, tutor: Any, env_kwargs: dict[str, Any]) ->
         raise KnowfnError("--ablate measures the rules' effects: give --rules (not --no-tutor)")
     k = load_knowledge(args.rules)  # the source itself: a rule set brings its features
     kwargs, sticky = ablation_sticky(args.env, dict(env_kwargs))  # breakout: else one game
-    return ablate(k.rules if k.rules is not None else list(k.functions),
-                  lambda: knowfn.envs.make(args.env, **kwargs), actions=tutor.actions,
-                  features=k.features, episodes=args.ablate, env_name=args.env,
-                  sticky=sticky, progress=lambda m: print(f"ablate: {m}", file=sys.stderr))
+    import dataclasses
+
+    result = ablate(k.rules if k.rules is not None else list(k.functions),
+                    lambda: knowfn.envs.make(args.env, **kwargs), actions=tutor.actions,
+                    features=k.features, episodes=args.ablate, env_name=args.env,
+                    sticky=sticky, progress=lambda m: print(f"ablate: {m}", file=sys.stderr))
+    return dataclasses.replace(result, rules_sha256=k.sha256)
+
+
+def _keep_ablation(ablation: Any, out: Path) -> None:
+    """Training did not finish (refused, failed, interrupted): the ablation, computed before
+    it, is written beside the run folder (not into it: the folder may hold another run)."""
+    keep = out.parent / f"{out.name}-ablation.json"
+    try:
+        written = ablation.save(keep)
+    except Exception as exc:  # noqa: BLE001 - the training's error is the one to report
+        print(f"rule effects (before training) could not be kept: {exc}", file=sys.stderr)
+        return
+    print(f"rule effects (before training) kept in {written} (training did not finish); "
+          f"knowfn report reads them from a run folder's ablation.json", file=sys.stderr)
 
 
 def _count(text: str) -> int:
@@ -368,7 +384,12 @@ def _run(args: argparse.Namespace) -> int:
             progress=not args.no_progress and sys.stderr.isatty(),
             tensorboard=args.tensorboard, log=lambda m: print(m, file=sys.stderr))
         ablation = _ablate(args, tutor, env_kwargs) if args.ablate else None
-        agent, result = train_with(args.out, spec)
+        try:
+            agent, result = train_with(args.out, spec)
+        except BaseException:
+            if ablation is not None:  # (minutes of play: not lost to a refused or cut run)
+                _keep_ablation(ablation, out)
+            raise
     except AgentError as exc:
         raise KnowfnError(str(exc)) from None
     if ablation is not None:
