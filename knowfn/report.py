@@ -370,21 +370,19 @@ def load_effects(report: AccuracyReport, run_dir: str | Path) -> tuple[AccuracyR
 
 def _mismatch(report: AccuracyReport, ablation: Mapping[str, Any],
               run_dir: str | Path) -> str | None:
-    """Why an ablation.json is not this run's (another env, none of its rules), or None."""
+    """Why an ablation.json is not this run's (another env, other rules, a subset of them,
+    none of its rules), or None."""
     from knowfn.runs.folder import RunError, RunFolder
 
     try:
-        env = RunFolder(run_dir).info().get("env")
+        info = RunFolder(run_dir).info()
     except RunError:
-        env = None
+        info = {}
+    env, own = info.get("env"), info.get("rules_sha256")
     played = ablation.get("env")
     if isinstance(env, str) and isinstance(played, str) and played != env:
         return (f"it was played on {played}, this run trained on {env} (knowfn play "
                 f"--env {env} --ablate --save {run_dir}/ measures this run's rules)")
-    try:
-        own = RunFolder(run_dir).info().get("rules_sha256")
-    except RunError:
-        own = None
     measured = ablation.get("rules_sha256")
     if isinstance(measured, str) and isinstance(own, str) and measured != own:
         return ("it measured other rules than this run trained with (their sha256 differ); "
