@@ -181,21 +181,11 @@ def _set_aside(folder: runs.RunFolder) -> Path | None:
     if aside.exists():
         shutil.rmtree(aside)
     aside.mkdir()
-    for name in (*runs.OWNED, *_python_copy(folder)):
+    for name in (*runs.OWNED, *folder.python_rules_copy()):
         p = folder.file(name)
         if p.is_file():
             p.replace(aside / name)
     return aside
-
-
-def _python_copy(folder: runs.RunFolder) -> list[str]:
-    try:
-        name = json.loads(folder.file(runs.RUN_FILE).read_text(encoding="utf-8")).get(
-            "rules_copy")
-    except (OSError, ValueError, AttributeError):
-        return []
-    return [name] if isinstance(name, str) and name.endswith(".py") and Path(name).name == name \
-        else []
 
 
 def _put_back(folder: runs.RunFolder, aside: Path) -> None:

@@ -451,13 +451,12 @@ class RunFolder:
     def discard_previous_run(self) -> None:
         """``--force``: drop the previous run's checkpoint, report and eval (after
         :meth:`preflight`); run.json, config.json and the metrics are overwritten in place."""
-        for name in (*DISCARDED, *self._python_rules_copy()):
+        for name in (*DISCARDED, *self.python_rules_copy()):
             for p in (self.file(name), self.file(name + TMP_SUFFIX)):
                 if p.is_file():
                     p.unlink()
 
-
-    def _python_rules_copy(self) -> list[str]:
+    def python_rules_copy(self) -> list[str]:
         """The previous run's copy of its Python rules, as its run.json names it (only that
         file: other ``.py`` files in the folder are the user's)."""
         try:
