@@ -60,17 +60,26 @@ def make(name: str, *, seed: int | None = None, **kwargs: Any) -> Any:
     return env
 
 
+def csv_trace(name: str) -> tuple[str, str] | None:
+    """``(base, path)`` of an env named ``autoscale:PATH.csv`` (a CSV trace, the suffix in
+    any case), or None for any other env name."""
+    base, sep, arg = name.partition(":")
+    if sep and base.lower() == "autoscale" and arg.lower().endswith(".csv"):
+        return base, arg
+    return None
+
+
 def with_absolute_trace(name: str) -> str:
     """``autoscale:REL.csv`` with the trace's absolute path (any other env name as it is): a
     run records its env by name, and ``knowfn eval`` or ``scorecard`` started from another
     folder must find the same file."""
     from pathlib import Path
 
-    base, sep, arg = name.partition(":")
-    if not (sep and base.lower() == "autoscale" and arg.lower().endswith(".csv")):
+    trace = csv_trace(name)
+    if trace is None:
         return name
-    path = Path(arg).expanduser()
-    return name if path.is_absolute() else f"{base}:{path.resolve()}"
+    path = Path(trace[1]).expanduser()
+    return name if path.is_absolute() else f"{trace[0]}:{path.resolve()}"
 
 
 def file_sha256(name: str) -> str | None:
@@ -80,11 +89,11 @@ def file_sha256(name: str) -> str | None:
     import hashlib
     from pathlib import Path
 
-    base, sep, arg = name.partition(":")
-    if not (sep and base.lower() == "autoscale" and arg.lower().endswith(".csv")):
+    trace = csv_trace(name)
+    if trace is None:
         return None
     try:
-        return hashlib.sha256(Path(arg).read_bytes()).hexdigest()
+        return hashlib.sha256(Path(trace[1]).read_bytes()).hexdigest()
     except OSError:
         return None  # (building the env says what is wrong with the path)
 
