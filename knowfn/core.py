@@ -230,27 +230,18 @@ class KnowledgeFunction:
                     f"{self.kind!r}") from None
         if not callable(self.fn):
             raise DefinitionError(f"{what}: fn must be callable, got {self.fn!r}")
-        for field_name, label in (("actions", "action names"), ("params", "parameter names"),
-                                  ("tags", "tags")):
-            value = getattr(self, field_name)
-            if value is None and field_name == "actions":
-                continue
-            unordered = unordered_actions(value, f"{what}: {field_name}") \
-                if field_name == "actions" else None
-            if unordered:
-                raise DefinitionError(unordered)
-            names = _strings(value, field_name, label, what)
-            if field_name == "params" and not all(n.isidentifier() for n in names):
-                raise DefinitionError(f"{what}: params must be identifiers (the names the "
-                                      f"function reads), got {list(names)!r}")
-            object.__setattr__(self, field_name, names)
-        if not isinstance(self.features, tuple) or not all(
-                isinstance(f, Feature) for f in self.features):
-            features = tuple(self.features) if isinstance(self.features, (list, tuple)) else None
-            if features is None or not all(isinstance(f, Feature) for f in features):
-                raise DefinitionError(f"{what}: features must be knowfn.Feature objects, got "
-                                      f"{self.features!r}")
-            object.__setattr__(self, "features", features)
+        object.__setattr__(self, "actions", _check_actions(self.actions, what))
+        params = _strings(self.params, "params", "parameter names", what)
+        if not all(n.isidentifier() for n in params):
+            raise DefinitionError(f"{what}: params must be identifiers (the names the "
+                                  f"function reads), got {list(params)!r}")
+        object.__setattr__(self, "params", params)
+        object.__setattr__(self, "tags", _strings(self.tags, "tags", "tags", what))
+        features = tuple(self.features) if isinstance(self.features, (list, tuple)) else None
+        if features is None or not all(isinstance(f, Feature) for f in features):
+            raise DefinitionError(f"{what}: features must be knowfn.Feature objects, got "
+                                  f"{self.features!r}")
+        object.__setattr__(self, "features", features)
 
     def __call__(self, *args: Any, **kwargs: Any) -> Any:
         return self.fn(*args, **kwargs)
