@@ -55,10 +55,8 @@ def with_feedback(model: Any, tutor: TutorProtocol | None, callback: Any,
     if tutor is None:
         raise ValueError(f"{type(model).__name__} has no tutor: pass tutor=knowfn.Tutor(...) "
                          f"when building it (or to {type(model).__name__}.load(..., tutor=...))")
-    if isinstance(callback, TutorFeedback) and callback.tutor is tutor:
-        return callback, callback
     mine = _feedback_in(callback, tutor)
-    if mine is not None:  # (inside a list or CallbackList: it sends the feedback, alone)
+    if mine is not None:  # (alone, or inside a list or CallbackList: it sends the feedback)
         return (CallbackList(callback) if isinstance(callback, list) else callback), mine
     feedback = TutorFeedback(tutor, feedback_starts=feedback_starts)
     if callback is None:
@@ -71,14 +69,14 @@ def with_feedback(model: Any, tutor: TutorProtocol | None, callback: Any,
 
 
 def _feedback_in(callback: Any, tutor: TutorProtocol) -> TutorFeedback | None:
-    """The caller's own TutorFeedback for ``tutor`` inside a list or CallbackList (nested
-    too), or None."""
+    """The caller's own TutorFeedback for ``tutor``: ``callback`` itself, or one inside a
+    list or CallbackList (nested too); None if there is none."""
+    if isinstance(callback, TutorFeedback) and callback.tutor is tutor:
+        return callback
     items = callback if isinstance(callback, list) else getattr(callback, "callbacks", None)
     if not isinstance(items, list):
         return None
     for item in items:
-        if isinstance(item, TutorFeedback) and item.tutor is tutor:
-            return item
         found = _feedback_in(item, tutor)
         if found is not None:
             return found
