@@ -93,12 +93,8 @@ class Missing(TypeError):
     """A value the expression reads is missing in this state: a feature that is None, or an
     element of obs that is NaN. Generated rule code tells it apart from the expression
     itself raising (:class:`knowfn.errors.ConditionRaised`): the first is a fact of the state,
-    the second usually a mistake in the rule, which the report and a warning show. A
-    ``TypeError``, so inline features (which are None where undefined) treat both alike."""
-
-
-def _none(name: str) -> Any:
-    raise Missing(f"feature {name!r} is None")
+    the second usually a mistake in the rule, which the report and a warning show (an inline
+    feature is None where a value is missing, and faults where it raises)."""
 
 
 def _nan(read: str) -> Any:
@@ -117,9 +113,6 @@ def _sqrt(x: Any) -> float:
     return math.sqrt(x)
 
 
-_NUMPY_SCALAR = np.generic
-
-
 def _num(x: Any) -> Any:
     """A numpy scalar as the Python number it holds; anything else as it is.
 
@@ -129,7 +122,7 @@ def _num(x: Any) -> Any:
     undefined state, int64 overflows silently. Every value an expression reads (an element
     of ``obs``, a feature) goes through here; Python functions still get the values as they
     are."""
-    return x.item() if isinstance(x, _NUMPY_SCALAR) else x
+    return x.item() if isinstance(x, np.generic) else x
 
 
 def nan_guarded(read: str) -> str:
@@ -165,7 +158,7 @@ def feature_read(name: str) -> str:
 HELPERS: dict[str, Callable[..., Any]] = {
     "abs": abs, "min": min, "max": max, "round": round, "sqrt": _sqrt, "clip": _clip,
     "div": _div, "floordiv": _floordiv, "mod": _mod, "mul": _mul, "add": _add, "pow": _pow,
-    "none": _none, "nan": _nan, "num": _num, "read": _read,
+    "nan": _nan, "num": _num, "read": _read,
 }
 
 HELPER_OPS: dict[type[ast.operator], str] = {
