@@ -287,8 +287,7 @@ class _Checker:
             if isinstance(node.ops[j], (ast.Is, ast.IsNot)):
                 return True
             return isinstance(node.ops[j], (ast.Eq, ast.NotEq)) and any(
-                isinstance(x, ast.Constant) and x.value is None
-                for x in (operands[j], operands[j + 1]))
+                sense.is_none(x) for x in (operands[j], operands[j + 1]))
 
         for i, x in enumerate(operands):
             near = [j for j in (i - 1, i) if 0 <= j < len(node.ops)]
@@ -306,7 +305,7 @@ class _Checker:
                                                f"'{_CMPOPS[t]}' with None"))
             if t in (ast.Is, ast.IsNot):
                 left = operands[i]
-                nones = [isinstance(x, ast.Constant) and x.value is None for x in (left, right)]
+                nones = [sense.is_none(x) for x in (left, right)]
                 literal = [isinstance(x, ast.Constant) for x in (left, right)]
                 if not any(nones) or (literal[0] and literal[1] and not all(nones)):
                     raise self.fail(node, "'is' / 'is not' only compare with None; use '==' "
