@@ -166,10 +166,9 @@ def sb3_keywords(items: list[str], algo: str) -> dict[str, Any]:
 
     from agents.overrides import parse_value
     from knowfn.errors import KnowfnError
-
-    values = parse_kv(items, "--set")
     from knowfn.integrations.dqn import TutoredDQN
 
+    values = parse_kv(items, "--set")
     model: type = TutoredDQN
     if algo == "maskable-ppo":
         from knowfn.integrations.ppo import TutoredMaskablePPO

@@ -217,9 +217,8 @@ def conflict(job: Job) -> str | None:
         return (f"{job.key}: {job.folder} holds a finished run of {done:,} steps, and the "
                 f"sweep asks for {job.steps:,}; its numbers would mix the two lengths. Use "
                 f"another out: folder (or --out), or delete the run to train it again")
-    recorded = _recorded_identity(job)
-    if recorded is not None and recorded != identity(job):
-        mine = identity(job)
+    recorded, mine = _recorded_identity(job), identity(job)
+    if recorded is not None and recorded != mine:
         diff = sorted(k for k in {*recorded, *mine} if recorded.get(k) != mine.get(k))
         return (f"{job.key}: {job.folder} holds a finished run made with other settings "
                 f"({', '.join(diff)} differ from the sweep file's); use another out: folder "
