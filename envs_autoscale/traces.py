@@ -300,7 +300,7 @@ def read_csv(path: str | Path, *, scale: float = 1.0, dt: float = DT,
     # last row spans what the row before it did (one interval for a one-row file).
     last = stamps[-1] - stamps[-2] if len(stamps) > 1 else dt
     span = stamps[-1] + last - stamps[0]
-    intervals = max(1, math.ceil(span / dt - 1e-9))
+    intervals = math.ceil(span / dt - 1e-9)
     if intervals > MAX_INTERVALS:
         ms = (" (if they are milliseconds, divide them by 1000)"
               if numeric and span / 1000 // dt < MAX_INTERVALS else "")
