@@ -102,15 +102,11 @@ class Ablation:
     def _not_for_run(self, folder: Path) -> str | None:
         """Why this ablation is not of the run in ``folder`` (another env, other rules), or
         None (no run there, or one it fits)."""
-        import json
-
-        from knowfn.runs import RUN_FILE
+        from knowfn.runs import RunError, RunFolder
 
         try:
-            info = json.loads((folder / RUN_FILE).read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            return None
-        if not isinstance(info, dict):
+            info = RunFolder(folder).info()
+        except RunError:  # (no run there, or a damaged run.json: nothing to keep apart)
             return None
         if isinstance(info.get("env"), str) and info["env"] != self.env:
             return f"it was played on {self.env}, the run in {folder} on {info['env']}"
