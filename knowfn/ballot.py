@@ -49,15 +49,20 @@ def vote_weights(w: list[float]) -> list[float]:
 
 
 def compute_features(steps: Sequence[tuple[str, Call]], values: list[Any],
-                     on_fault: Callable[[str, BaseException], None]) -> list[int]:
-    """Fill ``values[2:]`` with the features, in plan order; one status per feature.
+                     on_fault: Callable[[str, BaseException], None],
+                     reads: Sequence[tuple[int, ...]] = ()) -> tuple[list[int], set[int]]:
+    """Fill ``values[2:]`` with the features, in plan order; one status per feature, and the
+    slots that a fault left without a value.
 
     A feature that raises :class:`Undefined` or returns None is undefined; any other
-    exception is its fault (``on_fault`` warns or raises) and leaves its slot None.
+    exception is its fault (``on_fault`` warns or raises) and leaves its slot None. A feature
+    that reads a faulted slot (``reads[i]``: the slots step ``i`` reads) is not computed: its
+    slot is None and faulted too (undefined in its own status; the fault is counted once, at
+    its origin), so that None there never reads as a fact of the state ("no ball").
     """
     fstatus: list[int] = []
     slot = 2
-    for name, call in steps:
+    for name, call in steps:  # (the hot path: _compute inlined)
         try:
             value = call(values)
             if isinstance(value, np.ndarray):
@@ -71,8 +76,63 @@ def compute_features(steps: Sequence[tuple[str, Call]], values: list[Any],
         except BaseException as exc:  # noqa: BLE001 - user code: counted, never fatal
             fstatus.append(FAULT)
             on_fault(name, exc)
+            # (rare) the rest of the plan minds what this fault reaches
+            return fstatus, _after_fault(steps, values, on_fault, reads, slot - 2, fstatus)
         slot += 1
-    return fstatus
+    return fstatus, _NO_FAULTS
+
+
+_NO_FAULTS: set[int] = set()  # (never written to: compute_features' answer without a fault)
+
+
+def _compute(name: str, call: Call, values: list[Any], slot: int,
+             on_fault: Callable[[str, BaseException], None]) -> int:
+    """One feature into ``values[slot]``: its status (0, UNDEFINED or FAULT)."""
+    try:
+        value = call(values)
+        if isinstance(value, np.ndarray):
+            value = readonly_array(value)
+        values[slot] = value
+        return UNDEFINED if value is None else 0
+    except Undefined:
+        return UNDEFINED
+    except PASS_THROUGH:
+        raise
+    except BaseException as exc:  # noqa: BLE001 - user code: counted, never fatal
+        on_fault(name, exc)
+        return FAULT
+
+
+def _after_fault(steps: Sequence[tuple[str, Call]], values: list[Any],
+                 on_fault: Callable[[str, BaseException], None],
+                 reads: Sequence[tuple[int, ...]], first: int, fstatus: list[int]) -> set[int]:
+    """compute_features after step ``first`` faulted: the steps that read a faulted slot are
+    skipped (and faulted in turn), the others computed. Returns the faulted slots."""
+    faulted = {first + 2}
+    for i in range(first + 1, len(steps)):
+        name, call = steps[i]
+        if i < len(reads) and not faulted.isdisjoint(reads[i]):
+            status = UNDEFINED
+            faulted.add(i + 2)
+        else:
+            status = _compute(name, call, values, i + 2, on_fault)
+            if status == FAULT:
+                faulted.add(i + 2)
+        fstatus.append(status)
+    return faulted
+
+
+def _upstream_fault(_values: list[Any]) -> Any:
+    """The caller of a function that reads a faulted feature: it cannot be evaluated."""
+    raise Undefined("a feature it reads raised")
+
+
+def without_faulted(calls: Sequence[tuple[str, bool, Call]], reads: Sequence[tuple[int, ...]],
+                    faulted: set[int]) -> list[tuple[str, bool, Call]]:
+    """``calls`` with every function that reads a slot in ``faulted`` made to abstain
+    (undefined): a rule never acts on the None a fault left (DESIGN: a fault abstains)."""
+    return [(name, g, _upstream_fault if not faulted.isdisjoint(r) else call)
+            for (name, g, call), r in zip(calls, reads, strict=True)]
 
 
 class Ballot:

@@ -192,8 +192,8 @@ def findings(report: AccuracyReport) -> list[str]:
     for r in report.rows:
         if r.get("kind") == FEATURE:
             if r.get("faults"):
-                out.append(f"feature `{r['name']}` raised in {r['faults']} states: it is None "
-                           f"there, and the rules that read it abstain")
+                out.append(f"feature `{r['name']}` raised in {r['faults']} states: the rules that "
+                           f"read it (directly or through other features) abstain there")
             continue
         errors = raised.get(r["name"])
         errors = errors if isinstance(errors, Mapping) else None

@@ -58,7 +58,7 @@ import numpy as np
 
 from knowfn.accuracy import AccuracyTracker
 from knowfn.analysis import FEATURE, VoteLog
-from knowfn.ballot import Ballot, choose, compute_features, vote_weights
+from knowfn.ballot import Ballot, choose, compute_features, vote_weights, without_faulted
 from knowfn.core import Feature, Kind, KnowledgeFunction
 from knowfn.errors import ConditionRaised, KnowfnWarning, KnowledgeFault, not_a_bool
 from knowfn.guard import clean_weight, describe_exception, readonly, readonly_array
@@ -128,6 +128,9 @@ class Tutor:
         self._options.update(actions=self._actions, features=tuple(
             s.feature for s in plan.features if s.feature is not None))
         self._feature_steps = [(s.name, feature_caller(s)) for s in plan.features]
+        # the slots each feature and each function reads (a fault's reach: compute_features)
+        self._feature_reads = [s.slots for s in plan.features]
+        self._function_reads = [s.slots for s in plan.functions]
         self._blank = [None] * len(plan.features)
         # Conditions that raised in the state being advised (function position, exception):
         # reported by the callers, folded into the counts once the ballot is cast.
@@ -219,8 +222,10 @@ class Tutor:
     def _feature_fault(self, name: str, exc: BaseException) -> None:
         if self.strict:
             raise KnowledgeFault(f"feature {name!r} {describe_exception(exc)}") from exc
-        self._warn_once("feature:" + name, f"feature {name!r} {describe_exception(exc)}; it "
-                                           f"is None wherever this happens (warned once)", 5)
+        self._warn_once("feature:" + name, (
+            f"feature {name!r} {describe_exception(exc)}; it has no value wherever this "
+            f"happens, and every function that reads it (directly or through other features) "
+            f"abstains there (warned once)"), 5)
 
     def _on_raised(self, i: int) -> Any:
         pending = self._raised_now
@@ -278,11 +283,14 @@ class Tutor:
         ro_info = None if info is None else readonly(info)
         values: list[Any] = [ro_obs, ro_info, *self._blank]
         timing = self._timer.sample()
-        fstatus = compute_features(self._timed_feature_steps if timing else self._feature_steps,
-                                   values, self._feature_fault)
+        fstatus, faulted = compute_features(
+            self._timed_feature_steps if timing else self._feature_steps, values,
+            self._feature_fault, self._feature_reads)
+        calls = self._timed_calls if timing else self._calls
+        if faulted:  # (rare: only in a state where a feature raised)
+            calls = without_faulted(calls, self._function_reads, faulted)
         combined, allowed, votes, forbidden, overruled, status = self._ballot.cast(
-            self._timed_calls if timing else self._calls, values, self._vw, self._fault,
-            self._overrule)
+            calls, values, self._vw, self._fault, self._overrule)
         if self._raised_now:
             self._conditions_raised(record)
         if timing and self._timer.timed_one():

@@ -82,7 +82,8 @@ class Program:
 
     A feature program returns the expression's value, or ``None`` where a value it reads is
     missing (features are None when undefined); where the expression itself raises, it
-    raises (the tutor counts that as the feature's fault, and the feature is None there).
+    raises (the tutor counts that as the feature's fault, and what reads the feature
+    abstains there).
     A guide/constrain program returns ``result`` where the condition holds, ``None`` where
     it does not, and raises :class:`~knowfn.errors.Undefined` where the condition cannot be
     evaluated: plain ``Undefined`` where a value it reads is missing (a None feature, a NaN

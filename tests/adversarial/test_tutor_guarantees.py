@@ -341,16 +341,21 @@ def test_base_exceptions_in_functions_and_features_are_faults(exc: Any) -> None:
         raise exc
 
     @knowfn.constrain(actions=ACTIONS)
-    def quits_too(obs: Any, broken: Any) -> None:
+    def quits_too(obs: Any) -> None:
         raise exc
 
-    tutor = knowfn.Tutor([quits, quits_too, pushy_right], features=[broken])
+    @knowfn.constrain(actions=ACTIONS)
+    def reads_broken(obs: Any, broken: Any) -> None:
+        raise exc  # never called: the feature it reads faulted, so it abstains
+
+    tutor = knowfn.Tutor([quits, quits_too, reads_broken, pushy_right], features=[broken])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", KnowfnWarning)
         for _ in range(2):
             assert tutor.advise(np.zeros(2)).action == RIGHT
     rows = {r["name"]: r for r in tutor.report().to_records()}
     assert rows["quits"]["faults"] == rows["quits_too"]["faults"] == rows["broken"]["faults"] == 2
+    assert rows["reads_broken"]["faults"] == 0 and rows["reads_broken"]["undefined"] == 2
     with pytest.raises(KnowledgeFault, match="'quits'"):
         knowfn.Tutor([quits], strict=True).advise(np.zeros(2))
 

@@ -278,18 +278,38 @@ def test_features_carried_by_the_decorator_are_looked_up_first() -> None:
         knowfn.guide(actions=A, features=[print])(kf_module.plain)
 
 
-def test_a_faulting_feature_is_none_and_counted() -> None:
+def test_a_faulting_feature_is_counted_and_what_reads_it_abstains() -> None:
+    """A feature's fault is not a fact of the state: the functions that read it, directly or
+    through other features, abstain (undefined) instead of acting on the None it left — the
+    Breakout rules read a missing ``info["rgb"]`` as "no ball" and voted FIRE everywhere."""
     @knowfn.feature
     def broken(obs):
         return 1 / 0
 
+    @knowfn.feature
+    def derived(broken):
+        return broken  # None in, None out: "nothing there"
+
+    @knowfn.feature
+    def fine(obs):
+        return None if obs is None else 1
+
     g = knowfn.guide(actions=A, name="g")(lambda broken: "FIRE" if broken is None else "LEFT")
-    t = knowfn.Tutor([g], features=[broken])
+    h = knowfn.guide(actions=A, name="h")(lambda derived: "FIRE" if derived is None else "LEFT")
+    c = knowfn.constrain(actions=A, name="c")(lambda derived: ["RIGHT"] if derived is None
+                                              else None)
+    k = knowfn.guide(actions=A, name="k")(lambda fine: "LEFT" if fine is None else "RIGHT")
+    t = knowfn.Tutor([g, h, c, k], features=[broken, derived, fine])
     with pytest.warns(KnowfnWarning, match="feature 'broken'"):
-        assert t.advise(None).action == 1
-    row = t.report().row("broken")
-    assert row["kind"] == "feature" and row["faults"] == 1 and row["coverage"] == 0.0
-    assert "broken" in str(t.report()) and "broken,feature" in t.report().to_csv()
+        advice = t.advise(None)
+    assert advice.action == 3 and list(advice.mask) == [True] * 4   # k alone: LEFT
+    assert t.advise(np.zeros(2)).action == 2                          # k: RIGHT
+    rep = t.report()
+    assert rep.row("broken")["faults"] == 2 and rep.row("derived")["faults"] == 0
+    assert rep.row("g")["undefined"] == 2 and rep.row("h")["undefined"] == 2
+    assert rep.row("c")["undefined"] == 2 and rep.row("g")["faults"] == 0
+    assert rep.row("broken")["kind"] == "feature" and rep.row("broken")["coverage"] == 0.0
+    assert "broken" in str(rep) and "broken,feature" in rep.to_csv()
 
 
 def test_construction_errors() -> None:
