@@ -171,7 +171,8 @@ class DQNConfig:
     the rewards of the tutor's play reach the states that earned them sooner. 1: one-step."""
     pretrain_updates: int = 0
     """DQfD's pre-training: gradient updates on the warm-up buffer (the tutor's play when
-    tau starts at 1) at step ``learning_starts``, before the agent acts on its own, with a
+    tau starts at 1) at step ``learning_starts`` (or ``batch_size``, if the warm-up holds
+    less than a minibatch), before the agent acts on its own, with a
     target copy every ``target_update_interval / train_freq`` of them. 0 = none."""
     handover: str = "coin"
     """How the tutor hands over (:mod:`agents.handover`): ``"coin"`` (the paper: each step
@@ -271,7 +272,7 @@ class DQNConfig:
             epsilon_start=1.0, epsilon_end=0.05, epsilon_decay_fraction=0.5,
             tau_start=1.0, tau_end=0.0, tau_decay_fraction=0.5, eval_epsilon=0.0,
             preset="autoscale")
-        values.update(overrides)
+        _override(values, overrides)
         return cls.classic(**values)
 
     @classmethod
@@ -298,7 +299,7 @@ class DQNConfig:
             eval_epsilon=0.05, checkpoint_interval=50_000, log_interval=10_000,
             preset="paper",
         )
-        values.update(overrides)
+        _override(values, overrides)
         return cls(**values)
 
     @classmethod
@@ -323,7 +324,7 @@ class DQNConfig:
             tau_decay_steps=max(1, t // 2), checkpoint_interval=max(5_000, t // 10),
             log_interval=max(1_000, t // 50), **CPU_TRANSFER,
         )
-        values.update(overrides)
+        _override(values, overrides)
         values["preset"] = "cpu"
         return cls.paper(**values)
 
@@ -341,7 +342,7 @@ class DQNConfig:
             tau_start=1.0, tau_end=0.0, tau_decay_steps=1_000_000,
             checkpoint_interval=50_000, log_interval=10_000, preset="atari",
         )
-        values.update(overrides)
+        _override(values, overrides)
         return cls(**values)
 
     @classmethod
@@ -437,3 +438,13 @@ def _checked_init(init: Any) -> Any:
 
 
 DQNConfig.__init__ = _checked_init(DQNConfig.__init__)  # type: ignore[method-assign]
+
+
+def _override(values: dict[str, Any], overrides: Mapping[str, Any]) -> None:
+    """A preset's ``values`` with the caller's ``overrides``: as :meth:`DQNConfig.replace`
+    does, a ``*_decay_fraction`` given without its ``*_decay_steps`` drops the preset's steps
+    (which would win over the fraction), so the schedule is that fraction of the run."""
+    for kind in ("epsilon", "tau"):
+        if f"{kind}_decay_fraction" in overrides and f"{kind}_decay_steps" not in overrides:
+            values.pop(f"{kind}_decay_steps", None)
+    values.update(overrides)

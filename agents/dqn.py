@@ -108,6 +108,30 @@ def _bad_value(name: str, schedule: Schedule, value: object, step: int) -> str:
             f"a schedule's value is a probability in 0..1")
 
 
+def _checked_replay(replay: ReplayBuffer, obs_shape: tuple[int, ...], n_actions: int,
+                    masks_on: bool, batch_size: int) -> ReplayBuffer:
+    """``DQN(replay=...)``, if it fits this agent: a ReplayBuffer for this env's observations
+    and actions, storing masks when the tutor's masks are on, holding at least a minibatch."""
+    if not isinstance(replay, ReplayBuffer):
+        raise ConfigError(f"replay= takes an agents.replay.ReplayBuffer (VectorReplay, "
+                          f"FrameReplay), got {type(replay).__name__}")
+    shape = getattr(replay, "obs_shape", None)
+    problems = []
+    if shape is not None and tuple(shape) != tuple(obs_shape):
+        problems.append(f"its obs_shape is {tuple(shape)}, the env's {tuple(obs_shape)}")
+    if replay.n_actions != n_actions:
+        problems.append(f"its n_actions is {replay.n_actions}, the env's {n_actions}")
+    if masks_on and not replay.store_masks:
+        problems.append("it does not store masks (store_masks=False) while the tutor's "
+                        "constrain masks are on: the TD target would ignore the constrains")
+    if replay.capacity < batch_size:
+        problems.append(f"its capacity {replay.capacity} is below batch_size={batch_size}")
+    if problems:
+        raise ConfigError("replay= does not fit this agent: " + "; ".join(problems) +
+                          " (build it for this env, or leave replay= out for the default)")
+    return replay
+
+
 class DQN(model.Model):
     """``DQN(env, config=None, tutor=None, q_network=None)``; see the module docstring.
     ``DQN.load(path)`` and ``agent.predict(obs)`` as in SB3: :class:`agents.model.Model`.
@@ -162,8 +186,11 @@ class DQN(model.Model):
         with _out_of_memory("buffer_size", cfg.buffer_size, "the replay buffer",
                             f"a smaller buffer_size (more than total_steps="
                             f"{cfg.total_steps:,} is never filled)"):
-            self.replay = replay or make_replay(self.obs_space, self.n_actions,
-                                                cfg.buffer_size, store_masks=self.masks_on)
+            # (not `replay or ...`: an empty buffer has len() 0, and was silently replaced)
+            self.replay = make_replay(self.obs_space, self.n_actions, cfg.buffer_size,
+                                      store_masks=self.masks_on) if replay is None \
+                else _checked_replay(replay, obs_shape, self.n_actions, self.masks_on,
+                                     cfg.batch_size)
         self.replay.set_n_step(cfg.n_step, cfg.gamma)
         self.handover = Handover(cfg.handover)
         for name, given in (("tau_schedule", tau_schedule),
@@ -172,10 +199,13 @@ class DQN(model.Model):
                 raise ConfigError(f"{name}= takes an agents.Schedule (subclass it and override "
                                   f"value(state) -> a probability in 0..1), got "
                                   f"{type(given).__name__} {given!r:.60}")
-        self.tau_schedule = tau_schedule or make_schedule(
-            cfg.tau_schedule, cfg.tau_start, cfg.tau_end, cfg.decay_steps("tau"))
-        self.epsilon_schedule = epsilon_schedule or make_schedule(
-            cfg.epsilon_schedule, cfg.epsilon_start, cfg.epsilon_end, cfg.decay_steps("epsilon"))
+        self.tau_schedule = make_schedule(
+            cfg.tau_schedule, cfg.tau_start, cfg.tau_end, cfg.decay_steps("tau"),
+            "tau_schedule") if tau_schedule is None else tau_schedule
+        self.epsilon_schedule = make_schedule(
+            cfg.epsilon_schedule, cfg.epsilon_start, cfg.epsilon_end,
+            cfg.decay_steps("epsilon"), "epsilon_schedule") if epsilon_schedule is None \
+            else epsilon_schedule
         self.state = AgentState(total_steps=cfg.total_steps,
                                 learning_starts=cfg.learning_starts, seed=cfg.seed)
         self._needs_q = (self.tau_schedule.needs_q_values
@@ -221,6 +251,7 @@ class DQN(model.Model):
             self.tutoring = Tutoring(tutor, self.state, masks_on=self.masks_on,
                                      gamma=self.config.gamma,
                                      always=self.config.advise == "always")
+            self.tutoring.budget = lambda: self.tau_schedule.budget(self.state)
 
     @property
     def q_net(self) -> nn.Module:
@@ -279,6 +310,7 @@ class DQN(model.Model):
         trust = cfg.imitation_weights == "trust"
         window, ep, handover, read_q = self.metrics, self.episode, self.handover, self.read_q
         settings = LoopSettings(self.speed.loop_threads, cfg.flush_denormal)
+        pretrain_at = max(cfg.learning_starts, cfg.batch_size)
         try:
             while self.step < end:
                 obs, t = ep.obs, self.step
@@ -288,7 +320,8 @@ class DQN(model.Model):
                 learning = t >= cfg.learning_starts
 
                 # 0. DQfD's pre-training on the warm-up's (the tutor's) play, before acting
-                if t == cfg.learning_starts and cfg.pretrain_updates > 0 and tut is not None:
+                #    (at the first step the replay holds a minibatch, if the warm-up is shorter)
+                if t == pretrain_at and cfg.pretrain_updates > 0 and tut is not None:
                     pretrain(cfg.pretrain_updates, step=t, config=cfg, updater=updater,
                              learner=self.learner, replay=self.replay, rng=self.replay_rng,
                              margin_coef=margin_coefficient(margin, self.tau_schedule, st))
@@ -341,6 +374,14 @@ class DQN(model.Model):
                     reward = float(reward)
                 except (ValueError, TypeError):
                     raise EnvError(_bad_step(self.env, out)) from None
+                if getattr(next_obs, "shape", None) != self.obs_shape:  # (a list is fine)
+                    check_obs(next_obs, self.obs_shape,
+                              f"{type(self.env).__name__}.step()'s observation")
+                if type(info) is not dict and not isinstance(info, Mapping):
+                    raise EnvError(f"{type(self.env).__name__}.step() returned info "
+                                   f"{type(info).__name__} {info!r:.40}; Gymnasium's step "
+                                   f"returns (obs, reward, terminated, truncated, info) with "
+                                   f"info a dict (an empty one will do)")
                 done = bool(terminated) or (cfg.terminal_on_life_loss and ep.life_lost(info))
                 r_learn = max(-1.0, min(1.0, reward)) if cfg.clip_rewards else reward
                 episode_over = bool(terminated) or bool(truncated)
@@ -459,13 +500,14 @@ class DQN(model.Model):
         return evaluation.q_values(self, obs)
 
     def act(self, obs: Any, info: Mapping[str, Any] | None = None, *, epsilon: float = 0.0,
-            use_masks: bool = True, rng: np.random.Generator | None = None) -> int:
+            use_masks: bool | None = None, rng: np.random.Generator | None = None) -> int:
         """The learned policy's action (tau = 0): epsilon-greedy on Q, within the tutor's
-        mask when there is a tutor and ``use_masks``."""
+        mask when there is a tutor and ``use_masks`` (None: ``config.use_masks``). See
+        :func:`agents.evaluation.act`."""
         return evaluation.act(self, obs, info, epsilon=epsilon, use_masks=use_masks, rng=rng)
 
     def evaluate(self, episodes: int = 10, epsilon: float | None = None, *, env: Any = None,
-                 use_masks: bool = True, seed: int | None = None,
+                 use_masks: bool | None = None, seed: int | None = None,
                  max_episode_steps: int | None = None) -> list[float]:
         """Play the learned policy alone (tau = 0, no feedback to the tutor); returns each
         episode's raw return. See :func:`agents.evaluation.evaluate`."""
@@ -475,6 +517,14 @@ class DQN(model.Model):
         if epsilon is not None and (not of_type(epsilon, float) or not 0.0 <= epsilon <= 1.0):
             raise ConfigError(f"evaluate(epsilon=...) is the probability of a random action, "
                               f"0..1 (or None: the config's eval_epsilon), got {epsilon!r:.40}")
+        if seed is not None and (not of_type(seed, int) or not 0 <= seed < 2**63):
+            raise ConfigError(f"evaluate(seed=...) takes a whole number >= 0 (or None: the "
+                              f"config's seed + 1), got {type(seed).__name__} {seed!r:.40}")
+        if max_episode_steps is not None and (not of_type(max_episode_steps, int)
+                                              or max_episode_steps < 1):
+            raise ConfigError(f"evaluate(max_episode_steps=...) takes a whole number >= 1 (or "
+                              f"None: the env's own limit), got "
+                              f"{type(max_episode_steps).__name__} {max_episode_steps!r:.40}")
         return evaluation.evaluate(self, episodes, epsilon, env=env, use_masks=use_masks,
                                    seed=seed, max_episode_steps=max_episode_steps)
 

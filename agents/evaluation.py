@@ -44,24 +44,32 @@ def q_values(agent: Agent, obs: Any) -> npt.NDArray[np.float32]:
 
 
 def act(agent: Agent, obs: Any, info: Mapping[str, Any] | None = None, *, epsilon: float = 0.0,
-        use_masks: bool = True, rng: np.random.Generator | None = None) -> int:
+        use_masks: bool | None = None, rng: np.random.Generator | None = None) -> int:
     """The learned policy's action (tau = 0): epsilon-greedy on Q, within the tutor's mask
-    when the agent has a tutor and ``use_masks``."""
+    when the agent has a tutor and ``use_masks`` (None: as it trained, ``config.use_masks``).
+    Random draws come from ``rng``, else from the agent's own acting generator — never the
+    training loop's, so acting between ``learn()`` calls does not change the run."""
     agent.updater.finish()
     mask = None
-    if agent.tutoring is not None and use_masks:
+    masks = agent.config.use_masks if use_masks is None else use_masks
+    if agent.tutoring is not None and masks:
         mask = agent.tutoring.advise(obs, info or {}, record=False).mask
-    rng = rng or agent.rng
+    if rng is None:
+        rng = getattr(agent, "_act_rng", None)
+        if rng is None:
+            rng = np.random.default_rng([agent.config.seed, 0xAC7])
+            setattr(agent, "_act_rng", rng)  # noqa: B010 - (not a field of the loop's)
     if epsilon > 0 and rng.random() < epsilon:
         return random_action(rng, mask, agent.n_actions)
     return greedy(agent.read_q(obs, agent.learner.q_net, agent.step), mask)
 
 
 def evaluate(agent: Agent, episodes: int = 10, epsilon: float | None = None, *, env: Any = None,
-             use_masks: bool = True, seed: int | None = None,
+             use_masks: bool | None = None, seed: int | None = None,
              max_episode_steps: int | None = None) -> list[float]:
     """Play the learned policy alone (tau = 0, no feedback to the tutor); returns each
-    episode's raw return. Constrain masks still apply unless ``use_masks=False``.
+    episode's raw return. Constrain masks still apply unless ``use_masks=False`` (None: as
+    the agent trained, ``config.use_masks``).
 
     ``env`` defaults to the training env; then the training episode in progress is abandoned
     (the next ``learn()`` starts a new one). Uses its own RNG (``seed``, default

@@ -25,6 +25,7 @@ import numpy as np
 from agents import checkpoint
 from agents.config import DQNConfig
 from agents.errors import CheckpointError, ConfigError, EnvError
+from agents.networks import QNetworkFactory
 from agents.overrides import RunLengthWarning
 from knowfn.protocol import TutorProtocol
 from knowfn.runs import CHECKPOINT_FILE, RUN_FILE, RunFolder
@@ -43,7 +44,7 @@ class Agent(Protocol):
                         ) -> None: ...
 
     def act(self, obs: Any, info: Mapping[str, Any] | None = None, *, epsilon: float = 0.0,
-            use_masks: bool = True, rng: np.random.Generator | None = None) -> int: ...
+            use_masks: bool | None = None, rng: np.random.Generator | None = None) -> int: ...
 
 
 A = TypeVar("A", bound=Agent)
@@ -55,12 +56,14 @@ class Model:
 
     @classmethod
     def load(cls: type[A], path: str | Path, env: Any = None,
-             tutor: TutorProtocol | None = None) -> A:
+             tutor: TutorProtocol | None = None,
+             q_network: QNetworkFactory | None = None) -> A:
         """The trained agent in ``path`` (a run folder or a checkpoint file), ready to
         :meth:`predict`. ``env``: the env to act in (default: built from the run's
         ``run.json``); ``tutor``: masks for ``predict`` (default none: a run folder's rules
-        are never imported on load; ``knowfn eval --trust-run-rules`` is the explicit way)."""
-        return load(cls, path, env, tutor)
+        are never imported on load; ``knowfn eval --trust-run-rules`` is the explicit way);
+        ``q_network``: the factory the agent was trained with, if not the default network."""
+        return load(cls, path, env, tutor, q_network)
 
     def predict(self: Agent, obs: Any, info: Mapping[str, Any] | None = None,
                 deterministic: bool = True) -> int:
@@ -80,7 +83,7 @@ ENV_ARGUMENTS: dict[str, str] = {"autoscale": "scenario"}
 
 
 def load(cls: type[A], path: str | Path, env: Any = None,
-         tutor: TutorProtocol | None = None) -> A:
+         tutor: TutorProtocol | None = None, q_network: QNetworkFactory | None = None) -> A:
     """The trained agent in ``path`` (a run folder or a checkpoint file), ready to
     :func:`predict`. ``env``: the env to act in (default: built from the run's ``run.json``);
     ``tutor``: masks for ``predict`` (default none: a run folder's rules are not imported)."""
@@ -99,9 +102,14 @@ def load(cls: type[A], path: str | Path, env: Any = None,
             raise CheckpointError(f"{file}: its config cannot be read ({exc})") from None
     if env is None:
         env = _env_of(folder, config.seed, file)
-    agent = cls(env, config, tutor=tutor)
+    agent = cls(env, config, tutor=tutor, q_network=q_network)  # type: ignore[call-arg]
     try:
         agent.load_state_dict(state, weights_only=True)
+    except CheckpointError as exc:
+        if q_network is not None:
+            raise
+        raise CheckpointError(f"{exc} (an agent trained with its own q_network loads with "
+                              f"DQN.load(path, q_network=the same factory))") from None
     except (ValueError, KeyError, TypeError, IndexError) as exc:
         raise CheckpointError(f"{file}: its weights do not fit this env's spaces ({exc}); "
                               f"pass the env the run was trained on") from None

@@ -156,8 +156,9 @@ def caller_level(skip: Sequence[str]) -> int:
 
 def run_length_problems(c: Any) -> list[str]:
     """Why this config's run would not do what its fields say: a warm-up that outlasts the
-    run (no gradient update at all) or a decay that does (tau or epsilon never reach their
-    end). Each names the field, its value, total_steps and the fix. ``c``: a DQNConfig."""
+    run (no gradient update at all), a target network never copied within it, or a decay
+    that outlasts it (tau or epsilon never reach their end). Each names the field, its
+    value, total_steps and the fix. ``c``: a DQNConfig."""
     t = c.total_steps
     out = []
     if c.learning_starts >= t:
@@ -165,6 +166,13 @@ def run_length_problems(c: Any) -> list[str]:
                    f"(total_steps={t:,}): the agent makes no gradient update; set "
                    f"learning_starts below {t:,} (e.g. {max(1, t // 20):,}), or use a preset "
                    f"that fits the run (--preset cpu scales to --steps)")
+    first = -(-c.learning_starts // c.target_update_interval) * c.target_update_interval
+    if c.learning_starts < t <= first:
+        out.append(f"target_update_interval={c.target_update_interval:,}: the first target "
+                   f"copy would come at step {first:,}, not within the run (total_steps="
+                   f"{t:,}), so every TD target would come from the initial random network "
+                   f"(pre-training's own copies aside); set target_update_interval below "
+                   f"{t - c.learning_starts:,} (e.g. {max(1, t // 50):,})")
     for kind, schedule in (("epsilon", c.epsilon_schedule), ("tau", c.tau_schedule)):
         steps = getattr(c, f"{kind}_decay_steps")
         if steps is not None and steps > t and schedule != "constant":

@@ -31,6 +31,7 @@ import numpy as np
 import numpy.typing as npt
 
 from agents.errors import ConfigError
+from knowfn.suggest import did_you_mean
 
 
 @dataclass(slots=True)
@@ -198,12 +199,24 @@ def names() -> tuple[str, ...]:
     return tuple(sorted(_REGISTRY))
 
 
-def make(name: str, start: float, end: float, decay_steps: int) -> Schedule:
-    """Build the schedule registered as ``name``."""
+#: The adaptive tutoring gates (agents.adaptive): what they decide is who acts, not epsilon.
+TAU_ONLY = ("performance", "uncertainty")
+
+
+def make(name: str, start: float, end: float, decay_steps: int,
+         field: str = "schedule") -> Schedule:
+    """Build the schedule registered as ``name``; ``field`` (``tau_schedule`` or
+    ``epsilon_schedule``) names the config field in errors."""
     factory = _REGISTRY.get(name)
     if factory is None:
-        raise ConfigError(f"unknown schedule {name!r}; expected one of {', '.join(names())} "
-                          f"(or register your own with agents.schedules.register)")
+        raise ConfigError(f"unknown {field} {name!r}{did_you_mean(str(name), names())}; "
+                          f"expected one of {', '.join(names())} (or register your own with "
+                          f"agents.schedules.register)")
+    if field == "epsilon_schedule" and name in TAU_ONLY:
+        raise ConfigError(f"epsilon_schedule={name!r} is a tutoring gate (agents.adaptive: it "
+                          f"decides per episode whether the tutor leads, 0 or 1): it belongs in "
+                          f"tau_schedule; epsilon takes a decay, e.g. linear, exponential, "
+                          f"cosine or constant")
     schedule = factory(start, end, decay_steps)
     if not isinstance(schedule, Schedule):
         raise ConfigError(f"schedule factory {name!r} returned {schedule!r}, expected an "

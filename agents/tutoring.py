@@ -14,8 +14,11 @@ the one guarantee about masks the agent relies on: a mask allows some action
 might, and that state is then read as all-allowed, counted and warned about once. With that
 guarantee the masked choices below need no fallback of their own.
 
-The handover: the first time tau is 0 while tutoring (an episode's start or an env step),
-:class:`Tutoring` calls the tutor's optional ``mark_handover()`` (``knowfn.Tutor`` has it;
+The handover: the first time tau is 0 while tutoring (an episode's start or an env step)
+and the tutoring budget is spent too (:meth:`agents.schedules.Schedule.budget`: tau itself
+for a plain schedule; an adaptive gate's tau is 0 on every agent-led episode while tutor-led
+ones still come, and its budget is the ceiling it spends from), :class:`Tutoring` calls the
+tutor's optional ``mark_handover()`` (``knowfn.Tutor`` has it;
 a third-party tutor may not), so the report's ``own_agreement`` counts the agent's own
 choices from then on. It is called before the feedback of the first step tau = 0 acted on;
 the tutor saves the mark in its state, so a run resumed past the handover keeps it (the call
@@ -27,7 +30,7 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import warnings
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -55,7 +58,7 @@ class Tutoring:
     state of one agent. ``always``: advise every step (``DQNConfig.advise == "always"``), else
     only while tau > 0. ``state`` (the agent's) is read for the empty-mask warning only."""
 
-    __slots__ = ("_tutor", "advice", "always", "empty_masks", "gamma", "handed_over",
+    __slots__ = ("_tutor", "advice", "always", "budget", "empty_masks", "gamma", "handed_over",
                  "masks_on", "n_actions", "pending", "state")
 
     def __init__(self, tutor: TutorProtocol, state: AgentState, *, masks_on: bool,
@@ -73,6 +76,8 @@ class Tutoring:
         self.state = state
         self.handed_over = False
         """Whether the tutor was told that the agent acts alone (:meth:`handover`)."""
+        self.budget: Callable[[], float] | None = None
+        """The tutoring budget now (the agent's tau schedule's ``budget``); None: tau's."""
 
     @property
     def tutor(self) -> TutorProtocol:
@@ -87,8 +92,10 @@ class Tutoring:
         self.handed_over = False
 
     def handover(self, tau: float) -> None:
-        """Tell the tutor, once, that the agent acts on its own (tau = 0; module docstring)."""
-        if tau <= 0.0 and not self.handed_over:
+        """Tell the tutor, once, that the agent acts on its own (tau = 0 and no tutoring
+        budget left; module docstring)."""
+        if tau <= 0.0 and not self.handed_over and (self.budget is None
+                                                    or self.budget() <= 0.0):
             self.handed_over = True
             mark = getattr(self.tutor, "mark_handover", None)
             if mark is not None:

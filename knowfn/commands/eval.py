@@ -127,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             agent = load_agent(folder.path, env, tutor)
             returns = agent.evaluate(args.episodes, epsilon=eps, env=env,
-                                     use_masks=not args.no_masks, seed=seed)
+                                     use_masks=False if args.no_masks else None, seed=seed)
         written = recording.finish() if recording is not None else None
     except BaseException as exc:
         if recording is not None:
