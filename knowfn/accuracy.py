@@ -14,7 +14,9 @@ Q-values :math:`Q` restricted to the allowed actions:
   gap between the agent's two best Q-values and :math:`\overline{\Delta}` its running mean:
   states where the agent cannot tell actions apart say little about the rule.
 
-Evidence fades with a half-life of *H* feedback steps (:math:`\lambda = 2^{-1/H}`) because
+Evidence fades with a half-life of *H* evidence steps (:math:`\lambda = 2^{-1/H}`; an evidence
+step is a feedback call with Q-values in a state where some guide voted, the clock of
+``evidence_steps``) because
 the agent improves: :math:`S \leftarrow \lambda^{\Delta t} S + c\,s`,
 :math:`W \leftarrow \lambda^{\Delta t} W + c`. The accuracy estimate starts at the neutral
 prior :math:`p_0 = 1/2` with the strength of *k* pseudo-observations,
@@ -23,7 +25,12 @@ prior :math:`p_0 = 1/2` with the strength of *k* pseudo-observations,
            \text{weight} = \text{prior weight} \times \underbrace{p / p_0}_{\in [0, 2]} .
 
 So with no evidence a guide keeps its prior weight; a guide the agent keeps contradicting
-tends to weight 0, one it keeps confirming to twice its prior. Feedback without Q-values
+tends to a fraction of it, one it keeps confirming towards twice it — not all the way, as
+``u`` is centred on the mean Q: where one action is best and the others equal, a guide always
+on the best scores :math:`\tfrac12 + (1 + (n-1)/n)/4` and one always on another action
+:math:`(1 - 1/n)/4`, so trust tends to 1.75 / 0.25 with 2 actions, 1.875 / 0.375 with 4.
+(Evidence fades only when the guide votes again: a silent guide's weight stays where its
+last vote left it.) Feedback without Q-values
 (the agent's warm-up, when its Q is noise) counts ``followed``, the actions taken and the
 own view below, and nothing else. ``trust`` is the learned factor :math:`p/p_0` itself
 (weight / prior): prior-free, so rules with different priors compare.

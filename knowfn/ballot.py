@@ -12,6 +12,7 @@ The rules themselves (read-only values, constrain order, ties) are stated in
 
 from __future__ import annotations
 
+import functools
 import math
 import random
 from collections.abc import Callable, Mapping, Sequence
@@ -172,6 +173,9 @@ class Ballot:
                 status.append(FAULT)
                 on_fault(name, describe_exception(exc), exc)
                 continue
+            # The tutor's own callbacks (warn, or raise in strict mode) run after this try,
+            # never inside it: their exceptions are not the user function's second fault.
+            later: Callable[[], None] | None = None
             try:
                 if is_guide:
                     vote = guide_vote(ret, n, index, self.onehot)
@@ -191,9 +195,11 @@ class Ballot:
                         status.append(ABSTAIN)
                     elif len(forb) == n:  # alone it forbids everything: its fault
                         status.append(FAULT)
-                        on_fault(name, f"forbade every action {list(self.actions)} on its "
-                                       f"own, which no agent can obey; forbid only the "
-                                       f"actions that are wrong here, or return None", None)
+                        later = functools.partial(
+                            on_fault, name, f"forbade every action {list(self.actions)} on "
+                                            f"its own, which no agent can obey; forbid only "
+                                            f"the actions that are wrong here, or return None",
+                            None)
                     elif forb:
                         left = n_allowed
                         for a in forb:
@@ -208,7 +214,7 @@ class Ballot:
                         else:  # jointly with earlier ones it would forbid everything
                             status.append(OVERRULED)
                             overruled.append(i)
-                            on_overrule(name, forb, forbidden)
+                            later = functools.partial(on_overrule, name, forb, forbidden)
                     else:
                         status.append(0)
             except BadReturn as exc:
@@ -219,6 +225,8 @@ class Ballot:
             except BaseException as exc:  # noqa: BLE001 - user code: counted, never fatal
                 status.append(FAULT)
                 on_fault(name, f"returned something that could not be read ({exc!r})", exc)
+            if later is not None:
+                later()
         return combined, allowed, votes, forbidden, overruled, status
 
 

@@ -417,7 +417,9 @@ def _decorator(kind: Kind) -> Any:
                     f"@knowfn.{kind.value}: options are keyword-only; write "
                     f"@knowfn.{kind.value}(actions=[...]) — got {fn!r} as a positional argument"
                 )
-            return make_function(fn, kind)
+            # (or the functional form, knowfn.guide(fn, name=..., weight=...): its options)
+            return make_function(fn, kind, name=name, actions=actions, weight=weight,
+                                 description=description, tags=tags, features=features)
 
         def wrap(f: Callable[..., Any]) -> KnowledgeFunction:
             return make_function(f, kind, name=name, actions=actions, weight=weight,
@@ -462,5 +464,5 @@ def feature(fn: Callable[..., Any] | None = None, /, *, name: str | None = None,
     if fn is not None:
         if not callable(fn):
             raise DefinitionError(f"@knowfn.feature: options are keyword-only, got {fn!r}")
-        return make_feature(fn)
+        return make_feature(fn, name=name, description=description)
     return lambda f: make_feature(f, name=name, description=description)

@@ -20,7 +20,7 @@ imports gymnasium, torch or an env package (knowfn's core floor, see ARCHITECTUR
 from __future__ import annotations
 
 import random
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal, Protocol
 
@@ -50,9 +50,15 @@ class NoRules:
     takes its fallback everywhere (an ablation's empty coalition; a :class:`knowfn.Tutor`
     needs at least one function)."""
 
-    def __init__(self, n_actions: int):
-        self._mask = np.ones(n_actions, dtype=bool)
-        self._weights = np.zeros(n_actions)
+    def __init__(self, actions: int | Sequence[str]):
+        # With the action names, the player's no-op fallback is the env's no-op ("hold",
+        # "noop"...) as it is for a real tutor over the same actions, not action 0 (autoscale's
+        # down2): else the first rule into a coalition is credited with that difference.
+        self.actions: tuple[str, ...] | None = None if isinstance(actions, int) \
+            else tuple(actions)
+        n = actions if isinstance(actions, int) else len(actions)
+        self._mask = np.ones(n, dtype=bool)
+        self._weights = np.zeros(n)
 
     def advise(self, obs: Any, info: Mapping[str, Any] | None = None) -> Advice:
         return Advice(None, self._weights.copy(), self._mask.copy(), {}, {}, ())

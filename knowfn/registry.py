@@ -141,10 +141,23 @@ class Registry:
         raise RegistryError(f"{self.name}: nothing called {name!r}; known: "
                             f"{sorted({*self._functions, *self._features})}")
 
-    def remove(self, name: str) -> None:
+    def remove(self, name: str, kind: str | None = None) -> None:
+        """Remove ``name``: the knowledge function or the feature of that name (they are
+        separate namespaces; ``kind="function"`` or ``"feature"`` says which when both
+        exist)."""
         self.get(name)
-        self._functions.pop(name, None)
-        self._features.pop(name, None)
+        if kind not in (None, "function", "feature"):
+            raise RegistryError(f"remove({name!r}, kind={kind!r}): kind is 'function', "
+                                f"'feature' or None")
+        both = name in self._functions and name in self._features
+        if both and kind is None:
+            raise RegistryError(f"registry {self.name!r} has a function and a feature called "
+                                f"{name!r}; say which: remove({name!r}, kind='function') or "
+                                f"kind='feature'")
+        if kind != "feature":
+            self._functions.pop(name, None)
+        if kind != "function":
+            self._features.pop(name, None)
 
     def clear(self) -> None:
         self._functions.clear()

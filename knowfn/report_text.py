@@ -253,12 +253,15 @@ def _constrain_findings(r: Row, taken: Mapping[str, Any] | None, need: Any,
     never = []
     if taken is not None and isinstance(need, int):
         never = [a for a in (r.get("polarity") or {}) if int(taken.get(a, 0)) < need]
-    if never or r.get("untried"):
+    if never:
         what = ", ".join(f"{a} (taken {taken.get(a, 0) if taken else '?'}×)" for a in never)
-        what = ": " + what if what else ""
-        out.append(f"`{r['name']}` forbids an action the agent never tried{what}: its Q is "
+        out.append(f"`{r['name']}` forbids an action the agent never tried: {what}: its Q is "
                    f"never learned (masked actions are never learned; `knowfn eval --no-masks` "
                    f"plays without the masks)")
+    elif r.get("untried"):  # (the action was tried later: only early states were uninformed)
+        out.append(f"`{r['name']}` forbade the agent's greedy action in {r['untried']} states "
+                   f"before that action's Q was informed (tried too rarely then to say what "
+                   f"the ban cost)")
     blocked = int(r.get("blocked") or 0)
     if feedback and blocked > 0.01 * feedback:
         out.append(f"`{r['name']}` forbade the action the agent wanted, and had tried, in "

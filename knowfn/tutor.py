@@ -49,8 +49,10 @@ from __future__ import annotations
 import math
 import numbers
 import operator
+import os
 import random
 import warnings
+from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
@@ -60,12 +62,19 @@ from knowfn.accuracy import AccuracyTracker
 from knowfn.analysis import FEATURE, VoteLog
 from knowfn.ballot import Ballot, choose, compute_features, vote_weights, without_faulted
 from knowfn.core import Feature, Kind, KnowledgeFunction
-from knowfn.errors import ConditionRaised, KnowfnWarning, KnowledgeFault, not_a_bool
+from knowfn.errors import (
+    ConditionRaised,
+    KnowfnWarning,
+    KnowledgeFault,
+    ResolutionError,
+    not_a_bool,
+)
 from knowfn.guard import clean_weight, describe_exception, readonly, readonly_array
 from knowfn.protocol import Advice
 from knowfn.registry import Registry, default_registry
 from knowfn.report import AccuracyReport, tutor_report
 from knowfn.resolve import (
+    Plan,
     build_plan,
     checked_functions,
     feature_caller,
@@ -85,7 +94,7 @@ class Tutor:
     brings its actions). ``features`` are Feature objects the functions read (also looked up
     in the functions' carried features, in ``registry`` — the default registry unless given —
     and in the module a Python function was defined in). ``strict=True`` raises
-    :class:`KnowledgeFault` instead of counting faults. ``half_life`` (feedback steps) and
+    :class:`KnowledgeFault` instead of counting faults. ``half_life`` (evidence steps) and
     ``prior_strength`` (pseudo-observations) tune the accuracy tracker. ``slow_call_ms``:
     warn once about a function whose mean time per call exceeds it (the tutor cannot know
     the env's step time: 5 ms is a tenth of a slow simulator's step and 100 times a typical
@@ -120,13 +129,16 @@ class Tutor:
             strict=strict, half_life=half_life, prior_strength=prior_strength,
             slow_call_ms=slow_call_ms)
         self._actions = tutor_actions(fns, actions, getattr(functions, "actions", None))
+        if len(self._actions) > MAX_ACTIONS:
+            raise ResolutionError(f"a tutor takes at most {MAX_ACTIONS:,} actions (its vote "
+                                  f"log stores an action per state in 16 bits), got "
+                                  f"{len(self._actions):,}")
         self._ballot = Ballot(self._actions)
         reg = registry if registry is not None else default_registry
         plan = build_plan(fns, self._options["features"], reg.features())
         # What a rebuilt copy (unpickling) needs, whatever this process had: the actions and
-        # every feature the plan found (in a registry or a module that may not be there).
-        self._options.update(actions=self._actions, features=tuple(
-            s.feature for s in plan.features if s.feature is not None))
+        # the features the plan found (in a registry or a module that may not be there).
+        self._options.update(actions=self._actions, features=_recorded_features(fns, plan))
         self._feature_steps = [(s.name, feature_caller(s)) for s in plan.features]
         # the slots each feature and each function reads (a fault's reach: compute_features)
         self._feature_reads = [s.slots for s in plan.features]
@@ -153,7 +165,8 @@ class Tutor:
             {f.name: f.weight for f in fns if f.is_guide},
             [f.name for f in fns if not f.is_guide],
             n_actions=len(self._actions), half_life=half_life, prior_strength=prior_strength)
-        self._feature_names = feature_labels(self._options["features"])
+        self._feature_names = feature_labels([s.feature for s in plan.features
+                                              if s.feature is not None])
         self._log = VoteLog([f.kind.value for f in fns] + [FEATURE] * len(plan.features),
                             n_actions=len(self._actions))
         # constrains' polarity: how often each one forbade each action (recorded states)
@@ -342,7 +355,7 @@ class Tutor:
                 # the learned weights (NaN would stick forever).
                 self._dropped_q += 1
                 self._warn_once("__nonfinite_q__", f"feedback got non-finite Q-values {q}; "
-                                f"they are ignored (counted as dropped_q, warned once)")
+                                f"they are ignored (counted as dropped_q, warned once)", 3)
                 q = None
         if td_advantage is not None and not math.isfinite(td_advantage):
             td_advantage = None
@@ -502,6 +515,11 @@ def _features_of(features: Any) -> tuple[Feature, ...]:
     — every Feature in it); anything else is a clear TypeError, not numpy's or Python's."""
     import types
 
+    if isinstance(features, str | os.PathLike):  # (a string iterates as its letters)
+        raise TypeError(f"features= takes Feature objects or a module object, got "
+                        f"{type(features).__name__} {features!r}; for an import path pass "
+                        f"importlib.import_module({os.fspath(features)!r}), or register it "
+                        f"with knowfn.register({os.fspath(features)!r})")
     if isinstance(features, types.ModuleType):
         found = tuple({id(v): v for v in vars(features).values()
                        if isinstance(v, Feature)}.values())
@@ -521,6 +539,23 @@ def _features_of(features: Any) -> tuple[Feature, ...]:
         raise TypeError(f"features= takes Feature objects (@knowfn.feature), got "
                         f"{type(wrong[0]).__name__} {wrong[0]!r}")
     return items
+
+
+#: The most actions a tutor takes: its vote log stores codes in 16 bits (knowfn.analysis).
+MAX_ACTIONS = 32_767
+
+
+def _recorded_features(fns: Sequence[KnowledgeFunction], plan: Plan) -> tuple[Feature, ...]:
+    """The plan's features a rebuilt copy is given as ``features=``: not those a function
+    carries (they travel with it: two rule files may each define ``vel``), nor two different
+    ones of one name (a ``features=`` list cannot hold both; each is found again where the
+    plan found it, next to its function); every other one, found in a registry or a module
+    the other process may not have."""
+    carried = {id(f) for kf in fns for f in kf.features}
+    found = [s.feature for s in plan.features
+             if s.feature is not None and id(s.feature) not in carried]
+    names = Counter(f.name for f in found)
+    return tuple(f for f in found if names[f.name] == 1)
 
 
 def _rebuild(functions: tuple[KnowledgeFunction, ...], options: dict[str, Any],

@@ -76,7 +76,9 @@ def guide_vote(ret: Any, n: int, index: Mapping[str, int],
             raise BadReturn(f"a weight vector must be 1-D, got shape {ret.shape}")
         ret = ret.tolist()
     if isinstance(ret, Sequence) and not isinstance(ret, bytes):
-        if ret and all(isinstance(x, str) for x in ret):
+        if not ret:  # no candidate names (a filtered list): abstain, as {} and zeros do
+            return None
+        if all(isinstance(x, str) for x in ret):
             w = [0.0] * n
             for name in ret:
                 w[_name(name, index)] = 1.0
@@ -109,6 +111,9 @@ def constrain_forbidden(ret: Any, n: int, index: Mapping[str, int]) -> tuple[int
         items = list(ret)
         if all(isinstance(x, str) for x in items):
             return tuple(sorted({_name(x, index) for x in items}))
+        if isinstance(ret, set | frozenset):  # (unordered: never a positional mask)
+            raise BadReturn(f"a set holds forbidden action names, got {sorted(ret, key=repr)!r}"
+                            f"; return the names, or a 0/1 list mask of length {n}")
         if len(items) != n:
             raise BadReturn(f"a mask must have length {n} (1 = allowed), got length "
                             f"{len(items)}; or return the forbidden action names")

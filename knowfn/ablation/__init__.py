@@ -85,7 +85,7 @@ class _Player:
     def _play(self, members: frozenset[int], seed: int) -> float:
         from knowfn.tutor import Tutor
 
-        tutor: Advisor = NoRules(len(self.actions))
+        tutor: Advisor = NoRules(self.actions)
         if members:
             tutor = Tutor([f for i, f in enumerate(self.functions) if i in members],
                           actions=self.actions, features=self.features, seed=seed,
