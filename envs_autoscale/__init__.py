@@ -25,8 +25,9 @@ def make_env(scenario: str | Trace | Path = "train-diurnal", seed: int | None = 
     """The autoscaling env under ``scenario``: a name in :data:`SCENARIOS`, a
     :class:`Trace`, or a path to a ``timestamp,requests`` CSV file (scaled by ``scale``).
 
-    With a named scenario each episode draws a fresh trace: episode ``k`` after
-    ``reset(seed=s)`` replays the scenario's trace for seed ``s + k`` (``seed`` here resets
+    With a named scenario each episode draws a fresh trace: ``reset(seed=s)`` replays the
+    scenario's trace for seed ``s``, and each unseeded reset after it the trace for a hash of
+    ``(s, k)`` (:func:`envs_autoscale.env.episode_seed`; ``seed`` here resets
     once with it, as :func:`envs_breakout.make_env` does). ``options`` go to
     :class:`AutoscaleEnv` (``mu``, ``slo``, ``startup``, ``min_replicas``, ``max_replicas``,
     ``replica_cost``, ``slo_penalty``, ...).

@@ -7,7 +7,9 @@ values in ``info`` (see :class:`envs_autoscale.env.AutoscaleEnv`).
 **Kubernetes HPA** (:class:`HPA`), as the Kubernetes documentation's algorithm details and
 ``replica_calculator.go`` state it:
 
-* ``ratio = utilisation / target`` over the ready pods; within the tolerance
+* ``ratio = utilisation / target`` over the ready pods that served the interval (``info``'s
+  ``served``; a pod whose start-up ended with the interval has no reading yet and counts as
+  not ready, as Kubernetes sets aside pods without metrics); within the tolerance
   (``|ratio − 1| <= 0.1``) nothing changes;
 * ``desired = ceil(ready × ratio)``; when pods are still starting (not ready) and the ratio
   says scale up, the average is recomputed with the starting pods counted at 0% utilisation,
@@ -99,8 +101,11 @@ class HPA:
     def recommend(self, info: Mapping[str, Any]) -> int:
         """The stabilised, bounded desired total for this state (records the recommendation)."""
         ready, starting = int(info["replicas"]), int(info["starting"])
-        raw = hpa_desired(ready, starting, float(info["utilisation"]), self.target,
-                          self.tolerance)
+        # The pods whose start-up ended with the interval report no utilisation for it: they
+        # count as not yet ready, as Kubernetes sets aside pods without a metric reading.
+        served = min(ready, int(info.get("served", ready)))
+        raw = hpa_desired(served, starting + ready - served, float(info["utilisation"]),
+                          self.target, self.tolerance)
         self._history.append(raw)
         while len(self._history) > max(1, self.window):
             self._history.popleft()

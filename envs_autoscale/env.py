@@ -40,9 +40,11 @@ a learner sees: value estimates of O(10), not O(1000), are what a DQN's default 
 and Huber loss are made for.
 
 ``info`` holds the raw, named values (rules read these through :mod:`envs_autoscale.features`):
-``replicas, starting, total, min_replicas, max_replicas, utilisation, request_rate, queue,
-latency_p95, latency_mean, slo, violation, breach_age, hour, needed, mu, previous_rate,
-hour_rate, cost, penalty, unsafe, out_of_bounds, delta`` (``previous_rate``: the request rate of
+``replicas, starting, total, served, min_replicas, max_replicas, utilisation, request_rate,
+queue, latency_p95, latency_mean, slo, violation, breach_age, hour, needed, mu, previous_rate,
+hour_rate, cost, penalty, unsafe, out_of_bounds, delta`` (``served``: the ready replicas that
+served the last interval, over which ``utilisation`` is measured — ``replicas`` also counts
+those whose start-up ended with it, which served nothing yet; ``previous_rate``: the request rate of
 the interval before the last one, so a rule can see the rate rising; ``hour_rate``: the
 median request rate of the intervals in the last hour, this one included — the load's memory:
 well below it, the load is falling from a level it held for most of the hour, as in a crowd's
@@ -83,6 +85,16 @@ NEVER = 10**9
 """``breach_age`` before the first breach."""
 
 
+def episode_seed(seed: int, k: int) -> int:
+    """The trace seed of episode ``k`` after ``reset(seed=seed)``: ``seed`` itself for the
+    first, a hash of ``(seed, k)`` for the unseeded resets after it. Not ``seed + k``: copies
+    of the env seeded ``s, s + 1, ...`` (a vector env's) would replay each other's traces one
+    episode apart."""
+    if k == 0:
+        return seed
+    return int(np.random.SeedSequence([seed, k]).generate_state(1)[0]) % 2**31
+
+
 class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
     """A replicated service under a load trace (see the module doc)."""
 
@@ -94,7 +106,7 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
                  safe_utilisation: float = 0.9, dt: float = DT,
                  reward_scale: float = 0.01) -> None:
         """``traces`` is a :class:`Trace` (every episode replays it) or a callable
-        ``seed -> Trace`` (each episode draws the next seed's trace).
+        ``seed -> Trace`` (each episode draws a fresh trace: :func:`episode_seed`).
 
         Every option is checked here, naming it (:mod:`envs_autoscale.checks`): replica
         counts and ``startup`` are whole numbers (``4.0`` is 4; ``4.7`` and ``True`` are
@@ -146,7 +158,7 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
         self._hour_len = max(1, round(HOUR_S / self.dt))  # intervals in hour_rate's window
         self.action_space = spaces.Discrete(len(ACTIONS))  # type: ignore[assignment]
         self.observation_space = spaces.Box(_LOW, _HIGH, dtype=np.float32)
-        self._episode_seed = 0
+        self._base_seed, self._episodes = 0, 0  # the last reset seed, episodes since it
         self._seeded = False  # (reset() without a seed, first: a random episode seed)
         self._new_state(self._trace(0))
 
@@ -161,13 +173,13 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
                              f"its settings are make_env(...) keywords (initial=, mu=, ...)")
         super().reset(seed=seed)
         if seed is not None:
-            self._episode_seed = int(seed)
+            self._base_seed, self._episodes = int(seed), 0
             self.action_space.seed(seed)
         elif not self._seeded:  # never seeded: a random first episode, as Gymnasium's envs
-            self._episode_seed = int(self.np_random.integers(2**31))
+            self._base_seed, self._episodes = int(self.np_random.integers(2**31)), 0
         self._seeded = True
-        trace = self._trace(self._episode_seed)
-        self._episode_seed += 1
+        trace = self._trace(episode_seed(self._base_seed, self._episodes))
+        self._episodes += 1
         self._new_state(trace)
         self._measure(float(self._rates[0]))
         return self._obs(), self._info()
@@ -246,6 +258,7 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
         self._backlog = 0.0
         self._breach_age = NEVER
         self._p95 = self._mean = self._util = self._lam = self._lam_prev = 0.0
+        self._served = self._ready
         self._hour_window: deque[float] = deque()  # the last hour's rates, in order
         self._hour_sorted: list[float] = []          # the same, sorted (for the median)
         self._violation = False
@@ -274,6 +287,7 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
         self._lam_prev = self._lam if self._t > 0 else lam  # (reset: no earlier interval)
         self._remember(lam)
         self._lam, self._p95, self._mean, self._util = lam, r.p95, r.mean, r.utilisation
+        self._served = self._ready  # (promotions at the interval's end come after this)
         self._backlog = r.backlog
         self._violation = r.p95 > self.slo
         self._breach_age = 0 if self._violation else min(NEVER, self._breach_age + 1)
@@ -314,6 +328,7 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
     def _info(self) -> dict[str, Any]:
         starting = sum(self._pending)
         return {"replicas": self._ready, "starting": starting, "total": self._ready + starting,
+                "served": self._served,
                 "min_replicas": self.min_replicas, "max_replicas": self.max_replicas,
                 "utilisation": self._util, "request_rate": self._lam, "queue": self._backlog,
                 "latency_p95": self._p95, "latency_mean": self._mean, "slo": self.slo,

@@ -138,3 +138,27 @@ def test_empty_seeds_scenarios_or_targets_are_clear_errors() -> None:
         calibrate_hpa([], [0], targets=[0.5])
     with pytest.raises(ValueError, match="HPA: target"):
         calibrate_hpa(["train-steady"], [0], targets=[0.5, 0.0])
+
+
+def test_hpa_sets_aside_pods_whose_start_up_ended_with_the_interval() -> None:
+    # 6 ready now, but only 4 served the interval (2 finished starting at its end) at 90%:
+    # the reading is the 4 pods' average, the other 2 count as not ready (0% on scale-up).
+    # Kubernetes' formula: ratio 0.9/0.5 = 1.8 says up; over all 6 pods 0.9·4/6/0.5 = 1.2
+    # → ceil(6 × 1.2) = 8. Reading 90% as all six pods' would ask for ceil(6 × 1.8) = 11.
+    info = {**_info(6, 0.9), "served": 4}
+    assert HPA(target=0.5).recommend(info) == 8
+    assert HPA(target=0.5).recommend(_info(6, 0.9)) == 11     # no "served": all six served
+    # a scale-down ignores the set-aside pods: 4 × 0.2/0.5 = 1.6 → 2
+    assert HPA(target=0.5, window=1).recommend({**_info(6, 0.2), "served": 4}) == 2
+
+
+def test_hpa_reads_the_served_replicas_the_env_reports() -> None:
+    env = AutoscaleEnv(Trace(np.full(20, 30.0)), startup=2, initial=4)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(ACTIONS.index("up2"))   # 2 start; 4 serve
+    assert (info["replicas"], info["starting"], info["served"]) == (4, 2, 4)
+    _, _, _, _, info = env.step(ACTIONS.index("hold"))  # they finish starting at the end
+    assert (info["replicas"], info["starting"], info["served"]) == (6, 0, 4)
+    assert info["utilisation"] == pytest.approx(30.0 / 40.0)   # over the 4 that served
+    _, _, _, _, info = env.step(ACTIONS.index("hold"))
+    assert info["served"] == 6 and info["utilisation"] == pytest.approx(30.0 / 60.0)

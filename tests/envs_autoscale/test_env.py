@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -110,12 +111,16 @@ def test_episode_ends_with_the_trace_and_is_deterministic_under_a_seed() -> None
     assert a == b and a != c and len(a) == SCENARIOS["train-flash"].steps
 
 
-def test_episodes_after_a_seeded_reset_walk_the_seeds() -> None:
+def test_episodes_after_a_seeded_reset_play_the_hashed_seeds() -> None:
+    from envs_autoscale.env import episode_seed
+
     env = make_env("train-steady")
     env.reset(seed=7)
+    assert np.array_equal(env._rates, SCENARIOS["train-steady"].trace(7).rates)
     env.reset()
-    second = env._rates.copy()
-    assert np.array_equal(second, SCENARIOS["train-steady"].trace(8).rates)
+    assert np.array_equal(env._rates, SCENARIOS["train-steady"].trace(episode_seed(7, 1)).rates)
+    env.reset()
+    assert np.array_equal(env._rates, SCENARIOS["train-steady"].trace(episode_seed(7, 2)).rates)
 
 
 def test_train_and_eval_scenarios_are_disjoint() -> None:
@@ -280,3 +285,30 @@ def test_a_step_after_the_episode_ended_says_reset() -> None:
         env.step(HOLD)
     env.reset(seed=0)
     assert not env.step(HOLD)[3]                     # reset starts the next episode
+
+
+def _first_rates(env: Any, n: int = 5) -> tuple[float, ...]:
+    return tuple(float(env.step(2)[4]["request_rate"]) for _ in range(n))
+
+
+def test_copies_seeded_s_and_s_plus_1_never_replay_each_others_traces() -> None:
+    """A vector env seeds its copies s, s + 1, ...; with episode k playing seed s + k, copy 0's
+    second episode was copy 1's first. Now the first episode is the seed's own trace and the
+    unseeded ones after it a hash of (seed, k): reproducible, and distinct."""
+    from envs_autoscale.env import episode_seed
+
+    a, b = make_env("train-steady"), make_env("train-steady")
+    a.reset(seed=5)
+    b.reset(seed=6)
+    b_first = _first_rates(b)
+    a.reset()                                  # copy 0's second episode
+    assert _first_rates(a) != b_first
+    assert episode_seed(5, 0) == 5 and episode_seed(5, 1) not in (5, 6)
+    c = make_env("train-steady")
+    c.reset(seed=5)
+    c.reset()                                  # the same two resets: the same trace
+    a.reset(seed=5)
+    a.reset()
+    assert _first_rates(c) == _first_rates(a)
+    seeds = {episode_seed(s, k) for s in range(20) for k in range(20)}
+    assert len(seeds) == 400 and all(0 <= x < 2**31 for x in seeds)
