@@ -251,7 +251,16 @@ class DQN(model.Model):
             self.tutoring = Tutoring(tutor, self.state, masks_on=self.masks_on,
                                      gamma=self.config.gamma,
                                      always=self.config.advise == "always")
-            self.tutoring.budget = lambda: self.tau_schedule.budget(self.state)
+            self._tell_budget()
+
+    def _tell_budget(self) -> None:
+        """Give the tutoring the tau schedule's budget, where it is not tau itself (an
+        adaptive gate's ceiling), for the handover (:meth:`Tutoring.handover`); a plain
+        schedule's budget is its value, which is not asked twice (it may count its calls)."""
+        if self.tutoring is not None:
+            own = type(self.tau_schedule).budget is not Schedule.budget
+            self.tutoring.budget = (lambda: self.tau_schedule.budget(self.state)) if own \
+                else None
 
     @property
     def q_net(self) -> nn.Module:

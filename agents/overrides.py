@@ -162,10 +162,14 @@ def run_length_problems(c: Any) -> list[str]:
     t = c.total_steps
     out = []
     if c.learning_starts >= t:
+        fix = (f"--set learning_starts={max(1, t // 20):,} (the cpu preset's warm-up is at "
+               f"least 1,000 steps; a config file keeps the numbers of the run it was written "
+               f"for: regenerate it with `knowfn config show --preset cpu --steps {t}`)"
+               if getattr(c, "preset", None) == "cpu" else
+               f"set learning_starts below {t:,} (e.g. {max(1, t // 20):,}), or use a preset "
+               f"that fits the run (--preset cpu scales to --steps)")
         out.append(f"learning_starts={c.learning_starts:,} is not shorter than the run "
-                   f"(total_steps={t:,}): the agent makes no gradient update; set "
-                   f"learning_starts below {t:,} (e.g. {max(1, t // 20):,}), or use a preset "
-                   f"that fits the run (--preset cpu scales to --steps)")
+                   f"(total_steps={t:,}): the agent makes no gradient update; {fix}")
     first = -(-c.learning_starts // c.target_update_interval) * c.target_update_interval
     if c.learning_starts < t <= first:
         out.append(f"target_update_interval={c.target_update_interval:,}: the first target "

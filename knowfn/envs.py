@@ -111,8 +111,16 @@ def _unknown(name: str, exc: BaseException) -> str:
                 f"--env-arg preset=standard; knowfn play --preset)")
     why = (f"Gymnasium read {base!r} as a module to import and found none" if sep and
            isinstance(exc, ModuleNotFoundError) else str(exc))
-    return (f"unknown environment {name!r} ({why}); use {known} or a Gymnasium id such as "
-            f"CartPole-v1")
+    from knowfn.suggest import did_you_mean
+
+    try:  # (Gymnasium's own registry: CartPol-v1 → CartPole-v1)
+        import gymnasium
+
+        ids = [*FACTORIES, *gymnasium.registry]
+    except ImportError:
+        ids = list(FACTORIES)
+    return (f"unknown environment {name!r} ({why}){did_you_mean(name, ids)}; use {known} or "
+            f"a Gymnasium id such as CartPole-v1")
 
 
 #: The extra that brings each env's packages (``pip install 'knowfn[EXTRA]'``).

@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 from knowfn.core import Feature, KnowledgeFunction
 from knowfn.errors import KnowfnError, not_a_bool
+from knowfn.suggest import did_you_mean
 
 if TYPE_CHECKING:
     from knowfn.rules import RuleSet
@@ -197,7 +198,7 @@ def _load_knowledge(source: str, text: str | None, copy: str | Path | None, what
         return _from_rules(_load_rules(Path(source), None, allow_imports=allow_imports,
                                        what=what), source)
     shipped = shipped_rules()
-    if source in shipped and not any(Path(p).exists() for p in (source, source + ".py")):
+    if source in shipped and shadowing_module(source) is None:
         # a shipped rule file by name; a module of that name next to the user wins
         return _from_rules(_load_rules(shipped[source], None, allow_imports=allow_imports,
                                        what=what), str(shipped[source]))
@@ -217,13 +218,24 @@ def _load_knowledge(source: str, text: str | None, copy: str | Path | None, what
         module = importlib.import_module(source)
     except ImportError as exc:
         kind = "a folder, not a rule file," if Path(source).is_dir() else "no such file, and"
-        raise KnowfnError(f"{what} {source}: {kind} not an importable module ({exc}); give a "
-                          f"YAML rule file or a module path such as envs_breakout.knowledge"
-                          ) from None
+        hint = did_you_mean(source, shipped)
+        raise KnowfnError(f"{what} {source}: {kind} not an importable module ({exc}){hint}; "
+                          f"give a YAML rule file, a shipped rule set ({', '.join(shipped)}) "
+                          f"or a module path such as envs_breakout.knowledge") from None
     except (Exception, SystemExit) as exc:  # noqa: BLE001 - the module's own error
         raise KnowfnError(f"{what} {source}: importing the module failed "
                           f"({type(exc).__name__}: {exc})") from None
     return _from_module(module, source, MODULE_PREFIX + source, require_functions, what)
+
+
+def shadowing_module(name: str) -> Path | None:
+    """The Python module next to the user that ``--rules NAME`` imports instead of the
+    shipped rule set ``NAME``: ``NAME.py``, or a package ``NAME/__init__.py``. A plain folder
+    of that name (a run folder: ``--out cartpole``) is not a module and shadows nothing."""
+    for p in (Path(name + ".py"), Path(name) / "__init__.py"):
+        if p.is_file():
+            return p
+    return None
 
 
 def _find_modules_here() -> None:
@@ -263,8 +275,24 @@ def _import_file(path: Path, what: str) -> Any:
     try:
         return exec_file_module(name, path)
     except (Exception, SystemExit) as exc:  # noqa: BLE001 - the file's own error
-        raise KnowfnError(f"{what} {path}: running the file failed "
+        raise KnowfnError(f"{what} {_where(path, exc)}: running the file failed "
                           f"({type(exc).__name__}: {exc})") from None
+
+
+def _where(path: Path, exc: BaseException) -> str:
+    """``path:LINE`` of the deepest frame of ``exc``'s traceback in the user's file (``path``
+    alone when none is: a SyntaxError names its line in its own message)."""
+    import traceback
+
+    target = str(path.resolve())
+    line = None
+    for frame in traceback.extract_tb(exc.__traceback__):
+        try:
+            if str(Path(frame.filename).resolve()) == target:
+                line = frame.lineno
+        except (OSError, ValueError):
+            continue
+    return f"{path}:{line}" if line is not None else str(path)
 
 
 def _from_module(module: Any, source: str, name: str, require_functions: bool,

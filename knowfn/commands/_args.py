@@ -18,6 +18,7 @@ import os
 import re
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from knowfn.errors import KnowfnError
 from knowfn.runs.atomic import unwritable_reason
@@ -124,3 +125,16 @@ def add_video_arguments(parser: argparse.ArgumentParser, unit: str) -> None:
     parser.add_argument("--video-episodes", type=at_least(1), default=None, metavar="N",
                         help=f"with --video: record the first N {unit}s, one after the other "
                         "in the one file (default 1; at most --episodes)")
+
+
+def check_actions(tutor_actions: tuple[str, ...] | list[str], env: Any, rules: str,
+                  env_name: str) -> None:
+    """The rules' actions must fit the env's (:func:`knowfn.protocol.actions_problem`); the
+    error names both: ``RULES, for ENV: ...``."""
+    from knowfn import envs
+    from knowfn.protocol import actions_problem, env_action_names
+
+    n = len(envs.action_names(env))  # (refuses an env without discrete actions)
+    problem = actions_problem(tuple(tutor_actions), n, env_action_names(env))
+    if problem is not None:
+        raise KnowfnError(f"{rules}, for {env_name}: {problem}")

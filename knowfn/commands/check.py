@@ -36,13 +36,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def expand(args: list[str]) -> list[tuple[str, str | None]]:
     """(file, problem) pairs: folders expand to their rule files, a shipped rule set's name
     (``breakout``) to its file; missing paths and Python files are problems."""
-    from knowfn.sources import shipped_rules
+    from knowfn.sources import shadowing_module, shipped_rules
 
     shipped = shipped_rules()
     out: list[tuple[str, str | None]] = []
     for a in args:
         p = Path(a)
-        if p.is_dir():
+        local = shadowing_module(a) if a in shipped else None
+        if local is not None:  # what --rules NAME loads here: check that, not the shipped
+            out.append((a, f"{a}:1:1: --rules {a} loads the Python module {local} here, not "
+                           f"the shipped rule set ({shipped[a]}); `knowfn list {local}` loads "
+                           f"the module, `knowfn check {shipped[a]}` checks the shipped file"))
+        elif a in shipped and p.is_dir() and not any(
+                q.suffix in (".yaml", ".yml") for q in p.iterdir()):
+            out.append((str(shipped[a]), None))  # a folder (a run folder) shadows nothing
+        elif p.is_dir():
             found = sorted(q for q in p.iterdir()
                            if q.suffix in (".yaml", ".yml") and q.is_file())
             if not found:
@@ -85,7 +93,8 @@ def _check_sweep(file: str, quiet: bool, allow_imports: bool) -> int:
     if not quiet:
         runs = sum(len(sweep.spec.seed_list(v)) for v in sweep.spec.variants)
         print(f"{file}: ok (sweep: {_n(len(sweep.spec.variants), 'variant')}, "
-              f"{_n(runs, 'run')})")
+              f"{_n(runs, 'run')}; its structure and rule files — its set: fields and env "
+              f"are checked by `knowfn sweep {file} --dry-run`)")
     return 0
 
 

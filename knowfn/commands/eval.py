@@ -33,6 +33,7 @@ import json
 import math
 import statistics
 import sys
+from collections.abc import Mapping
 from typing import Any
 
 from knowfn.commands import _args
@@ -117,6 +118,9 @@ def run(args: argparse.Namespace) -> int:
         env = make_env(info["env"], config.seed + 1, kwargs,
                        "--sticky" if args.sticky is not None else where)
         _warn_if_edited(info)
+        if tutor is not None:  # (here, so the error names the rules and the env)
+            _args.check_actions(tutor.actions, env, args.rules or "the run's rules",
+                                str(info["env"]))
         if target is not None:
             video.check_renders(env, info["env"])
             recording = video.Recording(env, target, video_episodes)
@@ -151,6 +155,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.tutor_alone:
         foreign = foreign_evaluation(info, config.eval_epsilon, result)
         if foreign is None:
+            _say_replaced(folder, result)
             folder.write_evaluation(result)
         else:
             print(f"{folder.file(EVAL_FILE)} not written: this evaluation {foreign}, not under "
@@ -284,3 +289,21 @@ def tutor_and_rules(args: argparse.Namespace, folder: Any, info: dict[str, Any],
                           f"not the rules the run was trained with (edited?); restore it, or "
                           f"pass --rules FILE or --no-masks")
     return tutor, rules.sha256
+
+
+def _say_replaced(folder: Any, result: Mapping[str, Any]) -> None:
+    """A note when this evaluation replaces one of more games (a quick 1-game check would
+    otherwise silently replace the 10-game result that compare shows)."""
+    from knowfn.errors import KnowfnError
+
+    try:
+        before = folder.evaluation()
+    except (KnowfnError, OSError, ValueError):
+        return
+    if not isinstance(before, Mapping):
+        return
+    n, mean = before.get("episodes"), before.get("mean")
+    if isinstance(n, int) and n > int(result["episodes"]) and isinstance(mean, int | float):
+        print(f"{folder.file('eval.json')}: replaced an evaluation of {n} games (mean "
+              f"{mean:g}) with this one of {result['episodes']}; `knowfn eval "
+              f"{folder.path} --episodes {n}` restores a {n}-game result", file=sys.stderr)

@@ -99,18 +99,6 @@ def _env_options(args: argparse.Namespace) -> dict[str, Any]:
     return with_sticky(args.env, opts, args.sticky, "--env")
 
 
-def _check_actions(tutor_actions: tuple[str, ...], env: Any, rules: str, env_name: str) -> None:
-    """The rule file's actions must fit the env's (:func:`knowfn.protocol.actions_problem`)."""
-    from knowfn import envs
-    from knowfn.errors import KnowfnError
-    from knowfn.protocol import actions_problem, env_action_names
-
-    n = len(envs.action_names(env))  # (refuses an env without discrete actions)
-    problem = actions_problem(tutor_actions, n, env_action_names(env))
-    if problem is not None:
-        raise KnowfnError(f"{rules}, for {env_name}: {problem}")
-
-
 def _load(source: str) -> tuple[list[Any], tuple[str, ...] | None]:
     """The knowledge functions of a rule file or a module, and a rule file's actions."""
     from knowfn.sources import load_knowledge
@@ -176,7 +164,7 @@ def _ablate(args: argparse.Namespace, functions: list[Any], actions: tuple[str, 
               file=sys.stderr, flush=True)
     env = envs.make(args.env, seed=None, **opts)
     try:
-        _check_actions(actions, env, args.rules, args.env)
+        _args.check_actions(actions, env, args.rules, args.env)
     except BaseException:
         env.close()
         raise
@@ -222,7 +210,7 @@ def run(args: argparse.Namespace) -> int:
     env = envs.make(args.env, seed=None, **_env_options(args), **render)
     recording: Any = None
     try:
-        _check_actions(tutor.actions, env, args.rules, args.env)
+        _args.check_actions(tutor.actions, env, args.rules, args.env)
         if target is not None:
             video.check_renders(env, args.env)
             recording = video.Recording(env, target, video_episodes)

@@ -26,10 +26,13 @@ HELP = "train a DQN with a tutor (or without: --no-tutor) into a run folder; res
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--env", required=True,
-                        help="'breakout' or a Gymnasium id with discrete actions (CartPole-v1)")
+                        help="'breakout', 'autoscale[:SCENARIO]' or a Gymnasium id with "
+                             "discrete actions (CartPole-v1)")
     who = parser.add_mutually_exclusive_group()
     who.add_argument("--rules", metavar="FILE",
-                     help="YAML rule file (or a Python module path of knowledge functions)")
+                     help="the tutor's rules: a YAML rule file, a shipped rule set by name "
+                          "(breakout, cartpole, mountaincar, autoscale, breakout-follower), a "
+                          "Python file of knowledge functions (my_rules.py) or a module path")
     who.add_argument("--no-tutor", action="store_true", help="train the plain DQN")
     parser.add_argument("--steps", type=_count, help="env steps of the run "
                         "(default: the preset's total_steps)")
@@ -376,6 +379,9 @@ def _run(args: argparse.Namespace) -> int:
                                   "the plain DQN")
         where = "--env-arg" if args.env_args else f"{folder.file(RUN_FILE)} env_kwargs"
         env = make_env(args.env, config.seed, env_kwargs, where)
+        if tutor is not None:  # (here, so the error names the rules and the env)
+            _args.check_actions(tutor.actions, env, args.rules or str(folder.file(RULES_COPY)),
+                                args.env)
         spec = TrainSpec(
             env, config, args.env, tutor, env_kwargs=env_kwargs, rules=rules,
             env_sha256=knowfn.envs.file_sha256(args.env), label=args.label,
@@ -397,8 +403,12 @@ def _run(args: argparse.Namespace) -> int:
     last = returns[-10:]
     recent = (f"mean return of the last {len(last)}: {sum(last) / len(last):.1f}" if last
               else "no episode finished yet")
+    updates = int(getattr(agent, "updates", 0))
+    none = (" — no gradient update: the warm-up (learning_starts) outlasted the run, so the "
+            "network is untrained and what scored was the tutor and the random actions"
+            if updates == 0 else "")
     print(f"trained {args.out}: {agent.step:,} steps, {len(returns)} episodes, {recent}, "
-          f"{result.sps:.0f} steps/s")
+          f"{result.sps:.0f} steps/s, {updates:,} gradient updates{none}")
     if tutor is not None:
         print(f"accuracy report: knowfn report {args.out}")
     print(f"learned policy alone: knowfn eval {args.out}")

@@ -46,7 +46,11 @@ def atomic_file(path: str | Path, *, unique: bool = False,
     never for a run's records)."""
     tmp = temp_path(path, unique=unique)
     try:
-        with open(tmp, "wb") as f:
+        handle = open(tmp, "wb")  # noqa: SIM115 - (closed by the with below)
+    except OSError as exc:  # (name the file asked for, not its temp file)
+        raise OSError(exc.errno, exc.strerror, str(path)) from None
+    try:
+        with handle as f:
             yield f
             f.flush()
             if fsync:
@@ -72,6 +76,11 @@ def unwritable_reason(folder: str | Path) -> str | None:
     ``os.access`` answers from permission bits, which root ignores and which miss read-only
     mounts, so a real test file is created and removed as well."""
     if not os.access(folder, os.W_OK | os.X_OK):
+        try:  # (os.access is False on a read-only mount too: say which)
+            if os.statvfs(folder).f_flag & os.ST_RDONLY:
+                return "read-only file system"
+        except (OSError, AttributeError):
+            pass
         return "permission denied"
     try:
         fd, name = tempfile.mkstemp(dir=folder, prefix=".knowfn-write-test-")

@@ -31,10 +31,13 @@ def summary(config: Mapping[str, Any], records: Sequence[Mapping[str, Any]]) -> 
             lines.append("  no imitation recorded (no update had a labelled state)")
         return lines
     handover = int(config.get("tau_decay_steps", 0) or 0)
-    phases = [("first 10% of the updates", rows[: max(1, len(rows) // 10)]),
-              ("around the handover (tau = 0)",
-               [r for r in rows if abs(float(r["step"]) - handover) <= _window(rows)]),
-              ("last 10%", rows[-max(1, len(rows) // 10):])]
+    if len(rows) < 3:  # first and last tenth would be the same record(s): say so
+        phases = [(f"whole run ({len(rows)} log record{'s' if len(rows) > 1 else ''})", rows)]
+    else:
+        phases = [("first 10% of the log records", rows[: max(1, len(rows) // 10)]),
+                  ("around the handover (tau = 0)",
+                   [r for r in rows if abs(float(r["step"]) - handover) <= _window(rows)]),
+                  ("last 10%", rows[-max(1, len(rows) // 10):])]
     lines.append(f"  {'':34} {'loss from imitation':>20} {'labelled':>9} "
                  f"{'Q-filter aside':>15}")
     for name, part in phases:

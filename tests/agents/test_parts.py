@@ -107,7 +107,8 @@ def test_schedules() -> None:
     assert values[1][0] == 0.5 and 0.1 < values[1][1] < 0.5
     assert values[2] == (0.0, 0.1, 0.3) and values[3] == (0.0, 0.1, 0.3)
     assert sched.make("linear", 1, 0, 10).describe()["kind"] == "linear"
-    with pytest.raises(ConfigError, match="unknown schedule 'cosin'; expected one of"):
+    with pytest.raises(ConfigError, match=r"unknown schedule 'cosin' — did you mean "
+                                          r"'cosine'\?; expected one of"):
         sched.make("cosin", 1, 0, 10)
 
     @sched.register("half")

@@ -48,7 +48,7 @@ def test_a_module_in_the_current_folder_needs_no_pythonpath(here: Path) -> None:
 
 def test_a_broken_python_file_is_one_clear_error(here: Path) -> None:
     (here / "kf_broken_rules.py").write_text("raise RuntimeError('boom')\n")
-    with pytest.raises(KnowfnError, match=r"kf_broken_rules.py: running the file failed "
+    with pytest.raises(KnowfnError, match=r"kf_broken_rules.py:1: running the file failed "
                                           r"\(RuntimeError: boom\)"):
         load_knowledge("kf_broken_rules.py")
     with pytest.raises(KnowfnError, match="no such Python file"):

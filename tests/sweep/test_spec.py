@@ -229,7 +229,9 @@ def test_knowfn_check_on_a_sweep_file_loads_its_rule_files(tiny_spec: Path, tmp_
     from knowfn.cli import main
 
     assert main(["check", str(tiny_spec)]) == 0
-    assert "ok (sweep: 2 variants, 4 runs)" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "ok (sweep: 2 variants, 4 runs; its structure and rule files" in out
+    assert "--dry-run" in out  # (what check does not cover is said)
     bad = tmp_path / "bad.yaml"
     bad.write_text("knowfn: 1\nactions: [left, right]\nrules:\n  - name: r\n    when: obs[0] > 0\n"
                    "    prefer: jump\n")
