@@ -169,7 +169,9 @@ def load(path: str | Path, *, mmap: bool = True) -> dict[str, Any]:
     try:
         payload = torch.load(p, map_location="cpu", weights_only=True, mmap=mmap)
     except Exception as exc:  # noqa: BLE001 - any failure to read is the same user problem
-        why = f"{type(exc).__name__}: {exc}".splitlines()[0][:200]
+        why = f"{type(exc).__name__}: {exc}".splitlines()[0]
+        if len(why) > 200:  # (cut at a word, and say so)
+            why = why[:200].rsplit(" ", 1)[0] + " …"
         raise _damaged(p, f"unreadable: {why}; truncated or corrupted") from None
     found = payload.get(MAGIC) if isinstance(payload, dict) else type(payload).__name__
     if not isinstance(payload, dict) or found not in (VERSION, *LEGACY_VERSIONS):

@@ -302,8 +302,12 @@ class Tutor:
         calls = self._timed_calls if timing else self._calls
         if faulted:  # (rare: only in a state where a feature raised)
             calls = without_faulted(calls, self._function_reads, faulted)
-        combined, allowed, votes, forbidden, overruled, status = self._ballot.cast(
-            calls, values, self._vw, self._fault, self._overrule)
+        try:
+            combined, allowed, votes, forbidden, overruled, status = self._ballot.cast(
+                calls, values, self._vw, self._fault, self._overrule)
+        except BaseException:  # (Ctrl-C, strict mode: this state is abandoned, all of it)
+            self._raised_now.clear()
+            raise
         if self._raised_now:
             self._conditions_raised(record)
         if timing and self._timer.timed_one():

@@ -166,3 +166,25 @@ def test_the_never_tried_finding_names_only_actions_never_tried() -> None:
     assert any("forbade the agent's greedy action in 29 states before" in f for f in tried)
     never = _constrain_findings(row, {"L": 1364, "R": 709, "N": 3}, 100, 3000)
     assert any("never tried: N (taken 3×)" in f for f in never)
+
+
+def test_a_state_abandoned_by_ctrl_c_leaves_no_condition_error_behind(tmp_path: Path) -> None:
+    (tmp_path / "r.yaml").write_text("knowfn: 1\nactions: [L, R]\nrules:\n  - name: far\n"
+                                     "    when: obs[9] > 0\n    prefer: L\n")
+    calls = []
+
+    @knowfn.guide(actions=["L", "R"])
+    def stops_once(obs: Any) -> str:
+        calls.append(1)
+        if len(calls) == 1:
+            raise KeyboardInterrupt
+        return "R"
+
+    tutor = knowfn.Tutor([*knowfn.load_rules(tmp_path / "r.yaml"), stops_once])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", KnowfnWarning)
+        with pytest.raises(KeyboardInterrupt):
+            tutor.advise(np.zeros(1))
+        tutor.advise(np.zeros(1))
+    errors = tutor.report().meta["condition_errors"]
+    assert errors["far"]["states"] == 1   # the abandoned state's is not counted in the next
