@@ -138,12 +138,17 @@ class BreakoutEnv(gym.Env[npt.NDArray[np.uint8], int]):
         return self._frames.copy(), self._info(rgb)
 
     def step(self, action: int) -> tuple[npt.NDArray[np.uint8], float, bool, bool, dict[str, Any]]:
-        try:
-            ale_action = self._actions[int(action)]
-        except (IndexError, TypeError, ValueError):
+        # an index: an int (numpy's too, or the 0-d array SB3's predict gives), 0..3 — not -1
+        # (LEFT by list indexing; the SB3 route uses -1 for "no tutor action"), 2.7 or "2"
+        if isinstance(action, np.ndarray) and action.ndim == 0 \
+                and np.issubdtype(action.dtype, np.integer):
+            action = action.item()
+        if (type(action) is not int and not isinstance(action, np.integer)) \
+                or isinstance(action, bool) or not 0 <= action < len(self._actions):
             raise ValueError(f"Breakout actions are 0..{len(self._actions) - 1} "
-                             f"({', '.join(self.get_action_meanings())}), got {action!r}"
-                             ) from None
+                             f"({', '.join(self.get_action_meanings())}), got "
+                             f"{type(action).__name__} {action!r}")
+        ale_action = self._actions[int(action)]
         reward = 0.0
         ale = self.ale
         for i in range(self._repeat):

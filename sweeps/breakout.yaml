@@ -1,6 +1,6 @@
 # The paper's experiment with issue 15's variants (docs/experiment.md): plain DQN against DQN +
 # tutor on Breakout, 3 seeds, 100k steps each, the cpu preset (Table 1 scaled to the steps).
-#   knowfn sweep sweeps/breakout.yaml --publish docs/experiment
+#   knowfn sweep sweeps/breakout.yaml --publish docs/experiment/100k
 # Each run: ~1 core for the loop plus its forked update process (counted: 2 cores per run).
 # The paper's own protocol (Table 1, 1.75M steps): steps: 1750000 and preset: paper.
 knowfn-sweep: 1

@@ -22,6 +22,8 @@ without one this process's tutor advises each state itself.
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Callable
 from typing import Any, ClassVar
 
 import numpy as np
@@ -94,14 +96,15 @@ class MaskedReplayBuffer(ReplayBuffer):
 class _MaskedTarget(th.nn.Module):
     """The target Q-network with forbidden next actions at -inf (see the module docstring)."""
 
-    def __init__(self, net: th.nn.Module, buffer: MaskedReplayBuffer) -> None:
+    def __init__(self, net: th.nn.Module, buffer: Callable[[], MaskedReplayBuffer]) -> None:
         super().__init__()
         self.net = net
         self.buffer = buffer
+        """The model's replay buffer *now* (``load_replay_buffer`` replaces the object)."""
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
         q: th.Tensor = self.net(obs)
-        masks = self.buffer.take_next_masks(q.shape[0])
+        masks = self.buffer().take_next_masks(q.shape[0])
         masks = masks | ~masks.any(dim=1, keepdim=True)  # never all-forbidden
         return q.masked_fill(~masks, -th.inf)
 
@@ -169,8 +172,25 @@ class TutoredDQN(DQN):
                                 f"mask_target=False")
             # SB3 annotates the alias as a QNetwork; train() only calls it (and reads its
             # parameters, which the wrapper shares)
-            masked = _MaskedTarget(self.policy.q_net_target, self.replay_buffer)
+            masked = _MaskedTarget(self.policy.q_net_target, self._masked_buffer)
             self.q_net_target = masked  # type: ignore[assignment]
+
+    def _masked_buffer(self) -> MaskedReplayBuffer:
+        """The replay buffer the masked target reads, looked up at every target forward: SB3's
+        ``load_replay_buffer`` (resuming a run) puts a new object in its place."""
+        buffer = self.replay_buffer
+        if not isinstance(buffer, MaskedReplayBuffer):
+            raise TypeError(f"TutoredDQN's masked TD target needs a MaskedReplayBuffer, and "
+                            f"the model's replay buffer is a {type(buffer).__name__} (one "
+                            f"saved by a plain DQN has no next-state masks); load one saved "
+                            f"by a TutoredDQN, or pass mask_target=False")
+        return buffer
+
+    def load_replay_buffer(self, path: Any, truncate_last_traj: bool = True) -> None:
+        """SB3's ``load_replay_buffer``, refusing one without next-state masks up front."""
+        super().load_replay_buffer(path, truncate_last_traj)
+        if getattr(self, "mask_target", True):
+            self._masked_buffer()
 
     @classmethod
     def load(cls, path: Any, env: Any = None, *args: Any, **kwargs: Any) -> Any:
@@ -231,11 +251,26 @@ class TutoredDQN(DQN):
         """SB3's ``predict``; with ``action_masks`` (n_actions or (n, n_actions), True =
         allowed) the greedy and the random actions stay within the mask."""
         if action_masks is None:
+            if self.tutor is not None and not getattr(self, "_warned_unmasked", False):
+                self._warned_unmasked = True
+                warnings.warn(
+                    "TutoredDQN.predict() without action_masks ignores the tutor's constrains, "
+                    "and the Q-values of the actions they forbid were never trained (the agent "
+                    "never took them): pass action_masks=env.action_masks() (the ConstrainMask "
+                    "wrapper's), or evaluate with sb3_contrib.common.maskable.evaluation."
+                    "evaluate_policy, which passes them (warned once)", UserWarning,
+                    stacklevel=2)
             return super().predict(observation, state, episode_start, deterministic)
         obs_t, vectorized = self.policy.obs_to_tensor(observation)
         with th.no_grad():
             q = self.q_net(obs_t).cpu().numpy()
-        masks = np.asarray(action_masks, dtype=bool).reshape(q.shape)
+        masks = np.asarray(action_masks, dtype=bool)
+        if masks.size != q.size:
+            raise ValueError(f"predict(action_masks=...): expected {q.shape[1]} entries per "
+                             f"observation (one per action, True = allowed), got shape "
+                             f"{masks.shape} for {q.shape[0]} observation(s)")
+        masks = masks.reshape(q.shape)
+        masks = masks | ~masks.any(axis=1, keepdims=True)  # all forbidden: read as all allowed
         actions = masked_greedy(q, masks)
         if not deterministic:
             explore = np.random.rand(len(actions)) < self.exploration_rate

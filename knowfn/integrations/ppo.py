@@ -31,7 +31,11 @@ import numpy as np
 import numpy.typing as npt
 import torch as th
 from sb3_contrib import MaskablePPO
-from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
+from sb3_contrib.common.maskable.policies import (
+    MaskableActorCriticCnnPolicy,
+    MaskableActorCriticPolicy,
+    MaskableMultiInputActorCriticPolicy,
+)
 
 from knowfn.integrations.tau import TauSchedule, after_load, with_feedback
 from knowfn.integrations.vecadvice import VecAdvice, check_fits
@@ -82,18 +86,31 @@ class TutoredMaskablePolicy(MaskableActorCriticPolicy):
         return actions.reshape(shape), values, th.log(mu)
 
 
+class TutoredMaskableCnnPolicy(TutoredMaskablePolicy, MaskableActorCriticCnnPolicy):
+    """:class:`TutoredMaskablePolicy` over images (MaskablePPO's ``CnnPolicy``)."""
+
+
+class TutoredMaskableMultiInputPolicy(TutoredMaskablePolicy,
+                                      MaskableMultiInputActorCriticPolicy):
+    """:class:`TutoredMaskablePolicy` over Dict observations (``MultiInputPolicy``)."""
+
+
 class TutoredMaskablePPO(MaskablePPO):
     """``TutoredMaskablePPO(policy, env, tutor=..., tau_start=0.0, tau_end=0.0,
     tau_fraction=0.5, tau_decay_steps=None, feedback_starts=None, **maskable_ppo_kwargs)``.
 
     ``env`` should be wrapped in :class:`~knowfn.integrations.ConstrainMask` (MaskablePPO
-    refuses an env without ``action_masks``). ``"MlpPolicy"`` is
-    :class:`TutoredMaskablePolicy`. ``learn`` adds a
+    refuses an env without ``action_masks``). ``"MlpPolicy"``, ``"CnnPolicy"`` and
+    ``"MultiInputPolicy"`` are the tutored policies (:class:`TutoredMaskablePolicy` and its
+    image and Dict forms); a policy class of one's own must subclass
+    :class:`TutoredMaskablePolicy` for tau to act (refused otherwise). ``learn`` adds a
     :class:`~knowfn.integrations.TutorFeedback` in front of the caller's callbacks.
     """
 
     policy_aliases: ClassVar[dict[str, type[Any]]] = {
-        **MaskablePPO.policy_aliases, "MlpPolicy": TutoredMaskablePolicy}
+        **MaskablePPO.policy_aliases, "MlpPolicy": TutoredMaskablePolicy,
+        "CnnPolicy": TutoredMaskableCnnPolicy,
+        "MultiInputPolicy": TutoredMaskableMultiInputPolicy}
 
     def __init__(self, policy: Any, env: Any, *, tutor: TutorProtocol | None = None,
                  tau_start: float = 0.0, tau_end: float = 0.0, tau_fraction: float = 0.5,
@@ -106,6 +123,26 @@ class TutoredMaskablePPO(MaskablePPO):
         super().__init__(policy, env, **kwargs)
         if tutor is not None and self.env is not None:
             check_fits(tutor, self.env, type(self).__name__)
+        policy = getattr(self, "policy", None)  # (None until set up: SB3's load)
+        if (max(self.tau_schedule.start, self.tau_schedule.end) > 0.0 and policy is not None
+                and not isinstance(policy, TutoredMaskablePolicy)):
+            raise ValueError(f"tau_start={self.tau_schedule.start}, tau_end="
+                             f"{self.tau_schedule.end}: the tutor acts through the policy's "
+                             f"rollout forward, and {type(self.policy).__name__} is not a "
+                             f"TutoredMaskablePolicy; use 'MlpPolicy', 'CnnPolicy' or "
+                             f"'MultiInputPolicy', subclass TutoredMaskablePolicy, or set "
+                             f"tau_start=tau_end=0")
+
+    def _setup_learn(self, total_timesteps: int, callback: Any = None,
+                     reset_num_timesteps: bool = True, tb_log_name: str = "run",
+                     progress_bar: bool = False) -> Any:
+        # SB3 updates the progress only after each rollout, and a second learn() (or a loaded
+        # model) starts with the last run's (≈ 0): its whole first rollout would run at
+        # tau_end. A new count of timesteps starts the schedule from its beginning.
+        if reset_num_timesteps:
+            self._current_progress_remaining = 1.0
+        return super()._setup_learn(total_timesteps, callback, reset_num_timesteps,
+                                    tb_log_name, progress_bar)
 
     @property
     def tutor_tau(self) -> float:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 from typing import Any
 
@@ -25,6 +26,14 @@ class TauSchedule:
     decay_steps: int | None = None
 
     def __post_init__(self) -> None:
+        for name in ("start", "end", "fraction"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, numbers.Real):
+                raise ValueError(f"tau_{name} must be a number, got {type(v).__name__} {v!r}")
+        if self.decay_steps is not None and (isinstance(self.decay_steps, bool) or
+                                             not isinstance(self.decay_steps, numbers.Integral)):
+            raise ValueError(f"tau_decay_steps must be a whole number of env steps or None, "
+                             f"got {type(self.decay_steps).__name__} {self.decay_steps!r}")
         for name in ("start", "end"):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:

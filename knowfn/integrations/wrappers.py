@@ -10,10 +10,15 @@ One advise per state. The wrapper asks the tutor once for each state the env ret
 :mod:`knowfn.integrations` all read that one advice. So each feature is computed once per
 state (the tutor's own cache) and a faulty rule is counted once per state, as in the
 project's DQN. A terminated step has no next
-decision: it is not advised (``info[KEY]`` is None there), as :mod:`agents.tutoring` does.
+decision: it is not advised (its ``info`` has no ``KEY``: a key that is None on some steps and
+a dict on others breaks Gymnasium's vector envs' info merging), as :mod:`agents.tutoring`
+does; ``action_masks()`` there allows every action (a Gymnasium vector env ignores that step's
+action and resets the copy, as its default next-step autoreset does).
 
-``info[KEY]`` is a plain dict — ``{"action": int | None, "weights": float64 array, "mask":
-bool array}`` — fresh arrays each step, so ``gymnasium.utils.env_checker.check_env`` (which
+``info[KEY]`` is a plain dict — ``{"action": int (-1: no advice), "weights": float64 array,
+"mask": bool array}``, of the same types in every state (Gymnasium's vector envs merge infos
+by the first value's type: None in one state and an int in another broke them) — fresh arrays
+each step, so ``gymnasium.utils.env_checker.check_env`` (which
 compares infos of equal seeds and checks that no two calls share an object) passes. The full
 Advice (votes, statuses) is :attr:`TutorAdvice.advice`, read in-process.
 
@@ -45,7 +50,8 @@ def advice_info(advice: Advice | None) -> dict[str, Any] | None:
         return None
     # knowfn.Tutor builds fresh arrays for each advice: no copy needed for check_env's
     # "no two calls share an object" (a tutor that reuses arrays would fail it)
-    return {"action": advice.action, "weights": advice.weights, "mask": advice.mask}
+    return {"action": -1 if advice.action is None else int(advice.action),
+            "weights": advice.weights, "mask": advice.mask}
 
 
 def check_tutor_fits(tutor: Any, space: Any, names: tuple[str, ...] | None, who: str) -> None:
@@ -94,6 +100,8 @@ class TutorAdvice(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructorAr
         self.tutor = tutor
         self.advice: Advice | None = None
         self.empty_masks = 0
+        self.ended = False
+        """Whether the last step terminated the episode (no state to advise until reset)."""
 
     def _advise(self, obs: Any, info: dict[str, Any]) -> Advice:
         advice = self.tutor.advise(obs, info)
@@ -112,14 +120,19 @@ class TutorAdvice(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructorAr
         obs, info = self.env.reset(seed=seed, options=options)
         info = dict(info)
         self.advice = self._advise(obs, info)
+        self.ended = False
         info[KEY] = advice_info(self.advice)
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
         info = dict(info)
+        self.ended = bool(terminated)
         self.advice = None if terminated else self._advise(obs, info)
-        info[KEY] = advice_info(self.advice)
+        if self.advice is not None:
+            info[KEY] = advice_info(self.advice)
+        else:
+            info.pop(KEY, None)
         return obs, reward, terminated, truncated, info
 
 
@@ -130,7 +143,9 @@ class ConstrainMask(TutorAdvice):
 
     def action_masks(self) -> npt.NDArray[np.bool_]:
         if self.advice is None:
-            raise RuntimeError("ConstrainMask.action_masks() was called before reset() (or after "
-                               "a terminated step, before the next reset()); there is no state "
-                               "to mask: call env.reset() first")
+            if self.ended:  # (the episode is over: whatever comes next is not a decision)
+                n = int(getattr(self.env.action_space, "n", len(self.tutor.actions)))
+                return np.ones(n, dtype=np.bool_)
+            raise RuntimeError("ConstrainMask.action_masks() was called before reset(); there "
+                               "is no state to mask: call env.reset() first")
         return np.array(self.advice.mask, dtype=bool)

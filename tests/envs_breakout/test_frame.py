@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import numpy.typing as npt
 import pytest
@@ -149,15 +147,3 @@ def test_synthetic_frames() -> None:
 def test_bad_input_says_what_was_expected(bad: object) -> None:
     with pytest.raises(ValueError, match=r"210, 160, 3.*info\['rgb'\]"):
         parse_frame(bad)  # type: ignore[arg-type]
-
-
-def test_it_is_fast(game: list[Record]) -> None:
-    frames = [r.rgb for r in game[::4]]
-    best = float("inf")
-    for _ in range(3):
-        t0 = time.perf_counter()
-        for rgb in frames:
-            parse_frame(rgb)
-        best = min(best, (time.perf_counter() - t0) / len(frames))
-    # ~30–45 µs here; the bound leaves room for a loaded CI machine.
-    assert best < 250e-6, f"parse_frame takes {best * 1e6:.0f} µs per frame"

@@ -56,7 +56,7 @@ def test_masked_target_takes_the_max_over_allowed_actions() -> None:
             return th.tensor([[True, False, True], [False, False, False]])
 
     net = th.nn.Linear(1, 3, bias=False)
-    target = _MaskedTarget(net, Buf())  # type: ignore[arg-type]
+    target = _MaskedTarget(net, Buf)  # type: ignore[arg-type]  # (called per forward)
     with th.no_grad():
         net.weight.copy_(th.tensor([[1.0], [5.0], [2.0]]))
         best = target(th.ones(2, 1)).max(dim=1).values

@@ -85,7 +85,9 @@ def test_one_advise_and_one_feature_call_per_state_and_faults_counted_once() -> 
     assert counting.advised == states == calls["angle"]
     row = {r["name"]: r for r in t.report().to_records()}["broken"]
     assert row["faults"] == states
-    assert info[KEY] is None if term else info[KEY] is not None
+    assert KEY not in info if term else info[KEY] is not None
+    if term:  # the episode is over: nothing to forbid (a vector env ignores this action)
+        assert env.action_masks().tolist() == [True, True]
 
 
 def test_masks_follow_the_constrain_and_info_is_plain_fresh_data() -> None:

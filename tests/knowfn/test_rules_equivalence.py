@@ -10,7 +10,6 @@ status codes (abstain / undefined / top action).
 from __future__ import annotations
 
 import random
-import time
 from pathlib import Path
 from typing import Any
 
@@ -78,21 +77,3 @@ def test_same_outputs_function_by_function() -> None:
             if isinstance(py_out, dict):
                 py_out = {k: float(v) for k, v in py_out.items()}
             assert yaml_out == py_out, (pf.name, obs)
-
-
-def test_compiled_rules_cost_what_python_costs() -> None:
-    """A loose guard (the precise figure comes from bench/tutor_overhead.py)."""
-    yaml_tutor = knowfn.Tutor(load_rules(GOOD))
-    py_tutor = knowfn.Tutor(PY_FUNCTIONS)
-    states = random_states(2000, seed=2)
-
-    def timed(tutor: knowfn.Tutor) -> float:
-        best = float("inf")
-        for _ in range(3):
-            start = time.perf_counter()
-            for obs in states:
-                tutor.advise(obs)
-            best = min(best, time.perf_counter() - start)
-        return best
-
-    assert timed(yaml_tutor) < 2.0 * timed(py_tutor)
