@@ -42,7 +42,8 @@ def run(args: argparse.Namespace) -> int:
     given = [f for f, on in (("--format", args.format != "table"),
                              ("--features", args.features)) if on]
     if args.html and given:  # (the page holds every column; these would be ignored)
-        raise KnowfnError(f"{' and '.join(given)} only change the text report, and --html "
+        verb = "only change" if len(given) > 1 else "only changes"
+        raise KnowfnError(f"{' and '.join(given)} {verb} the text report, and --html "
                           f"writes the page (which holds every column): drop one of them")
     folder = RunFolder(args.run_dir)
     path = folder.report_file()

@@ -151,6 +151,12 @@ class TutoredDQN(DQN):
             raise ValueError(f"n_steps={kwargs['n_steps']}: TutoredDQN's masked replay buffer "
                              f"has no n-step returns; train with n_steps=1, or use knowfn's "
                              f"DQN (--algo dqn, --set n_step=...), whose replay has them")
+        space = getattr(env, "observation_space", None)
+        if isinstance(space, spaces.Dict) and "replay_buffer_class" not in kwargs:
+            raise ValueError("TutoredDQN: Dict observations are not supported yet (its masked "
+                             "replay buffer is SB3's flat ReplayBuffer); flatten them "
+                             "(gymnasium.wrappers.FlattenObservation), or use "
+                             "TutoredMaskablePPO with 'MultiInputPolicy'")
         kwargs.setdefault("replay_buffer_class", MaskedReplayBuffer)
         super().__init__(policy, env, **kwargs)
         if tutor is not None and self.env is not None:

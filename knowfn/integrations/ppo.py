@@ -123,6 +123,10 @@ class TutoredMaskablePPO(MaskablePPO):
         super().__init__(policy, env, **kwargs)
         if tutor is not None and self.env is not None:
             check_fits(tutor, self.env, type(self).__name__)
+        if self.env is not None and not _has_masks(self.env):
+            raise ValueError(f"{type(self).__name__}: the env gives no action_masks(); wrap "
+                             f"it in knowfn.integrations.ConstrainMask(env, tutor), whose "
+                             f"masks are the tutor's constrains")
         policy = getattr(self, "policy", None)  # (None until set up: SB3's load)
         if (max(self.tau_schedule.start, self.tau_schedule.end) > 0.0 and policy is not None
                 and not isinstance(policy, TutoredMaskablePolicy)):
@@ -181,3 +185,10 @@ class TutoredMaskablePPO(MaskablePPO):
         return super().learn(total_timesteps, callback=cb, log_interval=log_interval,
                              tb_log_name=tb_log_name, reset_num_timesteps=reset_num_timesteps,
                              use_masking=use_masking, progress_bar=progress_bar)
+
+
+def _has_masks(env: Any) -> bool:
+    """Whether a (vectorised) env answers ``action_masks`` (sb3-contrib's own test)."""
+    from sb3_contrib.common.maskable.utils import is_masking_supported
+
+    return bool(is_masking_supported(env))

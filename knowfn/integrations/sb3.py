@@ -221,7 +221,13 @@ def train(run_dir: str | Path, env: str | Callable[[], gym.Env[Any, Any]], *,
     """
     if algo not in ALGOS:
         raise ValueError(f"unknown algo {algo!r}; expected one of {', '.join(ALGOS)}")
+    for name, value in (("steps", steps), ("log_interval", log_interval)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
     tutor, info_rules = _tutor_from(rules, tutor, seed)
+    if algo == "maskable-ppo" and tutor is None:  # (before a build error could blame --set)
+        raise ValueError("algo 'maskable-ppo' needs rules (its masks are the constrains); "
+                         "give --rules, or use 'sb3-dqn' without rules for a plain baseline")
     env_name = env if isinstance(env, str) else getattr(env, "__name__", "custom")
     folder = runs.RunFolder(run_dir)
     folder.lock()

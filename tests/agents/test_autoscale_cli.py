@@ -183,8 +183,8 @@ def test_options_that_would_be_ignored_are_refused(tmp_path: Path,
              "learned policies of RUN_DIRs, and none is given"),
             (["scorecard", "--trust-run-rules", "--baselines", "hpa"], "--trust-run-rules "
              "applies"),
-            (["report", str(tmp_path), "--html", "--format", "json"], "--format shape the text "
-             "report; --html writes the page"),
+            (["report", str(tmp_path), "--html", "--format", "json"], "--format only changes "
+             "the text report, and --html writes the page"),
             (["eval", str(tmp_path), "--no-masks", "--rules", "autoscale"], "--rules autoscale "
              "gives the constrain masks, and --no-masks plays without them"),
             (["play", "--env", "autoscale:eval-flsh", "--rules", "autoscale", "--episodes", "1"],

@@ -104,3 +104,22 @@ def test_breakout_refuses_minus_one_and_other_non_indices() -> None:
     for bad in (-1, 2.7, "2", True, 4):
         with pytest.raises(ValueError, match=r"Breakout actions are 0\.\.3"):
             env.step(bad)  # type: ignore[arg-type]
+
+
+def test_unsupported_setups_are_refused_up_front(tmp_path: Path) -> None:
+    from knowfn.integrations import sb3
+
+    t = tutor()
+    with pytest.raises(ValueError, match="the env gives no action_masks"):
+        TutoredMaskablePPO("MlpPolicy", gym.make("CartPole-v1"), tutor=t, n_steps=64)
+    flat = gym.make("CartPole-v1")
+    as_dict = gym.wrappers.TransformObservation(
+        flat, lambda o: {"x": o}, gym.spaces.Dict({"x": flat.observation_space}))
+    with pytest.raises(ValueError, match="Dict observations are not supported yet"):
+        TutoredDQN("MultiInputPolicy", as_dict, tutor=t, **DQN_SMALL)
+    for kw, match in (({"steps": -5}, "steps must be"), ({"log_interval": 0}, "log_interval")):
+        with pytest.raises(ValueError, match=match):
+            sb3.train(tmp_path / "run", "CartPole-v1", rules=None, **kw)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="algo 'maskable-ppo' needs rules"):
+        sb3.train(tmp_path / "run", "CartPole-v1", algo="maskable-ppo", steps=10)
+    assert not (tmp_path / "run").exists()   # nothing written
