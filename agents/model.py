@@ -69,8 +69,9 @@ class Model:
                 deterministic: bool = True) -> int:
         """The learned policy's action for ``obs`` (SB3's ``predict``, one observation, the
         action alone): greedy on Q (``deterministic``), else epsilon-greedy with the config's
-        ``epsilon_end``; always within the tutor's constrain mask when the agent has a tutor
-        (``info`` is what the tutor's rules may read)."""
+        ``epsilon_end``; within the tutor's constrain mask when the agent has a tutor and
+        trained with the masks (``config.use_masks``; ``info`` is what the tutor's rules
+        may read)."""
         return predict(self, obs, info, deterministic)
 
 
@@ -147,9 +148,10 @@ def predict(agent: Agent, obs: Any, info: Mapping[str, Any] | None = None,
             deterministic: bool = True) -> int:
     """The learned policy's action for ``obs`` (SB3's ``predict``, one observation, the
     action alone): greedy on Q (``deterministic``), else epsilon-greedy with the config's
-    ``epsilon_end``; always within the tutor's constrain mask when the agent has a tutor
-    (``info`` is what the tutor's rules may read). Draws come from an RNG of their own, so
-    predicting between ``learn()`` calls does not change the training run."""
+    ``epsilon_end``; within the tutor's constrain mask when the agent has a tutor and trained
+    with the masks (``config.use_masks``; ``info`` is what the tutor's rules may read). Draws
+    come from an RNG of their own, so predicting between ``learn()`` calls does not change
+    the training run."""
     rng = getattr(agent, "_predict_rng", None)
     if rng is None:
         rng = np.random.default_rng([agent.config.seed, 0x9E3D])

@@ -175,8 +175,9 @@ def run_length_problems(c: Any) -> list[str]:
         out.append(f"target_update_interval={c.target_update_interval:,}: the first target "
                    f"copy would come at step {first:,}, not within the run (total_steps="
                    f"{t:,}), so every TD target would come from the initial random network "
-                   f"(pre-training's own copies aside); set target_update_interval below "
-                   f"{t - c.learning_starts:,} (e.g. {max(1, t // 50):,})")
+                   f"(pre-training's own copies aside); set target_update_interval to at "
+                   f"most {t - c.learning_starts:,} (e.g. "
+                   f"{max(1, min(t // 50, t - c.learning_starts)):,})")
     for kind, schedule in (("epsilon", c.epsilon_schedule), ("tau", c.tau_schedule)):
         steps = getattr(c, f"{kind}_decay_steps")
         if steps is not None and steps > t and schedule != "constant":

@@ -149,6 +149,12 @@ class Registry:
         if kind not in (None, "function", "feature"):
             raise RegistryError(f"remove({name!r}, kind={kind!r}): kind is 'function', "
                                 f"'feature' or None")
+        table = (None if kind is None else
+                 self._functions if kind == "function" else self._features)
+        if table is not None and name not in table:
+            raise RegistryError(f"registry {self.name!r} has no {kind} called {name!r} (it has "
+                                f"{'a feature' if kind == 'function' else 'a function'} of "
+                                f"that name)")
         both = name in self._functions and name in self._features
         if both and kind is None:
             raise RegistryError(f"registry {self.name!r} has a function and a feature called "

@@ -51,9 +51,11 @@ import numbers
 import operator
 import os
 import random
+import sys
 import warnings
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
+from types import FrameType
 from typing import Any
 
 import numpy as np
@@ -61,6 +63,7 @@ import numpy as np
 from knowfn.accuracy import AccuracyTracker
 from knowfn.analysis import FEATURE, VoteLog
 from knowfn.ballot import Ballot, choose, compute_features, vote_weights, without_faulted
+from knowfn.ballot import __file__ as _ballot_file
 from knowfn.core import Feature, Kind, KnowledgeFunction
 from knowfn.errors import (
     ConditionRaised,
@@ -216,11 +219,17 @@ class Tutor:
         return self._timer.timed
 
     # -- advising ------------------------------------------------------------------------
-    # stacklevel 4 names advise's caller from _check_slow (_warn_once <- _check_slow <- advise
-    # <- caller); the fault callbacks that knowfn.ballot runs are one frame deeper: 5.
-    def _warn_once(self, key: str, message: str, stacklevel: int = 4) -> None:
+    def _warn_once(self, key: str, message: str, stacklevel: int | None = None) -> None:
+        """Warn once per ``key``, at the first frame outside the tutor and its ballot (the
+        user's advise/feedback call, however deep the path that found the problem), unless
+        ``stacklevel`` is given."""
         if key not in self._warned:
             self._warned.add(key)
+            if stacklevel is None:
+                stacklevel = 2
+                frame: FrameType | None = sys._getframe(1)
+                while frame is not None and frame.f_code.co_filename in _OWN_FILES:
+                    frame, stacklevel = frame.f_back, stacklevel + 1
             warnings.warn(message, KnowfnWarning, stacklevel=stacklevel)
 
     def _fault(self, name: str, detail: str, exc: BaseException | None) -> None:
@@ -230,7 +239,7 @@ class Tutor:
             self._raised_now.clear()  # this state is abandoned: nothing of it is counted
             raise KnowledgeFault(f"{what}: {detail}") from exc
         self._warn_once(name, f"{what}: {detail}. It abstains wherever this happens, and the "
-                              f"report counts it under 'faults' (warned once).", 5)
+                              f"report counts it under 'faults' (warned once).")
 
     def _feature_fault(self, name: str, exc: BaseException) -> None:
         if self.strict:
@@ -238,7 +247,7 @@ class Tutor:
         self._warn_once("feature:" + name, (
             f"feature {name!r} {describe_exception(exc)}; it has no value wherever this "
             f"happens, and every function that reads it (directly or through other features) "
-            f"abstains there (warned once)"), 5)
+            f"abstains there (warned once)"))
 
     def _on_raised(self, i: int) -> Any:
         pending = self._raised_now
@@ -273,7 +282,7 @@ class Tutor:
             f"in a state where the constrains listed before it ({sorted(applied)}) already "
             f"forbid every other action; it is overruled there (constrains listed first take "
             f"precedence, so the mask never forbids everything) and counted as 'overruled' in "
-            f"the report (warned once). Reorder the constrains, or make them agree"), 5)
+            f"the report (warned once). Reorder the constrains, or make them agree"))
 
     def _check_slow(self) -> None:
         """Warn once about each function (and the whole advise) slower than slow_call_ms."""
@@ -359,7 +368,7 @@ class Tutor:
                 # the learned weights (NaN would stick forever).
                 self._dropped_q += 1
                 self._warn_once("__nonfinite_q__", f"feedback got non-finite Q-values {q}; "
-                                f"they are ignored (counted as dropped_q, warned once)", 3)
+                                f"they are ignored (counted as dropped_q, warned once)")
                 q = None
         if td_advantage is not None and not math.isfinite(td_advantage):
             td_advantage = None
@@ -544,6 +553,9 @@ def _features_of(features: Any) -> tuple[Feature, ...]:
                         f"{type(wrong[0]).__name__} {wrong[0]!r}")
     return items
 
+
+#: The files whose frames a warning skips to name the user's call (knowfn.tutor, knowfn.ballot).
+_OWN_FILES = frozenset({__file__, _ballot_file})
 
 #: The most actions a tutor takes: its vote log stores codes in 16 bits (knowfn.analysis).
 MAX_ACTIONS = 32_767

@@ -138,10 +138,11 @@ def _eval_left_out(folder: Any, info: dict[str, Any], data: dict[str, Any]) -> s
         return (f"evaluated at {trained:,} steps, the run has {done:,} now" if isinstance(
             trained, int) and isinstance(done, int) else "no steps_trained in it")
     try:
-        own = folder.config_data().get("eval_epsilon", 0.05)
+        config = folder.config_data()
+        own, masks = config.get("eval_epsilon", 0.05), config.get("use_masks", True) is not False
     except Exception:  # noqa: BLE001 - an unreadable config: the epsilon can't be checked
-        own = data.get("epsilon")
-    return foreign_evaluation(info, own, data)
+        own, masks = data.get("epsilon"), True
+    return foreign_evaluation(info, own, data, masks)
 
 
 def _check_png(path: Any, what: str) -> None:

@@ -107,11 +107,13 @@ def run(args: argparse.Namespace) -> int:
             raise KnowfnError(f"{folder.path} was trained without a tutor: --tutor-alone "
                               f"needs one, name it with --rules FILE")
         eps = config.eval_epsilon if args.epsilon is None else args.epsilon
+        # the masks apply as the run trained (config.use_masks), or where --rules names them
+        masked = tutor is not None and (bool(args.rules) or bool(config.use_masks))
         # eval.json is written after every episode was played, and only for the run's own
         # settings: where it will be, check that it can be, first
         if not args.tutor_alone and foreign_evaluation(info, config.eval_epsilon, {
-                "epsilon": eps, "sticky": args.sticky, "masks": tutor is not None,
-                "rules_sha256": rules_sha256}) is None:
+                "epsilon": eps, "sticky": args.sticky, "masks": masked,
+                "rules_sha256": rules_sha256}, bool(config.use_masks)) is None:
             _args.check_output_file(folder.file(EVAL_FILE), "eval")
         if target is not None:
             kwargs = {**kwargs, **video.render_kwargs(info["env"])}
@@ -131,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             agent = load_agent(folder.path, env, tutor)
             returns = agent.evaluate(args.episodes, epsilon=eps, env=env,
-                                     use_masks=False if args.no_masks else None, seed=seed)
+                                     use_masks=masked, seed=seed)
         written = recording.finish() if recording is not None else None
     except BaseException as exc:
         if recording is not None:
@@ -142,7 +144,8 @@ def run(args: argparse.Namespace) -> int:
     mean = statistics.fmean(returns)
     std = statistics.stdev(returns) if len(returns) > 1 else 0.0
     result = {"episodes": len(returns), "returns": returns, "mean": mean, "std": std,
-              "epsilon": eps, "masks": tutor is not None, "steps_trained": info.get("steps_done"),
+              "epsilon": eps, "masks": masked or (args.tutor_alone and tutor is not None),
+              "steps_trained": info.get("steps_done"),
               "policy": "tutor" if args.tutor_alone else "learned", "sticky": args.sticky,
               "rules_sha256": rules_sha256}
     if written is not None:
@@ -153,7 +156,7 @@ def run(args: argparse.Namespace) -> int:
     # eval.json is the run's own evaluation (what compare shows): another setting's result is
     # printed, and the file keeps the evaluation it had
     if not args.tutor_alone:
-        foreign = foreign_evaluation(info, config.eval_epsilon, result)
+        foreign = foreign_evaluation(info, config.eval_epsilon, result, bool(config.use_masks))
         if foreign is None:
             _say_replaced(folder, result)
             folder.write_evaluation(result)
@@ -165,7 +168,7 @@ def run(args: argparse.Namespace) -> int:
             print(written, file=sys.stderr)  # (stdout is the JSON)
         print(json.dumps(result))
         return 0
-    masks = "with the tutor's constrain masks" if tutor is not None else "no masks"
+    masks = "with the tutor's constrain masks" if result["masks"] else "no masks"
     steps = info.get("steps_done")
     trained = (f", {steps:,} training steps" if isinstance(steps, int) and not args.tutor_alone
                else "")

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import numbers
 import platform
 import shutil
 from collections.abc import Callable, Mapping
@@ -222,8 +223,9 @@ def train(run_dir: str | Path, env: str | Callable[[], gym.Env[Any, Any]], *,
     if algo not in ALGOS:
         raise ValueError(f"unknown algo {algo!r}; expected one of {', '.join(ALGOS)}")
     for name, value in (("steps", steps), ("log_interval", log_interval)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
             raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
+    steps, log_interval = int(steps), int(log_interval)  # (numpy integers: JSON records)
     tutor, info_rules = _tutor_from(rules, tutor, seed)
     if algo == "maskable-ppo" and tutor is None:  # (before a build error could blame --set)
         raise ValueError("algo 'maskable-ppo' needs rules (its masks are the constrains); "

@@ -93,18 +93,21 @@ def python_bytes(text: str) -> bytes:
 
 
 def foreign_evaluation(info: Mapping[str, Any], eval_epsilon: Any,
-                       data: Mapping[str, Any]) -> str | None:
+                       data: Mapping[str, Any], use_masks: bool = True) -> str | None:
     """How the evaluation ``data`` (eval.json's fields) was not played under the run's own
     settings, or None: another epsilon than the run's ``eval_epsilon``, sticky actions, a
     tutored run without its constrain masks, or the masks of other rules than the run's
-    (``rules_sha256``). ``knowfn eval`` writes only its own into eval.json; ``knowfn
+    (``rules_sha256``); ``use_masks``: the run's own (a run trained without the masks is
+    evaluated without them). ``knowfn eval`` writes only its own into eval.json; ``knowfn
     compare`` leaves such a result out (an older knowfn wrote every evaluation there)."""
     if data.get("epsilon") != eval_epsilon:
         return f"played at epsilon {data.get('epsilon')}, the run's eval_epsilon is {eval_epsilon}"
     if data.get("sticky") is not None:
         return f"played under sticky actions {data['sticky']}"
-    if info.get("tutor") and data.get("masks") is False:
+    if info.get("tutor") and data.get("masks") is False and use_masks:
         return "played without the constrain masks (--no-masks)"
+    if info.get("tutor") and data.get("masks") is True and not use_masks:
+        return "played with the constrain masks, which the run trained without (--rules)"
     own, used = info.get("rules_sha256"), data.get("rules_sha256")
     if own and used and used != own:
         return "played with the masks of other rules than the run's (--rules)"

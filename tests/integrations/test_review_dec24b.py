@@ -6,6 +6,7 @@ are named, and Breakout refuses -1 as an action."""
 
 from __future__ import annotations
 
+import json
 import warnings
 from pathlib import Path
 from typing import Any
@@ -123,3 +124,11 @@ def test_unsupported_setups_are_refused_up_front(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="algo 'maskable-ppo' needs rules"):
         sb3.train(tmp_path / "run", "CartPole-v1", algo="maskable-ppo", steps=10)
     assert not (tmp_path / "run").exists()   # nothing written
+
+
+def test_sb3_train_takes_numpy_integers(tmp_path: Path) -> None:
+    from knowfn.integrations import sb3
+
+    sb3.train(tmp_path / "run", "CartPole-v1", steps=np.int64(60), log_interval=np.int64(30),
+              algo_kwargs={"learning_starts": 20}, log=lambda m: None)
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["total_steps"] == 60

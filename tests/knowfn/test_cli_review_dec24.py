@@ -126,3 +126,51 @@ def test_a_read_only_folder_and_a_failed_atomic_write_say_what(
     with pytest.raises(OSError) as err:
         atomic.atomic_write(tmp_path / "missing" / "report.html", "x")
     assert str(err.value.filename).endswith("report.html")   # not report.html.tmp
+
+
+def test_eval_of_a_run_trained_without_masks_says_and_keeps_its_own_setting(
+        here: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    run = here / "run"
+    assert main(["train", "--env", "CartPole-v1", "--rules", "cartpole", "--steps", "300",
+                 "--set", "use_masks=false", "--set", "learning_starts=100", "--out", str(run),
+                 "--no-progress"]) == 0
+    capsys.readouterr()
+    assert main(["eval", str(run), "--episodes", "1"]) == 0
+    assert "no masks" in capsys.readouterr().out
+    assert json.loads((run / "eval.json").read_text())["masks"] is False   # its own: written
+    assert main(["eval", str(run), "--episodes", "1", "--rules", "cartpole"]) == 0
+    captured = capsys.readouterr()
+    assert "with the tutor's constrain masks" in captured.out
+    assert "which the run trained without" in captured.err                  # not its own
+
+
+def test_registry_remove_of_a_kind_it_does_not_hold_is_an_error() -> None:
+    import knowfn
+    from knowfn.errors import RegistryError
+
+    reg = knowfn.Registry("r")
+    reg.add(knowfn.guide(actions=["L", "R"], name="x")(lambda obs: "L"))
+    with pytest.raises(RegistryError, match="has no feature called 'x'"):
+        reg.remove("x", kind="feature")
+    assert "x" in reg
+
+
+def test_a_second_faulting_feature_warns_at_the_users_call() -> None:
+    import warnings
+
+    import knowfn
+
+    @knowfn.feature
+    def one(obs: Any) -> float:
+        raise KeyError("one")
+
+    @knowfn.feature
+    def two(obs: Any) -> float:
+        raise KeyError("two")
+
+    g = knowfn.guide(actions=["L", "R"], name="g")(lambda one, two: "L")
+    tutor = knowfn.Tutor([g], features=[one, two])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        tutor.advise(None)
+    assert len(caught) == 2 and all(w.filename == __file__ for w in caught)
