@@ -115,6 +115,11 @@ def _checked_replay(replay: ReplayBuffer, obs_shape: tuple[int, ...], n_actions:
     if not isinstance(replay, ReplayBuffer):
         raise ConfigError(f"replay= takes an agents.replay.ReplayBuffer (VectorReplay, "
                           f"FrameReplay), got {type(replay).__name__}")
+    missing = [a for a in ("capacity", "n_actions", "store_masks") if not hasattr(replay, a)]
+    if missing:
+        raise ConfigError(f"replay= ({type(replay).__name__}) has no {', '.join(missing)}: a "
+                          f"ReplayBuffer sets capacity, n_actions and store_masks (subclass "
+                          f"VectorReplay or FrameReplay)")
     shape = getattr(replay, "obs_shape", None)
     problems = []
     if shape is not None and tuple(shape) != tuple(obs_shape):

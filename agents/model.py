@@ -107,7 +107,7 @@ def load(cls: type[A], path: str | Path, env: Any = None,
     try:
         agent.load_state_dict(state, weights_only=True)
     except CheckpointError as exc:
-        if q_network is not None:
+        if q_network is not None or "network does not fit" not in str(exc):
             raise
         raise CheckpointError(f"{exc} (an agent trained with its own q_network loads with "
                               f"DQN.load(path, q_network=the same factory))") from None
