@@ -43,6 +43,16 @@ def q_values(agent: Agent, obs: Any) -> npt.NDArray[np.float32]:
     return agent.read_q(obs, agent.learner.q_net, agent.step)
 
 
+def own_rng(agent: Any, attr: str, tag: int) -> np.random.Generator:
+    """The agent's generator ``attr`` (made on first use from its seed and ``tag``): draws
+    for acting or predicting outside ``learn()``, never from the training loop's stream."""
+    rng: np.random.Generator | None = getattr(agent, attr, None)
+    if rng is None:
+        rng = np.random.default_rng([agent.config.seed, tag])
+        setattr(agent, attr, rng)  # (not a field of the loop's, nor checkpointed)
+    return rng
+
+
 def act(agent: Agent, obs: Any, info: Mapping[str, Any] | None = None, *, epsilon: float = 0.0,
         use_masks: bool | None = None, rng: np.random.Generator | None = None) -> int:
     """The learned policy's action (tau = 0): epsilon-greedy on Q, within the tutor's mask
@@ -55,10 +65,7 @@ def act(agent: Agent, obs: Any, info: Mapping[str, Any] | None = None, *, epsilo
     if agent.tutoring is not None and masks:
         mask = agent.tutoring.advise(obs, info or {}, record=False).mask
     if rng is None:
-        rng = getattr(agent, "_act_rng", None)
-        if rng is None:
-            rng = np.random.default_rng([agent.config.seed, 0xAC7])
-            setattr(agent, "_act_rng", rng)  # noqa: B010 - (not a field of the loop's)
+        rng = own_rng(agent, "_act_rng", 0xAC7)
     if epsilon > 0 and rng.random() < epsilon:
         return random_action(rng, mask, agent.n_actions)
     return greedy(agent.read_q(obs, agent.learner.q_net, agent.step), mask)

@@ -152,9 +152,8 @@ def predict(agent: Agent, obs: Any, info: Mapping[str, Any] | None = None,
     with the masks (``config.use_masks``; ``info`` is what the tutor's rules may read). Draws
     come from an RNG of their own, so predicting between ``learn()`` calls does not change
     the training run."""
-    rng = getattr(agent, "_predict_rng", None)
-    if rng is None:
-        rng = np.random.default_rng([agent.config.seed, 0x9E3D])
-        setattr(agent, "_predict_rng", rng)  # noqa: B010 - (not a field of the loop's)
+    from agents.evaluation import own_rng
+
+    rng = own_rng(agent, "_predict_rng", 0x9E3D)
     epsilon = 0.0 if deterministic else agent.config.epsilon_end
     return agent.act(obs, info, epsilon=epsilon, rng=rng)

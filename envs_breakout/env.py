@@ -143,8 +143,7 @@ class BreakoutEnv(gym.Env[npt.NDArray[np.uint8], int]):
         if isinstance(action, np.ndarray) and action.ndim == 0 \
                 and np.issubdtype(action.dtype, np.integer):
             action = action.item()
-        if (type(action) is not int and not isinstance(action, np.integer)) \
-                or isinstance(action, bool) or not 0 <= action < len(self._actions):
+        if not _whole(action) or not 0 <= action < len(self._actions):
             raise ValueError(f"Breakout actions are 0..{len(self._actions) - 1} "
                              f"({', '.join(self.get_action_meanings())}), got "
                              f"{type(action).__name__} {action!r}")

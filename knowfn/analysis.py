@@ -104,6 +104,10 @@ class VoteAnalysis:
         return out
 
 
+#: The most actions a tutor may have: the log stores an action index per state in 16 bits.
+MAX_ACTIONS = 32_767
+
+
 class VoteLog:
     """Recorded status rows: a bounded chunk plus folded totals (see the module docstring)."""
 

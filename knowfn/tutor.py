@@ -61,7 +61,7 @@ from typing import Any
 import numpy as np
 
 from knowfn.accuracy import AccuracyTracker
-from knowfn.analysis import FEATURE, VoteLog
+from knowfn.analysis import FEATURE, MAX_ACTIONS, VoteLog
 from knowfn.ballot import Ballot, choose, compute_features, vote_weights, without_faulted
 from knowfn.ballot import __file__ as _ballot_file
 from knowfn.core import Feature, Kind, KnowledgeFunction
@@ -219,17 +219,15 @@ class Tutor:
         return self._timer.timed
 
     # -- advising ------------------------------------------------------------------------
-    def _warn_once(self, key: str, message: str, stacklevel: int | None = None) -> None:
+    def _warn_once(self, key: str, message: str) -> None:
         """Warn once per ``key``, at the first frame outside the tutor and its ballot (the
-        user's advise/feedback call, however deep the path that found the problem), unless
-        ``stacklevel`` is given."""
+        user's advise/feedback call, however deep the path that found the problem)."""
         if key not in self._warned:
             self._warned.add(key)
-            if stacklevel is None:
-                stacklevel = 2
-                frame: FrameType | None = sys._getframe(1)
-                while frame is not None and frame.f_code.co_filename in _OWN_FILES:
-                    frame, stacklevel = frame.f_back, stacklevel + 1
+            stacklevel = 2
+            frame: FrameType | None = sys._getframe(1)
+            while frame is not None and frame.f_code.co_filename in _OWN_FILES:
+                frame, stacklevel = frame.f_back, stacklevel + 1
             warnings.warn(message, KnowfnWarning, stacklevel=stacklevel)
 
     def _fault(self, name: str, detail: str, exc: BaseException | None) -> None:
@@ -556,10 +554,6 @@ def _features_of(features: Any) -> tuple[Feature, ...]:
 
 #: The files whose frames a warning skips to name the user's call (knowfn.tutor, knowfn.ballot).
 _OWN_FILES = frozenset({__file__, _ballot_file})
-
-#: The most actions a tutor takes: its vote log stores codes in 16 bits (knowfn.analysis).
-MAX_ACTIONS = 32_767
-
 
 def _recorded_features(fns: Sequence[KnowledgeFunction], plan: Plan) -> tuple[Feature, ...]:
     """The plan's features a rebuilt copy is given as ``features=``: not those a function

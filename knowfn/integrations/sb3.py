@@ -111,13 +111,18 @@ def make_model(algo: str, env: Any, tutor: TutorProtocol | None, seed: int,
         return (TutoredDQN(policy, env, tutor=tutor, **kw) if tutor is not None
                 else DQN(policy, env, **kw))
     if algo == "maskable-ppo":
-        if tutor is None:
-            raise ValueError("algo 'maskable-ppo' needs rules (its masks are the constrains); "
-                             "use 'sb3-dqn' without rules for a plain baseline")
+        _needs_rules(algo, tutor)
         from knowfn.integrations.ppo import TutoredMaskablePPO
 
         return TutoredMaskablePPO(policy, env, tutor=tutor, **kw)
     raise ValueError(f"unknown algo {algo!r}; expected one of {', '.join(ALGOS)}")
+
+
+def _needs_rules(algo: str, tutor: TutorProtocol | None) -> None:
+    """``maskable-ppo`` without a tutor is refused: its masks are the constrains."""
+    if algo == "maskable-ppo" and tutor is None:
+        raise ValueError("algo 'maskable-ppo' needs rules (its masks are the constrains); "
+                         "give --rules, or use 'sb3-dqn' without rules for a plain baseline")
 
 
 def _tutor_from(rules: str | Path | None, tutor: TutorProtocol | None, seed: int
@@ -227,9 +232,7 @@ def train(run_dir: str | Path, env: str | Callable[[], gym.Env[Any, Any]], *,
             raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
     steps, log_interval = int(steps), int(log_interval)  # (numpy integers: JSON records)
     tutor, info_rules = _tutor_from(rules, tutor, seed)
-    if algo == "maskable-ppo" and tutor is None:  # (before a build error could blame --set)
-        raise ValueError("algo 'maskable-ppo' needs rules (its masks are the constrains); "
-                         "give --rules, or use 'sb3-dqn' without rules for a plain baseline")
+    _needs_rules(algo, tutor)  # (before a build error could blame --set)
     env_name = env if isinstance(env, str) else getattr(env, "__name__", "custom")
     folder = runs.RunFolder(run_dir)
     folder.lock()
