@@ -15,6 +15,7 @@ import torch
 from torch import nn
 
 from agents.errors import NonFiniteError
+from agents.networks import infer
 
 
 class QReader:
@@ -34,7 +35,7 @@ class QReader:
         # numpy indexing, not torch's: a few microseconds less on every greedy step
         np.copyto(self._obs_row, obs, casting="unsafe")
         with torch.inference_mode():
-            q: npt.NDArray[np.float32] = net(self._obs_t).numpy()[0]
+            q: npt.NDArray[np.float32] = infer(net, self._obs_t).numpy()[0]
         if not np.isfinite(q).all():  # (a sum would be cheaper but warns on inf - inf)
             raise NonFiniteError(
                 f"non-finite Q-values {q.tolist()} at step {step}: the network diverged "

@@ -33,6 +33,7 @@ from agents import speed
 from agents.errors import NonFiniteError
 from agents.imitation import imitation_term
 from agents.margin import term as margin_term
+from agents.networks import infer
 from agents.optim import AdamStep
 
 if TYPE_CHECKING:
@@ -109,7 +110,7 @@ class Learner:
         with torch.no_grad(), (torch.autocast("cpu", torch.bfloat16) if self.bf16
                                else contextlib.nullcontext()):
             net = self.target_net if self.target_bf16 is None else self.target_bf16
-            return net(b.next_obs).float()
+            return infer(net, b.next_obs).float()
 
     def next_online(self, b: Batch, net: nn.Module) -> torch.Tensor:
         """Double DQN's online Q(s', ·) for a minibatch, from ``net`` (a copy of the online
@@ -118,7 +119,7 @@ class Learner:
         forward computes it."""
         with torch.no_grad(), (torch.autocast("cpu", torch.bfloat16) if self.bf16
                                else contextlib.nullcontext()):
-            return net(b.next_obs).float()
+            return infer(net, b.next_obs).float()
 
     def step(self, b: Batch, margin_coef: float, env_step: int,
              next_target: torch.Tensor | None = None,
@@ -143,7 +144,7 @@ class Learner:
             with torch.no_grad():
                 if cfg.double_dqn:
                     q_next = next_online() if next_online is not None else \
-                        self.q_net(b.next_obs).float()
+                        infer(self.q_net, b.next_obs).float()
                     if b.next_mask is not None:
                         q_next = q_next.masked_fill(~b.next_mask, -math.inf)
                     next_v = next_target.gather(1, q_next.argmax(1, keepdim=True)).squeeze(1)

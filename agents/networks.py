@@ -9,6 +9,7 @@ observation space.
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Callable, Sequence
 from typing import Any, cast
 
@@ -225,6 +226,43 @@ def _takes_two(cls: type) -> bool:
     return True
 
 
+#: Modules whose forward does not read ``self.training``: a network made only of these acts
+#: the same in train and eval mode, so :func:`infer` leaves its mode alone (no cost).
+_MODE_FREE: tuple[type[nn.Module], ...] = (
+    nn.Sequential, nn.ModuleList, nn.ModuleDict, nn.Linear, nn.Conv1d, nn.Conv2d, nn.Conv3d,
+    nn.Flatten, nn.Unflatten, nn.Identity, nn.ReLU, nn.LeakyReLU, nn.ELU, nn.GELU, nn.SiLU,
+    nn.Tanh, nn.Sigmoid, nn.Softplus, nn.Mish, nn.LayerNorm, nn.GroupNorm, nn.Embedding,
+    nn.MaxPool2d, nn.AvgPool2d, nn.AdaptiveAvgPool2d, MLP, OneHotMLP, NatureCNN, DuelingHead)
+_modal: weakref.WeakKeyDictionary[nn.Module, bool] = weakref.WeakKeyDictionary()
+
+
+def is_modal(net: nn.Module) -> bool:
+    """Whether ``net`` may compute differently in train and eval mode: it holds a module
+    outside :data:`_MODE_FREE` (BatchNorm, Dropout, or any class of the user's own, which may
+    read ``self.training``). Read once per network object."""
+    known = _modal.get(net)
+    if known is None:
+        known = _modal[net] = any(type(m) not in _MODE_FREE for m in net.modules())
+    return known
+
+
+def infer(net: nn.Module, x: torch.Tensor) -> torch.Tensor:
+    """``net(x)`` for a forward without a gradient (acting, evaluation, the TD target), in
+    eval mode: BatchNorm uses its running statistics (a single state is a batch of one, which
+    training-mode BatchNorm refuses) and Dropout is off, so acting is deterministic. The
+    update's forward with a gradient stays in train mode. Networks made only of mode-free
+    modules (every default one) are called as they are."""
+    if not net.training or not is_modal(net):
+        out: torch.Tensor = net(x)
+        return out
+    net.train(False)
+    try:
+        out = net(x)
+    finally:
+        net.train(True)
+    return out
+
+
 def check_network(net: nn.Module, obs_shape: tuple[int, ...], dtype: np.dtype[Any],
                   n_actions: int) -> None:
     """Raise :class:`agents.errors.EnvError` unless ``net`` is a module with trainable
@@ -237,8 +275,8 @@ def check_network(net: nn.Module, obs_shape: tuple[int, ...], dtype: np.dtype[An
         raise EnvError(f"the Q-network ({type(net).__name__}) has no trainable parameters "
                        f"(none, or all frozen): DQN learns by training them")
     try:
-        with torch.no_grad():
-            out = net(torch.zeros((2, *obs_shape), dtype=torch.from_numpy(
+        with torch.no_grad():  # (in eval mode: a check must not move BatchNorm's statistics)
+            out = infer(net, torch.zeros((2, *obs_shape), dtype=torch.from_numpy(
                 np.zeros(0, dtype)).dtype))
     except Exception as exc:
         raise EnvError(f"the Q-network cannot take a batch of observations of shape "

@@ -258,15 +258,20 @@ def measured_choice(key: str, candidates: Mapping[str, Callable[[], None]], *,
     hit = cache.get(key)
     if isinstance(hit, dict) and hit.get("choice") in candidates:
         return str(hit["choice"]), dict(hit.get("seconds", {})), True
+    import torch
+
     clock = time.process_time if _torch_threads() == 1 else time.perf_counter
     times: dict[str, list[float]] = {name: [] for name in candidates}
-    for fn in candidates.values():
-        fn()
-    for _ in range(repeats):
-        for name, fn in candidates.items():
-            start = clock()
+    # torch's global RNG as it was: a network that draws in its forward (Dropout, noisy
+    # layers) would otherwise start its run from a state that depends on a cache miss
+    with torch.random.fork_rng(devices=[]):
+        for fn in candidates.values():
             fn()
-            times[name].append(clock() - start)
+        for _ in range(repeats):
+            for name, fn in candidates.items():
+                start = clock()
+                fn()
+                times[name].append(clock() - start)
     seconds = {name: min(t) for name, t in times.items()}
     default = next(iter(candidates))
     best = min(seconds, key=seconds.__getitem__)

@@ -52,6 +52,14 @@ def _env(size: int) -> Any:
                     **({} if size in (84, 105) else {"size": size}))
 
 
+def _quiet(model: Any) -> None:
+    """SB3's own logger for verbose 0, without the empty /tmp/SB3-<date> folder its
+    ``learn()`` makes on every run otherwise (the same outputs: none)."""
+    from stable_baselines3.common.logger import Logger
+
+    model.set_logger(Logger(folder=None, output_formats=[]))
+
+
 def _sb3_clock(warmup: int) -> Any:
     """An SB3 callback class that notes the wall and CPU clocks when the warm-up ends."""
     from stable_baselines3.common.callbacks import BaseCallback
@@ -86,6 +94,7 @@ def cartpole_worker(kind: str, warmup: int, steps: int, buffer: int,
                        exploration_fraction=0.5, exploration_final_eps=0.05,
                        policy_kwargs={"net_arch": [128, 128]}, seed=0, device="cpu",
                        verbose=0)
+        _quiet(model)
         model.learn(total_timesteps=total, callback=clock())
         return (time.perf_counter() - clock.start, time.process_time() - clock.cpu,
                 int(model._n_updates))
@@ -130,6 +139,7 @@ def worker(kind: str, size: int, warmup: int, steps: int, buffer: int, threads: 
                        exploration_fraction=1.0, optimize_memory_usage=False,
                        policy_kwargs={"optimizer_kwargs": {"eps": 1e-7}}, seed=0, device="cpu",
                        verbose=0)
+        _quiet(model)
         model.learn(total_timesteps=total, callback=clock())
         seconds = time.perf_counter() - clock.start
         cpu = time.process_time() - clock.cpu

@@ -62,6 +62,9 @@ def main(argv: list[str] | None = None) -> int:
                        learning_starts=1000, batch_size=32, train_freq=4, gradient_steps=1,
                        seed=0, device="cpu", verbose=0,
                        policy_kwargs={"optimizer_kwargs": {"eps": 1e-7}})
+        from stable_baselines3.common.logger import Logger
+
+        model.set_logger(Logger(folder=None, output_formats=[]))  # no /tmp/SB3-<date> folder
         model.learn(1001)
         ms = cpu_ms(lambda: model.train(gradient_steps=1, batch_size=32), a.updates, a.blocks)
         print(f"sb3 CnnPolicy train(1): {min(ms):.1f} ms ({', '.join(f'{x:.1f}' for x in ms)})")

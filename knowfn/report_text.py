@@ -121,6 +121,13 @@ COLUMNS: tuple[tuple[str, Callable[[Row], str], str], ...] = (
 )
 
 
+#: column → (the legend's words for its interval, the row key that holds one): short runs
+#: and missing ablations have no interval, and the legend then does not promise one.
+_INTERVALS = {"effect": (" ± half its interval", "effect_lo"),
+              "agree%": (" [90% CI]", "agreement_lo"),
+              "adv": (" ± 90% CI", "advantage_lo")}
+
+
 def _layout(grid: list[list[str]], width: int) -> list[str]:
     """Aligned lines (first two columns left, the rest right), two spaces between columns,
     one where two would not fit ``width``."""
@@ -155,6 +162,9 @@ def function_table(rows: Sequence[Row], width: int) -> list[str]:
     pad = max(len(h) for h, _, _ in shown) + 2
     lines.append("")
     for h, _, legend in shown:
+        suffix, bound = _INTERVALS.get(h, ("", ""))
+        if suffix and not any(r.get(bound) is not None for r in rows):
+            legend = legend.replace(suffix, "")  # no row shows one: promise none
         lines += textwrap.wrap(legend, width, initial_indent=h.ljust(pad),
                                subsequent_indent=" " * pad)
     if any(r.get("kind") == "constrain" for r in rows):

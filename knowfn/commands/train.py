@@ -236,6 +236,7 @@ def build_config(args: argparse.Namespace, resumed: RunFolder | None) -> DQNConf
     from agents import DQNConfig
     from agents.overrides import RunLengthWarning, run_length_problems
     from knowfn.commands import _config_file as config_file
+    from knowfn.errors import KnowfnError
 
     changes: dict[str, Any] = {}
     if args.config:  # a flat file of fields, or RL Zoo's sections keyed by env id
@@ -249,7 +250,13 @@ def build_config(args: argparse.Namespace, resumed: RunFolder | None) -> DQNConf
         changes = dict(read.values)
     named = changes.get("preset")  # a config file may name the preset it starts from
     preset = args.preset or (named if named in PRESETS else None)
-    changes.update(DQNConfig.parse_overrides(args.overrides))
+    overrides = DQNConfig.parse_overrides(args.overrides)
+    for flag, field, given in (("--steps", "total_steps", args.steps),
+                               ("--seed", "seed", args.seed)):
+        if given is not None and field in overrides and overrides[field] != given:
+            raise KnowfnError(f"{flag} {given} and --set {field}={overrides[field]} ask for "
+                              f"two different {field}; give one of them")
+    changes.update(overrides)
     if args.steps is not None:
         changes["total_steps"] = args.steps
     if args.seed is not None:

@@ -147,6 +147,21 @@ def test_train_config_precedence(tmp_path: Path) -> None:
     assert c.imitation == DQNConfig.classic().imitation  # the preset under the file
 
 
+def test_steps_or_seed_against_a_different_set_is_an_error(tmp_path: Path) -> None:
+    from knowfn.errors import KnowfnError
+
+    for flags, words in ((("--steps", "4000", "--set", "total_steps=9000"),
+                          "--steps 4000 and --set total_steps=9000"),
+                         (("--seed", "3", "--set", "seed=4"), "--seed 3 and --set seed=4")):
+        with pytest.raises(KnowfnError, match="give one of them") as err:
+            build_config(_train_args(tmp_path, *flags), None)
+        assert words in str(err.value)
+    # the same value twice is no conflict
+    c = build_config(_train_args(tmp_path, "--steps", "4000", "--set", "total_steps=4000",
+                                 "--seed", "3", "--set", "seed=3"), None)
+    assert (c.total_steps, c.seed) == (4_000, 3)
+
+
 def test_a_runs_config_json_is_accepted(tmp_path: Path) -> None:
     cfg = DQNConfig.cpu(30_000, seed=4)
     file = tmp_path / "config.json"

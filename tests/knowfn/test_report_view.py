@@ -179,3 +179,18 @@ def test_guide_stats_defaults_are_the_empty_view() -> None:
     g = GuideStats(prior=1.0)
     assert g.agreement_interval() is None and g.advantage_interval() is None
     assert math.isclose(g.factor(20.0), 1.0)
+
+
+def test_the_legend_promises_an_interval_only_where_a_row_shows_one() -> None:
+    from knowfn.report_text import function_table
+
+    row = {"name": "g", "kind": "guide", "policy_agreement": 0.5, "advantage": 0.1,
+           "effect": 2.0}
+    plain = "\n".join(function_table([row], 200))
+    assert "CI" not in plain and "half its interval" not in plain
+    assert "agent's greedy action is its top action" in plain  # the legend itself stays
+    shown = "\n".join(function_table([{**row, "agreement_lo": 0.4, "agreement_hi": 0.6,
+                                       "advantage_lo": 0.0, "advantage_hi": 0.2,
+                                       "effect_lo": 1.0, "effect_hi": 3.0}], 200))
+    assert "[90% CI]" in shown and "± 90% CI" in shown and "± half its interval" in shown
+    assert "50 [40–60]" in shown and "+0.1±0.1" in shown
