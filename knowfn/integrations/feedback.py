@@ -35,6 +35,7 @@ feedback carries no Q-values: only ``followed`` is counted (TutorProtocol's rule
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -61,6 +62,19 @@ def raw_obs(model: Any, obs: Any) -> Any:
     """The unnormalised observation (what the rules read) under a ``VecNormalize``."""
     vn = model.get_vec_normalize_env()
     return vn.get_original_obs() if vn is not None else obs
+
+
+def raw_terminals(model: Any, infos: Sequence[Mapping[str, Any]]
+                  ) -> Sequence[Mapping[str, Any]]:
+    """``infos`` with each ``terminal_observation`` unnormalised under a ``VecNormalize``
+    (which normalises it in the infos it returns): the rules advise a time-limit-cut
+    episode's last state from it when no wrapper did. Exact but where ``clip_obs`` clipped."""
+    vn = model.get_vec_normalize_env()
+    if vn is None or not getattr(vn, "norm_obs", False) or \
+            not any("terminal_observation" in info for info in infos):
+        return infos
+    return [{**info, "terminal_observation": vn.unnormalize_obs(info["terminal_observation"])}
+            if "terminal_observation" in info else info for info in infos]
 
 
 def assess(model: Any, obs: Any, masks: npt.NDArray[np.bool_]
@@ -145,8 +159,8 @@ class TutorFeedback(BaseCallback):
                 self._send(p, None if cut else 0.0)
             else:
                 self._pending[i] = p
-        self.vec.step(self.training_env, raw_obs(model, loc["new_obs"]), infos,
-                      np.asarray(dones, dtype=bool))
+        self.vec.step(self.training_env, raw_obs(model, loc["new_obs"]),
+                      raw_terminals(model, infos), np.asarray(dones, dtype=bool))
         return True
 
     def _on_training_end(self) -> None:

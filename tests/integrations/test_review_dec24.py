@@ -140,3 +140,49 @@ def test_image_observations_get_sb3s_cnn_policy() -> None:
     assert type(model.policy).__name__ == "CnnPolicy"
     mlp = make_model("sb3-dqn", venv, None, 0, {"buffer_size": 100, "policy": "MlpPolicy"})
     assert type(mlp.policy).__name__ == "DQNPolicy"
+
+
+class _Big(gym.Env[Any, Any]):
+    """Observations ≥ 1000 that VecNormalize maps to about N(0, 1); episodes cut at 6 steps
+    (a time limit), so their last states arrive as ``info["terminal_observation"]``."""
+
+    def __init__(self) -> None:
+        import numpy as np
+
+        self.observation_space = gym.spaces.Box(0.0, 1e6, (1,), dtype=np.float32)
+        self.action_space = gym.spaces.Discrete(2)
+        self.t = 0
+
+    def _obs(self) -> Any:
+        import numpy as np
+
+        return np.array([1000.0 + 10.0 * self.t], dtype=np.float32)
+
+    def reset(self, *, seed: int | None = None, options: Any = None) -> tuple[Any, dict]:
+        super().reset(seed=seed)
+        self.t = 0
+        return self._obs(), {}
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+        self.t += 1
+        return self._obs(), float(action), False, self.t >= 6, {}
+
+
+def test_under_vecnormalize_the_rules_read_the_cut_episodes_last_state_unnormalised() -> None:
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    seen: list[float] = []
+
+    @knowfn.constrain(actions=["a", "b"])
+    def records(obs: Any) -> list[str] | None:
+        seen.append(float(obs[0]))
+        return None
+
+    venv = VecNormalize(DummyVecEnv([_Big]), norm_reward=False)
+    model = TutoredDQN("MlpPolicy", venv, tutor=knowfn.Tutor([records]), seed=0,
+                       learning_starts=10, buffer_size=200, tau_decay_steps=30)
+    model.learn(40)
+    # every state the rules saw is a raw one: the cut episodes' last states (t = 6: 1060)
+    # included, which VecNormalize hands over normalised (about +1.5) in the infos
+    assert seen and min(seen) >= 999.0, sorted(seen)[:5]
+    assert 1060.0 in [round(v) for v in seen]
