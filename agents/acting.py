@@ -29,13 +29,16 @@ class QReader:
         self._obs_t = torch.from_numpy(self._obs_np)
         self.lr = lr
 
-    def __call__(self, obs: Any, net: nn.Module, step: int) -> npt.NDArray[np.float32]:
+    def __call__(self, obs: Any, net: nn.Module, step: int, *,
+                 policy: bool = False) -> npt.NDArray[np.float32]:
+        """Q(obs, ·) from ``net``; ``policy``: as the learned policy alone (eval mode, see
+        :func:`agents.networks.infer`), else as the training loop acts."""
         if getattr(obs, "shape", None) != self._obs_row.shape:  # (else copyto broadcasts)
             check_obs(obs, self._obs_row.shape)
         # numpy indexing, not torch's: a few microseconds less on every greedy step
         np.copyto(self._obs_row, obs, casting="unsafe")
         with torch.inference_mode():
-            q: npt.NDArray[np.float32] = infer(net, self._obs_t).numpy()[0]
+            q: npt.NDArray[np.float32] = infer(net, self._obs_t, policy=policy).numpy()[0]
         if not np.isfinite(q).all():  # (a sum would be cheaper but warns on inf - inf)
             raise NonFiniteError(
                 f"non-finite Q-values {q.tolist()} at step {step}: the network diverged "

@@ -40,7 +40,7 @@ class Agent(Protocol):
 def q_values(agent: Agent, obs: Any) -> npt.NDArray[np.float32]:
     """Q(obs, ·) from the online network (after the update in flight)."""
     agent.updater.finish()
-    return agent.read_q(obs, agent.learner.q_net, agent.step)
+    return agent.read_q(obs, agent.learner.q_net, agent.step, policy=True)
 
 
 def own_rng(agent: Any, attr: str, tag: int) -> np.random.Generator:
@@ -68,7 +68,7 @@ def act(agent: Agent, obs: Any, info: Mapping[str, Any] | None = None, *, epsilo
         rng = own_rng(agent, "_act_rng", 0xAC7)
     if epsilon > 0 and rng.random() < epsilon:
         return random_action(rng, mask, agent.n_actions)
-    return greedy(agent.read_q(obs, agent.learner.q_net, agent.step), mask)
+    return greedy(agent.read_q(obs, agent.learner.q_net, agent.step, policy=True), mask)
 
 
 def evaluate(agent: Agent, episodes: int = 10, epsilon: float | None = None, *, env: Any = None,

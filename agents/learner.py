@@ -33,7 +33,7 @@ from agents import speed
 from agents.errors import NonFiniteError
 from agents.imitation import imitation_term
 from agents.margin import term as margin_term
-from agents.networks import infer
+from agents.networks import draws_random, infer
 from agents.optim import AdamStep
 
 if TYPE_CHECKING:
@@ -78,6 +78,8 @@ class Learner:
         self.target_bf16 = self._bf16_shadow(obs_shape, obs_dtype) if bf16 else None
         """A bf16 copy of the target network (None unless the update runs in bf16 and the
         network can): cast once per target copy instead of once per update."""
+        self.draws_random = draws_random(q_net, obs_shape, obs_dtype)
+        """Whether the network's forward draws random numbers (then ``auto`` never forks)."""
         self.params = list(q_net.parameters())
         self.optimizer = torch.optim.Adam(self.params, lr=config.lr, eps=config.adam_eps,
                                           fused=config.fused_adam or None)

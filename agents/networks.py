@@ -233,34 +233,66 @@ _MODE_FREE: tuple[type[nn.Module], ...] = (
     nn.Flatten, nn.Unflatten, nn.Identity, nn.ReLU, nn.LeakyReLU, nn.ELU, nn.GELU, nn.SiLU,
     nn.Tanh, nn.Sigmoid, nn.Softplus, nn.Mish, nn.LayerNorm, nn.GroupNorm, nn.Embedding,
     nn.MaxPool2d, nn.AvgPool2d, nn.AdaptiveAvgPool2d, MLP, OneHotMLP, NatureCNN, DuelingHead)
-_modal: weakref.WeakKeyDictionary[nn.Module, bool] = weakref.WeakKeyDictionary()
+_NORMS = (nn.modules.batchnorm._BatchNorm, nn.modules.instancenorm._InstanceNorm)
+_Modes = tuple[list[nn.Module], list[nn.Module]]
+_modal: weakref.WeakKeyDictionary[nn.Module, _Modes] = weakref.WeakKeyDictionary()
+
+
+def _modes(net: nn.Module) -> _Modes:
+    """(its normalisation layers with running statistics, every module that may read
+    ``self.training``), found once per network object."""
+    found = _modal.get(net)
+    if found is None:
+        norms: list[nn.Module] = [m for m in net.modules() if isinstance(m, _NORMS)
+                                  and getattr(m, "track_running_stats", False)]
+        found = (norms, [m for m in net.modules() if type(m) not in _MODE_FREE])
+        _modal[net] = found
+    return found
 
 
 def is_modal(net: nn.Module) -> bool:
     """Whether ``net`` may compute differently in train and eval mode: it holds a module
     outside :data:`_MODE_FREE` (BatchNorm, Dropout, or any class of the user's own, which may
-    read ``self.training``). Read once per network object."""
-    known = _modal.get(net)
-    if known is None:
-        known = _modal[net] = any(type(m) not in _MODE_FREE for m in net.modules())
-    return known
+    read ``self.training``)."""
+    return bool(_modes(net)[1])
 
 
-def infer(net: nn.Module, x: torch.Tensor) -> torch.Tensor:
-    """``net(x)`` for a forward without a gradient (acting, evaluation, the TD target), in
-    eval mode: BatchNorm uses its running statistics (a single state is a batch of one, which
-    training-mode BatchNorm refuses) and Dropout is off, so acting is deterministic. The
-    update's forward with a gradient stays in train mode. Networks made only of mode-free
-    modules (every default one) are called as they are."""
-    if not net.training or not is_modal(net):
+def infer(net: nn.Module, x: torch.Tensor, *, policy: bool = False) -> torch.Tensor:
+    """``net(x)`` for a forward without a gradient. In training's forwards (acting, the TD
+    target's Q(s', ·)) the normalisation layers with running statistics (BatchNorm) run in
+    eval mode: a single state is a batch of one, which training-mode BatchNorm refuses, and
+    acting must not move the statistics the update trains; other layers keep the network's
+    mode (a noisy layer's noise is the exploration of a NoisyNet). ``policy=True`` (the
+    learned policy alone: evaluation, ``act``, ``q_values``) puts the whole network in eval
+    mode: no Dropout, no noise. Networks made only of mode-free modules (every default one)
+    are called as they are."""
+    if not net.training:
         out: torch.Tensor = net(x)
         return out
-    net.train(False)
+    norms, modal = _modes(net)
+    switch = [m for m in (modal if policy else norms) if m.training]
+    if not switch:
+        out = net(x)
+        return out
+    for m in switch:
+        m.training = False
     try:
         out = net(x)
     finally:
-        net.train(True)
+        for m in switch:
+            m.training = True
     return out
+
+
+def draws_random(net: nn.Module, obs_shape: tuple[int, ...], dtype: np.dtype[Any]) -> bool:
+    """Whether a training forward of ``net`` (:func:`infer`) draws from torch's global
+    generator (Dropout, noisy layers): one forward on a batch of two zeros, the generator
+    left as it was."""
+    x = torch.zeros((2, *obs_shape), dtype=torch.from_numpy(np.zeros(0, dtype)).dtype)
+    with torch.no_grad(), torch.random.fork_rng(devices=[]):
+        before = torch.random.get_rng_state()
+        infer(net, x)
+        return not torch.equal(before, torch.random.get_rng_state())
 
 
 def check_network(net: nn.Module, obs_shape: tuple[int, ...], dtype: np.dtype[Any],
@@ -277,7 +309,7 @@ def check_network(net: nn.Module, obs_shape: tuple[int, ...], dtype: np.dtype[An
     try:
         with torch.no_grad():  # (in eval mode: a check must not move BatchNorm's statistics)
             out = infer(net, torch.zeros((2, *obs_shape), dtype=torch.from_numpy(
-                np.zeros(0, dtype)).dtype))
+                np.zeros(0, dtype)).dtype), policy=True)
     except Exception as exc:
         raise EnvError(f"the Q-network cannot take a batch of observations of shape "
                        f"{obs_shape} ({type(exc).__name__}: {exc})") from exc

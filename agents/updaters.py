@@ -351,6 +351,11 @@ def choose(plan: speed.SpeedPlan, config: DQNConfig, previous: Updater, *, overl
         plan.update_threads = config.update_threads
     elif config.overlap_update == "on":
         plan.update, plan.update_why = "forked", "overlap_update=on"
+    elif learner.draws_random:
+        plan.update, plan.update_why = "in-process", (
+            "the network's forward draws random numbers (Dropout, noisy layers): forked, it "
+            "would draw them in two processes, and the run would depend on the machine's "
+            "load (overlap_update=on forks anyway)")
     else:
         free = speed.free_cores_cached()
         if free >= speed.CORES_FOR_OVERLAP:

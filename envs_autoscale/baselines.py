@@ -228,7 +228,7 @@ def run_episode(env: Any, policy: Policy, seed: int) -> dict[str, float]:
         cost += info["cost"]
         viol += info["violation"]
         scaled += info["delta"] != 0
-        bad += bool(info["unsafe"]) + bool(info["out_of_bounds"])
+        bad += bool(info["unsafe"] or info["out_of_bounds"])  # (one forbidden action, once)
         reward += r
     return {"cost": cost, "violation_pct": 100.0 * viol / steps, "scaled": scaled,
             "bad": bad, "reward": reward}

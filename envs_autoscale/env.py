@@ -161,6 +161,8 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
         self._base_seed, self._episodes = 0, 0  # the last reset seed, episodes since it
         self._seeded = False  # (reset() without a seed, first: a random episode seed)
         self._new_state(self._trace(0))
+        self._t = len(self._rates)  # no episode until reset(): step() says so (ResetNeeded)
+        self._reset_yet = False
 
     # -- Gymnasium API ------------------------------------------------------------------
     def get_action_meanings(self) -> list[str]:
@@ -181,6 +183,7 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
         trace = self._trace(episode_seed(self._base_seed, self._episodes))
         self._episodes += 1
         self._new_state(trace)
+        self._reset_yet = True
         self._measure(float(self._rates[0]))
         return self._obs(), self._info()
 
@@ -191,6 +194,9 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
                 raise ValueError(self._bad_action(action))
         elif isinstance(action, bool) or not self.action_space.contains(action):
             raise ValueError(self._bad_action(action))
+        if not self._reset_yet:
+            raise gym.error.ResetNeeded("call reset() before step(): the env has no episode "
+                                        "yet (make_env(scenario, seed=...) resets it for you)")
         if self._t >= len(self._rates):  # (the last step returned truncated)
             raise gym.error.ResetNeeded(
                 f"the episode is over: the trace's {len(self._rates)} intervals are played "

@@ -54,7 +54,8 @@ def max_replicas(info: Mapping[str, Any]) -> int:
 
 @knowfn.feature
 def utilisation(info: Mapping[str, Any]) -> float:
-    """CPU utilisation of the ready replicas over the last interval, 0..1."""
+    """CPU utilisation over the last interval, 0..1, of the replicas that served it
+    (``info["served"]``: ready through the interval, not those whose start-up ended with it)."""
     return float(_get(info, "utilisation"))
 
 
@@ -117,22 +118,27 @@ def capacity_util(request_rate: float, total: int, info: Mapping[str, Any]) -> f
     return request_rate / (max(1, total) * float(_get(info, "mu")))
 
 
-def _after(util: float, ready: int, remove: int) -> float | None:
+def _after(util: float, info: Mapping[str, Any], remove: int) -> float | None:
+    """The same load on ``remove`` ready replicas fewer. The load is what the replicas that
+    served the last interval carried (``served``: a replica whose start-up ended with the
+    interval counts in ``replicas`` but carried none of it)."""
+    ready = int(_get(info, "replicas"))
+    served = int(info.get("served", ready))  # (an info of before 2026-12-24: the ready ones)
     left = ready - remove
-    return None if left <= 0 else util * ready / left
+    return None if left <= 0 else util * served / left
 
 
 @knowfn.feature
-def util_after_down1(utilisation: float, replicas: int) -> float | None:
+def util_after_down1(utilisation: float, info: Mapping[str, Any]) -> float | None:
     """Utilisation with one ready replica fewer, at the same load (None if none would be
     left). Utilisation saturates at 1, so this underestimates an overloaded service."""
-    return _after(utilisation, replicas, 1)
+    return _after(utilisation, info, 1)
 
 
 @knowfn.feature
-def util_after_down2(utilisation: float, replicas: int) -> float | None:
+def util_after_down2(utilisation: float, info: Mapping[str, Any]) -> float | None:
     """Utilisation with two ready replicas fewer, at the same load (None if none left)."""
-    return _after(utilisation, replicas, 2)
+    return _after(utilisation, info, 2)
 
 
 #: Every feature of this module.

@@ -102,6 +102,9 @@ def baseline_names(spec: str | Iterable[str]) -> tuple[str, ...]:
     items = [s for s in items if s]
     if items == ["none"]:
         return ()
+    if "none" in items:
+        raise KnowfnError(f"--baselines: 'none' means no baseline and stands alone; got "
+                          f"{','.join(items)!r}: drop 'none', or give it alone")
     for item in items:
         if item not in BASELINES:
             raise KnowfnError(f"--baselines: unknown baseline {item!r} (known: "

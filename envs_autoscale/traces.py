@@ -170,7 +170,7 @@ def _timestamp(text: str, where: str) -> tuple[float, bool]:
                          f"seconds (from 0 or the Unix epoch) or ISO 8601 times; fix that row")
     if not MIN_TIMESTAMP <= ts <= MAX_TIMESTAMP:
         hint = "fix that row"
-        if MIN_TIMESTAMP <= ts / 1000 <= MAX_TIMESTAMP:
+        if numeric and MIN_TIMESTAMP <= ts / 1000 <= MAX_TIMESTAMP:
             hint = (f"it looks like milliseconds since the Unix epoch ("
                     f"{_utc(ts / 1000)}): divide the timestamps by 1000")
         raise TraceError(f"{where}: timestamp {text} is out of range: timestamps are seconds, "
@@ -317,7 +317,9 @@ def read_csv(path: str | Path, *, scale: float = 1.0, dt: float = DT,
     with np.errstate(over="ignore", invalid="ignore"):  # (an overflow is refused just below)
         arrived = np.concatenate(([0.0], np.cumsum(np.frombuffer(counts, dtype=np.float64))))
         edges = np.arange(intervals + 1, dtype=np.float64) * dt
-        rates = np.diff(np.interp(edges, knots, arrived)) / dt * scale
+        # divided by the time each bin covers: the last one may be only partly covered
+        covered = np.diff(np.minimum(edges, span))
+        rates = np.diff(np.interp(edges, knots, arrived)) / covered * scale
         rates = np.maximum(rates, 0.0)  # (rounding in the differences of a cumulative sum)
     if not np.all(np.isfinite(rates)) or float(rates.max()) > MAX_RATE:
         raise TraceError(f"{p}: the rates reach {float(np.nanmax(rates)):g} requests/s "

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -76,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
     baselines = sc.baseline_names(args.baselines)
     runs = [_autoscale_run(d) for d in args.run_dirs]
     options = _env_options(runs)
+    _check_dt(options, scenarios, baselines)
     # rule files of one name (an edited copy beside the original) are told apart by path,
     # as run folders of one name are
     stems = [Path(src).stem for src in args.rules]
@@ -142,6 +144,27 @@ def _env_options(runs: list[tuple[str, dict[str, Any]]]) -> dict[str, Any]:
             raise KnowfnError(f"{run_dir} was trained with env options {kwargs}, {first} with "
                               f"{options}: one scorecard plays one env; score them separately")
     return options or {}
+
+
+def _check_dt(options: dict[str, Any], scenarios: Sequence[str], baselines: Sequence[str]) -> None:
+    """A run trained with another control interval (``--env-arg dt=60`` on a CSV trace) can
+    only play CSV traces, which are binned onto any dt: the named scenarios and the HPA's
+    calibration on them are made of 30 s intervals."""
+    from envs_autoscale import DT
+    from knowfn.errors import KnowfnError
+
+    dt = options.get("dt", DT)
+    if dt == DT:
+        return
+    named = [s for s in scenarios if not str(s).lower().endswith(".csv")]
+    calibrated = [b for b in baselines if b == "hpa-calibrated"]
+    if named or calibrated:
+        what = ", ".join([*(f"scenario {s!r}" for s in named),
+                          *(f"baseline {b!r}" for b in calibrated)])
+        raise KnowfnError(f"the runs were trained with dt={dt:g} s intervals, and {what} "
+                          f"{'is' if len(named) + len(calibrated) == 1 else 'are'} made of "
+                          f"{DT:g} s ones: score them on CSV traces (--scenarios FILE.csv, "
+                          f"binned onto any dt) with --baselines hpa,static,step")
 
 
 def _learned(args: argparse.Namespace, runs: list[tuple[str, dict[str, Any]]],

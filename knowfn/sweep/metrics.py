@@ -17,7 +17,7 @@ from typing import Any
 
 from knowfn.errors import KnowfnError
 from knowfn.runs import CONFIG_FILE, REPORT_JSON, RunError, RunFolder
-from knowfn.sweep.plan import EVALS_FILE, Job, read_json
+from knowfn.sweep.plan import EVALS_FILE, Job, evals_todo, read_json
 
 WINDOWS = (0.25, 0.5, 1.0)
 HANDOVER_FRAC = 0.1
@@ -144,7 +144,14 @@ class RunResult:
 
     @classmethod
     def from_job(cls, job: Job) -> RunResult:
-        return cls.from_folder(job.folder, job.variant, job.seed, job.steps)
+        """The run of ``job``, with only the evaluations its sweep file asks for now, done
+        at the run's steps with the file's options: an evaluation the file no longer asks
+        for (``no_masks: false``), or one played on a shorter run, is not this sweep's."""
+        out = cls.from_folder(job.folder, job.variant, job.seed, job.steps)
+        stale = {n for n, _ in evals_todo(job)}
+        wanted = {n for n, _ in job.evals} - stale
+        out.evals = {n: e for n, e in out.evals.items() if n in wanted}
+        return out
 
     def to_record(self) -> dict[str, Any]:
         """The numbers and the episodes (``[end step, length, return]`` each, so a record

@@ -1,5 +1,5 @@
-"""Train and eval mode for a user's Q-network (``agents.networks.infer``): BatchNorm and
-Dropout act on one state, acting is deterministic, the update's forward trains them, and the
+"""Train and eval mode for a user's Q-network (``agents.networks.infer``): BatchNorm acts on
+one state, the learned policy alone is deterministic, the update's forward trains, and the
 default networks are never touched (their numbers cannot move)."""
 
 from __future__ import annotations
@@ -31,7 +31,12 @@ class _Scale(nn.Module):
 
 def _cnn(space: Any, n: int) -> nn.Module:
     return nn.Sequential(_Scale(), nn.Conv2d(4, 8, 8, stride=4), nn.BatchNorm2d(8), nn.ReLU(),
-                         nn.Flatten(), nn.Dropout(0.3), nn.Linear(8 * 8 * 8, n))
+                         nn.Flatten(), nn.Linear(8 * 8 * 8, n))
+
+
+def _dropout_cnn(space: Any, n: int) -> nn.Module:
+    return nn.Sequential(_Scale(), nn.Conv2d(4, 8, 8, stride=4), nn.ReLU(), nn.Flatten(),
+                         nn.Dropout(0.3), nn.Linear(8 * 8 * 8, n))
 
 
 def _running_mean(net: nn.Module) -> torch.Tensor:
@@ -52,7 +57,7 @@ def test_batchnorm_and_dropout_train_and_act() -> None:
     assert torch.count_nonzero(_running_mean(agent.q_net)) > 0  # the updates trained it
     obs, _ = env.reset(seed=1)
     first = agent.q_values(obs)
-    for _ in range(5):  # Dropout is off when acting: the same Q-values every time
+    for _ in range(5):  # the policy alone has no Dropout: the same Q-values every time
         assert (agent.q_values(obs) == first).all()
     assert agent.q_net.training
     assert len(agent.evaluate(episodes=1)) == 1
@@ -61,7 +66,14 @@ def test_batchnorm_and_dropout_train_and_act() -> None:
 def test_infer_uses_eval_mode_and_restores_train_mode_even_on_errors() -> None:
     net = _mlp(gym.spaces.Box(-1, 1, (4,)), 2)
     x = torch.randn(1, 4)
-    assert is_modal(net) and infer(net, x).shape == (1, 2) and net.training
+    with torch.no_grad():
+        # training's forwards: BatchNorm on its running statistics (a batch of one works),
+        # Dropout (a NoisyNet's noise alike) as the network's mode says: on
+        noisy = {tuple(infer(net, x).flatten().tolist()) for _ in range(20)}
+        # the learned policy alone: the whole network in eval mode, deterministic
+        alone = {tuple(infer(net, x, policy=True).flatten().tolist()) for _ in range(5)}
+    assert len(noisy) > 1 and len(alone) == 1
+    assert is_modal(net) and all(m.training for m in net.modules())
 
     class Boom(nn.Module):
         def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -70,8 +82,8 @@ def test_infer_uses_eval_mode_and_restores_train_mode_even_on_errors() -> None:
 
     boom = nn.Sequential(Boom())
     with pytest.raises(RuntimeError, match="boom"):
-        infer(boom, x)
-    assert boom.training  # put back
+        infer(boom, x, policy=True)
+    assert all(m.training for m in boom.modules())  # put back
 
 
 def test_default_networks_are_mode_free_and_left_alone() -> None:
@@ -93,17 +105,20 @@ def test_default_networks_are_mode_free_and_left_alone() -> None:
     assert is_modal(Mine())
 
 
+_IMAGES = DQNConfig(total_steps=200, learning_starts=40, batch_size=16, buffer_size=300,
+                    target_update_interval=40, train_freq=4, seed=1, overlap_update="on")
+
+
 @pytest.mark.skipif(not ov.available(), reason="needs the fork start method")
-def test_a_modal_network_overlapped_equals_in_process(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_batchnorm_network_overlapped_equals_in_process(
+        monkeypatch: pytest.MonkeyPatch) -> None:
     """The forked child's acting copies carry BatchNorm's statistics (state_dict buffers):
     the same numbers as the in-process (deferred) schedule."""
-    cfg = DQNConfig(total_steps=200, learning_starts=40, batch_size=16, buffer_size=300,
-                    target_update_interval=40, train_freq=4, seed=1, overlap_update="on")
-    forked = DQN(StackEnv(length=40), cfg, q_network=_cnn)
+    forked = DQN(StackEnv(length=40), _IMAGES, q_network=_cnn)
     forked.learn()
     assert forked.speed.update == "forked" and not mp.active_children()
     monkeypatch.setattr(speed, "free_cores_cached", lambda: 1.0)
-    busy = DQN(StackEnv(length=40), cfg.replace(overlap_update="auto"), q_network=_cnn)
+    busy = DQN(StackEnv(length=40), _IMAGES.replace(overlap_update="auto"), q_network=_cnn)
     busy.learn()
     assert busy.speed.update == "in-process"
     assert forked.history.episode_returns == busy.history.episode_returns
@@ -111,3 +126,25 @@ def test_a_modal_network_overlapped_equals_in_process(monkeypatch: pytest.Monkey
     for p, q in zip(forked.q_net.state_dict().values(), busy.q_net.state_dict().values(),
                     strict=True):
         assert torch.equal(p, q)
+
+
+def test_auto_does_not_fork_a_network_that_draws_random_numbers(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Forked, Dropout would draw in two processes and a run would depend on the load; in
+    one process a seeded run replays exactly."""
+    monkeypatch.setattr(speed, "free_cores_cached", lambda: 2.0)  # a core free: auto forks
+    runs = []
+    for _ in range(2):
+        agent = DQN(StackEnv(length=40), _IMAGES.replace(overlap_update="auto"),
+                    q_network=_dropout_cnn)
+        agent.learn()
+        assert agent.learner.draws_random and agent.speed.update == "in-process"
+        assert "draws random numbers" in agent.speed.update_why
+        runs.append(agent)
+    assert runs[0].history.episode_returns == runs[1].history.episode_returns
+    for p, q in zip(runs[0].q_net.state_dict().values(), runs[1].q_net.state_dict().values(),
+                    strict=True):
+        assert torch.equal(p, q)
+    plain = DQN(StackEnv(length=40), _IMAGES.replace(overlap_update="auto"))
+    plain.learn(60)
+    assert not plain.learner.draws_random and plain.speed.update == "forked"

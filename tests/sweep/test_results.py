@@ -327,3 +327,22 @@ def test_results_json_is_json_with_one_line_per_run(tmp_path: Path) -> None:
     run_lines = [line for line in text.splitlines() if '"episodes": [[' in line]
     assert len(run_lines) == 2
     assert results_json({}, {}, []) and json.loads(results_json({}, {}, []))["runs"] == []
+
+
+def test_a_jobs_result_has_only_the_evaluations_its_sweep_asks_for_now(tmp_path: Path) -> None:
+    """Review 2026-12-24: an evaluation the sweep file no longer asks for, or one played on
+    the shorter run before the file's steps grew, stayed in the table."""
+    from knowfn.sweep.plan import Job
+
+    folder = _run(tmp_path / "tutor" / "seed0", label="tutor", seed=0,
+                  returns=_episodes(10.0, 20.0),
+                  evals={"learned@det": 50.0, "no-masks@det": 30.0})
+    cmd = ("python", "-m", "knowfn", "eval", str(folder))
+    job = Job("tutor", 0, folder, STEPS, ("train",), evals=(("learned@det", cmd),))
+    assert set(RunResult.from_folder(folder).evals) == {"learned@det", "no-masks@det"}
+    assert set(RunResult.from_job(job).evals) == {"learned@det"}  # no_masks: false now
+    # the file's steps grew past the run's evaluation: not yet this sweep's number
+    evals = json.loads((folder / EVALS_FILE).read_text())
+    evals["learned@det"]["steps_trained"] = STEPS // 2
+    (folder / EVALS_FILE).write_text(json.dumps(evals))
+    assert RunResult.from_job(job).evals == {}
