@@ -221,8 +221,8 @@ class DQNConfig:
     ``"auto"`` (default): the overlapped schedule for networks with convolutions, forked only
     while :func:`agents.speed.free_cores` finds ~2 free cores at ``learn()`` start and the
     update process is not starved later, and never for a network whose forward draws random
-    numbers (Dropout, noisy layers: two processes would draw them); the sequential loop for MLPs, where the hand-off
-    costs more than it saves."""
+    numbers (Dropout, noisy layers: two processes would draw them); the sequential loop for
+    MLPs, where the hand-off costs more than it saves."""
 
     # --- evaluation and bookkeeping --------------------------------------------------------
     eval_epsilon: float = 0.05

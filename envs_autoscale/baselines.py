@@ -136,10 +136,11 @@ def static_for(peak_rate: float, mu: float = 10.0, utilisation: float = 0.7) -> 
 
 @dataclass
 class StepScaling:
-    """AWS-style step scaling on utilisation, with a cooldown after each scaling action.
+    """AWS-style step scaling on utilisation; a scale-down waits ``cooldown`` intervals
+    after any scaling action (a scale-up never waits).
 
-    ``steps`` are ``(threshold, delta)``: the first whose threshold the utilisation is at or
-    above (scale-up steps, highest first) or at or below (scale-down steps) applies.
+    ``up`` and ``down`` are ``(threshold, delta)`` steps: the first whose threshold the
+    utilisation is at or above (``up``, highest first) or at or below (``down``) applies.
     """
 
     up: Sequence[tuple[float, int]] = ((0.85, 2), (0.7, 1))

@@ -78,9 +78,9 @@ OBS_NAMES: tuple[str, ...] = ("replicas", "starting", "utilisation", "load", "qu
 _HIGH = np.array([1, 1, 1, 4, 1, 10, 1, 1, 1, 1], np.float32)
 _LOW = np.array([0, 0, 0, 0, 0, 0, -1, -1, 0, -1], np.float32)
 HOUR_S = 3600.0
+"""The window of ``hour_rate``, the median request rate (seconds of simulated time)."""
 MAX_COST = 1e12
 """The most negative reward an interval may have (-MAX_COST): past it, costs are typos."""
-"""The window of ``hour_rate``, the median request rate (seconds of simulated time)."""
 NEVER = 10**9
 """``breach_age`` before the first breach."""
 

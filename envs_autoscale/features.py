@@ -98,7 +98,8 @@ def rate_growth(request_rate: float, previous_rate: float) -> float:
 
 @knowfn.feature
 def hour_rate(info: Mapping[str, Any]) -> float:
-    """The median request rate over the last hour (120 intervals, this one included)."""
+    """The median request rate over the last hour (120 intervals of 30 s, this one
+    included)."""
     return float(_get(info, "hour_rate"))
 
 

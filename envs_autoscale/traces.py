@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import csv
 import math
+import warnings
 from array import array
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -28,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from knowfn.errors import KnowfnError
+from knowfn.errors import KnowfnError, KnowfnWarning
 
 DT = 30.0
 """Seconds per control interval."""
@@ -145,11 +146,11 @@ MAX_GAP_S = 6 * 3600.0
 unit or typing error — milliseconds counted from 0 (0, 30000, ...) are 8.3 hours apart — than
 a real quiet period; a real one is written as rows with 0 requests, which bins the same."""
 MAX_INTERVALS = 366 * DAY
+"""The most intervals a CSV trace may bin into (1,054,080: a year of 30 s intervals, 8 MB of
+rates); more is a unit error (milliseconds read as seconds) far more often than a trace."""
 MAX_RATE = 1e9
 """Requests per second a trace may reach (ten times the busiest services' peaks): past it,
 the model's floating-point arithmetic stops meaning anything."""
-"""The most intervals a CSV trace may bin into (1,054,080: a year of 30 s intervals, 8 MB of
-rates); more is a unit error (milliseconds read as seconds) far more often than a trace."""
 
 
 def _timestamp(text: str, where: str) -> tuple[float, bool]:
@@ -177,6 +178,20 @@ def _timestamp(text: str, where: str) -> tuple[float, bool]:
                          f"from {MIN_TIMESTAMP:.0f} to {MAX_TIMESTAMP:.0f} (the years 1 to "
                          f"9999); {hint}")
     return ts, numeric
+
+
+def _warn_if_milliseconds(p: Path, stamps: array[float], numeric: bool) -> None:
+    """Milliseconds counted from 0 with rows less than 6 hours apart as seconds pass every
+    check above; their sign is that every row is a whole multiple of 1000 s after the one
+    before, which a real trace's spacing (30 s, a minute, an hour, a day) never is."""
+    if not numeric or len(stamps) < 3:
+        return
+    gaps = np.diff(np.frombuffer(stamps, dtype=np.float64))
+    if bool(np.all(gaps > 0)) and bool(np.all(np.mod(gaps, 1000.0) == 0.0)):
+        warnings.warn(f"{p}: every row is a whole multiple of 1000 s after the one before "
+                      f"({gaps.min():,.0f} s at least): if the timestamps are milliseconds, "
+                      f"divide them by 1000 (read as seconds, the trace spans "
+                      f"{_duration(stamps[-1] - stamps[0])})", KnowfnWarning, stacklevel=3)
 
 
 def _utc(ts: float) -> str:
@@ -295,6 +310,7 @@ def read_csv(path: str | Path, *, scale: float = 1.0, dt: float = DT,
                          f"with rows timestamp,requests") from None
     if not stamps:
         raise TraceError(f"{p}: no data rows after the header; add rows timestamp,requests")
+    _warn_if_milliseconds(p, stamps, numeric)
     # Each row's requests arrived over [its timestamp, the next row's): spread over that span
     # (a per-minute export is a steady load, not one busy 30 s interval and one idle). The
     # last row spans what the row before it did (one interval for a one-row file).

@@ -138,6 +138,7 @@ def _check_publish(where: Path) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from knowfn.errors import KnowfnError
     from knowfn.rules import RuleError
     from knowfn.sweep import backend_named, conflict, finished, plan, publish, run_sweep
 
@@ -150,6 +151,10 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else (sweep.default_out()
                                            or Path("runs/sweeps") / sweep.spec.name)
     out = out.resolve()
+    if out.exists() and not out.is_dir():  # (the dry run too: not only once runs start)
+        where = "--out" if args.out else f"{args.spec}: out:"
+        raise KnowfnError(f"{where} {out} is a file, not a folder; the sweep writes its run "
+                          f"folders and results into a folder: name a new or existing one")
     if args.publish and not args.dry_run:  # (checked now, not after hours of runs)
         _check_publish(Path(args.publish))
     if args.dry_run:

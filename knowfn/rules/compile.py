@@ -208,6 +208,9 @@ class RuleCompiler:
             except ExprError as exc:
                 self.fail((*path, "when") if checked else path, exc.message, rule=r.name)
                 continue
+            if checked and not params and r.enabled and \
+                    self._never_fires(prog, (*path, "when"), r.name):
+                continue
             kf = KnowledgeFunction(
                 name=r.name, kind=kind, fn=prog.run, actions=actions, weight=float(r.weight),
                 params=params, description=r.description, source=loc,
@@ -216,6 +219,24 @@ class RuleCompiler:
                 positional=True)
             (enabled if r.enabled else disabled).append(kf)
         return enabled, disabled
+
+    def _never_fires(self, prog: Program, path: DataPath, name: str) -> bool:
+        """A ``when`` that reads no feature is decided once, here: always false (``when:
+        false``, ``when: None``, ``when: 1 > 2``) is a rule that never fires, and one that
+        raises (``1e300 ** 2``) would raise in every state; both are refused, saying why."""
+        try:
+            fires = prog.run() is not None
+        except Exception as exc:  # noqa: BLE001 - whatever it is, it is the rule's fault
+            said = str(exc).rpartition("cannot evaluate 'when': ")[2] or repr(exc)
+            self.fail(path, f"'when' reads no feature and cannot be evaluated ({said}); it "
+                            f"would fail in every state", rule=name)
+            return True
+        if not fires:
+            self.fail(path, "'when' reads no feature and is always false, so this rule never "
+                            "fires; to switch a rule off write 'enabled: false', else make "
+                            "the condition read a feature or obs", rule=name)
+            return True
+        return False
 
     def functions(self, actions: tuple[str, ...]) -> tuple[list[KnowledgeFunction],
                                                            dict[str, DataPath]]:

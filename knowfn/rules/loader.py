@@ -304,36 +304,43 @@ def _read_text(path: Path, file: str) -> str:
         raise RuleError([Problem(file, line, col, "file is not UTF-8 text")]) from None
 
 
-def _parse(text: str, file: str) -> Document:
+#: A rule file's name, its top-level keys, and their shape (said when a file is empty or
+#: is not a mapping).
+RULE_FILE = ("rule file", "'knowfn: 1', 'actions' and 'rules'",
+             "knowfn: 1, actions: [...], rules: [...]")
+
+
+def _parse(text: str, file: str, kind: tuple[str, str, str] = RULE_FILE) -> Document:
     """The document of ``text``; raise :class:`RuleError` on YAML problems.
 
-    The document must be a single mapping. Tag, duplicate-key and scalar problems are all
-    collected before raising; syntax errors, anchors and aliases stop at the first.
+    The document must be a single mapping (``kind``: the file's name and top-level keys,
+    for the message when it is empty or is not). Tag, duplicate-key and scalar problems are
+    all collected before raising; syntax errors, anchors and aliases stop at the first.
     """
     root = compose(text, file)
     if root is None:
-        raise RuleError([Problem(file, 1, 1, "empty rule file; expected a mapping with "
-                                             "'knowfn: 1', 'actions' and 'rules'")])
+        raise RuleError([Problem(file, 1, 1, f"empty {kind[0]}; expected a mapping with "
+                                             f"{kind[1]}")])
     doc = Document(file, text, None)
     conv = _Converter(doc)
     doc.data = conv.convert(root, ())
     if conv.failures:
         raise RuleError(conv.problems)
     if not isinstance(doc.data, dict):
-        m = root.start_mark
+        m, what = root.start_mark, kind
         names: dict[type, str] = {list: "a list", str: "a string"}
-        kind = names.get(type(doc.data), type(doc.data).__name__)
+        kind_of = names.get(type(doc.data), type(doc.data).__name__)
         raise RuleError([Problem(file, m.line + 1, m.column + 1,
-                                 f"a rule file must be a mapping (knowfn: 1, actions: [...], "
-                                 f"rules: [...]), got {kind}")])
+                                 f"a {what[0]} must be a mapping ({what[2]}), got {kind_of}")])
     return doc
 
 
-def read_document(path: str | Path) -> Document:
-    """Read a rule file into a :class:`Document`; raise :class:`RuleError` on any problem
-    (problems name the file as ``str(path)``)."""
+def read_document(path: str | Path, kind: tuple[str, str, str] = RULE_FILE) -> Document:
+    """Read a rule file (or, ``kind``, another file of this YAML dialect: a sweep file) into
+    a :class:`Document`; raise :class:`RuleError` on any problem (problems name the file as
+    ``str(path)``)."""
     file = str(path)
-    return _parse(_read_text(Path(path), file), file)
+    return _parse(_read_text(Path(path), file), file, kind)
 
 
 def read_text_document(text: str, file: str) -> Document:

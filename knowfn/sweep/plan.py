@@ -127,8 +127,7 @@ def plan(sweep: Sweep, out: Path) -> list[Job]:
             for k, val in settings.items():
                 train += ["--set", f"{k}={setting_text(val)}"]
             for k, val in env_args.items():
-                text = val if isinstance(val, str) else json.dumps(val)
-                train += ["--env-arg", f"{k}={text}"]
+                train += ["--env-arg", f"{k}={_env_arg_text(val)}"]
             evals = tuple(
                 (name, knowfn_cmd("eval", str(folder), "--episodes",
                                   str(spec.evaluation.episodes), "--epsilon",
@@ -141,6 +140,17 @@ def plan(sweep: Sweep, out: Path) -> list[Job]:
         per_variant.append(jobs)
     most = max(len(j) for j in per_variant)
     return [jobs[i] for i in range(most) for jobs in per_variant if i < len(jobs)]
+
+
+def _env_arg_text(value: Any) -> str:
+    """``value`` as ``knowfn train --env-arg`` reads it back to the same value: a string that
+    it would read as something else (``"null"``, ``"3"``, ``"true"``) goes JSON-quoted."""
+    if not isinstance(value, str):
+        return json.dumps(value)
+    from knowfn.commands.train import parse_kv
+
+    return value if parse_kv([f"arg={value}"], "env_args")["arg"] == value \
+        else json.dumps(value)
 
 
 def read_json(path: Path) -> dict[str, Any]:
@@ -211,6 +221,12 @@ def conflict(job: Job) -> str | None:
     this job's (more steps than asked for, or other settings), or None. Training it again
     would be refused, so the sweep says so before it starts, with what to do."""
     done = steps_done(job)
+    recorded_rules, rules_now = _rule_hashes(job)
+    if done > 0 and None not in (recorded_rules, rules_now) and rules_now != recorded_rules:
+        # (knowfn train refuses to continue it; an unreadable rule file it reports itself)
+        return (f"{job.key}: {job.folder} holds a run trained on other rules than the sweep "
+                f"file's now (the rule file was edited since: its content hashes otherwise); "
+                f"use another out: folder (or --out), or delete the run to train it again")
     if done == 0 or _status(job) != "finished":
         return None
     if done > job.steps:
@@ -250,18 +266,32 @@ def _status(job: Job) -> str | None:
 
 
 def _rules_changed(job: Job) -> bool:
-    """Whether the job's rule source now hashes otherwise than the run's recorded rules."""
+    """Whether the job's rule source now hashes otherwise than the run's recorded rules (or
+    cannot be read now: then knowfn train says why, in its log)."""
     argv = list(job.train)
     if "--rules" not in argv or not (job.folder / RUN_FILE).is_file():
         return False
+    recorded, now = _rule_hashes(job)
+    return now is None or (recorded is not None and now != recorded)
+
+
+def _rule_hashes(job: Job) -> tuple[str | None, str | None]:
+    """(the run's recorded rules sha256, the job's rule source's now: None if unreadable);
+    (None, None) for a job without rules or without a run yet."""
+    argv = list(job.train)
+    if "--rules" not in argv or not (job.folder / RUN_FILE).is_file():
+        return None, None
     try:
         recorded = RunFolder(job.folder).info().get("rules_sha256")
+    except RunError:
+        return None, None
+    try:
         from knowfn.sources import load_knowledge
 
-        now = load_knowledge(argv[argv.index("--rules") + 1]).sha256
+        now: str | None = load_knowledge(argv[argv.index("--rules") + 1]).sha256
     except Exception:  # noqa: BLE001 - unreadable now: knowfn train says why, in its log
-        return True
-    return recorded is not None and now != recorded
+        now = None
+    return (None if recorded is None else str(recorded)), now
 
 
 def eval_identity(cmd: tuple[str, ...]) -> list[str]:

@@ -65,9 +65,23 @@ def _run(cmd: tuple[str, ...], log: Any, what: str, job: Job) -> str:
     log.write(proc.stdout)
     log.flush()
     if proc.returncode != 0:
-        raise JobError(f"{job.key}: {what} exited {proc.returncode}; see "
-                       f"{job.folder / LOG_FILE}")
+        said = _last_error(job.folder / LOG_FILE)
+        raise JobError(f"{job.key}: {what} exited {proc.returncode}"
+                       f"{f' ({said})' if said else ''}; see {job.folder / LOG_FILE}")
     return proc.stdout
+
+
+def _last_error(log: Path) -> str:
+    """The last ``knowfn ...: error: ...`` line a failed command wrote to ``log`` (its cause,
+    in the command's own words), or ''."""
+    try:
+        with open(log, "rb") as f:
+            f.seek(max(0, f.seek(0, os.SEEK_END) - 16_384))
+            tail = f.read().decode("utf-8", "replace").splitlines()
+    except OSError:
+        return ""
+    found = [ln.strip() for ln in tail if ln.startswith("knowfn ") and ": error: " in ln]
+    return found[-1] if found else ""
 
 
 def run_job(job: Job) -> dict[str, Any]:

@@ -44,7 +44,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 from knowfn.rules.loader import DataPath, Document, read_document, short_repr
 from knowfn.rules.problems import Problem, RuleError
@@ -116,6 +124,15 @@ class SweepSpec(_Strict):
 
     model_config = ConfigDict(extra="forbid", strict=True, populate_by_name=True,
                               title="knowfn sweep file")
+
+    @field_validator("first_seed")
+    @classmethod
+    def _first_seed_counts_seeds(cls, value: int, info: ValidationInfo) -> int:
+        seeds = info.data.get("seeds")
+        if isinstance(seeds, list):
+            raise ValueError(f"first_seed is where a count of seeds starts, and seeds is a "
+                             f"list ({seeds}): drop first_seed, or give seeds as a count")
+        return value
 
     def seed_list(self, variant: Variant) -> list[int]:
         """The seeds of ``variant``: the sweep's, or its own first ``seeds`` of them."""
@@ -265,7 +282,9 @@ def read_sweep(path: str | Path) -> tuple[Sweep | None, list[Problem]]:
     parsed: a caller that checks more (``knowfn sweep``: the ``set:`` entries, the rule
     files) reports everything at once. The sweep is None when the structure itself is wrong
     (a missing field, a wrong type); a file that cannot be read still raises."""
-    doc = read_document(path)
+    doc = read_document(path, ("sweep file", "'knowfn-sweep: 1', 'name', 'env', 'steps' and "
+                                             "'variants'", "knowfn-sweep: 1, name: ..., "
+                                             "env: ..., steps: N, variants: [...]"))
     try:
         spec = SweepSpec.model_validate(doc.data)
     except ValidationError as exc:

@@ -92,3 +92,20 @@ def test_none_among_other_baselines_is_refused_saying_why() -> None:
     assert baseline_names("none") == ()
     with pytest.raises(KnowfnError, match="'none' means no baseline and stands alone"):
         baseline_names("none,hpa")
+
+
+def test_milliseconds_counted_from_zero_are_warned_about(tmp_path: Path) -> None:
+    from knowfn.errors import KnowfnWarning
+
+    ms = tmp_path / "ms.csv"  # an hour of per-second counts, in milliseconds
+    ms.write_text("timestamp,requests\n" + "".join(f"{1000 * i},50\n" for i in range(3600)))
+    with pytest.warns(KnowfnWarning, match=r"ms.csv: every row is a whole multiple of 1000 s "
+                                           r".*divide them by 1000"):
+        read_csv(ms)
+    ok = tmp_path / "ok.csv"  # per minute, in seconds: no warning
+    ok.write_text("timestamp,requests\n" + "".join(f"{60 * i},50\n" for i in range(60)))
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        read_csv(ok)

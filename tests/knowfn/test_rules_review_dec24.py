@@ -375,3 +375,22 @@ def test_markdown_shows_the_runs_counts_as_the_table_does() -> None:
     last = report.to_markdown().strip().splitlines()[-1]
     assert "handover_feedback=None" not in last and "informed_min" not in last
     assert last.endswith("actions=L,R,N") and "actions=L,R,N" in report.to_table()
+
+
+@pytest.mark.parametrize(("when", "says"), [
+    ("None", "is always false, so this rule never fires; to switch a rule off write "
+             "'enabled: false'"),
+    ("false", "is always false"),
+    ("1 > 2", "is always false"),
+    ("1e300 ** 2 > 0", "cannot be evaluated (OverflowError"),
+])
+def test_a_condition_that_reads_nothing_and_never_fires_is_refused(when: str,
+                                                                   says: str) -> None:
+    text = f"knowfn: 1\nactions: [L, R]\nrules:\n  - name: r\n    when: {when}\n    prefer: L\n"
+    with pytest.raises(knowfn.rules.RuleError, match=r"<rules>:5:11: rule 'r': 'when' reads "
+                                                     r"no feature") as err:
+        load_rules(text=text)
+    assert says in str(err.value)
+    for fine in ("true", "1 < 2", "obs[0] > 0"):  # always true, or reading obs: fine
+        load_rules(text=text.replace(f"when: {when}", f"when: {fine}"))
+    load_rules(text=text.replace(f"when: {when}", "when: false") + "    enabled: false\n")

@@ -346,3 +346,38 @@ def test_a_jobs_result_has_only_the_evaluations_its_sweep_asks_for_now(tmp_path:
     evals["learned@det"]["steps_trained"] = STEPS // 2
     (folder / EVALS_FILE).write_text(json.dumps(evals))
     assert RunResult.from_job(job).evals == {}
+
+
+def test_a_run_on_an_edited_rule_file_is_a_conflict_before_anything_runs(
+        tmp_path: Path) -> None:
+    """Review 2026-12-24: the dry run said "to do" and the sweep then failed in knowfn train,
+    whose refusal was only in the run's sweep.log."""
+    import shutil
+
+    from knowfn.sources import load_knowledge
+    from knowfn.sweep.plan import Job, conflict
+
+    rules = tmp_path / "cartpole.yaml"
+    shutil.copy(ROOT / "rules" / "cartpole.yaml", rules)
+    folder = _run(tmp_path / "tutor" / "seed0", label="tutor", seed=0,
+                  returns=_episodes(10.0, 20.0), evals={})
+    info = json.loads((folder / "run.json").read_text())
+    job = Job("tutor", 0, folder, STEPS, ("python", "-m", "knowfn", "train", "--rules",
+                                          str(rules)))
+    (folder / "run.json").write_text(json.dumps({**info, "rules_sha256":
+                                                 load_knowledge(str(rules)).sha256}))
+    assert conflict(job) is None  # the same rules
+    (folder / "run.json").write_text(json.dumps({**info, "rules_sha256": "0" * 64}))
+    said = conflict(job)
+    assert said is not None and "trained on other rules" in said and "tutor/seed0" in said
+
+
+def test_a_failed_commands_own_error_line_is_in_the_sweeps_message(tmp_path: Path) -> None:
+    from knowfn.sweep.runner import _last_error
+
+    log = tmp_path / "sweep.log"
+    log.write_text("$ python -m knowfn train ...\nsome progress\nknowfn train: error: out "
+                   "holds a different run (epsilon_decay_steps: 200 there, 300 now); use "
+                   "another --out\n")
+    assert _last_error(log).startswith("knowfn train: error: out holds a different run")
+    assert _last_error(tmp_path / "missing.log") == ""

@@ -309,3 +309,40 @@ def test_a_csv_trace_env_is_found_beside_the_sweep_file(
     assert run_command(str(folder / "auto.yaml"), "--dry-run", "--out", str(tmp_path / "o")) == 0
     job = plan(sweep, tmp_path / "o")[0]
     assert job.train[job.train.index("--env") + 1] == f"autoscale:{folder / 'trace.csv'}"
+
+
+def test_first_seed_with_a_list_of_seeds_is_refused_at_its_line(tmp_path: Path) -> None:
+    path = tmp_path / "fs.yaml"
+    path.write_text("knowfn-sweep: 1\nname: fs\nenv: CartPole-v1\nsteps: 300\n"
+                    "seeds: [0, 1]\nfirst_seed: 5\nvariants:\n  - name: plain\n"
+                    "    tutor: false\n")
+    found = _problems(path)
+    assert found == [f"{path}:6:13: first_seed: first_seed is where a count of seeds starts, "
+                     f"and seeds is a list ([0, 1]): drop first_seed, or give seeds as a "
+                     f"count"], found
+    path.write_text(path.read_text().replace("seeds: [0, 1]", "seeds: 2"))
+    assert [j.seed for j in plan(load_sweep(path), tmp_path / "out")] == [5, 6]
+
+
+def test_env_args_strings_reach_knowfn_train_as_the_same_values(tmp_path: Path) -> None:
+    from knowfn.commands.train import parse_kv
+
+    path = tmp_path / "ea.yaml"
+    path.write_text("knowfn-sweep: 1\nname: ea\nenv: CartPole-v1\nsteps: 300\n"
+                    "env_args: {render_mode: rgb_array, label: 'null', n: '3', flag: 'true'}\n"
+                    "variants:\n  - name: plain\n    tutor: false\n")
+    spec_args = {"render_mode": "rgb_array", "label": "null", "n": "3", "flag": "true"}
+    (job,) = plan(load_sweep(path), tmp_path / "out")
+    argv = list(job.train)
+    given = [argv[i + 1] for i, a in enumerate(argv) if a == "--env-arg"]
+    assert parse_kv(given, "--env-arg") == spec_args  # (not None, 3 and True)
+    assert "render_mode=rgb_array" in given and 'label="null"' in given
+
+
+def test_an_empty_or_listed_sweep_file_is_called_a_sweep_file(tmp_path: Path) -> None:
+    path = tmp_path / "s.yaml"
+    path.write_text("")
+    assert _problems(path) == [f"{path}:1:1: empty sweep file; expected a mapping with "
+                               f"'knowfn-sweep: 1', 'name', 'env', 'steps' and 'variants'"]
+    path.write_text("- a\n")
+    assert "a sweep file must be a mapping (knowfn-sweep: 1" in _problems(path)[0]
