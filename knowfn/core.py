@@ -220,6 +220,10 @@ class KnowledgeFunction:
         what = "KnowledgeFunction(...)"
         if not (isinstance(self.name, str) and self.name):
             raise DefinitionError(f"{what}: name must be a non-empty string, got {self.name!r}")
+        if any(ord(c) < 32 or 127 <= ord(c) < 160 for c in self.name):
+            raise DefinitionError(f"{what}: name may not hold control characters (it names "
+                                  f"the function in reports and command lines), got "
+                                  f"{self.name!r}")
         what = f"KnowledgeFunction({self.name!r}, ...)"
         if not isinstance(self.kind, Kind):
             try:

@@ -63,6 +63,8 @@ COLUMNS: tuple[str, ...] = (
 )
 _FRACTIONS = {"coverage", "overlaps", "conflicts", "policy_agreement", "agreement_lo",
               "agreement_hi", "own_agreement"}
+_COUNTS = {"undefined", "faults", "followed", "blocked", "evidence", "overruled", "untried"}
+"""The columns that count states: whole numbers (a report.json read back is checked)."""
 
 
 def _cell(key: str, value: Any) -> str:
@@ -197,7 +199,13 @@ class AccuracyReport:
     @classmethod
     def load(cls, path: str | Path) -> AccuracyReport:
         p = Path(path)
-        return cls.from_json(p.read_text(encoding="utf-8"), source=str(p))
+        try:
+            text = p.read_text(encoding="utf-8")
+        except UnicodeDecodeError as exc:
+            raise KnowfnError(f"{p}: damaged, not UTF-8 text (byte {exc.start}); restore it "
+                              f"from a copy (knowfn train writes it at each checkpoint and "
+                              f"at the end of a run)") from None
+        return cls.from_json(text, source=str(p))
 
     def save(self, path: str | Path) -> None:
         """Write JSON atomically (temp file + rename) so a crash never leaves half a report."""
@@ -233,6 +241,8 @@ def _record_problem(rows: Sequence[Mapping[str, Any]], meta: Any) -> str | None:
                     return f"{where}: 'polarity' must map action names to numbers, got {value!r}"
             elif _number(value) is None:
                 return f"{where}: {key!r} must be a finite number or null, got {value!r}"
+            elif key in _COUNTS and not _whole(value):
+                return f"{where}: {key!r} counts states: a whole number or null, got {value!r}"
     if not isinstance(meta, Mapping):
         return f"'meta' must be an object, got {meta!r}"
     for key in _META_COUNTS:
@@ -240,12 +250,20 @@ def _record_problem(rows: Sequence[Mapping[str, Any]], meta: Any) -> str | None:
         if value is not None and not (isinstance(value, int) and not isinstance(value, bool)):
             return f"meta.{key} must be a whole number or null, got {value!r}"
     taken, actions = meta.get("taken"), meta.get("actions")
-    if taken is not None and not isinstance(taken, Mapping):
-        return f"meta.taken must be an object, got {taken!r}"
+    if taken is not None and not (isinstance(taken, Mapping) and all(
+            isinstance(a, str) and _whole(n) for a, n in taken.items())):
+        return f"meta.taken must map action names to whole numbers, got {taken!r}"
     if actions is not None and not (isinstance(actions, list)
                                     and all(isinstance(a, str) for a in actions)):
         return f"meta.actions must be a list of action names, got {actions!r}"
     return None
+
+
+def _whole(value: Any) -> bool:
+    """An int (not a bool), or a float with no fractional part (JSON may write 3.0)."""
+    if isinstance(value, bool):
+        return False
+    return isinstance(value, int) or (isinstance(value, float) and value.is_integer())
 
 
 def _fractions(counts: Sequence[int], total: int, actions: Sequence[str]
@@ -334,8 +352,7 @@ def attach_effects(report: AccuracyReport, ablation: Any, *,
     effects: dict[str, tuple[float | None, float | None, float | None]] = {}
     for r in ablation["rules"]:
         if isinstance(r, Mapping) and isinstance(r.get("name"), str):
-            effects[r["name"]] = (_number(r.get("effect")), _number(r.get("lo")),
-                                  _number(r.get("hi")))
+            effects[r["name"]] = _effect(r)
     rows = []
     for row in report.rows:
         e = effects.get(row["name"]) if row.get("kind") != FEATURE else None
@@ -344,6 +361,15 @@ def attach_effects(report: AccuracyReport, ablation: Any, *,
     facts = {k: ablation[k] for k in ("method", "env", "episodes", "seeds", "sticky",
                                       "baseline") if k in ablation}
     return AccuracyReport(tuple(rows), {**report.meta, "ablation": facts}).sorted()
+
+
+def _effect(r: Mapping[str, Any]) -> tuple[float | None, float | None, float | None]:
+    """(effect, lo, hi) of an ablation row; all None where the numbers contradict each
+    other (an interval that does not hold its effect: a damaged row, reported as one)."""
+    effect, lo, hi = _number(r.get("effect")), _number(r.get("lo")), _number(r.get("hi"))
+    if effect is not None and lo is not None and hi is not None and not lo <= effect <= hi:
+        return None, None, None
+    return effect, lo, hi
 
 
 def load_effects(report: AccuracyReport, run_dir: str | Path) -> tuple[AccuracyReport,
@@ -356,14 +382,17 @@ def load_effects(report: AccuracyReport, run_dir: str | Path) -> tuple[AccuracyR
     try:
         ablation = json.loads(path.read_text(encoding="utf-8"))
         attached = attach_effects(report, ablation, source=str(path))
-    except (OSError, ValueError, KnowfnError) as exc:
+    except KnowfnError as exc:  # (its message names the file)
+        return report, f"rule effects: not shown, {exc}"
+    except (OSError, ValueError) as exc:
         return report, f"rule effects: not shown, {path}: {exc}"
     why = _mismatch(report, ablation, run_dir)
     if why is not None:
         return report, f"rule effects: not shown, {path}: {why}"
     names = {r["name"] for r in report.rows}
     damaged = [r["name"] for r in ablation["rules"] if isinstance(r, Mapping)
-               and r.get("name") in names and _number(r.get("effect")) is None]
+               and isinstance(r.get("name"), str) and r["name"] in names
+               and _effect(r)[0] is None]
     return attached, (f"rule effects: {path}: no numbers for {', '.join(map(str, damaged))} "
                       f"(damaged rows, left out)" if damaged else None)
 
@@ -388,11 +417,14 @@ def _mismatch(report: AccuracyReport, ablation: Mapping[str, Any],
         return ("it measured other rules than this run trained with (their sha256 differ); "
                 f"knowfn play --rules <the run's rule file> --ablate --save {run_dir}/ "
                 f"measures this run's")
-    if isinstance(ablation.get("only"), list):
-        return (f"it measured a subset of the rules (--only {','.join(map(str, ablation['only']))})"
-                f"; an effect within a subset is not its effect within the run's rules")
+    only = ablation.get("only")
+    if only is not None:
+        listed = ",".join(map(str, only)) if isinstance(only, list) else str(only)
+        return (f"it measured a subset of the rules (--only {listed}); an effect within a "
+                f"subset is not its effect within the run's rules")
     names = {r["name"] for r in report.rows if r.get("kind") != FEATURE}
-    theirs = [r.get("name") for r in ablation["rules"] if isinstance(r, Mapping)]
+    theirs = [r["name"] for r in ablation["rules"]
+              if isinstance(r, Mapping) and isinstance(r.get("name"), str)]
     if theirs and not names & set(theirs):
         return (f"none of its rules ({', '.join(map(str, theirs[:5]))}) is one of this run's; "
                 f"it measured other rules")

@@ -16,6 +16,7 @@ import math
 import statistics
 from collections import defaultdict
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 from knowfn.commands import _args
@@ -69,6 +70,8 @@ def plot_weights(groups: dict[str, list[WeightLog]], path: Any, *,
     import matplotlib
 
     matplotlib.use("Agg")
+    # rule names and run labels are text, not TeX: "cost $x" must not fail as a formula
+    matplotlib.rcParams["text.parse_math"] = False
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 4.5), dpi=120)
@@ -296,6 +299,9 @@ def run(args: argparse.Namespace) -> int:
         if getattr(args, option, None):
             _args.check_output_file(getattr(args, option), f"--{option}")
             _check_png(getattr(args, option), f"--{option}")
+    if args.plot and args.weights and Path(args.plot).resolve() == Path(args.weights).resolve():
+        raise KnowfnError(f"--plot and --weights both name {args.plot}: the second plot would "
+                          f"overwrite the first; give two files")
     runs = [_load(d) for d in _unique(_expand(args.run_dirs))]
     groups = _group(runs)
     empty = [r["dir"] for r in runs if not r["episodes"]]

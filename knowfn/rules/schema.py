@@ -14,7 +14,7 @@ import re
 from collections import defaultdict
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator
 from pydantic.json_schema import SkipJsonSchema
 
 from knowfn.core import MAX_WEIGHT
@@ -24,7 +24,16 @@ from knowfn.suggest import did_you_mean
 
 FORMAT_VERSION = 1
 
-Name = Annotated[str, Field(min_length=1, max_length=100)]
+def _printable(name: str) -> str:
+    """A name shows in tables, files and command lines: no control characters in it."""
+    bad = next((c for c in name if ord(c) < 32 or 127 <= ord(c) < 160), None)
+    if bad is not None:
+        raise ValueError(f"a name may not hold control characters (it names the rule in "
+                         f"reports and command lines), got {name!r}")
+    return name
+
+
+Name = Annotated[str, Field(min_length=1, max_length=100), AfterValidator(_printable)]
 Weight = Annotated[float, Field(ge=0, le=MAX_WEIGHT, allow_inf_nan=False)]
 """Weights are bounded (``knowfn.core.MAX_WEIGHT``) so no sum of weighted votes can overflow."""
 Expression = Annotated[str, Field(min_length=1, description="An expression (see the docs)")]
@@ -252,6 +261,8 @@ def _one(doc: Document, err: dict[str, Any], cache: _KeyNames | None = None) -> 
         return doc.problem(path, f"{label}: expected at least {n} item(s), got an empty list",
                            rule=rule)
     msg = str(err["msg"])
+    if kind == "value_error":  # (a validator of ours: its message is the whole sentence)
+        return doc.problem(path, f"{label}: {msg.removeprefix('Value error, ')}", rule=rule)
     msg = ("expected " + msg[len("Input should be "):]) if msg.startswith("Input should be") \
         else msg[:1].lower() + msg[1:]
     msg = re.sub(r"a valid dictionary or instance of (\w+)",

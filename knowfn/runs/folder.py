@@ -96,7 +96,8 @@ def foreign_evaluation(info: Mapping[str, Any], eval_epsilon: Any,
                        data: Mapping[str, Any], use_masks: bool = True) -> str | None:
     """How the evaluation ``data`` (eval.json's fields) was not played under the run's own
     settings, or None: another epsilon than the run's ``eval_epsilon``, sticky actions, a
-    tutored run without its constrain masks, or the masks of other rules than the run's
+    tutored run without its constrain masks, a plain run with a rule file's masks, or the
+    masks of other rules than the run's
     (``rules_sha256``); ``use_masks``: the run's own (a run trained without the masks is
     evaluated without them). ``knowfn eval`` writes only its own into eval.json; ``knowfn
     compare`` leaves such a result out (an older knowfn wrote every evaluation there)."""
@@ -108,6 +109,8 @@ def foreign_evaluation(info: Mapping[str, Any], eval_epsilon: Any,
         return "played without the constrain masks (--no-masks)"
     if info.get("tutor") and data.get("masks") is True and not use_masks:
         return "played with the constrain masks, which the run trained without (--rules)"
+    if not info.get("tutor") and data.get("masks"):
+        return "played with a rule file's masks, which the plain run trained without (--rules)"
     own, used = info.get("rules_sha256"), data.get("rules_sha256")
     if own and used and used != own:
         return "played with the masks of other rules than the run's (--rules)"

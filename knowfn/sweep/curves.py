@@ -72,6 +72,8 @@ def plot_curves(groups: dict[str, list[list[tuple[int, float]]]], path: Any, *,
     import matplotlib
 
     matplotlib.use("Agg")
+    # rule names and run labels are text, not TeX: "cost $x" must not fail as a formula
+    matplotlib.rcParams["text.parse_math"] = False
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 4.5), dpi=120)

@@ -187,6 +187,22 @@ def _walk(data: Any, loc: tuple[Any, ...]) -> DataPath:
     return tuple(path)
 
 
+def _one_branch(doc: Document, exc: ValidationError) -> list[dict[str, Any]]:
+    """The errors, without a union's "wrong type" branches where another branch of the same
+    value says what is wrong with it (``seeds: 0`` is a count below 1, not "expected a
+    list"; ``seeds: [-1]`` has a negative seed, not "expected an integer")."""
+    errors = [dict(e) for e in exc.errors()]
+    paths = [_walk(doc.data, tuple(e["loc"])) for e in exc.errors()]
+
+    def covered(i: int) -> bool:
+        if not str(errors[i]["type"]).endswith("_type"):
+            return False
+        return any(j != i and not str(errors[j]["type"]).endswith("_type")
+                   and paths[j][:len(paths[i])] == paths[i] for j in range(len(errors)))
+
+    return [e for i, e in enumerate(errors) if not covered(i)]
+
+
 def _message(doc: Document, err: dict[str, Any]) -> Problem:
     path = _walk(doc.data, tuple(err["loc"]))
     kind = err["type"]
@@ -288,7 +304,7 @@ def read_sweep(path: str | Path) -> tuple[Sweep | None, list[Problem]]:
     try:
         spec = SweepSpec.model_validate(doc.data)
     except ValidationError as exc:
-        return None, [_message(doc, dict(e)) for e in exc.errors()]
+        return None, [_message(doc, e) for e in _one_branch(doc, exc)]
     folder = Path(path).resolve().parent
     spec = _trace_beside(spec, folder)
     problems, rules = _semantic(doc, spec, folder)

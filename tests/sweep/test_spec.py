@@ -346,3 +346,17 @@ def test_an_empty_or_listed_sweep_file_is_called_a_sweep_file(tmp_path: Path) ->
                                f"'knowfn-sweep: 1', 'name', 'env', 'steps' and 'variants'"]
     path.write_text("- a\n")
     assert "a sweep file must be a mapping (knowfn-sweep: 1" in _problems(path)[0]
+
+
+def test_a_union_field_says_only_what_is_wrong_with_the_value(tmp_path: Path) -> None:
+    path = tmp_path / "s.yaml"
+    base = ("knowfn-sweep: 1\nname: x\nenv: CartPole-v1\nsteps: 300\nseeds: {}\n"
+            "variants:\n  - name: p\n    tutor: false\n")
+    path.write_text(base.format("0"))
+    assert _problems(path) == [f"{path}:5:8: seeds: expected greater than or equal to 1, "
+                               f"got 0"]
+    path.write_text(base.format("[-1]"))
+    assert _problems(path) == [f"{path}:5:9: seeds[0]: expected greater than or equal to 0, "
+                               f"got -1"]
+    path.write_text(base.format("fast"))  # neither branch: both say so
+    assert len(_problems(path)) == 2

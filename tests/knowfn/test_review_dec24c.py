@@ -1,0 +1,105 @@
+"""The report, eval and compare commands after the review of 2026-12-24 (evening)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from knowfn.runs import foreign_evaluation
+
+
+def test_a_plain_runs_evaluation_with_a_rule_files_masks_is_not_its_own() -> None:
+    plain = {"tutor": False, "rules_sha256": None}
+    own = {"epsilon": 0.05, "sticky": None, "masks": False, "rules_sha256": None}
+    assert foreign_evaluation(plain, 0.05, own, False) is None
+    masked = {**own, "masks": True, "rules_sha256": "ab" * 32}
+    said = foreign_evaluation(plain, 0.05, masked, False)
+    assert said is not None and "plain run trained without" in said
+    tutored = {"tutor": True, "rules_sha256": "ab" * 32}
+    assert foreign_evaluation(tutored, 0.05, masked, True) is None
+
+
+def test_names_with_dollar_signs_are_text_in_the_plots(tmp_path: Path) -> None:
+    from knowfn.commands.compare import plot_weights
+    from knowfn.sweep.curves import plot_curves
+
+    odd = r"cost $\sqrt{x$"
+    plot_curves({odd: [[(100 * i, float(i)) for i in range(1, 30)]]}, tmp_path / "c.png")
+    plot_weights({odd: [[(100, {odd: 1.0}), (200, {odd: 1.5})]]}, tmp_path / "w.png")
+    assert (tmp_path / "c.png").stat().st_size > 0 and (tmp_path / "w.png").stat().st_size > 0
+
+
+def _report(folder: Path, rows: list[dict], meta: dict | None = None) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "report.json"
+    path.write_text(json.dumps({"rows": rows, "meta": meta or {}}))
+    return path
+
+
+def test_a_damaged_report_is_one_line_naming_it(tmp_path: Path) -> None:
+    from knowfn.errors import KnowfnError
+    from knowfn.report import AccuracyReport
+
+    path = tmp_path / "report.json"
+    path.write_bytes(b"\xff\xfe{")
+    with pytest.raises(KnowfnError, match=r"report.json: damaged, not UTF-8 text"):
+        AccuracyReport.load(path)
+    row = {"name": "g", "kind": "guide", "faults": 2.5}
+    with pytest.raises(KnowfnError, match=r"'faults' counts states: a whole number or null, "
+                                          r"got 2.5"):
+        AccuracyReport.load(_report(tmp_path / "a", [row]))
+    AccuracyReport.load(_report(tmp_path / "b", [{**row, "faults": 3.0}]))  # JSON's 3.0: fine
+    with pytest.raises(KnowfnError, match=r"meta.taken must map action names to whole "
+                                          r"numbers"):
+        AccuracyReport.load(_report(tmp_path / "c", [], {"taken": {"right": "x"}}))
+
+
+def test_compare_refuses_one_file_for_both_plots(tmp_path: Path,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    from knowfn.cli import main
+
+    (tmp_path / "sub").mkdir()
+    assert main(["compare", str(tmp_path), "--plot", str(tmp_path / "same.png"),
+                 "--weights", str(tmp_path / "sub" / ".." / "same.png")]) != 0
+    assert "--plot and --weights both name" in capsys.readouterr().err
+
+
+def test_an_odd_ablation_file_is_a_note_not_a_traceback_or_a_wrong_interval(
+        tmp_path: Path) -> None:
+    from knowfn.report import AccuracyReport, load_effects
+
+    report = AccuracyReport.load(_report(tmp_path, [{"name": "g", "kind": "guide"},
+                                                   {"name": "h", "kind": "guide"}]))
+
+    def note(rules: list, **extra: object) -> tuple[AccuracyReport, str | None]:
+        (tmp_path / "ablation.json").write_text(json.dumps(
+            {"kind": "knowfn-ablation", "rules": rules, **extra}))
+        return load_effects(report, tmp_path)
+
+    out, said = note([{"name": 5}, {"name": ["a"]}, {"name": "g", "effect": 1.0,
+                                                     "lo": 0.5, "hi": 1.5}])
+    assert said is None and {r["name"]: r["effect"] for r in out.rows}["g"] == 1.0
+    out, said = note([{"name": "g", "effect": 5.0, "lo": 9.0, "hi": 1.0}])
+    assert said is not None and "no numbers for g (damaged rows" in said
+    assert {r["name"]: r["effect"] for r in out.rows}["g"] is None
+    _, said = note([{"name": "g", "effect": 1.0}], only="g")
+    assert said is not None and "a subset of the rules (--only g)" in said
+    _, said = note([], kind="other")
+    assert said is not None and said.count(str(tmp_path / "ablation.json")) == 1
+
+
+def test_names_with_control_characters_are_refused() -> None:
+    import knowfn
+    from knowfn.errors import DefinitionError
+    from knowfn.rules import RuleError, load_rules
+
+    with pytest.raises(RuleError, match=r"<rules>:4:11: rule 'a\\nb': name: a name may not "
+                                        r"hold control characters"):
+        load_rules(text='knowfn: 1\nactions: [L, R]\nrules:\n  - name: "a\\nb"\n'
+                        '    when: obs[0] > 0\n    prefer: L\n')
+    with pytest.raises(DefinitionError, match="name may not hold control characters"):
+        knowfn.guide(lambda obs: "a", actions=["a", "b"], name="x\x1b[31m")
+    assert knowfn.guide(lambda obs: "a", actions=["a", "b"], name="é ü: fine").name == \
+        "é ü: fine"
