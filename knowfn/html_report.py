@@ -192,6 +192,18 @@ def weight_series(train: Sequence[Mapping[str, Any]]) -> list[Series]:
             for n in names]
 
 
+def with_final_weights(weights: list[Series], rows: Sequence[Mapping[str, Any]],
+                       done: Any) -> list[Series]:
+    """``weights`` (:func:`weight_series`) with the report's own weights at ``done`` (the
+    run's steps) where the run went on after its last train record (it did not end on
+    ``log_interval``): the plot then ends where the table's weights are."""
+    last = max((x for _, pts in weights for x, _ in pts), default=0.0)
+    if not weights or not isinstance(done, int) or done <= last:
+        return weights
+    final = {str(r["name"]): r.get("weight") for r in rows if r.get("kind") == "guide"}
+    return [(n, [*pts, (float(done), final.get(n))]) for n, pts in weights]
+
+
 def return_series(episodes: Sequence[Mapping[str, Any]], window: int = 20) -> list[Series]:
     """Episode returns by end step, and their rolling mean of ``window`` episodes."""
     pts = [(float(r["step"]), float(r["return"])) for r in episodes
@@ -223,6 +235,7 @@ def render_html(run_dir: str | Path) -> str:
     title = f"knowfn report: {info.get('label') or folder.path.name}"
     train = folder.metrics("train")
     weights = weight_series(train)
+    weights = with_final_weights(weights, rules, info.get("steps_done"))
     parts = [f"<h1>{text(title)}</h1>",
              _table([{"name": k, "value": cell(v)} for k, v in facts], "facts"),
              f"<h2>Rules ({len(rules)})</h2>", _table(rules) if rules else

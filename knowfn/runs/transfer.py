@@ -28,7 +28,10 @@ def summary(config: Mapping[str, Any], records: Sequence[Mapping[str, Any]]) -> 
     rows = [r for r in records if _finite(r.get("imitation_share"))]
     if not rows:
         if float(settings.get("imitation", 0.0) or 0.0) > 0.0:
-            lines.append("  no imitation recorded (no update had a labelled state)")
+            updated = any(int(r.get("updates") or 0) > 0 for r in records)
+            lines.append("  no imitation recorded (no update had a labelled state)" if updated
+                         else "  no imitation recorded: no train record after the first "
+                              "update (one is written every log_interval steps)")
         return lines
     handover = int(config.get("tau_decay_steps", 0) or 0)
     if len(rows) < 3:  # first and last tenth would be the same record(s): say so

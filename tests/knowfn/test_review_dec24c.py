@@ -103,3 +103,37 @@ def test_names_with_control_characters_are_refused() -> None:
         knowfn.guide(lambda obs: "a", actions=["a", "b"], name="x\x1b[31m")
     assert knowfn.guide(lambda obs: "a", actions=["a", "b"], name="é ü: fine").name == \
         "é ü: fine"
+
+
+def test_a_run_not_ending_on_log_interval_shows_its_last_weights(tmp_path: Path) -> None:
+    from knowfn.cli import main
+    from knowfn.html_report import render_html
+    from knowfn.runs import RunFolder
+    from knowfn.runs.transfer import summary
+    from tests.sweep.conftest import ROOT
+
+    out = tmp_path / "run"
+    assert main(["train", "--env", "CartPole-v1", "--rules", str(ROOT / "rules" /
+                                                                 "cartpole.yaml"),
+                 "--steps", "700", "--set", "learning_starts=300", "--set",
+                 "target_update_interval=100", "--set", "log_interval=1000", "--out", str(out),
+                 "--no-progress", "--threads", "1"]) == 0
+    folder = RunFolder(out)
+    assert folder.metrics("train") == []  # 700 steps: no record at 1000
+    page = render_html(out)
+    assert "learned weight of each guide" not in page  # (no records: the note instead)
+    lines = summary({"imitation": 1.0}, [{"step": 200, "updates": 0}])
+    assert "no train record after the first update" in lines[-1]
+    lines = summary({"imitation": 1.0}, [{"step": 200, "updates": 5}])
+    assert "no update had a labelled state" in lines[-1]
+
+
+def test_the_weights_plot_ends_with_the_reports_weights() -> None:
+    from knowfn.html_report import with_final_weights
+
+    series = [("g", [(1000.0, 1.0)]), ("h", [(1000.0, 2.0)])]
+    rows = [{"name": "g", "kind": "guide", "weight": 1.5}, {"name": "c", "kind": "constrain"}]
+    assert with_final_weights(series, rows, 1500) == [("g", [(1000.0, 1.0), (1500.0, 1.5)]),
+                                                      ("h", [(1000.0, 2.0), (1500.0, None)])]
+    assert with_final_weights(series, rows, 1000) == series  # it ended on a record
+    assert with_final_weights([], rows, 1500) == []
