@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from knowfn.commands import _args
-from knowfn.sweep.spec import PRESETS, default_preset
+from knowfn.sweep.spec import PRESETS, default_preset, kv_value
 
 if TYPE_CHECKING:
     from agents import DQNConfig
@@ -130,17 +130,11 @@ def _count(text: str) -> int:
     return value
 
 
-_WORDS = {"true": True, "yes": True, "on": True, "false": False, "no": False, "off": False,
-          "none": None, "null": None}
-"""Values that are not JSON but mean a bool or None (``False`` as Python writes it): as a
-string they would be truthy, the opposite of what was typed."""
-
-
 def parse_kv(items: list[str], what: str) -> dict[str, Any]:
     """``KEY=VALUE`` strings → dict; values parsed as JSON scalars when they are, and
-    true/false/yes/no/on/off/none in any case as bools and None (:data:`_WORDS`); any other
+    true/false/yes/no/on/off/none in any case as bools and None
+    (:func:`knowfn.sweep.spec.kv_value`); any other
     text stays a string. ``seed`` is refused: ``--seed`` sets it."""
-    import json
 
     from knowfn.errors import KnowfnError
 
@@ -152,10 +146,7 @@ def parse_kv(items: list[str], what: str) -> dict[str, Any]:
         if key == "seed":
             raise KnowfnError(f"{what} seed={raw}: the seed is set with --seed (the env's and "
                               f"the agent's together), not {what}")
-        try:
-            out[key] = json.loads(raw)
-        except ValueError:
-            out[key] = _WORDS.get(raw.strip().lower(), raw)
+        out[key] = kv_value(raw)
     return out
 
 

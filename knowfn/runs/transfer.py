@@ -28,7 +28,8 @@ def summary(config: Mapping[str, Any], records: Sequence[Mapping[str, Any]]) -> 
     rows = [r for r in records if _finite(r.get("imitation_share"))]
     if not rows:
         if float(settings.get("imitation", 0.0) or 0.0) > 0.0:
-            updated = any(int(r.get("updates") or 0) > 0 for r in records)
+            updated = any(int(r.get("updates") or 0) > 0 or _finite(r.get("loss"))
+                          for r in records)
             lines.append("  no imitation recorded (no update had a labelled state)" if updated
                          else "  no imitation recorded: no train record after the first "
                               "update (one is written every log_interval steps)")

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from knowfn.runs import RUN_FILE, RunError, RunFolder
-from knowfn.sweep.spec import Sweep, preset_of, setting_text
+from knowfn.sweep.spec import Sweep, kv_value, preset_of, setting_text
 
 JOB_FILE = "sweep-job.json"
 """The training command (without ``--steps``) that last trained the run: a run trained by
@@ -147,10 +147,7 @@ def _env_arg_text(value: Any) -> str:
     it would read as something else (``"null"``, ``"3"``, ``"true"``) goes JSON-quoted."""
     if not isinstance(value, str):
         return json.dumps(value)
-    from knowfn.commands.train import parse_kv
-
-    return value if parse_kv([f"arg={value}"], "env_args")["arg"] == value \
-        else json.dumps(value)
+    return value if kv_value(value) == value else json.dumps(value)
 
 
 def read_json(path: Path) -> dict[str, Any]:

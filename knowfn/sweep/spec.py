@@ -39,6 +39,7 @@ Format (``knowfn-sweep: 1``)::
 
 from __future__ import annotations
 
+import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -349,6 +350,22 @@ def is_sweep_file(path: str | Path) -> bool:
     except OSError:
         return False
     return re.search(rf"^{re.escape(FORMAT_KEY)}\s*:", head, re.MULTILINE) is not None
+
+
+KV_WORDS = {"true": True, "yes": True, "on": True, "false": False, "no": False, "off": False,
+            "none": None, "null": None}
+"""Values that are not JSON but mean a bool or None (``False`` as Python writes it): as a
+string they would be truthy, the opposite of what was typed."""
+
+
+def kv_value(raw: str) -> Any:
+    """The value of a ``KEY=VALUE`` option (``knowfn train --env-arg``) as it is read: a JSON
+    scalar when it is one, a word of :data:`KV_WORDS` in any case as a bool or None, any
+    other text a string."""
+    try:
+        return json.loads(raw)
+    except ValueError:
+        return KV_WORDS.get(raw.strip().lower(), raw)
 
 
 def setting_text(value: Setting) -> str:

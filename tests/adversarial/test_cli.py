@@ -278,7 +278,8 @@ def test_rule_names_with_ansi_escapes_are_printed_escaped(
     main(["list", str(tmp_path / "nope\x1b[2J.yaml")])
     out = capsys.readouterr()
     assert "\x1b" not in out.out + out.err
-    assert "\\x1b[2J" in out.out
+    # (since 2026-12-24 such a name is refused; the refusal shows it escaped)
+    assert "\\x1b[2J" in out.err and "control characters" in out.err
 
 
 # --- item 9: eval never imports a module named only by a run folder -----------------------
