@@ -285,13 +285,17 @@ def infer(net: nn.Module, x: torch.Tensor, *, policy: bool = False) -> torch.Ten
 
 
 def draws_random(net: nn.Module, obs_shape: tuple[int, ...], dtype: np.dtype[Any]) -> bool:
-    """Whether a training forward of ``net`` (:func:`infer`) draws from torch's global
-    generator (Dropout, noisy layers): one forward on a batch of two zeros, the generator
-    left as it was."""
+    """Whether a training forward of ``net`` draws from torch's global generator (Dropout,
+    noisy layers): a forward on a batch of two zeros without a gradient (:func:`infer`, as
+    acting runs) and one with (as the update runs; BatchNorm on its running statistics, so
+    none move), the generator left as it was."""
     x = torch.zeros((2, *obs_shape), dtype=torch.from_numpy(np.zeros(0, dtype)).dtype)
-    with torch.no_grad(), torch.random.fork_rng(devices=[]):
+    with torch.random.fork_rng(devices=[]):
         before = torch.random.get_rng_state()
-        infer(net, x)
+        with torch.no_grad():
+            infer(net, x)
+        with torch.enable_grad():
+            infer(net, x)
         return not torch.equal(before, torch.random.get_rng_state())
 
 
@@ -319,6 +323,17 @@ def check_network(net: nn.Module, obs_shape: tuple[int, ...], dtype: np.dtype[An
     if tuple(out.shape) != (2, n_actions):
         raise EnvError(f"the Q-network must return (batch, {n_actions}) Q-values, it "
                        f"returned {tuple(out.shape)}")
+    try:  # acting is a batch of one, in the loop's mode (infer)
+        with torch.no_grad():
+            infer(net, torch.zeros((1, *obs_shape), dtype=torch.from_numpy(
+                np.zeros(0, dtype)).dtype))
+    except Exception as exc:
+        hint = (" (a BatchNorm layer without running statistics cannot normalise one state: "
+                "give it track_running_stats=True)" if any(
+                    isinstance(m, _NORMS) and not getattr(m, "track_running_stats", True)
+                    for m in net.modules()) else "")
+        raise EnvError(f"the Q-network cannot take a batch of one observation, as acting "
+                       f"gives it ({type(exc).__name__}: {exc}){hint}") from exc
 
 
 def env_spaces(env: Any) -> tuple[int, tuple[int, ...], np.dtype[Any]]:

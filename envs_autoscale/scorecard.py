@@ -4,11 +4,12 @@ A policy is anything :func:`envs_autoscale.baselines.evaluate_policy` plays — 
 ``policy(obs, info) -> action`` — under a name. :func:`score` plays every policy on every
 scenario for the same seeds (one episode each, the same traces for every policy) and returns
 a :class:`Scorecard`: one row per (policy, scenario) — replica cost, SLO-violation % of the
-intervals, scaling actions and constrain violations (the env's own accounting: unsafe
-scale-downs + steps past min/max), per episode averaged over the seeds — a summary row per
-policy (the mean over the scenarios), and, when the calibrated HPA is among the policies,
-each row's cost relative to the calibrated HPA's on the same scenario (the bar issue 18 sets:
-RLScale-Bench found a calibrated rule-based autoscaler beat six deep-RL agents on cost).
+intervals, scaling actions and constrain violations (the env's own accounting: actions that
+were unsafe scale-downs or went past min/max, each counted once), per episode averaged over
+the seeds — a summary row per policy (the mean over the scenarios), and, when the calibrated
+HPA is among the policies, each row's cost relative to the calibrated HPA's on the same
+scenario (the bar issue 18 sets: RLScale-Bench found a calibrated rule-based autoscaler
+beat six deep-RL agents on cost).
 
 This module knows policies by name only where they need no learning code:
 
@@ -199,7 +200,8 @@ class ScoreRow:
     scaling_actions: float
     """Actions that changed the replica count, per episode."""
     constrain_violations: float
-    """Unsafe scale-downs + steps past min/max replicas, per episode."""
+    """Actions that were unsafe scale-downs or went past min/max replicas (each counted
+    once), per episode."""
     reward: float
     """The env's return per episode: −(replica cost + SLO penalties) × reward_scale."""
     cost_vs_reference_pct: float | None = None
@@ -273,8 +275,9 @@ class Scorecard:
     def _notes(self) -> list[str]:
         seeds = _seed_text(list(self.seeds))
         opts = ", ".join(f"{k}={v!r}" for k, v in sorted(self.env_options.items()))
-        lines = [f"per episode, mean over {seeds}; constrain viol = unsafe scale-downs + "
-                 f"steps past min/max replicas" + (f"; env options: {opts}" if opts else "")]
+        lines = [f"per episode, mean over {seeds}; constrain viol = actions that were unsafe "
+                 f"scale-downs or past min/max replicas (each once)"
+                 + (f"; env options: {opts}" if opts else "")]
         if self.reference is not None:
             lines.append(f"ref = {self.reference}: cost relative to its cost, SLO violations "
                          f"minus its (percentage points), on the same scenario")

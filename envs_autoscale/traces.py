@@ -310,7 +310,6 @@ def read_csv(path: str | Path, *, scale: float = 1.0, dt: float = DT,
                          f"with rows timestamp,requests") from None
     if not stamps:
         raise TraceError(f"{p}: no data rows after the header; add rows timestamp,requests")
-    _warn_if_milliseconds(p, stamps, numeric)
     # Each row's requests arrived over [its timestamp, the next row's): spread over that span
     # (a per-minute export is a steady load, not one busy 30 s interval and one idle). The
     # last row spans what the row before it did (one interval for a one-row file).
@@ -327,6 +326,7 @@ def read_csv(path: str | Path, *, scale: float = 1.0, dt: float = DT,
     if intervals < 2:
         raise TraceError(f"{p}: the trace covers {span:g} s, less than two control intervals "
                          f"of {dt:g} s; an episode needs more (add rows, or lower dt)")
+    _warn_if_milliseconds(p, stamps, numeric)  # (after the refusals: an error says enough)
     # the requests that arrived by time t, piecewise linear between the rows' timestamps;
     # a bin holds what arrived between its edges
     knots = np.append(np.frombuffer(stamps, dtype=np.float64) - stamps[0], span)

@@ -65,13 +65,21 @@ def mean_weights(logs: list[WeightLog]) -> dict[str, list[tuple[int, float]]]:
 
 def plot_weights(groups: dict[str, list[WeightLog]], path: Any, *,
                  title: str | None = None) -> None:
+    """See :func:`_plot_weights` (rule names and run labels are text, not TeX: "cost $x" must
+    not fail as a formula, and the caller's matplotlib settings stay as they were)."""
+    import matplotlib
+
+    with matplotlib.rc_context({"text.parse_math": False}):
+        _plot_weights(groups, path, title=title)
+
+
+def _plot_weights(groups: dict[str, list[WeightLog]], path: Any, *,
+                 title: str | None = None) -> None:
     """Each guide's learned weight over training as a PNG: one line per label and guide
     (the mean over the label's runs), a colour per label and a line style per guide."""
     import matplotlib
 
     matplotlib.use("Agg")
-    # rule names and run labels are text, not TeX: "cost $x" must not fail as a formula
-    matplotlib.rcParams["text.parse_math"] = False
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 4.5), dpi=120)

@@ -62,6 +62,19 @@ def plot_curves(groups: dict[str, list[list[tuple[int, float]]]], path: Any, *,
                 window: int = 20, points: int = 100, level: int = 90,
                 steps: dict[str, int] | None = None, title: str | None = None,
                 bounds: tuple[float, float] | None = None) -> None:
+    """See :func:`_plot_curves` (rule names and run labels are text, not TeX: "cost $x" must
+    not fail as a formula, and the caller's matplotlib settings stay as they were)."""
+    import matplotlib
+
+    with matplotlib.rc_context({"text.parse_math": False}):
+        _plot_curves(groups, path, window=window, points=points, level=level, steps=steps,
+                     title=title, bounds=bounds)
+
+
+def _plot_curves(groups: dict[str, list[list[tuple[int, float]]]], path: Any, *,
+                window: int = 20, points: int = 100, level: int = 90,
+                steps: dict[str, int] | None = None, title: str | None = None,
+                bounds: tuple[float, float] | None = None) -> None:
     """Learning curves as a PNG: per group the mean over its runs of each run's rolling
     mean of ``window`` episode returns, with a ``level`` % confidence band over runs.
     ``bounds`` (the env's possible returns, where known) clips the bands: an interval that
@@ -72,8 +85,6 @@ def plot_curves(groups: dict[str, list[list[tuple[int, float]]]], path: Any, *,
     import matplotlib
 
     matplotlib.use("Agg")
-    # rule names and run labels are text, not TeX: "cost $x" must not fail as a formula
-    matplotlib.rcParams["text.parse_math"] = False
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 4.5), dpi=120)

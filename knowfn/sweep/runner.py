@@ -60,23 +60,24 @@ def child_env() -> dict[str, str]:
 def _run(cmd: tuple[str, ...], log: Any, what: str, job: Job) -> str:
     log.write(f"$ {' '.join(cmd)}\n")
     log.flush()
+    start = log.tell()  # (the log keeps earlier attempts: this command's own lines follow)
     proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=log, env=child_env(), text=True,
                           preexec_fn=_die_with_parent if sys.platform == "linux" else None)
     log.write(proc.stdout)
     log.flush()
     if proc.returncode != 0:
-        said = _last_error(job.folder / LOG_FILE)
+        said = _last_error(job.folder / LOG_FILE, start)
         raise JobError(f"{job.key}: {what} exited {proc.returncode}"
                        f"{f' ({said})' if said else ''}; see {job.folder / LOG_FILE}")
     return proc.stdout
 
 
-def _last_error(log: Path) -> str:
-    """The last ``knowfn ...: error: ...`` line a failed command wrote to ``log`` (its cause,
-    in the command's own words), or ''."""
+def _last_error(log: Path, start: int = 0) -> str:
+    """The last ``knowfn ...: error: ...`` line a failed command wrote to ``log`` from byte
+    ``start`` on (its cause, in its own words; not an earlier attempt's), or ''."""
     try:
         with open(log, "rb") as f:
-            f.seek(max(0, f.seek(0, os.SEEK_END) - 16_384))
+            f.seek(max(start, f.seek(0, os.SEEK_END) - 16_384))
             tail = f.read().decode("utf-8", "replace").splitlines()
     except OSError:
         return ""

@@ -148,3 +148,32 @@ def test_auto_does_not_fork_a_network_that_draws_random_numbers(
     plain = DQN(StackEnv(length=40), _IMAGES.replace(overlap_update="auto"))
     plain.learn(60)
     assert not plain.learner.draws_random and plain.speed.update == "forked"
+
+
+def test_a_forward_that_draws_only_with_a_gradient_is_found() -> None:
+    from agents.networks import draws_random
+
+    class GradOnlyDropout(nn.Module):
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            return nn.functional.dropout(x, 0.5, self.training and torch.is_grad_enabled())
+
+    space = gym.spaces.Box(-1, 1, (4,))
+    net = nn.Sequential(nn.Linear(4, 8), GradOnlyDropout(), nn.Linear(8, 2))
+    state = torch.random.get_rng_state()
+    assert draws_random(net, (4,), np.dtype(np.float32))
+    assert torch.equal(state, torch.random.get_rng_state())  # (left as it was)
+    assert not draws_random(default_q_network(space, 2, dueling=False, mlp_hidden=(8,)),
+                            (4,), np.dtype(np.float32))
+
+
+def test_batchnorm_without_running_statistics_is_refused_when_the_agent_is_built() -> None:
+    from agents import EnvError
+
+    def factory(space: Any, n: int) -> nn.Module:
+        return nn.Sequential(nn.Linear(4, 8), nn.BatchNorm1d(8, track_running_stats=False),
+                             nn.Linear(8, n))
+
+    with pytest.raises(EnvError, match=r"cannot take a batch of one observation.*"
+                                       r"track_running_stats=True"):
+        DQN(gym.make("CartPole-v1"), DQNConfig(total_steps=300, learning_starts=100,
+                                               target_update_interval=50), q_network=factory)

@@ -105,7 +105,7 @@ def test_names_with_control_characters_are_refused() -> None:
         "é ü: fine"
 
 
-def test_a_run_not_ending_on_log_interval_shows_its_last_weights(tmp_path: Path) -> None:
+def test_a_run_without_a_train_record_says_why_nothing_was_recorded(tmp_path: Path) -> None:
     from knowfn.cli import main
     from knowfn.html_report import render_html
     from knowfn.runs import RunFolder
@@ -137,3 +137,38 @@ def test_the_weights_plot_ends_with_the_reports_weights() -> None:
                                                       ("h", [(1000.0, 2.0), (1500.0, None)])]
     assert with_final_weights(series, rows, 1000) == series  # it ended on a record
     assert with_final_weights([], rows, 1500) == []
+
+
+def test_the_rendered_page_plots_the_reports_weights_after_the_last_record(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import knowfn.html_report as page
+    from knowfn.cli import main
+    from tests.sweep.conftest import ROOT
+
+    out = tmp_path / "run"
+    assert main(["train", "--env", "CartPole-v1", "--rules", str(ROOT / "rules" /
+                                                                 "cartpole.yaml"),
+                 "--steps", "700", "--set", "learning_starts=300", "--set",
+                 "target_update_interval=100", "--set", "log_interval=500", "--out", str(out),
+                 "--no-progress", "--threads", "1"]) == 0
+    plotted: list = []
+    real = page.svg_plot
+
+    def spy(series: list, **kw: object) -> str:
+        plotted.append(series)
+        return real(series, **kw)
+
+    monkeypatch.setattr(page, "svg_plot", spy)
+    page.render_html(out)
+    weights = plotted[0]  # (the weights plot comes first)
+    assert weights and all(pts[-1][0] == 700.0 and pts[-2][0] == 500.0 for _, pts in weights)
+
+
+def test_plotting_leaves_the_callers_matplotlib_settings_alone(tmp_path: Path) -> None:
+    import matplotlib
+
+    from knowfn.sweep.curves import plot_curves
+
+    before = matplotlib.rcParams["text.parse_math"]
+    plot_curves({"a $x": [[(100 * i, float(i)) for i in range(1, 30)]]}, tmp_path / "c.png")
+    assert matplotlib.rcParams["text.parse_math"] == before

@@ -381,3 +381,17 @@ def test_a_failed_commands_own_error_line_is_in_the_sweeps_message(tmp_path: Pat
                    "another --out\n")
     assert _last_error(log).startswith("knowfn train: error: out holds a different run")
     assert _last_error(tmp_path / "missing.log") == ""
+
+
+def test_a_failed_commands_error_line_is_its_own_not_an_earlier_attempts(
+        tmp_path: Path) -> None:
+    from knowfn.sweep.runner import _last_error
+
+    log = tmp_path / "sweep.log"
+    log.write_text("$ knowfn train ...\nknowfn train: error: --rules x.yaml: no such file\n"
+                   "$ knowfn train ...\n")
+    start = log.stat().st_size
+    with open(log, "a") as f:
+        f.write("Traceback (most recent call last):\nMemoryError\n")
+    assert _last_error(log, start) == ""
+    assert "no such file" in _last_error(log)
