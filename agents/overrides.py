@@ -163,8 +163,7 @@ def run_length_problems(c: Any) -> list[str]:
     out = []
     if c.learning_starts >= t:
         fix = (f"--set learning_starts={max(1, t // 20):,} (the cpu preset's warm-up is at "
-               f"least 1,000 steps; a config file keeps the numbers of the run it was written "
-               f"for: regenerate it with `knowfn config show --preset cpu --steps {t}`)"
+               f"least 1,000 steps), or more --steps"
                if getattr(c, "preset", None) == "cpu" else
                f"set learning_starts below {t:,} (e.g. {max(1, t // 20):,}), or use a preset "
                f"that fits the run (--preset cpu scales to --steps)")

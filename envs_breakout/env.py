@@ -63,6 +63,11 @@ class BreakoutEnv(gym.Env[npt.NDArray[np.uint8], int]):
                              f"{sorted(PRESETS)} ('paper' = the paper's 105×105 "
                              f"deterministic env, 'standard' = 84×84 DQN preprocessing)")
         p = PRESETS[preset]
+        if sticky_actions is not None and (isinstance(sticky_actions, bool) or not isinstance(
+                sticky_actions, int | float | np.integer | np.floating)):
+            raise ValueError(f"sticky_actions is the probability of repeating the previous "
+                             f"action, a number in [0, 1); got {type(sticky_actions).__name__} "
+                             f"{sticky_actions!r} (v5 uses 0.25)")
         sticky = 0.0 if sticky_actions is None else float(sticky_actions)
         if not 0.0 <= sticky < 1.0:
             raise ValueError(f"sticky_actions is the probability of repeating the previous "
@@ -106,6 +111,7 @@ class BreakoutEnv(gym.Env[npt.NDArray[np.uint8], int]):
         self._rgb: npt.NDArray[np.uint8] | None = None
         self._rng = np.random.default_rng()
         self._steps = 0
+        self._playing = False  # an episode is open: reset() opens it, its end closes it
 
     # -- Gymnasium API ------------------------------------------------------------------
     def get_action_meanings(self) -> list[str]:
@@ -113,6 +119,10 @@ class BreakoutEnv(gym.Env[npt.NDArray[np.uint8], int]):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[npt.NDArray[np.uint8], dict[str, Any]]:
+        if seed is not None and (isinstance(seed, bool) or not _whole(seed)
+                                 or not 0 <= seed < 2**32):
+            raise ValueError(f"reset(seed=...) takes a whole number from 0 to 2**32 - 1 (the "
+                             f"emulator's seed is 32 bits), got {type(seed).__name__} {seed!r}")
         super().reset(seed=seed)
         if seed is not None:
             self._rng = np.random.default_rng(seed)
@@ -132,6 +142,7 @@ class BreakoutEnv(gym.Env[npt.NDArray[np.uint8], int]):
             if self.ale.game_over():
                 self._atari.reset()
         self._steps = 0
+        self._playing = True
         self._rgb = None
         rgb = self.ale.getScreenRGB()
         self._frames[:] = self._downscale(rgb, None)
@@ -147,6 +158,12 @@ class BreakoutEnv(gym.Env[npt.NDArray[np.uint8], int]):
             raise ValueError(f"Breakout actions are 0..{len(self._actions) - 1} "
                              f"({', '.join(self.get_action_meanings())}), got "
                              f"{type(action).__name__} {action!r}")
+        if not self._playing:
+            raise gym.error.ResetNeeded(
+                "call reset() before step(): the episode is over (the last step returned "
+                "terminated or truncated), or none was started (make_env(..., seed=s) resets)"
+                if self._steps else "call reset() before step(): no episode was started "
+                "(make_env(..., seed=s) resets for you)")
         ale_action = self._actions[int(action)]
         reward = 0.0
         ale = self.ale
@@ -167,6 +184,7 @@ class BreakoutEnv(gym.Env[npt.NDArray[np.uint8], int]):
         terminated = bool(ale.game_over())
         truncated = (not terminated and self.max_episode_steps is not None
                      and self._steps >= self.max_episode_steps)
+        self._playing = not (terminated or truncated)
         return self._frames.copy(), reward, terminated, truncated, self._info(rgb)
 
     def render(self) -> npt.NDArray[np.uint8] | None:

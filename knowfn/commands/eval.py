@@ -179,10 +179,12 @@ def run(args: argparse.Namespace) -> int:
     from knowfn.stats import t_quantile
 
     # the project's one default band: 90%, Student t over the games (10 games: t = 1.83)
-    ci = t_quantile(len(returns) - 1) * std / math.sqrt(len(returns)) if len(
-        returns) > 1 else 0.0
-    print(f"mean {mean:.2f} ± {ci:.2f} (90% CI), std {std:.2f}, min {min(returns):g}, "
-          f"max {max(returns):g}")
+    if len(returns) > 1:
+        ci = t_quantile(len(returns) - 1) * std / math.sqrt(len(returns))
+        spread = f"± {ci:.2f} (90% CI), std {std:.2f}"
+    else:
+        spread = "(no interval from one game: --episodes 10 gives one)"
+    print(f"mean {mean:.2f} {spread}, min {min(returns):g}, max {max(returns):g}")
     if written is not None:
         print(written)
     return 0

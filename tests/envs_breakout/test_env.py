@@ -49,6 +49,8 @@ def test_paper_preset_is_ale_v5_with_frameskip_4_and_no_sticky_actions() -> None
         _, r2, t2, _, i2 = ours.step(a)
         assert np.array_equal(rgb, i2["rgb"]) and r1 == r2 and t1 == t2
         assert i1["lives"] == i2["lives"]
+        if t2:  # (ours refuses a step after the game ended: ResetNeeded)
+            break
     ref.close()
     ours.close()
 
@@ -71,8 +73,10 @@ def test_seeded_runs_repeat_exactly() -> None:
         obs, _ = env.reset(seed=seed)
         out = [float(obs.sum())]
         for a in _actions(150):
-            obs, r, *_ = env.step(a)
+            obs, r, term, *_ = env.step(a)
             out += [float(obs.sum()), r]
+            if term:
+                obs, _ = env.reset()
         return out
 
     assert run(5) == run(5)
@@ -86,13 +90,15 @@ def test_a_seeded_reset_is_the_same_game_whatever_came_before() -> None:
         env.reset(seed=seed)
         out = [env.ale.getRAM().tobytes()]
         for a in _actions(200):
-            env.step(a)
+            if env.step(a)[2]:  # (the game ended: the same step in both envs)
+                break
             out.append(env.ale.getRAM().tobytes())
         return out
 
     used = make_env("standard", seed=3)
     for a in _actions(700, seed=2):  # a history: part of a game, lives lost
-        used.step(a)
+        if used.step(a)[2]:
+            used.reset()
     reloads = []
     used._atari.load_game = lambda: reloads.append(1)  # type: ignore[method-assign]
     for seed in (11, 12, 11):
@@ -134,3 +140,26 @@ def test_the_cli_name_breakout_builds_it() -> None:
     env = envs.make("breakout", seed=0, sticky_actions=0.25)
     assert isinstance(env, BreakoutEnv) and env.sticky_actions == 0.25
     assert envs.action_names(env) == ("NOOP", "FIRE", "RIGHT", "LEFT")
+
+
+def test_steps_outside_an_episode_and_odd_seeds_or_sticky_values_are_refused() -> None:
+    import gymnasium as gym
+
+    env = make_env("paper")
+    with pytest.raises(gym.error.ResetNeeded, match="no episode was started"):
+        env.step(FIRE)
+    env.reset(seed=1)
+    for bad in (2**32, -1, True, 1.5):
+        with pytest.raises(ValueError, match=r"reset\(seed=...\) takes a whole number"):
+            env.reset(seed=bad)  # type: ignore[arg-type]
+    short = make_env("paper", seed=0, max_episode_steps=3)
+    for _ in range(3):
+        *_, truncated, _ = short.step(FIRE)
+    assert truncated
+    with pytest.raises(gym.error.ResetNeeded, match="the episode is over"):
+        short.step(FIRE)
+    short.reset()
+    short.step(FIRE)
+    for bad_sticky in ("0.25", False):
+        with pytest.raises(ValueError, match="sticky_actions is the probability"):
+            make_env("paper", sticky_actions=bad_sticky)  # type: ignore[arg-type]
