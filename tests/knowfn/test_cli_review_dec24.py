@@ -43,8 +43,10 @@ def test_the_cpu_presets_short_run_advice_is_not_the_cpu_preset() -> None:
     with pytest.warns(Warning):
         cfg = DQNConfig.cpu(total_steps=800)
     text = " ".join(run_length_problems(cfg.resolved()))
-    assert "--set learning_starts=40" in text and "knowfn config show --preset cpu" in text
+    assert "--set learning_starts=40" in text and "or more --steps" in text
     assert "use a preset that fits the run" not in text
+    # (it once said to regenerate a config file with the very command that wrote it)
+    assert "knowfn config show --preset cpu" not in text
 
 
 def test_a_run_without_gradient_updates_says_so(here: Path,
