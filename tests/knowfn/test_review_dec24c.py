@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -105,19 +106,26 @@ def test_names_with_control_characters_are_refused() -> None:
         "é ü: fine"
 
 
-def test_a_run_without_a_train_record_says_why_nothing_was_recorded(tmp_path: Path) -> None:
+def _train_700(tmp_path: Path, *, log_interval: int) -> Path:
+    """A 700-step tutored CartPole run (400 updates) into ``tmp_path/run``."""
     from knowfn.cli import main
-    from knowfn.html_report import render_html
-    from knowfn.runs import RunFolder
-    from knowfn.runs.transfer import summary
     from tests.sweep.conftest import ROOT
 
     out = tmp_path / "run"
-    assert main(["train", "--env", "CartPole-v1", "--rules", str(ROOT / "rules" /
-                                                                 "cartpole.yaml"),
-                 "--steps", "700", "--set", "learning_starts=300", "--set",
-                 "target_update_interval=100", "--set", "log_interval=1000", "--out", str(out),
+    assert main(["train", "--env", "CartPole-v1", "--rules",
+                 str(ROOT / "rules" / "cartpole.yaml"), "--steps", "700",
+                 "--set", "learning_starts=300", "--set", "target_update_interval=100",
+                 "--set", f"log_interval={log_interval}", "--out", str(out),
                  "--no-progress", "--threads", "1"]) == 0
+    return out
+
+
+def test_a_run_without_a_train_record_says_why_nothing_was_recorded(tmp_path: Path) -> None:
+    from knowfn.html_report import render_html
+    from knowfn.runs import RunFolder
+    from knowfn.runs.transfer import summary
+
+    out = _train_700(tmp_path, log_interval=1000)
     folder = RunFolder(out)
     assert folder.metrics("train") == []  # 700 steps: no record at 1000
     page = render_html(out)
@@ -129,10 +137,11 @@ def test_a_run_without_a_train_record_says_why_nothing_was_recorded(tmp_path: Pa
 
 
 def test_the_weights_plot_ends_with_the_reports_weights() -> None:
-    from knowfn.html_report import with_final_weights
+    from knowfn.html_report import Series, with_final_weights
 
-    series = [("g", [(1000.0, 1.0)]), ("h", [(1000.0, 2.0)])]
-    rows = [{"name": "g", "kind": "guide", "weight": 1.5}, {"name": "c", "kind": "constrain"}]
+    series: list[Series] = [("g", [(1000.0, 1.0)]), ("h", [(1000.0, 2.0)])]
+    rows: list[dict[str, Any]] = [{"name": "g", "kind": "guide", "weight": 1.5},
+                                  {"name": "c", "kind": "constrain"}]
     assert with_final_weights(series, rows, 1500) == [("g", [(1000.0, 1.0), (1500.0, 1.5)]),
                                                       ("h", [(1000.0, 2.0), (1500.0, None)])]
     assert with_final_weights(series, rows, 1000) == series  # it ended on a record
@@ -142,19 +151,12 @@ def test_the_weights_plot_ends_with_the_reports_weights() -> None:
 def test_the_rendered_page_plots_the_reports_weights_after_the_last_record(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import knowfn.html_report as page
-    from knowfn.cli import main
-    from tests.sweep.conftest import ROOT
 
-    out = tmp_path / "run"
-    assert main(["train", "--env", "CartPole-v1", "--rules", str(ROOT / "rules" /
-                                                                 "cartpole.yaml"),
-                 "--steps", "700", "--set", "learning_starts=300", "--set",
-                 "target_update_interval=100", "--set", "log_interval=500", "--out", str(out),
-                 "--no-progress", "--threads", "1"]) == 0
+    out = _train_700(tmp_path, log_interval=500)
     plotted: list = []
     real = page.svg_plot
 
-    def spy(series: list, **kw: object) -> str:
+    def spy(series: list, **kw: Any) -> str:
         plotted.append(series)
         return real(series, **kw)
 
