@@ -88,33 +88,15 @@ class Ablation:
         from knowfn.runs.atomic import atomic_write
 
         file = save_target(path)
-        foreign = self._not_for_run(file.parent)
-        if foreign is not None:
-            raise KnowfnError(f"{file}: {foreign}; it was not written (the run's ablation.json "
-                              f"is kept): save it elsewhere, or ablate the run's own rules")
+        refused = save_refusal(file, self.env, self.rules_sha256, self.only)
+        if refused is not None:
+            raise KnowfnError(f"{file}: {refused}; it was not written")
         if file.is_char_device():  # (/dev/null, /dev/stdout: written to, never replaced)
             with open(file, "w", encoding="utf-8") as stream:
                 stream.write(self.to_json() + "\n")
             return file
         atomic_write(file, self.to_json() + "\n")
         return file
-
-    def _not_for_run(self, folder: Path) -> str | None:
-        """Why this ablation is not of the run in ``folder`` (another env, other rules), or
-        None (no run there, or one it fits)."""
-        from knowfn.runs import RunError, RunFolder
-
-        try:
-            info = RunFolder(folder).info()
-        except RunError:  # (no run there, or a damaged run.json: nothing to keep apart)
-            return None
-        if isinstance(info.get("env"), str) and info["env"] != self.env:
-            return f"it was played on {self.env}, the run in {folder} on {info['env']}"
-        theirs = info.get("rules_sha256")
-        if self.rules_sha256 and isinstance(theirs, str) and theirs != self.rules_sha256:
-            return (f"it measured other rules than the run in {folder} trained with (their "
-                    f"sha256 differ)")
-        return None
 
     @classmethod
     def load(cls, path: str | Path) -> Ablation:
@@ -193,6 +175,41 @@ def ablation_file(path: str | Path) -> Path:
     p = Path(path)
     folder = p.is_dir() or (isinstance(path, str) and path.endswith(("/", os.sep)))
     return p / ABLATION_FILE if folder else p
+
+
+def save_refusal(file: Path, env: str, rules_sha256: str | None,
+                 only: tuple[str, ...] | None) -> str | None:
+    """Why an ablation of ``env`` and these rules (``only``: the subset it measured) must not
+    be written to ``file`` (:func:`save_target`), or None: the run in its folder trained on
+    another env or other rules, or it would replace a whole-set ablation the run's report
+    shows with a subset's, which the report cannot use. Checked before the games are played
+    (``knowfn play --ablate --save``), and again when writing."""
+    import json
+
+    from knowfn.runs import RunError, RunFolder
+
+    folder = file.parent
+    try:
+        info: dict[str, Any] | None = RunFolder(folder).info()
+    except RunError:  # (no run there, or a damaged run.json: nothing to keep apart)
+        info = None
+    if info is not None:
+        if isinstance(info.get("env"), str) and info["env"] != env:
+            return f"it was played on {env}, the run in {folder} on {info['env']}"
+        theirs = info.get("rules_sha256")
+        if rules_sha256 and isinstance(theirs, str) and theirs != rules_sha256:
+            return (f"it measures other rules than the run in {folder} trained with (their "
+                    f"sha256 differ): save it elsewhere, or ablate the run's own rules")
+    if only is not None and file.is_file():
+        try:
+            old = json.loads(file.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return None
+        if isinstance(old, dict) and old.get("only") is None and old.get("rules"):
+            return (f"it measures a subset of the rules (--only {','.join(only)}) and would "
+                    f"replace the ablation of every rule there, which the run's report shows; "
+                    f"save it elsewhere (--save FILE.json), or remove {file.name} first")
+    return None
 
 
 def save_target(path: str | Path) -> Path:

@@ -96,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
                          ",".join(f.params), _where(f.source), _does(f.fn)])
         for ft in feats:
             rows.append([ft.name, "feature", "", "", ",".join(ft.params), _where(ft.source),
-                         ft.description])
+                         " ".join((ft.description or "").split())])  # (one line per row)
         if len(rows) == 1:
             print("  (no knowledge functions or features)")
         else:

@@ -146,16 +146,41 @@ def _check_ablate_options(args: argparse.Namespace) -> None:
     if last > _args.SEED_MAX:
         raise KnowfnError(f"--seed {args.seed} with --seeds {args.seeds or ABLATE_SEEDS} "
                           f"reaches seed {last}, above {_args.SEED_MAX}; lower --seed")
+    from knowfn.ablation import EPISODE_STRIDE, game_seed
+
+    top = game_seed(last, args.episodes - 1)
+    if top > _args.SEED_MAX:  # (Atari's emulator, like many envs, takes 32-bit seeds)
+        n = args.seeds or ABLATE_SEEDS
+        below = (_args.SEED_MAX - (args.episodes - 1)) // EPISODE_STRIDE - n + 2
+        raise KnowfnError(f"--seed {args.seed} with --seeds {n}: the ablation's games reset "
+                          f"the env with seed × {EPISODE_STRIDE:,} + episode, up to {top:,}, "
+                          f"above {_args.SEED_MAX:,} (2**32 − 1, what Atari and most envs "
+                          f"take); use --seed below {below:,}")
     if args.save is not None:
         from knowfn.ablation.result import save_target
 
         _args.check_output_file(save_target(args.save), "--save")
 
 
-def _ablate(args: argparse.Namespace, functions: list[Any], actions: tuple[str, ...]) -> int:
+def _ablate(args: argparse.Namespace, functions: list[Any], actions: tuple[str, ...], *,
+            subset: bool) -> int:
     """``--ablate``: the effect of each rule on the return, as a table or JSON."""
+    import dataclasses
+
     from knowfn import envs
     from knowfn.ablation import ablate
+    from knowfn.ablation.result import save_refusal, save_target
+    from knowfn.errors import KnowfnError
+    from knowfn.sources import load_knowledge
+
+    sha = load_knowledge(args.rules).sha256
+    only = tuple(w.strip() for w in args.only.split(",") if w.strip()) \
+        if subset and args.only is not None else None
+    if args.save is not None:  # (before the games: an ablation can take hours)
+        file = save_target(args.save)
+        refused = save_refusal(file, args.env, sha, only)
+        if refused is not None:
+            raise KnowfnError(f"--save {args.save}: {refused}; nothing was played")
 
     opts, sticky = ablation_sticky(args.env, _env_options(args))
     if args.sticky is None and sticky is not None:
@@ -174,13 +199,7 @@ def _ablate(args: argparse.Namespace, functions: list[Any], actions: tuple[str, 
                     fallback=args.fallback, shapley_samples=args.shapley, env_name=args.env,
                     sticky=sticky, progress=lambda line: print(f"ablate: {line}",
                                                                file=sys.stderr, flush=True))
-    import dataclasses
-
-    from knowfn.sources import load_knowledge
-
-    result = dataclasses.replace(result, rules_sha256=load_knowledge(args.rules).sha256,
-                                 only=None if args.only is None else tuple(
-                                     w.strip() for w in args.only.split(",") if w.strip()))
+    result = dataclasses.replace(result, rules_sha256=sha, only=only)
     text = result.to_json() if args.format == "json" else str(result)
     print(_args.escape_controls(text))
     if args.save is not None:
@@ -204,8 +223,8 @@ def run(args: argparse.Namespace) -> int:
     functions, actions = _load(args.rules)
     selected = _select(functions, args.only, args.rules)
     tutor = knowfn.Tutor(selected, actions=actions, seed=args.seed)
-    if args.ablate:
-        return _ablate(args, selected, tutor.actions)
+    if args.ablate:  # (an --only that keeps every rule measures the whole set)
+        return _ablate(args, selected, tutor.actions, subset=len(selected) < len(functions))
     render = video.render_kwargs(args.env) if target is not None else {}
     env = envs.make(args.env, seed=None, **_env_options(args), **render)
     recording: Any = None

@@ -174,3 +174,41 @@ def test_plotting_leaves_the_callers_matplotlib_settings_alone(tmp_path: Path) -
     before = matplotlib.rcParams["text.parse_math"]
     plot_curves({"a $x": [[(100 * i, float(i)) for i in range(1, 30)]]}, tmp_path / "c.png")
     assert matplotlib.rcParams["text.parse_math"] == before
+
+
+def test_ablation_seeds_past_32_bits_are_refused_before_any_game(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from knowfn.cli import main
+    from tests.sweep.conftest import ROOT
+
+    assert main(["play", "--env", "CartPole-v1", "--rules", str(ROOT / "rules" /
+                                                                 "cartpole.yaml"),
+                 "--ablate", "--seed", "4293", "--episodes", "2", "--max-steps", "5"]) != 0
+    err = capsys.readouterr().err
+    assert "up to 4,295,000,001, above 4,294,967,295" in err and "below 4,293" in err
+
+
+def test_a_subset_ablation_does_not_replace_a_whole_set_one(tmp_path: Path) -> None:
+    from knowfn.ablation.result import save_refusal
+
+    file = tmp_path / "ablation.json"
+    assert save_refusal(file, "CartPole-v1", "ab" * 32, ("edge_right",)) is None  # (no file)
+    file.write_text(json.dumps({"kind": "knowfn-ablation", "rules": [{"name": "g"}]}))
+    said = save_refusal(file, "CartPole-v1", "ab" * 32, ("edge_right",))
+    assert said is not None and "would replace the ablation of every rule" in said
+    assert save_refusal(file, "CartPole-v1", "ab" * 32, None) is None  # whole set: fine
+    (tmp_path / "run.json").write_text(json.dumps({"env": "CartPole-v1",
+                                                   "rules_sha256": "cd" * 32}))
+    said = save_refusal(file, "CartPole-v1", "ab" * 32, None)
+    assert said is not None and "other rules than the run" in said
+
+
+def test_knowfn_list_keeps_each_feature_on_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    from knowfn.cli import main
+    from tests.sweep.conftest import ROOT
+
+    assert main(["list", str(ROOT / "rules" / "autoscale.yaml")]) == 0
+    header, *rows = [ln for ln in capsys.readouterr().out.splitlines() if ln.strip()]
+    assert header.startswith(str(ROOT / "rules" / "autoscale.yaml")) or "autoscale.yaml" in header
+    assert any("capacity_util" in ln for ln in rows)
+    assert all(ln.startswith("  ") for ln in rows), [ln for ln in rows if ln[:2] != "  "]
