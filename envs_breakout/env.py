@@ -119,10 +119,9 @@ class BreakoutEnv(gym.Env[npt.NDArray[np.uint8], int]):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[npt.NDArray[np.uint8], dict[str, Any]]:
-        if seed is not None and (isinstance(seed, bool) or not _whole(seed)
-                                 or not 0 <= seed < 2**32):
-            raise ValueError(f"reset(seed=...) takes a whole number from 0 to 2**32 - 1 (the "
-                             f"emulator's seed is 32 bits), got {type(seed).__name__} {seed!r}")
+        if seed is not None and (not _whole(seed) or seed < 0):
+            raise ValueError(f"reset(seed=...) takes a whole number >= 0 (or None), got "
+                             f"{type(seed).__name__} {seed!r}")
         super().reset(seed=seed)
         if seed is not None:
             self._rng = np.random.default_rng(seed)

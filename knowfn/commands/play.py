@@ -146,16 +146,6 @@ def _check_ablate_options(args: argparse.Namespace) -> None:
     if last > _args.SEED_MAX:
         raise KnowfnError(f"--seed {args.seed} with --seeds {args.seeds or ABLATE_SEEDS} "
                           f"reaches seed {last}, above {_args.SEED_MAX}; lower --seed")
-    from knowfn.ablation import EPISODE_STRIDE, game_seed
-
-    top = game_seed(last, args.episodes - 1)
-    if top > _args.SEED_MAX:  # (Atari's emulator, like many envs, takes 32-bit seeds)
-        n = args.seeds or ABLATE_SEEDS
-        below = (_args.SEED_MAX - (args.episodes - 1)) // EPISODE_STRIDE - n + 2
-        raise KnowfnError(f"--seed {args.seed} with --seeds {n}: the ablation's games reset "
-                          f"the env with seed × {EPISODE_STRIDE:,} + episode, up to {top:,}, "
-                          f"above {_args.SEED_MAX:,} (2**32 − 1, what Atari and most envs "
-                          f"take); use --seed below {below:,}")
     if args.save is not None:
         from knowfn.ablation.result import save_target
 

@@ -149,9 +149,12 @@ def test_steps_outside_an_episode_and_odd_seeds_or_sticky_values_are_refused() -
     with pytest.raises(gym.error.ResetNeeded, match="no episode was started"):
         env.step(FIRE)
     env.reset(seed=1)
-    for bad in (2**32, -1, True, 1.5):
+    for bad in (-1, True, 1.5):
         with pytest.raises(ValueError, match=r"reset\(seed=...\) takes a whole number"):
             env.reset(seed=bad)  # type: ignore[arg-type]
+    env.reset(seed=5_000 * 100_003)  # (evaluation's derived seeds pass 32 bits)
+    sticky = make_env("paper", sticky_actions=0.25)
+    sticky.reset(seed=2**40)  # (the emulator's seed is derived from it)
     short = make_env("paper", seed=0, max_episode_steps=3)
     for _ in range(3):
         *_, truncated, _ = short.step(FIRE)

@@ -176,18 +176,6 @@ def test_plotting_leaves_the_callers_matplotlib_settings_alone(tmp_path: Path) -
     assert matplotlib.rcParams["text.parse_math"] == before
 
 
-def test_ablation_seeds_past_32_bits_are_refused_before_any_game(
-        capsys: pytest.CaptureFixture[str]) -> None:
-    from knowfn.cli import main
-    from tests.sweep.conftest import ROOT
-
-    assert main(["play", "--env", "CartPole-v1", "--rules", str(ROOT / "rules" /
-                                                                 "cartpole.yaml"),
-                 "--ablate", "--seed", "4293", "--episodes", "2", "--max-steps", "5"]) != 0
-    err = capsys.readouterr().err
-    assert "up to 4,295,000,001, above 4,294,967,295" in err and "below 4,293" in err
-
-
 def test_a_subset_ablation_does_not_replace_a_whole_set_one(tmp_path: Path) -> None:
     from knowfn.ablation.result import save_refusal
 
