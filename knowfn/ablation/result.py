@@ -198,7 +198,7 @@ def save_refusal(file: Path, env: str, rules_sha256: str | None,
             return f"it was played on {env}, the run in {folder} on {info['env']}"
         theirs = info.get("rules_sha256")
         if rules_sha256 and isinstance(theirs, str) and theirs != rules_sha256:
-            return (f"it measures other rules than the run in {folder} trained with (their "
+            return (f"it measured other rules than the run in {folder} trained with (their "
                     f"sha256 differ): save it elsewhere, or ablate the run's own rules")
     if only is not None and file.is_file():
         try:

@@ -188,7 +188,7 @@ def test_a_subset_ablation_does_not_replace_a_whole_set_one(tmp_path: Path) -> N
     (tmp_path / "run.json").write_text(json.dumps({"env": "CartPole-v1",
                                                    "rules_sha256": "cd" * 32}))
     said = save_refusal(file, "CartPole-v1", "ab" * 32, None)
-    assert said is not None and "other rules than the run" in said
+    assert said is not None and "it measured other rules than the run" in said
 
 
 def test_knowfn_list_keeps_each_feature_on_one_line(capsys: pytest.CaptureFixture[str]) -> None:
