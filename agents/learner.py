@@ -33,7 +33,7 @@ from agents import speed
 from agents.errors import NonFiniteError
 from agents.imitation import imitation_term
 from agents.margin import term as margin_term
-from agents.networks import draws_random, infer
+from agents.networks import draws_random, infer, zero_batch
 from agents.optim import AdamStep
 
 if TYPE_CHECKING:
@@ -230,8 +230,7 @@ class Learner:
         shadow = copy.deepcopy(self.target_net).to(torch.bfloat16)
         try:
             with torch.no_grad(), torch.autocast("cpu", torch.bfloat16):
-                shadow(torch.zeros((2, *obs_shape), dtype=torch.from_numpy(
-                    np.zeros(0, dtype)).dtype))
+                shadow(zero_batch(2, obs_shape, dtype))
         except (RuntimeError, TypeError):
             return None
         return shadow

@@ -284,12 +284,17 @@ def infer(net: nn.Module, x: torch.Tensor, *, policy: bool = False) -> torch.Ten
     return out
 
 
+def zero_batch(n: int, obs_shape: tuple[int, ...], dtype: np.dtype[Any]) -> torch.Tensor:
+    """``n`` all-zero observations of the agent's shape and dtype (for probing a network)."""
+    return torch.zeros((n, *obs_shape), dtype=torch.from_numpy(np.zeros(0, dtype)).dtype)
+
+
 def draws_random(net: nn.Module, obs_shape: tuple[int, ...], dtype: np.dtype[Any]) -> bool:
     """Whether a training forward of ``net`` draws from torch's global generator (Dropout,
     noisy layers): a forward on a batch of two zeros without a gradient (:func:`infer`, as
     acting runs) and one with (as the update runs; BatchNorm on its running statistics, so
     none move), the generator left as it was."""
-    x = torch.zeros((2, *obs_shape), dtype=torch.from_numpy(np.zeros(0, dtype)).dtype)
+    x = zero_batch(2, obs_shape, dtype)
     with torch.random.fork_rng(devices=[]):
         before = torch.random.get_rng_state()
         with torch.no_grad():
@@ -312,8 +317,7 @@ def check_network(net: nn.Module, obs_shape: tuple[int, ...], dtype: np.dtype[An
                        f"(none, or all frozen): DQN learns by training them")
     try:
         with torch.no_grad():  # (in eval mode: a check must not move BatchNorm's statistics)
-            out = infer(net, torch.zeros((2, *obs_shape), dtype=torch.from_numpy(
-                np.zeros(0, dtype)).dtype), policy=True)
+            out = infer(net, zero_batch(2, obs_shape, dtype), policy=True)
     except Exception as exc:
         raise EnvError(f"the Q-network cannot take a batch of observations of shape "
                        f"{obs_shape} ({type(exc).__name__}: {exc})") from exc
@@ -325,8 +329,7 @@ def check_network(net: nn.Module, obs_shape: tuple[int, ...], dtype: np.dtype[An
                        f"returned {tuple(out.shape)}")
     try:  # acting is a batch of one, in the loop's mode (infer)
         with torch.no_grad():
-            infer(net, torch.zeros((1, *obs_shape), dtype=torch.from_numpy(
-                np.zeros(0, dtype)).dtype))
+            infer(net, zero_batch(1, obs_shape, dtype))
     except Exception as exc:
         hint = (" (a BatchNorm layer without running statistics cannot normalise one state: "
                 "give it track_running_stats=True)" if any(

@@ -161,8 +161,7 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
         self._base_seed, self._episodes = 0, 0  # the last reset seed, episodes since it
         self._seeded = False  # (reset() without a seed, first: a random episode seed)
         self._new_state(self._trace(0))
-        self._t = len(self._rates)  # no episode until reset(): step() says so (ResetNeeded)
-        self._reset_yet = False
+        self._reset_yet = False  # no episode until reset(): step() says so (ResetNeeded)
 
     # -- Gymnasium API ------------------------------------------------------------------
     def get_action_meanings(self) -> list[str]:

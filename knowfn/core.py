@@ -17,6 +17,7 @@ import importlib
 import inspect
 import math
 import numbers
+import re
 from collections.abc import Callable, Iterable, Sequence
 from collections.abc import Set as AbstractSet
 from dataclasses import dataclass, field
@@ -32,6 +33,9 @@ RESERVED_PARAMS: frozenset[str] = frozenset({"obs", "info"})
 #: is more than any ensemble needs, and the bound keeps every sum of weighted votes far from
 #: float overflow (two guides at 1e308 would sum to inf, and inf - inf is NaN).
 MAX_WEIGHT: float = 1e6
+#: What a name may not hold: C0 and C1 control characters (a newline, an ANSI escape), which
+#: would break every table and command line that shows it. Rule files check it too.
+NAME_CONTROLS = re.compile(r"[\x00-\x1f\x7f-\x9f]")
 
 
 class Kind(enum.StrEnum):
@@ -220,7 +224,7 @@ class KnowledgeFunction:
         what = "KnowledgeFunction(...)"
         if not (isinstance(self.name, str) and self.name):
             raise DefinitionError(f"{what}: name must be a non-empty string, got {self.name!r}")
-        if any(ord(c) < 32 or 127 <= ord(c) < 160 for c in self.name):
+        if NAME_CONTROLS.search(self.name):
             raise DefinitionError(f"{what}: name may not hold control characters (it names "
                                   f"the function in reports and command lines), got "
                                   f"{self.name!r}")

@@ -159,8 +159,6 @@ def _eval_left_out(folder: Any, info: dict[str, Any], data: dict[str, Any]) -> s
 def _check_png(path: Any, what: str) -> None:
     """The plots are PNGs: a path must end in .png (matplotlib would otherwise fail deep
     inside on .txt, or write ``noext.png`` where ``noext`` was asked for)."""
-    from pathlib import Path
-
     from knowfn.errors import KnowfnError
 
     if Path(path).suffix.lower() != ".png" and not Path(path).is_char_device():

@@ -99,12 +99,13 @@ def _env_options(args: argparse.Namespace) -> dict[str, Any]:
     return with_sticky(args.env, opts, args.sticky, "--env")
 
 
-def _load(source: str) -> tuple[list[Any], tuple[str, ...] | None]:
-    """The knowledge functions of a rule file or a module, and a rule file's actions."""
+def _load(source: str) -> tuple[list[Any], tuple[str, ...] | None, str]:
+    """The knowledge functions of a rule file or a module, a rule file's actions, and the
+    source's sha256 (what an ablation records)."""
     from knowfn.sources import load_knowledge
 
     k = load_knowledge(source)
-    return list(k.functions), k.actions
+    return list(k.functions), k.actions, k.sha256
 
 
 def _select(rules: list[Any], only: str | None, path: str) -> list[Any]:
@@ -153,7 +154,7 @@ def _check_ablate_options(args: argparse.Namespace) -> None:
 
 
 def _ablate(args: argparse.Namespace, functions: list[Any], actions: tuple[str, ...], *,
-            subset: bool) -> int:
+            subset: bool, sha: str) -> int:
     """``--ablate``: the effect of each rule on the return, as a table or JSON."""
     import dataclasses
 
@@ -161,9 +162,7 @@ def _ablate(args: argparse.Namespace, functions: list[Any], actions: tuple[str, 
     from knowfn.ablation import ablate
     from knowfn.ablation.result import save_refusal, save_target
     from knowfn.errors import KnowfnError
-    from knowfn.sources import load_knowledge
 
-    sha = load_knowledge(args.rules).sha256
     only = tuple(w.strip() for w in args.only.split(",") if w.strip()) \
         if subset and args.only is not None else None
     if args.save is not None:  # (before the games: an ablation can take hours)
@@ -210,11 +209,12 @@ def run(args: argparse.Namespace) -> int:
         raise KnowfnError("--video records games played, and --ablate plays many variants "
                           "of them: drop one of the two")
     target, video_episodes = video.options(args.video, args.video_episodes, args.episodes)
-    functions, actions = _load(args.rules)
+    functions, actions, sha = _load(args.rules)
     selected = _select(functions, args.only, args.rules)
     tutor = knowfn.Tutor(selected, actions=actions, seed=args.seed)
     if args.ablate:  # (an --only that keeps every rule measures the whole set)
-        return _ablate(args, selected, tutor.actions, subset=len(selected) < len(functions))
+        return _ablate(args, selected, tutor.actions, subset=len(selected) < len(functions),
+                       sha=sha)
     render = video.render_kwargs(args.env) if target is not None else {}
     env = envs.make(args.env, seed=None, **_env_options(args), **render)
     recording: Any = None

@@ -313,9 +313,10 @@ RULE_FILE = ("rule file", "'knowfn: 1', 'actions' and 'rules'",
 def _parse(text: str, file: str, kind: tuple[str, str, str] = RULE_FILE) -> Document:
     """The document of ``text``; raise :class:`RuleError` on YAML problems.
 
-    The document must be a single mapping (``kind``: the file's name and top-level keys,
-    for the message when it is empty or is not). Tag, duplicate-key and scalar problems are
-    all collected before raising; syntax errors, anchors and aliases stop at the first.
+    The document must be a single mapping (``kind``: the file's name, its top-level keys and
+    their shape, as :data:`RULE_FILE`, for the message when it is empty or is not). Tag,
+    duplicate-key and scalar problems are all collected before raising; syntax errors,
+    anchors and aliases stop at the first.
     """
     root = compose(text, file)
     if root is None:
@@ -327,11 +328,11 @@ def _parse(text: str, file: str, kind: tuple[str, str, str] = RULE_FILE) -> Docu
     if conv.failures:
         raise RuleError(conv.problems)
     if not isinstance(doc.data, dict):
-        m, what = root.start_mark, kind
+        m = root.start_mark
         names: dict[type, str] = {list: "a list", str: "a string"}
-        kind_of = names.get(type(doc.data), type(doc.data).__name__)
+        got = names.get(type(doc.data), type(doc.data).__name__)
         raise RuleError([Problem(file, m.line + 1, m.column + 1,
-                                 f"a {what[0]} must be a mapping ({what[2]}), got {kind_of}")])
+                                 f"a {kind[0]} must be a mapping ({kind[2]}), got {got}")])
     return doc
 
 

@@ -17,7 +17,7 @@ from typing import Annotated, Any, Literal
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator
 from pydantic.json_schema import SkipJsonSchema
 
-from knowfn.core import MAX_WEIGHT
+from knowfn.core import MAX_WEIGHT, NAME_CONTROLS
 from knowfn.rules.loader import DataPath, Document, rule_at, short_repr
 from knowfn.rules.problems import Problem
 from knowfn.suggest import did_you_mean
@@ -26,8 +26,7 @@ FORMAT_VERSION = 1
 
 def _printable(name: str) -> str:
     """A name shows in tables, files and command lines: no control characters in it."""
-    bad = next((c for c in name if ord(c) < 32 or 127 <= ord(c) < 160), None)
-    if bad is not None:
+    if NAME_CONTROLS.search(name):
         raise ValueError(f"a name may not hold control characters (it names the rule in "
                          f"reports and command lines), got {name!r}")
     return name

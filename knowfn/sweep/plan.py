@@ -218,8 +218,8 @@ def conflict(job: Job) -> str | None:
     this job's (more steps than asked for, or other settings), or None. Training it again
     would be refused, so the sweep says so before it starts, with what to do."""
     done = steps_done(job)
-    recorded_rules, rules_now = _rule_hashes(job)
-    if done > 0 and None not in (recorded_rules, rules_now) and rules_now != recorded_rules:
+    hashes = _rule_hashes(job)
+    if done > 0 and hashes is not None and None not in hashes and hashes[0] != hashes[1]:
         # (knowfn train refuses to continue it; an unreadable rule file it reports itself)
         return (f"{job.key}: {job.folder} holds a run trained on other rules than the sweep "
                 f"file's now (the rule file was edited since: its content hashes otherwise); "
@@ -265,19 +265,19 @@ def _status(job: Job) -> str | None:
 def _rules_changed(job: Job) -> bool:
     """Whether the job's rule source now hashes otherwise than the run's recorded rules (or
     cannot be read now: then knowfn train says why, in its log)."""
-    argv = list(job.train)
-    if "--rules" not in argv or not (job.folder / RUN_FILE).is_file():
+    hashes = _rule_hashes(job)
+    if hashes is None:
         return False
-    recorded, now = _rule_hashes(job)
+    recorded, now = hashes
     return now is None or (recorded is not None and now != recorded)
 
 
-def _rule_hashes(job: Job) -> tuple[str | None, str | None]:
-    """(the run's recorded rules sha256, the job's rule source's now: None if unreadable);
-    (None, None) for a job without rules or without a run yet."""
+def _rule_hashes(job: Job) -> tuple[str | None, str | None] | None:
+    """(the run's recorded rules sha256, the job's rule source's now), None where either
+    cannot be read; None for a job without rules or without a run yet."""
     argv = list(job.train)
     if "--rules" not in argv or not (job.folder / RUN_FILE).is_file():
-        return None, None
+        return None
     try:
         recorded = RunFolder(job.folder).info().get("rules_sha256")
     except RunError:

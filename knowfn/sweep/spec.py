@@ -192,16 +192,15 @@ def _one_branch(doc: Document, exc: ValidationError) -> list[dict[str, Any]]:
     """The errors, without a union's "wrong type" branches where another branch of the same
     value says what is wrong with it (``seeds: 0`` is a count below 1, not "expected a
     list"; ``seeds: [-1]`` has a negative seed, not "expected an integer")."""
-    errors = [dict(e) for e in exc.errors()]
-    paths = [_walk(doc.data, tuple(e["loc"])) for e in exc.errors()]
+    details = exc.errors()
+    paths = [_walk(doc.data, tuple(e["loc"])) for e in details]
+    typed = [e["type"].endswith("_type") for e in details]
 
     def covered(i: int) -> bool:
-        if not str(errors[i]["type"]).endswith("_type"):
-            return False
-        return any(j != i and not str(errors[j]["type"]).endswith("_type")
-                   and paths[j][:len(paths[i])] == paths[i] for j in range(len(errors)))
+        return typed[i] and any(j != i and not typed[j] and paths[j][:len(paths[i])] ==
+                                paths[i] for j in range(len(details)))
 
-    return [e for i, e in enumerate(errors) if not covered(i)]
+    return [dict(e) for i, e in enumerate(details) if not covered(i)]
 
 
 def _message(doc: Document, err: dict[str, Any]) -> Problem:
