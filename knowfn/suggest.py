@@ -13,7 +13,11 @@ bound them themselves (``knowfn.rules.limits.HINT_COMPARISONS``).
 from __future__ import annotations
 
 import difflib
-from collections.abc import Iterable
+from collections.abc import Callable, Collection, Iterable
+
+Hint = Callable[[str, Collection[str]], str]
+"""What makes the "did you mean" suffix of an unknown name from the name and the candidates:
+:func:`did_you_mean`, or a caller's own that stops once its budget is spent."""
 
 
 def closest(name: str, choices: Iterable[str]) -> str | None:

@@ -188,6 +188,11 @@ class RuleCompiler:
                 source = r.when if isinstance(r.when, str) else short_repr(r.when)
                 try:
                     checked = self.ctx.check_expr(source, known)
+                    if checked.string_truth is not None:
+                        raise ExprError("a string is not a condition: it is the same "
+                                        "whatever the state (true unless empty); if the "
+                                        "condition itself is quoted (\"'x > 0'\"), remove "
+                                        "the inner quotes", checked.string_truth)
                 except ExprError as exc:
                     self.ctx.expr_fail((*path, "when"), exc, r.name)
                     continue

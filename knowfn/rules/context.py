@@ -82,7 +82,7 @@ class FileContext:
         if self.chars > MAX_EXPRESSION_CHARS:
             what = f"{MAX_EXPRESSION_CHARS} characters"
         else:
-            checked = check(source, known)
+            checked = check(source, known, self.hint)
             self.parts += checked.parts
             if self.parts <= MAX_EXPRESSION_PARTS:
                 return checked

@@ -34,11 +34,12 @@ from knowfn.rules.runtime import (
     RUNTIME_ERRORS,
     feature_read,
     fold,
+    fold_problem,
     namespace,
     nan_guarded,
 )
 from knowfn.rules.syntax import MAX_SOURCE, ExprError, char_offset, parse
-from knowfn.suggest import did_you_mean
+from knowfn.suggest import Hint, did_you_mean
 
 #: Bounds on one expression. They keep load time and evaluation time small whatever the text.
 MAX_NODES = 400
@@ -90,15 +91,20 @@ class Checked:
     constant: bool
     parts: int = 0
     """How many syntax-tree nodes the expression has (what a file's budget counts)."""
+    string_truth: int | None = None
+    """Offset of a string literal read as a truth value (the whole, an and/or/not operand, an
+    if-test): as a ``when``, a mistake, most often a condition quoted twice (``"'x > 0'"``)."""
 
 
 class _Checker:
     """Walks an expression once, checking it and building the code to emit."""
 
-    def __init__(self, source: str, known: Collection[str], lead: int = 0) -> None:
+    def __init__(self, source: str, known: Collection[str], lead: int = 0,
+                 hint: Hint = did_you_mean) -> None:
         self.source = source
         self.lead = lead
         self.known = known
+        self.hint = hint
         self.params: dict[str, None] = {}
         self.nodes = 0
         self.unguarded: set[int] = set()  # ids of Name nodes read only by 'is' / 'is not'
@@ -108,9 +114,16 @@ class _Checker:
         # below it. Linear time per expression.
         self.values: dict[int, int | float] = {}
         self.power = 1.0
+        self.string_truth: int | None = None
 
     def fail(self, node: ast.AST, message: str) -> ExprError:
         return ExprError(message, self.lead + char_offset(self.source, node))
+
+    def truth(self, node: ast.AST) -> ast.AST:
+        """``node`` is read as a truth value: note the first string literal that is."""
+        if self.string_truth is None and sense.is_str(node):
+            self.string_truth = self.lead + char_offset(self.source, node)
+        return node
 
     def check(self, tree: ast.Expression) -> str:
         # Depth first, iteratively, so a pathological tree cannot hit the recursion limit.
@@ -133,7 +146,7 @@ class _Checker:
                     stack.append((child, depth))
                 elif isinstance(child, list):
                     stack.extend((c, depth) for c in child if isinstance(c, AST))
-        return self.emit(tree.body)
+        return self.emit(self.truth(tree.body))
 
     # -- code generation (each method also checks its node) ------------------------------------
     def emit(self, node: ast.AST) -> str:
@@ -158,18 +171,19 @@ class _Checker:
             if op != "not " and sense.is_str(node.operand):
                 raise self.fail(node, "arithmetic on strings is not allowed (strings can only "
                                       "be compared: mode == 'serve')")
-            code = f"({op}{self.emit(node.operand)})"
+            operand = self.truth(node.operand) if op == "not " else node.operand
+            code = f"({op}{self.emit(operand)})"
             inner = self.values.get(id(node.operand))
             if op != "not " and inner is not None:
                 self.values[id(node)] = -inner if op == "-" else inner
             return code
         if isinstance(node, ast.BoolOp):
             op = " and " if isinstance(node.op, ast.And) else " or "
-            return "(" + op.join(self.emit(v) for v in node.values) + ")"
+            return "(" + op.join(self.emit(self.truth(v)) for v in node.values) + ")"
         if isinstance(node, ast.Compare):
             return self.compare(node)
         if isinstance(node, ast.IfExp):
-            return (f"({self.emit(node.body)} if {self.emit(node.test)} "
+            return (f"({self.emit(node.body)} if {self.emit(self.truth(node.test))} "
                     f"else {self.emit(node.orelse)})")
         if isinstance(node, ast.Call):
             return self.call(node)
@@ -224,20 +238,8 @@ class _Checker:
         if n in FUNCTIONS:
             raise self.fail(node, f"{n!r} is a function; call it: {n}(...)")
         choices = {*self.known, "obs", "True", "False", "None"}
-        raise self.fail(node, f"unknown feature {n!r}{did_you_mean(n, choices)} (known: "
-                              f"{', '.join(sorted({*self.known, 'obs'})) or 'obs'})")
-
-    @staticmethod
-    def _number(node: ast.AST) -> float | int | None:
-        """The value of a numeric constant (optionally negated), else None."""
-        sign = 1
-        while isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
-            sign = -sign if isinstance(node.op, ast.USub) else sign
-            node = node.operand
-        if (isinstance(node, ast.Constant) and isinstance(node.value, (int, float))
-                and not isinstance(node.value, bool)):
-            return sign * node.value
-        return None
+        raise self.fail(node, f"unknown feature {n!r}{self.hint(n, choices)} (known: "
+                              f"{sense.name_list({*self.known, 'obs'})})")
 
     def binop(self, node: ast.BinOp) -> str:
         op = type(node.op)
@@ -250,7 +252,7 @@ class _Checker:
         self.refuse(sense.none_operand([node.left, node.right],
                                        f"'{sense.short(node)}' (arithmetic on None)"))
         left, right = self.emit(node.left), self.emit(node.right)
-        k = self._number(node.right)
+        k = sense.number(node.right)
         if op is ast.Pow and k is not None:
             # Nested powers multiply (the exponent is a constant, so self.power is the base's).
             self.power *= abs(k or 1)
@@ -270,7 +272,13 @@ class _Checker:
                 (k is not None and k == 0) or self.values.get(id(node.right)) == 0):
             # (a literal 0, or a constant that folds to it: obs[0] / (1 - 1))
             raise self.fail(node.right, "division by the constant zero")
-        folded = fold(op, self.values.get(id(node.left)), self.values.get(id(node.right)))
+        a, b = self.values.get(id(node.left)), self.values.get(id(node.right))
+        folded = fold(op, a, b)
+        why = None if folded is not None or a is None or b is None else fold_problem(op, a, b)
+        if why is not None:
+            text = ast.get_source_segment(self.source, node) or sense.short(node)
+            raise self.fail(node, f"'{text}' is a constant that is not a finite number ({why}); "
+                                  f"write the number you mean")
         if folded is not None:
             self.values[id(node)] = folded
             return f"({folded!r})"
@@ -333,7 +341,7 @@ class _Checker:
             want = str(lo) if lo == hi else f"{lo} to {hi}"
             raise self.fail(node, f"{fname}() takes {want} arguments, got {n}")
         if fname == "round" and n == 2:
-            digits = self._number(node.args[1])
+            digits = sense.number(node.args[1])
             if not isinstance(digits, int) or abs(digits) > 15:
                 raise self.fail(node.args[1], "round(x, n) needs a constant integer n between "
                                               "-15 and 15")
@@ -354,7 +362,7 @@ class _Checker:
         indices: list[str] = []
         part: ast.AST = node
         while isinstance(part, ast.Subscript):
-            k = self._number(part.slice)
+            k = sense.number(part.slice)
             if not isinstance(k, int):
                 raise self.fail(part.slice, "obs can only be indexed with constant integers: "
                                             "obs[0], obs[1][2]")
@@ -368,8 +376,9 @@ class _Checker:
         return read if id(node) in self.unguarded else nan_guarded(read)
 
 
-def check(source: str, known: Collection[str]) -> Checked:
-    """Parse and check ``source``; ``known`` are the feature names it may read (besides obs).
+def check(source: str, known: Collection[str], hint: Hint = did_you_mean) -> Checked:
+    """Parse and check ``source``; ``known`` are the feature names it may read (besides obs);
+    ``hint`` makes the "did you mean" of an unknown name (a file's, within its hint budget).
 
     Raises :class:`ExprError` (with a character offset into ``source``) when the text is not in
     the language. Never raises anything else, and never runs the expression.
@@ -377,12 +386,13 @@ def check(source: str, known: Collection[str]) -> Checked:
     if not isinstance(source, str):
         raise ExprError(f"expected an expression string, got {source!r}")
     tree, body, lead = parse(source)
-    checker = _Checker(body, known, lead)
+    checker = _Checker(body, known, lead, hint)
     try:
         code = checker.check(tree)
     except RecursionError:
         raise ExprError("expression is nested too deeply; simplify it", 0) from None
-    return Checked(source, code, tuple(checker.params), not checker.params, checker.nodes)
+    return Checked(source, code, tuple(checker.params), not checker.params, checker.nodes,
+                   checker.string_truth)
 
 
 __all__ = ["FUNCTIONS", "HELPERS", "HELPER_PREFIX", "MAX_DEPTH", "MAX_EXPONENT", "MAX_INT_BITS",

@@ -34,10 +34,12 @@ from knowfn.rules.compose import (
     FLOAT_RE,
     INT,
     INT_RE,
+    MAP,
     MAX_NESTING,
     MAX_YAML_NODES,
     NULL,
     NULL_RE,
+    SEQ,
     STR,
     TAG_PREFIX,
     compose,
@@ -187,6 +189,15 @@ class _Converter:
             self.fail(node, f"YAML tag {tag} is not allowed "
                             f"in rule files (only plain strings, numbers, true/false, null, "
                             f"lists and mappings); remove the tag", path)
+            return None
+        # (a tag that contradicts the value, !!str [a, b] or !!int {a: 1}, is not ignored)
+        kind = MAP if isinstance(node, MappingNode) else SEQ if isinstance(node, SequenceNode) \
+            else None
+        said = node.tag if node.tag in (MAP, SEQ) else None
+        if said != kind:
+            what = {MAP: "a mapping", SEQ: "a list", None: "a single value"}
+            self.fail(node, f"YAML tag {node.tag.replace(TAG_PREFIX, '!!')} says "
+                            f"{what[said]} but the value is {what[kind]}; remove the tag", path)
             return None
         if isinstance(node, ScalarNode):
             try:

@@ -198,3 +198,19 @@ def fold(op: type[ast.operator], a: int | float | None,
     if type(value) not in (int, float) or (type(value) is float and not math.isfinite(value)):
         return None
     return value
+
+
+def fold_problem(op: type[ast.operator], a: int | float, b: int | float) -> str | None:
+    """Why two numeric constants fold to no finite number (``1e308 * 10``, ``10.0 ** 400``,
+    ``(-8) ** 0.5``), or None when they do. Such a part is the same in every state: the rule
+    would read inf or NaN, or be undefined, everywhere; the checker refuses it, as it refuses
+    the literal ``1e999``."""
+    try:
+        value = FOLD[op](a, b)
+    except OverflowError:
+        return "overflows"
+    except RUNTIME_ERRORS as exc:
+        return str(exc) or type(exc).__name__
+    if type(value) is float and not math.isfinite(value):
+        return f"gives {value!r}"
+    return None

@@ -32,11 +32,17 @@ def short(node: ast.AST, limit: int = 40) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
+def name_list(names: Collection[str], shown: int = 12) -> str:
+    """The first ``shown`` of ``names``, sorted, and how many there are in all: messages list
+    what a file knows without growing with it (a hostile file may define hundreds)."""
+    ordered = sorted(names)
+    more = f", ... ({len(ordered)} in all)" if len(ordered) > shown else ""
+    return ", ".join(ordered[:shown]) + more
+
+
 def info_message(known: Collection[str]) -> str:
     """Why ``info`` cannot be read, and what can: obs and the file's features."""
-    names = sorted(known)
-    shown = ", ".join(names[:12]) + (f", ... ({len(names)} in all)" if len(names) > 12 else "")
-    what = f" ({shown})" if names else " (this file has none)"
+    what = f" ({name_list(known)})" if known else " (this file has none)"
     return (f"'info' cannot be read in rule expressions: they read obs (obs[0], obs[1][2]) "
             f"and the features{what}; compute what you need from info in a Python "
             f"@knowfn.feature (a parameter named info receives it) and list its module under "
@@ -58,6 +64,18 @@ def numeric(node: ast.AST) -> bool:
         return True
     return (isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
             and node.func.id in NUMBER_FUNCTIONS)
+
+
+def number(node: ast.AST) -> float | int | None:
+    """The value of a numeric constant (optionally negated), else None."""
+    sign = 1
+    while isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
+        sign = -sign if isinstance(node.op, ast.USub) else sign
+        node = node.operand
+    if (isinstance(node, ast.Constant) and isinstance(node.value, (int, float))
+            and not isinstance(node.value, bool)):
+        return sign * node.value
+    return None
 
 
 def string_number(left: ast.AST, op: str, right: ast.AST) -> Finding | None:

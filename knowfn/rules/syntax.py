@@ -70,12 +70,12 @@ def parse(source: str) -> tuple[ast.Expression, str, int]:
     if len(source) > MAX_SOURCE:
         raise ExprError(f"expression is {len(source)} characters long, the limit is "
                         f"{MAX_SOURCE}; split it into inline features", 0)
-    if not source.strip():
-        raise ExprError("empty expression; write a condition such as 'ball_x < paddle_left'")
     # Comments end at their line (blanked, not cut: offsets still match); then newlines become
     # spaces so that long conditions can use YAML block scalars without parentheses. (Joined
     # first, a comment would swallow every line after it.)
     text = blank_comments(source).replace("\r", " ").replace("\n", " ").replace("\t", " ")
+    if not text.strip():  # (nothing but blanks and comments: '# TODO' is no condition either)
+        raise ExprError("empty expression; write a condition such as 'ball_x < paddle_left'")
     body = text.lstrip()
     lead = len(text) - len(body)
     try:

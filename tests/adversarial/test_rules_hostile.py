@@ -195,11 +195,36 @@ def _worst_feature_chain() -> tuple[str, Callable[[RuleError | int], bool]]:
     return text, lambda out: out == rules
 
 
+def _worst_near_miss_names() -> tuple[str, Callable[[RuleError | int], bool]]:
+    """Hundreds of long, nearly identical feature names and a misspelling of one in every
+    rule: each "did you mean" compares the name with every feature (84 s before the file's
+    hint budget covered expressions), and each message listed all 500 names (5 MB)."""
+    import random
+
+    rng = random.Random(0)
+    base = list("abcdefghij" * 10)
+
+    def near() -> str:
+        b = base[:]
+        for _ in range(6):
+            i, j = rng.randrange(100), rng.randrange(100)
+            b[i], b[j] = b[j], b[i]
+        return "".join(b)
+    names = list(dict.fromkeys(near() for _ in range(limits.MAX_FEATURES + 40)))
+    define = "".join(f"    {n}: obs[0]\n" for n in names[:limits.MAX_FEATURES])
+    text = fill(HEAD + "features:\n  define:\n" + define + "rules:\n",
+                lambda i: f"- {{name: r{i}, when: {near()}q > 0, prefer: A}}\n", 400)
+    return text, lambda out: (isinstance(out, RuleError) and len(str(out)) < 200_000 and all(
+        "unknown feature" in p.message and f"({limits.MAX_FEATURES + 1} in all)" in p.message
+        for p in out.problems[:-1]))
+
+
 WORST = {f.__name__.removeprefix("_worst_"): f for f in (
     _worst_many_trivial_rules, _worst_many_long_expressions,
     _worst_budget_of_small_expressions, _worst_every_rule_with_a_condition,
     _worst_operator_chains, _worst_balanced_folding,
-    _worst_huge_integers, _worst_most_yaml_values, _worst_most_problems, _worst_feature_chain)}
+    _worst_huge_integers, _worst_most_yaml_values, _worst_most_problems, _worst_feature_chain,
+    _worst_near_miss_names)}
 
 
 @pytest.mark.parametrize("case", list(WORST))
@@ -456,9 +481,9 @@ def test_each_expression_is_checked_once(tmp_path: Path, monkeypatch: pytest.Mon
 
     calls: list[str] = []
 
-    def counting(source: str, known: object) -> object:
+    def counting(source: str, known: object, *hint: object) -> object:
         calls.append(source)
-        return check_expr(source, known)  # type: ignore[arg-type]
+        return check_expr(source, known, *hint)  # type: ignore[arg-type]
 
     monkeypatch.setattr(context_module, "check", counting)
     monkeypatch.setattr(program_module, "check", counting)

@@ -382,7 +382,6 @@ def test_markdown_shows_the_runs_counts_as_the_table_does() -> None:
              "'enabled: false'"),
     ("false", "is always false"),
     ("1 > 2", "is always false"),
-    ("1e300 ** 2 > 0", "cannot be evaluated (OverflowError"),
 ])
 def test_a_condition_that_reads_nothing_and_never_fires_is_refused(when: str,
                                                                    says: str) -> None:
