@@ -97,7 +97,14 @@ def save(path: str | Path, state: Mapping[str, Any]) -> None:
     }
     with atomic_file(p) as f:
         hashing = _HashingWriter(f)
-        torch.save(payload, cast(IO[bytes], hashing))
+        try:
+            torch.save(payload, cast(IO[bytes], hashing))
+        except RuntimeError:
+            # torch's zip writer turns whatever our write() raised (Ctrl-C, a full disk)
+            # into "RuntimeError: [enforce fail at inline_container.cc...]": raise the cause
+            if hashing.error is not None:
+                raise hashing.error from None
+            raise
         f.write(TRAILER_PREFIX + hashing.digest.hexdigest().encode("ascii") + b"\n")
 
 
@@ -107,14 +114,24 @@ class _HashingWriter:
     def __init__(self, f: Any) -> None:
         self.f = f
         self.digest = hashlib.sha256()
+        self.error: BaseException | None = None
+        """What a write or flush raised (torch.save reports it as its own RuntimeError)."""
 
     def write(self, data: Any) -> int:
-        self.digest.update(data)
-        n: int = self.f.write(data)
+        try:
+            self.digest.update(data)
+            n: int = self.f.write(data)
+        except BaseException as exc:
+            self.error = exc
+            raise
         return n
 
     def flush(self) -> None:
-        self.f.flush()
+        try:
+            self.f.flush()
+        except BaseException as exc:
+            self.error = exc
+            raise
 
 
 def _damaged(p: Path, why: str) -> CheckpointError:

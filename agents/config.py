@@ -229,7 +229,9 @@ class DQNConfig:
     """Epsilon of ``agent.evaluate()`` (the paper's test epsilon)."""
     checkpoint_interval: int = 10_000
     """Run folders: write a checkpoint at the first episode end after every this many steps
-    (and always at the end of a run)."""
+    (and always at the end of a run). With the overlapped schedule a checkpoint finishes the
+    update in flight early (acting catches up there), so this is part of the order of work:
+    a seeded run replays exactly at the same value (a resume may change it, with a note)."""
     log_interval: int = 1_000
     """Run folders: write a metrics line every this many steps (episodes are always logged)."""
     checkpoint_replay: bool = True

@@ -268,6 +268,11 @@ def _resume(folder: RunFolder, spec: TrainSpec, agent: DQN
             if old.get("status") == "finished":
                 raise RunError(f"{folder.path} is a finished run of {agent.step} steps; ask "
                                f"for more --steps to continue it, or --force to retrain")
+            if agent.step > spec.config.total_steps:
+                raise RunError(f"{folder.path}: its checkpoint is at step {agent.step:,}, past "
+                               f"the {spec.config.total_steps:,} steps asked for; ask for at "
+                               f"least {agent.step:,} --steps to continue the run, or --force "
+                               f"to retrain")
             return "done", old, []  # killed after its last checkpoint, before "finished"
         return "resume", old, changes
     if folder.has_checkpoint():
@@ -292,27 +297,26 @@ def _train(folder: RunFolder, spec: TrainSpec) -> tuple[DQN, LearnResult]:
     agent = DQN(spec.env, config, tutor=tutor, q_network=spec.q_network)
     folder.preflight()
     what, old, changes = _resume(folder, spec, agent)
+    if what in ("done", "resume"):
+        lost = folder.missing_episodes(agent.step, len(agent.history.episode_returns))
+        if lost is not None:
+            raise runs.RunError(lost)
     if what == "done":
         folder.truncate_metrics(agent.step)
+        folder.write_text(CONFIG_FILE, config.to_json() + "\n")
         save_report(folder, tutor)
         old.update(status="finished", steps_done=agent.step, updated=_now())
         folder.write_info(old)
         log(f"{folder.path} had reached its {agent.step:,} steps; recorded it as finished")
         return agent, LearnResult()
     folder.path.mkdir(parents=True, exist_ok=True)
-    if what == "resume":
-        lost = folder.missing_episodes(agent.step, len(agent.history.episode_returns))
-        if lost is not None:
-            raise runs.RunError(lost)
     folder.truncate_metrics(agent.step if what == "resume" else -1)
     if what == "resume":
         log(f"resuming {folder.path} from its checkpoint at step {agent.step:,} "
             f"({len(agent.history.episode_returns)} episodes)")
         for c in changes:
             if c.field != "total_steps":
-                note = (" (a speed setting: float rounding may now differ from an "
-                        "uninterrupted run)" if c.arithmetic else "")
-                log(f"resuming with {c.field} {c.old!r} -> {c.new!r}{note}")
+                log(f"resuming with {c.field} {c.old!r} -> {c.new!r}{c.note}")
     info = _run_info(spec, agent, old if what == "resume" else {}, changes)
     folder.write_text(CONFIG_FILE, config.to_json() + "\n")
     if spec.rules is not None:

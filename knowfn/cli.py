@@ -14,6 +14,7 @@ knowfn's core imports it.
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import os
 import sys
@@ -137,7 +138,10 @@ def _main(argv: Sequence[str] | None) -> int:
         raise  # (stdout's reader went away: main's business, not an error to print)
     except OSError as exc:  # unreadable, unwritable, a folder where a file was expected...
         where = f"{exc.filename}: " if exc.filename else ""
-        _say(args.command, f"{where}{exc.strerror or exc}")
+        full = ("; free space on that disk and run the same command again (files are replaced "
+                "only once written whole: the earlier version, e.g. a run's last checkpoint, "
+                "is kept)") if exc.errno == errno.ENOSPC else ""
+        _say(args.command, f"{where}{exc.strerror or exc}{full}")
         return 1
     except KeyboardInterrupt:
         print(f"knowfn {args.command}: interrupted", file=sys.stderr)

@@ -87,6 +87,7 @@ from knowfn.runs.resume import (
     ARITHMETIC_FIELDS,
     BOOKKEEPING_FIELDS,
     RESUMABLE_FIELDS,
+    SCHEDULE_FIELDS,
     Change,
     check_resumable,
     settings,
@@ -96,7 +97,8 @@ from knowfn.runs.resume import (
 __all__ = [
     "ARITHMETIC_FIELDS", "BOOKKEEPING_FIELDS", "CHECKPOINT_FILE", "CONFIG_FILE", "DISCARDED",
     "EVAL_FILE", "LOCK_FILE", "METRICS_FILE", "OWNED", "REPORT_HTML", "REPORT_JSON",
-    "REPORT_MD", "RESUMABLE_FIELDS", "RULES_COPY", "RUN_FILE", "SB3_MODEL", "SEED_MAX",
+    "REPORT_MD", "RESUMABLE_FIELDS", "RULES_COPY", "RUN_FILE", "SB3_MODEL", "SCHEDULE_FIELDS",
+    "SEED_MAX",
     "TIMING_FIELDS", "TIMING_FILE", "Change", "MetricsWriter", "RulesInfo", "RunError", "RunFolder",
     "atomic_file", "atomic_write", "check_resumable", "check_writable_dir", "foreign_evaluation",
     "lock_held", "rules_copy_name", "settings", "temp_path", "unwritable_reason", "with_new_fields",

@@ -56,6 +56,11 @@ def atomic_file(path: str | Path, *, unique: bool = False,
             if fsync:
                 os.fsync(f.fileno())
         os.replace(tmp, path)
+    except OSError as exc:
+        if exc.filename not in (None, str(tmp)):
+            raise  # (about another file, named already)
+        # A failed write, flush or fsync (a full disk) names no file: name the one asked for
+        raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
     finally:
         if tmp.is_file():  # only when something failed before the rename
             with contextlib.suppress(OSError):

@@ -255,6 +255,10 @@ class RunFolder:
                 kind = {str: "a string", int: "an integer", dict: "an object"}[kinds]
                 raise RunError(f"{p}: field {key!r} must be {kind}, got {_short(value)}; "
                                f"the file was edited or damaged")
+        config = (data.get("settings") or {}).get("config")
+        if config is not None and not isinstance(config, dict):
+            raise RunError(f"{p}: field 'settings.config' must be an object, got "
+                           f"{_short(config)}; the file was edited or damaged")
         if data.get("status") == "running" and not lock_held(self.file(LOCK_FILE)):
             data["status"] = "interrupted"  # its trainer died without saying so (kill -9)
         return data
@@ -372,8 +376,17 @@ class RunFolder:
         counts ``episodes`` finished episodes (it holds fewer up to that step: emptied, cut
         or edited by hand), or None. Resuming would append to a record that misses them, and
         report, compare and the sweep would read the shorter run."""
-        have = sum(1 for _, rec in self._lines(METRICS_FILE)
-                   if rec.get("type") == "episode" and rec["step"] <= step)
+        have, last = 0, {"episode": -1, "train": -1}
+        for _, rec in self._lines(METRICS_FILE):
+            kind = rec.get("type")
+            if kind in last and rec["step"] <= step:
+                if rec["step"] <= last[kind]:  # (one of each per step at most, in order)
+                    return (f"{self.file(METRICS_FILE)} has a {kind} record at step "
+                            f"{rec['step']:,} after one at step {last[kind]:,} (lines copied "
+                            f"or moved by hand): restore the file, or train the run anew "
+                            f"with --force")
+                last[kind] = rec["step"]
+                have += kind == "episode"
         if have >= episodes:
             return None
         return (f"{self.file(METRICS_FILE)} holds {have} of the {episodes} episodes the "

@@ -9,11 +9,15 @@ Fields that may change on resume (:data:`RESUMABLE_FIELDS`) are of two kinds:
 
 * **bookkeeping** (:data:`BOOKKEEPING_FIELDS`): what is recorded, not what is learned —
   ``total_steps`` (a run may grow), ``log_interval`` (how often a ``train`` record is
-  written), ``checkpoint_interval`` and ``checkpoint_replay`` (how often a checkpoint is
-  taken and whether it holds the replay buffer: they decide how much a *future* resume can
-  restore, and an uninterrupted process learns the same either way), ``eval_epsilon`` (used
-  by ``knowfn eval`` only) and ``preset`` (a label). Changing them leaves the learned numbers
-  identical.
+  written), ``checkpoint_replay`` (whether a checkpoint holds the replay buffer: it decides
+  how much a *future* resume can restore), ``eval_epsilon`` (used by ``knowfn eval`` only)
+  and ``preset`` (a label). Changing them leaves the learned numbers identical.
+* **schedule** (:data:`SCHEDULE_FIELDS`): ``checkpoint_interval``. With the sequential loop
+  (``overlap_update="off"``) it is bookkeeping; with the overlapped schedule a checkpoint
+  finishes the update in flight early (its weights must be saved), so acting catches up
+  there, and the checkpoints' places are part of the order of work. A resume may change it
+  (a run must be able to checkpoint more often), logged with a note that the run then no
+  longer equals an uninterrupted one.
 * **arithmetic** (:data:`ARITHMETIC_FIELDS`): how this machine carries out the same
   arithmetic — ``update_threads``, ``fused_adam``, ``flush_denormal``, ``channels_last`` and
   ``precision``. They can move float rounding (a thread count changes the order of a sum,
@@ -48,15 +52,16 @@ from typing import Any
 from knowfn.runs.folder import RunError
 
 BOOKKEEPING_FIELDS: frozenset[str] = frozenset({
-    "total_steps", "log_interval", "checkpoint_interval", "checkpoint_replay",
-    "eval_epsilon", "preset",
+    "total_steps", "log_interval", "checkpoint_replay", "eval_epsilon", "preset",
 })
 """Config fields that change what a run records, never what it learns."""
+SCHEDULE_FIELDS: frozenset[str] = frozenset({"checkpoint_interval"})
+"""Config fields that place work the overlapped schedule finishes early (see above)."""
 ARITHMETIC_FIELDS: frozenset[str] = frozenset({
     "update_threads", "fused_adam", "flush_denormal", "channels_last", "precision",
 })
 """Config fields that change how the same arithmetic is carried out (float rounding at most)."""
-RESUMABLE_FIELDS: frozenset[str] = BOOKKEEPING_FIELDS | ARITHMETIC_FIELDS
+RESUMABLE_FIELDS: frozenset[str] = BOOKKEEPING_FIELDS | SCHEDULE_FIELDS | ARITHMETIC_FIELDS
 """Config fields a resumed run may change (see the module docstring)."""
 
 
@@ -72,6 +77,16 @@ class Change:
     def arithmetic(self) -> bool:
         """Whether the change may move float rounding (see :data:`ARITHMETIC_FIELDS`)."""
         return self.field in ARITHMETIC_FIELDS
+
+    @property
+    def note(self) -> str:
+        """What the change means for the run's numbers, for the resume's log line."""
+        if self.arithmetic:
+            return " (a speed setting: float rounding may now differ from an uninterrupted run)"
+        if self.field in SCHEDULE_FIELDS:
+            return (" (unless overlap_update=off, a checkpoint finishes the update in flight "
+                    "early: the numbers now differ from an uninterrupted run's)")
+        return ""
 
     def to_json(self) -> dict[str, Any]:
         return {"field": self.field, "from": self.old, "to": self.new}
