@@ -105,6 +105,14 @@ def read_config(folder: runs.RunFolder) -> DQNConfig:
             name = getattr(hints[key], "__name__", None) or str(hints[key])
             raise RunError(f"{p}: field {key!r} must be {name}, got "
                            f"{_short(value)}; the file was edited or damaged")
+    recorded = (info.get("settings") or {}).get("config") or {}
+    edited = [(k, recorded[k], v) for k, v in data.items() if k in recorded
+              and k not in runs.RESUMABLE_FIELDS and recorded[k] != v]
+    if edited:  # (both are written together; one was edited since)
+        said = "; ".join(f"{k}: {a!r} in {RUN_FILE}, {b!r} here" for k, a, b in edited[:4])
+        raise RunError(f"{p} disagrees with the run's {RUN_FILE} ({said}): one of them was "
+                       f"edited; restore it (a resume, eval or scorecard reads the run both "
+                       f"name), or train anew with --force")
     try:
         return DQNConfig.from_dict(data)
     except (AgentError, ValueError, TypeError) as exc:

@@ -193,3 +193,19 @@ def test_changing_checkpoint_interval_on_resume_is_noted() -> None:
     [log_change] = runs.check_resumable("runs/x", {"config": {"log_interval": 1}},
                                         {"config": {"log_interval": 2}})
     assert log_change.note == ""
+
+
+def test_a_hand_edited_config_json_is_named_as_the_edited_file(cut: Path, tmp_path: Path) -> None:
+    """An edited config.json read as "a different run (lr: ... there, ... now)": "now" was the
+    edited file, which the message never named."""
+    out = copy_of(cut, tmp_path)
+    data = json.loads((out / runs.CONFIG_FILE).read_text())
+    data["lr"] = 0.5
+    (out / runs.CONFIG_FILE).write_text(json.dumps(data))
+    with pytest.raises(RunError, match=r"config\.json disagrees with the run's run\.json "
+                                       r"\(lr: 0\.001 in run\.json, 0\.5 here\): one of them "
+                                       r"was edited"):
+        RunFolder(out).config()
+    data["lr"], data["log_interval"] = CFG.lr, 7  # a resumable field may differ
+    (out / runs.CONFIG_FILE).write_text(json.dumps(data))
+    assert RunFolder(out).config().log_interval == 7
