@@ -370,6 +370,13 @@ def _run(args: argparse.Namespace) -> int:
                     f"--rules {module}")
             if old is not None and old.get("rules_copy"):
                 # resuming: the run folder's copy of the rules is the run's truth
+                if not folder.file(RULES_COPY).is_file():
+                    named = old.get("rules_file") or "its name is not recorded"
+                    raise KnowfnError(
+                        f"{folder.file(RULES_COPY)}: the run's copy of its rules is missing "
+                        f"(deleted or moved?); put it back, or give the run's rules file "
+                        f"with --rules FILE ({named}; a resume checks that it is the same "
+                        f"text)")
                 tutor, rules = load_tutor(source, seed=config.seed,
                                           copy=folder.file(RULES_COPY))
             elif old is None or old.get("tutor"):

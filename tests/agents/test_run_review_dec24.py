@@ -209,3 +209,20 @@ def test_a_hand_edited_config_json_is_named_as_the_edited_file(cut: Path, tmp_pa
     data["lr"], data["log_interval"] = CFG.lr, 7  # a resumable field may differ
     (out / runs.CONFIG_FILE).write_text(json.dumps(data))
     assert RunFolder(out).config().log_interval == 7
+
+
+def test_a_resume_whose_rules_copy_was_deleted_says_how_to_go_on(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from knowfn.cli import main
+
+    out = tmp_path / "r"
+    args = ["train", "--env", "CartPole-v1", "--out", str(out), "--no-progress",
+            "--set", "learning_starts=100", "--steps", "200"]
+    assert main([*args, "--rules", "rules/cartpole.yaml"]) == 0
+    (out / runs.RULES_COPY).unlink()
+    capsys.readouterr()
+    assert main([*args[:-1], "400"]) == 1
+    err = capsys.readouterr().err
+    assert "rules.yaml: the run's copy of its rules is missing" in err
+    assert "--rules FILE (cartpole.yaml;" in err and "Traceback" not in err
+    assert main([*args[:-1], "400", "--rules", "rules/cartpole.yaml"]) == 0  # as it says
