@@ -374,7 +374,8 @@ class RunFolder:
     def missing_episodes(self, step: int, episodes: int) -> str | None:
         """Why metrics.jsonl cannot be the record of a run resumed at ``step`` whose checkpoint
         counts ``episodes`` finished episodes (it holds fewer up to that step: emptied, cut
-        or edited by hand), or None. Resuming would append to a record that misses them, and
+        or edited by hand; or a record of a step at or before the previous one of its type:
+        lines copied or moved), or None. Resuming would append to a record that misses them, and
         report, compare and the sweep would read the shorter run."""
         have, last = 0, {"episode": -1, "train": -1}
         for _, rec in self._lines(METRICS_FILE):
