@@ -18,10 +18,8 @@ import random
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-import numpy as np
-
 from knowfn.errors import Undefined
-from knowfn.guard import PASS_THROUGH, describe_exception, readonly_array
+from knowfn.guard import IMMUTABLE, PASS_THROUGH, describe_exception, readonly
 from knowfn.protocol import ABSTAIN, FAULT, OVERRULED, UNDEFINED
 from knowfn.votes import BadReturn, constrain_forbidden, guide_vote
 
@@ -66,8 +64,8 @@ def compute_features(steps: Sequence[tuple[str, Call]], values: list[Any],
     for name, call in steps:  # (the hot path: _compute inlined)
         try:
             value = call(values)
-            if isinstance(value, np.ndarray):
-                value = readonly_array(value)
+            if value.__class__ not in IMMUTABLE:  # (arrays, lists, dicts: read-only)
+                value = readonly(value)
             values[slot] = value
             fstatus.append(UNDEFINED if value is None else 0)
         except Undefined:
@@ -91,8 +89,8 @@ def _compute(name: str, call: Call, values: list[Any], slot: int,
     """One feature into ``values[slot]``: its status (0, UNDEFINED or FAULT)."""
     try:
         value = call(values)
-        if isinstance(value, np.ndarray):
-            value = readonly_array(value)
+        if value.__class__ not in IMMUTABLE:
+            value = readonly(value)
         values[slot] = value
         return UNDEFINED if value is None else 0
     except Undefined:

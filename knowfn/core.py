@@ -79,6 +79,9 @@ class SourceLocation:
 
 def _params_of(fn: Callable[..., Any], what: str) -> tuple[tuple[str, ...], bool]:
     """The names ``fn`` reads, and whether they can all be passed positionally."""
+    if inspect.isclass(fn):  # (calling it builds an object, which is no answer)
+        raise DefinitionError(f"{what}: {fn.__name__!r} is a class; a knowledge function is "
+                              f"a plain def called once per state that returns its answer")
     kind = ("an async function (it returns a coroutine, not an action)"
             if inspect.iscoroutinefunction(fn) or inspect.isasyncgenfunction(fn) else
             "a generator function (it returns a generator, not an action)"
@@ -112,6 +115,11 @@ def _params_of(fn: Callable[..., Any], what: str) -> tuple[tuple[str, ...], bool
             raise DefinitionError(f"{what}: parameter {p.name!r} is positional-only; drop the '/'")
         if p.kind is p.KEYWORD_ONLY:
             positional = False
+        if p.name in ("self", "cls") and not names:
+            raise DefinitionError(
+                f"{what}: {getattr(fn, '__name__', fn)!r} takes {p.name!r} first: a method, "
+                f"whose parameters would be read as features; decorate a module-level "
+                f"function (or a @staticmethod) that takes obs, info or features")
         names.append(p.name)
     return tuple(names), positional
 
@@ -331,7 +339,12 @@ def _check_actions(actions: Iterable[str] | None, what: str) -> tuple[str, ...] 
     unordered = unordered_actions(actions, f"{what}: actions")
     if unordered:
         raise DefinitionError(unordered)
-    return None if actions is None else _strings(actions, "actions", "action names", what)
+    names = None if actions is None else _strings(actions, "actions", "action names", what)
+    controlled = [a for a in names or () if NAME_CONTROLS.search(a)]
+    if controlled:  # (they name actions in reports and tables: a rule file refuses them too)
+        raise DefinitionError(f"{what}: action names may not hold control characters, got "
+                              f"{controlled!r}")
+    return names
 
 
 def make_function(
@@ -429,7 +442,10 @@ def _decorator(kind: Kind) -> Any:
             return make_function(fn, kind, name=name, actions=actions, weight=weight,
                                  description=description, tags=tags, features=features)
 
-        def wrap(f: Callable[..., Any]) -> KnowledgeFunction:
+        def wrap(f: Callable[..., Any] | None = None) -> KnowledgeFunction:
+            if f is None:
+                raise DefinitionError(f"@knowfn.{kind.value}(...) decorates a function: write "
+                                      f"it above a def, or call knowfn.{kind.value}(fn, ...)")
             return make_function(f, kind, name=name, actions=actions, weight=weight,
                                  description=description, tags=tags, features=features)
         return wrap
@@ -473,4 +489,9 @@ def feature(fn: Callable[..., Any] | None = None, /, *, name: str | None = None,
         if not callable(fn):
             raise DefinitionError(f"@knowfn.feature: options are keyword-only, got {fn!r}")
         return make_feature(fn, name=name, description=description)
-    return lambda f: make_feature(f, name=name, description=description)
+    def wrap(f: Callable[..., Any] | None = None) -> Feature:
+        if f is None:
+            raise DefinitionError("@knowfn.feature(...) decorates a function: write it above "
+                                  "a def, or call knowfn.feature(fn, ...)")
+        return make_feature(f, name=name, description=description)
+    return wrap

@@ -21,7 +21,7 @@ import numpy as np
 #: interpreter closing a generator); every other BaseException is the function's fault.
 PASS_THROUGH = (KeyboardInterrupt, GeneratorExit)
 #: Values that cannot be changed in place: handed to functions as they are.
-_IMMUTABLE = frozenset({int, float, bool, str, bytes, complex, type(None), np.float64,
+IMMUTABLE = frozenset({int, float, bool, str, bytes, complex, type(None), np.float64,
                         np.float32, np.float16, np.int64, np.int32, np.int16, np.int8,
                         np.uint64, np.uint32, np.uint16, np.uint8, np.bool_})
 _READONLY_DEPTH = 4
@@ -40,18 +40,18 @@ def readonly(value: Any, _depth: int = 0) -> Any:
     dicts as read-only mappings, lists as tuples, sets as frozensets, nested a few levels
     deep; anything else as it is."""
     cls = value.__class__
-    if cls in _IMMUTABLE:
+    if cls in IMMUTABLE:
         return value
     if isinstance(value, np.ndarray):
         return readonly_array(value)
     if _depth >= _READONLY_DEPTH:
         return value
     if isinstance(value, dict):
-        if _IMMUTABLE.issuperset(map(type, value.values())):
+        if IMMUTABLE.issuperset(map(type, value.values())):
             return types.MappingProxyType(value)
         return types.MappingProxyType({k: readonly(v, _depth + 1) for k, v in value.items()})
     if isinstance(value, list):
-        if _IMMUTABLE.issuperset(map(type, value)):
+        if IMMUTABLE.issuperset(map(type, value)):
             return tuple(value)
         return tuple(readonly(v, _depth + 1) for v in value)
     if isinstance(value, tuple):

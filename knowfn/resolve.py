@@ -384,6 +384,9 @@ def checked_functions(functions: Iterable[Any]) -> list[KnowledgeFunction]:
                                   f"got {f!r}")
     seen: dict[str, KnowledgeFunction] = {}
     for f in fns:
+        if f.name in seen and seen[f.name] is f:
+            raise ResolutionError(f"{f.kind} {f.name!r} ({f.source or '?'}) is listed twice; "
+                                  f"list it once")
         if f.name in seen:
             raise ResolutionError(f"two functions are called {f.name!r}: at "
                                   f"{seen[f.name].source or '?'} and at {f.source or '?'}; "

@@ -17,7 +17,8 @@ Guarantees against misbehaving knowledge functions (docs/security.md states each
 the test in ``tests/adversarial/test_tutor_guarantees.py`` that checks it):
 
 * **Read-only state**: functions and features see ``obs`` as a read-only view (never a
-  copy), ``info`` as a read-only mapping and feature arrays read-only (:mod:`knowfn.guard`);
+  copy), ``info`` as a read-only mapping and feature values read-only (arrays as read-only views,
+  lists as tuples, dicts as read-only mappings: :mod:`knowfn.guard`);
   a write raises there and is a counted fault. Mistakes, not malice: Python is trusted code.
 * **The mask is never empty**: constrains apply in listed order; one that forbids every
   action on its own is a fault; one whose ban would leave nothing allowed after the bans
@@ -55,6 +56,7 @@ import sys
 import warnings
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Set as AbstractSet
 from types import FrameType
 from typing import Any
 
@@ -434,6 +436,8 @@ class Tutor:
                  "forbade": {n: list(c) for n, c in self._forbade.items()}}
         if self._condition_errors:  # optional: a state without it loads as "none raised"
             state["condition_errors"] = {n: list(v) for n, v in self._condition_errors.items()}
+        ev, ev_internal, ev_gauss = self._eval_rng.getstate()  # (evaluation queries' ties)
+        state["eval_rng"] = [ev, list(ev_internal), ev_gauss]
         return state
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
@@ -446,6 +450,9 @@ class Tutor:
         self._log.load_state_dict(state["votes"])
         v, internal, gauss = state["rng"]
         self._rng.setstate((int(v), tuple(int(x) for x in internal), gauss))
+        if "eval_rng" in state:  # (a state saved before it was kept: the stream goes on)
+            v, internal, gauss = state["eval_rng"]
+            self._eval_rng.setstate((int(v), tuple(int(x) for x in internal), gauss))
         self._no_advice = int(state["no_advice"])
         self._all_forbidden = int(state["all_forbidden"])
         self._dropped_q = int(state["dropped_q"])
@@ -512,9 +519,16 @@ def _q_array_list(q: np.ndarray, n: int) -> list[float]:
 
 
 def _q_list(q_values: Any) -> list[float]:
-    """``feedback(q_values=...)`` given as a sequence (an ndarray takes the fast path)."""
+    """``feedback(q_values=...)`` given as a sequence (an ndarray takes the fast path); a
+    string, a mapping or a set is no sequence of Q-values (their items, keys or order would
+    be read as the actions' values), nor are booleans."""
     try:
-        return [float(x) for x in q_values]
+        if isinstance(q_values, (str, bytes, Mapping, AbstractSet)):
+            raise TypeError
+        items = list(q_values)
+        if any(isinstance(x, (bool, np.bool_)) for x in items):
+            raise TypeError
+        return [float(x) for x in items]
     except (TypeError, ValueError):
         raise TypeError(f"feedback(q_values=...) takes one number per action (a list or "
                         f"array), or None while the agent's Q is untrained, got "

@@ -511,4 +511,4 @@ def test_timing_samples_every_function_and_feature_and_never_enters_the_state() 
     # timings are process-local: a checkpoint (and so a resumed run's report) never holds one
     assert set(t.state_dict()) == {"version", "functions", "tracker", "votes", "rng",
                                    "no_advice", "all_forbidden", "dropped_q", "overruled",
-                                   "forbade"}
+                                   "forbade", "eval_rng"}
