@@ -40,6 +40,7 @@ import numpy as np
 
 from envs_autoscale import ACTIONS, DELTAS, EVAL, SCENARIOS, TRAIN
 from envs_autoscale import baselines as b
+from envs_autoscale.traces import read_csv
 from knowfn.errors import KnowfnError
 from knowfn.suggest import did_you_mean
 
@@ -83,6 +84,7 @@ def scenario_names(spec: str | Iterable[str]) -> tuple[str, ...]:
         elif item.lower().endswith(".csv"):
             if not Path(item).is_file():
                 raise KnowfnError(f"--scenarios {item}: no such CSV trace file")
+            read_csv(item)  # (read now, so a bad file is named before any policy plays)
             out.append(item)
         else:
             known = [*GROUPS, *SCENARIOS]

@@ -118,6 +118,8 @@ def _main(argv: Sequence[str] | None) -> int:
     # load torch for every command): `knowfn train` prints it once as a line of its own, and
     # for eval/report of a finished run it is too late to act on.
     warnings.filterwarnings("ignore", message=r"\w+=[\d,]+ is (not shorter|longer) than the run")
+    warnings.filterwarnings("ignore", message=r"target_update_interval=[\d,]+: the first target "
+                                              r"copy would come at step")
     try:
         args = build_parser().parse_args(argv)
     except UsageError as exc:

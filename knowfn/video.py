@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -84,6 +85,8 @@ def check_target(path: str | Path, flag: str = "--video") -> Path:
         why = "the file is read-only"
     if why is not None:
         raise KnowfnError(f"{flag} {p}: cannot write there ({why}); choose another place")
+    if p.is_file():  # (the user's file: replacing it is said, never silent)
+        print(f"note: {flag} {str(p)!r} exists; it will be replaced", file=sys.stderr)
     return p
 
 

@@ -16,6 +16,7 @@ import argparse
 import math
 import os
 import re
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -27,14 +28,16 @@ from knowfn.runs.folder import SEED_MAX  # (re-exported: the --seed types' bound
 #: A bound far above any run (a 10M-step Atari run is 1e7) that keeps step counts int64.
 STEPS_MAX = 10**12
 
-_CONTROL = re.compile(r"[\x00-\x08\x0b-\x1f\x7f-\x9f]")
+_CONTROL = re.compile(r"[\x00-\x08\x0b-\x1f\x7f-\x9f\u202a-\u202e\u2066-\u2069]")
+"""Control characters, and the bidirectional overrides that reorder what a terminal shows."""
 
 
 def escape_controls(text: str) -> str:
     """``text`` with control characters (ANSI escapes, carriage returns, bells...) shown as
     ``\\x1b`` etc., so a rule name or label cannot repaint the terminal; newlines and tabs
     are kept."""
-    return _CONTROL.sub(lambda m: f"\\x{ord(m.group()):02x}", text)
+    return _CONTROL.sub(lambda m: f"\\x{ord(m.group()):02x}" if ord(m.group()) < 256
+                        else f"\\u{ord(m.group()):04x}", text)
 
 
 def seed(text: str) -> int:
@@ -70,8 +73,8 @@ def repeat_probability(text: str) -> float:
     return value
 
 
-def at_least(minimum: int) -> Callable[[str], int]:
-    """An integer type that must be >= ``minimum``."""
+def at_least(minimum: int, maximum: int | None = None) -> Callable[[str], int]:
+    """An integer type that must be >= ``minimum`` (and <= ``maximum`` when given)."""
 
     def parse(text: str) -> int:
         try:
@@ -80,6 +83,8 @@ def at_least(minimum: int) -> Callable[[str], int]:
             raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
         if value < minimum:
             raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {text}")
+        if maximum is not None and value > maximum:
+            raise argparse.ArgumentTypeError(f"expected an integer <= {maximum:,}, got {text}")
         return value
 
     parse.__name__ = f"integer >= {minimum}"
@@ -95,9 +100,11 @@ def path(text: str) -> str:
     return text
 
 
-def check_output_file(file: str | Path, what: str) -> None:
+def check_output_file(file: str | Path, what: str, *, note_replaced: bool = False) -> None:
     """Raise a KnowfnError unless ``file`` can be written (its folder accepts a new file; an
-    existing ``file`` is a regular file, or a character device such as /dev/null)."""
+    existing ``file`` is a regular file, or a character device such as /dev/null).
+    ``note_replaced``: an existing file of the user's (a --plot or --out they named) is said
+    on stderr before the command runs, so replacing it is never silent."""
     p = Path(file)
     if p.is_dir():
         raise KnowfnError(f"{what} {p}: is a folder; give a file name")
@@ -114,6 +121,8 @@ def check_output_file(file: str | Path, what: str) -> None:
         why = "the file is read-only"
     if why is not None:
         raise KnowfnError(f"{what} {p}: cannot write there ({why}); choose another place")
+    if note_replaced and p.is_file():
+        print(escape_controls(f"note: {what} {p} exists; it will be replaced"), file=sys.stderr)
 
 
 def add_video_arguments(parser: argparse.ArgumentParser, unit: str) -> None:
@@ -138,3 +147,20 @@ def check_actions(tutor_actions: tuple[str, ...] | list[str], env: Any, rules: s
     problem = actions_problem(tuple(tutor_actions), n, env_action_names(env))
     if problem is not None:
         raise KnowfnError(f"{rules}, for {env_name}: {problem}")
+
+
+def unique_runs(run_dirs: list[str], command: str) -> list[str]:
+    """Each run folder once, in order: the same folder named twice (``runs/a``, ``./runs/a/``,
+    a symlink to it) would count twice (two seeds of one run in compare, two policies in
+    scorecard); a repeat is said on stderr and dropped."""
+    seen: dict[str, str] = {}
+    out: list[str] = []
+    for d in run_dirs:
+        key = os.path.realpath(d)
+        if key in seen:
+            print(escape_controls(f"knowfn {command}: {d} is {seen[key]} again; counted once"),
+                  file=sys.stderr)
+            continue
+        seen[key] = d
+        out.append(d)
+    return out

@@ -40,14 +40,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="write each guide's learned weight over training as a PNG")
     parser.add_argument("--window", type=_args.at_least(1), default=20,
                         help="episodes in each run's rolling mean (20, as in the paper)")
-    parser.add_argument("--points", type=_args.at_least(2), default=100,
-                        help="points per curve, at least 2 (100)")
+    parser.add_argument("--points", type=_args.at_least(2, MAX_POINTS), default=100,
+                        help=f"points per curve, 2 to {MAX_POINTS:,} (100)")
     parser.add_argument("--ci", type=int, choices=CI_LEVELS, default=90,
                         help="confidence level of the band, percent (90, as in the paper)")
 
 
 WeightLog = list[tuple[int, dict[str, float | None]]]
 """A run's guide weights over training: (step, guide name -> weight) per train record."""
+
+MAX_POINTS = 10_000
+"""Points per curve at most: far more than a plot's pixels (the grid is built in memory)."""
 
 
 def mean_weights(logs: list[WeightLog]) -> dict[str, list[tuple[int, float]]]:
@@ -164,25 +167,6 @@ def _check_png(path: Any, what: str) -> None:
     if Path(path).suffix.lower() != ".png" and not Path(path).is_char_device():
         raise KnowfnError(f"{what} {path}: the plot is written as a PNG; give a file name "
                           f"ending in .png (e.g. {Path(path).with_suffix('.png').name})")
-
-
-def _unique(run_dirs: list[str]) -> list[str]:
-    """Each run once: the same folder named twice (``runs/a``, ``./runs/a/``, a symlink
-    to it) would count as two seeds and narrow the band with copies of one run."""
-    import os
-    import sys
-
-    seen: dict[str, str] = {}
-    out: list[str] = []
-    for d in run_dirs:
-        key = os.path.realpath(d)
-        if key in seen:
-            print(_args.escape_controls(f"knowfn compare: {d} is {seen[key]} again; counted "
-                                        f"once"), file=sys.stderr)
-            continue
-        seen[key] = d
-        out.append(d)
-    return out
 
 
 def _expand(run_dirs: list[str]) -> list[str]:
@@ -303,12 +287,12 @@ def run(args: argparse.Namespace) -> int:
 
     for option in ("plot", "weights"):  # before any work: the plots are written last
         if getattr(args, option, None):
-            _args.check_output_file(getattr(args, option), f"--{option}")
+            _args.check_output_file(getattr(args, option), f"--{option}", note_replaced=True)
             _check_png(getattr(args, option), f"--{option}")
     if args.plot and args.weights and Path(args.plot).resolve() == Path(args.weights).resolve():
         raise KnowfnError(f"--plot and --weights both name {args.plot}: the second plot would "
                           f"overwrite the first; give two files")
-    runs = [_load(d) for d in _unique(_expand(args.run_dirs))]
+    runs = [_load(d) for d in _args.unique_runs(_expand(args.run_dirs), "compare")]
     groups = _group(runs)
     empty = [r["dir"] for r in runs if not r["episodes"]]
     if len(empty) == len(runs):
@@ -337,7 +321,8 @@ def run(args: argparse.Namespace) -> int:
     print("  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True)))
     print("  ".join("-" * w for w in widths))
     for row in rows:
-        print("  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)))
+        print(_args.escape_controls("  ".join(c.ljust(w)
+                                              for c, w in zip(row, widths, strict=True))))
     print("(mean episode return during training over the run's first 10% / all / last 10% of "
           "steps, averaged over runs; eval = mean of `knowfn eval` of the run as it is now, "
           "at its own eval_epsilon with its masks)")
@@ -354,7 +339,7 @@ def run(args: argparse.Namespace) -> int:
                     level=args.ci, steps={label: min(r["steps"] for r in members)
                                           for label, members in groups.items()},
                     bounds=_bounds(runs))
-        print(f"plot: {args.plot}")
+        print(_args.escape_controls(f"plot: {args.plot}"))
     if getattr(args, "weights", None):
         _write_weights(groups, args.weights)
     return 0
@@ -372,5 +357,5 @@ def _write_weights(groups: dict[str, list[dict[str, Any]]], path: Any) -> None:
         return
     plot_weights(logged, path)
     without = [r["dir"] for members in groups.values() for r in members if not r["weights"]]
-    print(f"weights: {path}" + (_args.escape_controls(
-        f" (no weights logged: {', '.join(without)})") if without else ""))
+    print(_args.escape_controls(f"weights: {path}" + (
+        f" (no weights logged: {', '.join(without)})" if without else "")))

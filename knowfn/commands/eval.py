@@ -161,11 +161,12 @@ def run(args: argparse.Namespace) -> int:
             _say_replaced(folder, result)
             folder.write_evaluation(result)
         else:
-            print(f"{folder.file(EVAL_FILE)} not written: this evaluation {foreign}, not under "
-                  f"the run's own settings (it keeps the run's own evaluation)", file=sys.stderr)
+            print(_args.escape_controls(
+                f"{folder.file(EVAL_FILE)} not written: this evaluation {foreign}, not under "
+                f"the run's own settings (it keeps the run's own evaluation)"), file=sys.stderr)
     if args.json:
         if written is not None:
-            print(written, file=sys.stderr)  # (stdout is the JSON)
+            print(_args.escape_controls(str(written)), file=sys.stderr)  # (stdout is the JSON)
         print(json.dumps(result))
         return 0
     masks = "with the tutor's constrain masks" if result["masks"] else "no masks"
@@ -174,7 +175,8 @@ def run(args: argparse.Namespace) -> int:
                else "")
     sticky = f", sticky actions {args.sticky:g}" if args.sticky is not None else ""
     who = "the tutor alone (" if args.tutor_alone else "learned policy alone (tau = 0, "
-    print(f"{args.run_dir}: {who}epsilon = {eps:g}, {masks}{trained}{sticky})")
+    print(_args.escape_controls(f"{args.run_dir}: {who}epsilon = {eps + 0.0:g}, "
+                                f"{masks}{trained}{sticky})"))
     print("returns: " + " ".join(f"{r:g}" for r in returns))
     from knowfn.stats import t_quantile
 
@@ -186,7 +188,7 @@ def run(args: argparse.Namespace) -> int:
         spread = "(no interval from one game: --episodes 10 gives one)"
     print(f"mean {mean:.2f} {spread}, min {min(returns):g}, max {max(returns):g}")
     if written is not None:
-        print(written)
+        print(_args.escape_controls(str(written)))
     return 0
 
 
@@ -309,6 +311,7 @@ def _say_replaced(folder: Any, result: Mapping[str, Any]) -> None:
         return
     n, mean = before.get("episodes"), before.get("mean")
     if isinstance(n, int) and n > int(result["episodes"]) and isinstance(mean, int | float):
-        print(f"{folder.file('eval.json')}: replaced an evaluation of {n} games (mean "
-              f"{mean:g}) with this one of {result['episodes']}; `knowfn eval "
-              f"{folder.path} --episodes {n}` restores a {n}-game result", file=sys.stderr)
+        print(_args.escape_controls(
+            f"{folder.file('eval.json')}: replaced an evaluation of {n} games (mean "
+            f"{mean:g}) with this one of {result['episodes']}; `knowfn eval "
+            f"{folder.path} --episodes {n}` restores a {n}-game result"), file=sys.stderr)

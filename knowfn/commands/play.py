@@ -192,7 +192,8 @@ def _ablate(args: argparse.Namespace, functions: list[Any], actions: tuple[str, 
     text = result.to_json() if args.format == "json" else str(result)
     print(_args.escape_controls(text))
     if args.save is not None:
-        print(f"ablation written to {result.save(args.save)}", file=sys.stderr)
+        print(_args.escape_controls(f"ablation written to {result.save(args.save)}"),
+              file=sys.stderr)
     sys.stdout.flush()
     return 0
 
@@ -257,7 +258,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"mean score over {len(scores)} games: {mean:.2f} "
           f"(min {min(scores):g}, max {max(scores):g})")
     if written is not None:
-        print(written)
+        print(_args.escape_controls(str(written)))
     print()
     print(_args.escape_controls(_format(tutor.report(), args.format)))
     sys.stdout.flush()

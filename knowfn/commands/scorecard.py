@@ -72,10 +72,10 @@ def run(args: argparse.Namespace) -> int:
             raise KnowfnError(f"{flag} applies to the learned policies of RUN_DIRs, and none "
                               f"is given: name run folders, or drop {flag}")
     if args.out:
-        _args.check_output_file(args.out, "--out")
+        _args.check_output_file(args.out, "--out", note_replaced=True)
     scenarios = sc.scenario_names(args.scenarios)
     baselines = sc.baseline_names(args.baselines)
-    runs = [_autoscale_run(d) for d in args.run_dirs]
+    runs = [_autoscale_run(d) for d in _args.unique_runs(args.run_dirs, "scorecard")]
     options = _env_options(runs)
     _check_dt(options, scenarios, baselines)
     # rule files of one name (an edited copy beside the original) are told apart by path,
@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
         from knowfn.runs import atomic_write
 
         atomic_write(Path(args.out), text)
-        print(f"scorecard: wrote {args.out}", file=sys.stderr)
+        print(_args.escape_controls(f"scorecard: wrote {args.out}"), file=sys.stderr)
     else:
         sys.stdout.write(_args.escape_controls(text))
     return 0

@@ -322,6 +322,14 @@ class RunFolder:
         FILE:LINE and the field."""
         p = self.file(name)
         if not p.is_file():
+            if p.exists():
+                raise RunError(f"{p}: not a file (a folder?); it holds the run's record: "
+                               f"restore it, or train the run anew with --force")
+            if name == METRICS_FILE and self.file(RUN_FILE).is_file() and \
+                    (self.info().get("steps_done") or 0) > 0:  # (written before checkpoints)
+                raise RunError(f"{p} is missing, but {RUN_FILE} records "
+                               f"{self.info()['steps_done']:,} steps done: the run's record "
+                               f"was deleted or moved; restore it, or train anew with --force")
             return []
         try:
             text = p.read_text(encoding="utf-8")
