@@ -165,8 +165,10 @@ def _check_png(path: Any, what: str) -> None:
     from knowfn.errors import KnowfnError
 
     if Path(path).suffix.lower() != ".png" and not Path(path).is_char_device():
+        name = Path(path).name
+        example = Path(path).with_suffix(".png").name if Path(path).suffix else f"{name}.png"
         raise KnowfnError(f"{what} {path}: the plot is written as a PNG; give a file name "
-                          f"ending in .png (e.g. {Path(path).with_suffix('.png').name})")
+                          f"ending in .png (e.g. {example if name != '.png' else 'curves.png'})")
 
 
 def _expand(run_dirs: list[str]) -> list[str]:

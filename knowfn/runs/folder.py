@@ -310,7 +310,14 @@ class RunFolder:
             raise RunError(f"{self.path} was trained without a tutor (--no-tutor), so it has "
                            f"no accuracy report; train with --rules FILE to get one")
         p = self.file(REPORT_JSON)
+        if p.exists() and not p.is_file():
+            raise RunError(f"{p}: not a file (a folder?); remove it, and `knowfn train` with "
+                           f"the run's command writes the report again at its next checkpoint")
         if not p.is_file():
+            if info.get("status") == "finished":
+                raise RunError(f"{p}: missing, though the run finished (deleted or moved?); "
+                               f"restore it, or extend the run (more --steps): its next "
+                               f"checkpoint writes it again")
             raise RunError(f"{p}: no report yet — it is written with each checkpoint; let "
                            f"the run reach its first checkpoint or finish")
         return p

@@ -99,3 +99,22 @@ def test_a_bad_csv_scenario_is_named_before_anything_plays(tmp_path: Path) -> No
 
 def test_bidi_overrides_are_escaped_too() -> None:
     assert _args.escape_controls("a\u202eb\tc\n") == "a\\u202eb\tc\n"
+
+
+def test_a_finished_runs_missing_report_is_not_called_not_yet_written(
+        run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    gone = tmp_path / "gone"
+    shutil.copytree(run, gone)
+    (gone / "report.json").unlink()
+    assert main(["report", str(gone)]) == 1
+    assert "report.json: missing, though the run finished" in capsys.readouterr().err
+    (gone / "report.json").mkdir()
+    assert main(["report", str(gone)]) == 1
+    assert "report.json: not a file" in capsys.readouterr().err
+
+
+def test_a_png_name_that_is_only_a_suffix_gets_a_usable_example(run: Path,
+                                                                capsys: pytest.CaptureFixture[str]
+                                                                ) -> None:
+    assert main(["compare", str(run), "--plot", ".png"]) == 1
+    assert "(e.g. curves.png)" in capsys.readouterr().err
