@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import numbers
 import typing
 import warnings
 from collections.abc import Mapping
@@ -318,6 +319,11 @@ class DQNConfig:
         1 → 0 over the first half of the run instead of 86% of it, so the learned policy has
         half the run to stand on its own before it is evaluated alone.
         """
+        given: Any = total_steps  # (callers pass what they have: a float, a string...)
+        if isinstance(given, bool) or not isinstance(given, numbers.Integral):
+            fix = f"; write {int(given)}" if isinstance(given, float) and given.is_integer() \
+                else ""
+            raise ConfigError(f"total_steps must be an integer, got {total_steps!r}{fix}")
         t = int(total_steps)
         if t <= 0:
             raise ConfigError(f"total_steps must be > 0, got {total_steps!r}")

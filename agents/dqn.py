@@ -397,7 +397,9 @@ class DQN(model.Model):
                                    f"returns (obs, reward, terminated, truncated, info) with "
                                    f"info a dict (an empty one will do)")
                 done = bool(terminated) or (cfg.terminal_on_life_loss and ep.life_lost(info))
-                r_learn = max(-1.0, min(1.0, reward)) if cfg.clip_rewards else reward
+                # (max/min would turn a NaN reward into +1: clipping keeps it, to be caught)
+                r_learn = reward if not cfg.clip_rewards or reward != reward else \
+                    max(-1.0, min(1.0, reward))
                 episode_over = bool(terminated) or bool(truncated)
                 next_advice = tut.next_advice(next_obs, info, tau, terminated, truncated) \
                     if tut is not None else None

@@ -327,6 +327,15 @@ def check_network(net: nn.Module, obs_shape: tuple[int, ...], dtype: np.dtype[An
     if tuple(out.shape) != (2, n_actions):
         raise EnvError(f"the Q-network must return (batch, {n_actions}) Q-values, it "
                        f"returned {tuple(out.shape)}")
+    if not out.is_floating_point():
+        raise EnvError(f"the Q-network must return floating-point Q-values, it returned "
+                       f"{out.dtype}")
+    with torch.enable_grad():  # (an update needs its gradient: a detached output has none;
+        graded = infer(net, zero_batch(2, obs_shape, dtype), policy=True)  # eval: no stats move)
+    if not graded.requires_grad:
+        raise EnvError("the Q-network's output carries no gradient (detached, or not computed "
+                       "from its parameters), so no update could train it; return the "
+                       "computation on the parameters (no .detach(), no torch.no_grad())")
     try:  # acting is a batch of one, in the loop's mode (infer)
         with torch.no_grad():
             infer(net, zero_batch(1, obs_shape, dtype))
@@ -350,7 +359,9 @@ def env_spaces(env: Any) -> tuple[int, tuple[int, ...], np.dtype[Any]]:
         raise EnvError(f"DQN takes one env, not a vector of {env.num_envs} "
                        f"({type(env).__name__}, e.g. gym.make_vec): pass gym.make(...) instead; "
                        f"its action space {env.single_action_space!r} is the one DQN needs")
-    if space is None or not hasattr(space, "n"):
+    import gymnasium.spaces as gs
+
+    if space is None or not hasattr(space, "n") or isinstance(space, gs.MultiBinary):
         raise EnvError(f"DQN needs a discrete action space (gymnasium.spaces.Discrete), got "
                        f"{space!r}; discretise the actions or use another algorithm")
     if int(getattr(space, "start", 0)) != 0:  # (actions are sent as 0..n-1)
@@ -358,7 +369,19 @@ def env_spaces(env: Any) -> tuple[int, tuple[int, ...], np.dtype[Any]]:
                        f"{space!r} starts at {int(space.start)}: wrap the env so its actions "
                        f"are Discrete({int(space.n)}) (e.g. a gymnasium.ActionWrapper adding "
                        f"{int(space.start)})")
-    obs_space = env.observation_space
+    obs_space = getattr(env, "observation_space", None)
+    if obs_space is None:
+        raise EnvError(f"{type(env).__name__} has no observation_space: a Gymnasium env "
+                       f"declares one (self.observation_space = gymnasium.spaces.Box(...))")
+    if isinstance(obs_space, (gs.Dict, gs.Tuple)):
+        raise EnvError(f"DQN's replay stores one array per observation, and this env's "
+                       f"observation space is a {type(obs_space).__name__}; flatten it "
+                       f"(gymnasium.wrappers.FlattenObservation) or pick its array")
+    if isinstance(obs_space, gs.Discrete) and int(obs_space.start) != 0:
+        raise EnvError(f"the one-hot network reads Discrete observations 0..n-1, and this "
+                       f"env's {obs_space!r} starts at {int(obs_space.start)}: wrap it so "
+                       f"they start at 0 (a gymnasium.ObservationWrapper subtracting "
+                       f"{int(obs_space.start)})")
     dtype = np.dtype(obs_space.dtype or np.float32)
     if dtype == np.float64:
         dtype = np.dtype(np.float32)

@@ -11,11 +11,14 @@ import dataclasses
 import functools
 import math
 import numbers
+import os
 import sys
 import types
 import typing
 from collections.abc import Mapping, Sequence
 from typing import Any
+
+import numpy as np
 
 from agents.errors import ConfigError
 from knowfn.runs.folder import SEED_MAX
@@ -133,7 +136,10 @@ def parse_assignments(assignments: Sequence[str], hints: Mapping[str, Any],
         raise ConfigError(f"overrides are a list of 'name=value' strings, got the string "
                           f"{assignments!r}; write [{assignments!r}]")
     changes: dict[str, Any] = {}
+    given: dict[str, str] = {}  # field -> the name it was set by (an alias counts as it)
     for text in assignments:
+        if not isinstance(text, str):
+            raise ConfigError(f"overrides are 'name=value' strings, got {text!r}")
         name, sep, raw = text.partition("=")
         name = name.strip()
         if not sep or not name:
@@ -141,7 +147,13 @@ def parse_assignments(assignments: Sequence[str], hints: Mapping[str, Any],
         for field_name, value in apply_aliases({name: raw.strip()}, where="--set ").items():
             if field_name not in hints:
                 raise ConfigError(unknown_fields_message([name], known))
-            changes[field_name] = parse_value(field_name, hints[field_name], value)
+            parsed = parse_value(field_name, hints[field_name], value)
+            if field_name in given and changes[field_name] != parsed:
+                raise ConfigError(f"--set {given[field_name]}=... and --set {name}=... both set "
+                                  f"{field_name}, to {changes[field_name]!r} and {parsed!r}; "
+                                  f"give it once")
+            given[field_name] = name
+            changes[field_name] = parsed
     return changes
 
 
@@ -169,6 +181,15 @@ def run_length_problems(c: Any) -> list[str]:
                f"that fits the run (--preset cpu scales to --steps)")
         out.append(f"learning_starts={c.learning_starts:,} is not shorter than the run "
                    f"(total_steps={t:,}): the agent makes no gradient update; {fix}")
+    ready = max(c.learning_starts, c.batch_size)  # (the replay must hold one minibatch)
+    first_update = -(-ready // c.train_freq) * c.train_freq
+    if c.learning_starts < t < first_update:
+        why = (f"batch_size={c.batch_size:,}: the replay holds one minibatch only at step "
+               f"{c.batch_size:,}" if c.batch_size >= t else
+               f"train_freq={c.train_freq:,}: an update comes every {c.train_freq:,} steps")
+        out.append(f"{why}, and the first update would come at step {first_update:,}, not "
+                   f"within the run (total_steps={t:,}): the agent makes no gradient update; "
+                   f"lower it, or more --steps")
     first = -(-c.learning_starts // c.target_update_interval) * c.target_update_interval
     if c.learning_starts < t <= first:
         out.append(f"target_update_interval={c.target_update_interval:,}: the first target "
@@ -239,9 +260,22 @@ def _check_types(c: Any) -> None:
                           f"({type(value).__name__}){fix}")
 
 
+def _plain_numbers(c: Any) -> None:
+    """NumPy scalars (``np.int64(3)``, ``np.float32(1e-3)``: what arrays and sweeps hand
+    out) become the Python numbers they hold, so that the checks and config.json take them."""
+    for f in dataclasses.fields(c):
+        value = getattr(c, f.name)
+        if isinstance(value, np.generic) and not isinstance(value, (np.str_, np.bytes_)):
+            object.__setattr__(c, f.name, value.item())
+        elif isinstance(value, (tuple, list)) and any(isinstance(v, np.generic) for v in value):
+            object.__setattr__(c, f.name, type(value)(
+                v.item() if isinstance(v, np.generic) else v for v in value))
+
+
 def check_fields(c: Any) -> None:
     """Raise a ConfigError naming the first field of ``c`` (a ``DQNConfig``; not imported:
     it imports this module) whose value is of the wrong type or out of range."""
+    _plain_numbers(c)
     _check_types(c)
     if isinstance(c.mlp_hidden, list):  # (a list from JSON or the caller: the field's tuple)
         object.__setattr__(c, "mlp_hidden", tuple(c.mlp_hidden))
@@ -252,6 +286,9 @@ def check_fields(c: Any) -> None:
             raise ConfigError(f"{name} must be > 0, got {getattr(c, name)!r}")
     if c.total_steps > 10**12:  # (knowfn train --steps's bound: a typo, not a run)
         raise ConfigError(f"total_steps must be at most 10**12, got {c.total_steps!r}")
+    if c.buffer_size > 10**15:  # (no machine holds it; past int64 numpy cannot index it)
+        raise ConfigError(f"buffer_size must be at most 10**15 transitions, got "
+                          f"{c.buffer_size!r}")
     if not (isinstance(c.seed, int) and 0 <= c.seed <= SEED_MAX):
         raise ConfigError(f"seed is an integer from 0 to {SEED_MAX} (2**32 - 1: what "
                           f"Gymnasium's and NumPy's seeding take), got {c.seed!r}")
@@ -279,13 +316,18 @@ def check_fields(c: Any) -> None:
         raise ConfigError(f"overlap_update must be 'auto', 'on' or 'off', got "
                           f"{c.overlap_update!r}")
     raw: Any = c.channels_last  # older run folders and --set write booleans
-    cl = {True: "on", False: "off", "true": "on", "false": "off"}.get(raw, raw)
+    known = {"true": "on", "false": "off", "True": "on", "False": "off", "auto": "auto",
+             "on": "on", "off": "off"}
+    cl = ({True: "on", False: "off"}[raw] if isinstance(raw, bool) else
+          known.get(raw) if isinstance(raw, str) else None)
+    if cl is None:  # (1 or 0.0 are no booleans: refused, not read as on/off)
+        raise ConfigError(f"channels_last must be 'auto', 'on' or 'off' (or True/False), got "
+                          f"{raw!r}")
     object.__setattr__(c, "channels_last", cl)
-    if cl not in ("auto", "on", "off"):
-        raise ConfigError(f"channels_last must be 'auto', 'on' or 'off', got {cl!r}")
-    if c.update_threads < 0:
-        raise ConfigError(f"update_threads must be >= 0 (0: leave torch's setting), got "
-                          f"{c.update_threads!r}")
+    if not 0 <= c.update_threads <= 1024:
+        raise ConfigError(f"update_threads must be from 0 (leave torch's setting) to 1024, "
+                          f"got {c.update_threads!r} (this machine has {os.cpu_count()} "
+                          f"CPUs)")
     if not (c.margin_loss >= 0.0 and c.margin >= 0.0):
         raise ConfigError(f"margin_loss and margin must be >= 0, got {c.margin_loss!r} "
                           f"and {c.margin!r}")

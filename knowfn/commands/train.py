@@ -216,6 +216,13 @@ def make_env(name: str, seed: int, kwargs: dict[str, Any], where: str) -> Any:
                           f"{keywords_refused(kwargs, exc)}") from None
 
 
+TUTOR_ONLY = frozenset({
+    "tau_schedule", "tau_start", "tau_end", "tau_decay_steps", "tau_decay_fraction", "advise",
+    "use_masks", "margin_loss", "margin", "imitation", "imitation_weights", "qfilter",
+    "pretrain_updates", "handover"})
+"""DQNConfig fields that only a tutored run reads (``n_step`` is the TD target's own)."""
+
+
 def build_config(args: argparse.Namespace, resumed: RunFolder | None) -> DQNConfig:
     """The run's DQNConfig: preset (or the resumed run's own config) < ``--config`` file (its
     section for ``--env`` where it is RL Zoo's layout; its notes printed as warnings) <
@@ -242,6 +249,10 @@ def build_config(args: argparse.Namespace, resumed: RunFolder | None) -> DQNConf
     named = changes.get("preset")  # a config file may name the preset it starts from
     preset = args.preset or (named if named in PRESETS else None)
     overrides = DQNConfig.parse_overrides(args.overrides)
+    idle = sorted(set(overrides) & TUTOR_ONLY) if getattr(args, "no_tutor", False) else []
+    if idle:  # (accepted, and without a tutor they change nothing: say so)
+        print(f"knowfn train: warning: --set {', '.join(idle)}: tutoring settings, with no "
+              f"effect on a run without a tutor (--no-tutor)", file=sys.stderr)
     for flag, field, given in (("--steps", "total_steps", args.steps),
                                ("--seed", "seed", args.seed)):
         if given is not None and field in overrides and overrides[field] != given:
@@ -409,9 +420,9 @@ def _run(args: argparse.Namespace) -> int:
     recent = (f"mean return of the last {len(last)}: {sum(last) / len(last):.1f}" if last
               else "no episode finished yet")
     updates = int(getattr(agent, "updates", 0))
-    none = (" — no gradient update: the warm-up (learning_starts) outlasted the run, so the "
-            "network is untrained and what scored was the tutor and the random actions"
-            if updates == 0 else "")
+    none = (" — no gradient update (the warm-up, learning_starts, or the first minibatch "
+            "and train_freq came after the end of the run), so the network is untrained and "
+            "what scored was the tutor and the random actions" if updates == 0 else "")
     print(f"trained {args.out}: {agent.step:,} steps, {len(returns)} episodes, {recent}, "
           f"{result.sps:.0f} steps/s, {updates:,} gradient updates{none}")
     if tutor is not None:
