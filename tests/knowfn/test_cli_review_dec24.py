@@ -54,7 +54,7 @@ def test_a_run_without_gradient_updates_says_so(here: Path,
     assert main(["train", "--env", "CartPole-v1", "--no-tutor", "--steps", "60",
                  "--out", str(here / "run"), "--no-progress"]) == 0
     captured = capsys.readouterr()
-    assert "0 gradient updates — no gradient update: the warm-up" in captured.out
+    assert "0 gradient updates — no gradient update (the warm-up, learning_starts" in captured.out
     assert "learning_starts=1,000 is not shorter than the run" in captured.err
 
 
