@@ -34,7 +34,6 @@ from knowfn.rules.runtime import (
     RUNTIME_ERRORS,
     feature_read,
     fold,
-    fold_problem,
     namespace,
     nan_guarded,
 )
@@ -272,9 +271,7 @@ class _Checker:
                 (k is not None and k == 0) or self.values.get(id(node.right)) == 0):
             # (a literal 0, or a constant that folds to it: obs[0] / (1 - 1))
             raise self.fail(node.right, "division by the constant zero")
-        a, b = self.values.get(id(node.left)), self.values.get(id(node.right))
-        folded = fold(op, a, b)
-        why = None if folded is not None or a is None or b is None else fold_problem(op, a, b)
+        folded, why = fold(op, self.values.get(id(node.left)), self.values.get(id(node.right)))
         if why is not None:
             text = ast.get_source_segment(self.source, node) or sense.short(node)
             raise self.fail(node, f"'{text}' is a constant that is not a finite number ({why}); "

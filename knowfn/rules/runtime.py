@@ -183,34 +183,25 @@ def namespace() -> dict[str, Any]:
 
 
 def fold(op: type[ast.operator], a: int | float | None,
-         b: int | float | None) -> int | float | None:
+         b: int | float | None) -> tuple[int | float | None, str | None]:
     """Constant-fold ``+ - * ** / // %`` on two numeric constants (literals, possibly
     negated, or folded already), with the runtime helpers' semantics (a huge integer becomes
-    a float); None where an operand is not constant or the value is undefined (the helper
-    then says so at run time). The checker records the operands' values as it emits them, so
-    folding a chain of n operators costs O(n), not O(n²)."""
+    a float): ``(value, None)``; ``(None, None)`` where an operand is not constant (the
+    helper computes it at run time); ``(None, why)`` where the constants give no finite number
+    (``1e308 * 10``, ``10.0 ** 400``, ``(-8) ** 0.5``): such a part is the same in every
+    state, inf, NaN or undefined everywhere, and the checker refuses it as it refuses the
+    literal ``1e999``. The checker records the operands' values as it emits them, so folding
+    a chain of n operators costs O(n), not O(n²)."""
     if a is None or b is None:
-        return None
-    try:
-        value = FOLD[op](a, b)
-    except RUNTIME_ERRORS:
-        return None
-    if type(value) not in (int, float) or (type(value) is float and not math.isfinite(value)):
-        return None
-    return value
-
-
-def fold_problem(op: type[ast.operator], a: int | float, b: int | float) -> str | None:
-    """Why two numeric constants fold to no finite number (``1e308 * 10``, ``10.0 ** 400``,
-    ``(-8) ** 0.5``), or None when they do. Such a part is the same in every state: the rule
-    would read inf or NaN, or be undefined, everywhere; the checker refuses it, as it refuses
-    the literal ``1e999``."""
+        return None, None
     try:
         value = FOLD[op](a, b)
     except OverflowError:
-        return "overflows"
+        return None, "overflows"
     except RUNTIME_ERRORS as exc:
-        return str(exc) or type(exc).__name__
+        return None, str(exc) or type(exc).__name__
     if type(value) is float and not math.isfinite(value):
-        return f"gives {value!r}"
-    return None
+        return None, f"gives {value!r}"
+    if type(value) not in (int, float):
+        return None, None  # (left to the helper at run time, as before)
+    return value, None
