@@ -13,6 +13,7 @@ import weakref
 from collections.abc import Callable, Sequence
 from typing import Any, cast
 
+import gymnasium.spaces as gs
 import numpy as np
 import torch
 import torch.nn.functional as F  # noqa: N812
@@ -315,8 +316,8 @@ def check_network(net: nn.Module, obs_shape: tuple[int, ...], dtype: np.dtype[An
     if not any(p.requires_grad for p in net.parameters()):
         raise EnvError(f"the Q-network ({type(net).__name__}) has no trainable parameters "
                        f"(none, or all frozen): DQN learns by training them")
-    try:
-        with torch.no_grad():  # (in eval mode: a check must not move BatchNorm's statistics)
+    try:  # in eval mode (a check must not move BatchNorm's statistics), with a gradient:
+        with torch.enable_grad():  # an update needs one, and a detached output has none
             out = infer(net, zero_batch(2, obs_shape, dtype), policy=True)
     except Exception as exc:
         raise EnvError(f"the Q-network cannot take a batch of observations of shape "
@@ -330,9 +331,7 @@ def check_network(net: nn.Module, obs_shape: tuple[int, ...], dtype: np.dtype[An
     if not out.is_floating_point():
         raise EnvError(f"the Q-network must return floating-point Q-values, it returned "
                        f"{out.dtype}")
-    with torch.enable_grad():  # (an update needs its gradient: a detached output has none;
-        graded = infer(net, zero_batch(2, obs_shape, dtype), policy=True)  # eval: no stats move)
-    if not graded.requires_grad:
+    if not out.requires_grad:
         raise EnvError("the Q-network's output carries no gradient (detached, or not computed "
                        "from its parameters), so no update could train it; return the "
                        "computation on the parameters (no .detach(), no torch.no_grad())")
@@ -359,8 +358,6 @@ def env_spaces(env: Any) -> tuple[int, tuple[int, ...], np.dtype[Any]]:
         raise EnvError(f"DQN takes one env, not a vector of {env.num_envs} "
                        f"({type(env).__name__}, e.g. gym.make_vec): pass gym.make(...) instead; "
                        f"its action space {env.single_action_space!r} is the one DQN needs")
-    import gymnasium.spaces as gs
-
     if space is None or not hasattr(space, "n") or isinstance(space, gs.MultiBinary):
         raise EnvError(f"DQN needs a discrete action space (gymnasium.spaces.Discrete), got "
                        f"{space!r}; discretise the actions or use another algorithm")
