@@ -48,6 +48,7 @@ from knowfn.runs import (  # re-exported: agents.run was where these lived
     RunError,
     check_writable_dir,
 )
+from knowfn.runs.resume import config_changes
 
 __all__ = [
     "CHECKPOINT_FILE", "CONFIG_FILE", "DISCARDED", "EVAL_FILE", "LOCK_FILE", "METRICS_FILE",
@@ -106,8 +107,8 @@ def read_config(folder: runs.RunFolder) -> DQNConfig:
             raise RunError(f"{p}: field {key!r} must be {name}, got "
                            f"{_short(value)}; the file was edited or damaged")
     recorded = (info.get("settings") or {}).get("config") or {}
-    edited = [(k, recorded[k], v) for k, v in data.items() if k in recorded
-              and k not in runs.RESUMABLE_FIELDS and recorded[k] != v]
+    _, refused = config_changes(recorded, data)  # (a field one of them lacks: newer code's)
+    edited = [(k, a, b) for k, a, b in refused if k in recorded and k in data]
     if edited:  # (both are written together; one was edited since)
         said = "; ".join(f"{k}: {a!r} in {RUN_FILE}, {b!r} here" for k, a, b in edited[:4])
         raise RunError(f"{p} disagrees with the run's {RUN_FILE} ({said}): one of them was "

@@ -332,11 +332,12 @@ class RunFolder:
             if p.exists():
                 raise RunError(f"{p}: not a file (a folder?); it holds the run's record: "
                                f"restore it, or train the run anew with --force")
-            if name == METRICS_FILE and self.file(RUN_FILE).is_file() and \
-                    (self.info().get("steps_done") or 0) > 0:  # (written before checkpoints)
-                raise RunError(f"{p} is missing, but {RUN_FILE} records "
-                               f"{self.info()['steps_done']:,} steps done: the run's record "
-                               f"was deleted or moved; restore it, or train anew with --force")
+            done = (self.info().get("steps_done") or 0) if name == METRICS_FILE and \
+                self.file(RUN_FILE).is_file() else 0
+            if done > 0:  # (metrics are written before the checkpoint that counts them)
+                raise RunError(f"{p} is missing, but {RUN_FILE} records {done:,} steps done: "
+                               f"the run's record was deleted or moved; restore it, or train "
+                               f"anew with --force")
             return []
         try:
             text = p.read_text(encoding="utf-8")

@@ -5,7 +5,7 @@ learning algorithm computes *in exact arithmetic* — every hyperparameter, the 
 order of work. Two settings name the same run when they describe the same experiment; a
 resume continues the experiment, so it is refused only when an identity field changed.
 
-Fields that may change on resume (:data:`RESUMABLE_FIELDS`) are of two kinds:
+Fields that may change on resume (:data:`RESUMABLE_FIELDS`) are of three kinds:
 
 * **bookkeeping** (:data:`BOOKKEEPING_FIELDS`): what is recorded, not what is learned —
   ``total_steps`` (a run may grow), ``log_interval`` (how often a ``train`` record is
