@@ -22,8 +22,8 @@ import numpy as np
 PASS_THROUGH = (KeyboardInterrupt, GeneratorExit)
 #: Values that cannot be changed in place: handed to functions as they are.
 IMMUTABLE = frozenset({int, float, bool, str, bytes, complex, type(None), np.float64,
-                        np.float32, np.float16, np.int64, np.int32, np.int16, np.int8,
-                        np.uint64, np.uint32, np.uint16, np.uint8, np.bool_})
+                       np.float32, np.float16, np.int64, np.int32, np.int16, np.int8,
+                       np.uint64, np.uint32, np.uint16, np.uint8, np.bool_})
 _READONLY_DEPTH = 4
 
 

@@ -427,17 +427,15 @@ class Tutor:
     # -- checkpointing and pickling ------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
         """JSON-compatible values plus one int16 array (the votes not yet folded)."""
-        version, internal, gauss = self._rng.getstate()
         state = {"version": STATE_VERSION, "functions": [f.name for f in self._functions],
                  "tracker": self._tracker.state_dict(), "votes": self._log.state_dict(),
-                 "rng": [version, list(internal), gauss], "no_advice": self._no_advice,
+                 "rng": _rng_state(self._rng), "no_advice": self._no_advice,
                  "all_forbidden": self._all_forbidden, "dropped_q": self._dropped_q,
                  "overruled": list(self._overruled),
                  "forbade": {n: list(c) for n, c in self._forbade.items()}}
         if self._condition_errors:  # optional: a state without it loads as "none raised"
             state["condition_errors"] = {n: list(v) for n, v in self._condition_errors.items()}
-        ev, ev_internal, ev_gauss = self._eval_rng.getstate()  # (evaluation queries' ties)
-        state["eval_rng"] = [ev, list(ev_internal), ev_gauss]
+        state["eval_rng"] = _rng_state(self._eval_rng)  # (evaluation queries' ties)
         return state
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
@@ -448,11 +446,9 @@ class Tutor:
                              f"{STATE_VERSION}, functions {names}); resume with the same rules")
         self._tracker.load_state_dict(state["tracker"])
         self._log.load_state_dict(state["votes"])
-        v, internal, gauss = state["rng"]
-        self._rng.setstate((int(v), tuple(int(x) for x in internal), gauss))
+        _set_rng_state(self._rng, state["rng"])
         if "eval_rng" in state:  # (a state saved before it was kept: the stream goes on)
-            v, internal, gauss = state["eval_rng"]
-            self._eval_rng.setstate((int(v), tuple(int(x) for x in internal), gauss))
+            _set_rng_state(self._eval_rng, state["eval_rng"])
         self._no_advice = int(state["no_advice"])
         self._all_forbidden = int(state["all_forbidden"])
         self._dropped_q = int(state["dropped_q"])
@@ -516,6 +512,18 @@ def _q_array_list(q: np.ndarray, n: int) -> list[float]:
                          f" got shape {q.shape}{hint}")
     values: list[float] = q.tolist()
     return values
+
+
+def _rng_state(rng: random.Random) -> list[Any]:
+    """``rng``'s state as JSON values (version, the Mersenne Twister's words, gauss)."""
+    version, internal, gauss = rng.getstate()
+    return [version, list(internal), gauss]
+
+
+def _set_rng_state(rng: random.Random, state: Sequence[Any]) -> None:
+    """Restore what :func:`_rng_state` saved."""
+    version, internal, gauss = state
+    rng.setstate((int(version), tuple(int(x) for x in internal), gauss))
 
 
 def _q_list(q_values: Any) -> list[float]:

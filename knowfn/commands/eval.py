@@ -175,7 +175,7 @@ def run(args: argparse.Namespace) -> int:
                else "")
     sticky = f", sticky actions {args.sticky:g}" if args.sticky is not None else ""
     who = "the tutor alone (" if args.tutor_alone else "learned policy alone (tau = 0, "
-    print(_args.escape_controls(f"{args.run_dir}: {who}epsilon = {eps + 0.0:g}, "
+    print(_args.escape_controls(f"{args.run_dir}: {who}epsilon = {eps + 0.0:g}, "  # (-0 → 0)
                                 f"{masks}{trained}{sticky})"))
     print("returns: " + " ".join(f"{r:g}" for r in returns))
     from knowfn.stats import t_quantile
