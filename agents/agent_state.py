@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Mapping
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import torch
@@ -27,6 +27,9 @@ from agents.replay import ReplayBuffer
 from agents.schedules import AgentState, Schedule
 from agents.updaters import Updater
 from knowfn.protocol import StatefulTutor, TutorProtocol
+
+if TYPE_CHECKING:
+    from agents.tutoring import Tutoring
 
 STATE_FORMAT = 1
 
@@ -50,6 +53,7 @@ class Agent(Protocol):
     updates: int
     last_tau: float
     last_epsilon: float
+    tutoring: Tutoring | None
 
     @property
     def tutor(self) -> TutorProtocol | None: ...
@@ -141,6 +145,8 @@ def load_state_dict(agent: Agent, state: Mapping[str, Any], *, weights_only: boo
     tutor = agent.tutor
     if state.get("tutor") is not None and isinstance(tutor, StatefulTutor):
         tutor.load_state_dict(state["tutor"])
+    if agent.tutoring is not None:  # (the tutor's state may predate the handover: mark anew)
+        agent.tutoring.handed_over = False
     agent.abandon_episode()
 
 

@@ -37,3 +37,7 @@ class Batch:
     discounts: torch.Tensor | None = None
     """(B,) float32: the factor of the bootstrapped value, ``gamma ** K`` for an n-step return
     over K transitions (None: one-step returns, the factor is ``gamma``)."""
+    mask: torch.Tensor | None = None
+    """(B, n_actions) bool: actions allowed in ``obs`` (None: all allowed) — the previous
+    transition's ``next_mask``; all allowed in an episode's first state, whose mask is not
+    stored (:mod:`agents.imitation`'s Q-filter compares with the allowed actions only)."""

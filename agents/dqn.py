@@ -325,6 +325,8 @@ class DQN(model.Model):
         window, ep, handover, read_q = self.metrics, self.episode, self.handover, self.read_q
         settings = LoopSettings(self.speed.loop_threads, cfg.flush_denormal)
         pretrain_at = max(cfg.learning_starts, cfg.batch_size)
+        # (no regular update before the pre-training, should the warm-up be under a minibatch)
+        updates_from = pretrain_at if cfg.pretrain_updates > 0 and tut is not None else 0
         try:
             while self.step < end:
                 obs, t = ep.obs, self.step
@@ -359,6 +361,10 @@ class DQN(model.Model):
                                                      self.step))
                     if ep.length == 0:
                         handover.begin(tau, self.history.episode_lengths)
+                        if advice is None and tau > 0.0:  # (while_tau: asked at tau 0)
+                            advice = tut.late_start()
+                            st.mask = advice.mask if advice is not None else None
+                            st.tutor_action = advice.action if advice is not None else None
                     mask = advice.mask if (advice is not None and masks_on) else None
                 else:
                     advice, mask = None, None
@@ -419,7 +425,8 @@ class DQN(model.Model):
                         tut.resolve(read_q(next_obs, act, t), next_advice)
 
                 # 6. learn (overlapped: finished when the next one starts); the target copy
-                if learning and t % cfg.train_freq == 0 and len(self.replay) >= cfg.batch_size:
+                if learning and t % cfg.train_freq == 0 and len(self.replay) >= cfg.batch_size \
+                        and t >= updates_from:
                     updater.submit(t, self.replay.sample(cfg.batch_size, self.replay_rng),
                                    margin_coefficient(margin, self.tau_schedule, st)
                                    if margin > 0.0 else 0.0)

@@ -29,17 +29,23 @@ is above 0, every gradient update adds to the TD loss
   - ``"uniform"``: 1 for every label; the evidence then acts through the Q-filter alone;
 * ``f_i`` = the Q-filter (after Nair et al. 2018), 1 unless the agent's own Q-values already
   prefer another action by more than ``δ`` = ``DQNConfig.qfilter``:
-  :math:`f_i = [\max_a Q(s_i, a) - Q(s_i, a_{E,i}) \le \delta]`, computed without gradient.
-  Where TD learning has found an action clearly better than the tutor's, imitation steps
-  aside there instead of fighting it; ``qfilter = None`` keeps imitating everywhere.
+  :math:`f_i = [\max_{a \in A(s_i)} Q(s_i, a) - Q(s_i, a_{E,i}) \le \delta]` over the
+  actions :math:`A(s_i)` the tutor's constrains allow in :math:`s_i` (``Batch.mask``; all of
+  them in an episode's first state), computed without gradient. Where TD learning has found
+  an action clearly better than the tutor's, imitation steps aside there instead of fighting
+  it; ``qfilter = None`` keeps imitating everywhere. The filter asks what the agent would
+  *do*: a forbidden action is never taken, so TD never corrects its Q, and counting it would
+  switch imitation off for good on exactly the states a constrain guards.
 
 The sum is divided by the whole minibatch size ``B``, so unlabelled transitions dilute the
-term. Q-values of forbidden actions take part in the max (a state's own mask is not stored);
-the labelled action is always allowed, and pushing a forbidden action's Q down is harmless.
+term. The hinge's max runs over every action, forbidden ones included: the labelled action is
+always allowed, and pushing a forbidden action's Q below it keeps the policy sane when it is
+played without the masks (``knowfn eval --no-masks``).
 """
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, NamedTuple
 
 import torch
@@ -82,7 +88,8 @@ def imitation_term(q: torch.Tensor, batch: Batch, coef: float, margin: float,
     off = 0
     if qfilter is not None:
         with torch.no_grad():
-            aside = (q.max(1).values - q_e) > qfilter
+            allowed = q if batch.mask is None else q.masked_fill(~batch.mask, -math.inf)
+            aside = (allowed.max(1).values - q_e) > qfilter
             aside &= labelled
         off = int(aside.sum())
         w = torch.where(aside, 0.0, w)

@@ -22,8 +22,9 @@ TD loss of the minibatch,
   agent keeps contradicting, towards 2 for rules it keeps confirming. It is the weight the
   tutor had *then* (a transition's weight is not revised later).
 
-The max runs over all actions (a state's own mask is not stored; the tutor's action is always
-allowed, and pushing a forbidden action's Q down is harmless since it is never taken). The
+The max runs over all actions, forbidden ones included (the tutor's action is always allowed,
+and pushing a forbidden action's Q down keeps the policy sane when it is played without the
+masks; there is no filter here that a forbidden action's Q could switch off). The
 term is 0 for a transition whose tutor action already beats every other action by ``m``; else
 its gradient raises ``Q(s, a_E)`` and lowers the offending competitor.
 """

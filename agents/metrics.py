@@ -55,16 +55,16 @@ class Metrics:
     """Sums since the last :meth:`pop`: loss and Q of the updates finished, the imitation
     term's part of the loss (:mod:`agents.imitation`), tutor actions and env steps taken."""
 
-    __slots__ = ("aside", "imitation", "labelled", "loss", "n", "n_imit", "q", "steps",
+    __slots__ = ("aside_w", "imitation", "labelled", "loss", "n", "n_imit", "q", "steps",
                  "tutor")
-    _FLOATS = ("loss", "q", "imitation", "labelled", "aside")
+    _FLOATS = ("loss", "q", "imitation", "labelled", "aside_w")
     _INTS = ("n", "n_imit", "tutor", "steps")
 
     def __init__(self) -> None:
         self.clear()
 
     def clear(self) -> None:
-        self.loss, self.q, self.imitation, self.labelled, self.aside = 0.0, 0.0, 0.0, 0.0, 0.0
+        self.loss, self.q, self.imitation, self.labelled, self.aside_w = 0.0, 0.0, 0.0, 0.0, 0.0
         self.n, self.n_imit, self.tutor, self.steps = 0, 0, 0, 0
 
     def add_update(self, stats: Any) -> None:
@@ -75,7 +75,7 @@ class Metrics:
         if stats.labelled > 0.0:
             self.imitation += stats.imitation
             self.labelled += stats.labelled
-            self.aside += stats.stepped_aside
+            self.aside_w += stats.stepped_aside * stats.labelled
             self.n_imit += 1
 
     def pop(self, *, step: int, episodes: int, epsilon: float, tau: float, updates: int,
@@ -97,8 +97,9 @@ class Metrics:
         if self.n_imit:
             out["imitation"] = self.imitation / self.n
             out["imitation_share"] = self.imitation / self.loss if self.loss > 0 else 0.0
-            out["labelled"] = self.labelled / self.n_imit
-            out["stepped_aside"] = self.aside / self.n_imit
+            # (over every update: a minibatch without labels counts as 0 labelled)
+            out["labelled"] = self.labelled / self.n
+            out["stepped_aside"] = self.aside_w / self.labelled
         self.clear()
         return out
 
@@ -117,6 +118,9 @@ class Metrics:
             for k in self._INTS:
                 if k in saved:
                     setattr(self, k, int(saved[k]))
+            if "aside" in saved and "aside_w" not in saved and self.n_imit:  # (before 2026-12-25:
+                # an unweighted sum of the shares) the same mean, weighted by the labels
+                self.aside_w = float(saved["aside"]) * self.labelled / self.n_imit
 
 
 def play(policy: Callable[[Any, Any], int], env: Any, episodes: int, *, seed: int,

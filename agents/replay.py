@@ -5,6 +5,8 @@ says so), ``done`` (terminal for the TD target: a real termination or a lost lif
 time-limit truncation), the NEXT state's constrain mask, which the TD target's max needs, and
 the tutor's label for the state: the action it advised there and the weight of the rules behind
 it (every visited state, whether or not its advice was followed: :mod:`agents.imitation`).
+A sampled state's own mask is its predecessor's ``next_mask`` (all allowed in an episode's
+first state).
 With ``n_step > 1`` a sample carries n-step returns (:mod:`agents.nstep`).
 
 :class:`FrameReplay` keeps each 2-D frame of a ``(k, H, W)`` uint8 stack once: an episode's
@@ -161,6 +163,7 @@ class _Common(ReplayBuffer):
             "labels": np.empty(batch_size, np.int64),
             "label_weight": np.empty(batch_size, np.float32),
             "discounts": np.empty(batch_size, np.float32),
+            "mask": np.empty((batch_size, self.n_actions), np.bool_),
         }
         return out, {k: torch.from_numpy(v) for k, v in out.items()}
 
@@ -193,14 +196,25 @@ class _Common(ReplayBuffer):
             self.dones.take(slots, out=o["dones"])
         if self.store_masks:
             self.next_mask.take(next_slots, axis=0, out=o["next_mask"])
+            self._state_masks(ids, slots)
         return slots, next_slots
+
+    def _state_masks(self, ids: npt.NDArray[np.int64], slots: npt.NDArray[np.int64]) -> None:
+        """The masks of the sampled states: the previous transition's ``next_mask`` (its next
+        state is this one), all allowed where there is none — an episode's first state, or
+        the oldest one kept."""
+        out = self._out["mask"]
+        self.next_mask.take((ids - 1) % self.capacity, axis=0, out=out)
+        own = ~self.first[slots] & (ids > self.oldest)
+        out[~own] = True
 
     def _batch(self) -> Batch:
         t = self._tensors
         return Batch(t["obs"], t["actions"], t["rewards"], t["next_obs"], t["dones"],
                      t["next_mask"] if self.store_masks else None, t["from_tutor"],
                      t["tutor_weight"], t["labels"], t["label_weight"],
-                     t["discounts"] if self.n_step > 1 else None)
+                     t["discounts"] if self.n_step > 1 else None,
+                     t["mask"] if self.store_masks else None)
 
     def _common_state(self, n_filled: int) -> dict[str, Any]:
         state: dict[str, Any] = {
@@ -237,6 +251,15 @@ class _Common(ReplayBuffer):
         if self.store_masks and "next_mask" in state:
             self.next_mask[:n] = state["next_mask"]
         return n
+
+    def _rebuild_first(self, continues: Any) -> None:
+        """Episode starts for a checkpoint saved without them (before n-step returns, which
+        must not run across them): a transition starts an episode unless ``continues(ids)``
+        says its state is its predecessor's next state; the oldest kept starts one."""
+        ids = np.arange(self.oldest + 1, self.count, dtype=np.int64)
+        self.first[self.oldest % self.capacity] = True
+        for chunk in np.array_split(ids, max(1, len(ids) // 65_536)):
+            self.first[chunk % self.capacity] = ~continues(chunk)
 
 
 class VectorReplay(_Common):
@@ -278,6 +301,13 @@ class VectorReplay(_Common):
         n = self._load_common(state)
         self.obs[:n] = state["obs"]
         self.next_obs[:n] = state["next_obs"]
+        if "first" not in state and n:
+            self._rebuild_first(self._continues)
+
+    def _continues(self, ids: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_]:
+        a = self.obs[ids % self.capacity].reshape(len(ids), -1)
+        b = self.next_obs[(ids - 1) % self.capacity].reshape(len(ids), -1)
+        return np.asarray((a == b).all(axis=1))
 
 
 class FrameReplay(_Common):
@@ -366,6 +396,9 @@ class FrameReplay(_Common):
         f = len(state["frames"])
         self.frames[:f] = state["frames"]
         self.end[:n] = state["end"]
+        if "first" not in state and n:  # (an episode's first stack writes k frames, not 1)
+            self._rebuild_first(lambda ids: self.end[ids % self.capacity]
+                                == self.end[(ids - 1) % self.capacity] + 1)
 
 
 def make_replay(obs_space: Any, n_actions: int, capacity: int, store_masks: bool

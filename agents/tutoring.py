@@ -58,8 +58,8 @@ class Tutoring:
     state of one agent. ``always``: advise every step (``DQNConfig.advise == "always"``), else
     only while tau > 0. ``state`` (the agent's) is read for the empty-mask warning only."""
 
-    __slots__ = ("_tutor", "advice", "always", "budget", "empty_masks", "gamma", "handed_over",
-                 "masks_on", "n_actions", "pending", "state")
+    __slots__ = ("_first", "_tutor", "advice", "always", "budget", "empty_masks", "gamma",
+                 "handed_over", "masks_on", "n_actions", "pending", "state")
 
     def __init__(self, tutor: TutorProtocol, state: AgentState, *, masks_on: bool,
                  gamma: float, always: bool) -> None:
@@ -78,6 +78,8 @@ class Tutoring:
         """Whether the tutor was told that the agent acts alone (:meth:`handover`)."""
         self.budget: Callable[[], float] | None = None
         """The tutoring budget now (the agent's tau schedule's ``budget``); None: tau's."""
+        self._first: tuple[Any, Mapping[str, Any]] | None = None
+        """An episode's first state and info, not yet advised on (:meth:`late_start`)."""
 
     @property
     def tutor(self) -> TutorProtocol:
@@ -106,12 +108,23 @@ class Tutoring:
         """A new episode: nothing pending; advice for its first state when advising."""
         self.pending = None
         self.handover(tau)
-        self.advice = self.advise(obs, info) if (self.always or tau > 0.0) else None
+        advising = self.always or tau > 0.0
+        self.advice = self.advise(obs, info) if advising else None
+        self._first = None if advising else (obs, info)
+
+    def late_start(self) -> Advice | None:
+        """The first state's advice, asked now: ``advise="while_tau"`` skips it when the
+        episode starts at the last episode's tau of 0, and an adaptive tau (the performance
+        gate) may hand the new episode back to the tutor once its own tau is known."""
+        first, self._first = self._first, None
+        if first is not None:
+            self.advice = self.advise(*first)
+        return self.advice
 
     def clear(self) -> None:
         """Forget the episode in progress (its end, an evaluation on the training env, a
         checkpoint load)."""
-        self.advice = self.pending = None
+        self.advice = self.pending = self._first = None
 
     # ------------------------------------------------------------------------- advice
     def advise(self, obs: Any, info: Mapping[str, Any], *, record: bool = True) -> Advice:

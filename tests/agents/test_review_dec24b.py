@@ -98,7 +98,13 @@ def test_pre_training_runs_when_the_warm_up_is_shorter_than_a_minibatch() -> Non
         agent.learn()
         plain = DQN(env, _cfg(learning_starts=starts), tutor=FakeTutor(good_cartpole))
         plain.learn()
-        assert agent.updates == plain.updates + 50   # (it was: no pre-training at all)
+        # (it was: no pre-training at all) less the plain agent's update at step 15, where
+        # its replay reaches a minibatch: the pre-trained one makes none before step 16's
+        # pre-training (tests/agents/test_transfer_review_dec25.py)
+        before = sum(1 for t in range(starts, 16) if t % plain.config.train_freq == 0
+                     and t + 1 >= plain.config.batch_size)
+        assert before == 1
+        assert agent.updates == plain.updates + 50 - before
 
 
 def test_presets_honour_a_decay_fraction_given_without_steps() -> None:
