@@ -59,27 +59,53 @@ def run(args: argparse.Namespace) -> int:
     except Exception as exc:  # noqa: BLE001 - a damaged report is the user's to fix, not a bug
         raise KnowfnError(f"{path}: damaged ({type(exc).__name__}: {exc})") from None
     report, note = load_effects(report, args.run_dir)
+    done, unfinished = _progress(folder)
+    if unfinished:  # (stderr: the json/csv formats stay parseable)
+        print(_args.escape_controls(f"knowfn report: note: {args.run_dir} {unfinished}"),
+              file=sys.stderr)
     if args.format == "table":
         text = report.to_table(features=args.features) + "\n"
     else:
         text = report.format(args.format)
     if args.format in ("table", "markdown"):
         text = text.rstrip("\n") + "\n" + ("\n" + note + "\n" if note else "") + \
-            _transfer_lines(folder)
+            _transfer_lines(folder, done)
     elif note:
         print(_args.escape_controls(note), file=sys.stderr)
     sys.stdout.write(_args.escape_controls(text))  # rule names may hold ANSI escapes
     return 0
 
 
-def _transfer_lines(folder: RunFolder) -> str:
-    """The knowledge-transfer summary (:mod:`knowfn.runs.transfer`); a line saying why it is
-    missing where the folder's config or metrics cannot be read (the accuracy report above
-    stands without it)."""
+def _progress(folder: RunFolder) -> tuple[int | None, str | None]:
+    """The steps the report covers (run.json's ``steps_done``, the last checkpoint's; None
+    where it cannot be read) and, for a run not finished, what to say about it."""
+    from knowfn.errors import KnowfnError
+
+    try:
+        info = folder.info()
+    except KnowfnError:
+        return None, None  # (the report stands without it)
+    done, status = info.get("steps_done"), info.get("status")
+    if status == "finished" or not isinstance(done, int):
+        return done if isinstance(done, int) else None, None
+    total = info.get("total_steps")
+    of = f" of {total:,}" if isinstance(total, int) else ""
+    return done, (f"is {status or 'unfinished'}: this report is of its last checkpoint, "
+                  f"step {done:,}{of} (rerun its `knowfn train` command to resume it)")
+
+
+def _transfer_lines(folder: RunFolder, done: int | None = None) -> str:
+    """The knowledge-transfer summary (:mod:`knowfn.runs.transfer`) over the log records up
+    to step ``done`` (those of an interrupted run past its checkpoint are rewritten when it
+    resumes); a line saying why it is missing where the folder's config or metrics cannot
+    be read (the accuracy report above stands without it)."""
     from knowfn.runs.transfer import summary
 
     try:
-        lines = summary(folder.config_data(), folder.metrics("train"))
+        records = folder.metrics("train")
+        if done is not None:
+            records = [r for r in records if float(r.get("step", 0)) <= done]
+        lines = summary(folder.config_data(), records)
     except Exception as exc:  # noqa: BLE001 - say what is wrong, keep the report
         lines = [f"knowledge transfer: not shown, {type(exc).__name__}: {exc}"]
     return "\n" + "\n".join(lines) + "\n" if lines else ""

@@ -140,7 +140,16 @@ def _check_publish(where: Path) -> None:
 def run(args: argparse.Namespace) -> int:
     from knowfn.errors import KnowfnError
     from knowfn.rules import RuleError
-    from knowfn.sweep import backend_named, conflict, finished, plan, publish, run_sweep
+    from knowfn.sweep import (
+        LOCK_FILE,
+        backend_named,
+        busy,
+        conflict,
+        finished,
+        plan,
+        publish,
+        run_sweep,
+    )
 
     try:
         sweep = validate(args.spec)
@@ -155,9 +164,16 @@ def run(args: argparse.Namespace) -> int:
         where = "--out" if args.out else f"{args.spec}: out:"
         raise KnowfnError(f"{where} {out} is a file, not a folder; the sweep writes its run "
                           f"folders and results into a folder: name a new or existing one")
-    if args.publish and not args.dry_run:  # (checked now, not after hours of runs)
+    if args.publish:  # (checked now, not after hours of runs; the dry run says it too)
         _check_publish(Path(args.publish))
+    backend = backend_named(args.backend, address=args.address, jobs=args.jobs,
+                            max_retries=args.retries)  # (its options refused as the run would)
     if args.dry_run:
+        if busy(out):
+            print(f"knowfn sweep: {out} is in use by another knowfn sweep (it holds "
+                  f"{out / LOCK_FILE}); the real run would be refused until it finishes",
+                  file=sys.stderr)
+            return 1
         clashes = 0
         for job in plan(sweep, out):
             clash = conflict(job)
@@ -174,8 +190,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"knowfn sweep: nothing was run ({len(found)} of the runs conflict with what "
               f"{out} holds)", file=sys.stderr)
         return 1
-    backend = backend_named(args.backend, address=args.address, jobs=args.jobs,
-                            max_retries=args.retries)
     result = run_sweep(sweep, out, backend, meta={
         "command": "knowfn sweep " + " ".join(sys.argv[2:] or [args.spec])})
     if result["failed"]:

@@ -71,10 +71,11 @@ from knowfn.sweep.spec import (
 )
 
 __all__ = [
-    "CI_LEVELS", "EVALS_FILE", "FORMAT_KEY", "RAY_HINT", "Backend", "Evaluation", "Job",
+    "CI_LEVELS", "EVALS_FILE", "FORMAT_KEY", "LOCK_FILE", "RAY_HINT", "Backend", "Evaluation",
+    "Job",
     "JobError", "LocalBackend", "Progress", "RayBackend", "ResultsError", "RunResult", "Sweep",
     "SweepBusy", "SweepResult", "SweepSpec", "Variant", "aggregate", "backend_named", "band",
-    "collect", "conflict", "cores", "curve", "eval_names", "finished", "is_sweep_file",
+    "busy", "collect", "conflict", "cores", "curve", "eval_names", "finished", "is_sweep_file",
     "load_sweep", "machine", "mean_ci", "override_problems", "plan", "plot_curves", "publish",
     "run_job", "run_sweep", "summarise", "sweep_runs", "t_quantile", "update_processes",
     "write_results",
@@ -87,6 +88,23 @@ class SweepResult(dict[str, Any]):
 
 
 LOCK_FILE = "sweep.lock"
+
+
+def busy(out: Path) -> bool:
+    """Whether another sweep holds ``out``'s lock now (what :func:`run_sweep` would refuse;
+    a folder without a lock file is free, and none is made here)."""
+    path = Path(out) / LOCK_FILE
+    if not path.is_file():
+        return False
+    lock = filelock.FileLock(str(path))
+    try:
+        lock.acquire(timeout=0)
+    except filelock.Timeout:
+        return True
+    except OSError:
+        return False  # (the real run says why it cannot write there)
+    lock.release()
+    return False
 
 
 class SweepBusy(KnowfnError):
@@ -131,12 +149,14 @@ def _run_locked(sweep: Sweep, out: Path, backend: Backend, progress: Progress | 
     failed = [k for k, o in outcomes.items() if not o.get("ok")]
     result = SweepResult(jobs=jobs, outcomes=outcomes, failed=failed, results=None, wall_s=wall)
     if not failed:
-        trained = [o for o in outcomes.values() if not o.get("skipped")]
+        worked = [o for o in outcomes.values() if not o.get("skipped")]
+        trained = [o for o in worked if o.get("train_s", 0.0) > 0.0]  # (else: evaluated only)
         info = {"spec": str(sweep.file), "wall_s": wall, "cores": cores(), **machine(),
                 "backend": type(backend).__name__.removesuffix("Backend").lower(),
-                "runs_trained": len(trained), "runs_reused": len(outcomes) - len(trained),
-                "seconds_per_run": (sum(o["train_s"] + o["eval_s"] for o in trained)
-                                    / len(trained)) if trained else 0.0,
+                "runs_trained": len(trained), "runs_evaluated": len(worked) - len(trained),
+                "runs_reused": len(outcomes) - len(worked),
+                "seconds_per_run": (sum(o["train_s"] + o["eval_s"] for o in worked)
+                                    / len(worked)) if worked else 0.0,
                 "command": f"knowfn sweep {sweep.file.name}", **(meta or {})}
         result["results"] = write_results(sweep, jobs, out, info)
     return result

@@ -224,19 +224,47 @@ def conflict(job: Job) -> str | None:
         return (f"{job.key}: {job.folder} holds a run trained on other rules than the sweep "
                 f"file's now (the rule file was edited since: its content hashes otherwise); "
                 f"use another out: folder (or --out), or delete the run to train it again")
+    if done > job.steps:  # (finished or interrupted: knowfn train refuses fewer steps)
+        what = f"a finished run of {done:,} steps" if _status(job) == "finished" else \
+            f"a run interrupted at step {done:,}"
+        return (f"{job.key}: {job.folder} holds {what}, and the sweep asks for "
+                f"{job.steps:,}; its numbers would mix the two lengths. Use another out: "
+                f"folder (or --out), or delete the run to train it again")
     if done == 0 or _status(job) != "finished":
         return None
-    if done > job.steps:
-        return (f"{job.key}: {job.folder} holds a finished run of {done:,} steps, and the "
-                f"sweep asks for {job.steps:,}; its numbers would mix the two lengths. Use "
-                f"another out: folder (or --out), or delete the run to train it again")
     recorded, mine = _recorded_identity(job), identity(job)
-    if recorded is not None and recorded != mine:
-        diff = sorted(k for k in {*recorded, *mine} if recorded.get(k) != mine.get(k))
+    if recorded is not None and not same_identity(recorded, mine):
         return (f"{job.key}: {job.folder} holds a finished run made with other settings "
-                f"({', '.join(diff)} differ from the sweep file's); use another out: folder "
-                f"(or --out), or delete the run to train it again")
+                f"({'; '.join(identity_differences(recorded, mine))}); use another out: "
+                f"folder (or --out), or delete the run to train it again")
     return None
+
+
+def same_identity(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """Whether two identities are the same experiment: ``NAME=VALUE`` values compared as
+    ``knowfn train`` reads them (``200``, ``200.0`` and ``2.0e2`` are one number)."""
+    return not identity_differences(a, b)
+
+
+def identity_differences(recorded: dict[str, Any], mine: dict[str, Any]) -> list[str]:
+    """What differs, one phrase per option or ``NAME=VALUE`` key (``--set gamma: 0.9 there,
+    0.99 now``)."""
+    out: list[str] = []
+    for key in sorted({*recorded, *mine}):
+        old, new = recorded.get(key), mine.get(key)
+        if key in _MANY and isinstance(old or {}, dict) and isinstance(new or {}, dict):
+            old, new = old or {}, new or {}
+            out += [f"{key} {name}: {_shown(old.get(name))} there, {_shown(new.get(name))} now"
+                    for name in sorted({*old, *new})
+                    if name not in old or name not in new
+                    or kv_value(str(old[name])) != kv_value(str(new[name]))]
+        elif old != new:
+            out.append(f"{key}: {_shown(old)} there, {_shown(new)} now")
+    return out
+
+
+def _shown(value: Any) -> str:
+    return "not given" if value is None else str(value)
 
 
 def needs_training(job: Job) -> bool:
@@ -252,7 +280,7 @@ def needs_training(job: Job) -> bool:
     recorded = _recorded_identity(job)
     if recorded is None:
         return _status(job) != "finished"
-    return recorded != identity(job)
+    return not same_identity(recorded, identity(job))
 
 
 def _status(job: Job) -> str | None:

@@ -212,7 +212,8 @@ def markdown(summary: dict[str, Any], meta: dict[str, Any], *, title: str, steps
         lines += [f"Wall time: {meta['wall_s']:.0f} s on {meta['cores']} cores "
                   f"({meta['backend']} backend; {meta.get('cpu', 'CPU unknown')}; load "
                   f"{meta.get('load', '?')}; {meta.get('date', '')}); "
-                  f"{meta['runs_trained']} runs trained now, {meta['runs_reused']} reused.",
+                  f"{meta['runs_trained']} runs trained now, "
+                  f"{_evaluated(meta.get('runs_evaluated', 0))}{meta['runs_reused']} reused.",
                   ""]
     for src in meta.get("sources") or []:
         lines.append(f"- from {src}")
@@ -396,3 +397,8 @@ def publish(out: Path, where: Path) -> list[Path]:
         target.write_bytes((out / name).read_bytes())
         copied.append(target)
     return copied
+
+
+def _evaluated(n: int) -> str:
+    """``N evaluated again, `` (runs whose training was done: only their evaluations ran)."""
+    return f"{n} evaluated again (trained before), " if n else ""

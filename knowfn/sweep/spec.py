@@ -39,6 +39,7 @@ Format (``knowfn-sweep: 1``)::
 
 from __future__ import annotations
 
+import copy
 import json
 import re
 from dataclasses import dataclass
@@ -58,6 +59,7 @@ from pydantic import (
 from knowfn.rules.loader import DataPath, Document, read_document, short_repr
 from knowfn.rules.problems import Problem, RuleError
 from knowfn.runs.folder import SEED_MAX
+from knowfn.sources import shipped_rules
 from knowfn.suggest import did_you_mean
 
 FORMAT_KEY = "knowfn-sweep"
@@ -67,6 +69,10 @@ FORMAT_VERSION = 1
 PresetName = Literal["classic", "paper", "cpu", "atari", "autoscale"]
 PRESETS: tuple[str, ...] = get_args(PresetName)
 NAME_RE = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"
+#: What the sweep folder holds beside the variants' folders (the spec's copy, the lock, the
+#: results, bench/experiment.py's checks): no variant may be named so, in any case.
+FOLDER_FILES: tuple[str, ...] = ("sweep.yaml", "sweep.lock", "curves.png", "results.md",
+                                 "results.json", "acceptance.md", "acceptance.json")
 
 Scalar = bool | int | float | str | None
 Setting = Scalar | list[int]
@@ -250,15 +256,29 @@ def _semantic(doc: Document, spec: SweepSpec, base: Path) -> tuple[list[Problem]
                                         f"{v.name!r} (first at line {line}); each variant "
                                         f"names its own folder: rename one"))
         first.setdefault(v.name, i)
+        if v.name.lower() in FOLDER_FILES:
+            problems.append(doc.problem(("variants", i, "name"), f"variant name {v.name!r} is "
+                                        f"the name of one of the sweep folder's own files "
+                                        f"({', '.join(FOLDER_FILES)}); rename the variant"))
         if v.rules is None:
             rules[v.name] = None
             continue
         path = (base / v.rules).resolve()
         rules[v.name] = path
-        if not path.is_file():
+        if path.suffix == ".py":
+            problems.append(doc.problem(("variants", i, "rules"), f"{v.rules!r} is a Python "
+                                        f"module of knowledge functions; a sweep's variants "
+                                        f"take YAML rule files (docs/sweep.md): train it with "
+                                        f"`knowfn train --rules {v.rules}`, or write its "
+                                        f"rules as YAML"))
+        elif not path.is_file():
+            shipped = shipped_rules().get(v.rules)
+            hint = (f"; {v.rules!r} names a rule file that ships with knowfn (`knowfn train "
+                    f"--rules {v.rules}`), and a sweep file names its rule files by path: "
+                    f"rules: {shipped}") if shipped is not None else ""
             problems.append(doc.problem(("variants", i, "rules"), f"rule file {v.rules!r} "
                                         f"not found (looked for {path}; rule files are named "
-                                        f"relative to the sweep file's folder)"))
+                                        f"relative to the sweep file's folder){hint}"))
     if isinstance(spec.seeds, list) and len(set(spec.seeds)) != len(spec.seeds):
         problems.append(doc.problem(("seeds",), "seeds: a seed is listed twice"))
     top = max((max(spec.seed_list(v)) for v in spec.variants), default=0)
@@ -296,19 +316,56 @@ def load_sweep(path: str | Path) -> Sweep:
 def read_sweep(path: str | Path) -> tuple[Sweep | None, list[Problem]]:
     """The sweep file and its problems, without raising for those found after its structure
     parsed: a caller that checks more (``knowfn sweep``: the ``set:`` entries, the rule
-    files) reports everything at once. The sweep is None when the structure itself is wrong
-    (a missing field, a wrong type); a file that cannot be read still raises."""
+    files) reports everything at once — also after an unknown key or a value out of range,
+    checked further without them (:func:`_without`). The sweep is None when the structure
+    itself is wrong (a missing field, a wrong type); a file that cannot be read still
+    raises."""
     doc = read_document(path, ("sweep file", "'knowfn-sweep: 1', 'name', 'env', 'steps' and "
                                              "'variants'", "knowfn-sweep: 1, name: ..., "
                                              "env: ..., steps: N, variants: [...]"))
+    first: list[Problem] = []
     try:
         spec = SweepSpec.model_validate(doc.data)
     except ValidationError as exc:
-        return None, [_message(doc, e) for e in _one_branch(doc, exc)]
+        errors = _one_branch(doc, exc)
+        first = [_message(doc, e) for e in errors]
+        rest = _without(doc, errors)
+        if rest is None:
+            return None, first
+        spec = rest
     folder = Path(path).resolve().parent
     spec = _trace_beside(spec, folder)
     problems, rules = _semantic(doc, spec, folder)
-    return Sweep(spec, Path(path).resolve(), doc, rules), problems
+    return Sweep(spec, Path(path).resolve(), doc, rules), [*first, *problems]
+
+
+#: Errors of one value that leave the file's structure whole: an unknown key, a value out of
+#: range or not of the allowed names. The checks after the structure's (the rule files,
+#: ``set:``) still run on the file without those values, so every problem is said at once.
+_SOFT = frozenset({"extra_forbidden", "greater_than", "greater_than_equal", "less_than",
+                   "less_than_equal", "too_short", "too_long", "string_pattern_mismatch",
+                   "string_too_short", "string_too_long", "literal_error"})
+
+
+def _without(doc: Document, errors: list[dict[str, Any]]) -> SweepSpec | None:
+    """The sweep without the values of ``errors`` (defaults in their place), if they are all
+    :data:`_SOFT` and it then validates; else None (the structure itself is wrong)."""
+    if not errors or any(e["type"] not in _SOFT for e in errors):
+        return None
+    data = copy.deepcopy(doc.data)
+    for path in sorted({_walk(doc.data, tuple(e["loc"])) for e in errors}, reverse=True):
+        if not path:
+            return None
+        parent = data
+        for part in path[:-1]:
+            parent = parent[part]
+        if not isinstance(parent, dict):  # (an item of a list: no default to fall back on)
+            return None
+        parent.pop(path[-1], None)
+    try:
+        return SweepSpec.model_validate(data)
+    except ValidationError:
+        return None
 
 
 def _trace_beside(spec: SweepSpec, folder: Path) -> SweepSpec:

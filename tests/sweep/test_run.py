@@ -297,7 +297,7 @@ def test_a_finished_sweep_reads_as_done_whatever_its_key_order_or_folder(
     for edited, says in ((shorter, "holds a finished run of 600 steps, and the sweep asks "
                                    "for 300"),
                          (other, "holds a finished run made with other settings (--set "
-                                 "differ from the sweep file's)")):
+                                 "buffer_size: 1000 there, 900 now)")):
         before = _numbers(moved)
         assert run_command(str(edited), "--out", str(moved), "--dry-run") == 1
         assert says in capsys.readouterr().err
