@@ -192,6 +192,13 @@ def weight_series(train: Sequence[Mapping[str, Any]]) -> list[Series]:
             for n in names]
 
 
+def _upto(records: list[dict[str, Any]], step: int | None) -> list[dict[str, Any]]:
+    """The records up to ``step`` (None: all of them)."""
+    if step is None:
+        return records
+    return [r for r in records if isinstance(r.get("step"), (int, float)) and r["step"] <= step]
+
+
 def with_final_weights(weights: list[Series], rows: Sequence[Mapping[str, Any]],
                        done: Any) -> list[Series]:
     """``weights`` (:func:`weight_series`) with the report's own weights at ``done`` (the
@@ -233,7 +240,11 @@ def render_html(run_dir: str | Path) -> str:
     facts = [(label, info.get(key)) for key, label in _FACTS if info.get(key) is not None]
     facts += [(str(k), v) for k, v in report.meta.items() if not isinstance(v, Mapping)]
     title = f"knowfn report: {info.get('label') or folder.path.name}"
-    train = folder.metrics("train")
+    done = info.get("steps_done")
+    # (an interrupted run's records past its checkpoint are rewritten when it resumes: the
+    # page, like the report table, is of the checkpoint)
+    upto = done if info.get("status") != "finished" and isinstance(done, int) else None
+    train = _upto(folder.metrics("train"), upto)
     weights = weight_series(train)
     weights = with_final_weights(weights, rules, info.get("steps_done"))
     parts = [f"<h1>{text(title)}</h1>",
@@ -247,7 +258,8 @@ def render_html(run_dir: str | Path) -> str:
              '<p class="note">no weights in metrics.jsonl (the run was trained before '
              "knowfn logged them, or its tutor has no weights()).</p>",
              "<h2>Training return</h2>",
-             svg_plot(return_series(folder.metrics("episode")), title="episode return",
+             svg_plot(return_series(_upto(folder.metrics("episode"), upto)),
+                      title="episode return",
                       xlabel="env steps", ylabel="return")]
     if features:
         parts += [f"<h2>Features ({len(features)})</h2>", _table(features)]

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -43,3 +44,30 @@ def test_the_report_of_an_interrupted_run_says_so_and_stops_at_its_checkpoint(
     expected = summary(folder.config_data(), upto)
     assert expected and all(line in text for line in expected)
     assert expected != summary(folder.config_data(), folder.metrics("train"))
+
+
+def test_the_html_page_of_an_interrupted_run_stops_at_its_checkpoint(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import knowfn.html_report as html
+
+    run = train_cartpole_run(tmp_path, 2000)
+    seen: dict[str, float] = {}
+    real_returns, real_weights = html.return_series, html.weight_series
+
+    def returns(episodes: Any, window: int = 20) -> Any:
+        seen["episodes"] = max(float(r["step"]) for r in episodes)
+        return real_returns(episodes, window)
+
+    def weights(train: Any) -> Any:
+        seen["train"] = max(float(r["step"]) for r in train)
+        return real_weights(train)
+
+    monkeypatch.setattr(html, "return_series", returns)
+    monkeypatch.setattr(html, "weight_series", weights)
+    html.write_html(run)
+    assert seen["episodes"] > 1000 and seen["train"] > 1000  # (finished: every record)
+    info = json.loads((run / "run.json").read_text())
+    info.update(status="interrupted", steps_done=1000)
+    (run / "run.json").write_text(json.dumps(info))
+    html.write_html(run)
+    assert seen["episodes"] <= 1000 and seen["train"] <= 1000
