@@ -241,7 +241,10 @@ class DQNConfig:
     10.3 GiB); a resumed run then starts with an empty buffer."""
 
     preset: str = field(default="classic")
-    """Which preset these values started from (informational)."""
+    """Which preset these values started from (informational). ``DQNConfig()`` itself reads
+    ``classic``, the preset nearest to it (``classic()`` is these defaults plus the knowledge
+    transfer, :data:`CLASSIC_TRANSFER`): the transfer fields in config.json say which it
+    was."""
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -315,7 +318,7 @@ class DQNConfig:
         over the whole run. What is scaled, and why: the warm-up is 5% of the run (the
         paper's 50k of 1.75M is 2.9%, too few updates' worth of data at 100k), the replay
         holds the whole run, the target network is copied every 2% of the run (10k of 1.75M
-        is 0.6%: at 100k steps that would be only ~160 updates between copies), and tau decays
+        is 0.6%: at 100k steps that would be only ~140 updates between copies), and tau decays
         1 → 0 over the first half of the run instead of 86% of it, so the learned policy has
         half the run to stand on its own before it is evaluated alone.
         """

@@ -13,7 +13,7 @@ Format (``knowfn-sweep: 1``)::
 
     knowfn-sweep: 1
     name: cartpole                  # title of the results
-    env: CartPole-v1                # 'breakout' or a Gymnasium id
+    env: CartPole-v1                # 'breakout', 'autoscale[:SCENARIO]' or a Gymnasium id
     env_args: {}                    # keywords for the env factory, every run
     steps: 3000                     # env steps per run
     seeds: 2                        # 0, 1 (or a list: [0, 3, 7])
