@@ -27,6 +27,7 @@ from typing import Any
 import filelock
 
 from knowfn.errors import KnowfnError
+from knowfn.runs.folder import lock_held
 from knowfn.sweep.backends import (
     RAY_HINT,
     Backend,
@@ -92,19 +93,8 @@ LOCK_FILE = "sweep.lock"
 
 def busy(out: Path) -> bool:
     """Whether another sweep holds ``out``'s lock now (what :func:`run_sweep` would refuse;
-    a folder without a lock file is free, and none is made here)."""
-    path = Path(out) / LOCK_FILE
-    if not path.is_file():
-        return False
-    lock = filelock.FileLock(str(path))
-    try:
-        lock.acquire(timeout=0)
-    except filelock.Timeout:
-        return True
-    except OSError:
-        return False  # (the real run says why it cannot write there)
-    lock.release()
-    return False
+    probed read-only: no lock file is made)."""
+    return lock_held(Path(out) / LOCK_FILE) is True
 
 
 class SweepBusy(KnowfnError):
