@@ -64,11 +64,11 @@ from knowfn.sweep import (  # noqa: E402
     run_sweep,
 )
 from knowfn.sweep.results import yes_no  # noqa: E402  (the results page's cells)
+from knowfn.sweep.spec import ACCEPTANCE  # noqa: E402  (acceptance.md / .json)
 
 SPEC = ROOT / "sweeps" / "breakout.yaml"
 ENVS = ("det", "sticky")
 DERIVED = "experiment.yaml"
-ACCEPTANCE = ("acceptance.md", "acceptance.json")
 
 
 # ---------------------------------------------------------------------- the sweep to run

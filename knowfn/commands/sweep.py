@@ -141,7 +141,6 @@ def run(args: argparse.Namespace) -> int:
     from knowfn.errors import KnowfnError
     from knowfn.rules import RuleError
     from knowfn.sweep import (
-        LOCK_FILE,
         backend_named,
         busy,
         conflict,
@@ -169,10 +168,9 @@ def run(args: argparse.Namespace) -> int:
     backend = backend_named(args.backend, address=args.address, jobs=args.jobs,
                             max_retries=args.retries)  # (its options refused as the run would)
     if args.dry_run:
-        if busy(out):
-            print(f"knowfn sweep: {out} is in use by another knowfn sweep (it holds "
-                  f"{out / LOCK_FILE}); the real run would be refused until it finishes",
-                  file=sys.stderr)
+        in_use = busy(out)
+        if in_use:  # (the real run would be refused until the other sweep finishes)
+            print(f"knowfn sweep: {in_use}", file=sys.stderr)
             return 1
         clashes = 0
         for job in plan(sweep, out):

@@ -48,7 +48,6 @@ from knowfn.sweep.plan import (
     update_processes,
 )
 from knowfn.sweep.results import (
-    SPEC_COPY,
     ResultsError,
     RunResult,
     aggregate,
@@ -62,6 +61,8 @@ from knowfn.sweep.results import (
 from knowfn.sweep.runner import JobError, run_job
 from knowfn.sweep.spec import (
     FORMAT_KEY,
+    LOCK_FILE,
+    SPEC_COPY,
     Evaluation,
     Sweep,
     SweepSpec,
@@ -88,13 +89,15 @@ class SweepResult(dict[str, Any]):
     (job keys), ``results`` (the results.md path, None when a run failed) and ``wall_s``."""
 
 
-LOCK_FILE = "sweep.lock"
+def busy(out: Path) -> str | None:
+    """Why :func:`run_sweep` would refuse ``out`` now (another sweep holds its lock), or None;
+    probed read-only: no lock file is made."""
+    return _in_use(Path(out)) if lock_held(Path(out) / LOCK_FILE) is True else None
 
 
-def busy(out: Path) -> bool:
-    """Whether another sweep holds ``out``'s lock now (what :func:`run_sweep` would refuse;
-    probed read-only: no lock file is made)."""
-    return lock_held(Path(out) / LOCK_FILE) is True
+def _in_use(out: Path) -> str:
+    return (f"{out} is in use by another knowfn sweep (it holds {out / LOCK_FILE}); wait for "
+            f"it to finish, or give this sweep another folder (--out or the sweep file's out:)")
 
 
 class SweepBusy(KnowfnError):
@@ -114,9 +117,7 @@ def run_sweep(sweep: Sweep, out: Path, backend: Backend, *, progress: Progress |
     try:
         lock.acquire(timeout=0)
     except filelock.Timeout:
-        raise SweepBusy(f"{out} is in use by another knowfn sweep (it holds "
-                        f"{out / LOCK_FILE}); wait for it to finish, or give this sweep "
-                        f"another folder (--out or the sweep file's out:)") from None
+        raise SweepBusy(_in_use(out)) from None
     except OSError as exc:
         raise KnowfnError(f"cannot write into the sweep folder {out} ({exc.strerror or exc}); "
                           f"give the sweep a folder it can write (--out)") from None

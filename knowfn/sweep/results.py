@@ -43,10 +43,7 @@ from knowfn.sweep.metrics import (
     clean_json,
 )
 from knowfn.sweep.plan import Job
-from knowfn.sweep.spec import Evaluation, Sweep
-
-PUBLISHED = ("curves.png", "results.md", "results.json")
-SPEC_COPY = "sweep.yaml"
+from knowfn.sweep.spec import PUBLISHED, SPEC_COPY, Evaluation, Sweep
 
 
 # ------------------------------------------------------------ several sweeps, one table

@@ -69,10 +69,14 @@ FORMAT_VERSION = 1
 PresetName = Literal["classic", "paper", "cpu", "atari", "autoscale"]
 PRESETS: tuple[str, ...] = get_args(PresetName)
 NAME_RE = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"
-#: What the sweep folder holds beside the variants' folders (the spec's copy, the lock, the
-#: results, bench/experiment.py's checks): no variant may be named so, in any case.
-FOLDER_FILES: tuple[str, ...] = ("sweep.yaml", "sweep.lock", "curves.png", "results.md",
-                                 "results.json", "acceptance.md", "acceptance.json")
+#: The sweep folder's own files beside the variants' folders: the spec as last run, the lock
+#: a running sweep holds, the published results, bench/experiment.py's acceptance checks.
+SPEC_COPY = "sweep.yaml"
+LOCK_FILE = "sweep.lock"
+PUBLISHED: tuple[str, ...] = ("curves.png", "results.md", "results.json")
+ACCEPTANCE: tuple[str, ...] = ("acceptance.md", "acceptance.json")
+#: No variant may be named like one of them, in any case (it names a folder beside them).
+FOLDER_FILES: tuple[str, ...] = (SPEC_COPY, LOCK_FILE, *PUBLISHED, *ACCEPTANCE)
 
 Scalar = bool | int | float | str | None
 Setting = Scalar | list[int]
