@@ -15,6 +15,7 @@ import contextlib
 import copy
 import errno
 import time
+import warnings
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -28,7 +29,7 @@ from agents import agent_state, checkpoint, evaluation, model, speed, updaters
 from agents.acting import QReader, check_obs
 from agents.config import DQNConfig
 from agents.episodes import Episode
-from agents.errors import ConfigError, EnvError
+from agents.errors import ConfigError, EnvError, TransferWarning
 from agents.handover import Handover
 from agents.imitation import label_weight
 from agents.learner import Learner, LoopSettings, UpdateStats
@@ -43,7 +44,7 @@ from agents.networks import (
     from_factory,
 )
 from agents.overrides import of_type
-from agents.pretrain import pretrain
+from agents.pretrain import nothing_to_imitate, pretrain
 from agents.replay import ReplayBuffer, make_replay
 from agents.schedules import AgentState, Schedule
 from agents.schedules import make as make_schedule
@@ -337,11 +338,16 @@ class DQN(model.Model):
 
                 # 0. DQfD's pre-training on the warm-up's (the tutor's) play, before acting
                 #    (at the first step the replay holds a minibatch, if the warm-up is shorter)
-                if t == pretrain_at and cfg.pretrain_updates > 0 and tut is not None:
-                    pretrain(cfg.pretrain_updates, step=t, config=cfg, updater=updater,
-                             learner=self.learner, replay=self.replay, rng=self.replay_rng,
-                             margin_coef=margin_coefficient(margin, self.tau_schedule, st))
-                    act = updater.acting_net
+                if t == pretrain_at and tut is not None:
+                    silent = nothing_to_imitate(cfg, self.replay)
+                    if silent:
+                        warnings.warn(silent, TransferWarning, stacklevel=2)
+                    if cfg.pretrain_updates > 0:
+                        pretrain(cfg.pretrain_updates, step=t, config=cfg, updater=updater,
+                                 learner=self.learner, replay=self.replay,
+                                 rng=self.replay_rng,
+                                 margin_coef=margin_coefficient(margin, self.tau_schedule, st))
+                        act = updater.acting_net
 
                 # 1. Q-values of the current state, when they will be used
                 q = read_q(obs, act, t) if (learning and tut is not None) or needs_q else None

@@ -33,3 +33,8 @@ class NonFiniteError(AgentError, FloatingPointError):
         super().__init__(message)
         self.step = step
         self.cause = cause
+
+
+class TransferWarning(UserWarning):
+    """A tutored run's knowledge-transfer settings that have nothing to work on (e.g.
+    imitation of a tutor that never advised an action): training goes on, said once."""

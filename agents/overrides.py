@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from agents.errors import ConfigError
+from agents.schedules import TAU_ONLY
 from knowfn.runs.folder import SEED_MAX
 from knowfn.suggest import closest
 
@@ -197,7 +198,7 @@ def run_length_problems(c: Any) -> list[str]:
                    f"{t:,}), so every TD target would come from the initial random network "
                    f"(pre-training's own copies aside); set target_update_interval to at "
                    f"most {t - c.learning_starts:,} (e.g. "
-                   f"{max(1, min(t // 50, t - c.learning_starts)):,})")
+                   f"{max(1, (t - c.learning_starts) // 4):,}: four copies)")
     for kind, schedule in (("epsilon", c.epsilon_schedule), ("tau", c.tau_schedule)):
         steps = getattr(c, f"{kind}_decay_steps")
         if steps is not None and steps > t and schedule != "constant":
@@ -205,7 +206,34 @@ def run_length_problems(c: Any) -> list[str]:
                        f"{t:,}): {kind} never reaches {kind}_end={getattr(c, f'{kind}_end')}; "
                        f"set {kind}_decay_steps=none (a fraction of the run, "
                        f"{kind}_decay_fraction) or at most {t:,}")
+        elif schedule not in ("constant", *TAU_ONLY) and c.learning_starts < t:
+            out += _decay_in_warm_up(c, kind)
     return out
+
+
+def _decay_in_warm_up(c: Any, kind: str) -> list[str]:
+    """A decay that ends within the warm-up (``classic`` decays over half of any run, with a
+    1,000-step warm-up: a 1,500-step run): epsilon is at its end, or the tutor has stopped
+    leading, before the first gradient update, so an untrained network acts."""
+    d, ls = c.decay_steps(kind), c.learning_starts
+    if d > ls:
+        return []
+    frac = getattr(c, f"{kind}_decay_fraction")
+    given = getattr(c, f"{kind}_decay_steps") is not None
+    why = (f"epsilon is at {c.epsilon_end} before the first gradient update, so an untrained "
+           f"network acts nearly greedily" if kind == "epsilon" else
+           "a tutored run's tutor stops leading before the first gradient update, so an "
+           "untrained network acts")
+    if given or frac <= 0:
+        fix = f"--set {kind}_decay_steps=N above {ls:,}"
+    else:
+        need = math.ceil((ls + 1) / frac)
+        while int(frac * need) <= ls:  # (decay_steps rounds frac × total_steps down)
+            need += 1
+        fix = f"more --steps (at least {need:,})"
+    return [f"{kind}_decay_steps={d:,}{'' if given else f' ({frac:g} of the run)'} is not "
+            f"longer than the warm-up (learning_starts={ls:,}): {why}; {fix}, or --set "
+            f"learning_starts=N below {d:,}"]
 
 
 @functools.cache

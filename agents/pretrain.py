@@ -24,6 +24,29 @@ if TYPE_CHECKING:
     from agents.updaters import Updater
 
 
+def nothing_to_imitate(config: DQNConfig, replay: ReplayBuffer) -> str | None:
+    """Why the supervised terms have nothing to learn from, or None: the tutor advised no
+    action in any warm-up state (a tutor of constrains only, or guides that abstain there),
+    so imitation, the margin and pre-training's supervision are zero and would stay silent.
+    Checked once, when learning starts."""
+    labels = getattr(replay, "labels", None)
+    n = len(replay)
+    if (config.imitation <= 0 and config.margin_loss <= 0) or labels is None or n == 0:
+        return None
+    if bool((labels[:n] >= 0).any()):
+        return None
+    on = [f"{k}={v:g}" for k, v in (("imitation", config.imitation),
+                                    ("margin_loss", config.margin_loss)) if v > 0]
+    pre = (f"; the {config.pretrain_updates:,} pre-training updates are TD only"
+           if config.pretrain_updates > 0 else "")
+    off = " ".join(f"--set {t.split('=')[0]}=0" for t in
+                   [*on, *(["pretrain_updates"] if config.pretrain_updates > 0 else [])])
+    return (f"the tutor advised no action in any of the {n:,} warm-up states (a tutor of "
+            f"constrains only, or guides that abstain there): {' and '.join(on)} has nothing "
+            f"to imitate{pre}; its masks still apply. Add a guide, or turn them off "
+            f"({off})")
+
+
 def pretrain(updates: int, *, step: int, config: DQNConfig, updater: Updater,
              learner: Learner, replay: ReplayBuffer, rng: np.random.Generator,
              margin_coef: float) -> int:

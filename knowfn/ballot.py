@@ -19,7 +19,13 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from knowfn.errors import Undefined
-from knowfn.guard import IMMUTABLE, PASS_THROUGH, describe_exception, readonly
+from knowfn.guard import (
+    IMMUTABLE,
+    PASS_THROUGH,
+    describe_exception,
+    readonly,
+    stopped_inside,
+)
 from knowfn.protocol import ABSTAIN, FAULT, OVERRULED, UNDEFINED
 from knowfn.votes import BadReturn, constrain_forbidden, guide_vote
 
@@ -70,7 +76,8 @@ def compute_features(steps: Sequence[tuple[str, Call]], values: list[Any],
             fstatus.append(UNDEFINED if value is None else 0)
         except Undefined:
             fstatus.append(UNDEFINED)
-        except PASS_THROUGH:
+        except PASS_THROUGH as exc:
+            stopped_inside(exc, f"feature {name!r}")
             raise
         except BaseException as exc:  # noqa: BLE001 - user code: counted, never fatal
             fstatus.append(FAULT)
@@ -95,7 +102,8 @@ def _compute(name: str, call: Call, values: list[Any], slot: int,
         return UNDEFINED if value is None else 0
     except Undefined:
         return UNDEFINED
-    except PASS_THROUGH:
+    except PASS_THROUGH as exc:
+        stopped_inside(exc, f"feature {name!r}")
         raise
     except BaseException as exc:  # noqa: BLE001 - user code: counted, never fatal
         on_fault(name, exc)
@@ -165,7 +173,8 @@ class Ballot:
             except Undefined:
                 status.append(UNDEFINED)
                 continue
-            except PASS_THROUGH:
+            except PASS_THROUGH as exc:
+                stopped_inside(exc, f"{'guide' if is_guide else 'constrain'} {name!r}")
                 raise
             except BaseException as exc:  # noqa: BLE001 - user code: counted, never fatal
                 status.append(FAULT)

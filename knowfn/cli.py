@@ -25,6 +25,7 @@ from typing import NoReturn
 
 from knowfn.commands._args import escape_controls
 from knowfn.errors import KnowfnError, KnowfnWarning
+from knowfn.guard import stopped_where
 
 COMMANDS: tuple[str, ...] = (
     "check", "schema", "list", "play", "train", "eval", "report", "compare", "config", "sweep",
@@ -72,13 +73,15 @@ def _warning_format(command: str) -> object:
     """``warnings.formatwarning`` for a command: a KnowfnWarning (a rule's fault, a mask that
     forbade everything; it names the user's file and function itself) is one line
     ``knowfn CMD: warning: ...``, not Python's ``knowfn/playing.py:100: KnowfnWarning: ...``
-    and a line of knowfn's own source. Only the format changes: which warnings show (once
-    each), and tests that record them, are as before."""
+    and a line of knowfn's own source; so is a warning of the agents package. Only the format
+    changes: which warnings show (once each), and tests that record them, are as before."""
     default = warnings.formatwarning
 
     def formatted(message: Warning | str, category: type[Warning], filename: str, lineno: int,
                   line: str | None = None) -> str:
-        if issubclass(category, KnowfnWarning):
+        # (agents' own warnings, e.g. agents.errors.TransferWarning, by module: importing
+        # agents here would load torch for every command)
+        if issubclass(category, KnowfnWarning) or category.__module__.startswith("agents."):
             return escape_controls(f"knowfn {command}: warning: {message}") + "\n"
         return default(message, category, filename, lineno, line)
 
@@ -117,7 +120,8 @@ def _main(argv: Sequence[str] | None) -> int:
     # agents.overrides.RunLengthWarning (matched by its text: importing agents here would
     # load torch for every command): `knowfn train` prints it once as a line of its own, and
     # for eval/report of a finished run it is too late to act on.
-    warnings.filterwarnings("ignore", message=r"\w+=[\d,]+ is (not shorter|longer) than the run")
+    warnings.filterwarnings("ignore", message=r"\w+=[\d,]+ (\(.*\) )?is (not shorter|"
+                                              r"longer|not longer) than the (run|warm-up)")
     warnings.filterwarnings("ignore", message=r"target_update_interval=[\d,]+: the first target "
                                               r"copy would come at step")
     try:
@@ -145,8 +149,16 @@ def _main(argv: Sequence[str] | None) -> int:
                 "is kept)") if exc.errno == errno.ENOSPC else ""
         _say(args.command, f"{where}{exc.strerror or exc}{full}")
         return 1
-    except KeyboardInterrupt:
-        print(f"knowfn {args.command}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        inside = stopped_where(exc)
+        hung = ""
+        if inside:
+            # (a Ctrl-C lands in a function by chance too: only a long call is called hung)
+            hung = f" in {inside}"
+            if inside.endswith(" s"):
+                hung += (": a knowledge function that does not return stops training; give "
+                         "what it waits on a time limit")
+        print(f"knowfn {args.command}: interrupted{hung}", file=sys.stderr)
         return 130
     finally:
         warnings.formatwarning = before

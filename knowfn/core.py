@@ -18,6 +18,7 @@ import inspect
 import math
 import numbers
 import re
+from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
 from collections.abc import Set as AbstractSet
 from dataclasses import dataclass, field
@@ -252,7 +253,7 @@ class KnowledgeFunction:
             raise DefinitionError(f"{what}: params must be identifiers (the names the "
                                   f"function reads), got {list(params)!r}")
         object.__setattr__(self, "params", params)
-        object.__setattr__(self, "tags", _strings(self.tags, "tags", "tags", what))
+        object.__setattr__(self, "tags", _tags(self.tags, what))
         features = tuple(self.features) if isinstance(self.features, (list, tuple)) else None
         if features is None or not all(isinstance(f, Feature) for f in features):
             raise DefinitionError(f"{what}: features must be knowfn.Feature objects, got "
@@ -325,6 +326,17 @@ def _strings(value: Any, field: str, label: str, what: str) -> tuple[str, ...]:
     return out
 
 
+def _tags(value: Any, what: str) -> tuple[str, ...]:
+    """``tags=``: non-empty strings, each once (a tag listed twice is a slip, refused as a
+    rule file refuses it)."""
+    tags = _strings(value, "tags", "tags", what)
+    twice = sorted(t for t, n in Counter(tags).items() if n > 1)
+    if twice:
+        raise DefinitionError(f"{what}: tags= lists {', '.join(map(repr, twice))} twice; "
+                              f"list each tag once")
+    return tags
+
+
 def unordered_actions(actions: Any, where: str) -> str | None:
     """The message for ``actions`` given as a set (None if they are not): a set's order, and
     so each name's action index, changes from run to run with Python's string hashing."""
@@ -378,7 +390,7 @@ def make_function(
         raise DefinitionError(f"{what}: features=... takes a list of @knowfn.feature objects, "
                               f"got one; write features=[{features.name}]")
     carried = _names(features, "features", what)
-    tags = _strings(tags, "tags", "tags", what)
+    tags = _tags(tags, what)
     bad = [f for f in carried if not isinstance(f, Feature)]
     if bad:
         raise DefinitionError(f"{what}: features=... must hold @knowfn.feature objects, got "

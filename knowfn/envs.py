@@ -50,6 +50,10 @@ def make(name: str, *, seed: int | None = None, **kwargs: Any) -> Any:
             raise KnowfnError(_missing(name, exc)) from None
 
         gym.register_envs(ale_py)
+    if ":" in name:  # ("my_env:MyEnv-v0": Gymnasium imports my_env, which registers it)
+        from knowfn.sources import find_modules_here
+
+        find_modules_here()
     try:
         env = gym.make(name, **kwargs)
     except (gym.error.Error, ModuleNotFoundError) as exc:
@@ -109,8 +113,10 @@ def _unknown(name: str, exc: BaseException) -> str:
         return (f"unknown environment {name!r}: {base.lower()} takes nothing after a colon; "
                 f"its options are keywords (knowfn train --env-arg KEY=VALUE, e.g. "
                 f"--env-arg preset=standard; knowfn play --preset)")
-    why = (f"Gymnasium read {base!r} as a module to import and found none" if sep and
-           isinstance(exc, ModuleNotFoundError) else str(exc))
+    why = (f"Gymnasium read {base!r} as a module to import and found none: run from the "
+           f"folder that holds {base.replace('.', '/')}.py, or put that folder on PYTHONPATH"
+           if sep and isinstance(exc, ModuleNotFoundError) and
+           f"No module named '{base.split('.')[0]}'" in str(exc) else str(exc))
     from knowfn.suggest import did_you_mean
 
     try:  # (Gymnasium's own registry: CartPol-v1 → CartPole-v1)

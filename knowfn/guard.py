@@ -20,6 +20,32 @@ import numpy as np
 #: Exceptions a knowledge function may raise that still stop the program (Ctrl-C, and the
 #: interpreter closing a generator); every other BaseException is the function's fault.
 PASS_THROUGH = (KeyboardInterrupt, GeneratorExit)
+#: The start of the note a Ctrl-C carries out of a knowledge function (:func:`stopped_inside`).
+STOPPED_INSIDE = "knowfn: stopped inside "
+
+
+def stopped_inside(exc: BaseException, what: str) -> None:
+    """Note on a ``KeyboardInterrupt`` which function it stopped (``what``: "guide 'g'").
+
+    A function that never returns (a loop waiting on a socket, a retry without a limit)
+    hangs training with nothing to say which one; the user's Ctrl-C then names it
+    (``knowfn`` prints the note). Only the innermost function is named; costs nothing until
+    the interrupt."""
+    notes = getattr(exc, "__notes__", ())
+    if isinstance(exc, KeyboardInterrupt) and not any(
+            isinstance(n, str) and n.startswith(STOPPED_INSIDE) for n in notes):
+        exc.add_note(STOPPED_INSIDE + what)
+
+
+def stopped_where(exc: BaseException) -> str | None:
+    """The function :func:`stopped_inside` named on ``exc`` ("guide 'g' (file.py:4)"), or
+    None."""
+    for n in getattr(exc, "__notes__", ()):
+        if isinstance(n, str) and n.startswith(STOPPED_INSIDE):
+            return n[len(STOPPED_INSIDE):]
+    return None
+
+
 #: Values that cannot be changed in place: handed to functions as they are.
 IMMUTABLE = frozenset({int, float, bool, str, bytes, complex, type(None), np.float64,
                        np.float32, np.float16, np.int64, np.int32, np.int16, np.int8,

@@ -199,11 +199,15 @@ def findings(report: AccuracyReport) -> list[str]:
     advised = int(meta.get("advised") or 0)
     raised = meta.get("condition_errors")
     raised = raised if isinstance(raised, Mapping) else {}
+    faults = meta.get("fault_messages")
+    faults = faults if isinstance(faults, Mapping) else {}
     for r in report.rows:
         if r.get("kind") == FEATURE:
             if r.get("faults"):
-                out.append(f"feature `{r['name']}` raised in {r['faults']} states: the rules that "
-                           f"read it (directly or through other features) abstain there")
+                first = _first(faults.get("feature:" + str(r["name"])))
+                out.append(f"feature `{r['name']}` raised in {r['faults']} states"
+                           f"{' (' + first[0] + ')' if first else ''}: the rules that read it "
+                           f"(directly or through other features) abstain there")
             continue
         errors = raised.get(r["name"])
         errors = errors if isinstance(errors, Mapping) else None
@@ -216,10 +220,21 @@ def findings(report: AccuracyReport) -> list[str]:
         if r.get("kind") == "constrain":
             out += _constrain_findings(r, taken, need, feedback)
         if r.get("faults"):
-            share = f" ({100 * r['faults'] / advised:.1f}% of advised states)" if advised else ""
+            parts = [f"{100 * r['faults'] / advised:.1f}% of advised states"] if advised else []
+            parts += _first(faults.get(r["name"]))
+            share = f" ({'; '.join(parts)})" if parts else ""
             out.append(f"`{r['name']}` faulted in {r['faults']} states{share}: it abstains "
-                       f"there (warned once); Tutor(strict=True) raises at the first fault")
+                       f"there (warned once for each kind); Tutor(strict=True) raises at the "
+                       f"first fault")
     return out
+
+
+def _first(messages: object) -> list[str]:
+    """["first: raised KeyError(0); returned something malformed: ..."] — each kind of
+    fault's first message, as the tutor kept them (``meta["fault_messages"]``), or []."""
+    if not isinstance(messages, list) or not messages:
+        return []
+    return [f"first: {'; '.join(str(m) for m in messages)}"]
 
 
 def _effect_finding(r: Row) -> list[str]:

@@ -69,8 +69,7 @@ def _module_scope(fn: Callable[..., Any]) -> Mapping[str, Any]:
 
 def _module_feature(fn: Callable[..., Any], name: str, who: str) -> Feature | None:
     """The feature ``name`` defined next to ``fn`` (at its module's top level): the Feature
-    held under that variable name, else the one whose ``name=`` it is
-    (``@knowfn.feature(name="ball_x") def compute_ball_x(obs)``)."""
+    held under that variable name, else the one whose ``name=`` it is (``name="ball_x"``)."""
     scope = _module_scope(fn)
     found = scope.get(name)
     if isinstance(found, Feature):
@@ -128,7 +127,9 @@ class _Resolver:
         found = registered or beside
         if found is not None:
             return found
-        hint = did_you_mean(name, {*local, *self.explicit, *self.registry, "obs", "info"})
+        near = (v.name for v in _module_scope(fn).values() if isinstance(v, Feature))
+        hint = did_you_mean(name, {*local, *self.explicit, *self.registry, *near, "obs",
+                                   "info"})
         raise ResolutionError(
             f"{who} reads {name!r}, which is not obs, info or a known feature{hint} "
             f"(pass features=[...] to the Tutor, register the module that defines it with "
@@ -137,8 +138,7 @@ class _Resolver:
 
     def slots_for(self, params: tuple[str, ...], local: Mapping[str, Feature],
                   fn: Callable[..., Any], who: str) -> tuple[int, ...]:
-        """Slots of the function ``who``'s ``params``, resolving (and ordering) every
-        feature they read, transitively, on first use."""
+        """Slots of ``who``'s ``params``, resolving every feature they read on first use."""
         self.root = who
         out = []
         for p in params:
@@ -197,7 +197,8 @@ def build_plan(functions: Iterable[KnowledgeFunction], explicit: Iterable[Featur
     steps = []
     for kf in functions:
         local = r._by_name(kf.features, f"the features of {kf.kind} {kf.name!r}")
-        slots = r.slots_for(kf.params, local, kf.fn, f"{kf.kind} {kf.name!r}")
+        who = f"{kf.kind} {kf.name!r}" + (f" ({kf.source})" if kf.source is not None else "")
+        slots = r.slots_for(kf.params, local, kf.fn, who)
         steps.append(Step(kf.name, kf.fn, slots, kf.params, kf.positional))
     return Plan(tuple(r.order), tuple(steps))
 
@@ -292,8 +293,7 @@ def feature_caller(step: Step) -> Callable[[list[Any]], Any]:
 
 def tutor_actions(fns: Sequence[KnowledgeFunction], given: Sequence[str] | None,
                   carried: Sequence[str] | None) -> tuple[str, ...]:
-    """The tutor's action names: given, carried by a rule set, or declared by the functions
-    (which must all agree)."""
+    """The tutor's action names: given, carried by a rule set, or the functions' (agreed)."""
     declared = [(f, f.actions) for f in fns if f.actions is not None]
     if isinstance(given, str):
         raise ResolutionError(f"actions must be a list of names, got the string {given!r}; "

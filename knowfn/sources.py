@@ -213,7 +213,7 @@ def _load_knowledge(source: str, text: str | None, copy: str | Path | None, what
     if not allow_imports:
         raise KnowfnError(f"{what} {source}: not a rule file; importing it as a module would "
                           f"run its code, and imports are off for it")
-    _find_modules_here()
+    find_modules_here()
     try:
         module = importlib.import_module(source)
     except ImportError as exc:
@@ -238,10 +238,10 @@ def shadowing_module(name: str) -> Path | None:
     return None
 
 
-def _find_modules_here() -> None:
-    """Let ``--rules my_rules`` find ``./my_rules.py`` as ``python -m knowfn`` would: the
-    ``knowfn`` script does not put the current folder on ``sys.path``. Appended, so it can
-    never shadow an installed module."""
+def find_modules_here() -> None:
+    """Let ``--rules my_rules`` (and ``--env my_env:MyEnv-v0``) find ``./my_rules.py`` as
+    ``python -m knowfn`` would: the ``knowfn`` script does not put the current folder on
+    ``sys.path``. Appended, so it can never shadow an installed module."""
     import os
     import sys
 

@@ -53,6 +53,7 @@ import operator
 import os
 import random
 import sys
+import time
 import warnings
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
@@ -74,7 +75,14 @@ from knowfn.errors import (
     ResolutionError,
     not_a_bool,
 )
-from knowfn.guard import clean_weight, describe_exception, readonly, readonly_array
+from knowfn.guard import (
+    STOPPED_INSIDE,
+    clean_weight,
+    describe_exception,
+    readonly,
+    readonly_array,
+    stopped_where,
+)
 from knowfn.protocol import Advice
 from knowfn.registry import Registry, default_registry
 from knowfn.report import AccuracyReport, tutor_report
@@ -90,6 +98,9 @@ from knowfn.resolve import (
 from knowfn.timing import CallTimer
 
 STATE_VERSION = 2
+#: Kinds of fault (an exception type raised, a malformed return) kept and warned about per
+#: function: enough to tell a typo from a crash, bounded for a function that fails anyhow.
+FAULT_KINDS = 3
 
 
 class Tutor:
@@ -147,6 +158,11 @@ class Tutor:
         self._feature_steps = [(s.name, feature_caller(s)) for s in plan.features]
         # the slots each feature and each function reads (a fault's reach: compute_features)
         self._feature_reads = [s.slots for s in plan.features]
+        # where each function and feature is defined, to name the one a Ctrl-C stopped
+        self._sources = {f"{f.kind.value} {f.name!r}": f.source for f in fns}
+        for st in plan.features:
+            if st.feature is not None:
+                self._sources.setdefault(f"feature {st.name!r}", st.feature.source)
         self._function_reads = [s.slots for s in plan.functions]
         self._blank = [None] * len(plan.features)
         # Conditions that raised in the state being advised (function position, exception):
@@ -157,6 +173,10 @@ class Tutor:
         # Per function: states where its condition raised (a subset of its 'undefined'),
         # and the first message (see knowfn.errors.ConditionRaised).
         self._condition_errors: dict[str, list[Any]] = {}
+        # each faulting function's (or "feature:NAME"'s) kinds of fault: kind -> first message
+        self._fault_messages: dict[str, dict[str, str]] = {}
+        self._fault_warnings: dict[str, int] = {}  # kinds of fault warned about, per key
+        self._recording = True  # (advise's record=: an evaluation query keeps no message)
         self._guide_pos = {f.name: i for i, f in enumerate(fns) if f.is_guide}
         self._by_name = {f.name: f for f in fns}
         self._w = [clean_weight(f.weight) if f.is_guide else 0.0 for f in fns]
@@ -238,16 +258,40 @@ class Tutor:
         if self.strict:
             self._raised_now.clear()  # this state is abandoned: nothing of it is counted
             raise KnowledgeFault(f"{what}: {detail}") from exc
-        self._warn_once(name, f"{what}: {detail}. It abstains wherever this happens, and the "
-                              f"report counts it under 'faults' (warned once).")
+        self._fault_kind(name, detail, exc, f"{what}: {detail}. It abstains wherever this "
+                                            f"happens, and the report counts it under 'faults'")
 
     def _feature_fault(self, name: str, exc: BaseException) -> None:
+        source = self._sources.get(f"feature {name!r}")
+        what = f"feature {name!r}" + (f" ({source})" if source is not None else "")
         if self.strict:
-            raise KnowledgeFault(f"feature {name!r} {describe_exception(exc)}") from exc
-        self._warn_once("feature:" + name, (
-            f"feature {name!r} {describe_exception(exc)}; it has no value wherever this "
-            f"happens, and every function that reads it (directly or through other features) "
-            f"abstains there (warned once)"))
+            raise KnowledgeFault(f"{what} {describe_exception(exc)}") from exc
+        self._fault_kind("feature:" + name, describe_exception(exc), exc, (
+            f"{what} {describe_exception(exc)}; it has no value wherever this happens, and "
+            f"every function that reads it (directly or through other features) abstains "
+            f"there"))
+
+    def _fault_kind(self, key: str, detail: str, exc: BaseException | None,
+                    message: str) -> None:
+        """Warn once per function (or feature) and kind of fault — a guide that returns a
+        typo in some states and raises in others says both — and keep each kind's first
+        message for the report (``meta["fault_messages"]``); at most :data:`FAULT_KINDS`
+        kinds each. An evaluation query (``record=False``) warns but keeps nothing."""
+        kind = f"{detail.split(' ', 1)[0]} {type(exc).__name__}"
+        if self._recording:
+            kinds = self._fault_messages.setdefault(key, {})
+            if kind not in kinds and len(kinds) < FAULT_KINDS:
+                kinds[kind] = detail
+        said = f"{key}:{kind}"
+        if said in self._warned:
+            return
+        n = self._fault_warnings.get(key, 0)
+        if n >= FAULT_KINDS:
+            return
+        self._fault_warnings[key] = n + 1
+        more = " (warned once for each kind of fault)" if n == 0 else \
+            " (another kind of fault of the same function; warned once for each)"
+        self._warn_once(said, message + more + ".")
 
     def _on_raised(self, i: int) -> Any:
         pending = self._raised_now
@@ -291,6 +335,20 @@ class Tutor:
         for key, message in self._timer.slow(labels):
             self._warn_once(key, message)
 
+    def _locate_stop(self, exc: BaseException, seconds: float) -> None:
+        """Complete the note naming the function a Ctrl-C stopped (:func:`knowfn.guard.
+        stopped_inside`) with where it is defined and, past a second, how long this state's
+        advice had been running: "guide 'g' (my_rules.py:12), running for 31 s"."""
+        where = stopped_where(exc)
+        if where is None or where.endswith(("s", ")")):  # (completed by an inner tutor)
+            return
+        source = self._sources.get(where)
+        text = where if source is None else f"{where} ({source})"
+        if seconds >= 1.0:
+            text += f", running for {seconds:,.0f} s"
+        notes = exc.__notes__
+        notes[notes.index(STOPPED_INSIDE + where)] = STOPPED_INSIDE + text
+
     def advise(self, obs: Any, info: Mapping[str, Any] | None = None, *,
                record: bool = True) -> Advice:
         """The combined advice for one state (see the module docstring).
@@ -300,22 +358,25 @@ class Tutor:
         """
         if record is not True and record is not False:
             raise not_a_bool("advise(record=...)", record)
+        self._recording = record
         # Read-only state (see the module docstring); an ndarray costs one view, no copy.
         ro_obs = readonly_array(obs) if type(obs) is np.ndarray else readonly(obs)
         ro_info = None if info is None else readonly(info)
         values: list[Any] = [ro_obs, ro_info, *self._blank]
         timing = self._timer.sample()
-        fstatus, faulted = compute_features(
-            self._timed_feature_steps if timing else self._feature_steps, values,
-            self._feature_fault, self._feature_reads)
-        calls = self._timed_calls if timing else self._calls
-        if faulted:  # (rare: only in a state where a feature raised)
-            calls = without_faulted(calls, self._function_reads, faulted)
+        started = time.monotonic()  # (~50 ns: how long a stopped function had been running)
         try:
+            fstatus, faulted = compute_features(
+                self._timed_feature_steps if timing else self._feature_steps, values,
+                self._feature_fault, self._feature_reads)
+            calls = self._timed_calls if timing else self._calls
+            if faulted:  # (rare: only in a state where a feature raised)
+                calls = without_faulted(calls, self._function_reads, faulted)
             combined, allowed, votes, forbidden, overruled, status = self._ballot.cast(
                 calls, values, self._vw, self._fault, self._overrule)
-        except BaseException:  # (Ctrl-C, strict mode: this state is abandoned, all of it)
+        except BaseException as exc:  # (Ctrl-C, strict mode: this state is abandoned, all of it)
             self._raised_now.clear()
+            self._locate_stop(exc, time.monotonic() - started)
             raise
         if self._raised_now:
             self._conditions_raised(record)
@@ -420,6 +481,9 @@ class Tutor:
         if self._condition_errors:  # (absent when none raised: reports stay as they were)
             meta["condition_errors"] = {n: {"states": c, "first": m}
                                         for n, (c, m) in self._condition_errors.items()}
+        if any(self._fault_messages.values()):  # (absent when nothing faulted)
+            meta["fault_messages"] = {n: list(k.values())
+                                      for n, k in self._fault_messages.items() if k}
         return tutor_report(self._functions, self._feature_names, self._log.summaries(), t,
                             self.weights(), self._overruled, us, meta,
                             polarity=self._log.polarity(), forbade=self._forbade)
@@ -435,6 +499,8 @@ class Tutor:
                  "forbade": {n: list(c) for n, c in self._forbade.items()}}
         if self._condition_errors:  # optional: a state without it loads as "none raised"
             state["condition_errors"] = {n: list(v) for n, v in self._condition_errors.items()}
+        if any(self._fault_messages.values()):  # optional, as condition_errors
+            state["fault_messages"] = {n: dict(k) for n, k in self._fault_messages.items() if k}
         state["eval_rng"] = _rng_state(self._eval_rng)  # (evaluation queries' ties)
         return state
 
@@ -463,6 +529,9 @@ class Tutor:
         errors = state.get("condition_errors") or {}
         self._condition_errors = {n: [int(errors[n][0]), str(errors[n][1])]
                                   for n in names if n in errors}
+        faults = state.get("fault_messages") or {}
+        self._fault_messages = {n: {str(k): str(m) for k, m in v.items()}
+                                for n, v in faults.items() if isinstance(v, Mapping)}
         for name in self._guide_pos:
             self._w[self._guide_pos[name]] = clean_weight(self._tracker.effective_weight(name))
         self._refresh_vote_weights()

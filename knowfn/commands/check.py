@@ -1,5 +1,9 @@
 """`knowfn check FILE...`: validate rule files, one ``FILE:LINE:COL: ...`` line per problem.
 
+A Python file of knowledge functions (``my_rules.py``) is imported and its functions
+resolved, each on its own and then together: every unknown feature and every disagreement
+about the actions, each at its function's ``FILE:LINE``.
+
 Exit 0 when every file loads, 1 otherwise. A folder argument checks every ``*.yaml`` /
 ``*.yml`` file in it. Problems go to stderr in the ``FILE:LINE:COL`` form editors and CI
 annotators understand; never a traceback. Checking a file imports the modules its
@@ -18,13 +22,15 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from knowfn.rules import RuleSet
 
-HELP = "validate rule files and sweep files (exit 1 with FILE:LINE:COL errors if any is bad)"
+HELP = ("validate rule files, Python files of knowledge functions and sweep files (exit 1 "
+        "with FILE:LINE:COL errors if any is bad)")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("files", nargs="+", metavar="FILE",
-                        help="rule files, folders of *.yaml / *.yml rule files, or the name "
-                             "of a shipped rule set (breakout, autoscale, ...)")
+                        help="rule files, folders of *.yaml / *.yml rule files, Python files "
+                             "of knowledge functions (imported), or the name of a shipped rule "
+                             "set (breakout, autoscale, ...)")
     parser.add_argument("-q", "--quiet", action="store_true",
                         help="print nothing for valid files")
     parser.add_argument("--no-imports", action="store_true",
@@ -57,8 +63,7 @@ def expand(args: list[str]) -> list[tuple[str, str | None]]:
                 out.append((a, f"{a}:1:1: folder holds no *.yaml or *.yml rule files"))
             out.extend((str(q), None) for q in found)
         elif p.suffix == ".py":
-            out.append((a, f"{a}:1:1: a Python module of knowledge functions, not a YAML rule "
-                           f"file; `knowfn list {a}` loads it and lists its functions"))
+            out.append((a, None))  # (a Python file of knowledge functions: _check_python)
         elif not p.exists() and a in shipped:
             out.append((str(shipped[a]), None))  # a shipped name, as --rules takes
         elif not p.exists():
@@ -98,6 +103,54 @@ def _check_sweep(file: str, quiet: bool, allow_imports: bool) -> int:
     return 0
 
 
+def _check_python(file: str, quiet: bool, allow_imports: bool) -> int:
+    """A Python file of knowledge functions: imported (that runs it, as play and train
+    will), then each function resolved on its own — so one check names every function that
+    reads an unknown feature, not only the first — and then those together (their actions
+    must agree). Each problem is one line, ``FILE:LINE: ...`` at the function."""
+    from knowfn.errors import KnowfnError
+    from knowfn.sources import load_knowledge
+    from knowfn.tutor import Tutor
+
+    if not allow_imports:
+        print(f"{file}:1:1: a Python file of knowledge functions runs when it is checked; "
+              f"--no-imports checks YAML rule files only", file=sys.stderr)
+        return 1
+    try:
+        knowledge = load_knowledge(file, what="knowfn check")
+    except KnowfnError as exc:
+        print(f"{file}:1:1: {exc}", file=sys.stderr)
+        return 1
+    problems, alone = [], []
+    for f in knowledge.functions:
+        try:
+            Tutor([f])
+            alone.append(f)
+        except KnowfnError as exc:
+            problems.append(f"{f.source or file}: {exc}")
+    first = knowledge.functions[0]
+    for f in knowledge.functions[1:]:  # (every function's, resolved or not)
+        if f.actions != first.actions:
+            problems.append(f"{f.source or file}: {f.kind.value} {f.name!r} declares actions "
+                            f"{list(f.actions or ())}, {first.kind.value} {first.name!r} "
+                            f"({first.source or '?'}) {list(first.actions or ())}; declare the "
+                            f"same actions, in the same order")
+    try:  # (those that resolve alone, together)
+        if alone and not problems:
+            Tutor(alone)
+    except KnowfnError as exc:
+        problems.append(f"{file}:1:1: {exc}")
+    for line in problems:
+        print(line, file=sys.stderr)
+    if not problems and not quiet:
+        fns = knowledge.functions
+        guides = sum(f.is_guide for f in fns)
+        print(f"{file}: ok ({_n(guides, 'guide')}, {_n(len(fns) - guides, 'constrain')}, "
+              f"{_n(len(fns[0].actions or ()), 'action')}; Python: imported and resolved, its "
+              f"return values are checked as it plays)")
+    return 1 if problems else 0
+
+
 def _unresolved(rules: RuleSet, file: str) -> str | None:
     """Why ``knowfn play`` / ``train`` could not build a tutor from ``rules`` (a function the
     file imports reads a feature nothing defines), or None. The loader checks the file's own
@@ -124,6 +177,9 @@ def run(args: argparse.Namespace) -> int:
         if problem is not None:
             print(problem, file=sys.stderr)
             status = 1
+            continue
+        if file.endswith(".py"):
+            status = max(status, _check_python(file, args.quiet, not args.no_imports))
             continue
         if is_sweep_file(file):
             status = max(status, _check_sweep(file, args.quiet, not args.no_imports))

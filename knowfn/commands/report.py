@@ -90,8 +90,10 @@ def _progress(folder: RunFolder) -> tuple[int | None, str | None]:
         return done if isinstance(done, int) else None, None
     total = info.get("total_steps")
     of = f" of {total:,}" if isinstance(total, int) else ""
+    then = ("it is still training: report it again later" if status == "running" else
+            "rerun its `knowfn train` command to resume it")
     return done, (f"is {status or 'unfinished'}: this report is of its last checkpoint, "
-                  f"step {done:,}{of} (rerun its `knowfn train` command to resume it)")
+                  f"step {done:,}{of} ({then})")
 
 
 def _transfer_lines(folder: RunFolder, done: int | None = None) -> str:

@@ -165,13 +165,16 @@ def _build(algo: str, make: Callable[[], gym.Env[Any, Any]], tutor: TutorProtoco
                          keywords=bool(algo_kwargs)) from exc
 
 
-def _refuse_existing(folder: runs.RunFolder, force: bool) -> None:
-    """Refuse to overwrite a run unless ``force``, after preflight; nothing is written."""
-    folder.preflight()
+def _refuse_existing(folder: runs.RunFolder, force: bool, rules: runs.RulesInfo | None
+                     ) -> None:
+    """Refuse to overwrite a run unless ``force``, after preflight (the copy of the rules
+    included); nothing is written."""
+    copy = (runs.rules_copy_name(rules.name),) if rules is not None else ()
+    folder.preflight(copy)
     if folder.exists() and not force:
         raise runs.RunError(f"{folder.path} already holds a run; use force=True (--force) to "
                             f"overwrite it (SB3 runs are not resumable)")
-    folder.refuse_strays(force)
+    folder.refuse_strays(force, copy)
 
 
 PREVIOUS = ".knowfn-previous-run"
@@ -237,7 +240,7 @@ def train(run_dir: str | Path, env: str | Callable[[], gym.Env[Any, Any]], *,
     folder = runs.RunFolder(run_dir)
     folder.lock()
     try:
-        _refuse_existing(folder, force)
+        _refuse_existing(folder, force, info_rules)
 
         def make() -> gym.Env[Any, Any]:
             e = gym.make(env, **dict(env_kwargs or {})) if isinstance(env, str) else env()

@@ -159,6 +159,14 @@ class RuleCompiler:
                                         f"null); {fix}", key=True, rule=r.name)
         return found
 
+    def check_tags(self, path: DataPath, r: RuleSpec) -> None:
+        """A tag listed twice is a slip, said at its line like an action listed twice."""
+        seen: set[str] = set()  # (a set: a hostile file may list 100,000 tags)
+        for j, tag in enumerate(r.tags):
+            if tag in seen:
+                self.fail((*path, "tags", j), f"tags: {tag!r} is listed twice", rule=r.name)
+            seen.add(tag)
+
     def rules(self, actions: tuple[str, ...], taken: dict[str, DataPath]
               ) -> tuple[list[KnowledgeFunction], list[KnowledgeFunction]]:
         enabled: list[KnowledgeFunction] = []
@@ -167,6 +175,7 @@ class RuleCompiler:
         for k, r in enumerate(self.spec.rules):
             path: DataPath = ("rules", self.rule_index[k])
             nulls = self.explicit_nulls(path, r)
+            self.check_tags(path, r)
             if r.name in taken:
                 line = self.doc.position(taken[r.name])[0]
                 self.fail((*path, "name"), f"duplicate rule name {r.name!r} (also at line "

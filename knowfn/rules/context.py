@@ -61,9 +61,12 @@ class FileContext:
              rule: str | None = None) -> None:
         self.problems.append(self.doc.problem(path, message, key=key, rule=rule))
 
-    def expr_fail(self, path: DataPath, exc: ExprError, rule: str | None = None) -> None:
+    def expr_fail(self, path: DataPath, exc: ExprError, rule: str | None = None,
+                  what: str = "") -> None:
+        """``exc`` at its column in the expression at ``path``; ``what`` ("feature 'x': ")
+        names what the expression defines where no rule does."""
         line, col = self.doc.expr_position(path, exc.offset)
-        self.problems.append(Problem(self.file, line, col, exc.message, rule))
+        self.problems.append(Problem(self.file, line, col, f"{what}{exc.message}", rule))
 
     def location(self, path: DataPath) -> SourceLocation:
         line, col = self.doc.position(path)

@@ -361,8 +361,10 @@ class _Checker:
         while isinstance(part, ast.Subscript):
             k = sense.number(part.slice)
             if not isinstance(k, int):
+                key = isinstance(part.slice, ast.Constant) and isinstance(part.slice.value, str)
                 raise self.fail(part.slice, "obs can only be indexed with constant integers: "
-                                            "obs[0], obs[1][2]")
+                                            "obs[0], obs[1][2]" + (" (a Dict observation's "
+                                            "keys: a Python feature reads them)" if key else ""))
             indices.append(str(k))
             part = part.value
         if len(indices) > 4:

@@ -163,7 +163,7 @@ class FeatureGraph:
             try:
                 node.checked = self.ctx.check_expr(source, known)
             except ExprError as exc:
-                self.ctx.expr_fail(node.path, exc)
+                self.ctx.expr_fail(node.path, exc, what=f"feature {node.name!r}: ")
                 self.broken.add(node.name)
                 continue
             except Skipped:

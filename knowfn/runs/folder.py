@@ -11,14 +11,15 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Mapping
+import warnings
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
 import filelock
 
-from knowfn.errors import KnowfnError
+from knowfn.errors import KnowfnError, KnowfnWarning
 from knowfn.runs.atomic import TMP_SUFFIX, atomic_write, unwritable_reason
 
 #: The largest seed a run takes: every RNG a run seeds (NumPy, torch, Python's, Gymnasium's
@@ -225,14 +226,16 @@ class RunFolder:
     def exists(self) -> bool:
         return self.file(RUN_FILE).is_file()
 
-    def refuse_strays(self, force: bool) -> None:
+    def refuse_strays(self, force: bool, also: Sequence[str] = ()) -> None:
         """Raise a RunError, unless ``force``, when a folder without run.json holds
         run-folder names (a run whose run.json was lost, or someone's own files): a new run
-        would overwrite them. For knowfn's DQN and the SB3 recipe alike."""
+        would overwrite them. ``also``: the other names this run writes (the copy of Python
+        rules, named after them: ``my_rules.py``). For knowfn's DQN and the SB3 recipe
+        alike."""
         if force or self.exists() or not self.path.is_dir():
             return
-        strays = [n for n in OWNED if n != RUN_FILE and (self.file(n).exists()
-                                                         or self.file(n).is_symlink())]
+        strays = [n for n in dict.fromkeys((*OWNED, *also))
+                  if n != RUN_FILE and (self.file(n).exists() or self.file(n).is_symlink())]
         if strays:
             raise RunError(f"{self.path} holds {', '.join(strays)} but no {RUN_FILE} (a run "
                            f"whose {RUN_FILE} was lost, or files of your own): training would "
@@ -240,13 +243,34 @@ class RunFolder:
                            f"overwrite them")
 
     # --- run.json, config.json, the other whole files ------------------------------------
+    def _not_a_run(self) -> str:
+        """Why this path is no run folder, and what to give instead: a file is not one, a
+        folder of runs (``runs/``) names the runs it holds, a missing one says how to make it
+        (a file or a folder of one's own is never offered as ``--out``)."""
+        where = f"{self.path}: not a run folder (no {RUN_FILE})"
+        made = "give the folder that `knowfn train --out` wrote"
+        if not self.path.exists():
+            return (f"{self.path}: no such folder; train a run there with "
+                    f"`knowfn train --env ENV --steps N --out {self.path}`")
+        if not self.path.is_dir():
+            return f"{self.path}: a file, not a run folder; {made} (it holds {RUN_FILE})"
+        try:
+            runs = sorted(c.name for c in self.path.iterdir()
+                          if c.is_dir() and (c / RUN_FILE).is_file())
+        except OSError:
+            runs = []
+        if runs:
+            shown = ", ".join(str(self.path / r) for r in runs[:3])
+            more = f" and {len(runs) - 3} more" if len(runs) > 3 else ""
+            return f"{where}, but it holds runs: {shown}{more}; give one of them"
+        return f"{where}; {made}"
+
     def info(self) -> dict[str, Any]:
         """run.json, its field types checked; a "running" status that no process backs (no
         one holds the lock: a kill -9) reads as "interrupted"."""
         p = self.file(RUN_FILE)
         if not p.is_file():
-            raise RunError(f"{self.path}: not a run folder (no {RUN_FILE}); train one with "
-                           f"`knowfn train --env ENV --steps N --out {self.path}`")
+            raise RunError(self._not_a_run())
         data = _read_object(p, "")
         for key, kinds in (("env", str), ("seed", int), ("steps_done", int),
                            ("env_kwargs", dict), ("settings", dict), ("status", str)):
@@ -385,7 +409,35 @@ class RunFolder:
 
     def timing(self) -> list[dict[str, Any]]:
         """The wall-clock records (``sps``) of timing.jsonl."""
-        return [rec for _, rec in self._lines(TIMING_FILE)]
+        return [rec for _, rec in self._timing_lines()]
+
+    def _timing_lines(self) -> list[tuple[str, dict[str, Any]]]:
+        """timing.jsonl's lines, a damaged one dropped with a warning rather than refused:
+        wall-clock speed only, kept apart from the run's record so that it can never stop a
+        resume or a report (metrics.jsonl's damage still does)."""
+        try:
+            return self._lines(TIMING_FILE)
+        except RunError as exc:
+            if not self.file(TIMING_FILE).is_file():
+                raise
+            first = str(exc)
+        out = []
+        text = self.file(TIMING_FILE).read_text(encoding="utf-8", errors="replace")
+        for line in text.split("\n"):
+            try:
+                rec = json.loads(line)
+            except ValueError:
+                continue
+            v = rec.get("step") if isinstance(rec, dict) else None
+            sps = rec.get("sps") if isinstance(rec, dict) else None
+            if isinstance(v, int) and not isinstance(v, bool) and (sps is None or (
+                    isinstance(sps, (int, float)) and not isinstance(sps, bool)
+                    and math.isfinite(sps))):
+                out.append((line, rec))
+        warnings.warn(f"{first.split('; ')[0]}: timing.jsonl holds the run's speed only, "
+                      f"so its damaged lines are left out (resuming rewrites it without "
+                      f"them)", KnowfnWarning, stacklevel=3)
+        return out
 
     def missing_episodes(self, step: int, episodes: int) -> str | None:
         """Why metrics.jsonl cannot be the record of a run resumed at ``step`` whose checkpoint
@@ -414,7 +466,8 @@ class RunFolder:
         """Drop metric (and timing) lines after ``step``: written after the checkpoint we
         resume from. The kept lines are kept byte for byte."""
         for name in (METRICS_FILE, TIMING_FILE):
-            kept = [line for line, rec in self._lines(name) if rec["step"] <= step]
+            lines = self._lines(name) if name == METRICS_FILE else self._timing_lines()
+            kept = [line for line, rec in lines if rec["step"] <= step]
             if kept or self.file(name).exists():
                 self.write_text(name, "".join(line + "\n" for line in kept))
 
@@ -439,8 +492,8 @@ class RunFolder:
             raise RunError(f"{p} is not a regular file; move it away (knowfn uses that name "
                            f"for its lock)")
         lock = filelock.FileLock(str(p))
-        try:
-            lock.acquire(timeout=0)
+        try:  # (a reader's lock_held probe holds it for microseconds: wait that out)
+            lock.acquire(timeout=0.5, poll_interval=0.02)
         except filelock.Timeout:
             raise RunError(f"{self.path} is being trained by another process (it holds "
                            f"{p}); wait for it, or stop it, before training here") from None
@@ -469,10 +522,11 @@ class RunFolder:
         """Whether a process trains this folder right now (holds ``train.lock``)."""
         return bool(lock_held(self.file(LOCK_FILE)))
 
-    def preflight(self) -> None:
+    def preflight(self, also: Sequence[str] = ()) -> None:
         """Raise before anything is written when a write would fail or destroy something:
-        every path a run writes must be a regular file or absent, the folder writable."""
-        for name in (*OWNED, LOCK_FILE):
+        every path a run writes (``also``: the copy of Python rules) must be a regular file
+        or absent, the folder writable."""
+        for name in (*OWNED, LOCK_FILE, *also):
             self.check_target(name)
         check_writable_dir(self.path)
 

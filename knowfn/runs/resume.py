@@ -135,8 +135,12 @@ def check_resumable(where: str, recorded: Mapping[str, Any],
                                              now.get("config") or {})
     refused += config_refused
     if refused:
-        raise RunError(f"{where} holds a different run ({differences(refused, 'now')}); use "
-                       f"another --out, or --force to overwrite it (only bookkeeping and "
+        rules = ("; the rules are not those it was trained with: give the original file with "
+                 "--rules, or, where the run's own copy was used (no --rules), restore that "
+                 "copy in the run folder" if any(r[0] == "rules_sha256" for r in refused)
+                 else "")
+        raise RunError(f"{where} holds a different run ({differences(refused, 'now')}){rules}; "
+                       f"use another --out, or --force to overwrite it (only bookkeeping and "
                        f"speed fields such as log_interval or update_threads may change on "
                        f"resume)")
     return changes

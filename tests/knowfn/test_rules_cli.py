@@ -84,19 +84,35 @@ def test_check_warns_of_a_file_whose_rules_are_all_disabled_and_list_shows_no_co
     assert rows["push_under"][2] == "1" and rows["edge_right"][2] == "-"
 
 
-def test_check_takes_a_shipped_name_and_sends_python_to_list(
+def test_check_takes_a_shipped_name_and_checks_python_files(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """`knowfn check autoscale` said "no such file" though --rules takes that name, and a .py
-    module got a YAML syntax error."""
+    module got a YAML syntax error; then it was sent to `knowfn list`, which checked nothing
+    (2026-12-25): now it is imported and resolved, every problem at its function's line."""
     assert main(["check", "breakout"]) == 0
     assert "breakout.yaml: ok (" in capsys.readouterr().out
     py = tmp_path / "good.py"
     py.write_text("import knowfn\n\n@knowfn.guide(actions=['a', 'b'])\ndef g(obs):\n"
                   "    return 'a'\n")
-    assert main(["check", str(py)]) == 1
+    assert main(["check", str(py)]) == 0
+    assert f"{py}: ok (1 guide, 0 constrains, 2 actions;" in capsys.readouterr().out
+    bad = tmp_path / "bad.py"
+    bad.write_text("import knowfn\n\n@knowfn.feature\ndef temp(obs):\n    return obs[0]\n\n"
+                   "@knowfn.guide(actions=['off', 'low'])\ndef g1(tmp):\n    return 'low'\n\n"
+                   "@knowfn.guide(actions=['off', 'lo'])\ndef g2(temp):\n    return 'lo'\n")
+    assert main(["check", str(bad)]) == 1
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith(f"{bad}:7: guide 'g1' ({bad}:7) reads 'tmp'") and \
+        "did you mean 'temp'?" in err[0]
+    assert err[1].startswith(f"{bad}:11: guide 'g2' declares actions ['off', 'lo'], guide "
+                             f"'g1' ({bad}:7) ['off', 'low']")
+    assert main(["check", "--no-imports", str(bad)]) == 1
+    assert "--no-imports checks YAML rule files only" in capsys.readouterr().err
+    broken = tmp_path / "broken.py"
+    broken.write_text("import knowfn\nraise RuntimeError('no sensor')\n")
+    assert main(["check", str(broken)]) == 1
     err = capsys.readouterr().err
-    assert f"{py}:1:1: a Python module of knowledge functions, not a YAML rule file; " \
-           f"`knowfn list {py}`" in err and "YAML syntax" not in err
+    assert err.startswith(f"{broken}:1:1: ") and "no sensor" in err and "Traceback" not in err
     assert main(["check", "no-such-rules"]) == 1
     assert "no-such-rules:1:1: no such file" in capsys.readouterr().err
 

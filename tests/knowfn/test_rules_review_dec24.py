@@ -153,7 +153,8 @@ rules:
     when: speed > 0
     prefer: b
 """, name="r.yaml"))
-    with pytest.warns(knowfn.KnowfnWarning, match=r"feature 'tip' raised IndexError\('index 9 "
+    with pytest.warns(knowfn.KnowfnWarning, match=r"feature 'tip' \(r\.yaml:5:10\) raised "
+                      r"IndexError\('index 9 "
                                                   r"is out of bounds.*warned once") as caught:
         for _ in range(3):
             assert not tutor.advise(np.zeros(4, np.float32)).votes
@@ -216,7 +217,8 @@ def test_check_refuses_an_imported_function_reading_a_feature_nothing_defines(
     monkeypatch.chdir(tmp_path)
     assert main(["check", str(rules)]) == 1
     err = capsys.readouterr().err
-    assert f"{rules}: functions.import: guide 'follow' reads 'speed', which is not obs" in err
+    assert f"{rules}: functions.import: guide 'follow' (" in err and \
+        "reads 'speed', which is not obs" in err
 
 
 # -- features next to a function: by their name=, and never silently shadowed ---------------
@@ -239,7 +241,8 @@ def test_a_registered_feature_does_not_silently_shadow_the_one_next_to_the_funct
          "@knowfn.guide(actions=['slow', 'fast'])\n"
          "def g(speed):\n    return 'fast' if speed > 0 else 'slow'\n", scope)
     with pytest.raises(knowfn.errors.ResolutionError,
-                       match=r"guide 'g' reads 'speed', and two different features have that "
+                       match=r"guide 'g' \(<string>:5\) reads 'speed', and two different "
+                             r"features have that "
                              r"name: .*\(registered\) and .*\(next to the function\); rename one"):
         knowfn.Tutor([scope["g"]], registry=registry)  # type: ignore[list-item]
     # named explicitly, the choice is the user's

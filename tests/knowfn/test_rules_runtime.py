@@ -54,7 +54,8 @@ def chain(name: str, first: str, step: str, levels: int, when: str) -> str:
 def test_power_chain_is_bounded(tmp_path: Path) -> None:
     # 9 ** 16 ** 16 ** ... over 7 features: ~10**(10**8) digits unbounded; now float, then None
     p = write(tmp_path, chain("f", '"9"', "{p} ** 16", 7, "f7 > 0"))
-    with pytest.warns(knowfn.KnowfnWarning, match=r"feature 'f3' raised OverflowError"):
+    with pytest.warns(knowfn.KnowfnWarning, match=r"feature 'f3' \(.*r\.yaml:8:9\) "
+                                                   r"raised OverflowError"):
         advice, seconds = timed_advice(p, [0.0])
     assert seconds < 0.5
     assert advice.status == (UNDEFINED,)
@@ -77,7 +78,8 @@ def test_product_chain_is_bounded(tmp_path: Path) -> None:
 def test_string_doubling_is_undefined(tmp_path: Path) -> None:
     # s{i} = s{i-1} + s{i-1}, 39 levels from 40 characters: 22 TB unbounded
     p = write(tmp_path, chain("s", "\"'" + "x" * 40 + "'\"", "{p} + {p}", 39, "s39 == 'a'"))
-    with pytest.warns(knowfn.KnowfnWarning, match=r"feature 's1' raised TypeError\(\"'\+' on "
+    with pytest.warns(knowfn.KnowfnWarning, match=r"feature 's1' \(.*\) raised "
+                                                   r"TypeError\(\"'\+' on "
                                                   r"strings or sequences is not allowed"):
         advice, seconds = timed_advice(p, [0.0])
     assert seconds < 0.5

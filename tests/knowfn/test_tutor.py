@@ -238,7 +238,8 @@ def test_unknown_feature_is_an_error_naming_function_and_feature_with_suggestion
         return 0
 
     with pytest.raises(ResolutionError,
-                       match=r"guide 'chase' reads 'bal_x'.*did you mean 'ball_x'"):
+                       match=r"guide 'chase' \(.*test_tutor\.py:\d+\) reads 'bal_x'"
+                             r".*did you mean 'ball_x'"):
         knowfn.Tutor([chase], features=[knowfn.feature(name="ball_x")(lambda obs: 1)])
 
 
@@ -252,7 +253,7 @@ def test_feature_cycle_is_an_error_naming_the_cycle() -> None:
         return a
 
     g = knowfn.guide(actions=A, name="g")(lambda a: 0)
-    with pytest.raises(ResolutionError, match=r"guide 'g' reads .* cycle: a -> b -> a"):
+    with pytest.raises(ResolutionError, match=r"guide 'g' \(.*\) reads .* cycle: a -> b -> a"):
         knowfn.Tutor([g], features=[a, b])
 
 
