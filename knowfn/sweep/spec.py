@@ -269,13 +269,7 @@ def _semantic(doc: Document, spec: SweepSpec, base: Path) -> tuple[list[Problem]
             continue
         path = (base / v.rules).resolve()
         rules[v.name] = path
-        if path.suffix == ".py":
-            problems.append(doc.problem(("variants", i, "rules"), f"{v.rules!r} is a Python "
-                                        f"module of knowledge functions; a sweep's variants "
-                                        f"take YAML rule files (docs/sweep.md): train it with "
-                                        f"`knowfn train --rules {v.rules}`, or write its "
-                                        f"rules as YAML"))
-        elif not path.is_file():
+        if not path.is_file():
             shipped = shipped_rules().get(v.rules)
             hint = (f"; {v.rules!r} names a rule file that ships with knowfn (`knowfn train "
                     f"--rules {v.rules}`), and a sweep file names its rule files by path: "
@@ -386,12 +380,27 @@ def _trace_beside(spec: SweepSpec, folder: Path) -> SweepSpec:
 def load_rule_files(sweep: Sweep, *, allow_imports: bool = True
                     ) -> tuple[dict[Path, Any], list[Problem]]:
     """Each rule file the variants name, loaded once (a missing one is already a problem of
-    the sweep file's): the rule sets by path, and their own ``FILE:LINE:COL`` problems."""
+    the sweep file's): the rule sets by path — for a Python file of knowledge functions
+    (``mine.py``, imported: that runs it), the tutor its runs would build — and their own
+    ``FILE:LINE:COL`` problems. Each has ``.actions``."""
+    from knowfn.errors import KnowfnError
     from knowfn.rules import load_rules
+    from knowfn.sources import load_knowledge
 
     loaded: dict[Path, Any] = {}
     problems: list[Problem] = []
     for path in dict.fromkeys(p for p in sweep.rules.values() if p is not None and p.is_file()):
+        if path.suffix == ".py":
+            if not allow_imports:
+                problems.append(Problem(str(path), 1, 1, "a Python file of knowledge "
+                                        "functions runs when it is loaded; --no-imports "
+                                        "checks YAML rule files only"))
+                continue
+            try:
+                loaded[path] = load_knowledge(str(path), what="rules:").tutor()
+            except KnowfnError as exc:
+                problems.append(Problem(str(path), 1, 1, str(exc)))
+            continue
         try:
             loaded[path] = load_rules(path, allow_imports=allow_imports)
         except RuleError as exc:

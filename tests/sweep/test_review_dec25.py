@@ -115,16 +115,47 @@ def test_runs_only_evaluated_again_are_not_counted_as_trained() -> None:
     assert "0 runs trained now, 4 evaluated again (trained before), 0 reused." in text
 
 
-def test_a_python_module_or_a_shipped_name_as_a_variants_rules_is_explained(
+def test_a_shipped_name_as_a_variants_rules_is_explained_and_python_is_checked(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    (tmp_path / "mine.py").write_text("import knowfn\n")
+    (tmp_path / "mine.py").write_text("import knowfn\n\n@knowfn.guide(actions=['l', 'r'])\n"
+                                      "def g(speed):\n    return 'l'\n")
     spec = _write(tmp_path, TINY.replace("name: plain\n    tutor: false",
                                          "name: python\n    rules: mine.py")
                   .replace(f"rules: {TINY.split('rules: ')[1].splitlines()[0]}",
                            "rules: cartpole"))
     assert run_command(str(spec), "--dry-run") == 1
     err = capsys.readouterr().err
-    assert "'mine.py' is a Python module of knowledge functions; a sweep's variants take " \
-           "YAML rule files" in err
+    # a Python file of knowledge functions is loaded as its runs would load it
+    assert f"{tmp_path / 'mine.py'}:1:1: guide 'g' (" in err and "reads 'speed'" in err
     assert "'cartpole' names a rule file that ships with knowfn" in err
     assert "cartpole.yaml" in err
+
+
+def test_a_variant_may_take_a_python_file_of_knowledge_functions(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Sweeps took YAML rule files only; a Python file now runs as `knowfn train --rules
+    mine.py` runs it (its evaluations name it, so no --trust-run-rules is needed)."""
+    (tmp_path / "lean.py").write_text(
+        "import knowfn\n\n@knowfn.guide(actions=['left', 'right'])\n"
+        "def lean(obs):\n    return 'left' if obs[2] < 0 else 'right'\n")
+    text = (TINY.replace("seeds: 2", "seeds: 1")
+            .replace("name: plain\n    tutor: false", "name: python\n    rules: lean.py")
+            .replace("steps: 600", "steps: 400"))
+    text = text[:text.index("  - name: tutor")] + text[text.index("evaluation:"):]
+    spec = _write(tmp_path, text)
+    out = tmp_path / "out"
+    assert run_command(str(spec), "--out", str(out), "--dry-run") == 0
+    assert "python/seed0" in capsys.readouterr().out
+    (job,) = plan(load_sweep(spec), out)
+    assert job.train[job.train.index("--rules") + 1] == str(tmp_path / "lean.py")
+    assert all("--rules" in cmd for _, cmd in job.evals)
+    assert run_command(str(spec), "--out", str(out)) == 0
+    run = out / "python" / "seed0"
+    info = json.loads((run / "run.json").read_text())
+    assert info["status"] == "finished" and info["rules_copy"] == "lean.py"
+    assert json.loads((run / "eval.json").read_text())["episodes"] == 1
+    from knowfn.sweep.spec import load_rule_files
+
+    (problem,) = load_rule_files(load_sweep(spec), allow_imports=False)[1]
+    assert problem.file == str(tmp_path / "lean.py")
+    assert problem.message.endswith("--no-imports checks YAML rule files only")
