@@ -408,10 +408,12 @@ def _learn(folder: RunFolder, spec: TrainSpec, agent: DQN,
     interval = config.checkpoint_interval
     next_ckpt = (agent.step // interval + 1) * interval
     due = False  # a checkpoint waits for the train record of its step
+    saved = info.get("steps_done")  # the step checkpoint.pt holds, once a save returned
 
     def save_checkpoint() -> None:
-        nonlocal next_ckpt, due
+        nonlocal next_ckpt, due, saved
         checkpoint.save(folder.checkpoint, agent.state_dict())
+        saved = agent.step  # (a Ctrl-C from here on finds the new checkpoint in place)
         save_report(folder, tutor)
         info.update(steps_done=agent.step, updated=_now())
         folder.write_info(info)
@@ -455,7 +457,8 @@ def _learn(folder: RunFolder, spec: TrainSpec, agent: DQN,
             info.update(status="finished")
             folder.write_info(info)
     except KeyboardInterrupt:
-        info.update(status="interrupted", updated=_now())
+        info.update(status="interrupted", updated=_now(),
+                    **({"steps_done": saved} if saved is not None else {}))
         folder.write_info(info)
         if folder.has_checkpoint():
             log(f"interrupted at step {agent.step:,}; the checkpoint at step "

@@ -329,3 +329,35 @@ def test_a_dict_key_on_obs_points_at_a_python_feature(tmp_path: Path) -> None:
                                         r"obs\[0\], obs\[1\]\[2\] \(a Dict observation's keys: "
                                         r"a Python feature reads them\)"):
         knowfn.load_rules(p)
+
+
+def test_an_interrupt_just_after_a_checkpoint_names_that_checkpoint(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A Ctrl-C between checkpoint.pt's rename and run.json's update said "the checkpoint at
+    step 1,000 is kept" of a checkpoint at step 2,0xx, and left run.json at 1,000."""
+    import json
+
+    import agents.run
+
+    real, calls = agents.run.save_report, []
+
+    def second_interrupts(folder: object, tutor: object) -> None:
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        real(folder, tutor)
+
+    monkeypatch.setattr(agents.run, "save_report", second_interrupts)
+    out = tmp_path / "run"
+    args = ["train", "--env", "CartPole-v1", "--rules", "cartpole", "--steps", "4000",
+            "--set", "learning_starts=100", "--set", "checkpoint_interval=1000",
+            "--set", "pretrain_updates=0", "--out", str(out), "--no-progress"]
+    assert main(args) == 130
+    err = capsys.readouterr().err
+    info = json.loads((out / "run.json").read_text())
+    assert info["status"] == "interrupted" and info["steps_done"] >= 2000
+    assert f"the checkpoint at step {info['steps_done']:,} is kept" in err
+    monkeypatch.setattr(agents.run, "save_report", real)
+    assert main(args) == 0  # (and it resumes from there)
+    assert f"from its checkpoint at step {info['steps_done']:,}" in capsys.readouterr().err
