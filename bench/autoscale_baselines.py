@@ -59,7 +59,8 @@ def main() -> None:
     peak = max(float(SCENARIOS[s].trace(0).rates.max()) for s in TRAIN)
     tutor = knowfn.Tutor(knowfn.load_rules(RULES))
     policies: list[tuple[b.Policy, str | None]] = [
-        (hpa, None), (b.HPA(), "hpa-default@0.60"), (b.StepScaling(), None),
+        (hpa, None), (b.HPA(target=0.6, name="hpa@0.60"), None),
+        (b.HPA(), "hpa-default@0.80"), (b.StepScaling(), None),
         (b.static_for(peak), None), (b.tutor_policy(tutor), "rules")]
     for policy, name in policies:
         print()

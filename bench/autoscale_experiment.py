@@ -3,11 +3,13 @@
 Over ``--seeds`` seeds, each: plain DQN and DQN + ``rules/autoscale.yaml`` train on
 ``train-mix`` (every ``train-*`` scenario in turn; ``--train-env`` picks another training
 scenario) for ``--steps`` steps; the rules alone,
-the calibrated HPA and the default HPA play **the same traces** (the agents' reset seeds, which
-do not depend on the variant) for the same number of steps. Then the learned policies alone
-(tau = 0, greedy ε = 0 — and ε = 0.05 — with the constrain masks for the tutored agent, as a
-deployed tutored agent runs) play the held-out ``eval-*`` scenarios (evaluation seeds 0..2,
-:func:`envs_autoscale.baselines.evaluate_policy`) beside the rules alone and both HPAs.
+the calibrated HPA and HPA at 60% (a common hand-set target; ``hpa-default`` in the
+records, named before it was checked that Kubernetes' own default is 80%) play **the same
+traces** (the agents' reset seeds, which do not depend on the variant) for the same number
+of steps. Then the learned policies alone (tau = 0, greedy ε = 0 — and ε = 0.05 — with the
+constrain masks for the tutored agent, as a deployed tutored agent runs) play the held-out
+``eval-*`` scenarios (evaluation seeds 0..2, :func:`envs_autoscale.baselines.evaluate_policy`)
+beside the rules alone and both HPAs.
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/autoscale_experiment.py --seeds 3 --steps 100000 \\
         --out docs/autoscale
@@ -211,7 +213,7 @@ def ratio_stats(num: list[bool], den: list[bool]) -> dict[str, float | None]:
 
 # --- the report ---------------------------------------------------------------------------
 LABELS = {"plain": "plain DQN", "tutored": "DQN + rules", "rules": "rules alone",
-          "hpa-calibrated": "HPA calibrated", "hpa-default": "HPA default @0.60"}
+          "hpa-calibrated": "HPA calibrated", "hpa-default": "HPA @0.60"}
 SEED_AXIS = "seeds"
 
 
@@ -317,7 +319,7 @@ def markdown(result: Mapping[str, Any]) -> str:
                      f"{_spread([x['forbidden_actions'] for x in t])} |")
     lines += ["", "Cumulative SLO violations, ratio to each baseline on the same traces "
               "(final; max over every step once the baseline has one violation):", "",
-              "| agent | seed | vs HPA calibrated final / max | vs HPA default final / max "
+              "| agent | seed | vs HPA calibrated final / max | vs HPA @0.60 final / max "
               "| vs rules final / max |", "|---|---|---:|---:|---:|"]
     for v in VARIANTS:
         for r in _runs(result, v):
@@ -330,7 +332,7 @@ def markdown(result: Mapping[str, Any]) -> str:
     held = {True: "holds", False: "does not hold"}
     lines += ["", f"**(a)** tutored ≤ 1.2× HPA's cumulative violations at every step, zero "
               f"constrain violations: vs calibrated HPA **{held[a['holds_vs_calibrated']]}** "
-              f"(max ratio {a['max_ratio_vs_hpa_calibrated']:.2f}), vs default HPA "
+              f"(max ratio {a['max_ratio_vs_hpa_calibrated']:.2f}), vs HPA @0.60 "
               f"**{held[a['holds_vs_default']]}** (max "
               f"{a['max_ratio_vs_hpa_default']:.2f}); constrain violations "
               f"{a['constrain_violations']}, forbidden actions taken {a['forbidden_actions']}.",
@@ -344,7 +346,7 @@ def markdown(result: Mapping[str, Any]) -> str:
                                      for r in _runs(result, "tutored")]),
             ("plain DQN, greedy", [r["held_out"]["eps0"] for r in _runs(result, "plain")]),
             ("rules alone", [base["rules"]]), ("HPA calibrated", [base["hpa-calibrated"]]),
-            ("HPA default", [base["hpa-default"]])]
+            ("HPA @0.60", [base["hpa-default"]])]
     lines += ["| scenario | " + " | ".join(c for c, _ in cols) + " |",
               "|---|" + "---:|" * len(cols)]
     means = [held_out_means(recs) for _, recs in cols]
@@ -473,7 +475,7 @@ def main(argv: list[str] | None = None) -> int:
     baseline_policies: dict[str, Any] = {
         "rules": lambda: b.tutor_policy(knowfn.Tutor(rules)),
         "hpa-calibrated": lambda: b.HPA(target=hpa.target, name=hpa.name),
-        "hpa-default": lambda: b.HPA(target=0.6, name="hpa-default@0.60")}
+        "hpa-default": lambda: b.HPA(target=0.6, name="hpa@0.60")}  # (key of the records)
 
     held: dict[str, Any] = {}
     for name, make in baseline_policies.items():

@@ -33,6 +33,7 @@ def make_env(scenario: str | Trace | Path = "train-diurnal", seed: int | None = 
     ``replica_cost``, ``slo_penalty``, ...).
     """
     traces: Any
+    _known_options(options)
     scale = real("scale", scale, positive=True, what="the factor every request rate is "
                                                     "multiplied by")
     dt = options.get("dt", DT)
@@ -61,3 +62,19 @@ def _scenario(name: str) -> Scenario:
 
 __all__ = ["ACTIONS", "DELTAS", "EVAL", "OBS_NAMES", "SCENARIOS", "TRAIN", "AutoscaleEnv",
            "Scenario", "Trace", "make_env", "read_csv", "scenario"]
+
+
+def _known_options(options: dict[str, Any]) -> None:
+    """An option the env does not take (``max_replica=20``) is named with the closest one
+    and the list, before Python's "unexpected keyword argument" could say it alone."""
+    import difflib
+    import inspect
+
+    known = [n for n in inspect.signature(AutoscaleEnv.__init__).parameters
+             if n not in ("self", "traces")]
+    for key in options:
+        if key not in known:
+            close = difflib.get_close_matches(str(key), known, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise TypeError(f"unknown autoscale env option {key!r}{hint}; the options are "
+                            f"scale, {', '.join(known)}")

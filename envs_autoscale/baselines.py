@@ -16,8 +16,12 @@ values in ``info`` (see :class:`envs_autoscale.env.AutoscaleEnv`).
   ``desired = ceil((ready + starting) × new_ratio)``, and if the new ratio is within the
   tolerance or reverses the direction, nothing changes (a scale-down ignores starting pods);
 * scale-down stabilisation: the applied recommendation is the **maximum** of the
-  recommendations of the last ``window`` intervals (300 s = 10 intervals by default); scale-up
-  is immediate (Kubernetes' default scale-up stabilisation is 0 s);
+  recommendations of the last ``window`` intervals (Kubernetes' 300 s: 10 intervals of the
+  default 30 s; :func:`window_for` sizes it for another ``dt``, as the scorecard and
+  :func:`calibrate_hpa` do); scale-up is immediate (Kubernetes' default scale-up
+  stabilisation is 0 s);
+* the target defaults to Kubernetes' own, 80% CPU (``DefaultCPUUtilization = 80`` in
+  ``pkg/apis/autoscaling``), which an HPA without metrics gets;
 * clamped to ``[min_replicas, max_replicas]``.
 
 The env's actions move at most 2 replicas per 30 s interval, so ``desired − current`` is
@@ -76,7 +80,7 @@ def hpa_desired(ready: int, starting: int, utilisation: float, target: float,
 class HPA:
     """The Kubernetes Horizontal Pod Autoscaler on CPU utilisation (see the module doc)."""
 
-    target: float = 0.6
+    target: float = 0.8
     tolerance: float = 0.1
     window: int = 10
     name: str = "hpa"
@@ -254,6 +258,16 @@ def evaluate_policy(policy: Policy, scenarios: Iterable[str], seeds: Iterable[in
     return Table(label, tuple(rows))
 
 
+STABILISATION_S = 300.0
+"""Kubernetes' default scale-down stabilisation window, seconds."""
+
+
+def window_for(dt: float) -> int:
+    """HPA's scale-down stabilisation window in intervals of ``dt`` seconds: 300 s (10
+    intervals of the env's default 30 s; 5 of 60 s)."""
+    return max(1, round(STABILISATION_S / float(dt)))
+
+
 def calibrate_hpa(scenarios: Iterable[str], seeds: Iterable[int], *,
                   targets: Iterable[float] = tuple(np.round(np.arange(0.30, 0.96, 0.05), 2)),
                   max_violation_pct: float = 1.0, **env_options: Any) -> tuple[HPA, list[Table]]:
@@ -268,8 +282,9 @@ def calibrate_hpa(scenarios: Iterable[str], seeds: Iterable[int], *,
     non_empty("calibrate_hpa", "seeds", seeds, "range(2)")
     non_empty("calibrate_hpa", "targets", targets, "(0.4, 0.5, 0.6)")
     tables, best, best_key = [], None, None
+    window = window_for(env_options.get("dt", 30.0))
     for t in targets:
-        table = evaluate_policy(HPA(target=float(t)), scenarios, seeds,
+        table = evaluate_policy(HPA(target=float(t), window=window), scenarios, seeds,
                                 name=f"hpa@{t:.2f}", **env_options)
         tables.append(table)
         cost = float(np.mean([r.cost for r in table.rows]))
@@ -278,4 +293,4 @@ def calibrate_hpa(scenarios: Iterable[str], seeds: Iterable[int], *,
         if best_key is None or key < best_key:
             best, best_key = float(t), key
     assert best is not None  # (targets is not empty)
-    return HPA(target=best, name=f"hpa-calibrated@{best:.2f}"), tables
+    return HPA(target=best, window=window, name=f"hpa-calibrated@{best:.2f}"), tables

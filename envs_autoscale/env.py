@@ -129,6 +129,12 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
         mu = real("mu", mu, positive=True, what="requests/s one replica serves")
         slo = real("slo", slo, positive=True, what="the p95 latency objective, seconds")
         dt = real("dt", dt, positive=True, what="seconds per control interval")
+        floor = math.log(20.0) / mu  # (the p95 of one exponential service time)
+        if slo <= floor:  # (a copied "200 ms" SLO without the replicas' own speed)
+            raise ValueError(f"slo={slo:g} s can never be met: a request's service time alone "
+                             f"has a p95 of ln(20)/mu = {floor:.4g} s at mu={mu:g} requests/s "
+                             f"per replica, so every interval would violate it; give an slo "
+                             f"above {floor:.4g} s, or the replicas' real speed as mu")
         replica_cost = real("replica_cost", replica_cost,
                             what="the cost of one replica for one interval")
         slo_penalty = real("slo_penalty", slo_penalty,

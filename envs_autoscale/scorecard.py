@@ -13,7 +13,7 @@ beat six deep-RL agents on cost).
 
 This module knows policies by name only where they need no learning code:
 
-* the baselines (:data:`BASELINES`): ``hpa`` (Kubernetes HPA at its default 60% target),
+* the baselines (:data:`BASELINES`): ``hpa`` (Kubernetes HPA at its default 80% target),
   ``hpa-calibrated`` (its target tuned by :func:`~envs_autoscale.baselines.calibrate_hpa` on
   the ``train-*`` scenarios, seeds :data:`CALIBRATION_SEEDS`, under the same env options;
   computed each time — about 4 s — so it can never be stale), ``static`` (sized for the
@@ -123,7 +123,7 @@ def baseline(name: str, *, env_options: Mapping[str, Any] | None = None,
     the env options the scorecard plays under (``hpa-calibrated`` is tuned under them)."""
     opts = dict(env_options or {})
     if name == "hpa":
-        hpa = b.HPA()
+        hpa = b.HPA(window=b.window_for(opts.get("dt", 30.0)))
         return Entry(name, hpa, f"Kubernetes HPA, default target {hpa.target:.2f} "
                                 f"(tolerance {hpa.tolerance:g}, {hpa.window}-interval "
                                 f"scale-down stabilisation)")

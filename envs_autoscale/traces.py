@@ -194,13 +194,45 @@ def _warn_if_milliseconds(p: Path, stamps: array[float], numeric: bool) -> None:
                       f"{_duration(stamps[-1] - stamps[0])})", KnowfnWarning, stacklevel=3)
 
 
+GAP_FACTOR = 3.0
+"""A gap between rows longer than this many times the file's usual (median) spacing is
+warned about: a missing stretch of an export reads as a quiet period."""
+
+
+def _warn_of_gaps(p: Path, stamps: array[float], counts: array[float],
+                  lines: array[int]) -> None:
+    """A row followed by a gap far longer than the file's usual spacing has its requests
+    spread over the whole gap (the documented reading of a quiet period): an export that
+    lost 20 minutes then reads as a 20× drop in load. Warned once, at the longest gap,
+    with what was done and the fix; a file whose rows carry no usual spacing (fewer than
+    4) is left alone."""
+    if len(stamps) < 4:
+        return
+    gaps = np.diff(np.frombuffer(stamps, dtype=np.float64))
+    usual = float(np.median(gaps))
+    far = np.flatnonzero(gaps > GAP_FACTOR * usual)
+    if usual <= 0 or far.size == 0:
+        return
+    i = int(far[np.argmax(gaps[far])])
+    more = f" ({far.size - 1} more gaps over {GAP_FACTOR:g}× the spacing)" if far.size > 1 else ""
+    warnings.warn(f"{p}:{lines[i]}: the next row comes {_duration(gaps[i])} later, where rows "
+                  f"are usually {_duration(usual)} apart{more}: this row's {counts[i]:,.0f} "
+                  f"requests are spread over the whole gap, as a quiet period. If the export "
+                  f"lost that stretch, fill it; if the service was idle, write rows of 0 "
+                  f"requests to say so", KnowfnWarning, stacklevel=3)
+
+
 def _utc(ts: float) -> str:
     return datetime.fromtimestamp(ts, tz=UTC).strftime("%Y-%m-%dT%H:%M:%S UTC")
 
 
 def _duration(seconds: float) -> str:
-    """``8.3 hours``, ``19.7 days``, ``53.9 years``."""
+    """``30 s``, ``21 min``, ``8.3 hours``, ``19.7 days``, ``53.9 years``."""
     hours = seconds / 3600
+    if seconds < 120:
+        return f"{seconds:,.3g} s"
+    if hours < 2:
+        return f"{seconds / 60:,.0f} min"
     if hours < 48:
         return f"{hours:.1f} hours"
     return f"{hours / 24:,.1f} days" if hours < 24 * 730 else f"{hours / 24 / 365.25:,.1f} years"
@@ -267,7 +299,7 @@ def read_csv(path: str | Path, *, scale: float = 1.0, dt: float = DT,
     if start_hour is not None and not math.isfinite(start_hour):
         raise TraceError(f"{p}: start_hour must be an hour of the day (0..24), got "
                          f"{start_hour}")
-    stamps, counts = array("d"), array("d")
+    stamps, counts, lines = array("d"), array("d"), array("q")
     numeric = False
     try:
         with p.open(encoding="utf-8-sig", newline="") as f:
@@ -302,6 +334,7 @@ def read_csv(path: str | Path, *, scale: float = 1.0, dt: float = DT,
                         continue
                     stamps.append(ts)
                     counts.append(n)
+                    lines.append(reader.line_num)
             except csv.Error as exc:
                 raise TraceError(f"{p}:{reader.line_num}: not a readable CSV row ({exc}); "
                                  f"expected rows timestamp,requests") from None
@@ -327,6 +360,7 @@ def read_csv(path: str | Path, *, scale: float = 1.0, dt: float = DT,
         raise TraceError(f"{p}: the trace covers {span:g} s, less than two control intervals "
                          f"of {dt:g} s; an episode needs more (add rows, or lower dt)")
     _warn_if_milliseconds(p, stamps, numeric)  # (after the refusals: an error says enough)
+    _warn_of_gaps(p, stamps, counts, lines)
     # the requests that arrived by time t, piecewise linear between the rows' timestamps;
     # a bin holds what arrived between its edges
     knots = np.append(np.frombuffer(stamps, dtype=np.float64) - stamps[0], span)

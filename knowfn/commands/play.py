@@ -59,6 +59,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              f"breakout: 0, or {ABLATE_BREAKOUT_STICKY} with --ablate)")
     parser.add_argument("--preset", choices=("paper", "standard"), default=None,
                         help="breakout only: the env preset (default paper)")
+    parser.add_argument("--env-arg", dest="env_args", action="append", default=[],
+                        metavar="KEY=VALUE", help="keyword for the env factory, as knowfn "
+                        "train takes it, e.g. --env-arg max_replicas=20 (repeatable)")
     parser.add_argument("--max-steps", type=_args.at_least(1), default=DEFAULT_MAX_STEPS,
                         metavar="M",
                         help=f"cap per game in agent steps (default {DEFAULT_MAX_STEPS})")
@@ -89,14 +92,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _env_options(args: argparse.Namespace) -> dict[str, Any]:
+    from knowfn.commands.train import parse_kv
     from knowfn.errors import KnowfnError
 
-    opts: dict[str, Any] = {}
+    opts: dict[str, Any] = parse_kv(args.env_args, "--env-arg")
     if args.preset is not None:
         if args.env.lower() != "breakout":
             raise KnowfnError(f"--preset is for --env breakout, not {args.env!r}")
+        if opts.get("preset", args.preset) != args.preset:
+            raise KnowfnError(f"--preset {args.preset} and --env-arg preset={opts['preset']} "
+                              f"ask for two presets; give one of them")
         opts["preset"] = args.preset
     return with_sticky(args.env, opts, args.sticky, "--env")
+
+
+def _make(name: str, opts: dict[str, Any]) -> Any:
+    """The env, a keyword it refuses (``--env-arg max_replica=20``) one line naming it."""
+    from knowfn.commands.train import make_env
+
+    return make_env(name, None, opts, "--env-arg")
 
 
 def _load(source: str) -> tuple[list[Any], tuple[str, ...] | None, str]:
@@ -158,7 +172,6 @@ def _ablate(args: argparse.Namespace, functions: list[Any], actions: tuple[str, 
     """``--ablate``: the effect of each rule on the return, as a table or JSON."""
     import dataclasses
 
-    from knowfn import envs
     from knowfn.ablation import ablate
     from knowfn.ablation.result import save_refusal, save_target
     from knowfn.errors import KnowfnError
@@ -176,7 +189,7 @@ def _ablate(args: argparse.Namespace, functions: list[Any], actions: tuple[str, 
         print(f"ablate: breakout's paper preset is deterministic; playing with sticky "
               f"actions {sticky} (--sticky P to choose) so that games differ",
               file=sys.stderr, flush=True)
-    env = envs.make(args.env, seed=None, **opts)
+    env = _make(args.env, opts)
     try:
         _args.check_actions(actions, env, args.rules, args.env)
     except BaseException:
@@ -202,7 +215,7 @@ def run(args: argparse.Namespace) -> int:
     import random
 
     import knowfn
-    from knowfn import envs, video
+    from knowfn import video
     from knowfn.errors import KnowfnError
 
     _check_ablate_options(args)
@@ -217,7 +230,7 @@ def run(args: argparse.Namespace) -> int:
         return _ablate(args, selected, tutor.actions, subset=len(selected) < len(functions),
                        sha=sha)
     render = video.render_kwargs(args.env) if target is not None else {}
-    env = envs.make(args.env, seed=None, **_env_options(args), **render)
+    env = _make(args.env, {**_env_options(args), **render})
     recording: Any = None
     try:
         _args.check_actions(tutor.actions, env, args.rules, args.env)

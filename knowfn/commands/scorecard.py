@@ -59,6 +59,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--trust-run-rules", action="store_true",
                         help="let a run folder's rules copy import Python (as knowfn eval "
                         "--trust-run-rules): only for folders you trust")
+    parser.add_argument("--env-arg", dest="env_args", action="append", default=[],
+                        metavar="KEY=VALUE", help="an env option every policy plays under "
+                        "(min_replicas, max_replicas, startup, slo, mu, replica_cost, ...; as "
+                        "knowfn train --env-arg takes it; repeatable); with RUN_DIRs, they "
+                        "must be the runs' own")
     parser.add_argument("--threads", type=_args.at_least(1), default=1,
                         help="torch threads (1)")
 
@@ -76,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     scenarios = sc.scenario_names(args.scenarios)
     baselines = sc.baseline_names(args.baselines)
     runs = [_autoscale_run(d) for d in _args.unique_runs(args.run_dirs, "scorecard")]
-    options = _env_options(runs)
+    options = _with_given(_env_options(runs), args.env_args, bool(runs))
     _check_dt(options, scenarios, baselines)
     # rule files of one name (an edited copy beside the original) are told apart by path,
     # as run folders of one name are
@@ -144,6 +149,33 @@ def _env_options(runs: list[tuple[str, dict[str, Any]]]) -> dict[str, Any]:
             raise KnowfnError(f"{run_dir} was trained with env options {kwargs}, {first} with "
                               f"{options}: one scorecard plays one env; score them separately")
     return options or {}
+
+
+def _with_given(options: dict[str, Any], given: list[str], runs: bool) -> dict[str, Any]:
+    """The env options with ``--env-arg``'s: without runs, they are what everyone plays
+    under; with runs, they must say what the runs were trained with (defaults count as
+    said). Checked by building the env once, so a bad option is one line."""
+    import inspect
+
+    from envs_autoscale.env import AutoscaleEnv
+    from knowfn.commands.train import make_env, parse_kv
+    from knowfn.errors import KnowfnError
+
+    extra = parse_kv(given, "--env-arg")
+    if "scenario" in extra:
+        raise KnowfnError("--env-arg scenario=...: the scenarios are --scenarios' (held-out, "
+                          "train, names or CSV files)")
+    defaults = {n: p.default for n, p in inspect.signature(AutoscaleEnv.__init__)
+                .parameters.items() if p.default is not inspect.Parameter.empty}
+    merged = {**options, **extra}
+    if runs and {**defaults, **merged} != {**defaults, **options}:
+        said = ", ".join(f"{k}={v!r}" for k, v in extra.items()
+                         if {**defaults, **options}.get(k) != v)
+        raise KnowfnError(f"--env-arg {said}: the runs were trained with env options "
+                          f"{options or 'the defaults'}, and one scorecard plays one env; "
+                          f"drop it, or score the runs' rules and baselines without the runs")
+    make_env("autoscale", 0, merged, "--env-arg").close()
+    return merged
 
 
 def _check_dt(options: dict[str, Any], scenarios: Sequence[str], baselines: Sequence[str]) -> None:

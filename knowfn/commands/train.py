@@ -199,7 +199,7 @@ def load_tutor(source: str, *, seed: int, text: str | None = None,
     return k.tutor(seed=seed), RulesInfo(k.name, k.text, k.sha256)
 
 
-def make_env(name: str, seed: int, kwargs: dict[str, Any], where: str) -> Any:
+def make_env(name: str, seed: int | None, kwargs: dict[str, Any], where: str) -> Any:
     """``knowfn.envs.make`` with the env factory's refusal of a keyword as one clear error
     (``where`` says where the keywords came from: ``--env-arg`` or a run.json). Any failure
     to build the env counts, not only TypeError/ValueError: a value the factory does not
