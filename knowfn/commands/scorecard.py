@@ -118,15 +118,15 @@ def _autoscale_run(run_dir: str) -> tuple[str, dict[str, Any]]:
     if not Path(run_dir).is_dir():
         raise KnowfnError(f"{run_dir}: no such run folder")
     info = folder.info()  # (not a run folder: says so, and how to make one)
+    algo = info.get("algo")  # (first: knowfn eval, offered below, refuses SB3 runs too)
+    if algo not in (None, "dqn"):
+        raise KnowfnError(f"{folder.file(RUN_FILE)}: an --algo {algo} run (Stable-Baselines3); "
+                          f"knowfn scorecard loads knowfn's DQN runs (agents.DQN.load) only")
     env = str(info.get("env") or "")
     if env.partition(":")[0].lower() != "autoscale":
         raise KnowfnError(f"{folder.file(RUN_FILE)}: trained on {env or 'no env'!r}, not the "
                           f"autoscale env; knowfn scorecard scores autoscaling policies "
-                          f"(knowfn eval {run_dir} plays any run)")
-    algo = info.get("algo")
-    if algo not in (None, "dqn"):
-        raise KnowfnError(f"{folder.file(RUN_FILE)}: an --algo {algo} run (Stable-Baselines3); "
-                          f"knowfn scorecard loads knowfn's DQN runs (agents.DQN.load) only")
+                          f"(knowfn eval {run_dir} plays any knowfn DQN run)")
     if not folder.has_checkpoint():
         raise KnowfnError(f"{run_dir}: no {CHECKPOINT_FILE} yet (the run stopped before its "
                           f"first checkpoint); train it further first")

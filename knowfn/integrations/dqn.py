@@ -33,7 +33,7 @@ from gymnasium import spaces
 from stable_baselines3 import DQN
 from stable_baselines3.common.buffers import ReplayBuffer
 
-from knowfn.integrations.tau import TauSchedule, after_load, with_feedback
+from knowfn.integrations.tau import TauSchedule, after_load, warn_if_spent, with_feedback
 from knowfn.integrations.vecadvice import VecAdvice, check_fits
 from knowfn.integrations.wrappers import KEY
 from knowfn.protocol import TutorProtocol
@@ -214,6 +214,7 @@ class TutoredDQN(DQN):
               tb_log_name: str = "DQN", reset_num_timesteps: bool = True,
               progress_bar: bool = False) -> Any:
         cb, _ = with_feedback(self, self.tutor, callback, self.feedback_starts)
+        warn_if_spent(self, total_timesteps, reset_num_timesteps)
         return super().learn(total_timesteps, callback=cb, log_interval=log_interval,
                              tb_log_name=tb_log_name, reset_num_timesteps=reset_num_timesteps,
                              progress_bar=progress_bar)

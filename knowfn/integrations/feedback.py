@@ -35,6 +35,7 @@ feedback carries no Q-values: only ``followed`` is counted (TutorProtocol's rule
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -44,8 +45,8 @@ import numpy.typing as npt
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
-from knowfn.integrations.vecadvice import VecAdvice
-from knowfn.protocol import Advice, TutorProtocol
+from knowfn.integrations.vecadvice import VecAdvice, check_fits
+from knowfn.protocol import Advice, TutorProtocol, tutor_problem
 
 
 @dataclass(slots=True)
@@ -110,6 +111,14 @@ class TutorFeedback(BaseCallback):
     def __init__(self, tutor: TutorProtocol, *, feedback_starts: int | None = None,
                  verbose: int = 0) -> None:
         super().__init__(verbose)
+        problem = tutor_problem(tutor)  # (before VecAdvice reads tutor.actions)
+        if problem is not None:
+            raise TypeError(f"TutorFeedback: {problem}")
+        if feedback_starts is not None and (isinstance(feedback_starts, bool) or not isinstance(
+                feedback_starts, numbers.Integral) or feedback_starts < 0):
+            raise ValueError(f"TutorFeedback: feedback_starts is the step feedback starts at, "
+                             f"a whole number >= 0 (None: the model's learning_starts or first "
+                             f"rollout), got {feedback_starts!r}")
         self.tutor = tutor
         self.feedback_starts = feedback_starts
         self.vec = VecAdvice(tutor)
@@ -121,6 +130,7 @@ class TutorFeedback(BaseCallback):
     def _on_training_start(self) -> None:
         model = self.model
         env = self.training_env
+        check_fits(self.tutor, env, "TutorFeedback")  # (a plain SB3 model has no wrapper's)
         self.vec.start(env, raw_obs(model, model._last_obs))
         self._pending = [None] * env.num_envs
         if self.feedback_starts is not None:

@@ -37,7 +37,7 @@ from sb3_contrib.common.maskable.policies import (
     MaskableMultiInputActorCriticPolicy,
 )
 
-from knowfn.integrations.tau import TauSchedule, after_load, with_feedback
+from knowfn.integrations.tau import TauSchedule, after_load, warn_if_spent, with_feedback
 from knowfn.integrations.vecadvice import VecAdvice, check_fits
 from knowfn.protocol import TutorProtocol
 
@@ -127,13 +127,20 @@ class TutoredMaskablePPO(MaskablePPO):
             raise ValueError(f"{type(self).__name__}: the env gives no action_masks(); wrap "
                              f"it in knowfn.integrations.ConstrainMask(env, tutor), whose "
                              f"masks are the tutor's constrains")
+        self._check_tau_policy()
+
+    def _check_tau_policy(self) -> None:
+        """Tau acts through a :class:`TutoredMaskablePolicy`'s rollout forward: another
+        policy with tau > 0 is refused, when built and when loaded (a plain MaskablePPO's
+        saved policy under ``load(..., tau_start=0.9)`` would never let the tutor act)."""
         policy = getattr(self, "policy", None)  # (None until set up: SB3's load)
         if (max(self.tau_schedule.start, self.tau_schedule.end) > 0.0 and policy is not None
                 and not isinstance(policy, TutoredMaskablePolicy)):
             raise ValueError(f"tau_start={self.tau_schedule.start}, tau_end="
                              f"{self.tau_schedule.end}: the tutor acts through the policy's "
-                             f"rollout forward, and {type(self.policy).__name__} is not a "
-                             f"TutoredMaskablePolicy; use 'MlpPolicy', 'CnnPolicy' or "
+                             f"rollout forward, and {type(policy).__name__} is not a "
+                             f"TutoredMaskablePolicy (a model saved by plain MaskablePPO has "
+                             f"its policy); use 'MlpPolicy', 'CnnPolicy' or "
                              f"'MultiInputPolicy', subclass TutoredMaskablePolicy, or set "
                              f"tau_start=tau_end=0")
 
@@ -161,7 +168,9 @@ class TutoredMaskablePPO(MaskablePPO):
     def load(cls, path: Any, env: Any = None, *args: Any, **kwargs: Any) -> Any:
         """SB3's ``load``, then the ``tau_*`` keywords given here applied to the schedule and
         a tutor given here checked against the env (:func:`knowfn.integrations.tau.after_load`)."""
-        return after_load(super().load(path, env, *args, **kwargs), kwargs)
+        model = after_load(super().load(path, env, *args, **kwargs), kwargs)
+        model._check_tau_policy()
+        return model
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "tutor", "knowfn_vec"]
@@ -182,6 +191,7 @@ class TutoredMaskablePPO(MaskablePPO):
             tb_log_name: str = "PPO", reset_num_timesteps: bool = True,
             use_masking: bool = True, progress_bar: bool = False) -> Any:
         cb, _ = with_feedback(self, self.tutor, callback, self.feedback_starts)
+        warn_if_spent(self, total_timesteps, reset_num_timesteps)
         return super().learn(total_timesteps, callback=cb, log_interval=log_interval,
                              tb_log_name=tb_log_name, reset_num_timesteps=reset_num_timesteps,
                              use_masking=use_masking, progress_bar=progress_bar)

@@ -17,6 +17,7 @@ import json
 import numbers
 import platform
 import shutil
+import sys
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -247,6 +248,8 @@ def train(run_dir: str | Path, env: str | Callable[[], gym.Env[Any, Any]], *,
             return Monitor(ConstrainMask(e, tutor) if tutor is not None else e)
 
         model = _build(algo, make, tutor, seed, dict(algo_kwargs or {}))
+        for line in _short_run(model, steps):
+            log(f"warning: {line}")
         aside = _set_aside(folder)
         config = {"algo": algo, "total_steps": steps, "seed": seed, "log_interval": log_interval,
                   **{k: v for k, v in (algo_kwargs or {}).items() if _recordable(v)}}
@@ -258,19 +261,46 @@ def train(run_dir: str | Path, env: str | Callable[[], gym.Env[Any, Any]], *,
                 folder.write_rules_copy(info_rules)
             folder.write_info(info)
             _learn(folder, model, tutor, steps, log_interval, info, log)
+        except KeyboardInterrupt:
+            # (stopped, not failed: the new run's model so far and its report were kept, so
+            # the previous run, set aside for --force, is the one discarded)
+            if aside is not None:
+                shutil.rmtree(aside, ignore_errors=True)
+            raise
         except BaseException as exc:
             if aside is not None:  # (the previous run is not lost to a failed --force)
                 _put_back(folder, aside)
                 log(f"the new run failed; {folder.path} holds the previous run again")
             if isinstance(exc, Exception) and not isinstance(exc, runs.RunError):
+                # (the keywords are the likely cause only where some were given)
                 raise ModelError(f"{algo}: training failed at its start or on the way "
-                                 f"({type(exc).__name__}: {exc})") from exc
+                                 f"({type(exc).__name__}: {exc})",
+                                 keywords=bool(algo_kwargs)) from exc
             raise
         if aside is not None:
             shutil.rmtree(aside)
         return model
     finally:
         folder.unlock()
+
+
+def _short_run(model: Any, steps: int) -> list[str]:
+    """Why ``steps`` would not train the way they read: PPO collects whole rollouts
+    (``n_steps`` × envs per update: ``learn(300)`` runs 2,048 steps), and a DQN whose
+    warm-up (``learning_starts``) outlasts the run never updates — nor gives the tutor any
+    evidence (knowfn's own DQN warns the same way)."""
+    out = []
+    rollout = int(getattr(model, "n_steps", 0) or 0) * int(getattr(model, "n_envs", 1) or 1)
+    if rollout and steps < rollout:
+        out.append(f"--steps {steps:,} is less than one rollout (n_steps={model.n_steps:,} "
+                   f"per env): SB3 trains whole rollouts, so the run will take {rollout:,} "
+                   f"steps; --set n_steps=N (N <= {steps:,}) for a shorter one")
+    starts = getattr(model, "learning_starts", None)
+    if isinstance(starts, int) and steps <= starts:
+        out.append(f"--steps {steps:,} is not more than learning_starts={starts:,}: the DQN "
+                   f"makes no update and the tutor gets no evidence; --set "
+                   f"learning_starts=N below {steps:,}, or more --steps")
+    return out
 
 
 def _recordable(value: Any) -> bool:
@@ -306,11 +336,15 @@ def _run_info(env_name: str, env_kwargs: Mapping[str, Any] | None, label: str | 
 
 def _learn(folder: runs.RunFolder, model: Any, tutor: TutorProtocol | None, steps: int,
            log_interval: int, info: dict[str, Any], log: Callable[[str], None]) -> None:
-    from stable_baselines3.common.logger import Logger
+    from stable_baselines3.common.logger import HumanOutputFormat, KVWriter, Logger
 
     # the run folder is the log: without a logger of its own, SB3's learn() makes an empty
-    # folder /tmp/SB3-<date> (verbose 0, no tensorboard) on every run
-    model.set_logger(Logger(folder=None, output_formats=[]))
+    # folder /tmp/SB3-<date> on every run. A model asked for SB3's own logs keeps them:
+    # tensorboard_log=DIR gets SB3's logger (which writes there), verbose=1 its tables
+    if getattr(model, "tensorboard_log", None) is None:
+        shown: list[KVWriter] = [HumanOutputFormat(sys.stdout)] if getattr(
+            model, "verbose", 0) else []
+        model.set_logger(Logger(folder=None, output_formats=shown))
     writer = runs.MetricsWriter(folder)
     records = RunRecords(writer, tutor, log_interval)
     try:

@@ -56,6 +56,30 @@ class TauSchedule:
         return self.start + (self.end - self.start) * done / span
 
 
+def warn_if_spent(model: Any, total_timesteps: int, reset_num_timesteps: bool) -> None:
+    """A ``learn(..., reset_num_timesteps=False)`` that goes on counting the model's own
+    timesteps (SB3's resume) where a decaying tau is already at its end: the tutor would
+    never lead, and nothing would say so (a schedule given at ``load`` reads as if it
+    applied). Warned, with the two ways to have it act."""
+    import warnings
+
+    s = model.tau_schedule
+    done = int(getattr(model, "num_timesteps", 0))
+    if reset_num_timesteps or done <= 0 or s.start <= s.end:
+        return
+    progress = 1.0 - done / float(done + max(1, int(total_timesteps)))
+    if s(progress, done) > s.end:
+        return
+    counted = (f"tau_decay_steps={s.decay_steps:,} env steps" if s.decay_steps is not None
+               else f"tau_fraction={s.fraction:g} of all {done + total_timesteps:,} steps")
+    warnings.warn(f"{type(model).__name__}.learn(reset_num_timesteps=False): the model has "
+                  f"{done:,} timesteps and its tau schedule ({counted}) is already at "
+                  f"tau_end={s.end:g}, so the tutor will not lead; learn(..., "
+                  f"reset_num_timesteps=True) restarts the schedule, or give a tau_decay_steps "
+                  f"past {done:,} (e.g. load(..., tau_decay_steps={done + total_timesteps}))",
+                  UserWarning, stacklevel=3)
+
+
 def with_feedback(model: Any, tutor: TutorProtocol | None, callback: Any,
                   feedback_starts: int | None) -> tuple[BaseCallback, TutorFeedback]:
     """``callback`` (anything SB3's ``learn`` accepts) with a :class:`TutorFeedback` for
@@ -101,10 +125,19 @@ def after_load(model: Any, kwargs: dict[str, Any]) -> Any:
     them as plain attributes, so ``tau_start=0`` would leave the saved schedule in charge;
     the schedule is rebuilt from them (the rest as saved), and a tutor given at load is
     checked against the env, as the constructor checks it."""
+    import difflib
     from dataclasses import replace
 
     from knowfn.integrations.vecadvice import check_fits
 
+    for k in kwargs:  # (SB3 sets any keyword as an attribute: a typo would change nothing)
+        if k.startswith(("tau", "feedback")) and k not in (*TAU_KEYWORDS, "tutor",
+                                                            "feedback_starts"):
+            close = difflib.get_close_matches(k, [*TAU_KEYWORDS, "feedback_starts"], n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise TypeError(f"{type(model).__name__}.load: unknown keyword {k!r}{hint}; the "
+                            f"tutoring keywords are {', '.join(TAU_KEYWORDS)}, tutor and "
+                            f"feedback_starts")
     changes = {TAU_KEYWORDS[k]: v for k, v in kwargs.items() if k in TAU_KEYWORDS}
     if changes:
         model.tau_schedule = replace(model.tau_schedule, **changes)
