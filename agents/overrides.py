@@ -167,11 +167,12 @@ def caller_level(skip: Sequence[str]) -> int:
     return level
 
 
-def run_length_problems(c: Any) -> list[str]:
+def run_length_problems(c: Any, *, tutored: bool = False) -> list[str]:
     """Why this config's run would not do what its fields say: a warm-up that outlasts the
-    run (no gradient update at all), a target network never copied within it, or a decay
-    that outlasts it (tau or epsilon never reach their end). Each names the field, its
-    value, total_steps and the fix. ``c``: a DQNConfig."""
+    run (no gradient update at all), a target network never copied within it, a decay
+    that outlasts it (tau or epsilon never reach their end), or one that ends within the
+    warm-up (tau's only for a ``tutored`` run: a config alone does not know). Each names the
+    field, its value, total_steps and the fix. ``c``: a DQNConfig."""
     t = c.total_steps
     out = []
     if c.learning_starts >= t:
@@ -206,12 +207,13 @@ def run_length_problems(c: Any) -> list[str]:
                        f"{t:,}): {kind} never reaches {kind}_end={getattr(c, f'{kind}_end')}; "
                        f"set {kind}_decay_steps=none (a fraction of the run, "
                        f"{kind}_decay_fraction) or at most {t:,}")
-        elif schedule not in ("constant", *TAU_ONLY) and c.learning_starts < t:
-            out += _decay_in_warm_up(c, kind)
+        elif schedule not in ("constant", *TAU_ONLY) and c.learning_starts < t and (
+                kind == "epsilon" or tutored):
+            out += decay_in_warm_up(c, kind)
     return out
 
 
-def _decay_in_warm_up(c: Any, kind: str) -> list[str]:
+def decay_in_warm_up(c: Any, kind: str) -> list[str]:
     """A decay that ends within the warm-up (``classic`` decays over half of any run, with a
     1,000-step warm-up: a 1,500-step run): epsilon is at its end, or the tutor has stopped
     leading, before the first gradient update, so an untrained network acts."""
@@ -222,8 +224,8 @@ def _decay_in_warm_up(c: Any, kind: str) -> list[str]:
     given = getattr(c, f"{kind}_decay_steps") is not None
     why = (f"epsilon is at {c.epsilon_end} before the first gradient update, so an untrained "
            f"network acts nearly greedily" if kind == "epsilon" else
-           "a tutored run's tutor stops leading before the first gradient update, so an "
-           "untrained network acts")
+           "the tutor stops leading before the first gradient update, so an untrained "
+           "network acts")
     if given or frac <= 0:
         fix = f"--set {kind}_decay_steps=N above {ls:,}"
     else:

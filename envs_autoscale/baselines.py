@@ -78,7 +78,10 @@ def hpa_desired(ready: int, starting: int, utilisation: float, target: float,
 
 @dataclass
 class HPA:
-    """The Kubernetes Horizontal Pod Autoscaler on CPU utilisation (see the module doc)."""
+    """The Kubernetes Horizontal Pod Autoscaler on CPU utilisation (see the module doc).
+
+    ``window`` counts intervals (10: 300 s of the env's default 30 s): under another ``dt``
+    give ``window=window_for(dt)``, as the scorecard and :func:`calibrate_hpa` do."""
 
     target: float = 0.8
     tolerance: float = 0.1
@@ -265,7 +268,7 @@ STABILISATION_S = 300.0
 def window_for(dt: float) -> int:
     """HPA's scale-down stabilisation window in intervals of ``dt`` seconds: 300 s (10
     intervals of the env's default 30 s; 5 of 60 s)."""
-    return max(1, round(STABILISATION_S / float(dt)))
+    return max(1, math.floor(STABILISATION_S / float(dt) + 0.5))  # (halves up: 120 s → 3)
 
 
 def calibrate_hpa(scenarios: Iterable[str], seeds: Iterable[int], *,

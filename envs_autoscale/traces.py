@@ -200,17 +200,18 @@ warned about: a missing stretch of an export reads as a quiet period."""
 
 
 def _warn_of_gaps(p: Path, stamps: array[float], counts: array[float],
-                  lines: array[int]) -> None:
+                  lines: array[int], dt: float) -> None:
     """A row followed by a gap far longer than the file's usual spacing has its requests
     spread over the whole gap (the documented reading of a quiet period): an export that
     lost 20 minutes then reads as a 20× drop in load. Warned once, at the longest gap,
     with what was done and the fix; a file whose rows carry no usual spacing (fewer than
-    4) is left alone."""
+    4) is left alone, and so is a gap within two control intervals (``dt``): binned, it
+    changes nothing (a 1 s log's 5 s hole)."""
     if len(stamps) < 4:
         return
     gaps = np.diff(np.frombuffer(stamps, dtype=np.float64))
     usual = float(np.median(gaps))
-    far = np.flatnonzero(gaps > GAP_FACTOR * usual)
+    far = np.flatnonzero(gaps > max(GAP_FACTOR * usual, 2.0 * dt))
     if usual <= 0 or far.size == 0:
         return
     i = int(far[np.argmax(gaps[far])])
@@ -289,7 +290,8 @@ def read_csv(path: str | Path, *, scale: float = 1.0, dt: float = DT,
     9999 (:data:`MIN_TIMESTAMP`, :data:`MAX_TIMESTAMP`), rows more than :data:`MAX_GAP_S`
     apart, and a trace of more than :data:`MAX_INTERVALS` intervals — the ways milliseconds
     read as seconds show (the messages say so when the numbers look like milliseconds).
-    The file is read row by row, its times and counts kept as packed floats (16 bytes a row).
+    The file is read row by row, its times, counts and line numbers kept packed (24 bytes a
+    row).
     """
     p = Path(path)
     if not (math.isfinite(scale) and scale > 0):
@@ -360,7 +362,7 @@ def read_csv(path: str | Path, *, scale: float = 1.0, dt: float = DT,
         raise TraceError(f"{p}: the trace covers {span:g} s, less than two control intervals "
                          f"of {dt:g} s; an episode needs more (add rows, or lower dt)")
     _warn_if_milliseconds(p, stamps, numeric)  # (after the refusals: an error says enough)
-    _warn_of_gaps(p, stamps, counts, lines)
+    _warn_of_gaps(p, stamps, counts, lines, dt)
     # the requests that arrived by time t, piecewise linear between the rows' timestamps;
     # a bin holds what arrived between its edges
     knots = np.append(np.frombuffer(stamps, dtype=np.float64) - stamps[0], span)

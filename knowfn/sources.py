@@ -308,6 +308,17 @@ def _from_module(module: Any, source: str, name: str, require_functions: bool,
                      hashlib.sha256(src.encode("utf-8")).hexdigest())
 
 
+def python_file_sha256(path: str | Path) -> str:
+    """The sha256 a run records for the Python file of knowledge functions ``path``
+    (:func:`load_knowledge`'s), read without running it: a sweep compares it once per run,
+    and running the file again each time would repeat its side effects (a
+    ``knowfn.register`` would refuse the second time)."""
+    import tokenize
+
+    with tokenize.open(path) as f:
+        return hashlib.sha256(f.read().encode("utf-8")).hexdigest()
+
+
 def _module_source(module: Any, source: str, what: str) -> str:
     """The Python source text of ``module`` ("" for a namespace package, which has none).
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from knowfn.rules import RuleSet
@@ -121,34 +121,43 @@ def _check_python(file: str, quiet: bool, allow_imports: bool) -> int:
     except KnowfnError as exc:
         print(f"{file}:1:1: {exc}", file=sys.stderr)
         return 1
-    problems, alone = [], []
-    for f in knowledge.functions:
+    fns = knowledge.functions
+    declared = [f for f in fns if f.actions is not None]  # (one is enough: the rest use it)
+    problems: list[tuple[int, str]] = []  # (line, text): said in file order
+    alone = []
+    for f in declared[1:]:  # (every function's, resolved or not)
+        if f.actions != declared[0].actions:
+            first = declared[0]
+            problems.append((_line(f), f"{f.source or file}: {f.kind.value} {f.name!r} "
+                             f"declares actions {list(f.actions or ())}, {first.kind.value} "
+                             f"{first.name!r} ({first.source or '?'}) "
+                             f"{list(first.actions or ())}; declare the same actions, in the "
+                             f"same order"))
+    agreed = declared[0].actions if declared else None
+    for f in fns:
         try:
-            Tutor([f])
+            Tutor([f], actions=agreed)
             alone.append(f)
         except KnowfnError as exc:
-            problems.append(f"{f.source or file}: {exc}")
-    first = knowledge.functions[0]
-    for f in knowledge.functions[1:]:  # (every function's, resolved or not)
-        if f.actions != first.actions:
-            problems.append(f"{f.source or file}: {f.kind.value} {f.name!r} declares actions "
-                            f"{list(f.actions or ())}, {first.kind.value} {first.name!r} "
-                            f"({first.source or '?'}) {list(first.actions or ())}; declare the "
-                            f"same actions, in the same order")
+            problems.append((_line(f), f"{f.source or file}: {exc}"))
     try:  # (those that resolve alone, together)
         if alone and not problems:
             Tutor(alone)
     except KnowfnError as exc:
-        problems.append(f"{file}:1:1: {exc}")
-    for line in problems:
-        print(line, file=sys.stderr)
+        problems.append((1, f"{file}:1:1: {exc}"))
+    for _, text in sorted(problems, key=lambda p: p[0]):
+        print(text, file=sys.stderr)
     if not problems and not quiet:
-        fns = knowledge.functions
         guides = sum(f.is_guide for f in fns)
         print(f"{file}: ok ({_n(guides, 'guide')}, {_n(len(fns) - guides, 'constrain')}, "
-              f"{_n(len(fns[0].actions or ()), 'action')}; Python: imported and resolved, its "
+              f"{_n(len(agreed or ()), 'action')}; Python: imported and resolved, its "
               f"return values are checked as it plays)")
     return 1 if problems else 0
+
+
+def _line(f: Any) -> int:
+    """The line a knowledge function is defined at (1 when unknown)."""
+    return int(getattr(f.source, "line", None) or 1)
 
 
 def _unresolved(rules: RuleSet, file: str) -> str | None:

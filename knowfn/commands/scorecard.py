@@ -157,9 +157,13 @@ def _with_given(options: dict[str, Any], given: list[str], runs: bool) -> dict[s
     said). Checked by building the env once, so a bad option is one line."""
     import inspect
 
+    import numpy as np
+
+    from envs_autoscale import Trace
+    from envs_autoscale import make_env as autoscale_env
     from envs_autoscale.env import AutoscaleEnv
-    from knowfn.commands.train import make_env, parse_kv
-    from knowfn.errors import KnowfnError
+    from knowfn.commands.train import parse_kv
+    from knowfn.errors import KnowfnError, keywords_refused
 
     extra = parse_kv(given, "--env-arg")
     if "scenario" in extra:
@@ -174,7 +178,14 @@ def _with_given(options: dict[str, Any], given: list[str], runs: bool) -> dict[s
         raise KnowfnError(f"--env-arg {said}: the runs were trained with env options "
                           f"{options or 'the defaults'}, and one scorecard plays one env; "
                           f"drop it, or score the runs' rules and baselines without the runs")
-    make_env("autoscale", 0, merged, "--env-arg").close()
+    if extra:  # (checked on a trace of its own: a named scenario would refuse dt != 30,
+        #          which a CSV scenario takes)
+        try:
+            env = autoscale_env(Trace(np.full(4, 1.0), name="check"), **merged)
+        except Exception as exc:  # noqa: BLE001 - the env's refusal, as one line
+            raise KnowfnError(f"--env-arg: the autoscale env refused "
+                              f"{keywords_refused(extra, exc)}") from None
+        env.close()
     return merged
 
 

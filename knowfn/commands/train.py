@@ -272,8 +272,10 @@ def build_config(args: argparse.Namespace, resumed: RunFolder | None) -> DQNConf
             steps = changes.get("total_steps")
             base = DQNConfig.preset_named(preset, **(
                 {"total_steps": steps} if preset == "cpu" and steps else {}))
-        config = base.replace(**changes).resolved()
-    for message in run_length_problems(config):
+        asked = base.replace(**changes)
+        config = asked.resolved()
+    # (on the config as asked: a decay given as a share of the run can say "more --steps")
+    for message in run_length_problems(asked, tutored=not getattr(args, "no_tutor", False)):
         print(f"knowfn train: warning: {message}", file=sys.stderr)
     return config
 

@@ -198,9 +198,30 @@ def _set_aside(folder: runs.RunFolder) -> Path | None:
     return aside
 
 
+def _steps_done(run_json: Path) -> int:
+    try:
+        return int(json.loads(run_json.read_text(encoding="utf-8")).get("steps_done") or 0)
+    except (OSError, ValueError, TypeError, AttributeError):
+        return 0
+
+
+def _after_interrupt(folder: runs.RunFolder, aside: Path, log: Callable[[str], None]) -> None:
+    """A ``--force`` run stopped with Ctrl-C: stopped, not failed, so it keeps its model so
+    far — unless it got less far than the run it replaces, which then comes back (an early
+    Ctrl-C must not trade a finished run for a few steps)."""
+    old, new = _steps_done(aside / runs.RUN_FILE), _steps_done(folder.file(runs.RUN_FILE))
+    if new < old:
+        _put_back(folder, aside)
+        log(f"interrupted at {new:,} steps, before the previous run's {old:,}: {folder.path} "
+            f"holds the previous run again (the same --force command replaces it)")
+    else:
+        shutil.rmtree(aside, ignore_errors=True)
+        log(f"the previous run ({old:,} steps) was discarded, as --force asked")
+
+
 def _put_back(folder: runs.RunFolder, aside: Path) -> None:
     """The new run failed: its files go, the previous run's come back."""
-    for name in runs.OWNED:
+    for name in (*runs.OWNED, *folder.python_rules_copy()):
         p = folder.file(name)
         if p.is_file():
             p.unlink()
@@ -262,10 +283,8 @@ def train(run_dir: str | Path, env: str | Callable[[], gym.Env[Any, Any]], *,
             folder.write_info(info)
             _learn(folder, model, tutor, steps, log_interval, info, log)
         except KeyboardInterrupt:
-            # (stopped, not failed: the new run's model so far and its report were kept, so
-            # the previous run, set aside for --force, is the one discarded)
             if aside is not None:
-                shutil.rmtree(aside, ignore_errors=True)
+                _after_interrupt(folder, aside, log)
             raise
         except BaseException as exc:
             if aside is not None:  # (the previous run is not lost to a failed --force)

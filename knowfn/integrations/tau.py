@@ -131,8 +131,8 @@ def after_load(model: Any, kwargs: dict[str, Any]) -> Any:
     from knowfn.integrations.vecadvice import check_fits
 
     for k in kwargs:  # (SB3 sets any keyword as an attribute: a typo would change nothing)
-        if k.startswith(("tau", "feedback")) and k not in (*TAU_KEYWORDS, "tutor",
-                                                            "feedback_starts"):
+        # (SB3's own tau, the target network's Polyak coefficient, is not a tutoring one)
+        if k.startswith(("tau_", "feedback_")) and k not in (*TAU_KEYWORDS, "feedback_starts"):
             close = difflib.get_close_matches(k, [*TAU_KEYWORDS, "feedback_starts"], n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             raise TypeError(f"{type(model).__name__}.load: unknown keyword {k!r}{hint}; the "

@@ -311,9 +311,11 @@ def _rule_hashes(job: Job) -> tuple[str | None, str | None] | None:
     except RunError:
         return None, None
     try:
-        from knowfn.sources import load_knowledge
+        from knowfn.sources import load_knowledge, python_file_sha256
 
-        now: str | None = load_knowledge(argv[argv.index("--rules") + 1]).sha256
+        source = argv[argv.index("--rules") + 1]
+        now: str | None = (python_file_sha256(source) if source.endswith(".py")
+                           else load_knowledge(source).sha256)
     except Exception:  # noqa: BLE001 - unreadable now: knowfn train says why, in its log
         now = None
     return (None if recorded is None else str(recorded)), now

@@ -5,6 +5,7 @@ runs with something to imitate, and plain runs, are not warned."""
 from __future__ import annotations
 
 import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import pytest
@@ -55,16 +56,36 @@ def test_a_decay_that_ends_within_the_warm_up_is_warned_about() -> None:
 
     with pytest.warns(RunLengthWarning):  # (said when made, as every run-length problem)
         short = DQNConfig.classic(total_steps=1500)  # (decays over 750 steps, warm-up 1,000)
-    said = run_length_problems(short)
+    said = run_length_problems(short, tutored=True)
     assert any(m.startswith("epsilon_decay_steps=750 (0.5 of the run) is not longer than the "
                             "warm-up (learning_starts=1,000): epsilon is at 0.05 before the "
                             "first gradient update") and "more --steps (at least 2,002)" in m
                for m in said)
     assert any(m.startswith("tau_decay_steps=750 (0.5 of the run)") for m in said)
+    assert not any(m.startswith("tau_") for m in run_length_problems(short))  # (plain)
     resolved = short.resolved()
     assert any("--set tau_decay_steps=N above 1,000, or --set learning_starts=N below 750" in m
-               for m in run_length_problems(resolved))
-    assert run_length_problems(DQNConfig.classic(total_steps=2002)) == []
+               for m in run_length_problems(resolved, tutored=True))
+    assert run_length_problems(DQNConfig.classic(total_steps=2002), tutored=True) == []
     with pytest.warns(RunLengthWarning):
         gated = DQNConfig.classic(total_steps=1500, tau_schedule="performance")
-    assert not any(m.startswith("tau_") for m in run_length_problems(gated))
+    assert not any(m.startswith("tau_") for m in run_length_problems(gated, tutored=True))
+    # a tutored agent says tau's itself (the config could not know it would be tutored)
+    with pytest.warns(RunLengthWarning, match=r"tau_decay_steps=750 is not longer than the "
+                                              r"warm-up"):
+        DQN(gym.make("CartPole-v1"), short, tutor=FakeTutor(policy=good_cartpole))
+
+
+def test_the_cli_warns_of_tau_only_for_a_tutored_run(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from knowfn.cli import main
+
+    args = ["train", "--env", "CartPole-v1", "--steps", "1500", "--no-progress",
+            "--set", "target_update_interval=100"]
+    assert main([*args, "--no-tutor", "--out", str(tmp_path / "plain")]) == 0
+    err = capsys.readouterr().err
+    assert "epsilon_decay_steps=750 (0.5 of the run) is not longer than the warm-up" in err
+    assert "more --steps (at least 2,002)" in err and "tau_decay_steps" not in err
+    assert main([*args, "--rules", "cartpole", "--out", str(tmp_path / "tutored")]) == 0
+    assert "tau_decay_steps=750 (0.5 of the run) is not longer than the warm-up" in \
+        capsys.readouterr().err

@@ -74,3 +74,15 @@ def test_play_and_scorecard_take_env_options(
     assert main(["scorecard", "--baselines", "hpa", "--seeds", "1",
                  "--env-arg", "scenario=eval-flash"]) == 1
     assert "the scenarios are --scenarios'" in capsys.readouterr().err
+
+
+def test_a_gap_within_two_intervals_is_not_warned_about(tmp_path: Path) -> None:
+    """A 1 s log's 5 s hole changes no 30 s interval: nothing to say (review of the gap
+    warning, same day)."""
+    rows = [f"{t},{2}" for t in range(0, 600) if not 300 <= t < 305]
+    p = tmp_path / "secs.csv"
+    p.write_text("timestamp,requests\n" + "\n".join(rows) + "\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", KnowfnWarning)
+        read_csv(p)
+    assert b.window_for(120) == 3  # (halves up: 2.5 intervals of 120 s are 3)

@@ -25,29 +25,40 @@ SMALL_DQN = dict(learning_starts=200, buffer_size=5_000, train_freq=4,
 
 
 def _train(out: Path, steps: int = 600, **kw: Any) -> Any:
+    kw.setdefault("log", lambda _: None)
     return sb3.train(out, "CartPole-v1", steps=steps, seed=0, log_interval=200,
-                     log=lambda _: None, algo="sb3-dqn", rules=RULES, algo_kwargs=SMALL_DQN,
-                     **kw)
+                     algo="sb3-dqn", rules=RULES, algo_kwargs=SMALL_DQN, **kw)
 
 
-def test_a_ctrl_c_under_force_keeps_the_new_run(tmp_path: Path,
-                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_ctrl_c_under_force_keeps_the_run_that_got_further(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """It put the previous run back, as for a failure, and so lost the interrupted one's
+    model though the log said it was kept; now the run that got further stays."""
     out = tmp_path / "run"
-    _train(out)
-    first = json.loads((out / "run.json").read_text())
+    _train(out)  # (600 steps, finished)
+    said: list[str] = []
 
-    def stop_at_300(self: Any) -> bool:
-        if self.num_timesteps >= 300:
-            raise KeyboardInterrupt
-        return True
+    def stop_at(n: int) -> Any:
+        def on_step(self: Any) -> bool:
+            if self.num_timesteps >= n:
+                raise KeyboardInterrupt
+            return True
+        return on_step
 
-    monkeypatch.setattr(sb3.RunRecords, "_on_step", stop_at_300)
+    monkeypatch.setattr(sb3.RunRecords, "_on_step", stop_at(300))
     with pytest.raises(KeyboardInterrupt):
-        _train(out, steps=2000, force=True)
-    info = json.loads((out / "run.json").read_text())
+        _train(out, steps=2000, force=True, log=said.append)
+    info = json.loads((out / "run.json").read_text())  # an early Ctrl-C: the old run is back
+    assert info["status"] == "finished" and info["steps_done"] == 600
+    assert any("before the previous run's 600: " in s for s in said)
+    monkeypatch.setattr(sb3.RunRecords, "_on_step", stop_at(800))
+    with pytest.raises(KeyboardInterrupt):
+        _train(out, steps=2000, force=True, log=said.append)
+    info = json.loads((out / "run.json").read_text())  # further than it: the new one stays
     assert info["status"] == "interrupted" and info["total_steps"] == 2000
-    assert info["created"] >= first["created"] and "sb3_model.zip" in info["kept"]
-    assert (out / "sb3_model.zip").is_file() and not (out / sb3.PREVIOUS).exists()
+    assert "sb3_model.zip" in info["kept"] and (out / "sb3_model.zip").is_file()
+    assert not (out / sb3.PREVIOUS).exists()
+    assert any("the previous run (600 steps) was discarded" in s for s in said)
 
 
 def test_sb3s_own_logs_when_asked_for(tmp_path: Path, capsys: pytest.CaptureFixture[str]
@@ -116,3 +127,15 @@ def test_short_runs_and_failing_envs_are_said_as_what_they_are(tmp_path: Path) -
         sb3.train(tmp_path / "flaky", lambda: Flaky(gym.make("CartPole-v1")), steps=300,
                   seed=0, log=lambda _: None, algo="sb3-dqn", rules=RULES)
     assert err.value.keywords is False  # (no --set was given: not blamed on it)
+
+
+def test_sb3s_own_tau_is_no_misspelt_tutoring_keyword(tmp_path: Path) -> None:
+    from knowfn.integrations import TutoredDQN
+
+    t = tutor()
+    env = ConstrainMask(gym.make("CartPole-v1"), t)
+    TutoredDQN("MlpPolicy", env, tutor=t, learning_starts=10, buffer_size=100,
+               seed=0).save(tmp_path / "dqn")
+    assert TutoredDQN.load(tmp_path / "dqn", env=env, tutor=t, tau=0.5).tau == 0.5
+    with pytest.raises(TypeError, match=r"unknown keyword 'tau_strat'"):
+        TutoredDQN.load(tmp_path / "dqn", env=env, tutor=t, tau_strat=0.5)

@@ -159,3 +159,16 @@ def test_a_variant_may_take_a_python_file_of_knowledge_functions(
     (problem,) = load_rule_files(load_sweep(spec), allow_imports=False)[1]
     assert problem.file == str(tmp_path / "lean.py")
     assert problem.message.endswith("--no-imports checks YAML rule files only")
+
+
+def test_a_python_rule_files_hash_is_read_without_running_it(tmp_path: Path) -> None:
+    """Each run's check re-ran the file: one that registers a feature failed the second
+    time, read as edited, and its finished run was trained again."""
+    from knowfn.sources import load_knowledge, python_file_sha256
+
+    p = tmp_path / "reg.py"
+    p.write_text("import knowfn\n\n@knowfn.feature\ndef dec25_tilt(obs):\n    return obs[2]\n\n"
+                 "knowfn.register(dec25_tilt)\n\n@knowfn.guide(actions=['left', 'right'])\n"
+                 "def lean(dec25_tilt):\n    return 'left' if dec25_tilt < 0 else 'right'\n")
+    assert python_file_sha256(p) == load_knowledge(str(p)).sha256
+    assert python_file_sha256(p) == python_file_sha256(p)  # (and it ran nothing again)
