@@ -67,14 +67,14 @@ __all__ = ["ACTIONS", "DELTAS", "EVAL", "OBS_NAMES", "SCENARIOS", "TRAIN", "Auto
 def _known_options(options: dict[str, Any]) -> None:
     """An option the env does not take (``max_replica=20``) is named with the closest one
     and the list, before Python's "unexpected keyword argument" could say it alone."""
-    import difflib
     import inspect
+
+    from knowfn.suggest import did_you_mean
 
     known = [n for n in inspect.signature(AutoscaleEnv.__init__).parameters
              if n not in ("self", "traces")]
     for key in options:
         if key not in known:
-            close = difflib.get_close_matches(str(key), known, n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            hint = did_you_mean(str(key), known)
             raise TypeError(f"unknown autoscale env option {key!r}{hint}; the options are "
                             f"scale, {', '.join(known)}")

@@ -125,16 +125,15 @@ def after_load(model: Any, kwargs: dict[str, Any]) -> Any:
     them as plain attributes, so ``tau_start=0`` would leave the saved schedule in charge;
     the schedule is rebuilt from them (the rest as saved), and a tutor given at load is
     checked against the env, as the constructor checks it."""
-    import difflib
     from dataclasses import replace
 
     from knowfn.integrations.vecadvice import check_fits
+    from knowfn.suggest import did_you_mean
 
     for k in kwargs:  # (SB3 sets any keyword as an attribute: a typo would change nothing)
         # (SB3's own tau, the target network's Polyak coefficient, is not a tutoring one)
         if k.startswith(("tau_", "feedback_")) and k not in (*TAU_KEYWORDS, "feedback_starts"):
-            close = difflib.get_close_matches(k, [*TAU_KEYWORDS, "feedback_starts"], n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            hint = did_you_mean(k, [*TAU_KEYWORDS, "feedback_starts"])
             raise TypeError(f"{type(model).__name__}.load: unknown keyword {k!r}{hint}; the "
                             f"tutoring keywords are {', '.join(TAU_KEYWORDS)}, tutor and "
                             f"feedback_starts")

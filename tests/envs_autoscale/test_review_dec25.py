@@ -36,8 +36,8 @@ def test_an_slo_below_a_replicas_own_service_time_is_refused() -> None:
 
 
 def test_an_unknown_option_names_the_closest_and_the_list() -> None:
-    with pytest.raises(TypeError, match=r"unknown autoscale env option 'max_replica' \(did "
-                                        r"you mean 'max_replicas'\?\); the options are scale, "
+    with pytest.raises(TypeError, match=r"unknown autoscale env option 'max_replica' — did "
+                                        r"you mean 'max_replicas'\?; the options are scale, "
                                         r"mu, slo, startup"):
         make_env("train-steady", max_replica=10)
 

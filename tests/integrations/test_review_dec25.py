@@ -90,8 +90,8 @@ def test_a_plain_maskable_ppo_loaded_with_tau_is_refused(tmp_path: Path) -> None
                                          "TutoredMaskablePolicy"):
         TutoredMaskablePPO.load(tmp_path / "plain", env=env, tutor=t, tau_start=0.9)
     TutoredMaskablePPO.load(tmp_path / "plain", env=env, tutor=t)  # (tau 0: fine)
-    with pytest.raises(TypeError, match=r"unknown keyword 'tau_strat' \(did you mean "
-                                        r"'tau_start'\?\)"):
+    with pytest.raises(TypeError, match=r"unknown keyword 'tau_strat' — did you mean "
+                                        r"'tau_start'\?"):
         TutoredMaskablePPO.load(tmp_path / "plain", env=env, tutor=t, tau_strat=0.5)
 
 
