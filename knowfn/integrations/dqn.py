@@ -33,6 +33,7 @@ from gymnasium import spaces
 from stable_baselines3 import DQN
 from stable_baselines3.common.buffers import ReplayBuffer
 
+from knowfn.integrations.feedback import check_feedback_starts
 from knowfn.integrations.tau import TauSchedule, after_load, warn_if_spent, with_feedback
 from knowfn.integrations.vecadvice import VecAdvice, check_fits
 from knowfn.integrations.wrappers import KEY
@@ -140,6 +141,7 @@ class TutoredDQN(DQN):
                  **kwargs: Any) -> None:
         self.tutor = tutor
         self.tau_schedule = TauSchedule(tau_start, tau_end, tau_fraction, tau_decay_steps)
+        check_feedback_starts(feedback_starts, type(self).__name__)
         self.feedback_starts = feedback_starts
         self.mask_target = mask_target
         self.knowfn_vec: VecAdvice | None = None

@@ -102,6 +102,16 @@ def assess(model: Any, obs: Any, masks: npt.NDArray[np.bool_]
                 values.cpu().numpy().astype(np.float32, copy=False))
 
 
+def check_feedback_starts(value: Any, who: str) -> None:
+    """``feedback_starts``: None or a whole number of steps >= 0 (a string or a negative
+    number would fail, or be accepted, only inside ``learn``)."""
+    if value is not None and (isinstance(value, bool) or not isinstance(
+            value, numbers.Integral) or value < 0):
+        raise ValueError(f"{who}: feedback_starts is the step feedback starts at, a whole "
+                         f"number >= 0 (None: the model's learning_starts or first rollout), "
+                         f"got {value!r}")
+
+
 class TutorFeedback(BaseCallback):
     """``TutorFeedback(tutor, feedback_starts=None)``: feedback to ``tutor`` every step (see
     the module docstring). Give the same tutor object the env's wrappers hold; under a
@@ -114,11 +124,7 @@ class TutorFeedback(BaseCallback):
         problem = tutor_problem(tutor)  # (before VecAdvice reads tutor.actions)
         if problem is not None:
             raise TypeError(f"TutorFeedback: {problem}")
-        if feedback_starts is not None and (isinstance(feedback_starts, bool) or not isinstance(
-                feedback_starts, numbers.Integral) or feedback_starts < 0):
-            raise ValueError(f"TutorFeedback: feedback_starts is the step feedback starts at, "
-                             f"a whole number >= 0 (None: the model's learning_starts or first "
-                             f"rollout), got {feedback_starts!r}")
+        check_feedback_starts(feedback_starts, "TutorFeedback")
         self.tutor = tutor
         self.feedback_starts = feedback_starts
         self.vec = VecAdvice(tutor)

@@ -37,6 +37,7 @@ from sb3_contrib.common.maskable.policies import (
     MaskableMultiInputActorCriticPolicy,
 )
 
+from knowfn.integrations.feedback import check_feedback_starts
 from knowfn.integrations.tau import TauSchedule, after_load, warn_if_spent, with_feedback
 from knowfn.integrations.vecadvice import VecAdvice, check_fits
 from knowfn.protocol import TutorProtocol
@@ -118,6 +119,7 @@ class TutoredMaskablePPO(MaskablePPO):
                  feedback_starts: int | None = None, **kwargs: Any) -> None:
         self.tutor = tutor
         self.tau_schedule = TauSchedule(tau_start, tau_end, tau_fraction, tau_decay_steps)
+        check_feedback_starts(feedback_starts, type(self).__name__)
         self.feedback_starts = feedback_starts
         self.knowfn_vec: VecAdvice | None = None
         super().__init__(policy, env, **kwargs)

@@ -139,3 +139,15 @@ def test_sb3s_own_tau_is_no_misspelt_tutoring_keyword(tmp_path: Path) -> None:
     assert TutoredDQN.load(tmp_path / "dqn", env=env, tutor=t, tau=0.5).tau == 0.5
     with pytest.raises(TypeError, match=r"unknown keyword 'tau_strat'"):
         TutoredDQN.load(tmp_path / "dqn", env=env, tutor=t, tau_strat=0.5)
+
+
+def test_feedback_starts_is_checked_where_it_is_given() -> None:
+    from knowfn.integrations import TutoredDQN
+
+    t = tutor()
+    env = ConstrainMask(gym.make("CartPole-v1"), t)
+    for bad in ("abc", -5, 2.5, True):
+        with pytest.raises(ValueError, match="TutoredDQN: feedback_starts is the step"):
+            TutoredDQN("MlpPolicy", env, tutor=t, feedback_starts=bad)
+        with pytest.raises(ValueError, match="TutoredMaskablePPO: feedback_starts is the"):
+            TutoredMaskablePPO("MlpPolicy", env, tutor=t, feedback_starts=bad)
