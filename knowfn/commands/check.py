@@ -136,10 +136,11 @@ def _check_python(file: str, quiet: bool, allow_imports: bool) -> int:
     agreed = declared[0].actions if declared else None
     for f in fns:
         try:
-            Tutor([f], actions=agreed)
+            Tutor([f], actions=agreed if f.actions is None else None)  # (a mismatch: above)
             alone.append(f)
-        except KnowfnError as exc:
-            problems.append((_line(f), f"{f.source or file}: {exc}"))
+        except KnowfnError as exc:  # (the line prefix says where: not twice)
+            text = str(exc).replace(f" ({f.source})", "", 1) if f.source else str(exc)
+            problems.append((_line(f), f"{f.source or file}: {text}"))
     try:  # (those that resolve alone, together)
         if alone and not problems:
             Tutor(alone)

@@ -102,7 +102,8 @@ def test_check_takes_a_shipped_name_and_checks_python_files(
                    "@knowfn.guide(actions=['off', 'lo'])\ndef g2(temp):\n    return 'lo'\n")
     assert main(["check", str(bad)]) == 1
     err = capsys.readouterr().err.splitlines()
-    assert err[0].startswith(f"{bad}:7: guide 'g1' ({bad}:7) reads 'tmp'") and \
+    assert len(err) == 2  # (each problem once: the mismatch is not said again by the Tutor)
+    assert err[0].startswith(f"{bad}:7: guide 'g1' reads 'tmp'") and \
         "did you mean 'temp'?" in err[0]
     assert err[1].startswith(f"{bad}:11: guide 'g2' declares actions ['off', 'lo'], guide "
                              f"'g1' ({bad}:7) ['off', 'low']")
