@@ -46,7 +46,7 @@ from agents.networks import (
 from agents.overrides import RunLengthWarning, decay_in_warm_up, of_type
 from agents.pretrain import nothing_to_imitate, pretrain
 from agents.replay import ReplayBuffer, make_replay
-from agents.schedules import TAU_ONLY, AgentState, Schedule
+from agents.schedules import AgentState, Schedule
 from agents.schedules import make as make_schedule
 from agents.tutoring import Tutoring, check_tutor, greedy, random_action
 from knowfn.protocol import TutorProtocol
@@ -166,10 +166,8 @@ class DQN(model.Model):
         self.obs_shape = obs_shape
         if tutor is not None:
             check_tutor(tutor, env, self.n_actions)
-            if cfg.tau_schedule not in ("constant", *TAU_ONLY) and \
-                    cfg.learning_starts < cfg.total_steps:
-                for message in decay_in_warm_up(cfg, "tau"):  # (the config alone can't say)
-                    warnings.warn(message, RunLengthWarning, stacklevel=2)
+            for message in decay_in_warm_up(cfg, "tau"):  # (the config alone can't say)
+                warnings.warn(message, RunLengthWarning, stacklevel=2)
         self.obs_space = env.observation_space
         torch.manual_seed(cfg.seed)
         act_seq, replay_seq = np.random.SeedSequence(cfg.seed).spawn(2)

@@ -207,8 +207,7 @@ def run_length_problems(c: Any, *, tutored: bool = False) -> list[str]:
                        f"{t:,}): {kind} never reaches {kind}_end={getattr(c, f'{kind}_end')}; "
                        f"set {kind}_decay_steps=none (a fraction of the run, "
                        f"{kind}_decay_fraction) or at most {t:,}")
-        elif schedule not in ("constant", *TAU_ONLY) and c.learning_starts < t and (
-                kind == "epsilon" or tutored):
+        elif kind == "epsilon" or tutored:
             out += decay_in_warm_up(c, kind)
     return out
 
@@ -216,9 +215,12 @@ def run_length_problems(c: Any, *, tutored: bool = False) -> list[str]:
 def decay_in_warm_up(c: Any, kind: str) -> list[str]:
     """A decay that ends within the warm-up (``classic`` decays over half of any run, with a
     1,000-step warm-up: a 1,500-step run): epsilon is at its end, or the tutor has stopped
-    leading, before the first gradient update, so an untrained network acts."""
+    leading, before the first gradient update, so an untrained network acts. Not for a
+    constant schedule, a tutoring gate (``performance``: no decay) or a warm-up that
+    outlasts the run (said apart)."""
     d, ls = c.decay_steps(kind), c.learning_starts
-    if d > ls:
+    if getattr(c, f"{kind}_schedule") in ("constant", *TAU_ONLY) or ls >= c.total_steps \
+            or d > ls:
         return []
     frac = getattr(c, f"{kind}_decay_fraction")
     given = getattr(c, f"{kind}_decay_steps") is not None

@@ -265,7 +265,7 @@ def _resume(folder: RunFolder, spec: TrainSpec, agent: DQN
     if not folder.exists():
         if spec.resume:
             raise RunError(f"{folder.path}: nothing to resume (not a run folder)")
-        folder.refuse_strays(spec.force, _copy_name(spec))
+        folder.refuse_strays(spec.force, spec.rules)
         return "new", {}, []
     old = folder.info()
     recorded = runs.with_new_fields(old.get("settings") or {}, DQNConfig().to_dict(), spec.log)
@@ -298,19 +298,13 @@ def _resume(folder: RunFolder, spec: TrainSpec, agent: DQN
     return "new", {}, []  # the same run, killed before its first checkpoint: start over
 
 
-def _copy_name(spec: TrainSpec) -> tuple[str, ...]:
-    """The name of the run's copy of its rules (``my_rules.py`` for Python rules), checked
-    with the run folder's own names before anything is written."""
-    return (runs.rules_copy_name(spec.rules.name),) if spec.rules is not None else ()
-
-
 def _train(folder: RunFolder, spec: TrainSpec) -> tuple[DQN, LearnResult]:
     # Schedules given as fractions become step counts here: config.json records what ran.
     config = spec.config if spec.force else _recorded_decays(folder, spec.config)
     spec = dataclasses.replace(spec, config=config.resolved())
     config, tutor, log = spec.config, spec.tutor, spec.log
     agent = DQN(spec.env, config, tutor=tutor, q_network=spec.q_network)
-    folder.preflight(_copy_name(spec))
+    folder.preflight(spec.rules)
     what, old, changes = _resume(folder, spec, agent)
     if what in ("done", "resume"):
         lost = folder.missing_episodes(agent.step, len(agent.history.episode_returns))

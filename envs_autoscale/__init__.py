@@ -67,12 +67,10 @@ __all__ = ["ACTIONS", "DELTAS", "EVAL", "OBS_NAMES", "SCENARIOS", "TRAIN", "Auto
 def _known_options(options: dict[str, Any]) -> None:
     """An option the env does not take (``max_replica=20``) is named with the closest one
     and the list, before Python's "unexpected keyword argument" could say it alone."""
-    import inspect
-
+    from envs_autoscale.env import option_defaults
     from knowfn.suggest import did_you_mean
 
-    known = [n for n in inspect.signature(AutoscaleEnv.__init__).parameters
-             if n not in ("self", "traces")]
+    known = list(option_defaults())
     for key in options:
         if key not in known:
             hint = did_you_mean(str(key), known)

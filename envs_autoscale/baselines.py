@@ -42,6 +42,7 @@ import numpy as np
 
 from envs_autoscale.checks import count, non_empty, real
 from envs_autoscale.env import DELTAS
+from envs_autoscale.traces import DT
 
 Policy = Callable[[Any, Mapping[str, Any]], int]
 HOLD = DELTAS.index(0)
@@ -285,7 +286,7 @@ def calibrate_hpa(scenarios: Iterable[str], seeds: Iterable[int], *,
     non_empty("calibrate_hpa", "seeds", seeds, "range(2)")
     non_empty("calibrate_hpa", "targets", targets, "(0.4, 0.5, 0.6)")
     tables, best, best_key = [], None, None
-    window = window_for(env_options.get("dt", 30.0))
+    window = window_for(env_options.get("dt", DT))
     for t in targets:
         table = evaluate_policy(HPA(target=float(t), window=window), scenarios, seeds,
                                 name=f"hpa@{t:.2f}", **env_options)

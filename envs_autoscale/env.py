@@ -348,3 +348,12 @@ class AutoscaleEnv(gym.Env[npt.NDArray[np.float32], int]):
                 "previous_rate": self._lam_prev, "hour_rate": self._hour_rate(),
                 "cost": 0.0, "penalty": 0.0, "unsafe": False, "out_of_bounds": False,
                 "delta": 0}
+
+
+def option_defaults() -> dict[str, Any]:
+    """:class:`AutoscaleEnv`'s options (its keyword arguments) with their defaults: the
+    names an option is checked against, and what an option left out means."""
+    import inspect
+
+    return {n: p.default for n, p in inspect.signature(AutoscaleEnv.__init__).parameters.items()
+            if p.default is not inspect.Parameter.empty}

@@ -40,7 +40,7 @@ import numpy as np
 
 from envs_autoscale import ACTIONS, DELTAS, EVAL, SCENARIOS, TRAIN
 from envs_autoscale import baselines as b
-from envs_autoscale.traces import read_csv
+from envs_autoscale.traces import DT, read_csv
 from knowfn.errors import KnowfnError
 from knowfn.suggest import did_you_mean
 
@@ -123,7 +123,7 @@ def baseline(name: str, *, env_options: Mapping[str, Any] | None = None,
     the env options the scorecard plays under (``hpa-calibrated`` is tuned under them)."""
     opts = dict(env_options or {})
     if name == "hpa":
-        hpa = b.HPA(window=b.window_for(opts.get("dt", 30.0)))
+        hpa = b.HPA(window=b.window_for(opts.get("dt", DT)))
         return Entry(name, hpa, f"Kubernetes HPA, default target {hpa.target:.2f} "
                                 f"(tolerance {hpa.tolerance:g}, {hpa.window}-interval "
                                 f"scale-down stabilisation)")

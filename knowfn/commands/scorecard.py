@@ -155,13 +155,11 @@ def _with_given(options: dict[str, Any], given: list[str], runs: bool) -> dict[s
     """The env options with ``--env-arg``'s: without runs, they are what everyone plays
     under; with runs, they must say what the runs were trained with (defaults count as
     said). Checked by building the env once, so a bad option is one line."""
-    import inspect
-
     import numpy as np
 
     from envs_autoscale import Trace
     from envs_autoscale import make_env as autoscale_env
-    from envs_autoscale.env import AutoscaleEnv
+    from envs_autoscale.env import option_defaults
     from knowfn.commands.train import parse_kv
     from knowfn.errors import KnowfnError, keywords_refused
 
@@ -169,8 +167,7 @@ def _with_given(options: dict[str, Any], given: list[str], runs: bool) -> dict[s
     if "scenario" in extra:
         raise KnowfnError("--env-arg scenario=...: the scenarios are --scenarios' (held-out, "
                           "train, names or CSV files)")
-    defaults = {n: p.default for n, p in inspect.signature(AutoscaleEnv.__init__)
-                .parameters.items() if p.default is not inspect.Parameter.empty}
+    defaults = option_defaults()
     merged = {**options, **extra}
     if runs and {**defaults, **merged} != {**defaults, **options}:
         said = ", ".join(f"{k}={v!r}" for k, v in extra.items()

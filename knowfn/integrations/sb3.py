@@ -170,12 +170,11 @@ def _refuse_existing(folder: runs.RunFolder, force: bool, rules: runs.RulesInfo 
                      ) -> None:
     """Refuse to overwrite a run unless ``force``, after preflight (the copy of the rules
     included); nothing is written."""
-    copy = (runs.rules_copy_name(rules.name),) if rules is not None else ()
-    folder.preflight(copy)
+    folder.preflight(rules)
     if folder.exists() and not force:
         raise runs.RunError(f"{folder.path} already holds a run; use force=True (--force) to "
                             f"overwrite it (SB3 runs are not resumable)")
-    folder.refuse_strays(force, copy)
+    folder.refuse_strays(force, rules)
 
 
 PREVIOUS = ".knowfn-previous-run"

@@ -12,7 +12,7 @@ import json
 import math
 import os
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
@@ -47,6 +47,11 @@ DISCARDED = (CHECKPOINT_FILE, REPORT_JSON, REPORT_MD, REPORT_HTML, EVAL_FILE, RU
              SB3_MODEL, ABLATION_FILE)
 """What ``--force`` discards of a previous run (the rest is overwritten in place); also the
 copy of Python rules, named after the rules (:func:`rules_copy_name`)."""
+
+
+def _copy_of(rules: RulesInfo | None) -> tuple[str, ...]:
+    """The name a run with ``rules`` keeps their copy under, as a tuple (none without)."""
+    return (rules_copy_name(rules.name),) if rules is not None else ()
 
 
 def rules_copy_name(rules_name: str) -> str:
@@ -226,15 +231,14 @@ class RunFolder:
     def exists(self) -> bool:
         return self.file(RUN_FILE).is_file()
 
-    def refuse_strays(self, force: bool, also: Sequence[str] = ()) -> None:
+    def refuse_strays(self, force: bool, rules: RulesInfo | None = None) -> None:
         """Raise a RunError, unless ``force``, when a folder without run.json holds
         run-folder names (a run whose run.json was lost, or someone's own files): a new run
-        would overwrite them. ``also``: the other names this run writes (the copy of Python
-        rules, named after them: ``my_rules.py``). For knowfn's DQN and the SB3 recipe
-        alike."""
+        would overwrite them — the copy of the run's ``rules`` included, named after them
+        (``my_rules.py``). For knowfn's DQN and the SB3 recipe alike."""
         if force or self.exists() or not self.path.is_dir():
             return
-        strays = [n for n in dict.fromkeys((*OWNED, *also))
+        strays = [n for n in dict.fromkeys((*OWNED, *_copy_of(rules)))
                   if n != RUN_FILE and (self.file(n).exists() or self.file(n).is_symlink())]
         if strays:
             raise RunError(f"{self.path} holds {', '.join(strays)} but no {RUN_FILE} (a run "
@@ -522,11 +526,11 @@ class RunFolder:
         """Whether a process trains this folder right now (holds ``train.lock``)."""
         return bool(lock_held(self.file(LOCK_FILE)))
 
-    def preflight(self, also: Sequence[str] = ()) -> None:
+    def preflight(self, rules: RulesInfo | None = None) -> None:
         """Raise before anything is written when a write would fail or destroy something:
-        every path a run writes (``also``: the copy of Python rules) must be a regular file
-        or absent, the folder writable."""
-        for name in (*OWNED, LOCK_FILE, *also):
+        every path a run writes (the copy of its ``rules`` too) must be a regular file or
+        absent, the folder writable."""
+        for name in (*OWNED, LOCK_FILE, *_copy_of(rules)):
             self.check_target(name)
         check_writable_dir(self.path)
 
