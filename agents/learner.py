@@ -35,6 +35,7 @@ from agents.imitation import imitation_term
 from agents.margin import term as margin_term
 from agents.networks import draws_random, infer, zero_batch
 from agents.optim import AdamStep
+from agents.rounding import Bf16Rounding
 
 if TYPE_CHECKING:
     from agents.batch import Batch
@@ -69,10 +70,13 @@ class Learner:
     is a copy of it."""
 
     def __init__(self, q_net: nn.Module, config: DQNConfig, *, bf16: bool,
-                 obs_shape: tuple[int, ...], obs_dtype: np.dtype[Any]) -> None:
+                 obs_shape: tuple[int, ...], obs_dtype: np.dtype[Any],
+                 rounded: bool = False) -> None:
         self.config = config
         self.q_net = q_net
         self.bf16 = bf16
+        self.rounded = rounded and not bf16
+        """Whether the update runs fp32 kernels with bf16's rounding (:mod:`agents.rounding`)."""
         self.target_net = copy.deepcopy(q_net)
         self.target_net.requires_grad_(False)
         self.target_bf16 = self._bf16_shadow(obs_shape, obs_dtype) if bf16 else None
@@ -96,7 +100,15 @@ class Learner:
         bf16 = choose_precision(plan, config, q_net, has_conv, obs_shape, obs_dtype)
         if choose_channels_last(plan, config, q_net, has_conv, obs_shape, obs_dtype, bf16):
             q_net.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
-        return cls(q_net, config, bf16=bf16, obs_shape=obs_shape, obs_dtype=obs_dtype)
+        return cls(q_net, config, bf16=bf16, obs_shape=obs_shape, obs_dtype=obs_dtype,
+                   rounded=plan.precision == "bf16-rounded")
+
+    def arithmetic(self) -> contextlib.AbstractContextManager[Any]:
+        """The region the update's forwards run in: bf16 autocast, bf16's rounding on fp32
+        kernels (:mod:`agents.rounding`), or plain fp32."""
+        if self.bf16:
+            return torch.autocast("cpu", torch.bfloat16)
+        return Bf16Rounding() if self.rounded else contextlib.nullcontext()
 
     @property
     def has_conv(self) -> bool:
@@ -109,8 +121,7 @@ class Learner:
         in bf16). It depends only on the target weights, which change only at target copies,
         so the overlapped loop computes it in its own process, beside the update in flight,
         and hands it over: the same numbers, a forward less for the update process."""
-        with torch.no_grad(), (torch.autocast("cpu", torch.bfloat16) if self.bf16
-                               else contextlib.nullcontext()):
+        with torch.no_grad(), self.arithmetic():
             net = self.target_net if self.target_bf16 is None else self.target_bf16
             return infer(net, b.next_obs).float()
 
@@ -119,8 +130,7 @@ class Learner:
         weights: the overlapped loop's acting copy, right after an update finished, holds
         exactly the weights the next update starts from), as :meth:`step`'s own no-grad
         forward computes it."""
-        with torch.no_grad(), (torch.autocast("cpu", torch.bfloat16) if self.bf16
-                               else contextlib.nullcontext()):
+        with torch.no_grad(), self.arithmetic():
             return infer(net, b.next_obs).float()
 
     def step(self, b: Batch, margin_coef: float, env_step: int,
@@ -140,8 +150,9 @@ class Learner:
         # weights are cast to bf16 once per update; the online forward with grad comes first
         # (autocast caches that cast, grad-tracking, for the no-grad forward after it). The
         # target net runs as its bf16 shadow (cast once per target copy). Outputs, the TD
-        # target, the loss, gradients and Adam are float32.
-        with torch.autocast("cpu", torch.bfloat16) if self.bf16 else contextlib.nullcontext():
+        # target, the loss, gradients and Adam are float32. (bf16-rounded: the same region
+        # rounds instead, agents.rounding.)
+        with self.arithmetic():
             q_all = self.q_net(b.obs).float()
             with torch.no_grad():
                 if cfg.double_dqn:
@@ -293,7 +304,7 @@ def choose_precision(plan: speed.SpeedPlan, config: DQNConfig, net: nn.Module, h
     CPU computes bf16 natively (its flags; a cached micro-benchmark where they can't be
     read). Records the choice and why in ``plan``. See :mod:`agents.speed`."""
     if config.precision != "auto" or not has_conv:
-        plan.precision = "bf16" if config.precision == "bf16" else "fp32"
+        plan.precision = config.precision if config.precision != "auto" else "fp32"
         plan.precision_why = f"precision={config.precision}" if config.precision != "auto" \
             else "no convolutions"
         return config.precision == "bf16"

@@ -26,6 +26,10 @@ from knowfn.runs.folder import SEED_MAX
 from knowfn.suggest import closest
 
 
+PRECISIONS = ("auto", "bf16", "fp32", "bf16-rounded")
+"""``DQNConfig.precision``'s values (``bf16-rounded``: :mod:`agents.rounding`)."""
+
+
 class RunLengthWarning(UserWarning):
     """A config whose warm-up or schedule is longer than its run (``total_steps``)."""
 
@@ -341,8 +345,8 @@ def check_fields(c: Any) -> None:
         raise ConfigError(f"lr must be a positive finite number, got {c.lr!r}")
     if c.loss not in ("huber", "mse"):
         raise ConfigError(f"loss must be 'huber' or 'mse', got {c.loss!r}")
-    if c.precision not in ("auto", "bf16", "fp32"):
-        raise ConfigError(f"precision must be 'auto', 'bf16' or 'fp32', got "
+    if c.precision not in PRECISIONS:
+        raise ConfigError(f"precision must be one of {', '.join(map(repr, PRECISIONS))}, got "
                           f"{c.precision!r}")
     if c.overlap_update not in ("auto", "on", "off"):
         raise ConfigError(f"overlap_update must be 'auto', 'on' or 'off', got "
