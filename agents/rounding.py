@@ -26,6 +26,7 @@ from typing import Any
 
 import torch
 import torch.nn.functional as F  # noqa: N812
+from torch import nn
 from torch.overrides import TorchFunctionMode
 
 
@@ -48,6 +49,31 @@ def round_bf16(x: Any) -> Any:
     return x
 
 
+_EXACT = "_knowfn_bf16_exact"
+"""The mark of a float32 tensor whose every value is already exact in bf16 — cast from 8-bit
+integers (a uint8 frame stack: 8 significant bits at most), the rounded result of an op of
+:data:`ROUNDED`, or what :data:`KEEPS_EXACT` made of one — with the tensor's version when it
+was marked (an in-place change since then voids it). Rounding such a tensor would change
+nothing, so the mode skips it: the frame stack is the largest operand of an image network's
+update, and each layer's input is the previous layer's rounded output after a ReLU."""
+_SMALL_INTS = (torch.uint8, torch.int8, torch.bool)
+KEEPS_EXACT: frozenset[Callable[..., Any]] = frozenset({
+    F.relu, torch.relu, torch.Tensor.relu, torch.flatten, torch.Tensor.flatten,
+    torch.Tensor.view, torch.Tensor.reshape, torch.reshape, torch.Tensor.contiguous,
+    F.max_pool1d, F.max_pool2d, F.max_pool3d, torch.Tensor.float,
+})
+"""Ops whose result holds only values of their first operand (or zeros)."""
+
+
+def _mark(t: torch.Tensor) -> torch.Tensor:
+    setattr(t, _EXACT, t._version)
+    return t
+
+
+def _is_exact(t: torch.Tensor) -> bool:
+    return getattr(t, _EXACT, None) == t._version
+
+
 ROUNDED: frozenset[Callable[..., Any]] = frozenset({
     F.conv1d, F.conv2d, F.conv3d, F.conv_transpose1d, F.conv_transpose2d, F.conv_transpose3d,
     F.linear, F.bilinear, torch.matmul, torch.mm, torch.bmm, torch.addmm, torch.baddbmm,
@@ -60,14 +86,43 @@ ROUNDED: frozenset[Callable[..., Any]] = frozenset({
 class Bf16Rounding(TorchFunctionMode):
     """``with Bf16Rounding(): ...``: every op of :data:`ROUNDED` called inside reads bf16-rounded
     float32 operands and returns a bf16-rounded float32 result (see the module docstring).
-    Other ops and non-float32 tensors pass untouched."""
+    Other ops and non-float32 tensors pass untouched.
+
+    Two shortcuts, neither of which changes a number: a parameter is rounded once per region
+    and version (the online weights serve the forward with grad and Double DQN's no-grad
+    forward after it, as autocast's weight cache does), and a tensor known to be exact in
+    bf16 already is not rounded again (:data:`_EXACT`)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._params: dict[int, tuple[int, bool, torch.Tensor]] = {}
 
     def __torch_function__(self, func: Callable[..., Any], types: Sequence[type],
                            args: Sequence[Any] = (), kwargs: Mapping[str, Any] | None = None
                            ) -> Any:
         kwargs = kwargs or {}
         if func not in ROUNDED:
-            return func(*args, **kwargs)
-        out = func(*(round_bf16(a) for a in args),
-                   **{k: round_bf16(v) for k, v in kwargs.items()})
-        return round_bf16(out)
+            out = func(*args, **kwargs)
+            if isinstance(out, torch.Tensor) and out.dtype == torch.float32 and args \
+                    and isinstance(args[0], torch.Tensor) and (
+                        (func is torch.Tensor.to and args[0].dtype in _SMALL_INTS)
+                        or (func in KEEPS_EXACT and _is_exact(args[0]))):
+                _mark(out)
+            return out
+        out = func(*(self._round(a) for a in args),
+                   **{k: self._round(v) for k, v in kwargs.items()})
+        return _mark(_Round.apply(out)) if isinstance(out, torch.Tensor) \
+            and out.dtype == torch.float32 else out
+
+    def _round(self, x: Any) -> Any:
+        if not isinstance(x, torch.Tensor) or x.dtype != torch.float32 or _is_exact(x):
+            return x
+        if not isinstance(x, nn.Parameter):
+            return _Round.apply(x)
+        grad = torch.is_grad_enabled() and x.requires_grad
+        hit = self._params.get(id(x))
+        if hit is not None and hit[0] == x._version and (hit[1] or not grad):
+            return hit[2]
+        rounded = _Round.apply(x)
+        self._params[id(x)] = (x._version, grad, rounded)
+        return rounded
