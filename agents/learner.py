@@ -35,7 +35,7 @@ from agents.imitation import imitation_term
 from agents.margin import term as margin_term
 from agents.networks import draws_random, infer, zero_batch
 from agents.optim import AdamStep
-from agents.rounding import Bf16Rounding
+from agents.rounding import Bf16Rounding, round_weights_
 
 if TYPE_CHECKING:
     from agents.batch import Batch
@@ -79,9 +79,13 @@ class Learner:
         """Whether the update runs fp32 kernels with bf16's rounding (:mod:`agents.rounding`)."""
         self.target_net = copy.deepcopy(q_net)
         self.target_net.requires_grad_(False)
-        self.target_bf16 = self._bf16_shadow(obs_shape, obs_dtype) if bf16 else None
+        self.target_bf16 = self._bf16_shadow(obs_shape, obs_dtype) if bf16 else \
+            round_weights_(copy.deepcopy(self.target_net)) if self.rounded else None
         """A bf16 copy of the target network (None unless the update runs in bf16 and the
-        network can): cast once per target copy instead of once per update."""
+        network can): cast once per target copy instead of once per update. bf16-rounded:
+        a float32 copy holding the bf16 copy's numbers (:func:`agents.rounding.round_weights_`),
+        so the TD target is the one bf16 computes (a bf16 module rounds its weights before
+        anything else, e.g. the Nature CNN's folded 1/255 scale, is computed from them)."""
         self.draws_random = draws_random(q_net, obs_shape, obs_dtype)
         """Whether the network's forward draws random numbers (then ``auto`` never forks)."""
         self.params = list(q_net.parameters())
@@ -98,10 +102,12 @@ class Learner:
         records the choices and why)."""
         has_conv = any(isinstance(m, nn.Conv2d) for m in q_net.modules())
         bf16 = choose_precision(plan, config, q_net, has_conv, obs_shape, obs_dtype)
-        if choose_channels_last(plan, config, q_net, has_conv, obs_shape, obs_dtype, bf16):
+        rounded = plan.precision == "bf16-rounded"
+        if choose_channels_last(plan, config, q_net, has_conv, obs_shape, obs_dtype, bf16,
+                                rounded):
             q_net.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         return cls(q_net, config, bf16=bf16, obs_shape=obs_shape, obs_dtype=obs_dtype,
-                   rounded=plan.precision == "bf16-rounded")
+                   rounded=rounded)
 
     def arithmetic(self) -> contextlib.AbstractContextManager[Any]:
         """The region the update's forwards run in: bf16 autocast, bf16's rounding on fp32
@@ -207,6 +213,8 @@ class Learner:
             self.target_net.load_state_dict(self.q_net.state_dict())
         if self.target_bf16 is not None:
             self.target_bf16.load_state_dict(self.target_net.state_dict())
+            if self.rounded:
+                round_weights_(self.target_bf16)
 
     # ------------------------------------------------------------------------- state
     def state_dict(self) -> dict[str, Any]:
@@ -326,9 +334,10 @@ def choose_precision(plan: speed.SpeedPlan, config: DQNConfig, net: nn.Module, h
 
 def choose_channels_last(plan: speed.SpeedPlan, config: DQNConfig, net: nn.Module,
                          has_conv: bool, obs_shape: tuple[int, ...], dtype: np.dtype[Any],
-                         bf16: bool) -> bool:
+                         bf16: bool, rounded: bool = False) -> bool:
     """channels_last for convolutional networks: as configured, or (``auto``) whichever
-    layout a cached micro-benchmark of this network found faster on this machine."""
+    layout a cached micro-benchmark of this network's update, in its precision, found faster
+    on this machine."""
     if not has_conv:
         return False
     if config.channels_last != "auto":
@@ -336,9 +345,10 @@ def choose_channels_last(plan: speed.SpeedPlan, config: DQNConfig, net: nn.Modul
         plan.channels_last_why = f"channels_last={config.channels_last}"
         return plan.channels_last
     choice, secs, cached = speed.measured_choice(
-        speed.machine_key("channels_last", repr(net), obs_shape, config.batch_size, bf16),
-        {v: speed.update_probe(net, obs_shape, dtype, config.batch_size,
-                               bf16=bf16, channels_last=v == "channels_last")
+        speed.machine_key("channels_last", repr(net), obs_shape, config.batch_size,
+                          "bf16-rounded" if rounded else bf16),
+        {v: speed.update_probe(net, obs_shape, dtype, config.batch_size, bf16=bf16,
+                               channels_last=v == "channels_last", rounded=rounded)
          for v in ("channels_last", "NCHW")})
     plan.channels_last = choice == "channels_last"
     plan.channels_last_why = _measured_why(secs, cached)

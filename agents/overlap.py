@@ -232,7 +232,10 @@ def _serve(learner: Learner, conn: multiprocessing.connection.Connection,
            buffers: tuple[dict[str, torch.Tensor], ...], acting: tuple[nn.Module, ...],
            threads: int, flush_denormal: bool, in_child: Callable[[], None] | None) -> None:
     """The child's loop: updates on the shared minibatches until told to stop."""
+    # Ctrl-C and SIGTERM reach the whole process group; the parent handles them (it stops
+    # this process in turn), so the child ignores both rather than die mid-update.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     # One thread unless told otherwise: the parent may have started OpenMP's thread pool
     # before the fork, and a child then deadlocks in its first parallel region with more.
     torch.set_num_threads(threads)

@@ -25,7 +25,6 @@ from agents.schedules import TAU_ONLY
 from knowfn.runs.folder import SEED_MAX
 from knowfn.suggest import closest
 
-
 PRECISIONS = ("auto", "bf16", "fp32", "bf16-rounded")
 """``DQNConfig.precision``'s values (``bf16-rounded``: :mod:`agents.rounding`)."""
 

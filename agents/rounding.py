@@ -13,10 +13,14 @@ autocast's bf16 output is. The backward pass rounds each gradient the rounding p
 ``round(x)``, in the backward direction ``round(g)``. What stays float32, as under autocast:
 the weights themselves, Adam's state, the TD target, the loss, and every other op.
 
-It is an emulation of autocast's arithmetic, not a replay of it: autocast's kernels
-accumulate in their own order and round some intermediate sums, so the two give numbers of
-the same precision, not the same numbers (``tests/agents/test_rounding.py`` checks the Q
-values agree with autocast's within bf16's rounding, and differ from fp32's by as much).
+The learner's target network, which bf16 runs as a bf16 *copy* (its weights rounded before
+anything is computed from them), runs as a float32 copy holding those rounded weights
+(:func:`round_weights_`), so the TD target is bf16's too.
+
+It is an emulation of autocast's arithmetic, not a replay of it: the kernels sum in their own
+order, so one Breakout update (the Nature CNN at 105×105) comes out ~1e-4 (gradient) and
+~3e-4 (TD target) from bf16's, where fp32's is ~1e-2 and ~3e-3 away; a run, as any run whose
+numbers move at all, then follows its own trajectory (``tests/agents/test_rounding.py``).
 """
 
 from __future__ import annotations
@@ -34,11 +38,25 @@ class _Round(torch.autograd.Function):
     """Round a float32 tensor to bf16 precision (and back to float32); the gradient, too."""
 
     @staticmethod
-    def forward(ctx: Any, x: torch.Tensor) -> torch.Tensor:  # noqa: ARG004
+    def forward(ctx: Any, x: torch.Tensor) -> torch.Tensor:
         return x.to(torch.bfloat16).to(x.dtype)
 
     @staticmethod
-    def backward(ctx: Any, g: torch.Tensor) -> torch.Tensor:  # noqa: ARG004
+    def backward(ctx: Any, g: torch.Tensor) -> torch.Tensor:
+        return g.to(torch.bfloat16).to(g.dtype)
+
+
+class _RoundGrad(torch.autograd.Function):
+    """The identity forward, the gradient rounded to bf16 backward: one use of a tensor whose
+    values are exact in bf16 already (so only its gradient needs rounding, per use, as each
+    use of a bf16 tensor under autocast gets a bf16 gradient)."""
+
+    @staticmethod
+    def forward(ctx: Any, x: torch.Tensor) -> torch.Tensor:
+        return x.view_as(x)
+
+    @staticmethod
+    def backward(ctx: Any, g: torch.Tensor) -> torch.Tensor:
         return g.to(torch.bfloat16).to(g.dtype)
 
 
@@ -49,13 +67,27 @@ def round_bf16(x: Any) -> Any:
     return x
 
 
+def round_weights_(module: nn.Module) -> nn.Module:
+    """Round ``module``'s float32 parameters to bf16 precision in place and mark them exact:
+    a float32 copy of what a bf16 copy of the module holds (the learner's target shadow)."""
+    with torch.no_grad():
+        for p in module.parameters():
+            if p.dtype == torch.float32:
+                p.copy_(p.to(torch.bfloat16))
+                _mark(p)
+    return module
+
+
 _EXACT = "_knowfn_bf16_exact"
 """The mark of a float32 tensor whose every value is already exact in bf16 — cast from 8-bit
 integers (a uint8 frame stack: 8 significant bits at most), the rounded result of an op of
-:data:`ROUNDED`, or what :data:`KEEPS_EXACT` made of one — with the tensor's version when it
-was marked (an in-place change since then voids it). Rounding such a tensor would change
-nothing, so the mode skips it: the frame stack is the largest operand of an image network's
-update, and each layer's input is the previous layer's rounded output after a ReLU."""
+:data:`ROUNDED`, what :data:`KEEPS_EXACT` made of one, or rounded weights
+(:func:`round_weights_`) — with the tensor's version when it was marked (an in-place change
+since then voids it; a change through ``.data`` does not count, so do not make one inside a
+region). Rounding such a tensor would change nothing, so the mode does not round its values
+again, only, per use, its gradient: the frame stack is the largest operand of an image
+network's update, and each layer's input is the previous layer's rounded output after a
+ReLU."""
 _SMALL_INTS = (torch.uint8, torch.int8, torch.bool)
 KEEPS_EXACT: frozenset[Callable[..., Any]] = frozenset({
     F.relu, torch.relu, torch.Tensor.relu, torch.flatten, torch.Tensor.flatten,
@@ -66,21 +98,28 @@ KEEPS_EXACT: frozenset[Callable[..., Any]] = frozenset({
 
 
 def _mark(t: torch.Tensor) -> torch.Tensor:
-    setattr(t, _EXACT, t._version)
+    if not t.is_inference():  # (inference tensors have no version counter)
+        setattr(t, _EXACT, t._version)
     return t
 
 
 def _is_exact(t: torch.Tensor) -> bool:
-    return getattr(t, _EXACT, None) == t._version
+    return not t.is_inference() and getattr(t, _EXACT, None) == t._version
 
 
 ROUNDED: frozenset[Callable[..., Any]] = frozenset({
     F.conv1d, F.conv2d, F.conv3d, F.conv_transpose1d, F.conv_transpose2d, F.conv_transpose3d,
-    F.linear, F.bilinear, torch.matmul, torch.mm, torch.bmm, torch.addmm, torch.baddbmm,
-    torch.addbmm, torch.Tensor.__matmul__, torch.Tensor.matmul, torch.Tensor.mm,
-    torch.Tensor.bmm,
+    F.linear, F.prelu, torch.matmul, torch.mm, torch.bmm, torch.addmm, torch.baddbmm,
+    torch.addbmm, torch.einsum, torch.tensordot, torch.inner, torch.Tensor.__matmul__,
+    torch.Tensor.matmul, torch.Tensor.mm, torch.Tensor.bmm, torch.Tensor.addmm,
+    torch.Tensor.baddbmm, torch.Tensor.addbmm, torch.Tensor.inner,
 })
-"""The ops whose operands and result are rounded: those CPU autocast computes in bf16."""
+"""The ops whose operands and result are rounded: those of CPU autocast's bf16 list that a
+Q-network is made of. Exact (autocast's numbers, forward and backward) for chains of them
+with ReLUs, flattening and pooling between — the Nature CNN, an MLP. Not emulated: an
+elementwise op or a normalisation *between* them, which autocast runs on bf16 tensors and
+this mode in float32 (a dueling head's ``v + a - a.mean()``, LayerNorm), recurrent and
+attention modules (their inner products are not seen by a function mode)."""
 
 
 class Bf16Rounding(TorchFunctionMode):
@@ -88,14 +127,17 @@ class Bf16Rounding(TorchFunctionMode):
     float32 operands and returns a bf16-rounded float32 result (see the module docstring).
     Other ops and non-float32 tensors pass untouched.
 
-    Two shortcuts, neither of which changes a number: a parameter is rounded once per region
-    and version (the online weights serve the forward with grad and Double DQN's no-grad
-    forward after it, as autocast's weight cache does), and a tensor known to be exact in
-    bf16 already is not rounded again (:data:`_EXACT`)."""
+    Two shortcuts: a tensor known to be exact in bf16 already (:data:`_EXACT`) is not
+    rounded again — which changes no number, since each use that needs a gradient still
+    rounds its own gradient (:class:`_RoundGrad`) — and a parameter is rounded once per
+    region and version, as autocast's weight cache casts it once: its uses share one
+    rounding, so a parameter read twice gets autocast's gradient (the sum of the uses'
+    rounded gradients, rounded once), and the online weights serve the forward with grad and
+    Double DQN's no-grad forward after it for the price of one rounding."""
 
     def __init__(self) -> None:
         super().__init__()
-        self._params: dict[int, tuple[int, bool, torch.Tensor]] = {}
+        self._params: dict[int, tuple[torch.Tensor, int, bool, torch.Tensor]] = {}
 
     def __torch_function__(self, func: Callable[..., Any], types: Sequence[type],
                            args: Sequence[Any] = (), kwargs: Mapping[str, Any] | None = None
@@ -115,14 +157,16 @@ class Bf16Rounding(TorchFunctionMode):
             and out.dtype == torch.float32 else out
 
     def _round(self, x: Any) -> Any:
-        if not isinstance(x, torch.Tensor) or x.dtype != torch.float32 or _is_exact(x):
+        if not isinstance(x, torch.Tensor) or x.dtype != torch.float32:
             return x
+        grad = torch.is_grad_enabled() and x.requires_grad
+        if _is_exact(x):
+            return _RoundGrad.apply(x) if grad else x
         if not isinstance(x, nn.Parameter):
             return _Round.apply(x)
-        grad = torch.is_grad_enabled() and x.requires_grad
         hit = self._params.get(id(x))
-        if hit is not None and hit[0] == x._version and (hit[1] or not grad):
-            return hit[2]
+        if hit is not None and hit[0] is x and hit[1] == x._version and (hit[2] or not grad):
+            return _RoundGrad.apply(hit[3]) if grad else hit[3]
         rounded = _Round.apply(x)
-        self._params[id(x)] = (x._version, grad, rounded)
-        return rounded
+        self._params[id(x)] = (x, x._version, grad, rounded)
+        return _RoundGrad.apply(rounded) if grad else rounded

@@ -171,14 +171,18 @@ def free_cores_cached(max_age: float = 10.0) -> float:
 
 
 def update_probe(net: Any, obs_shape: tuple[int, ...], dtype: Any, batch: int, *,
-                 bf16: bool, channels_last: bool) -> Callable[[], None]:
+                 bf16: bool, channels_last: bool, rounded: bool = False) -> Callable[[], None]:
     """One training step of a copy of ``net`` on a random batch, as the update computes it
     (forward with grad, a no-grad forward, backward, Adam): what :func:`measured_choice`
-    times for precision and memory layout."""
+    times for precision and memory layout. ``rounded``: in bf16's rounding on fp32 kernels
+    (:mod:`agents.rounding`) instead of bf16 autocast."""
+    import contextlib
     import copy
 
     import numpy as np
     import torch
+
+    from agents.rounding import Bf16Rounding
 
     probe = copy.deepcopy(net)
     if channels_last:
@@ -193,7 +197,8 @@ def update_probe(net: Any, obs_shape: tuple[int, ...], dtype: Any, batch: int, *
             np_dtype))
 
     def step() -> None:
-        with torch.autocast("cpu", torch.bfloat16, enabled=bf16):
+        with torch.autocast("cpu", torch.bfloat16, enabled=bf16), \
+                (Bf16Rounding() if rounded else contextlib.nullcontext()):
             q = probe(x).float()
             with torch.no_grad():
                 nxt = probe(x).float()

@@ -30,6 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from knowfn.errors import KnowfnError, KnowfnWarning
+from knowfn.suggest import closest
 
 DT = 30.0
 """Seconds per control interval."""
@@ -53,7 +54,7 @@ class Trace:
                              f"interval), got {type(self.rates).__name__}") from None
         object.__setattr__(self, "rates", rates)
         if isinstance(self.start_hour, bool) or not isinstance(self.start_hour, int | float) \
-                or not math.isfinite(self.start_hour):
+                or not (math.isfinite(self.start_hour) and 0.0 <= self.start_hour <= 24.0):
             raise ValueError(f"trace {self.name!r}: start_hour must be a finite hour of the "
                              f"day (0..24), got {self.start_hour!r}")
         object.__setattr__(self, "start_hour", float(self.start_hour))
@@ -298,7 +299,7 @@ def read_csv(path: str | Path, *, scale: float = 1.0, dt: float = DT,
         raise TraceError(f"{p}: scale must be a positive number, got {scale}")
     if not (math.isfinite(dt) and dt > 0):
         raise TraceError(f"{p}: dt (seconds per interval) must be a positive number, got {dt}")
-    if start_hour is not None and not math.isfinite(start_hour):
+    if start_hour is not None and not (math.isfinite(start_hour) and 0.0 <= start_hour <= 24.0):
         raise TraceError(f"{p}: start_hour must be an hour of the day (0..24), got "
                          f"{start_hour}")
     stamps, counts, lines = array("d"), array("d"), array("q")
@@ -465,10 +466,8 @@ def scenario(name: str) -> Scenario:
     try:
         return SCENARIOS[name]
     except KeyError:
-        import difflib
-
-        close = difflib.get_close_matches(str(name), list(SCENARIOS), n=1)
-        hint = f"did you mean {close[0]!r}? " if close else ""
+        close = closest(str(name), SCENARIOS)
+        hint = f"did you mean {close!r}? " if close else ""
         raise UnknownScenario(f"unknown autoscale scenario {name!r}; {hint}known: "
                               f"{', '.join(SCENARIOS)} (or pass a Trace, or a path to a CSV "
                               f"file)") from None

@@ -14,17 +14,20 @@ knowfn's core imports it.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import errno
 import importlib
 import os
+import signal
 import sys
+import threading
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from types import ModuleType
 from typing import NoReturn
 
 from knowfn.commands._args import escape_controls
-from knowfn.errors import KnowfnError, KnowfnWarning
+from knowfn.errors import KnowfnError, KnowfnWarning, Terminated
 from knowfn.guard import stopped_where
 
 COMMANDS: tuple[str, ...] = (
@@ -133,7 +136,8 @@ def _main(argv: Sequence[str] | None) -> int:
     before = warnings.formatwarning
     warnings.formatwarning = _warning_format(args.command)  # type: ignore[assignment]
     try:
-        return int(args._run(args))
+        with _sigterm_as_interrupt():
+            return int(args._run(args))
     except KnowfnError as exc:
         _say(args.command, str(exc))
         return 1
@@ -158,10 +162,32 @@ def _main(argv: Sequence[str] | None) -> int:
             if inside.endswith(" s"):
                 hung += (": a knowledge function that does not return stops training; give "
                          "what it waits on a time limit")
+        if isinstance(exc, Terminated):
+            print(f"knowfn {args.command}: stopped by SIGTERM{hung}", file=sys.stderr)
+            return 143  # 128 + SIGTERM, as a shell reports a process the signal ended
         print(f"knowfn {args.command}: interrupted{hung}", file=sys.stderr)
         return 130
     finally:
         warnings.formatwarning = before
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM raises :class:`knowfn.errors.Terminated` (a ``KeyboardInterrupt``) while a
+    command runs, so ``kill PID`` stops a training the way Ctrl-C does; the handler before
+    is put back after. Only in the main thread (Python's signal handlers live there)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        raise Terminated("SIGTERM")
+
+    before = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, before)
 
 
 if __name__ == "__main__":

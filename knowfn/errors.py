@@ -70,3 +70,11 @@ def keywords_refused(kwargs: Mapping[str, object], exc: BaseException) -> str:
     shown = ", ".join(f"{k}={v!r}" for k, v in kwargs.items()) or "no keywords"
     text = str(exc).strip()
     return f"{shown} ({type(exc).__name__}: {text.splitlines()[0] if text else ''})"
+
+
+class Terminated(KeyboardInterrupt):
+    """A SIGTERM, raised in the main thread by the ``knowfn`` command line (``kill``, ``docker
+    stop``, ``timeout``, a batch scheduler taking the node back): a ``KeyboardInterrupt``, so
+    a run stops exactly as on Ctrl-C — its run folder marked interrupted, its lock released,
+    an SB3 run's model and report kept — instead of dying where it stands."""
+

@@ -24,9 +24,9 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Protocol
 
-from knowfn.errors import KnowfnError
+from knowfn.errors import KnowfnError, Terminated
 from knowfn.sweep.plan import Job
-from knowfn.sweep.runner import run_job
+from knowfn.sweep.runner import run_job, stop_children
 
 RAY_HINT = "pip install 'knowfn[ray]'"
 
@@ -129,7 +129,11 @@ class LocalBackend:
                     free.notify_all()
 
         with ThreadPoolExecutor(max_workers=max(1, min(self.slots, len(jobs)))) as pool:
-            list(pool.map(one, jobs))
+            try:
+                list(pool.map(one, jobs))
+            except Terminated:  # (Ctrl-C reaches the children itself: the terminal's group)
+                stop_children()
+                raise
         return results
 
 

@@ -18,6 +18,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -38,6 +39,9 @@ from knowfn.sweep.plan import (
 
 LOG_FILE = "sweep.log"
 _PR_SET_PDEATHSIG = 1
+_LIVE: set[subprocess.Popen[str]] = set()
+"""The job commands running now (in any thread of this process): :func:`stop_children`."""
+_LIVE_LOCK = threading.Lock()
 
 
 class JobError(KnowfnError):
@@ -61,15 +65,35 @@ def _run(cmd: tuple[str, ...], log: Any, what: str, job: Job) -> str:
     log.write(f"$ {' '.join(cmd)}\n")
     log.flush()
     start = log.tell()  # (the log keeps earlier attempts: this command's own lines follow)
-    proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=log, env=child_env(), text=True,
-                          preexec_fn=_die_with_parent if sys.platform == "linux" else None)
-    log.write(proc.stdout)
+    with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, env=child_env(), text=True,
+                          preexec_fn=_die_with_parent if sys.platform == "linux" else None
+                          ) as proc:
+        with _LIVE_LOCK:
+            _LIVE.add(proc)
+        try:
+            stdout, _ = proc.communicate()
+        finally:
+            with _LIVE_LOCK:
+                _LIVE.discard(proc)
+    log.write(stdout)
     log.flush()
     if proc.returncode != 0:
         said = _last_error(job.folder / LOG_FILE, start)
         raise JobError(f"{job.key}: {what} exited {proc.returncode}"
                        f"{f' ({said})' if said else ''}; see {job.folder / LOG_FILE}")
-    return proc.stdout
+    return stdout
+
+
+def stop_children(sig: int = signal.SIGTERM) -> int:
+    """Send ``sig`` to every job command running now; how many. A sweep stopped by SIGTERM
+    passes it on, so each training stops as it would on its own (marked interrupted, its
+    checkpoint kept) instead of running to its end while the sweep waits for it."""
+    with _LIVE_LOCK:
+        procs = list(_LIVE)
+    for proc in procs:
+        with contextlib.suppress(ProcessLookupError):
+            proc.send_signal(sig)
+    return len(procs)
 
 
 def _last_error(log: Path, start: int = 0) -> str:

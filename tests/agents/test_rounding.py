@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F  # noqa: N812
 from torch import nn
 from torch.overrides import TorchFunctionMode
 
@@ -82,6 +83,62 @@ def test_the_shortcuts_give_the_reference_roundings_numbers_forward_and_backward
     assert not torch.equal(g, g32)  # the gradients are rounded too
 
 
+def _grads(fn: Callable[[], torch.Tensor], region: Callable[[], Any],
+           params: list[torch.Tensor]) -> list[torch.Tensor]:
+    for p in params:
+        p.grad = None
+    with region():
+        out = fn()
+    (out * torch.linspace(0.3, 1.7, out.shape[-1])).sum().backward()
+    return [p.grad.clone() for p in params if p.grad is not None]
+
+
+def test_each_use_of_a_skipped_or_cached_tensor_still_rounds_its_gradient() -> None:
+    """A rounded result read by two layers (a dueling head's features), overlapping pooling
+    windows: what the shortcuts skip is the values' rounding, never the gradient's, so the
+    numbers are the reference's."""
+    torch.manual_seed(0)
+    x, w0 = torch.randn(16, 32), nn.Parameter(torch.randn(24, 32) / 5)
+    w1, w2 = nn.Parameter(torch.randn(8, 24) / 5), nn.Parameter(torch.randn(8, 24) / 5)
+
+    def fan_out() -> torch.Tensor:
+        h = torch.relu(F.linear(x, w0))
+        return F.linear(h, w1) * 0.7 + F.linear(h, w2) * 1.3
+
+    img, c0 = torch.randn(4, 3, 17, 17), nn.Parameter(torch.randn(6, 3, 3, 3) / 4)
+    c1 = nn.Parameter(torch.randn(5, 6, 3, 3) / 4)
+
+    def pool() -> torch.Tensor:
+        h = F.max_pool2d(torch.relu(F.conv2d(img, c0)), 3, 2)
+        return F.conv2d(h, c1).flatten(1)
+
+    for fn, params in ((fan_out, [w0, w1, w2]), (pool, [c0, c1])):
+        mine, ref = _grads(fn, Bf16Rounding, params), _grads(fn, _RoundEverything, params)
+        assert len(mine) == len(params)
+        assert all(torch.equal(a, b) for a, b in zip(mine, ref, strict=True)), fn.__name__
+
+
+def test_a_parameter_read_twice_sums_its_gradient_as_autocast_does() -> None:
+    """Autocast casts a weight once per region and sums the bf16 gradients of its uses before
+    the cast back (one rounding of the sum); the cached rounded parameter does the same, so
+    its gradient is autocast's (within the kernels' order of summation), nearer than fp32's
+    and than rounding each use apart."""
+    torch.manual_seed(0)
+    ws, xs = nn.Parameter(torch.randn(12, 12) / 4), torch.randn(6, 12)
+
+    def shared() -> torch.Tensor:
+        return F.linear(torch.relu(F.linear(xs, ws)), ws)
+
+    def off(region: Callable[[], Any]) -> float:
+        (g,), (a,) = _grads(shared, region, [ws]), _grads(shared, autocast, [ws])
+        return float((g - a).norm() / a.norm())
+
+    def autocast() -> Any:
+        return torch.autocast("cpu", torch.bfloat16)
+
+    assert off(Bf16Rounding) <= 0.25 * min(off(contextlib.nullcontext), off(_RoundEverything))
+
+
 def test_an_in_place_change_voids_a_tensors_exact_mark() -> None:
     # the result of a rounded op is marked exact; changed in place afterwards, it is rounded
     # again before the next op reads it
@@ -128,7 +185,10 @@ def _agent(**kw: object) -> DQN:
 def test_a_bf16_rounded_agent_trains_in_fp32_with_bf16s_rounding_and_says_so() -> None:
     agent = _agent(precision="bf16-rounded")
     assert agent.learner.rounded and not agent.bf16
-    assert agent.learner.target_bf16 is None
+    shadow = agent.learner.target_bf16  # the bf16 copy's numbers, in float32
+    assert shadow is not None
+    for s, t in zip(shadow.parameters(), agent.target_net.parameters(), strict=True):
+        assert s.dtype == torch.float32 and torch.equal(s, t.to(torch.bfloat16).float())
     assert agent.speed.precision == "bf16-rounded"
     assert "precision=bf16-rounded" in agent.speed.precision_why
     agent.learn(200)
@@ -138,6 +198,47 @@ def test_a_bf16_rounded_agent_trains_in_fp32_with_bf16s_rounding_and_says_so() -
     fp32.learn(200)
     assert not all(torch.equal(a, b) for a, b in zip(agent.q_net.parameters(),
                                                      fp32.q_net.parameters(), strict=True))
+    for s, t in zip(shadow.parameters(), agent.target_net.parameters(), strict=True):
+        assert torch.equal(s, t.to(torch.bfloat16).float())  # refreshed at each target copy
+
+
+def test_one_update_is_bf16s_update_far_closer_than_fp32s() -> None:
+    """The point of the mode: one Learner.step under bf16-rounded computes bf16's loss,
+    TD target and gradients (up to the kernels' order of summation), where fp32 is ~10-100x
+    further off; the target included (its bf16 copy's weights, not the fp32 weights)."""
+    from agents.batch import Batch
+    from agents.learner import Learner
+
+    torch.manual_seed(0)
+    g = torch.Generator().manual_seed(0)
+    shape, n = (4, 36, 36), 16
+    batch = Batch(obs=torch.randint(0, 256, (n, *shape), dtype=torch.uint8, generator=g),
+                  actions=torch.randint(0, 3, (n,), generator=g),
+                  rewards=torch.rand(n, generator=g),
+                  next_obs=torch.randint(0, 256, (n, *shape), dtype=torch.uint8, generator=g),
+                  dones=torch.zeros(n, dtype=torch.bool), next_mask=None,
+                  from_tutor=torch.zeros(n, dtype=torch.bool))
+    net0 = NatureCNN(shape, 3)
+    with torch.no_grad():
+        target = {k: v * (1 + 0.05 * torch.randn_like(v)) for k, v in net0.state_dict().items()}
+    out = {}
+    for precision in ("fp32", "bf16", "bf16-rounded"):
+        learner = Learner(copy.deepcopy(net0), DQNConfig(precision=precision),
+                          bf16=precision == "bf16", obs_shape=shape, obs_dtype=np.dtype(np.uint8),
+                          rounded=precision == "bf16-rounded")
+        learner.target_net.load_state_dict(target)
+        learner.sync_target(copy_online=False)
+        learner.adam_step = lambda: None  # type: ignore[method-assign]
+        learner.step(batch, 0.0, 0)
+        out[precision] = (learner.next_target(batch),
+                          torch.cat([p.grad.flatten() for p in learner.q_net.parameters()]))
+
+    def off(a: torch.Tensor, b: torch.Tensor) -> float:
+        return float((a - b).norm() / b.norm())
+
+    for i in (0, 1):  # the TD target's Q(s', .), the gradient
+        assert off(out["bf16-rounded"][i], out["bf16"][i]) <= 0.25 * off(out["fp32"][i],
+                                                                         out["bf16"][i])
 
 
 def test_a_bf16_rounded_run_resumes_exactly(tmp_path) -> None:
@@ -153,5 +254,5 @@ def test_a_bf16_rounded_run_resumes_exactly(tmp_path) -> None:
 
 
 def test_an_unknown_precision_lists_the_four() -> None:
-    with pytest.raises(ConfigError, match="'bf16-rounded'.*got 'bf16_rounded'"):
+    with pytest.raises(ConfigError, match=r"'bf16-rounded'.*got 'bf16_rounded'"):
         DQNConfig(precision="bf16_rounded")

@@ -379,20 +379,23 @@ def test_measured_choice_counts_cpu_time_not_time_spent_waiting_for_a_core(
     monkeypatch.setattr(speed, "_torch_threads", lambda: 1)
     monkeypatch.setattr(speed, "cache_path", lambda: tmp_path / "speed-choices.json")
 
+    # (the sleep is long against the busy loop's 3 ms of CPU, so that on a loaded machine,
+    # where the loop's wall time stretches while other processes hold the cores, the wall
+    # clock still finds the sleeper slower)
     def preempted() -> None:
-        _time.sleep(0.02)
+        _time.sleep(0.08)
 
     def busy() -> None:
-        end = _time.process_time() + 0.005
+        end = _time.process_time() + 0.003
         while _time.process_time() < end:
             pass
 
     choice, seconds, cached = speed.measured_choice("k", {"busy": busy, "preempted": preempted},
                                                     repeats=3)
     assert (choice, cached) == ("preempted", False)
-    assert seconds["preempted"] < 0.005 <= seconds["busy"]
+    assert seconds["preempted"] < 0.003 <= seconds["busy"]
     # with more threads the wall clock decides, and then waiting counts
     monkeypatch.setattr(speed, "_torch_threads", lambda: 2)
     choice, seconds, _ = speed.measured_choice("k2", {"preempted": preempted, "busy": busy},
                                                repeats=3)
-    assert choice == "busy" and seconds["preempted"] >= 0.02
+    assert choice == "busy" and seconds["preempted"] >= 0.08

@@ -86,3 +86,20 @@ def test_a_gap_within_two_intervals_is_not_warned_about(tmp_path: Path) -> None:
         warnings.simplefilter("error", KnowfnWarning)
         read_csv(p)
     assert b.window_for(120) == 3  # (halves up: 2.5 intervals of 120 s are 3)
+
+
+def test_a_start_hour_outside_the_day_is_refused_and_a_scenario_typo_gets_a_hint(
+        tmp_path: Path) -> None:
+    import numpy as np
+
+    from envs_autoscale.traces import Trace, TraceError, UnknownScenario, scenario
+
+    with pytest.raises(ValueError, match=r"start_hour must be a finite hour of the day \(0..24\)"):
+        Trace(np.ones(3), start_hour=25)
+    assert Trace(np.ones(3), start_hour=24).start_hour == 24.0
+    p = tmp_path / "load.csv"
+    p.write_text("t,rps\n0,1\n30,2\n", encoding="utf-8")
+    with pytest.raises(TraceError, match="start_hour must be an hour of the day"):
+        read_csv(p, start_hour=-1)
+    with pytest.raises(UnknownScenario, match="did you mean 'eval-flash'"):
+        scenario("eval-flsh")

@@ -25,8 +25,9 @@ def test_did_you_mean() -> None:
 
 
 def test_hand_written_hints_are_gone() -> None:
-    """Every "did you mean" under knowfn/ and agents/ comes from knowfn.suggest."""
-    for path in [*(ROOT / "knowfn").rglob("*.py"), *(ROOT / "agents").rglob("*.py")]:
+    """Every "did you mean" of the project's packages comes from knowfn.suggest."""
+    for path in [p for pkg in ("knowfn", "agents", "envs_autoscale", "envs_breakout", "bench")
+                 for p in (ROOT / pkg).rglob("*.py")]:
         if path.name == "suggest.py":
             continue
         text = path.read_text(encoding="utf-8")

@@ -1,0 +1,89 @@
+"""SIGTERM (``kill``, ``docker stop``, a scheduler's preemption) stops a run as Ctrl-C does: the
+run folder says interrupted, its lock is free, the same command resumes; a sweep passes the
+signal on to its trainings instead of waiting for them to end."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+from knowfn.cli import _sigterm_as_interrupt
+from knowfn.errors import Terminated
+from knowfn.sweep import runner
+from knowfn.sweep.backends import LocalBackend
+
+ROOT = Path(__file__).resolve().parents[2]
+ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}
+
+
+def _wait_for(cond, timeout: float = 120.0) -> None:  # type: ignore[no-untyped-def]
+    end = time.monotonic() + timeout
+    while not cond():
+        assert time.monotonic() < end, "timed out"
+        time.sleep(0.1)
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
+def test_a_sigterm_training_is_marked_interrupted_and_resumes(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "knowfn", "train", "--env", "CartPole-v1", "--rules",
+           str(ROOT / "rules" / "cartpole.yaml"), "--steps", "200000", "--out", str(out),
+           "--no-progress", "--set", "checkpoint_interval=500", "--set", "learning_starts=100"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=ENV, cwd=ROOT)
+    _wait_for(lambda: (out / "checkpoint.pt").exists() or proc.poll() is not None)
+    assert proc.poll() is None, proc.communicate()
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert "knowfn train: stopped by SIGTERM" in err and "Traceback" not in err
+    info = json.loads((out / "run.json").read_text())
+    assert info["status"] == "interrupted" and info["steps_done"] >= 500
+    # the lock died with the process: the same command resumes from the checkpoint
+    again = subprocess.run([*cmd[:cmd.index("200000")], str(info["steps_done"] + 200),
+                            *cmd[cmd.index("200000") + 1:]], capture_output=True, text=True,
+                           env=ENV, cwd=ROOT, timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert "resum" in (again.stdout + again.stderr).lower()
+    assert json.loads((out / "run.json").read_text())["status"] == "finished"
+
+
+def test_sigterm_raises_terminated_only_inside_a_command_and_the_handler_comes_back() -> None:
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(Terminated), _sigterm_as_interrupt():
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5)  # (the handler raises as soon as the signal lands)
+    assert signal.getsignal(signal.SIGTERM) is before
+    assert issubclass(Terminated, KeyboardInterrupt)  # every Ctrl-C path handles it
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
+def test_a_terminated_sweep_passes_sigterm_to_its_running_jobs(tmp_path: Path) -> None:
+    job = SimpleNamespace(key="j0", cpus=1, folder=tmp_path)
+    started: list[str] = []
+
+    def work(j: SimpleNamespace) -> dict[str, object]:
+        with open(tmp_path / "log", "a", encoding="utf-8") as log:
+            started.append(j.key)
+            runner._run((sys.executable, "-c", "import time; time.sleep(120)"), log, "training",
+                        j)  # type: ignore[arg-type]
+        return {}
+
+    progress = SimpleNamespace(started=lambda j: None, finished=lambda *a: None,
+                               failed_job=lambda *a: None)
+    threading.Timer(1.5, lambda: os.kill(os.getpid(), signal.SIGTERM)).start()
+    t0 = time.monotonic()
+    with pytest.raises(Terminated), _sigterm_as_interrupt():
+        LocalBackend(slots=1, work=work).run([job, SimpleNamespace(  # type: ignore[list-item]
+            key="j1", cpus=1, folder=tmp_path)], progress)  # type: ignore[arg-type]
+    assert time.monotonic() - t0 < 60  # not the two minutes the job would have run
+    assert started == ["j0"] and not runner._LIVE
