@@ -188,8 +188,9 @@ class DQNConfig:
     natively (``avx512_bf16`` / ``amx_bf16``; where the flags can't be read, a cached
     micro-benchmark decides), fp32 otherwise: emulated bf16 is slower than fp32 (docs/speed.md
     has the measurements). ``"bf16-rounded"``: fp32 kernels whose matrix products read and
-    return bf16-rounded numbers (:mod:`agents.rounding`) — bf16's arithmetic at about fp32's
-    speed on a CPU without native bf16. Acting always runs in fp32. See :mod:`agents.speed`."""
+    return bf16-rounded numbers (:mod:`agents.rounding`) — bf16's arithmetic on a CPU without
+    native bf16, slower than fp32 but faster than emulated autocast. Acting always runs in
+    fp32. See :mod:`agents.speed`."""
     channels_last: str = "auto"
     """Memory format of convolutional networks: ``"on"`` (channels-last), ``"off"`` (NCHW), or
     ``"auto"`` (default): whichever a micro-benchmark of this network's update found faster

@@ -202,8 +202,8 @@ class UpdateProcess:
         except (AgentError, OSError):
             pass
         self._proc.join(timeout=10)
-        if self._proc.is_alive():
-            self._proc.terminate()
+        if self._proc.is_alive():  # (SIGKILL: the child ignores SIGTERM, as it does SIGINT)
+            self._proc.kill()
             self._proc.join()
         self._conn.close()
 

@@ -1,10 +1,13 @@
 """bf16's rounding on fp32 kernels: ``precision="bf16-rounded"``.
 
-Why it exists: on Breakout, the follower-taught agent whose update ran in bf16 autocast held
-up under sticky actions better than the same seeds trained in fp32 (docs/experiment.md, "The
-spread follows the arithmetic"), and the CPUs without native bf16 (the Intel Xeon without
-``avx512_bf16``, AMD Zen 2) compute bf16 autocast ~2.7× slower than fp32 (docs/speed.md). This
-mode gives an fp32 CPU bf16's *numbers* at fp32's *speed*: inside :class:`Bf16Rounding` every
+Why it exists: to train with bf16 autocast's numbers on a CPU without native bf16 (the Intel
+Xeon without ``avx512_bf16``, AMD Zen 2), where autocast itself is emulated and ~2.7× slower
+than fp32 (docs/speed.md) — so that a run's arithmetic need not depend on the CPU family, and
+to test whether bf16's arithmetic is what made some Breakout agents hold up better under
+sticky actions (docs/experiment.md: on fresh games it was not; the mode stays an option,
+not a default). It gives an fp32 CPU bf16's *numbers* on fp32 kernels — slower than plain
+fp32 (0.65× its training speed on a Zen 5, docs/benchmarks.md), faster than emulated
+autocast where that is 2.7× slower. Inside :class:`Bf16Rounding` every
 matrix product of the update (convolutions, linear layers, matmuls — the ops CPU autocast runs
 in bf16) reads its operands rounded to bfloat16 (8 significant bits, round to nearest even),
 computes in float32 with the usual fp32 kernels, and has its result rounded to bf16, as

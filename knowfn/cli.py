@@ -175,12 +175,16 @@ def _main(argv: Sequence[str] | None) -> int:
 def _sigterm_as_interrupt() -> Iterator[None]:
     """SIGTERM raises :class:`knowfn.errors.Terminated` (a ``KeyboardInterrupt``) while a
     command runs, so ``kill PID`` stops a training the way Ctrl-C does; the handler before
-    is put back after. Only in the main thread (Python's signal handlers live there)."""
+    is put back after. Once: a second SIGTERM while the first is being handled (a process
+    group's signal and a sweep's own, milliseconds apart) is ignored, so it cannot cut the
+    run's last writes short — whoever means it more sends SIGKILL. Only in the main thread
+    (Python's signal handlers live there)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
 
     def handler(signum: int, frame: object) -> None:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         raise Terminated("SIGTERM")
 
     before = signal.signal(signal.SIGTERM, handler)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import numbers
+import os
 import platform
 import shutil
 import sys
@@ -396,7 +397,7 @@ def _save(folder: runs.RunFolder, model: Any, tutor: TutorProtocol | None,
     (after an interruption or a failure): each save is tried on its own, and one that
     fails is skipped rather than hiding the error that ended the run."""
     saves: list[tuple[str, Callable[[], None]]] = [
-        ("sb3_model.zip", lambda: model.save(str(folder.file(MODEL_FILE))))]
+        ("sb3_model.zip", lambda: _save_model(model, folder.file(MODEL_FILE)))]
     if tutor is not None:
         saves.insert(0, ("the tutor's report", lambda: folder.write_report(tutor.report())))
     kept: list[str] = []
@@ -409,3 +410,16 @@ def _save(folder: runs.RunFolder, model: Any, tutor: TutorProtocol | None,
             continue  # (the run's own error is the one to raise)
         kept.append(what)
     return kept
+
+
+def _save_model(model: Any, path: Path) -> None:
+    """``model.save`` into a temporary file beside ``path``, then renamed over it: SB3 writes
+    its zip in place, so an interruption mid-write would leave a truncated model where the
+    previous one (or none) was."""
+    part = path.with_name(f".{path.stem}.partial.zip")  # (SB3 appends .zip to other names)
+    try:
+        model.save(str(part))
+        os.replace(part, path)
+    finally:
+        part.unlink(missing_ok=True)
+

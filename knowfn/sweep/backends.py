@@ -15,7 +15,9 @@ through its run folder, so they give the same numbers (same seeds, same commands
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 import socket
 import sys
 import threading
@@ -25,8 +27,9 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Protocol
 
 from knowfn.errors import KnowfnError, Terminated
+from knowfn.sweep import runner
 from knowfn.sweep.plan import Job
-from knowfn.sweep.runner import run_job, stop_children
+from knowfn.sweep.runner import JobStopped, run_job, stop_children
 
 RAY_HINT = "pip install 'knowfn[ray]'"
 
@@ -105,6 +108,7 @@ class LocalBackend:
         self.work = work
 
     def run(self, jobs: Sequence[Job], progress: Progress) -> dict[str, Outcome]:
+        runner.allow_jobs()
         free = threading.Condition()
         taken = [0]
         results: dict[str, Outcome] = {}
@@ -114,12 +118,17 @@ class LocalBackend:
             with free:
                 free.wait_for(lambda: taken[0] + need <= self.slots)
                 taken[0] += need
-            progress.started(job)
-            t0 = time.perf_counter()
             try:
+                if runner.stopping():  # (stopped while this job waited for its slot)
+                    results[job.key] = {"ok": False, "error": "not started: the sweep stopped"}
+                    return
+                progress.started(job)
+                t0 = time.perf_counter()
                 out = self.work(job)
                 results[job.key] = {"ok": True, **out}
                 progress.finished(job, time.perf_counter() - t0, bool(out.get("skipped")))
+            except JobStopped as exc:
+                results[job.key] = {"ok": False, "error": str(exc)}
             except Exception as exc:  # noqa: BLE001 - a failed run does not stop the others
                 results[job.key] = {"ok": False, "error": str(exc)}
                 progress.failed_job(job, exc)
@@ -180,7 +189,12 @@ class RayBackend:
         if started_here:
             kwargs: dict[str, Any] = {"address": self.address} if self.address else {
                 "num_cpus": self.num_cpus or cores(), "include_dashboard": False}
+            on_term = signal.getsignal(signal.SIGTERM)
             ray.init(log_to_driver=False, **kwargs)
+            if threading.current_thread() is threading.main_thread():
+                # (ray.init installs its own SIGTERM handler, a plain exit: keep the
+                # command's, which stops the sweep as Ctrl-C does and cancels the tasks)
+                signal.signal(signal.SIGTERM, on_term)
         try:
             return self._run(ray, jobs, progress)
         finally:
@@ -197,6 +211,18 @@ class RayBackend:
             pending[ref] = (job, time.perf_counter())
             progress.started(job, "submitted")  # Ray decides when it runs
         results: dict[str, Outcome] = {}
+        try:
+            self._collect(ray, pending, results, progress)
+        except KeyboardInterrupt:  # Ctrl-C or SIGTERM: each task stops its command
+            for ref in pending:
+                with contextlib.suppress(Exception):
+                    ray.cancel(ref)
+            raise
+        return results
+
+    @staticmethod
+    def _collect(ray: Any, pending: dict[Any, tuple[Job, float]],
+                 results: dict[str, Outcome], progress: Progress) -> None:
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             for ref in ready:
@@ -208,7 +234,6 @@ class RayBackend:
                 except Exception as exc:  # noqa: BLE001 - RayTaskError, a worker dead past retries
                     results[job.key] = {"ok": False, "error": str(exc).splitlines()[0]}
                     progress.failed_job(job, exc)
-        return results
 
 
 def backend_named(name: str, *, address: str | None = None, jobs: int | None = None,

@@ -42,6 +42,14 @@ _PR_SET_PDEATHSIG = 1
 _LIVE: set[subprocess.Popen[str]] = set()
 """The job commands running now (in any thread of this process): :func:`stop_children`."""
 _LIVE_LOCK = threading.Lock()
+_STOPPING = threading.Event()
+"""Set by :func:`stop_children`: no job command starts any more (:func:`allow_jobs` clears)."""
+_STOP_GRACE = 60.0
+"""Seconds a job command gets to stop on SIGTERM (its last writes) before it is killed."""
+
+
+class JobStopped(KnowfnError):
+    """The sweep is stopping: this job's next command was not started."""
 
 
 class JobError(KnowfnError):
@@ -65,16 +73,23 @@ def _run(cmd: tuple[str, ...], log: Any, what: str, job: Job) -> str:
     log.write(f"$ {' '.join(cmd)}\n")
     log.flush()
     start = log.tell()  # (the log keeps earlier attempts: this command's own lines follow)
-    with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, env=child_env(), text=True,
-                          preexec_fn=_die_with_parent if sys.platform == "linux" else None
-                          ) as proc:
+    with _LIVE_LOCK:  # (under the lock: stop_children either sees this command or stops it)
+        if _STOPPING.is_set():
+            raise JobStopped(f"{job.key}: the sweep is stopping; {what} not started")
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, env=child_env(),
+                                text=True,
+                                preexec_fn=_die_with_parent if sys.platform == "linux" else None)
+        _LIVE.add(proc)
+    try:
+        stdout, _ = proc.communicate()
+    except BaseException:  # (this thread interrupted: a Ray cancel, a signal) - stop it too
+        _stop(proc)
+        raise
+    finally:
         with _LIVE_LOCK:
-            _LIVE.add(proc)
-        try:
-            stdout, _ = proc.communicate()
-        finally:
-            with _LIVE_LOCK:
-                _LIVE.discard(proc)
+            _LIVE.discard(proc)
+    if _STOPPING.is_set() and proc.returncode != 0:
+        raise JobStopped(f"{job.key}: stopped by the sweep's SIGTERM during {what}")
     log.write(stdout)
     log.flush()
     if proc.returncode != 0:
@@ -85,15 +100,39 @@ def _run(cmd: tuple[str, ...], log: Any, what: str, job: Job) -> str:
 
 
 def stop_children(sig: int = signal.SIGTERM) -> int:
-    """Send ``sig`` to every job command running now; how many. A sweep stopped by SIGTERM
-    passes it on, so each training stops as it would on its own (marked interrupted, its
-    checkpoint kept) instead of running to its end while the sweep waits for it."""
+    """Send ``sig`` to every job command running now and start no more; how many. A sweep
+    stopped by SIGTERM passes it on, so each training stops as it would on its own (marked
+    interrupted, its checkpoint kept) instead of running to its end while the sweep waits,
+    and no job waiting for a slot or an evaluation starts after it."""
     with _LIVE_LOCK:
+        _STOPPING.set()
         procs = list(_LIVE)
     for proc in procs:
         with contextlib.suppress(ProcessLookupError):
             proc.send_signal(sig)
     return len(procs)
+
+
+def stopping() -> bool:
+    """Whether :func:`stop_children` was called (and :func:`allow_jobs` not since)."""
+    return _STOPPING.is_set()
+
+
+def allow_jobs() -> None:
+    """Let job commands start again (a backend's ``run`` begins with it)."""
+    _STOPPING.clear()
+
+
+def _stop(proc: subprocess.Popen[str]) -> None:
+    """SIGTERM, :data:`_STOP_GRACE` seconds to end, then SIGKILL: a job command whose caller
+    was interrupted is not left running on its own."""
+    with contextlib.suppress(ProcessLookupError):
+        proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(timeout=_STOP_GRACE)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
 
 
 def _last_error(log: Path, start: int = 0) -> str:

@@ -66,24 +66,63 @@ def test_sigterm_raises_terminated_only_inside_a_command_and_the_handler_comes_b
     assert issubclass(Terminated, KeyboardInterrupt)  # every Ctrl-C path handles it
 
 
-@pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
-def test_a_terminated_sweep_passes_sigterm_to_its_running_jobs(tmp_path: Path) -> None:
-    job = SimpleNamespace(key="j0", cpus=1, folder=tmp_path)
-    started: list[str] = []
+def test_a_second_sigterm_while_the_first_is_handled_is_ignored() -> None:
+    """A process group's SIGTERM and a sweep's own arrive milliseconds apart: the second must
+    not cut the first one's last writes (the run's status, an SB3 model) short."""
+    before = signal.getsignal(signal.SIGTERM)
+    cleaned = False
+    with _sigterm_as_interrupt():
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5)
+        except Terminated:
+            os.kill(os.getpid(), signal.SIGTERM)  # the second one, during the cleanup
+            time.sleep(0.2)
+            cleaned = True
+    assert cleaned and signal.getsignal(signal.SIGTERM) is before
 
+
+_PROGRESS = SimpleNamespace(started=lambda j, *a: None, finished=lambda *a: None,
+                            failed_job=lambda *a: None)
+
+
+def _sleeper(tmp_path: Path, started: list[str], seconds: int = 120):  # type: ignore[no-untyped-def]
     def work(j: SimpleNamespace) -> dict[str, object]:
         with open(tmp_path / "log", "a", encoding="utf-8") as log:
             started.append(j.key)
-            runner._run((sys.executable, "-c", "import time; time.sleep(120)"), log, "training",
-                        j)  # type: ignore[arg-type]
+            runner._run((sys.executable, "-c", f"import time; time.sleep({seconds})"), log,
+                        "training", j)  # type: ignore[arg-type]
         return {}
+    return work
 
-    progress = SimpleNamespace(started=lambda j: None, finished=lambda *a: None,
-                               failed_job=lambda *a: None)
+
+@pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
+@pytest.mark.parametrize("cpus", [1, 2])
+def test_a_terminated_sweep_passes_sigterm_on_and_starts_nothing_more(tmp_path: Path,
+                                                                      cpus: int) -> None:
+    """cpus=1: the second job is still queued; cpus=2: its worker already waits for the
+    slots the first job holds (it must not start once they are free)."""
+    started: list[str] = []
+    jobs = [SimpleNamespace(key=f"j{i}", cpus=cpus, folder=tmp_path) for i in range(2)]
     threading.Timer(1.5, lambda: os.kill(os.getpid(), signal.SIGTERM)).start()
     t0 = time.monotonic()
     with pytest.raises(Terminated), _sigterm_as_interrupt():
-        LocalBackend(slots=1, work=work).run([job, SimpleNamespace(  # type: ignore[list-item]
-            key="j1", cpus=1, folder=tmp_path)], progress)  # type: ignore[arg-type]
+        LocalBackend(slots=2 if cpus == 2 else 1, work=_sleeper(tmp_path, started)).run(
+            jobs, _PROGRESS)  # type: ignore[arg-type]
     assert time.monotonic() - t0 < 60  # not the two minutes the job would have run
     assert started == ["j0"] and not runner._LIVE
+    runner.allow_jobs()
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
+def test_a_job_command_is_stopped_when_its_caller_is_interrupted(tmp_path: Path) -> None:
+    """In a Ray task ``_run`` runs in the main thread: a cancel or a signal there stops the
+    command too instead of leaving it running, or waiting for it."""
+    job = SimpleNamespace(key="j0", cpus=1, folder=tmp_path)
+    threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGTERM)).start()
+    t0 = time.monotonic()
+    with pytest.raises(Terminated), _sigterm_as_interrupt(), \
+            open(tmp_path / "log", "a", encoding="utf-8") as log:
+        runner._run((sys.executable, "-c", "import time; time.sleep(120)"), log, "training",
+                    job)  # type: ignore[arg-type]
+    assert time.monotonic() - t0 < 60 and not runner._LIVE
