@@ -6,7 +6,7 @@ than fp32 (docs/speed.md) — so that a run's arithmetic need not depend on the 
 to test whether bf16's arithmetic is what made some Breakout agents hold up better under
 sticky actions (docs/experiment.md: on fresh games it was not; the mode stays an option,
 not a default). It gives an fp32 CPU bf16's *numbers* on fp32 kernels — slower than plain
-fp32 (0.65× its training speed on a Zen 5, docs/benchmarks.md), faster than emulated
+fp32 (0.65–0.72× its training speed on a Zen 5, docs/benchmarks.md), faster than emulated
 autocast where that is 2.7× slower. Inside :class:`Bf16Rounding` every
 matrix product of the update (convolutions, linear layers, matmuls — the ops CPU autocast runs
 in bf16) reads its operands rounded to bfloat16 (8 significant bits, round to nearest even),

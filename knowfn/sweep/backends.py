@@ -109,6 +109,12 @@ class LocalBackend:
 
     def run(self, jobs: Sequence[Job], progress: Progress) -> dict[str, Outcome]:
         runner.allow_jobs()
+        try:
+            return self._run(jobs, progress)
+        finally:
+            runner.allow_jobs()  # (a stop ends with this sweep: the process may run another)
+
+    def _run(self, jobs: Sequence[Job], progress: Progress) -> dict[str, Outcome]:
         free = threading.Condition()
         taken = [0]
         results: dict[str, Outcome] = {}
@@ -140,8 +146,9 @@ class LocalBackend:
         with ThreadPoolExecutor(max_workers=max(1, min(self.slots, len(jobs)))) as pool:
             try:
                 list(pool.map(one, jobs))
-            except Terminated:  # (Ctrl-C reaches the children itself: the terminal's group)
-                stop_children()
+            except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: start nothing more, and
+                # pass a SIGTERM on (Ctrl-C reaches the children itself: the terminal's group)
+                stop_children(signal.SIGTERM if isinstance(exc, Terminated) else None)
                 raise
         return results
 

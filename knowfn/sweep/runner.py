@@ -88,10 +88,10 @@ def _run(cmd: tuple[str, ...], log: Any, what: str, job: Job) -> str:
     finally:
         with _LIVE_LOCK:
             _LIVE.discard(proc)
-    if _STOPPING.is_set() and proc.returncode != 0:
-        raise JobStopped(f"{job.key}: stopped by the sweep's SIGTERM during {what}")
     log.write(stdout)
     log.flush()
+    if _STOPPING.is_set() and proc.returncode != 0:
+        raise JobStopped(f"{job.key}: stopped with the sweep during {what}")
     if proc.returncode != 0:
         said = _last_error(job.folder / LOG_FILE, start)
         raise JobError(f"{job.key}: {what} exited {proc.returncode}"
@@ -99,17 +99,19 @@ def _run(cmd: tuple[str, ...], log: Any, what: str, job: Job) -> str:
     return stdout
 
 
-def stop_children(sig: int = signal.SIGTERM) -> int:
-    """Send ``sig`` to every job command running now and start no more; how many. A sweep
-    stopped by SIGTERM passes it on, so each training stops as it would on its own (marked
-    interrupted, its checkpoint kept) instead of running to its end while the sweep waits,
-    and no job waiting for a slot or an evaluation starts after it."""
+def stop_children(sig: int | None = signal.SIGTERM) -> int:
+    """Start no more job commands and send ``sig`` (None: none) to every one running now;
+    how many run. A sweep stopped by SIGTERM passes it on, so each training stops as it
+    would on its own (marked interrupted, its checkpoint kept) instead of running to its
+    end while the sweep waits, and no job waiting for a slot or an evaluation starts after
+    it; on Ctrl-C the commands have the signal already (the terminal's process group)."""
     with _LIVE_LOCK:
         _STOPPING.set()
         procs = list(_LIVE)
-    for proc in procs:
-        with contextlib.suppress(ProcessLookupError):
-            proc.send_signal(sig)
+    if sig is not None:
+        for proc in procs:
+            with contextlib.suppress(ProcessLookupError):
+                proc.send_signal(sig)
     return len(procs)
 
 

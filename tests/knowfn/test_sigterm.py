@@ -111,7 +111,20 @@ def test_a_terminated_sweep_passes_sigterm_on_and_starts_nothing_more(tmp_path: 
             jobs, _PROGRESS)  # type: ignore[arg-type]
     assert time.monotonic() - t0 < 60  # not the two minutes the job would have run
     assert started == ["j0"] and not runner._LIVE
-    runner.allow_jobs()
+    assert not runner.stopping()  # the stop ended with that sweep
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
+def test_after_ctrl_c_a_job_waiting_for_its_slots_does_not_start(tmp_path: Path) -> None:
+    # (here only this process gets the SIGINT, so the running command finishes its 3 s; in a
+    # terminal the whole process group gets it)
+    started: list[str] = []
+    jobs = [SimpleNamespace(key=f"j{i}", cpus=2, folder=tmp_path) for i in range(2)]
+    threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+    with pytest.raises(KeyboardInterrupt):
+        LocalBackend(slots=2, work=_sleeper(tmp_path, started, seconds=3)).run(
+            jobs, _PROGRESS)  # type: ignore[arg-type]
+    assert started == ["j0"] and not runner.stopping()
 
 
 @pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
