@@ -84,6 +84,10 @@ def share(module: nn.Module) -> nn.Module:
     return module
 
 
+STOP_WAIT = 10.0
+"""Seconds :meth:`UpdateProcess.close` waits for the child to stop before it kills it."""
+
+
 class UpdateProcess:
     """A child process that runs ``learner.step`` on shared weights.
 
@@ -201,7 +205,7 @@ class UpdateProcess:
             self._send(("stop",))
         except (AgentError, OSError):
             pass
-        self._proc.join(timeout=10)
+        self._proc.join(timeout=STOP_WAIT)
         if self._proc.is_alive():  # (SIGKILL: the child ignores SIGTERM, as it does SIGINT)
             self._proc.kill()
             self._proc.join()

@@ -369,3 +369,36 @@ def test_learn_completes_whatever_torchs_thread_count(threads: int) -> None:
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout.split() == ["ok", str(threads)]  # and the caller's setting is back
+
+
+def test_a_child_that_does_not_stop_is_killed_not_waited_for_forever(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The child ignores SIGTERM (the parent handles it), so close()'s fallback must be
+    SIGKILL: a child stuck past the stop wait would otherwise hang close() for good."""
+    import time
+
+    from agents import overlap
+
+    def stuck() -> None:
+        time.sleep(600)
+
+    made: list[overlap.UpdateProcess] = []
+    real_init = overlap.UpdateProcess.__init__
+
+    class Made(Exception):
+        pass
+
+    def init(self: overlap.UpdateProcess, *args: Any, **kw: Any) -> None:
+        kw.pop("in_child", None)
+        real_init(self, *args[:6], **kw, in_child=stuck)  # (learner ... flush_denormal)
+        made.append(self)
+        raise Made
+
+    monkeypatch.setattr(overlap.UpdateProcess, "__init__", init)
+    monkeypatch.setattr(overlap, "STOP_WAIT", 0.5)
+    with pytest.raises(Made):
+        _cartpole().learn()
+    t0 = time.monotonic()
+    made[0].close()
+    assert time.monotonic() - t0 < 30 and not made[0]._proc.is_alive()
+
