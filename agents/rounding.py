@@ -37,16 +37,21 @@ from torch import nn
 from torch.overrides import TorchFunctionMode
 
 
+def _bf16(t: torch.Tensor) -> torch.Tensor:
+    """``t`` rounded to bf16 precision (round to nearest even), in its own dtype."""
+    return t.to(torch.bfloat16).to(t.dtype)
+
+
 class _Round(torch.autograd.Function):
     """Round a float32 tensor to bf16 precision (and back to float32); the gradient, too."""
 
     @staticmethod
     def forward(ctx: Any, x: torch.Tensor) -> torch.Tensor:
-        return x.to(torch.bfloat16).to(x.dtype)
+        return _bf16(x)
 
     @staticmethod
     def backward(ctx: Any, g: torch.Tensor) -> torch.Tensor:
-        return g.to(torch.bfloat16).to(g.dtype)
+        return _bf16(g)
 
 
 class _RoundGrad(torch.autograd.Function):
@@ -60,14 +65,7 @@ class _RoundGrad(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx: Any, g: torch.Tensor) -> torch.Tensor:
-        return g.to(torch.bfloat16).to(g.dtype)
-
-
-def round_bf16(x: Any) -> Any:
-    """``x`` rounded to bf16 precision if it is a float32 tensor, else ``x`` unchanged."""
-    if isinstance(x, torch.Tensor) and x.dtype == torch.float32:
-        return _Round.apply(x)
-    return x
+        return _bf16(g)
 
 
 def round_weights_(module: nn.Module) -> nn.Module:
@@ -76,7 +74,7 @@ def round_weights_(module: nn.Module) -> nn.Module:
     with torch.no_grad():
         for p in module.parameters():
             if p.dtype == torch.float32:
-                p.copy_(p.to(torch.bfloat16))
+                p.copy_(_bf16(p))
                 _mark(p)
     return module
 

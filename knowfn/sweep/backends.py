@@ -27,9 +27,8 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Protocol
 
 from knowfn.errors import KnowfnError, Terminated
-from knowfn.sweep import runner
 from knowfn.sweep.plan import Job
-from knowfn.sweep.runner import JobStopped, run_job, stop_children
+from knowfn.sweep.runner import JobStopped, allow_jobs, run_job, stop_children, stopping
 
 RAY_HINT = "pip install 'knowfn[ray]'"
 
@@ -108,11 +107,11 @@ class LocalBackend:
         self.work = work
 
     def run(self, jobs: Sequence[Job], progress: Progress) -> dict[str, Outcome]:
-        runner.allow_jobs()
+        allow_jobs()
         try:
             return self._run(jobs, progress)
         finally:
-            runner.allow_jobs()  # (a stop ends with this sweep: the process may run another)
+            allow_jobs()  # (a stop ends with this sweep: the process may run another)
 
     def _run(self, jobs: Sequence[Job], progress: Progress) -> dict[str, Outcome]:
         free = threading.Condition()
@@ -125,7 +124,7 @@ class LocalBackend:
                 free.wait_for(lambda: taken[0] + need <= self.slots)
                 taken[0] += need
             try:
-                if runner.stopping():  # (stopped while this job waited for its slot)
+                if stopping():  # (stopped while this job waited for its slot)
                     results[job.key] = {"ok": False, "error": "not started: the sweep stopped"}
                     return
                 progress.started(job)

@@ -99,9 +99,9 @@ def _run(cmd: tuple[str, ...], log: Any, what: str, job: Job) -> str:
     return stdout
 
 
-def stop_children(sig: int | None = signal.SIGTERM) -> int:
-    """Start no more job commands and send ``sig`` (None: none) to every one running now;
-    how many run. A sweep stopped by SIGTERM passes it on, so each training stops as it
+def stop_children(sig: int | None = signal.SIGTERM) -> None:
+    """Start no more job commands and send ``sig`` (None: none) to every one running now.
+    A sweep stopped by SIGTERM passes it on, so each training stops as it
     would on its own (marked interrupted, its checkpoint kept) instead of running to its
     end while the sweep waits, and no job waiting for a slot or an evaluation starts after
     it; on Ctrl-C the commands have the signal already (the terminal's process group)."""
@@ -112,7 +112,6 @@ def stop_children(sig: int | None = signal.SIGTERM) -> int:
         for proc in procs:
             with contextlib.suppress(ProcessLookupError):
                 proc.send_signal(sig)
-    return len(procs)
 
 
 def stopping() -> bool:

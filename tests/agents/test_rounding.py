@@ -18,11 +18,18 @@ from torch.overrides import TorchFunctionMode
 from agents import DQN, DQNConfig
 from agents.config import ConfigError
 from agents.networks import NatureCNN
-from agents.rounding import ROUNDED, Bf16Rounding, round_bf16
+from agents.rounding import ROUNDED, Bf16Rounding
 from tests.agents.envs import StackEnv
 
 SMALL = dict(total_steps=200, learning_starts=50, batch_size=16, buffer_size=200,
              target_update_interval=50, train_freq=2)
+
+
+def round_bf16(x: Any) -> Any:
+    """``x`` rounded to bf16 precision if it is a float32 tensor, else ``x`` unchanged."""
+    if isinstance(x, torch.Tensor) and x.dtype == torch.float32:
+        return x.to(torch.bfloat16).float()
+    return x
 
 
 class _RoundEverything(TorchFunctionMode):

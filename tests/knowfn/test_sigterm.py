@@ -21,6 +21,10 @@ from knowfn.errors import Terminated
 from knowfn.sweep import runner
 from knowfn.sweep.backends import LocalBackend
 
+pytestmark = pytest.mark.skipif(
+    sys.platform == "win32", reason="SIGTERM is a POSIX signal: on Windows os.kill(SIGTERM) "
+    "ends the process outright, there is no handler to test")
+
 ROOT = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}
 
@@ -32,7 +36,6 @@ def _wait_for(cond, timeout: float = 120.0) -> None:  # type: ignore[no-untyped-
         time.sleep(0.1)
 
 
-@pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
 def test_a_sigterm_training_is_marked_interrupted_and_resumes(tmp_path: Path) -> None:
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "knowfn", "train", "--env", "CartPole-v1", "--rules",
@@ -96,7 +99,6 @@ def _sleeper(tmp_path: Path, started: list[str], seconds: int = 120):  # type: i
     return work
 
 
-@pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
 @pytest.mark.parametrize("cpus", [1, 2])
 def test_a_terminated_sweep_passes_sigterm_on_and_starts_nothing_more(tmp_path: Path,
                                                                       cpus: int) -> None:
@@ -114,7 +116,6 @@ def test_a_terminated_sweep_passes_sigterm_on_and_starts_nothing_more(tmp_path: 
     assert not runner.stopping()  # the stop ended with that sweep
 
 
-@pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
 def test_after_ctrl_c_a_job_waiting_for_its_slots_does_not_start(tmp_path: Path) -> None:
     # (here only this process gets the SIGINT, so the running command finishes its 3 s; in a
     # terminal the whole process group gets it)
@@ -127,7 +128,6 @@ def test_after_ctrl_c_a_job_waiting_for_its_slots_does_not_start(tmp_path: Path)
     assert started == ["j0"] and not runner.stopping()
 
 
-@pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
 def test_a_job_command_is_stopped_when_its_caller_is_interrupted(tmp_path: Path) -> None:
     """In a Ray task ``_run`` runs in the main thread: a cancel or a signal there stops the
     command too instead of leaving it running, or waiting for it."""
