@@ -11,6 +11,8 @@ issue 15's: its acceptance points, checked on the sweep's own results (``results
 * tutor: the learned policy alone scores ≥ 30 (deterministic env, and under sticky actions);
 * tutor ≥ 3× plain, learned policy alone, over the seeds both have;
 * follower: its learned policy alone ≥ its tutor alone (the same seeds);
+  these and the ≥ 30 rows also say how far the seeds' spread lets them be read (the standard
+  error of the per-seed difference: "level" within two of them, "above" / "below" beyond);
 * tutor and follower: training return over the first 25% of steps ≥ 10× plain's, ≥ plain's
   in each of the 10 windows after the handover, and no handover dip (the 10% of steps after
   tau reaches 0 ≥ the 10% before, mean over seeds).
@@ -145,15 +147,43 @@ def _n(x: Any) -> float:
     return math.nan if x is None else float(x)
 
 
+def _per_seed(row: dict[str, Any], name: str) -> dict[str, float]:
+    return (row["evals"].get(name) or {}).get("per_seed") or {}
+
+
 def _common(a: dict[str, Any], b: dict[str, Any], name_a: str,
             name_b: str) -> tuple[float, float]:
     """Means over the seeds both rows have, of eval ``name_a`` of ``a`` and ``name_b`` of b."""
-    pa = (a["evals"].get(name_a) or {}).get("per_seed") or {}
-    pb = (b["evals"].get(name_b) or {}).get("per_seed") or {}
+    pa, pb = _per_seed(a, name_a), _per_seed(b, name_b)
     seeds = sorted(set(pa) & set(pb))
     if not seeds:
         return math.nan, math.nan
     return (statistics.fmean(pa[s] for s in seeds), statistics.fmean(pb[s] for s in seeds))
+
+
+def _se(values: list[float]) -> float:
+    """Standard error of the mean of ``values`` (nan for fewer than two)."""
+    return statistics.stdev(values) / math.sqrt(len(values)) if len(values) > 1 else math.nan
+
+
+def reading(diff: float, se: float) -> str:
+    """Where a difference stands against its standard error: "above" / "below" beyond two
+    standard errors, "level" within them, "" where there is no standard error (one seed)."""
+    if math.isnan(diff) or math.isnan(se):
+        return ""
+    return "above" if diff > 2 * se else "below" if diff < -2 * se else "level"
+
+
+def _noise(diffs: list[float]) -> str:
+    """`` (… standard error over N seeds: level)``: how far the seeds' own spread lets a
+    mean (or a paired difference) be read. A per-seed score is a mean of a few games, so its
+    spread over seeds holds both the games' noise and the training's."""
+    se = _se(diffs)
+    if math.isnan(se):
+        return ""
+    mean = statistics.fmean(diffs)
+    return (f" (difference {mean:+.2f} ± {se:.2f}, standard error over {len(diffs)} seeds: "
+            f"{reading(mean, se)})")
 
 
 #: A variant the issue does not name: the follower's, trained under sticky actions (to test
@@ -185,7 +215,9 @@ def acceptance(summary: dict[str, Any]) -> list[dict[str, Any]]:
     for env in ENVS:
         if tutor:
             m = _n(((tutor["evals"].get(f"learned@{env}") or {}).get("mean") or [None])[0])
-            add(f"tutor: learned policy alone ≥ 30 ({env})", f"{m:.2f}", m >= 30, m)
+            above = [v - 30 for v in _per_seed(tutor, f"learned@{env}").values()]
+            add(f"tutor: learned policy alone ≥ 30 ({env})", f"{m:.2f}{_noise(above)}",
+                m >= 30, m)
         if tutor and plain:
             t, p = _common(tutor, plain, f"learned@{env}", f"learned@{env}")
             add(f"tutor ≥ 3× plain, learned policy alone, same seeds ({env})",
@@ -203,8 +235,11 @@ def acceptance(summary: dict[str, Any]) -> list[dict[str, Any]]:
             row = summary.get(name)
             if row:
                 f, ft = _common(row, row, f"learned@{env}", f"tutor-alone@{env}")
+                mine, its = _per_seed(row, f"learned@{env}"), _per_seed(row, f"tutor-alone@{env}")
+                diffs = [mine[s] - its[s] for s in sorted(set(mine) & set(its))]
                 add(f"{name}: learned policy alone ≥ its tutor alone ({env})",
-                    f"{f:.2f} vs {ft:.2f}", f >= ft, f, ft, issue=name == "follower")
+                    f"{f:.2f} vs {ft:.2f}{_noise(diffs)}", f >= ft, f, ft,
+                    issue=name == "follower")
     for name in ("tutor", "follower", *HANDOVERS):
         row = summary.get(name)
         asked = name == "tutor"  # the issue bounds the tutored agent's training return only
@@ -235,7 +270,12 @@ def acceptance_markdown(rows: list[dict[str, Any]], source: str) -> str:
              "– : a variant it needs was not run. "
              "\"shown\": a check the issue does not ask for (the transfer against the paper's "
              "tutoring; the follower's training return; the follower trained under sticky "
-             "actions; the stretch handover and the cosine tau).", "",
+             "actions; the stretch handover and the cosine tau). \"holds\" reads the means, "
+             "as the issue does; \"difference d ± se\" (from the bar, or between the two "
+             "scores: the standard error of the per-seed differences) says how far the seeds' "
+             "spread lets them be read (a per-seed score is a mean of 10 games): \"level\" is "
+             "within two standard errors of the bar, \"above\" / \"below\" beyond them.",
+             "",
              "| check | numbers | holds | asked by the issue |", "|---|---|---|---|"]
     for a in rows:
         lines.append(f"| {a['check']} | {a['value']} | {yes_no(a['holds'])} | "

@@ -395,3 +395,31 @@ def test_a_failed_commands_error_line_is_its_own_not_an_earlier_attempts(
         f.write("Traceback (most recent call last):\nMemoryError\n")
     assert _last_error(log, start) == ""
     assert "no such file" in _last_error(log)
+
+
+def test_the_checks_say_how_far_the_seeds_let_a_comparison_be_read() -> None:
+    exp = _bench()
+
+    def row(**evals: dict[str, float]) -> dict[str, Any]:
+        return {"evals": {name: {"mean": [sum(v.values()) / len(v)], "per_seed": v}
+                          for name, v in evals.items()}}
+
+    summary = {"tutor": row(**{"learned@det": {"0": 50.0, "1": 54.0, "2": 52.0}}),
+               "follower": row(**{"learned@det": {"0": 40.0, "1": 41.0, "2": 39.0},
+                                  "tutor-alone@det": {"0": 29.0, "1": 30.0, "2": 28.0},
+                                  "learned@sticky": {"0": 25.0, "1": 32.0, "2": 24.0},
+                                  "tutor-alone@sticky": {"0": 21.0, "1": 30.0, "2": 29.0}})}
+    rows = {r["check"]: r for r in exp.acceptance(summary)}
+    # 52 ± 1.15 over the bar of 30: clearly above it
+    assert rows["tutor: learned policy alone ≥ 30 (det)"]["value"] == (
+        "52.00 (difference +22.00 ± 1.15, standard error over 3 seeds: above)")
+    # the differences 4, 2, -5: +0.33 on the means ("holds"), within noise of 0
+    sticky = rows["follower: learned policy alone ≥ its tutor alone (sticky)"]
+    assert sticky["holds"] is True
+    assert sticky["value"] == ("27.00 vs 26.67 (difference +0.33 ± 2.73, standard error over "
+                               "3 seeds: level)")
+    det = rows["follower: learned policy alone ≥ its tutor alone (det)"]
+    assert det["value"].endswith("(difference +11.00 ± 0.00, standard error over 3 seeds: "
+                                 "above)")
+    assert (exp.reading(-3.0, 1.0), exp.reading(1.0, 1.0), exp.reading(1.0, math.nan)) == (
+        "below", "level", "")
