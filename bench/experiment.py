@@ -235,8 +235,9 @@ def acceptance(summary: dict[str, Any]) -> list[dict[str, Any]]:
             row = summary.get(name)
             if row:
                 f, ft = _common(row, row, f"learned@{env}", f"tutor-alone@{env}")
-                mine, its = _per_seed(row, f"learned@{env}"), _per_seed(row, f"tutor-alone@{env}")
-                diffs = [mine[s] - its[s] for s in sorted(set(mine) & set(its))]
+                own = _per_seed(row, f"learned@{env}")
+                its = _per_seed(row, f"tutor-alone@{env}")
+                diffs = [own[s] - its[s] for s in sorted(set(own) & set(its))]
                 add(f"{name}: learned policy alone ≥ its tutor alone ({env})",
                     f"{f:.2f} vs {ft:.2f}{_noise(diffs)}", f >= ft, f, ft,
                     issue=name == "follower")
