@@ -297,12 +297,20 @@ def _doc(fn: Callable[..., Any]) -> str:
     return inspect.cleandoc(fn.__doc__).split("\n\n")[0] if fn.__doc__ else ""
 
 
+def list_of(text: str) -> str:
+    """How to write a string given where a list of names belongs: ``'left,right'`` →
+    ``['left', 'right']`` (its names, split at commas and blanks), ``'left'`` →
+    ``['left', ...]``."""
+    parts = [p for p in re.split(r"[,\s]+", text) if p]
+    return repr(parts) if len(parts) > 1 else f"[{text!r}, ...]"
+
+
 def _names(value: Any, field: str, what: str) -> tuple[Any, ...]:
     """``actions=`` / ``tags=`` as a tuple: a list of names, not one string (which would be
     its letters) nor a non-iterable."""
     if isinstance(value, str):
         raise DefinitionError(f"{what}: {field} must be a list of names, got the string "
-                              f"{value!r}; write {field}=[{value!r}, ...]")
+                              f"{value!r}; write {field}={list_of(value)}")
     try:
         return tuple(value)
     except TypeError:
@@ -429,6 +437,8 @@ def make_feature(fn: Callable[..., Any], *, name: str | None = None,
 
 
 Decorator = Callable[[Callable[..., Any]], KnowledgeFunction]
+#: The keyword options of ``@knowfn.guide`` / ``@knowfn.constrain``.
+_OPTIONS = ("name", "actions", "weight", "description", "tags", "features")
 
 
 def _decorator(kind: Kind) -> Any:
@@ -442,7 +452,14 @@ def _decorator(kind: Kind) -> Any:
     def deco(fn: Callable[..., Any] | None = None, /, *, name: str | None = None,
              actions: Sequence[str] | None = None, weight: float = 1.0,
              description: str | None = None, tags: Sequence[str] = (),
-             features: Iterable[Feature] = ()) -> Any:
+             features: Iterable[Feature] = (), **unknown: Any) -> Any:
+        if unknown:  # (Python's own TypeError would name no option the decorator has)
+            from knowfn.suggest import did_you_mean
+
+            bad = sorted(unknown)[0]
+            raise DefinitionError(
+                f"@knowfn.{kind.value}: unknown option {bad}={unknown[bad]!r}"
+                f"{did_you_mean(bad, _OPTIONS)} (its options: {', '.join(_OPTIONS)})")
         if fn is not None:
             # Bare ``@knowfn.guide``: fine, the function uses the tutor's actions.
             if not callable(fn) or isinstance(fn, (str, list, tuple)):

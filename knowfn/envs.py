@@ -113,11 +113,12 @@ def _unknown(name: str, exc: BaseException) -> str:
         return (f"unknown environment {name!r}: {base.lower()} takes nothing after a colon; "
                 f"its options are keywords (knowfn train --env-arg KEY=VALUE, e.g. "
                 f"--env-arg preset=standard; knowfn play --preset)")
+    no_module = (sep and isinstance(exc, ModuleNotFoundError)
+                 and f"No module named '{base.split('.')[0]}'" in str(exc))
     why = (f"Gymnasium read {base!r} as a module to import and found none: run from the "
            f"folder that holds {base.replace('.', '/')}.py, or put that folder on PYTHONPATH"
-           if sep and isinstance(exc, ModuleNotFoundError) and
-           f"No module named '{base.split('.')[0]}'" in str(exc) else str(exc))
-    from knowfn.suggest import did_you_mean
+           if no_module else str(exc))
+    from knowfn.suggest import closest
 
     try:  # (Gymnasium's own registry: CartPol-v1 → CartPole-v1)
         import gymnasium
@@ -125,7 +126,12 @@ def _unknown(name: str, exc: BaseException) -> str:
         ids = [*FACTORIES, *gymnasium.registry]
     except ImportError:
         ids = list(FACTORIES)
-    return (f"unknown environment {name!r} ({why}){did_you_mean(name, ids)}; use {known} or "
+    # module:Env-v1: the id after the colon is what is misspelt (the module may have
+    # registered Env-v0 on import), and the fix keeps the module that registers it
+    match = None if no_module else closest(_arg, ids) if sep else closest(name, ids)
+    fixed = f"{base}:{match}" if sep and match is not None else match
+    hint = "" if fixed is None else f" — did you mean {fixed!r}?"
+    return (f"unknown environment {name!r} ({why}){hint}; use {known} or "
             f"a Gymnasium id such as CartPole-v1")
 
 

@@ -201,6 +201,7 @@ def findings(report: AccuracyReport) -> list[str]:
     raised = raised if isinstance(raised, Mapping) else {}
     faults = meta.get("fault_messages")
     faults = faults if isinstance(faults, Mapping) else {}
+    feature_faults = any(r.get("kind") == FEATURE and r.get("faults") for r in report.rows)
     for r in report.rows:
         if r.get("kind") == FEATURE:
             if r.get("faults"):
@@ -211,7 +212,7 @@ def findings(report: AccuracyReport) -> list[str]:
             continue
         errors = raised.get(r["name"])
         errors = errors if isinstance(errors, Mapping) else None
-        out += _effect_finding(r) + _guide_findings(r, advised, errors)
+        out += _effect_finding(r) + _guide_findings(r, advised, errors, feature_faults)
         said = r.get("kind") == "guide" and advised and not r.get("coverage")  # (never voted)
         if errors is not None and not said:
             out.append(f"`{r['name']}`'s condition raised in {errors.get('states')} of its "
@@ -249,8 +250,8 @@ def _effect_finding(r: Row) -> list[str]:
     return [f"`{r['name']}` raises the tutor's return by {e:.{d}f} ± {half:.{d}f}"]
 
 
-def _guide_findings(r: Row, advised: int, errors: Mapping[str, Any] | None = None
-                    ) -> list[str]:
+def _guide_findings(r: Row, advised: int, errors: Mapping[str, Any] | None = None,
+                    feature_faults: bool = False) -> list[str]:
     if r.get("kind") != "guide":
         return []
     out = []
@@ -260,15 +261,20 @@ def _guide_findings(r: Row, advised: int, errors: Mapping[str, Any] | None = Non
                    f"states (agreement {_pct(a)}%, 90% CI {_pct(r.get('agreement_lo'))}–"
                    f"{_pct(hi)}%; trust {_num(r.get('trust'), '.2f')})")
     if advised and not r.get("coverage"):
-        why = ""
-        if r.get("undefined") and errors is not None:
+        why, fix = "", "check its condition"
+        if int(r.get("faults") or 0) >= advised:  # (its own fault, said below, is the cause)
+            why, fix = " (it faulted in every one)", "fix the fault below"
+        elif r.get("undefined") and errors is not None:
             why = (f" (undefined in {r['undefined']}: its condition raised in "
                    f"{errors.get('states')} of them; first: {errors.get('first')})")
+        elif r.get("undefined") and feature_faults:
+            why = (f" (undefined in {r['undefined']}: a value it reads was missing, a None "
+                   f"feature or NaN, or a feature it reads raised there)")
+            fix = "check its condition and the features' findings"
         elif r.get("undefined"):
             why = (f" (undefined in {r['undefined']}: a value it reads was missing, a None "
                    f"feature or NaN)")
-        out.append(f"`{r['name']}` never voted in {advised} advised states{why}: check its "
-                   f"condition")
+        out.append(f"`{r['name']}` never voted in {advised} advised states{why}: {fix}")
     return out
 
 

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from knowfn.core import Feature, KnowledgeFunction, unordered_actions
+from knowfn.core import Feature, KnowledgeFunction, list_of, unordered_actions
 from knowfn.errors import ConditionRaised, ResolutionError
 from knowfn.suggest import did_you_mean
 from knowfn.toposort import DepthFirst
@@ -297,7 +297,7 @@ def tutor_actions(fns: Sequence[KnowledgeFunction], given: Sequence[str] | None,
     declared = [(f, f.actions) for f in fns if f.actions is not None]
     if isinstance(given, str):
         raise ResolutionError(f"actions must be a list of names, got the string {given!r}; "
-                              f"write actions=[{given!r}, ...]")
+                              f"write actions={list_of(given)}")
     unordered = unordered_actions(given, "Tutor(actions=...)")
     if unordered:
         raise ResolutionError(unordered)

@@ -275,24 +275,40 @@ def _import_file(path: Path, what: str) -> Any:
     try:
         return exec_file_module(name, path)
     except (Exception, SystemExit) as exc:  # noqa: BLE001 - the file's own error
-        raise KnowfnError(f"{what} {_where(path, exc)}: running the file failed "
-                          f"({type(exc).__name__}: {exc})") from None
+        line, col = _where(path, exc)
+        where = f"{path}:{line}" if line is not None else str(path)
+        raise FileRunError(f"{what} {where}: running the file failed "
+                           f"({type(exc).__name__}: {exc})", line, col) from None
 
 
-def _where(path: Path, exc: BaseException) -> str:
-    """``path:LINE`` of the deepest frame of ``exc``'s traceback in the user's file (``path``
-    alone when none is: a SyntaxError names its line in its own message)."""
+class FileRunError(KnowfnError):
+    """Running a Python file of knowledge functions failed; ``line`` / ``col``: where in that
+    file (None where it is in no line of it), for a ``FILE:LINE:COL`` prefix."""
+
+    def __init__(self, message: str, line: int | None, col: int | None) -> None:
+        super().__init__(message)
+        self.line, self.col = line, col
+
+
+def _where(path: Path, exc: BaseException) -> tuple[int | None, int | None]:
+    """The line (and column, for a SyntaxError) in the user's file where ``exc`` happened:
+    a SyntaxError's own position when it is in that file, else the deepest frame of the
+    traceback there; (None, None) when it is in no line of that file."""
     import traceback
 
-    target = str(path.resolve())
+    def same(name: str | None) -> bool:
+        try:
+            return name is not None and Path(name).resolve() == path.resolve()
+        except (OSError, ValueError):
+            return False
+
+    if isinstance(exc, SyntaxError) and exc.lineno and same(exc.filename):
+        return exc.lineno, exc.offset
     line = None
     for frame in traceback.extract_tb(exc.__traceback__):
-        try:
-            if str(Path(frame.filename).resolve()) == target:
-                line = frame.lineno
-        except (OSError, ValueError):
-            continue
-    return f"{path}:{line}" if line is not None else str(path)
+        if same(frame.filename):
+            line = frame.lineno
+    return line, None
 
 
 def _from_module(module: Any, source: str, name: str, require_functions: bool,

@@ -215,9 +215,16 @@ def save_refusal(file: Path, env: str, rules_sha256: str | None,
 def save_target(path: str | Path) -> Path:
     """:func:`ablation_file` to write: a run folder's own file names (checkpoint.pt,
     report.json, ...) are refused, since the ablation would replace the run's file
-    (``--save RUN_DIR`` is what was meant)."""
+    (``--save RUN_DIR`` is what was meant), and so is a new name without a suffix (a file
+    or a run folder to be?)."""
     from knowfn.runs import OWNED
 
+    p = Path(path)
+    if not p.exists() and not p.suffix and not str(path).endswith(("/", os.sep)):
+        # (written as a file, it would sit where the run folder it was meant for belongs)
+        raise KnowfnError(f"{path}: no such file or folder, and the name has no suffix: give "
+                          f"NAME.json to write a file, or a run folder that knowfn train "
+                          f"--out wrote (its {ABLATION_FILE}, which knowfn report shows)")
     file = ablation_file(path)
     if file.name in OWNED and file.name != ABLATION_FILE:
         raise KnowfnError(f"{file}: {file.name} is a run folder's own file, and the ablation "

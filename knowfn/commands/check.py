@@ -109,7 +109,7 @@ def _check_python(file: str, quiet: bool, allow_imports: bool) -> int:
     reads an unknown feature, not only the first — and then those together (their actions
     must agree). Each problem is one line, ``FILE:LINE: ...`` at the function."""
     from knowfn.errors import KnowfnError
-    from knowfn.sources import load_knowledge
+    from knowfn.sources import FileRunError, load_knowledge
     from knowfn.tutor import Tutor
 
     if not allow_imports:
@@ -119,7 +119,11 @@ def _check_python(file: str, quiet: bool, allow_imports: bool) -> int:
     try:
         knowledge = load_knowledge(file, what="knowfn check")
     except KnowfnError as exc:
-        print(f"{file}:1:1: {exc}", file=sys.stderr)
+        line, col = (exc.line, exc.col) if isinstance(exc, FileRunError) else (None, None)
+        text = str(exc)
+        said = f"knowfn check {file}:{line}: " if line else f"knowfn check {file}: "
+        text = text[len(said):] if text.startswith(said) else text  # (the prefix says it)
+        print(f"{file}:{line or 1}:{col or 1}: {text}", file=sys.stderr)
         return 1
     fns = knowledge.functions
     declared = [f for f in fns if f.actions is not None]  # (one is enough: the rest use it)

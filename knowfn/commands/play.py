@@ -73,7 +73,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(comma-separated), e.g. --only follow_ball,wall")
     parser.add_argument("--format", choices=("table", "markdown", "json", "csv"),
                         default="table", help="format of the report (default table; with "
-                                              "--ablate: table or json)")
+                                              "--ablate: table or json). With json or csv, "
+                                              "standard output holds the report alone (the "
+                                              "games' lines go to standard error)")
     _args.add_video_arguments(parser, "game")
     parser.add_argument("--ablate", action="store_true",
                         help="instead of the games: the effect of each rule on the return "
@@ -249,6 +251,9 @@ def run(args: argparse.Namespace) -> int:
     rng = random.Random(args.seed)
     scores: list[float] = []
     written = None
+    # json/csv: standard output holds the report alone, so it can be piped to a parser;
+    # the games' lines go to standard error.
+    out = sys.stdout if args.format in ("table", "markdown") else sys.stderr
     try:
         for game in range(args.episodes):
             played = _playing.play_game(tutor, env, seed=args.seed if game == 0 else None,
@@ -256,7 +261,7 @@ def run(args: argparse.Namespace) -> int:
                                         rng=rng)
             capped = f", capped at --max-steps {args.max_steps}" if played.capped else ""
             print(f"game {game + 1}: score {played.score:g} ({played.steps} steps{capped})",
-                  flush=True)
+                  file=out, flush=True)
             scores.append(played.score)
         if recording is not None:
             written = recording.finish()
@@ -269,10 +274,11 @@ def run(args: argparse.Namespace) -> int:
             env.close()
     mean = sum(scores) / len(scores)
     print(f"mean score over {len(scores)} games: {mean:.2f} "
-          f"(min {min(scores):g}, max {max(scores):g})")
+          f"(min {min(scores):g}, max {max(scores):g})", file=out)
     if written is not None:
-        print(_args.escape_controls(str(written)))
-    print()
+        print(_args.escape_controls(str(written)), file=out)
+    if out is sys.stdout:
+        print()
     print(_args.escape_controls(_format(tutor.report(), args.format)))
     sys.stdout.flush()
     return 0

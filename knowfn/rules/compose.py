@@ -196,6 +196,9 @@ def _syntax_problem(exc: yaml.MarkedYAMLError, file: str) -> Problem:
     line, col = (m.line + 1, m.column + 1) if m is not None else (1, 1)
     problem = exc.problem or "invalid YAML"
     context = f" ({exc.context})" if exc.context else ""
+    if exc.context == "while scanning a tag":  # (when: !x — a negation, read as a YAML tag)
+        context += ("; a value that starts with '!' is a YAML tag: write the negation as "
+                    "'not x' (or quote the value)")
     return Problem(file, line, col, f"YAML syntax error: {problem}{context}")
 
 

@@ -9,6 +9,7 @@ into the expression, which the loader maps to the file's line and column.
 from __future__ import annotations
 
 import ast
+import re
 
 MAX_SOURCE = 500
 """Characters in one expression (a longer one is split into inline features)."""
@@ -65,6 +66,19 @@ def char_offset(source: str, node: ast.AST) -> int:
     return before + len(here.encode("utf-8")[:col].decode("utf-8", "ignore"))
 
 
+#: Other languages' spellings that Python rejects, with the word to write instead; checked
+#: in this order (a lone ``=`` last: ``<=``, ``>=``, ``!=`` and ``==`` are not one).
+_SPELLINGS = ((re.compile(r"&&|\|\|"), "write 'and' / 'or'"),
+              (re.compile(r"<>"), "write '!=' for 'not equal'"),
+              (re.compile(r"!(?!=)"), "write 'not x' for the negation"),
+              (re.compile(r"(?<![<>=!])=(?!=)"), "to compare, write '=='"))
+
+
+def _hint(body: str) -> str:
+    """The fix for the first foreign spelling in a condition that did not parse, if any."""
+    return next((fix for pattern, fix in _SPELLINGS if pattern.search(body)), "")
+
+
 def parse(source: str) -> tuple[ast.Expression, str, int]:
     """The tree, the text it was parsed from, and how many leading characters were dropped."""
     if len(source) > MAX_SOURCE:
@@ -83,10 +97,9 @@ def parse(source: str) -> tuple[ast.Expression, str, int]:
     except SyntaxError as exc:
         offset = lead + (exc.offset or 1) - 1
         msg = exc.msg or "invalid syntax"
-        if "=" in body and "==" not in body and "Maybe" not in msg:
-            msg += " (to compare, write '==')"
-        elif "&&" in body or "||" in body:
-            msg += " (write 'and' / 'or')"
+        hint = _hint(body)
+        if hint and "Maybe" not in msg:  # (Python's own "Maybe you meant '=='" says it)
+            msg += f" ({hint})"
         raise ExprError(f"invalid expression: {msg}", offset) from None
     except (MemoryError, RecursionError, ValueError, OverflowError) as exc:
         raise ExprError(f"expression cannot be parsed ({type(exc).__name__}: {exc}); "

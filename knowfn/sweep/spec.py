@@ -60,7 +60,7 @@ from knowfn.rules.loader import DataPath, Document, read_document, short_repr
 from knowfn.rules.problems import Problem, RuleError
 from knowfn.runs.folder import SEED_MAX
 from knowfn.sources import shipped_rules
-from knowfn.suggest import did_you_mean
+from knowfn.suggest import closest, did_you_mean
 
 FORMAT_KEY = "knowfn-sweep"
 FORMAT_VERSION = 1
@@ -409,8 +409,11 @@ def load_rule_files(sweep: Sweep, *, allow_imports: bool = True
 
 
 def is_sweep_file(path: str | Path) -> bool:
-    """Whether a YAML file declares itself a sweep file (``knowfn-sweep:`` at its top), read
-    cheaply for ``knowfn check``, which validates sweep and rule files alike."""
+    """Whether a YAML file is meant as a sweep file, read cheaply for ``knowfn check``, which
+    validates sweep and rule files alike: it declares itself one (``knowfn-sweep:`` at its
+    top, or a misspelling of it such as ``knowfn_sweep:``), or it has a sweep's
+    ``variants:`` and no rule file's ``rules:`` — so a typo in the version line is reported
+    as a sweep file's error, not as a rule file missing all of its fields."""
     try:
         if not Path(path).is_file():  # never open a FIFO or a device: it could block
             return False
@@ -418,7 +421,11 @@ def is_sweep_file(path: str | Path) -> bool:
             head = fh.read(4096)
     except OSError:
         return False
-    return re.search(rf"^{re.escape(FORMAT_KEY)}\s*:", head, re.MULTILINE) is not None
+    keys = set(re.findall(r"^([A-Za-z_][\w-]*)\s*:", head, re.MULTILINE))
+    if FORMAT_KEY in keys or ("variants" in keys and "rules" not in keys):
+        return True
+    near = [k for k in keys - {"knowfn"} if k.lower().startswith("knowfn")]
+    return any(closest(k.lower(), [FORMAT_KEY]) for k in near)
 
 
 KV_WORDS = {"true": True, "yes": True, "on": True, "false": False, "no": False, "off": False,

@@ -113,7 +113,7 @@ def test_check_takes_a_shipped_name_and_checks_python_files(
     broken.write_text("import knowfn\nraise RuntimeError('no sensor')\n")
     assert main(["check", str(broken)]) == 1
     err = capsys.readouterr().err
-    assert err.startswith(f"{broken}:1:1: ") and "no sensor" in err and "Traceback" not in err
+    assert err.startswith(f"{broken}:2:1: ") and "no sensor" in err and "Traceback" not in err
     assert main(["check", "no-such-rules"]) == 1
     assert "no-such-rules:1:1: no such file" in capsys.readouterr().err
 
