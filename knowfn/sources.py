@@ -285,8 +285,8 @@ class FileRunError(KnowfnError):
     """Running a Python file of knowledge functions failed; ``line`` / ``col``: where in that
     file (None where it is in no line of it), for a ``FILE:LINE:COL`` prefix."""
 
-    def __init__(self, message: str, line: int | None, col: int | None) -> None:
-        super().__init__(message)
+    def __init__(self, message: str, line: int | None = None, col: int | None = None) -> None:
+        super().__init__(message)  # (args = (message,): a copy unpickles without its place)
         self.line, self.col = line, col
 
 

@@ -160,3 +160,12 @@ def test_a_guide_that_faults_everywhere_is_not_sent_to_its_condition(
     out = re.sub(r"\s+", " ", capsys.readouterr().out)
     assert "`wrongtype` never voted in" in out and "(it faulted in every one): fix the fault" in out
     assert "`wrongtype` never voted in 20 advised states: check its condition" not in out
+
+
+def test_the_error_with_a_files_line_survives_a_pickle() -> None:
+    import pickle
+
+    from knowfn.sources import FileRunError
+
+    copy = pickle.loads(pickle.dumps(FileRunError("f.py:3: running the file failed", 3, 7)))
+    assert (str(copy), copy.line, copy.col) == ("f.py:3: running the file failed", 3, 7)
