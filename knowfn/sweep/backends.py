@@ -28,7 +28,14 @@ from typing import Any, Protocol
 
 from knowfn.errors import KnowfnError, Terminated
 from knowfn.sweep.plan import Job
-from knowfn.sweep.runner import JobStopped, allow_jobs, run_job, stop_children, stopping
+from knowfn.sweep.runner import (
+    STOP_GRACE,
+    JobStopped,
+    allow_jobs,
+    run_job,
+    stop_children,
+    stopping,
+)
 
 RAY_HINT = "pip install 'knowfn[ray]'"
 
@@ -152,6 +159,13 @@ class LocalBackend:
         return results
 
 
+def _sigterm_handled() -> bool:
+    """Whether the ``knowfn`` command's SIGTERM handler has run: it ignores SIGTERM from then
+    on (knowfn.cli), so SIG_IGN in the main thread means "stopped by SIGTERM"."""
+    return (threading.current_thread() is threading.main_thread()
+            and signal.getsignal(signal.SIGTERM) is signal.SIG_IGN)
+
+
 def _ray() -> Any:
     try:
         import ray
@@ -219,10 +233,18 @@ class RayBackend:
         results: dict[str, Outcome] = {}
         try:
             self._collect(ray, pending, results, progress)
-        except KeyboardInterrupt:  # Ctrl-C or SIGTERM: each task stops its command
+        except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: each task stops its command
             for ref in pending:
                 with contextlib.suppress(Exception):
                     ray.cancel(ref)
+            # A cancelled task stops its command (SIGTERM, STOP_GRACE s to write its
+            # checkpoint): wait for that, since ray.shutdown() would kill the commands now.
+            # A second Ctrl-C cuts the wait short.
+            with contextlib.suppress(Exception):
+                ray.wait(list(pending), num_returns=len(pending), timeout=STOP_GRACE + 5)
+            if not isinstance(exc, Terminated) and _sigterm_handled():
+                # (ray.wait re-raises the handler's Terminated as a plain KeyboardInterrupt)
+                raise Terminated("SIGTERM") from None
             raise
         return results
 

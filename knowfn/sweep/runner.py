@@ -44,7 +44,7 @@ _LIVE: set[subprocess.Popen[str]] = set()
 _LIVE_LOCK = threading.Lock()
 _STOPPING = threading.Event()
 """Set by :func:`stop_children`: no job command starts any more (:func:`allow_jobs` clears)."""
-_STOP_GRACE = 60.0
+STOP_GRACE = 60.0
 """Seconds a job command gets to stop on SIGTERM (its last writes) before it is killed."""
 
 
@@ -125,12 +125,12 @@ def allow_jobs() -> None:
 
 
 def _stop(proc: subprocess.Popen[str]) -> None:
-    """SIGTERM, :data:`_STOP_GRACE` seconds to end, then SIGKILL: a job command whose caller
+    """SIGTERM, :data:`STOP_GRACE` seconds to end, then SIGKILL: a job command whose caller
     was interrupted is not left running on its own."""
     with contextlib.suppress(ProcessLookupError):
         proc.send_signal(signal.SIGTERM)
     try:
-        proc.wait(timeout=_STOP_GRACE)
+        proc.wait(timeout=STOP_GRACE)
     except subprocess.TimeoutExpired:
         proc.kill()
         proc.wait()

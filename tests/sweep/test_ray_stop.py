@@ -1,0 +1,72 @@
+"""The Ray backend stopped by Ctrl-C or SIGTERM, on a fake ``ray`` (no Ray needed): every
+task is cancelled, the tasks get their commands' grace to stop before Ray is shut down, and a
+SIGTERM stays a SIGTERM (exit 143) through ``ray.wait``."""
+
+from __future__ import annotations
+
+import signal
+from types import SimpleNamespace
+from typing import Any
+
+import pytest
+
+from knowfn.errors import Terminated
+from knowfn.sweep import RayBackend
+from knowfn.sweep.runner import STOP_GRACE
+
+
+class FakeRay:
+    """``ray.remote(fn).options(...).remote(job)`` gives a ref; the first ``wait`` is where
+    the interrupt lands (as a plain KeyboardInterrupt: what ray.wait makes of a handler's
+    exception)."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[Any, ...]] = []
+        self.interrupted = False
+
+    def remote(self, fn: Any) -> Any:
+        class Task:
+            def options(self, **kw: Any) -> Task:
+                return self
+
+            def remote(self, job: Any) -> str:
+                return f"ref:{job.key}"
+        return Task()
+
+    def wait(self, refs: list[str], num_returns: int = 1, timeout: float | None = None
+             ) -> tuple[list[str], list[str]]:
+        self.calls.append(("wait", sorted(refs), num_returns, timeout))
+        if not self.interrupted:
+            self.interrupted = True
+            raise KeyboardInterrupt
+        return refs, []
+
+    def cancel(self, ref: str) -> None:
+        self.calls.append(("cancel", ref))
+
+
+def _stop(ray: FakeRay) -> None:
+    jobs = [SimpleNamespace(key=k, cpus=1) for k in ("tutor/seed0", "plain/seed0")]
+    progress = SimpleNamespace(started=lambda *a: None)
+    RayBackend()._run(ray, jobs, progress)  # type: ignore[arg-type]
+
+
+def test_a_stopped_ray_sweep_cancels_every_task_and_waits_for_them() -> None:
+    ray = FakeRay()
+    with pytest.raises(KeyboardInterrupt) as info:
+        _stop(ray)
+    assert not isinstance(info.value, Terminated)  # Ctrl-C stays Ctrl-C (exit 130)
+    refs = ["ref:plain/seed0", "ref:tutor/seed0"]
+    assert ray.calls[1:] == [("cancel", "ref:tutor/seed0"), ("cancel", "ref:plain/seed0"),
+                             ("wait", refs, 2, STOP_GRACE + 5)]  # then ray.shutdown()
+
+
+def test_a_sigterm_stays_a_sigterm_through_ray_wait() -> None:
+    ray = FakeRay()
+    before = signal.signal(signal.SIGTERM, signal.SIG_IGN)  # as knowfn.cli's handler leaves it
+    try:
+        with pytest.raises(Terminated):
+            _stop(ray)
+    finally:
+        signal.signal(signal.SIGTERM, before)
+    assert [c[0] for c in ray.calls] == ["wait", "cancel", "cancel", "wait"]
