@@ -46,6 +46,8 @@ _STOPPING = threading.Event()
 """Set by :func:`stop_children`: no job command starts any more (:func:`allow_jobs` clears)."""
 STOP_GRACE = 60.0
 """Seconds a job command gets to stop on SIGTERM (its last writes) before it is killed."""
+POLL = 1.0
+"""Seconds between the checks of a running job command for an interrupt (:func:`_wait_for`)."""
 
 
 class JobStopped(KnowfnError):
@@ -81,7 +83,7 @@ def _run(cmd: tuple[str, ...], log: Any, what: str, job: Job) -> str:
                                 preexec_fn=_die_with_parent if sys.platform == "linux" else None)
         _LIVE.add(proc)
     try:
-        stdout, _ = proc.communicate()
+        stdout = _wait_for(proc)
     except BaseException:  # (this thread interrupted: a Ray cancel, a signal) - stop it too
         _stop(proc)
         raise
@@ -97,6 +99,18 @@ def _run(cmd: tuple[str, ...], log: Any, what: str, job: Job) -> str:
         raise JobError(f"{job.key}: {what} exited {proc.returncode}"
                        f"{f' ({said})' if said else ''}; see {job.folder / LOG_FILE}")
     return stdout
+
+
+def _wait_for(proc: subprocess.Popen[str]) -> str:
+    """The command's standard output once it ends, waking every :data:`POLL` seconds: a
+    Ray task's cancel is an interrupt set without a signal, which a wait with no timeout
+    would not see until the training ended on its own (then ``ray.shutdown`` killed it)."""
+    while True:
+        try:
+            stdout, _ = proc.communicate(timeout=POLL)
+            return stdout
+        except subprocess.TimeoutExpired:
+            continue  # (retrying loses no output: communicate keeps what it read)
 
 
 def stop_children(sig: int | None = signal.SIGTERM) -> None:

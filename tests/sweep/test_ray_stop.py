@@ -70,3 +70,30 @@ def test_a_sigterm_stays_a_sigterm_through_ray_wait() -> None:
     finally:
         signal.signal(signal.SIGTERM, before)
     assert [c[0] for c in ray.calls] == ["wait", "cancel", "cancel", "wait"]
+
+
+def test_a_job_command_sees_an_interrupt_set_without_a_signal() -> None:
+    # Ray's cancel of a running task sets the interrupt flag (as _thread.interrupt_main does)
+    # and sends no signal: a wait with no timeout slept through it until the training ended
+    import _thread
+    import subprocess
+    import sys
+    import threading
+    import time
+
+    from knowfn.sweep.runner import _wait_for
+
+    proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"],
+                            stdout=subprocess.PIPE, text=True)
+    timer = threading.Timer(0.2, _thread.interrupt_main)
+    timer.start()
+    t0 = time.monotonic()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            _wait_for(proc)
+        # seen while the command still ran (its 60 s sleep), not when it ended
+        assert time.monotonic() - t0 < 30 and proc.poll() is None
+    finally:
+        timer.cancel()
+        proc.kill()
+        proc.wait()
