@@ -4,8 +4,11 @@ The agent calls :meth:`knowfn.Tutor.feedback` once per step with its Q-values fo
 For every guide *g* that voted there (normalised vote :math:`v_g`), with the agent's
 Q-values :math:`Q` restricted to the allowed actions:
 
-* agreement :math:`a = 1` if the agent's greedy action is among *g*'s top actions, else 0;
-* advantage :math:`A = \sum_a v_g(a)\,Q(a) - \overline{Q}` (reported in Q units), and its
+* agreement :math:`a = 1` if the agent's greedy action is among *g*'s top allowed actions,
+  else 0;
+* advantage :math:`A = \sum_a v_g(a)\,Q(a) - \overline{Q}` over the allowed actions, with
+  :math:`v_g` renormalised over them (reported in Q units; a guide whose every voted action
+  is forbidden gives no evidence in that state: a forbidden action's Q is never learned), and its
   scale-free form :math:`u = \mathrm{clip}(A / (\max Q - \min Q), -1, 1)`; when the agent
   also passes a one-step TD advantage :math:`\delta` for the action it took and that action
   is *g*'s top action, :math:`u \leftarrow (u + \tanh(\delta / \overline{|\delta|}))/2`;
@@ -266,10 +269,14 @@ class AccuracyTracker:
             self.td_abs_mean = a if self.td_abs_mean == 0 else 0.99 * self.td_abs_mean + 0.01 * a
             td_u = math.tanh(td_advantage / self.td_abs_mean) if self.td_abs_mean > 0 else 0.0
         for name, v in votes.items():
+            on = sum(v[i] for i in allowed)
+            if on <= 0:  # every action it voted for is forbidden: nothing here to judge it by
+                continue
             g = self.guides[name]
-            top = max(v)
+            top = max(v[i] for i in allowed)  # (its top among the actions it could have had)
             agree = 1.0 if v[greedy] >= top - 1e-12 else 0.0
-            adv = sum(vi * q[i] for i, vi in enumerate(v) if vi) - qbar
+            # (over the allowed actions only: a forbidden action's Q is never learned)
+            adv = sum(v[i] * q[i] for i in allowed if v[i]) / on - qbar
             u = max(-1.0, min(1.0, adv / spread)) if spread > 0 else 0.0
             if td_u is not None and v[action] >= top - 1e-12:
                 u = 0.5 * (u + td_u)

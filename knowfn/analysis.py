@@ -36,7 +36,8 @@ N_COUNTS = 5
 class FunctionSummary:
     """The vote-derived columns for one function or feature."""
 
-    coverage: float
+    coverage: float | None
+    """None where no state was recorded yet (no data, not 0%)."""
     overlaps: float | None
     conflicts: float | None
     undefined: int
@@ -85,8 +86,8 @@ class VoteAnalysis:
         return out
 
     def summaries(self, counts: npt.NDArray[np.integer], n_states: int) -> list[FunctionSummary]:
-        def frac(x: Any) -> float:
-            return float(x) / n_states if n_states else 0.0
+        def frac(x: Any) -> float | None:
+            return float(x) / n_states if n_states else None  # (no states: no data, not 0%)
 
         return [FunctionSummary(frac(c[0]), frac(c[1]) if k == GUIDE else None,
                                 frac(c[2]) if k == GUIDE else None, int(c[3]), int(c[4]))

@@ -317,7 +317,7 @@ def tutor_report(functions: Sequence[KnowledgeFunction], feature_names: Sequence
             row.update(blocked=tracker.constrains[f.name], overruled=overruled[i],
                        untried=tracker.untried.get(f.name, 0))
             if forbade is not None and f.name in forbade and actions:
-                row["polarity"] = _fractions(forbade[f.name], round(s.coverage * advised),
+                row["polarity"] = _fractions(forbade[f.name], round((s.coverage or 0.0) * advised),
                                              actions)
         rows.append(row)
     for j, (name, s) in enumerate(zip(feature_names, summaries[nf:], strict=True)):

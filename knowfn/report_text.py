@@ -65,12 +65,20 @@ def _pm(v: Any, lo: Any, hi: Any) -> str:
         return ""
     if lo is None or hi is None:
         return f"{v:+.3g}"
-    half = (hi - lo) / 2
-    if half >= 10 and math.isfinite(half):  # one significant digit: +20±30, not +23±32
-        place = 10 ** math.floor(math.log10(half))
-        return f"{round(v / place) * place:+.0f}±{round(half / place) * place:.0f}"
+    value, width = _pair(v, (hi - lo) / 2, "+")
+    return f"{value}±{width}"
+
+
+def _pair(v: float, half: float, sign: str = "") -> tuple[str, str]:
+    """``v`` and the half-width of its interval, written alike wherever the report shows
+    them (the table's cell and the finding): to one significant digit of the half-width
+    below 10 (0.42, 0.05), to its tens (or hundreds...) above, with two significant digits
+    of it (350, 120: one digit, 300 ± 100, would imply an interval that misses the real one)."""
+    if half >= 10 and math.isfinite(half):
+        place = 10 ** (math.floor(math.log10(half)) - 1)
+        return (f"{round(v / place) * place:{sign}.0f}", f"{round(half / place) * place:.0f}")
     d = _decimals(half)
-    return f"{v:+.{d}f}±{half:.{d}f}"
+    return f"{v:{sign}.{d}f}", f"{half:.{d}f}"
 
 
 def _agree(r: Row) -> str:
@@ -242,12 +250,11 @@ def _effect_finding(r: Row) -> list[str]:
     e, lo, hi = r.get("effect"), r.get("effect_lo"), r.get("effect_hi")
     if e is None or lo is None or hi is None or lo <= 0 <= hi:
         return []
-    half = (hi - lo) / 2
-    d = _decimals(half)
+    size, half = _pair(abs(e), (hi - lo) / 2)
     if hi < 0:
-        return [f"`{r['name']}` lowers the tutor's return by {-e:.{d}f} ± {half:.{d}f}: "
+        return [f"`{r['name']}` lowers the tutor's return by {size} ± {half}: "
                 f"consider removing it"]
-    return [f"`{r['name']}` raises the tutor's return by {e:.{d}f} ± {half:.{d}f}"]
+    return [f"`{r['name']}` raises the tutor's return by {size} ± {half}"]
 
 
 def _guide_findings(r: Row, advised: int, errors: Mapping[str, Any] | None = None,
@@ -282,18 +289,23 @@ def _constrain_findings(r: Row, taken: Mapping[str, Any] | None, need: Any,
                         feedback: int) -> list[str]:
     out = []
     never = []
-    if taken is not None and isinstance(need, int):
+    blocked = int(r.get("blocked") or 0)
+    if taken is not None and isinstance(need, int) and not blocked:
+        # (blocked > 0: the action was informed when it was forbidden — tried enough then)
         never = [a for a in (r.get("polarity") or {}) if int(taken.get(a, 0)) < need]
     if never:
-        what = ", ".join(f"{a} (taken {taken.get(a, 0) if taken else '?'}×)" for a in never)
-        out.append(f"`{r['name']}` forbids an action the agent never tried: {what}: its Q is "
-                   f"never learned (masked actions are never learned; `knowfn eval --no-masks` "
-                   f"plays without the masks)")
+        counts = [int(taken.get(a, 0)) if taken else 0 for a in never]
+        what = ", ".join(f"{a} (taken {k}×)" for a, k in zip(never, counts, strict=True))
+        tried, learned = (("never tried", "never") if not any(counts) else
+                          (f"tried too rarely (fewer than the {need} times an action's Q "
+                           f"needs)", "hardly"))
+        out.append(f"`{r['name']}` forbids an action the agent {tried}: {what}: its Q is "
+                   f"{learned} learned (masked actions are never learned; `knowfn eval "
+                   f"--no-masks` plays without the masks)")
     elif r.get("untried"):  # (the action was tried later: only early states were uninformed)
         out.append(f"`{r['name']}` forbade the agent's greedy action in {r['untried']} states "
                    f"before that action's Q was informed (tried too rarely then to say what "
                    f"the ban cost)")
-    blocked = int(r.get("blocked") or 0)
     if feedback and blocked > 0.01 * feedback:
         out.append(f"`{r['name']}` forbade the action the agent wanted, and had tried, in "
                    f"{blocked} states ({100 * blocked / feedback:.0f}% of feedback): its Q "

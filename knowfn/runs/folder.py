@@ -322,13 +322,24 @@ class RunFolder:
         self.write_text(EVAL_FILE, json.dumps(dict(result), indent=2) + "\n")
 
     def write_report(self, report: Any) -> None:
-        """report.json (and report.md where the report has a markdown form) of a tutor's
-        ``report()``: an :class:`knowfn.AccuracyReport` or any object with ``to_records``."""
+        """report.json (and report.md where the report has a markdown form, as ``knowfn
+        report --format markdown`` shows it) of a tutor's ``report()``: an
+        :class:`knowfn.AccuracyReport` or any object with ``to_records``."""
         text = report.to_json() if hasattr(report, "to_json") else json.dumps(
             report.to_records())
         self.write_text(REPORT_JSON, text + "\n")
         if hasattr(report, "to_markdown"):
-            self.write_text(REPORT_MD, report.to_markdown())
+            self.write_text(REPORT_MD, self._shown(report).to_markdown())
+
+    def _shown(self, report: Any) -> Any:
+        """The report as ``knowfn report`` shows it: with the effects of the folder's
+        ablation.json (when it fits the run), in the report's order (by effect, then
+        weight). report.json stays the tutor's own rows, in its order: the data."""
+        from knowfn.report import AccuracyReport, load_effects
+
+        if not isinstance(report, AccuracyReport):
+            return report
+        return load_effects(report, self.path)[0].sorted()
 
     def report_file(self) -> Path:
         """report.json, the tutor's accuracy report (load it with

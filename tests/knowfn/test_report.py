@@ -160,9 +160,10 @@ def test_findings_say_what_the_numbers_mean() -> None:
             "removing it") in found
     assert "`follow_ball_when_moving` raises the tutor's return by 12 ± 4" in found
     assert "`saboteur_pushes_wrong` is contradicted by the agent in 66% of its states" in found
-    assert ("`no_left_at_the_left_wall` forbids an action the agent never tried: LEFT (taken "
-            "12×): its Q is never learned (masked actions are never learned; `knowfn eval "
-            "--no-masks` plays without the masks)") in found
+    # it blocked LEFT where the agent wanted it and had tried it (then): so LEFT was tried,
+    # whatever its count now (the "never tried" finding: tests/knowfn/test_report_stats_dec25)
+    assert ("`no_left_at_the_left_wall` forbade the action the agent wanted, and had tried, in "
+            "18935 states") in found and "never tried" not in found
     assert "`saboteur_pushes_wrong` faulted in 1234 states" in found
     assert "`never_votes_at_all_xx` never voted in 100000 advised states" in found
     # an effect interval that holds 0 says nothing; agreement within [.5, 1] neither

@@ -165,7 +165,9 @@ def test_the_never_tried_finding_names_only_actions_never_tried() -> None:
     assert not any("never tried" in f for f in tried)
     assert any("forbade the agent's greedy action in 29 states before" in f for f in tried)
     never = _constrain_findings(row, {"L": 1364, "R": 709, "N": 3}, 100, 3000)
-    assert any("never tried: N (taken 3×)" in f for f in never)
+    # (3 tries are not none: "never" was said of them until 2026-12-25)
+    assert any("tried too rarely (fewer than the 100 times an action's Q needs): N (taken 3×)"
+               in f for f in never)
 
 
 def test_a_state_abandoned_by_ctrl_c_leaves_no_condition_error_behind(tmp_path: Path) -> None:

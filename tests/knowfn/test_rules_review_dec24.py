@@ -362,10 +362,12 @@ def test_small_messages_name_the_right_thing(tmp_path: Path) -> None:
         load_rules(text="knowfn: 1\nactions: [0, 1]\nrules:\n  - name: r\n    prefer: 0\n")
 
 
-def test_a_wide_interval_shows_one_significant_digit() -> None:
+def test_a_wide_interval_shows_two_significant_digits() -> None:
+    # (one digit, +20±30 and -300±200 until 2026-12-25, rounded a half-width of 122 to 100:
+    # an interval narrower than the real one; the finding beside it said 350 ± 122)
     from knowfn.report_text import _pm
 
-    assert (_pm(23, -9, 55), _pm(-344, -522, -166)) == ("+20±30", "-300±200")
+    assert (_pm(23, -9, 55), _pm(-344, -522, -166)) == ("+23±32", "-340±180")
     assert (_pm(12, 8, 16), _pm(0.012, 0.008, 0.016), _pm(95, 90, 100)) == (
         "+12±4", "+0.012±0.004", "+95±5")
 
