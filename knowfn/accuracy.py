@@ -225,8 +225,12 @@ class AccuracyTracker:
         """Fold one feedback call in; returns the guides whose weight changed."""
         self.feedback_calls += 1
         if followed or self.handover_at is not None:
+            allowed = [i for i, ok in enumerate(mask) if ok] or list(range(len(mask)))
             for name, v in votes.items():
-                top = v[action] >= max(v) - 1e-12
+                best = max((v[i] for i in allowed if i < len(v)), default=0.0)
+                if best <= 0:  # every action it voted for is forbidden: nothing to follow
+                    continue
+                top = v[action] >= best - 1e-12  # (its top among the allowed actions)
                 g = self.guides[name]
                 if followed and top:
                     g.followed += 1

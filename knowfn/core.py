@@ -301,8 +301,11 @@ def list_of(text: str) -> str:
     """How to write a string given where a list of names belongs: ``'left,right'`` →
     ``['left', 'right']`` (its names, split at commas and blanks), ``'left'`` →
     ``['left', ...]``."""
-    parts = [p for p in re.split(r"[,\s]+", text) if p]
-    return repr(parts) if len(parts) > 1 else f"[{text!r}, ...]"
+    parts = [p.strip("[]()'\"") for p in re.split(r"[,\s]+", text)]  # ('[a, b]' too)
+    parts = [p for p in parts if p]
+    if len(parts) > 1:
+        return repr(parts)
+    return f"[{(parts[0] if parts else text)!r}, ...]"
 
 
 def _names(value: Any, field: str, what: str) -> tuple[Any, ...]:

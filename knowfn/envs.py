@@ -123,14 +123,18 @@ def _unknown(name: str, exc: BaseException) -> str:
     try:  # (Gymnasium's own registry: CartPol-v1 → CartPole-v1)
         import gymnasium
 
-        ids = [*FACTORIES, *gymnasium.registry]
+        gym_ids = list(gymnasium.registry)
     except ImportError:
-        ids = list(FACTORIES)
-    # module:Env-v1: the id after the colon is what is misspelt (the module may have
-    # registered Env-v0 on import), and the fix keeps the module that registers it
-    match = None if no_module else closest(_arg, ids) if sep else closest(name, ids)
-    fixed = f"{base}:{match}" if sep and match is not None else match
-    hint = "" if fixed is None else f" — did you mean {fixed!r}?"
+        gym_ids = []
+    if no_module:
+        fixed = None
+    elif sep:  # module:Env-v1: the id after the colon is what is misspelt
+        own = closest(_arg.lower(), FACTORIES)  # (knowfn's envs take no module: bare)
+        match = closest(_arg, gym_ids)  # (the module may have registered Env-v0 on import)
+        fixed = own if own is not None else f"{base}:{match}" if match is not None else None
+    else:
+        fixed = closest(name, [*FACTORIES, *gym_ids])
+    hint = "" if fixed is None or fixed == name else f" — did you mean {fixed!r}?"
     return (f"unknown environment {name!r} ({why}){hint}; use {known} or "
             f"a Gymnasium id such as CartPole-v1")
 

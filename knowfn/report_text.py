@@ -290,15 +290,18 @@ def _constrain_findings(r: Row, taken: Mapping[str, Any] | None, need: Any,
     out = []
     never = []
     blocked = int(r.get("blocked") or 0)
-    if taken is not None and isinstance(need, int) and not blocked:
-        # (blocked > 0: the action was informed when it was forbidden — tried enough then)
-        never = [a for a in (r.get("polarity") or {}) if int(taken.get(a, 0)) < need]
+    if taken is not None and isinstance(need, int):
+        # (blocked > 0: some action it forbids was informed when it was forbidden — tried
+        # enough then; it excuses an action tried a few times, never one tried 0 times)
+        never = [a for a in (r.get("polarity") or {}) if int(taken.get(a, 0)) < need
+                 and not (blocked and int(taken.get(a, 0)))]
     if never:
         counts = [int(taken.get(a, 0)) if taken else 0 for a in never]
         what = ", ".join(f"{a} (taken {k}×)" for a, k in zip(never, counts, strict=True))
+        rarely = f"(fewer than the {need} times an action's Q needs)"
         tried, learned = (("never tried", "never") if not any(counts) else
-                          (f"tried too rarely (fewer than the {need} times an action's Q "
-                           f"needs)", "hardly"))
+                          (f"tried too rarely {rarely}", "hardly") if all(counts) else
+                          (f"never or too rarely tried {rarely}", "hardly or never"))
         out.append(f"`{r['name']}` forbids an action the agent {tried}: {what}: its Q is "
                    f"{learned} learned (masked actions are never learned; `knowfn eval "
                    f"--no-masks` plays without the masks)")

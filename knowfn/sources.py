@@ -277,17 +277,20 @@ def _import_file(path: Path, what: str) -> Any:
     except (Exception, SystemExit) as exc:  # noqa: BLE001 - the file's own error
         line, col = _where(path, exc)
         where = f"{path}:{line}" if line is not None else str(path)
-        raise FileRunError(f"{what} {where}: running the file failed "
-                           f"({type(exc).__name__}: {exc})", line, col) from None
+        detail = f"running the file failed ({type(exc).__name__}: {exc})"
+        raise FileRunError(f"{what} {where}: {detail}", line, col, detail) from None
 
 
 class FileRunError(KnowfnError):
     """Running a Python file of knowledge functions failed; ``line`` / ``col``: where in that
-    file (None where it is in no line of it), for a ``FILE:LINE:COL`` prefix."""
+    file (None where it is in no line of it), for a ``FILE:LINE:COL`` prefix, and ``detail``
+    the message without its own "what FILE:LINE:" prefix."""
 
-    def __init__(self, message: str, line: int | None = None, col: int | None = None) -> None:
+    def __init__(self, message: str, line: int | None = None, col: int | None = None,
+                 detail: str | None = None) -> None:
         super().__init__(message)  # (args = (message,): a copy unpickles without its place)
         self.line, self.col = line, col
+        self.detail = message if detail is None else detail  # (the message after its place)
 
 
 def _where(path: Path, exc: BaseException) -> tuple[int | None, int | None]:

@@ -96,6 +96,10 @@ class Ablation:
                 stream.write(self.to_json() + "\n")
             return file
         atomic_write(file, self.to_json() + "\n")
+        if file.name == ABLATION_FILE:  # (a run folder's: its report.md shows the effects)
+            from knowfn.runs import RunFolder
+
+            RunFolder(file.parent).refresh_report_md()
         return file
 
     @classmethod

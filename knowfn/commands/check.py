@@ -119,10 +119,12 @@ def _check_python(file: str, quiet: bool, allow_imports: bool) -> int:
     try:
         knowledge = load_knowledge(file, what="knowfn check")
     except KnowfnError as exc:
-        line, col = (exc.line, exc.col) if isinstance(exc, FileRunError) else (None, None)
-        text = str(exc)
-        said = f"knowfn check {file}:{line}: " if line else f"knowfn check {file}: "
-        text = text[len(said):] if text.startswith(said) else text  # (the prefix says it)
+        if isinstance(exc, FileRunError):  # (the prefix says where: the detail, once)
+            line, col, text = exc.line, exc.col, exc.detail
+        else:
+            line, col, text = None, None, str(exc)
+            said = f"knowfn check {Path(file)}: "
+            text = text[len(said):] if text.startswith(said) else text
         print(f"{file}:{line or 1}:{col or 1}: {text}", file=sys.stderr)
         return 1
     fns = knowledge.functions

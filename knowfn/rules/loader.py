@@ -186,9 +186,16 @@ class _Converter:
         self.doc.nodes[path] = node
         if node.tag not in ALLOWED_TAGS:
             tag = short_repr(node.tag.replace(TAG_PREFIX, "!!"))
+            fix = "remove the tag"
+            if node.tag.startswith("!") and not node.tag.startswith("!!") and \
+                    isinstance(node, ScalarNode):  # (when: !done — meant as a negation)
+                rest = f" {node.value}" if node.value else ""
+                fix = (f"if {node.tag}{rest} was meant as a negation, write 'not "
+                       f"{node.tag[1:]}{rest}' (a leading '!' is YAML's tag; removing it "
+                       f"would invert the condition)")
             self.fail(node, f"YAML tag {tag} is not allowed "
                             f"in rule files (only plain strings, numbers, true/false, null, "
-                            f"lists and mappings); remove the tag", path)
+                            f"lists and mappings); {fix}", path)
             return None
         # (a tag that contradicts the value, !!str [a, b] or !!int {a: 1}, is not ignored)
         kind = MAP if isinstance(node, MappingNode) else SEQ if isinstance(node, SequenceNode) \

@@ -70,13 +70,18 @@ def char_offset(source: str, node: ast.AST) -> int:
 #: in this order (a lone ``=`` last: ``<=``, ``>=``, ``!=`` and ``==`` are not one).
 _SPELLINGS = ((re.compile(r"&&|\|\|"), "write 'and' / 'or'"),
               (re.compile(r"<>"), "write '!=' for 'not equal'"),
+              (re.compile(r"!\s+="), "write '!=' without a space"),
               (re.compile(r"!(?!=)"), "write 'not x' for the negation"),
               (re.compile(r"(?<![<>=!])=(?!=)"), "to compare, write '=='"))
+#: A quoted string (its content is no operator): blanked before the spellings are looked for.
+_STRING = re.compile(r"""'(?:[^'\\]|\\.)*'?|"(?:[^"\\]|\\.)*"?""")
 
 
 def _hint(body: str) -> str:
-    """The fix for the first foreign spelling in a condition that did not parse, if any."""
-    return next((fix for pattern, fix in _SPELLINGS if pattern.search(body)), "")
+    """The fix for the first foreign spelling in a condition that did not parse, if any
+    (outside its quoted strings: 'hi!' holds no negation)."""
+    code = _STRING.sub(lambda m: " " * len(m.group()), body)
+    return next((fix for pattern, fix in _SPELLINGS if pattern.search(code)), "")
 
 
 def parse(source: str) -> tuple[ast.Expression, str, int]:

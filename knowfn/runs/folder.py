@@ -331,6 +331,20 @@ class RunFolder:
         if hasattr(report, "to_markdown"):
             self.write_text(REPORT_MD, self._shown(report).to_markdown())
 
+    def refresh_report_md(self) -> None:
+        """Write report.md again from report.json (an ablation.json just saved beside it:
+        the effects it shows); nothing where the folder has no readable report (yet)."""
+        from knowfn.report import AccuracyReport
+
+        p = self.file(REPORT_JSON)
+        if not p.is_file():
+            return
+        try:
+            report = AccuracyReport.load(p)
+        except Exception:  # noqa: BLE001 - a damaged report is knowfn report's to say
+            return
+        self.write_text(REPORT_MD, self._shown(report).to_markdown())
+
     def _shown(self, report: Any) -> Any:
         """The report as ``knowfn report`` shows it: with the effects of the folder's
         ablation.json (when it fits the run), in the report's order (by effect, then

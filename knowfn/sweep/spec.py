@@ -422,10 +422,14 @@ def is_sweep_file(path: str | Path) -> bool:
     except OSError:
         return False
     keys = set(re.findall(r"^([A-Za-z_][\w-]*)\s*:", head, re.MULTILINE))
-    if FORMAT_KEY in keys or ("variants" in keys and "rules" not in keys):
+    if FORMAT_KEY in keys:
+        return True
+    if keys & {"rules", "actions"}:  # a rule file's own fields: a rule file, typos and all
+        return False
+    if "variants" in keys:
         return True
     near = [k for k in keys - {"knowfn"} if k.lower().startswith("knowfn")]
-    return any(closest(k.lower(), [FORMAT_KEY]) for k in near)
+    return any(closest(k.lower(), [FORMAT_KEY, "knowfn"]) == FORMAT_KEY for k in near)
 
 
 KV_WORDS = {"true": True, "yes": True, "on": True, "false": False, "no": False, "off": False,

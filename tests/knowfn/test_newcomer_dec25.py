@@ -169,3 +169,70 @@ def test_the_error_with_a_files_line_survives_a_pickle() -> None:
 
     copy = pickle.loads(pickle.dumps(FileRunError("f.py:3: running the file failed", 3, 7)))
     assert (str(copy), copy.line, copy.col) == ("f.py:3: running the file failed", 3, 7)
+
+
+def test_an_env_hint_never_repeats_the_input_nor_puts_a_module_before_knowfns_envs(
+        capsys: Any) -> None:
+    args = ["play", "--rules", "cartpole", "--episodes", "1", "--max-steps", "5", "--env"]
+    for env in ("envs_breakout:breakout", "math:breakou"):  # (knowfn's envs take no module)
+        assert main([*args, env]) == 1
+        err = capsys.readouterr().err
+        assert "did you mean 'breakout'?" in err and f"did you mean '{env}'" not in err
+
+
+def test_a_rule_file_with_its_version_line_misspelt_stays_a_rule_file(
+        tmp_path: Path, capsys: Any) -> None:
+    path = tmp_path / "r.yaml"
+    for head in ("knowfnn: 1", "knowfn-rules: 1", "knowfn1: 1"):
+        path.write_text(f"{head}\nactions: [left, right]\nrules:\n  - name: a\n"
+                        f"    when: obs[0] > 0\n    prefer: left\n")
+        assert main(["check", str(path)]) == 1
+        err = capsys.readouterr().err
+        assert "missing 'knowfn: 1'" in err and "knowfn-sweep" not in err
+
+
+def test_the_place_is_said_once_however_the_path_is_written(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: Any) -> None:
+    (tmp_path / "typo.py").write_text('import knowfn\n@knowfn.guide(action=["a"])\n'
+                                      'def g(obs):\n    return "a"\n')
+    monkeypatch.chdir(tmp_path)
+    for written in ("./typo.py", f"{tmp_path}//typo.py"):
+        assert main(["check", written]) == 1
+        err = capsys.readouterr().err
+        assert err.startswith(f"{written}:2:1: running the file failed (DefinitionError")
+        assert "knowfn check" not in err
+
+
+@pytest.mark.parametrize(("condition", "unwanted"), [
+    ("obs[0] > 0 and (obs[1] < 'hi!'", "not x"),      # the '!' is in a string
+    ("obs[0] == 'a=b' and (", "'=='"),                 # so is the '='
+])
+def test_a_quoted_string_holds_no_foreign_spelling(tmp_path: Path, capsys: Any,
+                                                  condition: str, unwanted: str) -> None:
+    path = tmp_path / "r.yaml"
+    path.write_text(f'knowfn: 1\nactions: [a, b]\nrules:\n  - name: r\n    when: "{condition}"\n'
+                    f'    prefer: a\n')
+    assert main(["check", str(path)]) == 1
+    err = capsys.readouterr().err
+    assert "was never closed" in err and unwanted not in err
+
+
+def test_a_negation_written_as_a_yaml_tag_is_not_told_to_drop_the_bang(
+        tmp_path: Path, capsys: Any) -> None:
+    path = tmp_path / "r.yaml"
+    path.write_text("knowfn: 1\nactions: [a, b]\nrules:\n  - name: r\n    when: !done\n"
+                    "    prefer: a\n")
+    assert main(["check", str(path)]) == 1
+    err = capsys.readouterr().err
+    assert "write 'not done'" in err and "removing it would invert the condition" in err
+    path.write_text("knowfn: 1\nactions: [a, b]\nrules:\n  - name: r\n    when: obs[0] ! = 1\n"
+                    "    prefer: a\n")
+    assert main(["check", str(path)]) == 1
+    assert "write '!=' without a space" in capsys.readouterr().err
+
+
+def test_the_list_fix_reads_the_names_out_of_brackets_and_blanks() -> None:
+    from knowfn.core import list_of
+
+    assert [list_of(s) for s in ("[left, right]", "left,", "left ", "left")] == [
+        "['left', 'right']", "['left', ...]", "['left', ...]", "['left', ...]"]

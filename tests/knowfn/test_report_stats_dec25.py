@@ -106,6 +106,7 @@ def test_the_run_folders_report_md_is_the_report_as_knowfn_report_shows_it(
         tmp_path: Any) -> None:
     import json
 
+    from knowfn.ablation.result import Ablation
     from knowfn.report import AccuracyReport
     from knowfn.runs import RunFolder
 
@@ -122,14 +123,39 @@ def test_the_run_folders_report_md_is_the_report_as_knowfn_report_shows_it(
     # the ablation played before training (train --ablate): light helps, heavy hurts
     rules = [{"name": n, "kind": "guide", "effect": e, "lo": e - 5, "hi": e + 5, "n": 9}
              for n, e in (("light", 40.0), ("heavy", -30.0))]
-    (tmp_path / "ablation.json").write_text(json.dumps({
+    played = tmp_path / "played.json"
+    played.write_text(json.dumps({
         "kind": "knowfn-ablation", "version": 1, "method": "leave-one-out",
         "env": "CartPole-v1", "episodes": 3, "seeds": [0, 1, 2], "sticky": None,
         "baseline": {"mean": 50.0, "lo": 40.0, "hi": 60.0}, "rules": rules}))
-    folder.write_report(report)
+    folder.write_report(report)  # a checkpoint's, then the ablation saved (train --ablate)
+    Ablation.load(played).save(tmp_path)
     md = (tmp_path / "report.md").read_text()
     # as knowfn report shows it: with the effects, sorted by them (was: none, by weight)
     assert md.index("| light |") < md.index("| heavy |")
     assert "| 40 | 35 | 45 |" in md and "| -30 | -35 | -25 |" in md
     stored = json.loads((tmp_path / "report.json").read_text())
     assert AccuracyReport.from_records(stored["rows"], stored["meta"]).rows  # still the data
+
+
+def test_the_agents_own_agreement_reads_the_allowed_actions_as_agreement_does() -> None:
+    @knowfn.guide(actions=A)
+    def right_else_noop(obs: Any) -> dict[str, float]:
+        return {"right": 1.0, "noop": 0.5}
+
+    @knowfn.constrain(actions=A)
+    def no_right(obs: Any) -> list[str]:
+        return ["right"]
+
+    tutor = knowfn.Tutor([right_else_noop, no_right])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for step in range(100):
+            if step == 50:
+                tutor.mark_handover()
+            # the agent's greedy (allowed) action is noop, the guide's best allowed one
+            tutor.feedback(tutor.advise([0.0]), action=2, q_values=[0.0, 5.0, 1.0],
+                           followed=step < 50)
+    row = _rows(tutor)["right_else_noop"]
+    assert row["policy_agreement"] == 1.0
+    assert row["own_agreement"] == 1.0 and row["followed"] == 50  # (was: 0.0 and 0)
