@@ -161,6 +161,12 @@ class AccuracyReport:
             return (r.get("kind") == FEATURE, e is None, -(e or 0.0), w is None, -(w or 0.0))
         return AccuracyReport(tuple(sorted(self.rows, key=key)), self.meta)
 
+    def as_shown(self, run_dir: str | Path) -> AccuracyReport:
+        """This report as ``knowfn report`` shows a run folder's: with the effects of its
+        ablation.json (when it fits the run; see :func:`load_effects`), sorted by them —
+        what the folder's report.md holds (report.json keeps the tutor's rows as they are)."""
+        return load_effects(self, run_dir)[0].sorted()
+
     def row(self, name: str) -> dict[str, Any]:
         for r in self.rows:
             if r["name"] == name:

@@ -97,9 +97,7 @@ class Ablation:
             return file
         atomic_write(file, self.to_json() + "\n")
         if file.name == ABLATION_FILE:  # (a run folder's: its report.md shows the effects)
-            from knowfn.runs import RunFolder
-
-            RunFolder(file.parent).refresh_report_md()
+            _refresh_report_md(file.parent)
         return file
 
     @classmethod
@@ -171,6 +169,24 @@ class Ablation:
 
 def _count(n: int, what: str) -> str:
     return f"{n} {what}" + ("" if n == 1 else "s")
+
+
+def _refresh_report_md(folder: Path) -> None:
+    """Write a run folder's report.md again from its report.json, now with the effects of
+    the ablation just saved beside it; nothing where it has no readable report (yet)."""
+    from knowfn.report import AccuracyReport
+    from knowfn.runs import RunFolder
+    from knowfn.runs.folder import REPORT_JSON, REPORT_MD
+
+    run = RunFolder(folder)
+    report = run.file(REPORT_JSON)
+    if not report.is_file():
+        return
+    try:
+        shown = AccuracyReport.load(report).as_shown(folder)
+    except Exception:  # noqa: BLE001 - a damaged report is knowfn report's to say
+        return
+    run.write_text(REPORT_MD, shown.to_markdown())
 
 
 def ablation_file(path: str | Path) -> Path:

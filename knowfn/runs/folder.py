@@ -328,32 +328,10 @@ class RunFolder:
         text = report.to_json() if hasattr(report, "to_json") else json.dumps(
             report.to_records())
         self.write_text(REPORT_JSON, text + "\n")
-        if hasattr(report, "to_markdown"):
-            self.write_text(REPORT_MD, self._shown(report).to_markdown())
+        if hasattr(report, "to_markdown"):  # (as knowfn report shows it: with the effects)
+            shown = report.as_shown(self.path) if hasattr(report, "as_shown") else report
+            self.write_text(REPORT_MD, shown.to_markdown())
 
-    def refresh_report_md(self) -> None:
-        """Write report.md again from report.json (an ablation.json just saved beside it:
-        the effects it shows); nothing where the folder has no readable report (yet)."""
-        from knowfn.report import AccuracyReport
-
-        p = self.file(REPORT_JSON)
-        if not p.is_file():
-            return
-        try:
-            report = AccuracyReport.load(p)
-        except Exception:  # noqa: BLE001 - a damaged report is knowfn report's to say
-            return
-        self.write_text(REPORT_MD, self._shown(report).to_markdown())
-
-    def _shown(self, report: Any) -> Any:
-        """The report as ``knowfn report`` shows it: with the effects of the folder's
-        ablation.json (when it fits the run), in the report's order (by effect, then
-        weight). report.json stays the tutor's own rows, in its order: the data."""
-        from knowfn.report import AccuracyReport, load_effects
-
-        if not isinstance(report, AccuracyReport):
-            return report
-        return load_effects(report, self.path)[0].sorted()
 
     def report_file(self) -> Path:
         """report.json, the tutor's accuracy report (load it with

@@ -103,7 +103,9 @@ def test_own_agreement_counts_after_the_handover_only() -> None:
     t.mark_handover()  # idempotent: the first mark counts
     rep = t.report()
     assert rep.row("g1")["own_agreement"] == 3 / 4
-    assert rep.row("g2")["own_agreement"] == 1 / 5  # c is its top action: taken once
+    # its top action is c, b where c is forbidden (odd states): c taken in state 2, b in 1
+    # (1/5 until 2026-12-25, when its top was read over the forbidden action too)
+    assert rep.row("g2")["own_agreement"] == 2 / 5
     assert rep.meta["handover_feedback"] == 4
 
 
