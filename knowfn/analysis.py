@@ -12,6 +12,9 @@ numbers are exactly those of the whole run.
 
 Polarity (Snorkel's ``lf_summary`` column): a guide's status is its top action, so the log
 also counts, per guide, how often each action was its top vote (:meth:`VoteLog.polarity`).
+A guide whose top actions tie (``prefer: [a, b]``) is logged as the whole set
+(:func:`tie_code`): it conflicts with another guide only when their top actions share none,
+and its polarity splits the state over them — whatever order the actions are listed in.
 """
 
 from __future__ import annotations
@@ -27,6 +30,24 @@ import numpy.typing as npt
 from knowfn.protocol import FAULT, UNDEFINED
 
 GUIDE, CONSTRAIN, FEATURE = "guide", "constrain", "feature"
+TIE_ACTIONS = 14
+"""Tutors of at most this many actions log a guide whose top actions tie as one code for the
+whole set (:func:`tie_code`; the int16 log holds ``n + 2**n``); with more actions a tie is
+logged as its first top action, as the status says it."""
+
+
+def tie_code(bits: int, n_actions: int) -> int:
+    """The log's code for a set of tied top actions (bit ``a`` set: action ``a``): codes
+    ``0..n-1`` are single actions, ``n + bits`` a set, so every code stays non-negative
+    ("it voted") and a set is told apart from any one action."""
+    return n_actions + bits
+
+
+def _action_bits(g: npt.NDArray[np.integer], n_actions: int) -> npt.NDArray[np.int64]:
+    """Each voted guide code as a bit set of its top actions (0 where it did not vote)."""
+    g = g.astype(np.int64)
+    single = np.left_shift(np.int64(1), np.clip(g, 0, 62))
+    return np.where(g >= n_actions, g - n_actions, np.where(g >= 0, single, 0))
 # Count columns: opinions (voted / forbade something / defined), overlaps, conflicts,
 # undefined, faults.
 N_COUNTS = 5
@@ -56,9 +77,11 @@ class VoteAnalysis:
     only (None otherwise).
     """
 
-    def __init__(self, kinds: Sequence[str]):
+    def __init__(self, kinds: Sequence[str], n_actions: int = 0):
         self.kinds = tuple(kinds)
         self.is_guide = np.array([k == GUIDE for k in self.kinds], dtype=bool)
+        self.n_actions = n_actions
+        """0: codes are single actions only (no tie sets to read)."""
 
     def counts(self, matrix: npt.NDArray[np.integer]) -> npt.NDArray[np.int64]:
         """(n_columns, N_COUNTS) counts over the rows of ``matrix``."""
@@ -69,6 +92,8 @@ class VoteAnalysis:
         g = m[:, self.is_guide]
         voted = g >= 0
         several = voted.sum(axis=1) > 1
+        sets = (_action_bits(g, self.n_actions)
+                if 0 < self.n_actions <= TIE_ACTIONS else None)
         gi = 0
         for j, kind in enumerate(self.kinds):
             col = m[:, j]
@@ -76,7 +101,10 @@ class VoteAnalysis:
             out[j, 4] = (col == FAULT).sum()
             if kind == GUIDE:
                 mine = voted[:, gi]
-                differs = (voted & (g != g[:, [gi]])).any(axis=1)
+                if sets is None:
+                    differs = (voted & (g != g[:, [gi]])).any(axis=1)
+                else:  # (a conflict: another guide's top actions share none of its own)
+                    differs = (voted & ((sets & sets[:, [gi]]) == 0)).any(axis=1)
                 out[j, :3] = mine.sum(), (mine & several).sum(), (mine & differs).sum()
                 gi += 1
             elif kind == CONSTRAIN:
@@ -93,15 +121,21 @@ class VoteAnalysis:
                                 frac(c[2]) if k == GUIDE else None, int(c[3]), int(c[4]))
                 for k, c in zip(self.kinds, counts, strict=True)]
 
-    def polarity(self, matrix: npt.NDArray[np.integer], n_actions: int) -> npt.NDArray[np.int64]:
-        """(n_guides, n_actions): how often each action was each guide's top vote."""
+    def polarity(self, matrix: npt.NDArray[np.integer], n_actions: int
+                 ) -> npt.NDArray[np.float64]:
+        """(n_guides, n_actions): how often each action was each guide's top vote, a state
+        whose top actions tie counting 1/k for each of its k actions."""
         m = np.asarray(matrix).reshape(-1, len(self.kinds))[:, self.is_guide]
-        out = np.zeros((m.shape[1], n_actions), dtype=np.int64)
+        out = np.zeros((m.shape[1], n_actions), dtype=np.float64)
         for gi in range(m.shape[1]):
             col = m[:, gi]
-            col = col[(col >= 0) & (col < n_actions)]
-            if col.size:
-                out[gi] = np.bincount(col, minlength=n_actions)[:n_actions]
+            one = col[(col >= 0) & (col < n_actions)]
+            if one.size:
+                out[gi] = np.bincount(one, minlength=n_actions)[:n_actions]
+            tied = col[col >= n_actions].astype(np.int64) - n_actions
+            if tied.size and n_actions <= TIE_ACTIONS:
+                bits = (tied[:, None] >> np.arange(n_actions)) & 1
+                out[gi] += (bits / bits.sum(axis=1, keepdims=True)).sum(axis=0)
         return out
 
 
@@ -113,13 +147,13 @@ class VoteLog:
     """Recorded status rows: a bounded chunk plus folded totals (see the module docstring)."""
 
     def __init__(self, kinds: Sequence[str], chunk_rows: int = 65_536, n_actions: int = 0):
-        self.analysis = VoteAnalysis(kinds)
+        self.analysis = VoteAnalysis(kinds, n_actions)
         self.width = len(self.analysis.kinds)
         self.chunk_rows = chunk_rows
         self.n_actions = n_actions
         self._chunk = array("h")
         self._totals = np.zeros((self.width, N_COUNTS), dtype=np.int64)
-        self._polarity = np.zeros((int(self.analysis.is_guide.sum()), n_actions), np.int64)
+        self._polarity = np.zeros((int(self.analysis.is_guide.sum()), n_actions), np.float64)
         self._folded = 0
 
     def append(self, row: Sequence[int]) -> None:
@@ -147,8 +181,9 @@ class VoteLog:
         counts = self._totals + self.analysis.counts(self.rows())
         return self.analysis.summaries(counts, len(self))
 
-    def polarity(self) -> npt.NDArray[np.int64]:
-        """(n_guides, n_actions) top-vote counts over every recorded state."""
+    def polarity(self) -> npt.NDArray[np.float64]:
+        """(n_guides, n_actions) top-vote counts over every recorded state (a tie's share
+        split over its actions)."""
         return self._polarity + self.analysis.polarity(self.rows(), self.n_actions)
 
     def state_dict(self) -> dict[str, Any]:
@@ -164,7 +199,7 @@ class VoteLog:
         self._totals = totals
         self._folded = int(state["folded"])
         # (a state saved before polarity existed: its folded chunks' polarity is unknown)
-        pol = np.asarray(state.get("polarity", np.zeros_like(self._polarity)), dtype=np.int64)
+        pol = np.asarray(state.get("polarity", np.zeros_like(self._polarity)), dtype=np.float64)
         if pol.size == 0 == self._polarity.size:
             pol = pol.reshape(self._polarity.shape)
         if pol.shape != self._polarity.shape:

@@ -18,6 +18,7 @@ import random
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
+from knowfn.analysis import TIE_ACTIONS, tie_code
 from knowfn.errors import Undefined
 from knowfn.guard import (
     IMMUTABLE,
@@ -36,9 +37,11 @@ OnFault = Callable[[str, str, "BaseException | None"], None]
 #: overrule(constrain name, what it forbids, the bans applied before it).
 OnOverrule = Callable[[str, tuple[int, ...], Mapping[str, tuple[int, ...]]], None]
 #: What :meth:`Ballot.cast` returns: combined weights, allowed mask, each voting guide's
-#: vote, each applied constrain's ban, the overruled functions' positions, one status each.
+#: vote, each applied constrain's ban, the overruled functions' positions, one status each,
+#: and (position, code) for each guide whose top actions tie (:func:`knowfn.analysis.tie_code`:
+#: the vote log records the whole set, the status its first action).
 Cast = tuple[list[float], list[bool], dict[str, tuple[float, ...]], dict[str, tuple[int, ...]],
-             list[int], list[int]]
+             list[int], list[int], list[tuple[int, int]]]
 
 #: A sum of weights above this is one addition away from overflow: vote with scaled weights.
 _SAFE_WEIGHT_SUM = 1e300
@@ -167,6 +170,8 @@ class Ballot:
         forbidden: dict[str, tuple[int, ...]] = {}
         overruled: list[int] = []
         status: list[int] = []
+        ties: list[tuple[int, int]] = []
+        logs_ties = n <= TIE_ACTIONS
         for i, (name, is_guide, call) in enumerate(calls):
             try:
                 ret = call(values)
@@ -192,9 +197,14 @@ class Ballot:
                     top, v = vote
                     votes[name] = v
                     wi = w[i]
+                    level, tied = v[top] - 1e-12, 0
                     for a in range(n):
                         if v[a]:
                             combined[a] += wi * v[a]
+                            if v[a] >= level:
+                                tied |= 1 << a
+                    if logs_ties and tied & (tied - 1):  # (two or more top actions)
+                        ties.append((len(status), tie_code(tied, n)))
                     status.append(top)
                 else:
                     forb = constrain_forbidden(ret, n, index)
@@ -234,7 +244,7 @@ class Ballot:
                 on_fault(name, f"returned something that could not be read ({exc!r})", exc)
             if later is not None:
                 later()
-        return combined, allowed, votes, forbidden, overruled, status
+        return combined, allowed, votes, forbidden, overruled, status, ties
 
 
 def choose(combined: Sequence[float], allowed: Sequence[bool],

@@ -272,12 +272,13 @@ def _whole(value: Any) -> bool:
     return isinstance(value, int) or (isinstance(value, float) and value.is_integer())
 
 
-def _fractions(counts: Sequence[int], total: int, actions: Sequence[str]
+def _fractions(counts: Sequence[float], total: float, actions: Sequence[str]
                ) -> dict[str, float] | None:
-    """Polarity: action → count / total, largest first, zero counts left out."""
+    """Polarity: action → count / total, largest first, zero counts left out (a guide's
+    counts may be fractional: a tie's state is split over its actions)."""
     if total <= 0:
         return None
-    pairs = sorted(((a, int(c)) for a, c in zip(actions, counts, strict=True) if c),
+    pairs = sorted(((a, float(c)) for a, c in zip(actions, counts, strict=True) if c),
                    key=lambda p: -p[1])
     return {a: c / total for a, c in pairs}
 
@@ -316,7 +317,7 @@ def tutor_report(functions: Sequence[KnowledgeFunction], feature_names: Sequence
                        advantage_lo=vi[0] if vi else None, advantage_hi=vi[1] if vi else None,
                        own_agreement=g.own_agree / g.own_n if g.own_n else None)
             if polarity is not None and len(actions):
-                counts = [int(x) for x in polarity[gi]]
+                counts = [float(x) for x in polarity[gi]]
                 row["polarity"] = _fractions(counts, sum(counts), actions)
             gi += 1
         else:

@@ -372,7 +372,7 @@ class Tutor:
             calls = self._timed_calls if timing else self._calls
             if faulted:  # (rare: only in a state where a feature raised)
                 calls = without_faulted(calls, self._function_reads, faulted)
-            combined, allowed, votes, forbidden, overruled, status = self._ballot.cast(
+            combined, allowed, votes, forbidden, overruled, status, ties = self._ballot.cast(
                 calls, values, self._vw, self._fault, self._overrule)
         except BaseException as exc:  # (Ctrl-C, strict mode: this state is abandoned, all of it)
             self._raised_now.clear()
@@ -390,7 +390,10 @@ class Tutor:
         st = tuple(status)
         if record:
             self._no_advice += action is None
-            self._log.append(status + fstatus)
+            logged = status + fstatus
+            for i, code in ties:  # (the log keeps a tied guide's whole set of top actions)
+                logged[i] = code
+            self._log.append(logged)
             for name, forb in forbidden.items():
                 counts = self._forbade[name]
                 for a in forb:

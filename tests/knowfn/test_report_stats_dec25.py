@@ -159,3 +159,46 @@ def test_the_agents_own_agreement_reads_the_allowed_actions_as_agreement_does() 
     row = _rows(tutor)["right_else_noop"]
     assert row["policy_agreement"] == 1.0
     assert row["own_agreement"] == 1.0 and row["followed"] == 50  # (was: 0.0 and 0)
+
+
+@pytest.mark.parametrize("order", [["left", "right", "noop"], ["right", "left", "noop"]])
+def test_a_guide_whose_top_actions_tie_is_read_the_same_in_any_action_order(
+        order: list[str]) -> None:
+    @knowfn.guide(actions=order)
+    def both(obs: Any) -> list[str]:
+        return ["left", "right"]
+
+    @knowfn.guide(actions=order)
+    def right(obs: Any) -> str:
+        return "right"
+
+    @knowfn.guide(actions=order)
+    def noop(obs: Any) -> str | None:
+        return "noop" if obs[0] > 0 else None
+
+    tutor = knowfn.Tutor([both, right, noop])
+    for s in range(10):  # noop votes in 5 of the 10 states
+        tutor.advise([float(s % 2)])
+    rows = _rows(tutor)
+    # right is one of both's top actions: no conflict between them (was: 1.0 or 0.0 by the
+    # order of the actions); noop shares none of them: a conflict where it votes
+    assert rows["both"]["conflicts"] == 0.5 and rows["right"]["conflicts"] == 0.5
+    assert rows["noop"]["conflicts"] == 0.5
+    assert rows["both"]["polarity"] == {"left": 0.5, "right": 0.5}  # (was: all on the first)
+    assert rows["right"]["polarity"] == {"right": 1.0}
+
+
+def test_tied_votes_survive_the_logs_folding_and_a_resume() -> None:
+    from knowfn.analysis import VoteLog, tie_code
+
+    log = VoteLog(["guide", "guide"], chunk_rows=2, n_actions=3)
+    both = tie_code(0b011, 3)  # left and right
+    for row in ([both, 1], [both, 2], [0, 1], [both, -1], [2, 1]):
+        log.append(row)  # (folded every 2 rows)
+    again = VoteLog(["guide", "guide"], chunk_rows=2, n_actions=3)
+    again.load_state_dict(log.state_dict())
+    for copy in (log, again):
+        # guide 0 against guide 1, row by row: {l, r} / r share r; {l, r} / n, l / r and
+        # n / r share nothing (conflicts); guide 1 abstains in row 4
+        assert copy.summaries()[0].conflicts == pytest.approx(3 / 5)
+        assert copy.polarity()[0].tolist() == pytest.approx([0.5 * 3 + 1, 0.5 * 3, 1.0])
