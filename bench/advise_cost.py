@@ -14,8 +14,8 @@ from typing import Any
 
 sys.path.insert(0, str(Path.cwd()))  # (the checkout it is run from, not this file's)
 
-import envs_breakout  # noqa: E402
-import knowfn  # noqa: E402
+import envs_breakout
+import knowfn
 
 FRAMES, PASSES = 300, 7
 
