@@ -230,7 +230,9 @@ class AccuracyTracker:
                 best = max((v[i] for i in allowed if i < len(v)), default=0.0)
                 if best <= 0:  # every action it voted for is forbidden: nothing to follow
                     continue
-                top = v[action] >= best - 1e-12  # (its top among the allowed actions)
+                # (its top among the allowed actions: a forbidden one taken — an agent
+                # trained without masks — is not it)
+                top = (mask[action] or not any(mask)) and v[action] >= best - 1e-12
                 g = self.guides[name]
                 if followed and top:
                     g.followed += 1

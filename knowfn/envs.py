@@ -11,6 +11,7 @@ It names env packages (``envs_breakout``), so it belongs to the top floor with
 from __future__ import annotations
 
 import importlib
+import re
 from typing import Any
 
 #: Short names → "module:factory". The factory takes ``seed=`` and keyword options.
@@ -126,12 +127,16 @@ def _unknown(name: str, exc: BaseException) -> str:
         gym_ids = list(gymnasium.registry)
     except ImportError:
         gym_ids = []
+    fixed: str | None = None
     if no_module:
-        fixed = None
+        pass
     elif sep:  # module:Env-v1: the id after the colon is what is misspelt
         own = closest(_arg.lower(), FACTORIES)  # (knowfn's envs take no module: bare)
         match = closest(_arg, gym_ids)  # (the module may have registered Env-v0 on import)
-        fixed = own if own is not None else f"{base}:{match}" if match is not None else None
+        if match is not None and (own is None or re.search(r"-v\d+$|/", _arg)):
+            fixed = f"{base}:{match}"  # (an id's shape: Gymnasium's, not knowfn's)
+        else:
+            fixed = own
     else:
         fixed = closest(name, [*FACTORIES, *gym_ids])
     hint = "" if fixed is None or fixed == name else f" — did you mean {fixed!r}?"

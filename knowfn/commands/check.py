@@ -123,8 +123,8 @@ def _check_python(file: str, quiet: bool, allow_imports: bool) -> int:
             line, col, text = exc.line, exc.col, exc.detail
         else:
             line, col, text = None, None, str(exc)
-            said = f"knowfn check {Path(file)}: "
-            text = text[len(said):] if text.startswith(said) else text
+            for said in (f"knowfn check {file}: ", f"knowfn check {Path(file)}: "):
+                text = text[len(said):] if text.startswith(said) else text
         print(f"{file}:{line or 1}:{col or 1}: {text}", file=sys.stderr)
         return 1
     fns = knowledge.functions

@@ -19,6 +19,7 @@ converts them.
 from __future__ import annotations
 
 import os
+import re
 import stat
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -207,6 +208,13 @@ class _Converter:
                             f"{what[said]} but the value is {what[kind]}; remove the tag", path)
             return None
         if isinstance(node, ScalarNode):
+            m = node.start_mark
+            here = self.doc.lines[m.line][m.column:] if m.line < len(self.doc.lines) else ""
+            if node.style is None and re.match(r"!\s", here):  # (YAML drops a lone '!' tag)
+                self.fail(node, f"a value that starts with '! ' is YAML's tag syntax, and YAML "
+                                f"drops it: '{here.strip()}' would read as '{node.value}', the "
+                                f"opposite of a negation; write 'not {node.value}'", path)
+                return None
             try:
                 return _scalar(node)
             except ValueError as exc:

@@ -236,3 +236,29 @@ def test_the_list_fix_reads_the_names_out_of_brackets_and_blanks() -> None:
 
     assert [list_of(s) for s in ("[left, right]", "left,", "left ", "left")] == [
         "['left', 'right']", "['left', ...]", "['left', ...]", "['left', ...]"]
+
+
+def test_a_bang_and_a_space_before_a_condition_is_refused_not_inverted(
+        tmp_path: Path, capsys: Any) -> None:
+    path = tmp_path / "r.yaml"  # (YAML drops a lone '!' tag: the rule read 'obs[0] > 0')
+    path.write_text("knowfn: 1\nactions: [a, b]\nrules:\n  - name: r\n    when: ! obs[0] > 0\n"
+                    "    prefer: a\n")
+    assert main(["check", str(path)]) == 1
+    err = capsys.readouterr().err
+    assert f"{path}:5:11:" in err and "write 'not obs[0] > 0'" in err
+
+
+def test_an_env_id_after_a_module_is_matched_as_an_id(capsys: Any) -> None:
+    from knowfn.envs import make
+
+    with pytest.raises(Exception, match=r"did you mean 'ale_py:ALE/Breakout-v5'\?"):
+        make("ale_py:ALE/Breakout-v55")
+
+
+def test_check_says_its_message_once_for_a_path_written_with_dot_slash(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: Any) -> None:
+    (tmp_path / "empty.py").write_text("x = 1\n")
+    monkeypatch.chdir(tmp_path)
+    assert main(["check", "./empty.py"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("./empty.py:1:1: the module defines no knowledge functions")

@@ -202,3 +202,15 @@ def test_tied_votes_survive_the_logs_folding_and_a_resume() -> None:
         # n / r share nothing (conflicts); guide 1 abstains in row 4
         assert copy.summaries()[0].conflicts == pytest.approx(3 / 5)
         assert copy.polarity()[0].tolist() == pytest.approx([0.5 * 3 + 1, 0.5 * 3, 1.0])
+
+
+def test_a_forbidden_action_taken_is_not_agreement_with_the_guides_allowed_top() -> None:
+    g = knowfn.guide(actions=A, name="g")(lambda obs: {"right": 1.0, "noop": 0.5})
+    c = knowfn.constrain(actions=A, name="c")(lambda obs: ["right"])
+    tutor = knowfn.Tutor([g, c])
+    tutor.mark_handover()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for _ in range(10):  # an agent trained without masks takes the forbidden right
+            tutor.feedback(tutor.advise([0.0]), action=1, q_values=[0.0, 5.0, 1.0])
+    assert _rows(tutor)["g"]["own_agreement"] == 0.0  # noop is its top among the allowed
