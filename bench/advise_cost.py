@@ -13,6 +13,9 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path.cwd()))  # (the checkout it is run from, not this file's)
+sys.path.insert(1, str(Path(__file__).resolve().parent))  # (bench/machine.py)
+
+from machine import cpu_name
 
 import envs_breakout
 import knowfn
@@ -35,16 +38,6 @@ def frames(tutor: knowfn.Tutor) -> list[tuple[Any, Any]]:
     return out
 
 
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "unknown CPU"
-
-
 def main(label: str) -> None:
     warnings.simplefilter("ignore")
     tutor = knowfn.Tutor(knowfn.load_rules("rules/breakout.yaml"))
@@ -57,7 +50,7 @@ def main(label: str) -> None:
         per_call.append((time.perf_counter() - t0) / len(states) * 1e6)
     runs = ", ".join(f"{x:.1f}" for x in per_call)
     print(f"{label}: median {statistics.median(per_call):.1f} µs per advise ({runs}); "
-          f"{cpu_model()}")
+          f"{cpu_name()}")
 
 
 if __name__ == "__main__":
