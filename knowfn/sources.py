@@ -258,11 +258,11 @@ def _import_file(path: Path, what: str) -> Any:
     from knowfn.rules.imports import exec_file_module
 
     if not path.is_file():
-        raise KnowfnError(f"{what} {path}: no such Python file")
+        raise SourceError.at(what, str(path), "no such Python file")
     name = path.stem
     if not name.isidentifier():
-        raise KnowfnError(f"{what} {path}: {name!r} is not a valid module name; rename the "
-                          f"file (letters, digits and underscores, e.g. my_rules.py)")
+        raise SourceError.at(what, str(path), f"{name!r} is not a valid module name; rename "
+                             f"the file (letters, digits and underscores, e.g. my_rules.py)")
     old = sys.modules.get(name)
     if old is not None and Path(getattr(old, "__file__", "") or "").resolve() != path.resolve():
         # Another file of that name is loaded (a run folder's copy of the rules beside the
@@ -276,21 +276,27 @@ def _import_file(path: Path, what: str) -> Any:
         return exec_file_module(name, path)
     except (Exception, SystemExit) as exc:  # noqa: BLE001 - the file's own error
         line, col = _where(path, exc)
-        where = f"{path}:{line}" if line is not None else str(path)
-        detail = f"running the file failed ({type(exc).__name__}: {exc})"
-        raise FileRunError(f"{what} {where}: {detail}", line, col, detail) from None
+        raise SourceError.at(what, str(path), f"running the file failed "
+                             f"({type(exc).__name__}: {exc})", line, col) from None
 
 
-class FileRunError(KnowfnError):
-    """Running a Python file of knowledge functions failed; ``line`` / ``col``: where in that
-    file (None where it is in no line of it), for a ``FILE:LINE:COL`` prefix, and ``detail``
-    the message without its own "what FILE:LINE:" prefix."""
+class SourceError(KnowfnError):
+    """A Python file of knowledge functions cannot be loaded: its message is ``"{what}
+    {FILE}[:LINE]: {detail}"``; ``line`` / ``col`` say where in that file (None where it is
+    in no line of it) and ``detail`` what, so ``knowfn check`` can say ``FILE:LINE:COL:
+    detail`` once."""
 
     def __init__(self, message: str, line: int | None = None, col: int | None = None,
                  detail: str | None = None) -> None:
         super().__init__(message)  # (args = (message,): a copy unpickles without its place)
         self.line, self.col = line, col
         self.detail = message if detail is None else detail  # (the message after its place)
+
+    @classmethod
+    def at(cls, what: str, file: str, detail: str, line: int | None = None,
+           col: int | None = None) -> SourceError:
+        where = f"{file}:{line}" if line is not None else file
+        return cls(f"{what} {where}: {detail}", line, col, detail)
 
 
 def _where(path: Path, exc: BaseException) -> tuple[int | None, int | None]:
@@ -320,8 +326,8 @@ def _from_module(module: Any, source: str, name: str, require_functions: bool,
     fns = tuple(v for v in values if isinstance(v, KnowledgeFunction))
     feats = tuple(v for v in values if isinstance(v, Feature))
     if require_functions and not fns:
-        raise KnowfnError(f"{what} {source}: the module defines no knowledge functions "
-                          f"(@knowfn.guide / @knowfn.constrain)")
+        raise SourceError.at(what, source, "the module defines no knowledge functions "
+                                           "(@knowfn.guide / @knowfn.constrain)")
     src = _module_source(module, source, what)
     return Knowledge(source, name, fns, feats, None, src,
                      hashlib.sha256(src.encode("utf-8")).hexdigest())

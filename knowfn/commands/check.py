@@ -109,7 +109,7 @@ def _check_python(file: str, quiet: bool, allow_imports: bool) -> int:
     reads an unknown feature, not only the first — and then those together (their actions
     must agree). Each problem is one line, ``FILE:LINE: ...`` at the function."""
     from knowfn.errors import KnowfnError
-    from knowfn.sources import FileRunError, load_knowledge
+    from knowfn.sources import SourceError, load_knowledge
     from knowfn.tutor import Tutor
 
     if not allow_imports:
@@ -119,12 +119,10 @@ def _check_python(file: str, quiet: bool, allow_imports: bool) -> int:
     try:
         knowledge = load_knowledge(file, what="knowfn check")
     except KnowfnError as exc:
-        if isinstance(exc, FileRunError):  # (the prefix says where: the detail, once)
+        if isinstance(exc, SourceError):  # (the prefix says where: the detail, once)
             line, col, text = exc.line, exc.col, exc.detail
         else:
             line, col, text = None, None, str(exc)
-            for said in (f"knowfn check {file}: ", f"knowfn check {Path(file)}: "):
-                text = text[len(said):] if text.startswith(said) else text
         print(f"{file}:{line or 1}:{col or 1}: {text}", file=sys.stderr)
         return 1
     fns = knowledge.functions

@@ -165,9 +165,9 @@ def test_a_guide_that_faults_everywhere_is_not_sent_to_its_condition(
 def test_the_error_with_a_files_line_survives_a_pickle() -> None:
     import pickle
 
-    from knowfn.sources import FileRunError
+    from knowfn.sources import SourceError
 
-    copy = pickle.loads(pickle.dumps(FileRunError("f.py:3: running the file failed", 3, 7)))
+    copy = pickle.loads(pickle.dumps(SourceError("f.py:3: running the file failed", 3, 7)))
     assert (str(copy), copy.line, copy.col) == ("f.py:3: running the file failed", 3, 7)
 
 
