@@ -224,15 +224,16 @@ class AccuracyTracker:
                td_advantage: float | None) -> list[str]:
         """Fold one feedback call in; returns the guides whose weight changed."""
         self.feedback_calls += 1
+        # (the mask never forbids everything; all-False would be a caller's bug: read all)
+        allowed = [i for i, ok in enumerate(mask) if ok] or list(range(len(mask)))
         if followed or self.handover_at is not None:
-            allowed = [i for i, ok in enumerate(mask) if ok] or list(range(len(mask)))
             for name, v in votes.items():
                 best = max((v[i] for i in allowed if i < len(v)), default=0.0)
                 if best <= 0:  # every action it voted for is forbidden: nothing to follow
                     continue
                 # (its top among the allowed actions: a forbidden one taken — an agent
                 # trained without masks — is not it)
-                top = (mask[action] or not any(mask)) and v[action] >= best - 1e-12
+                top = action in allowed and v[action] >= best - 1e-12
                 g = self.guides[name]
                 if followed and top:
                     g.followed += 1
@@ -246,7 +247,7 @@ class AccuracyTracker:
         self.taken[action] += 1
         if q is None or not votes:
             return []
-        self._fold_evidence(votes, mask, action, q, td_advantage)
+        self._fold_evidence(votes, allowed, action, q, td_advantage)
         return list(votes)
 
     def _count_blocked(self, forbidden: Mapping[str, tuple[int, ...]], wanted: int) -> None:
@@ -256,9 +257,8 @@ class AccuracyTracker:
             if wanted in idx:
                 counts[name] += 1
 
-    def _fold_evidence(self, votes: Mapping[str, tuple[float, ...]], mask: Sequence[bool],
+    def _fold_evidence(self, votes: Mapping[str, tuple[float, ...]], allowed: Sequence[int],
                        action: int, q: Sequence[float], td_advantage: float | None) -> None:
-        allowed = [i for i, ok in enumerate(mask) if ok] or list(range(len(q)))
         qa = sorted((q[i] for i in allowed), reverse=True)
         greedy = max(allowed, key=q.__getitem__)
         spread = qa[0] - qa[-1]

@@ -332,7 +332,6 @@ class RunFolder:
             shown = report.as_shown(self.path) if hasattr(report, "as_shown") else report
             self.write_text(REPORT_MD, shown.to_markdown())
 
-
     def report_file(self) -> Path:
         """report.json, the tutor's accuracy report (load it with
         :meth:`knowfn.AccuracyReport.load`); a RunError when the run has none (yet)."""
