@@ -274,6 +274,8 @@ class AccuracyTracker:
             a = abs(td_advantage)
             self.td_abs_mean = a if self.td_abs_mean == 0 else 0.99 * self.td_abs_mean + 0.01 * a
             td_u = math.tanh(td_advantage / self.td_abs_mean) if self.td_abs_mean > 0 else 0.0
+        if action not in allowed:  # (a forbidden action taken, masks off: its TD is not
+            td_u = None            # about any allowed vote, and its Q is never learned)
         for name, v in votes.items():
             on = sum(v[i] for i in allowed)
             if on <= 0:  # every action it voted for is forbidden: nothing here to judge it by

@@ -191,12 +191,19 @@ def _char_index(text: str, byte_offset: int) -> int:
     return len(text.encode("utf-8")[:byte_offset].decode("utf-8", "ignore"))
 
 
-def _syntax_problem(exc: yaml.MarkedYAMLError, file: str) -> Problem:
+#: A line whose value starts with a C negation (``when: !(x > 0)``, ``- !done``): YAML reads
+#: the ``!`` as a tag, and then fails on whatever follows it, in any scanner state.
+_BANG_VALUE = re.compile(r"\s*(?:-\s+)?(?:[\w.-]+:\s+)?!(?!=)")
+
+
+def _syntax_problem(exc: yaml.MarkedYAMLError, file: str, text: str) -> Problem:
     m = exc.problem_mark or exc.context_mark
     line, col = (m.line + 1, m.column + 1) if m is not None else (1, 1)
     problem = exc.problem or "invalid YAML"
     context = f" ({exc.context})" if exc.context else ""
-    if exc.context == "while scanning a tag":  # (when: !x — a negation, read as a YAML tag)
+    lines = text.split("\n")
+    here = lines[line - 1] if line <= len(lines) else ""
+    if exc.context == "while scanning a tag" or _BANG_VALUE.match(here):  # (when: !x)
         context += ("; a value that starts with '!' is a YAML tag: write the negation as "
                     "'not x' (or quote the value)")
     return Problem(file, line, col, f"YAML syntax error: {problem}{context}")
@@ -218,7 +225,7 @@ def compose(text: str, file: str) -> Node | None:
         line, col = (m.line + 1, m.column + 1) if m is not None else (1, 1)
         raise RuleError([Problem(file, line, col, exc.message)]) from None
     except yaml.MarkedYAMLError as exc:
-        problem = _syntax_problem(exc, file)
+        problem = _syntax_problem(exc, file, text)
         if "maximum nesting depth" in str(exc.problem):  # libyaml's own limit, 1000 deep
             problem = Problem(problem.file, problem.line, problem.column,
                               f"values are nested more than {MAX_NESTING} levels deep")
@@ -226,7 +233,7 @@ def compose(text: str, file: str) -> Node | None:
             try:
                 _compose_events(_PyParser(text))
             except yaml.MarkedYAMLError as again:
-                problem = _syntax_problem(again, file)
+                problem = _syntax_problem(again, file, text)
             except _Fatal as again:  # e.g. nested too deep, found before libyaml's limit
                 m = again.mark
                 problem = Problem(file, m.line + 1, m.column + 1, again.message)

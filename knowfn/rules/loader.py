@@ -143,6 +143,12 @@ def short_repr(value: Any, limit: int = 60) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
+def negated(text: str) -> str:
+    """``text`` with every C-style ``!`` that starts a word written as ``not`` (``!=`` kept):
+    ``!done or !ready`` → ``not done or not ready``."""
+    return re.sub(r"(?<![\w)\]'\"])!(?!=)\s*", "not ", text)
+
+
 def _scalar(node: ScalarNode) -> Any:
     tag, v = node.tag, node.value
     if tag == STR:
@@ -191,9 +197,9 @@ class _Converter:
             if node.tag.startswith("!") and not node.tag.startswith("!!") and \
                     isinstance(node, ScalarNode):  # (when: !done — meant as a negation)
                 rest = f" {node.value}" if node.value else ""
-                fix = (f"if {node.tag}{rest} was meant as a negation, write 'not "
-                       f"{node.tag[1:]}{rest}' (a leading '!' is YAML's tag; removing it "
-                       f"would invert the condition)")
+                fix = (f"if {node.tag}{rest} was meant as a negation, write "
+                       f"'{negated(node.tag + rest)}' (a leading '!' is YAML's tag; removing "
+                       f"it would invert the condition)")
             self.fail(node, f"YAML tag {tag} is not allowed "
                             f"in rule files (only plain strings, numbers, true/false, null, "
                             f"lists and mappings); {fix}", path)
@@ -210,10 +216,11 @@ class _Converter:
         if isinstance(node, ScalarNode):
             m = node.start_mark
             here = self.doc.lines[m.line][m.column:] if m.line < len(self.doc.lines) else ""
-            if node.style is None and re.match(r"!\s", here):  # (YAML drops a lone '!' tag)
-                self.fail(node, f"a value that starts with '! ' is YAML's tag syntax, and YAML "
-                                f"drops it: '{here.strip()}' would read as '{node.value}', the "
-                                f"opposite of a negation; write 'not {node.value}'", path)
+            if re.match(r"!(\s|$)", here):  # (YAML drops a lone '!' tag, for every style)
+                value = " ".join(node.value.split())
+                self.fail(node, f"a value that starts with a lone '!' is YAML's tag syntax, "
+                                f"and YAML drops it: '{here.strip()}' would read as '{value}', "
+                                f"the opposite of a negation; write 'not {value}'", path)
                 return None
             try:
                 return _scalar(node)

@@ -67,12 +67,15 @@ def char_offset(source: str, node: ast.AST) -> int:
 
 
 #: Other languages' spellings that Python rejects, with the word to write instead; checked
-#: in this order (a lone ``=`` last: ``<=``, ``>=``, ``!=`` and ``==`` are not one).
+#: in this order (reversed operators before the negation; a lone ``=`` last: ``<=``, ``>=``,
+#: ``!=`` and ``==`` are not one).
 _SPELLINGS = ((re.compile(r"&&|\|\|"), "write 'and' / 'or'"),
               (re.compile(r"<>"), "write '!=' for 'not equal'"),
+              (re.compile(r"=<|=>"), "write '<=' / '>=': the '=' goes second"),
+              (re.compile(r"=!(?!=)"), "write '!=': the '=' goes second"),
               (re.compile(r"!\s+="), "write '!=' without a space"),
               (re.compile(r"!(?!=)"), "write 'not x' for the negation"),
-              (re.compile(r"(?<![<>=!])=(?!=)"), "to compare, write '=='"))
+              (re.compile(r"(?<![<>=!:])=(?![=<>!])"), "to compare, write '=='"))
 #: A quoted string (its content is no operator): blanked before the spellings are looked for.
 _STRING = re.compile(r"""'(?:[^'\\]|\\.)*'?|"(?:[^"\\]|\\.)*"?""")
 

@@ -322,8 +322,9 @@ class RunFolder:
         self.write_text(EVAL_FILE, json.dumps(dict(result), indent=2) + "\n")
 
     def write_report(self, report: Any) -> None:
-        """report.json (and report.md where the report has a markdown form, as ``knowfn
-        report --format markdown`` shows it) of a tutor's ``report()``: an
+        """report.json (and report.md where the report has a markdown form: the table and
+        findings ``knowfn report --format markdown`` shows, without the command's transfer
+        lines and notes) of a tutor's ``report()``: an
         :class:`knowfn.AccuracyReport` or any object with ``to_records``."""
         text = report.to_json() if hasattr(report, "to_json") else json.dumps(
             report.to_records())

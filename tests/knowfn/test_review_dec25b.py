@@ -1,0 +1,89 @@
+"""A review of 2026-12-25's changes: a lone '!' before a quoted or block value, reversed
+operators, C negations YAML reads as tags, and a forbidden action's TD in a guide's trust."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+import knowfn
+from knowfn.cli import main
+
+
+def _check(tmp_path: Path, when: str, capsys: Any) -> tuple[int, str]:
+    path = tmp_path / "r.yaml"
+    path.write_text(f"knowfn: 1\nactions: [a, b]\nrules:\n  - name: r\n    {when}\n"
+                    "    prefer: a\n")
+    code = main(["check", str(path)])
+    return code, capsys.readouterr().err
+
+
+@pytest.mark.parametrize("when", ['when: ! "obs[0] > 0"', "when: ! 'obs[0] > 0'",
+                                  "when: !\n      obs[0] > 0", "when: ! |\n      obs[0] > 0",
+                                  "when: ! >-\n      obs[0]\n      > 0"])
+def test_a_lone_bang_is_refused_whatever_the_value_style(
+        tmp_path: Path, capsys: Any, when: str) -> None:
+    code, err = _check(tmp_path, when, capsys)  # (YAML drops the tag: it read obs[0] > 0)
+    assert code == 1
+    assert ":5:11:" in err and "write 'not obs[0] > 0'" in err
+
+
+@pytest.mark.parametrize(("when", "fix"), [
+    ('when: "obs[0] =< 1"', "write '<=' / '>='"),
+    ('when: "obs[0] => 1"', "write '<=' / '>='"),
+    ('when: "obs[0] > 1 and obs[1] =! 2"', "write '!=': the '=' goes second"),
+    ('when: "obs[0] = 1"', "to compare, write '=='"),
+])
+def test_reversed_operators_get_their_own_fix(
+        tmp_path: Path, capsys: Any, when: str, fix: str) -> None:
+    code, err = _check(tmp_path, when, capsys)
+    assert code == 1 and fix in err
+    assert "negation" not in err
+    if "'=='" not in fix:  # (a reversed operator is not told to write '==')
+        assert "'=='" not in err
+
+
+def test_comparisons_written_right_still_pass(tmp_path: Path, capsys: Any) -> None:
+    code, err = _check(tmp_path, 'when: "obs[0] != 1 and obs[0] >= 0 and obs[0] <= 2"', capsys)
+    assert code == 0, err
+
+
+def test_a_negated_parenthesis_gets_the_negation_hint(tmp_path: Path, capsys: Any) -> None:
+    code, err = _check(tmp_path, "when: !(obs[0] > 0)", capsys)  # (a block scalar to YAML)
+    assert code == 1
+    assert "YAML syntax error" in err and "write the negation as 'not x'" in err
+
+
+def test_every_negation_of_a_tagged_condition_is_rewritten(tmp_path: Path, capsys: Any) -> None:
+    code, err = _check(tmp_path, "when: !done or !ready", capsys)
+    assert code == 1 and "write 'not done or not ready'" in err
+
+
+def test_negated_keeps_not_equal_and_rewrites_word_starts() -> None:
+    from knowfn.rules.loader import negated
+
+    assert negated("!a and b != c or !(d)") == "not a and b != c or not (d)"
+    assert negated("x!") == "x!"
+
+
+def test_a_forbidden_action_taken_does_not_move_a_guides_trust_by_its_td() -> None:
+    actions = ["left", "right", "noop"]
+
+    def trust(td: float | None) -> float:
+        g = knowfn.guide(actions=actions, name="g")(lambda obs: {"right": 1.0, "noop": 0.5})
+        c = knowfn.constrain(actions=actions, name="c")(lambda obs: ["right"])
+        tutor = knowfn.Tutor([g, c])
+        tutor.mark_handover()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for _ in range(200):  # (masks off: the agent takes the forbidden 'right')
+                tutor.feedback(tutor.advise([0.0]), action=1, q_values=[0.0, 5.0, 1.0],
+                               td_advantage=td)
+        row = {r["name"]: r for r in tutor.report().to_records()}["g"]
+        return float(row["trust"])
+
+    assert trust(3.0) == pytest.approx(trust(None))
+    assert trust(-3.0) == pytest.approx(trust(None))
