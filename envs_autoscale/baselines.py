@@ -27,6 +27,15 @@ values in ``info`` (see :class:`envs_autoscale.env.AutoscaleEnv`).
 The env's actions move at most 2 replicas per 30 s interval, so ``desired − current`` is
 **clipped to ±2**: HPA's own default rate limits (up by max(100%, 4 pods) per 15 s) are looser,
 so this is the one departure, and it is the env's, not the algorithm's.
+
+Utilisation is what the pods used of their CPU *request*, and in this env a pod's limit is its
+request (Kubernetes' Guaranteed QoS), so it is **at most 1**: an overloaded service reads 100%,
+and ``utilisation/target`` is at most ``1/target`` — a Kubernetes HPA over such pods sees the
+same. Pods allowed to burst above their request would read more than 100% when overloaded,
+and an HPA over them scales up harder (at target 0.8 on ``eval-bursty``: 19% of intervals
+violating instead of 29%, a review's measurement of 2026-12-25); the calibrated target 0.40 is
+never near the cap. A target of ``1/(1 + tolerance)`` or more could never scale up, and is
+refused.
 """
 
 from __future__ import annotations
@@ -93,13 +102,19 @@ class HPA:
     def __post_init__(self) -> None:
         # ratio = utilisation / target: a target of 0 divides by zero, NaN never scales, and
         # a negative or above-1 one (utilisation is a fraction of the CPU request, at most 1
-        # here) always scales down to the minimum; calibrate_hpa's grid is 0.30..0.95.
+        # here) always scales down to the minimum; calibrate_hpa's grid is 0.30..0.90.
         if isinstance(self.target, bool) or not isinstance(self.target, numbers.Real) \
                 or not 0 < self.target <= 1:
             raise ValueError(f"HPA: target is the CPU utilisation to hold, a fraction in "
                              f"(0, 1] (0.6 for 60%), got {self.target!r}")
         self.tolerance = real("HPA: tolerance", self.tolerance,
                               what="how far utilisation/target may stray from 1 unscaled")
+        if self.target * (1.0 + self.tolerance) >= 1.0:  # (utilisation is at most 1 here)
+            raise ValueError(
+                f"HPA: target {self.target!r} can never scale up: the env's utilisation is "
+                f"at most 1 (a pod's CPU limit is its request), so utilisation/target is at "
+                f"most {1 / self.target:.3f}, inside the tolerance of {self.tolerance!r}; use a "
+                f"target below 1/(1 + tolerance) = {1 / (1 + self.tolerance):.3f}")
         self.window = count("HPA: window", self.window, low=0,
                             what="scale-down stabilisation, intervals")
 
@@ -273,7 +288,7 @@ def window_for(dt: float) -> int:
 
 
 def calibrate_hpa(scenarios: Iterable[str], seeds: Iterable[int], *,
-                  targets: Iterable[float] = tuple(np.round(np.arange(0.30, 0.96, 0.05), 2)),
+                  targets: Iterable[float] = tuple(np.round(np.arange(0.30, 0.91, 0.05), 2)),
                   max_violation_pct: float = 1.0, **env_options: Any) -> tuple[HPA, list[Table]]:
     """HPA with its target tuned on (training) scenarios by grid search.
 

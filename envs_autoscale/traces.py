@@ -276,6 +276,18 @@ def _header_error(p: Path, header: list[str] | None) -> TraceError:
     return TraceError(f"{p}:1: expected the header row 'timestamp,requests', got {got!r}; {fix}")
 
 
+def _undecodable_line(path: Path) -> int:
+    """The first line of ``path`` that is not UTF-8 (the decoder's offset is its buffer's,
+    not the file's)."""
+    with path.open("rb") as f:
+        for number, raw in enumerate(f, start=1):
+            try:
+                raw.decode("utf-8")
+            except UnicodeDecodeError:
+                return number
+    return 1
+
+
 def read_csv(path: str | Path, *, scale: float = 1.0, dt: float = DT,
              start_hour: float | None = None) -> Trace:
     """A trace from a CSV file of ``timestamp,requests`` rows (see the module doc).
@@ -312,10 +324,17 @@ def read_csv(path: str | Path, *, scale: float = 1.0, dt: float = DT,
                 if header is None or [c.strip().lower() for c in header] != [
                         "timestamp", "requests"]:
                     raise _header_error(p, header)
+                before = reader.line_num  # (a quoted field may span lines: a row's first)
                 for row in reader:
-                    where = f"{p}:{reader.line_num}"
+                    row_line, before = before + 1, reader.line_num
+                    where = f"{p}:{row_line}"
                     if not row or all(not c.strip() for c in row):
                         continue
+                    if reader.line_num > row_line:
+                        raise TraceError(f"{where}: a quote (\") opened on this line is not "
+                                         f"closed before line {reader.line_num}, so the row "
+                                         f"ran over {reader.line_num - row_line + 1} lines; "
+                                         f"remove the quote or close it")
                     if len(row) != 2:
                         raise TraceError(f"{where}: expected 2 fields (timestamp,requests), "
                                          f"got {len(row)}: {','.join(row)!r}")
@@ -337,11 +356,16 @@ def read_csv(path: str | Path, *, scale: float = 1.0, dt: float = DT,
                         continue
                     stamps.append(ts)
                     counts.append(n)
-                    lines.append(reader.line_num)
+                    lines.append(row_line)
             except csv.Error as exc:
                 raise TraceError(f"{p}:{reader.line_num}: not a readable CSV row ({exc}); "
                                  f"expected rows timestamp,requests") from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except UnicodeDecodeError as exc:
+        line = _undecodable_line(p)
+        raise TraceError(f"{p}:{line}: not UTF-8 text ({exc.reason}, byte "
+                         f"{exc.object[exc.start:exc.start + 1]!r}); save the trace as UTF-8 "
+                         f"(a CSV file with rows timestamp,requests)") from None
+    except OSError as exc:
         raise TraceError(f"{p}: cannot read the trace ({exc}); expected a UTF-8 CSV file "
                          f"with rows timestamp,requests") from None
     if not stamps:

@@ -167,7 +167,7 @@ def _with_given(options: dict[str, Any], given: list[str], runs: bool) -> dict[s
     if "scenario" in extra:
         raise KnowfnError("--env-arg scenario=...: the scenarios are --scenarios' (held-out, "
                           "train, names or CSV files)")
-    defaults = option_defaults()
+    defaults = {**option_defaults(), "scale": 1.0}  # (make_env's own option, not the env's)
     merged = {**options, **extra}
     if runs and {**defaults, **merged} != {**defaults, **options}:
         said = ", ".join(f"{k}={v!r}" for k, v in extra.items()

@@ -96,12 +96,12 @@ def test_evaluate_policy_table_and_calibration_objective() -> None:
     assert [r.scenario for r in table.rows] == ["train-steady", "train-ramp"]
     assert table.row("train-steady").cost > 0 and "| static |" in table.to_markdown()
     assert table.to_records()[0]["policy"] == "static"
-    hpa, tables = calibrate_hpa(["train-steady"], [0], targets=(0.3, 0.6, 0.95),
+    hpa, tables = calibrate_hpa(["train-steady"], [0], targets=(0.3, 0.6, 0.9),
                                 max_violation_pct=1.0, **kw)
     by = {t.policy: t.rows[0] for t in tables}
-    ok = [t for t in (0.3, 0.6, 0.95) if by[f"hpa@{t:.2f}"].slo_violation_pct <= 1.0]
+    ok = [t for t in (0.3, 0.6, 0.9) if by[f"hpa@{t:.2f}"].slo_violation_pct <= 1.0]
     cheapest = min(ok, key=lambda t: by[f"hpa@{t:.2f}"].cost)
-    assert hpa.target == cheapest and by["hpa@0.95"].slo_violation_pct > 1.0
+    assert hpa.target == cheapest and by["hpa@0.90"].slo_violation_pct > 1.0
     assert by["hpa@0.30"].cost > by["hpa@0.60"].cost        # a lower target costs more
 
 
@@ -111,7 +111,20 @@ def test_hpa_targets_outside_zero_to_one_are_refused(target: Any) -> None:
     with pytest.raises(ValueError, match=r"HPA: target is the CPU utilisation to hold, a "
                                          r"fraction in \(0, 1\] \(0.6 for 60%\), got "):
         HPA(target=target)
-    assert HPA(target=1).target == 1 and HPA(target=np.float64(0.4)).target == 0.4
+    assert HPA(target=0.9).target == 0.9 and HPA(target=np.float64(0.4)).target == 0.4
+
+
+@pytest.mark.parametrize(("target", "tolerance"), [(1, 0.1), (0.91, 0.1), (0.95, 0.1),
+                                                   (1.0, 0.0), (0.5, 1.0)])
+def test_an_hpa_target_that_could_never_scale_up_is_refused(
+        target: float, tolerance: float) -> None:
+    # (utilisation is at most 1 here: utilisation/target <= 1/target stays in the tolerance)
+    with pytest.raises(ValueError, match=r"can never scale up: the env's utilisation is at "
+                                         r"most 1 .* use a target below 1/\(1 \+ tolerance\)"):
+        HPA(target=target, tolerance=tolerance)
+    assert HPA(target=0.99 / (1 + tolerance), tolerance=tolerance).recommend(
+        {"replicas": 4, "starting": 0, "utilisation": 1.0, "max_replicas": 40,
+         "min_replicas": 1, "total": 4}) > 4  # (just below the bound it scales up at 100%)
 
 
 def test_hpa_tolerance_and_window_are_checked() -> None:

@@ -179,8 +179,20 @@ def test_a_bad_csv_row_and_bad_bytes_late_in_the_file(tmp_path: Path) -> None:
         read_csv(p)
     rows = "".join(f"{i},1\n" for i in range(5000)).encode()
     p.write_bytes(b"timestamp,requests\n" + rows + b"\xff,1\n")   # (past the first chunk)
-    with pytest.raises(TraceError, match=r"cannot read the trace .*UTF-8"):
+    with pytest.raises(TraceError, match=r"trace\.csv:5002: not UTF-8 text .*byte b'\\xff'"
+                                         r"\); save the trace as UTF-8"):
         read_csv(p)
+
+
+def test_an_unclosed_quote_is_named_at_its_own_line(tmp_path: Path) -> None:
+    p = tmp_path / "trace.csv"  # (csv reads on to the end of the file for the closing quote)
+    p.write_text('timestamp,requests\n0,1\n60,"10\n120,20\n180,30\n', encoding="utf-8")
+    with pytest.raises(TraceError, match=r"trace\.csv:3: a quote \(\"\) opened on this line "
+                                         r"is not closed before line 5, so the row ran over 3 "
+                                         r"lines; remove the quote or close it"):
+        read_csv(p)
+    p.write_text('timestamp,requests\n0,1\n"60",2\n90,3\n', encoding="utf-8")
+    assert read_csv(p).rates.size == 4  # (a quoted field on one line is fine: 0..120 s)
 
 
 def test_csv_is_streamed_not_held_as_rows(tmp_path: Path) -> None:
