@@ -14,10 +14,11 @@ stored (a shorter return, bootstrapped from the newest state: nothing waits for 
 The next state, its ``done`` flag and its constrain mask are those of transition ``i + K - 1``.
 With ``n = 1`` this is exactly the one-step target (and the replay does not call this module).
 
-Why at sampling time, not when storing: the buffer keeps one-step transitions, so ``n`` can
-change on resume, the frame-once :class:`~agents.replay.FrameReplay` needs no second copy of
-anything, and the rewards of the tutor's play reach the Q-values of the states that earned them
-``n`` times faster, which matters within the short CPU runs. The price is the usual n-step bias
+Why at sampling time, not when storing: the buffer keeps one-step transitions, so one
+buffer layout serves every ``n`` (a resume that changes ``n`` is still refused: it would not
+be the run it continues, :mod:`agents.agent_state`), the frame-once
+:class:`~agents.replay.FrameReplay` needs no second copy of anything, and the rewards of the
+tutor's play reach the Q-values of the states that earned them ``n`` times faster, which matters within the short CPU runs. The price is the usual n-step bias
 towards the behaviour policy's returns (the tutor's, early on), which is what transfer wants.
 """
 
