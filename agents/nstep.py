@@ -18,8 +18,9 @@ Why at sampling time, not when storing: the buffer keeps one-step transitions, s
 buffer layout serves every ``n`` (a resume that changes ``n`` is still refused: it would not
 be the run it continues, :mod:`agents.agent_state`), the frame-once
 :class:`~agents.replay.FrameReplay` needs no second copy of anything, and the rewards of the
-tutor's play reach the Q-values of the states that earned them ``n`` times faster, which matters within the short CPU runs. The price is the usual n-step bias
-towards the behaviour policy's returns (the tutor's, early on), which is what transfer wants.
+tutor's play reach the Q-values of the states that earned them ``n`` times faster, which matters
+within the short CPU runs. The price is the usual n-step bias towards the behaviour policy's
+returns (the tutor's, early on), which is what transfer wants.
 """
 
 from __future__ import annotations
