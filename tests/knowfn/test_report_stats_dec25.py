@@ -204,13 +204,29 @@ def test_tied_votes_survive_the_logs_folding_and_a_resume() -> None:
         assert copy.polarity()[0].tolist() == pytest.approx([0.5 * 3 + 1, 0.5 * 3, 1.0])
 
 
-def test_a_forbidden_action_taken_is_not_agreement_with_the_guides_allowed_top() -> None:
+def _forbidden_right(steps: int, td: float | None = None) -> knowfn.Tutor:
+    """A guide for right (and noop), a constrain forbidding right, and an agent trained
+    without masks that takes right ``steps`` times after the handover."""
     g = knowfn.guide(actions=A, name="g")(lambda obs: {"right": 1.0, "noop": 0.5})
     c = knowfn.constrain(actions=A, name="c")(lambda obs: ["right"])
     tutor = knowfn.Tutor([g, c])
     tutor.mark_handover()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        for _ in range(10):  # an agent trained without masks takes the forbidden right
-            tutor.feedback(tutor.advise([0.0]), action=1, q_values=[0.0, 5.0, 1.0])
+        for _ in range(steps):
+            tutor.feedback(tutor.advise([0.0]), action=1, q_values=[0.0, 5.0, 1.0],
+                           td_advantage=td)
+    return tutor
+
+
+def test_a_forbidden_action_taken_is_not_agreement_with_the_guides_allowed_top() -> None:
+    tutor = _forbidden_right(10)
     assert _rows(tutor)["g"]["own_agreement"] == 0.0  # noop is its top among the allowed
+
+
+def test_a_forbidden_action_taken_does_not_move_a_guides_trust_by_its_td() -> None:
+    def trust(td: float | None) -> float:  # (its TD is about no allowed vote: review 25b)
+        return float(_rows(_forbidden_right(200, td))["g"]["trust"])
+
+    assert trust(3.0) == pytest.approx(trust(None))
+    assert trust(-3.0) == pytest.approx(trust(None))

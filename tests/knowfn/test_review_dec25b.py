@@ -1,15 +1,14 @@
 """A review of 2026-12-25's changes: a lone '!' before a quoted or block value, reversed
-operators, C negations YAML reads as tags, and a forbidden action's TD in a guide's trust."""
+operators, and C negations YAML reads as tags (a forbidden action's TD in a guide's trust:
+test_report_stats_dec25.py)."""
 
 from __future__ import annotations
 
-import warnings
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-import knowfn
 from knowfn.cli import main
 
 
@@ -67,23 +66,3 @@ def test_negated_keeps_not_equal_and_rewrites_word_starts() -> None:
 
     assert negated("!a and b != c or !(d)") == "not a and b != c or not (d)"
     assert negated("x!") == "x!"
-
-
-def test_a_forbidden_action_taken_does_not_move_a_guides_trust_by_its_td() -> None:
-    actions = ["left", "right", "noop"]
-
-    def trust(td: float | None) -> float:
-        g = knowfn.guide(actions=actions, name="g")(lambda obs: {"right": 1.0, "noop": 0.5})
-        c = knowfn.constrain(actions=actions, name="c")(lambda obs: ["right"])
-        tutor = knowfn.Tutor([g, c])
-        tutor.mark_handover()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            for _ in range(200):  # (masks off: the agent takes the forbidden 'right')
-                tutor.feedback(tutor.advise([0.0]), action=1, q_values=[0.0, 5.0, 1.0],
-                               td_advantage=td)
-        row = {r["name"]: r for r in tutor.report().to_records()}["g"]
-        return float(row["trust"])
-
-    assert trust(3.0) == pytest.approx(trust(None))
-    assert trust(-3.0) == pytest.approx(trust(None))
