@@ -5,7 +5,11 @@ from __future__ import annotations
 import atexit
 import os
 import shutil
+import signal
 import tempfile
+from collections.abc import Iterator
+
+import pytest
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 # One scratch folder per test process, removed when it exits: agents.speed caches measured
@@ -24,3 +28,15 @@ try:  # torch is only needed by the agent tests; the knowfn core never imports i
     torch.set_num_interop_threads(1)
 except ImportError:  # pragma: no cover
     pass
+
+
+@pytest.fixture
+def ctrl_c_raises() -> Iterator[None]:
+    """Ctrl-C raises KeyboardInterrupt in this test, as in a terminal: a process a shell
+    starts in the background (``make test &``, ``nohup``, some CI runners) begins with SIGINT
+    ignored, and then neither a SIGINT nor ``_thread.interrupt_main`` arrives at all."""
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, before)

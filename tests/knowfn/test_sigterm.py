@@ -116,7 +116,8 @@ def test_a_terminated_sweep_passes_sigterm_on_and_starts_nothing_more(tmp_path: 
     assert not runner.stopping()  # the stop ended with that sweep
 
 
-def test_after_ctrl_c_a_job_waiting_for_its_slots_does_not_start(tmp_path: Path) -> None:
+def test_after_ctrl_c_a_job_waiting_for_its_slots_does_not_start(tmp_path: Path,
+                                                                 ctrl_c_raises: None) -> None:
     # (here only this process gets the SIGINT, so the running command finishes its 3 s; in a
     # terminal the whole process group gets it)
     started: list[str] = []

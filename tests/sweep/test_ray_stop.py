@@ -72,7 +72,7 @@ def test_a_sigterm_stays_a_sigterm_through_ray_wait() -> None:
     assert [c[0] for c in ray.calls] == ["wait", "cancel", "cancel", "wait"]
 
 
-def test_a_job_command_sees_an_interrupt_set_without_a_signal() -> None:
+def test_a_job_command_sees_an_interrupt_set_without_a_signal(ctrl_c_raises: None) -> None:
     # Ray's cancel of a running task sets the interrupt flag (as _thread.interrupt_main does)
     # and sends no signal: a wait with no timeout slept through it until the training ended
     import _thread
