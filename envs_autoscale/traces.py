@@ -279,12 +279,12 @@ def _header_error(p: Path, header: list[str] | None) -> TraceError:
 def _undecodable_line(path: Path) -> int:
     """The first line of ``path`` that is not UTF-8 (the decoder's offset is its buffer's,
     not the file's)."""
-    with path.open("rb") as f:
-        for number, raw in enumerate(f, start=1):
-            try:
-                raw.decode("utf-8")
-            except UnicodeDecodeError:
-                return number
+    # (bytes.splitlines breaks at \n, \r and \r\n, as the newline="" reader counts lines)
+    for number, raw in enumerate(path.read_bytes().splitlines(), start=1):
+        try:
+            raw.decode("utf-8")
+        except UnicodeDecodeError:
+            return number
     return 1
 
 

@@ -269,13 +269,12 @@ class AccuracyTracker:
         self.step += 1
         self.gap_mean = gap if self.step == 1 else 0.99 * self.gap_mean + 0.01 * gap
         conf = 1.0 - math.exp(-gap / self.gap_mean) if self.gap_mean > 0 else 0.0
-        td_u = None
-        if td_advantage is not None and math.isfinite(td_advantage):
+        td_u = None  # (a forbidden action taken, masks off: its TD is about no allowed
+        #              vote, its Q is never learned, and it must not scale the others)
+        if action in allowed and td_advantage is not None and math.isfinite(td_advantage):
             a = abs(td_advantage)
             self.td_abs_mean = a if self.td_abs_mean == 0 else 0.99 * self.td_abs_mean + 0.01 * a
             td_u = math.tanh(td_advantage / self.td_abs_mean) if self.td_abs_mean > 0 else 0.0
-        if action not in allowed:  # (a forbidden action taken, masks off: its TD is not
-            td_u = None            # about any allowed vote, and its Q is never learned)
         for name, v in votes.items():
             on = sum(v[i] for i in allowed)
             if on <= 0:  # every action it voted for is forbidden: nothing here to judge it by

@@ -193,7 +193,7 @@ def _char_index(text: str, byte_offset: int) -> int:
 
 #: A line whose value starts with a C negation (``when: !(x > 0)``, ``- !done``): YAML reads
 #: the ``!`` as a tag, and then fails on whatever follows it, in any scanner state.
-_BANG_VALUE = re.compile(r"\s*(?:-\s+)?(?:[\w.-]+:\s+)?!(?!=)")
+_BANG_VALUE = re.compile(r"\s*(?:-\s+)?(?:[\w.-]+:\s+)?!(?![=!])")  # (not !!str, YAML's)
 
 
 def _syntax_problem(exc: yaml.MarkedYAMLError, file: str, text: str) -> Problem:

@@ -216,7 +216,10 @@ class _Converter:
         if isinstance(node, ScalarNode):
             m = node.start_mark
             here = self.doc.lines[m.line][m.column:] if m.line < len(self.doc.lines) else ""
-            if re.match(r"!(\s|$)", here):  # (YAML drops a lone '!' tag, for every style)
+            # (YAML drops a lone '!' tag: a plain value anywhere, and a quoted or block
+            #  expression, would run inverted; a quoted name is only forced to a string)
+            if re.match(r"!(\s|$)", here) and node.value.strip() and (
+                    node.style is None or path[-1:] == ("when",) or path[-2:-1] == ("define",)):
                 value = " ".join(node.value.split())
                 self.fail(node, f"a value that starts with a lone '!' is YAML's tag syntax, "
                                 f"and YAML drops it: '{here.strip()}' would read as '{value}', "

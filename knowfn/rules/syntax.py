@@ -72,7 +72,7 @@ def char_offset(source: str, node: ast.AST) -> int:
 _SPELLINGS = ((re.compile(r"&&|\|\|"), "write 'and' / 'or'"),
               (re.compile(r"<>"), "write '!=' for 'not equal'"),
               (re.compile(r"=<|=>"), "write '<=' / '>=': the '=' goes second"),
-              (re.compile(r"=!(?!=)"), "write '!=': the '=' goes second"),
+              (re.compile(r"(?<![=<>!])=!(?!=)"), "write '!=': the '=' goes second"),
               (re.compile(r"!\s+="), "write '!=' without a space"),
               (re.compile(r"!(?!=)"), "write 'not x' for the negation"),
               (re.compile(r"(?<![<>=!:])=(?![=<>!])"), "to compare, write '=='"))

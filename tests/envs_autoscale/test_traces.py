@@ -224,3 +224,11 @@ def test_rows_further_apart_than_an_interval_are_spread_not_bunched(tmp_path: Pa
         read_csv(_write(tmp_path, "timestamp,requests\n0,30\n"))
     with pytest.raises(TraceError, match=r"the rates reach 2e\+10 requests/s"):
         read_csv(_write(tmp_path, "timestamp,requests\n0,6e11\n30,6e11\n"))
+
+
+def test_bytes_that_are_not_utf8_are_named_at_their_line_with_cr_line_ends(
+        tmp_path: Path) -> None:
+    p = tmp_path / "trace.csv"  # (old Mac line ends: the reader counts \r as a line break)
+    p.write_bytes(b"timestamp,requests\r0,5\r30,6\xff\r")
+    with pytest.raises(TraceError, match=r"trace\.csv:3: not UTF-8 text"):
+        read_csv(p)

@@ -230,3 +230,16 @@ def test_a_forbidden_action_taken_does_not_move_a_guides_trust_by_its_td() -> No
 
     assert trust(3.0) == pytest.approx(trust(None))
     assert trust(-3.0) == pytest.approx(trust(None))
+
+
+def test_a_forbidden_actions_td_does_not_rescale_the_allowed_ones() -> None:
+    def trust(td: float | None) -> float:  # (50 forbidden steps, then 50 allowed, TD 1)
+        tutor = _forbidden_right(50, td)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for _ in range(50):
+                tutor.feedback(tutor.advise([0.0]), action=2, q_values=[0.0, 5.0, 1.0],
+                               td_advantage=1.0)
+        return float(_rows(tutor)["g"]["trust"])
+
+    assert trust(1000.0) == pytest.approx(trust(None))

@@ -66,3 +66,29 @@ def test_negated_keeps_not_equal_and_rewrites_word_starts() -> None:
 
     assert negated("!a and b != c or !(d)") == "not a and b != c or not (d)"
     assert negated("x!") == "x!"
+
+
+def test_a_doubled_equals_before_a_bang_is_a_negation_not_a_reversed_not_equal(
+        tmp_path: Path, capsys: Any) -> None:
+    code, err = _check(tmp_path, 'when: "obs[0] ==!obs[1]"', capsys)
+    assert code == 1 and "write 'not x' for the negation" in err and "goes second" not in err
+
+
+def test_a_standard_yaml_tag_gets_no_negation_hint(tmp_path: Path, capsys: Any) -> None:
+    path = tmp_path / "r.yaml"
+    path.write_text("knowfn: 1\nactions: [a, b]\nrules:\n  - name: !!str r: x\n"
+                    "    when: obs[0] > 0\n    prefer: a\n")
+    assert main(["check", str(path)]) == 1
+    err = capsys.readouterr().err
+    assert "YAML syntax error" in err and "negation" not in err
+
+
+def test_a_lone_bang_before_a_quoted_name_is_only_a_string(tmp_path: Path, capsys: Any) -> None:
+    path = tmp_path / "r.yaml"  # (a quoted name or action is not inverted by the dropped tag)
+    path.write_text('knowfn: 1\nactions: [! "a", b]\nrules:\n  - name: ! "r 1"\n'
+                    "    when: obs[0] > 0\n    prefer: a\n")
+    assert main(["check", str(path)]) == 0, capsys.readouterr().err
+    path.write_text("knowfn: 1\nactions: [a, b]\nfeatures:\n  define:\n"
+                    '    up: ! "obs[0] > 0"\nrules:\n  - name: r\n    when: up\n    prefer: a\n')
+    assert main(["check", str(path)]) == 1  # (a quoted feature expression would run inverted)
+    assert "write 'not obs[0] > 0'" in capsys.readouterr().err
