@@ -61,7 +61,19 @@ def _scenario(name: str) -> Scenario:
 
 
 __all__ = ["ACTIONS", "DELTAS", "EVAL", "OBS_NAMES", "SCENARIOS", "TRAIN", "AutoscaleEnv",
-           "Scenario", "Trace", "make_env", "read_csv", "scenario"]
+           "Scenario", "Trace", "make_env", "make_env_defaults", "read_csv", "scenario"]
+
+
+def make_env_defaults() -> dict[str, Any]:
+    """Every option :func:`make_env` takes, with its default: its own (``scale``) and the
+    env's (:func:`envs_autoscale.env.option_defaults`) — what an option left out means."""
+    import inspect
+
+    from envs_autoscale.env import option_defaults
+
+    own = {n: p.default for n, p in inspect.signature(make_env).parameters.items()
+           if p.kind is inspect.Parameter.KEYWORD_ONLY}
+    return {**own, **option_defaults()}
 
 
 def _known_options(options: dict[str, Any]) -> None:
@@ -75,4 +87,4 @@ def _known_options(options: dict[str, Any]) -> None:
         if key not in known:
             hint = did_you_mean(str(key), known)
             raise TypeError(f"unknown autoscale env option {key!r}{hint}; the options are "
-                            f"scale, {', '.join(known)}")
+                            f"{', '.join(make_env_defaults())}")

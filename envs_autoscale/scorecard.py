@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from envs_autoscale import ACTIONS, DELTAS, EVAL, SCENARIOS, TRAIN
+from envs_autoscale import ACTIONS, DELTAS, EVAL, SCENARIOS, TRAIN, make_env_defaults
 from envs_autoscale import baselines as b
 from envs_autoscale.traces import DT, read_csv
 from knowfn.errors import KnowfnError
@@ -156,12 +156,10 @@ def baseline(name: str, *, env_options: Mapping[str, Any] | None = None,
 def static_baseline(env_options: Mapping[str, Any] | None = None) -> b.Static:
     """The static baseline: the training scenarios' peak rate (seed 0's traces, scaled as
     the env options scale them) served at 70% utilisation, within min/max replicas."""
-    opts = dict(env_options or {})
-    scale = float(opts.get("scale", 1.0))
-    mu = float(opts.get("mu", 10.0))
-    peak = max(float(SCENARIOS[s].trace(0).rates.max()) for s in TRAIN) * scale
-    replicas = max(1, math.ceil(peak / (mu * 0.7)))
-    lo, hi = int(opts.get("min_replicas", 1)), int(opts.get("max_replicas", 40))
+    opts = {**make_env_defaults(), **(env_options or {})}
+    peak = max(float(SCENARIOS[s].trace(0).rates.max()) for s in TRAIN) * float(opts["scale"])
+    replicas = max(1, math.ceil(peak / (float(opts["mu"]) * 0.7)))
+    lo, hi = int(opts["min_replicas"]), int(opts["max_replicas"])
     return b.Static(min(hi, max(lo, replicas)), name="static")
 
 

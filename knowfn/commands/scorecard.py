@@ -157,9 +157,8 @@ def _with_given(options: dict[str, Any], given: list[str], runs: bool) -> dict[s
     said). Checked by building the env once, so a bad option is one line."""
     import numpy as np
 
-    from envs_autoscale import Trace
+    from envs_autoscale import Trace, make_env_defaults
     from envs_autoscale import make_env as autoscale_env
-    from envs_autoscale.env import option_defaults
     from knowfn.commands.train import parse_kv
     from knowfn.errors import KnowfnError, keywords_refused
 
@@ -167,7 +166,7 @@ def _with_given(options: dict[str, Any], given: list[str], runs: bool) -> dict[s
     if "scenario" in extra:
         raise KnowfnError("--env-arg scenario=...: the scenarios are --scenarios' (held-out, "
                           "train, names or CSV files)")
-    defaults = {**option_defaults(), "scale": 1.0}  # (make_env's own option, not the env's)
+    defaults = make_env_defaults()
     merged = {**options, **extra}
     if runs and {**defaults, **merged} != {**defaults, **options}:
         said = ", ".join(f"{k}={v!r}" for k, v in extra.items()
