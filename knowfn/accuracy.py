@@ -226,6 +226,7 @@ class AccuracyTracker:
         self.feedback_calls += 1
         # (the mask never forbids everything; all-False would be a caller's bug: read all)
         allowed = [i for i, ok in enumerate(mask) if ok] or list(range(len(mask)))
+        taken_allowed = action in allowed
         if followed or self.handover_at is not None:
             for name, v in votes.items():
                 best = max((v[i] for i in allowed if i < len(v)), default=0.0)
@@ -233,7 +234,7 @@ class AccuracyTracker:
                     continue
                 # (its top among the allowed actions: a forbidden one taken — an agent
                 # trained without masks — is not it)
-                top = action in allowed and v[action] >= best - 1e-12
+                top = taken_allowed and v[action] >= best - 1e-12
                 g = self.guides[name]
                 if followed and top:
                     g.followed += 1

@@ -12,12 +12,17 @@ import pytest
 from knowfn.cli import main
 
 
-def _check(tmp_path: Path, when: str, capsys: Any) -> tuple[int, str]:
+def _check_text(tmp_path: Path, text: str, capsys: Any) -> tuple[int, str]:
+    """``knowfn check`` of a rule file holding ``text``: its exit code and stderr."""
     path = tmp_path / "r.yaml"
-    path.write_text(f"knowfn: 1\nactions: [a, b]\nrules:\n  - name: r\n    {when}\n"
-                    "    prefer: a\n")
+    path.write_text(text)
     code = main(["check", str(path)])
     return code, capsys.readouterr().err
+
+
+def _check(tmp_path: Path, when: str, capsys: Any) -> tuple[int, str]:
+    return _check_text(tmp_path, f"knowfn: 1\nactions: [a, b]\nrules:\n  - name: r\n"
+                                 f"    {when}\n    prefer: a\n", capsys)
 
 
 @pytest.mark.parametrize("when", ['when: ! "obs[0] > 0"', "when: ! 'obs[0] > 0'",
@@ -75,20 +80,21 @@ def test_a_doubled_equals_before_a_bang_is_a_negation_not_a_reversed_not_equal(
 
 
 def test_a_standard_yaml_tag_gets_no_negation_hint(tmp_path: Path, capsys: Any) -> None:
-    path = tmp_path / "r.yaml"
-    path.write_text("knowfn: 1\nactions: [a, b]\nrules:\n  - name: !!str r: x\n"
-                    "    when: obs[0] > 0\n    prefer: a\n")
-    assert main(["check", str(path)]) == 1
-    err = capsys.readouterr().err
+    code, err = _check_text(tmp_path, "knowfn: 1\nactions: [a, b]\nrules:\n"
+                                      "  - name: !!str r: x\n    when: obs[0] > 0\n"
+                                      "    prefer: a\n", capsys)
+    assert code == 1
     assert "YAML syntax error" in err and "negation" not in err
 
 
 def test_a_lone_bang_before_a_quoted_name_is_only_a_string(tmp_path: Path, capsys: Any) -> None:
-    path = tmp_path / "r.yaml"  # (a quoted name or action is not inverted by the dropped tag)
-    path.write_text('knowfn: 1\nactions: [! "a", b]\nrules:\n  - name: ! "r 1"\n'
-                    "    when: obs[0] > 0\n    prefer: a\n")
-    assert main(["check", str(path)]) == 0, capsys.readouterr().err
-    path.write_text("knowfn: 1\nactions: [a, b]\nfeatures:\n  define:\n"
-                    '    up: ! "obs[0] > 0"\nrules:\n  - name: r\n    when: up\n    prefer: a\n')
-    assert main(["check", str(path)]) == 1  # (a quoted feature expression would run inverted)
-    assert "write 'not obs[0] > 0'" in capsys.readouterr().err
+    # (a quoted name or action is not inverted by the dropped tag)
+    code, err = _check_text(tmp_path, 'knowfn: 1\nactions: [! "a", b]\nrules:\n'
+                                      '  - name: ! "r 1"\n    when: obs[0] > 0\n'
+                                      "    prefer: a\n", capsys)
+    assert code == 0, err
+    code, err = _check_text(tmp_path, "knowfn: 1\nactions: [a, b]\nfeatures:\n  define:\n"
+                                      '    up: ! "obs[0] > 0"\nrules:\n  - name: r\n'
+                                      "    when: up\n    prefer: a\n", capsys)
+    assert code == 1  # (a quoted feature expression would run inverted)
+    assert "write 'not obs[0] > 0'" in err
