@@ -33,7 +33,8 @@ is above 0, every gradient update adds to the TD loss
   actions :math:`A(s_i)` the tutor's constrains allow in :math:`s_i` (``Batch.mask``; all of
   them in an episode's first state), computed without gradient. Where TD learning has found
   an action clearly better than the tutor's, imitation steps aside there instead of fighting
-  it; ``qfilter = None`` keeps imitating everywhere. The filter asks what the agent would
+  it; ``qfilter = None`` keeps imitating everywhere. Pre-training's updates run without the
+  filter (:mod:`agents.pretrain`): until then the Q-values are a random network's. The filter asks what the agent would
   *do*: a forbidden action is never taken, so TD never corrects its Q, and counting it would
   switch imitation off for good on exactly the states a constrain guards.
 

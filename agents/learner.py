@@ -141,14 +141,16 @@ class Learner:
 
     def step(self, b: Batch, margin_coef: float, env_step: int,
              next_target: torch.Tensor | None = None,
-             next_online: Callable[[], torch.Tensor] | None = None) -> UpdateStats:
+             next_online: Callable[[], torch.Tensor] | None = None, *,
+             qfilter: bool = True) -> UpdateStats:
         """One gradient update on minibatch ``b``. ``margin_coef``: ``λ b_t`` of the margin
         term (:func:`agents.margin.coefficient`, read when the update was submitted);
         ``env_step``: the step it belongs to (for error messages); ``next_target``:
         :meth:`next_target` of ``b`` when already computed; ``next_online``: returns Double
         DQN's online Q(s', ·) computed elsewhere (called after the forward of s, which it
-        overlaps). Reads only its arguments, the networks, the optimizer and the config, so
-        it runs as well in a forked child."""
+        overlaps); ``qfilter=False``: the imitation term without its Q-filter
+        (pre-training, :mod:`agents.pretrain`). Reads only its arguments, the networks, the
+        optimizer and the config, so it runs as well in a forked child."""
         cfg = self.config
         if next_target is None:
             next_target = self.next_target(b)
@@ -187,8 +189,8 @@ class Learner:
         if cfg.margin_loss > 0.0:  # DQfD large margin on the tutor's transitions
             extra = margin_term(margin_coef, q_all, b, cfg.margin)
             loss = loss if extra is None else loss + extra
-        imit = imitation_term(q_all, b, cfg.imitation, cfg.margin, cfg.qfilter) \
-            if cfg.imitation > 0.0 else None
+        imit = imitation_term(q_all, b, cfg.imitation, cfg.margin,
+                              cfg.qfilter if qfilter else None) if cfg.imitation > 0.0 else None
         if imit is not None:  # the tutor's labels on every visited state
             loss = loss + imit.loss
         loss_value = float(loss.item())

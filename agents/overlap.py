@@ -148,7 +148,7 @@ class UpdateProcess:
                                  f"batch; a replay buffer must return the same fields")
 
     def submit(self, step: int, margin_coef: float,
-               early: Callable[[], torch.Tensor] | None = None) -> None:
+               early: Callable[[], torch.Tensor] | None = None, *, qfilter: bool = True) -> None:
         """Start the update of ``step`` on the staged minibatch. ``early``, when given,
         computes Double DQN's online Q(s', ·) here while the child runs the forward of s;
         the child waits for it before its loss (one message, sent even if ``early`` fails,
@@ -156,7 +156,7 @@ class UpdateProcess:
         assert not self._busy, "one update in flight at most"
         self._running = self._staged
         self._send(("update", step, margin_coef, self._running, 1 - self._slot,
-                    early is not None))
+                    early is not None, qfilter))
         self._busy = True
         if early is None:
             return
@@ -260,11 +260,12 @@ def _serve(learner: Learner, conn: multiprocessing.connection.Connection,
             return
         try:
             if msg[0] == "update":
-                _, step, coef, batch, write, early = msg
+                _, step, coef, batch, write, early, qfilter = msg
                 wall, cpu = time.perf_counter(), time.thread_time()
                 stats = learner.step(
                     batches[batch], float(coef), int(step), buffers[batch]["next_target"],
-                    _awaiter(conn, buffers[batch]["next_online"]) if early else None)
+                    _awaiter(conn, buffers[batch]["next_online"]) if early else None,
+                    qfilter=bool(qfilter))
                 with torch.no_grad():
                     torch._foreach_copy_(copies[write], online)
                 conn.send(("ok", tuple(stats), time.thread_time() - cpu,

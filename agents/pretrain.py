@@ -5,7 +5,11 @@ With ``DQNConfig.pretrain_updates = N > 0`` and a tutor, the loop stops once, at
 starts at 1 — and runs ``N`` gradient updates on it before the agent takes its first action
 of its own: the same update as every later one (TD, n-step when on, and the imitation and
 margin terms when on), so Q already ranks the tutor's actions first where it was trusted and
-values the states its play reached. The target network is copied every
+values the states its play reached — except the imitation's Q-filter, which is off here: it
+steps aside where the agent's own Q-values prefer another action, and before the first
+update those are a random network's (on CartPole with δ = 0 it switched imitation off on
+over half of the labelled states, and the greedy policy after pre-training balanced 9 steps
+instead of 125; docs/transfer.md). DQfD's pre-training has no filter either. The target network is copied every
 ``target_update_interval / train_freq`` updates (the same number of updates between copies
 as in the loop) and once at the end. DQfD pre-trains for 750k updates on human play; here N is
 a few thousand, on the run's own warm-up, which costs N update times once (docs/transfer.md).
@@ -56,7 +60,7 @@ def pretrain(updates: int, *, step: int, config: DQNConfig, updater: Updater,
         return 0
     every = max(1, config.target_update_interval // config.train_freq)
     for i in range(1, updates + 1):
-        updater.submit(step, replay.sample(config.batch_size, rng), margin_coef)
+        updater.submit(step, replay.sample(config.batch_size, rng), margin_coef, qfilter=False)
         if i % every == 0 or i == updates:
             updater.finish()
             learner.sync_target()

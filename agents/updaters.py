@@ -65,7 +65,9 @@ class Updater:
         self.acting_net = acting_net
         self.account = account
 
-    def submit(self, step: int, batch: Batch, coef: float) -> None:
+    def submit(self, step: int, batch: Batch, coef: float, *, qfilter: bool = True) -> None:
+        """Start (or run) the update of env step ``step``; ``qfilter=False`` switches the
+        imitation's Q-filter off for this update (pre-training: :mod:`agents.pretrain`)."""
         raise NotImplementedError
 
     def finish(self, *, raise_errors: bool = True) -> None:
@@ -102,17 +104,18 @@ class InProcess(Updater):
         self.lagged = lagged
         self.deferred = lagged and acting_net is learner.q_net
         self._held: UpdateStats | None = None  # copy mode: computed, not yet finished
-        self._deferred: tuple[int, Batch, float] | None = None  # deferred: not yet computed
+        # deferred: not yet computed
+        self._deferred: tuple[int, Batch, float, bool] | None = None
 
-    def submit(self, step: int, batch: Batch, coef: float) -> None:
+    def submit(self, step: int, batch: Batch, coef: float, *, qfilter: bool = True) -> None:
         if not self.lagged:
-            self.account(self._step(step, batch, coef))
+            self.account(self._step(step, batch, coef, qfilter))
             return
         self.finish()
         if self.deferred:  # (the replay's batch buffers alternate: this one stays intact)
-            self._deferred = (step, batch, coef)
+            self._deferred = (step, batch, coef, qfilter)
         else:
-            self._held = self._step(step, batch, coef)
+            self._held = self._step(step, batch, coef, qfilter)
 
     def finish(self, *, raise_errors: bool = True) -> None:
         deferred = self._deferred
@@ -133,14 +136,14 @@ class InProcess(Updater):
             torch._foreach_copy_(list(self.acting_net.state_dict().values()),
                                  list(self.learner.q_net.state_dict().values()))
 
-    def _step(self, step: int, batch: Batch, coef: float) -> UpdateStats:
+    def _step(self, step: int, batch: Batch, coef: float, qfilter: bool) -> UpdateStats:
         threads = self.plan.update_threads
         before = torch.get_num_threads()
         if threads == before:
-            return self.learner.step(batch, coef, step)
+            return self.learner.step(batch, coef, step, qfilter=qfilter)
         torch.set_num_threads(threads)
         try:
-            return self.learner.step(batch, coef, step)
+            return self.learner.step(batch, coef, step, qfilter=qfilter)
         finally:
             torch.set_num_threads(before)
 
@@ -168,9 +171,9 @@ class Forked(Updater):
         self._refork_due = False
         self._warned = False
 
-    def submit(self, step: int, batch: Batch, coef: float) -> None:
+    def submit(self, step: int, batch: Batch, coef: float, *, qfilter: bool = True) -> None:
         self._last_step = step
-        if self._refork_due and self._refork(step, batch, coef):
+        if self._refork_due and self._refork(step, batch, coef, qfilter):
             return
         if self._handed is None and self.child is None:
             next_target = self.learner.next_target(batch)
@@ -179,7 +182,7 @@ class Forked(Updater):
         else:
             next_target = None
         if self._handed is not None:
-            self._handed.submit(step, batch, coef)
+            self._handed.submit(step, batch, coef, qfilter=qfilter)
             self._check_cores()
             return
         child = self.child
@@ -190,12 +193,13 @@ class Forked(Updater):
                     else self.learner.next_target(batch))
         self.finish()  # (which may hand the updates over to this process)
         if self._handed is not None:
-            self._handed.submit(step, batch, coef)
+            self._handed.submit(step, batch, coef, qfilter=qfilter)
         else:
             # Double DQN's online forward of s' runs here too, while the update process runs
             # the forward of s: the acting copy now holds exactly the weights it starts from
             child.submit(step, coef, early=(lambda: self.learner.next_online(
-                batch, self.acting_net)) if self.config.double_dqn else None)
+                batch, self.acting_net)) if self.config.double_dqn else None,
+                qfilter=qfilter)
             self._busy = True
 
     def finish(self, *, raise_errors: bool = True) -> None:
@@ -240,7 +244,7 @@ class Forked(Updater):
             self.plan.update, self.plan.update_why = "forked", f"{free:.1f} free cores again"
             self.plan.update_threads = 1
 
-    def _refork(self, step: int, batch: Batch, coef: float) -> bool:
+    def _refork(self, step: int, batch: Batch, coef: float, qfilter: bool) -> bool:
         """Fork a new update process and take the updates back from the in-process
         updater; its update in flight finishes at the usual point (before this one starts),
         so the numbers are those of either alone."""
@@ -256,7 +260,7 @@ class Forked(Updater):
         child.stage(batch, next_target)
         handed.finish()
         child.submit(step, coef, early=(lambda: self.learner.next_online(
-            batch, self.acting_net)) if self.config.double_dqn else None)
+            batch, self.acting_net)) if self.config.double_dqn else None, qfilter=qfilter)
         self._busy = True
         return True
 

@@ -51,9 +51,9 @@ class Lagged(updaters.Updater):
         super().__init__(learner, acting_net, account)
         self._ahead = False
 
-    def submit(self, step: int, batch: Any, coef: float) -> None:
+    def submit(self, step: int, batch: Any, coef: float, *, qfilter: bool = True) -> None:
         self.finish()
-        self.account(self.learner.step(batch, coef, step))
+        self.account(self.learner.step(batch, coef, step, qfilter=qfilter))
         self._ahead = True  # q_net is one update ahead of the acting copy
 
     def finish(self, *, raise_errors: bool = True) -> None:
@@ -97,7 +97,13 @@ def _same(a: DQN, b: DQN) -> None:
             assert torch.equal(sa[k][name], sb[k][name]), (k, name)
 
 
-@pytest.mark.parametrize("make", [_cartpole, _images], ids=["mlp+tutor", "cnn+bf16"])
+def _pretrained(**kw: Any) -> DQN:
+    """Imitation with Nair's strict Q-filter and pre-training (which runs without it)."""
+    return _cartpole(imitation=1.0, qfilter=0.0, pretrain_updates=30, **kw)
+
+
+@pytest.mark.parametrize("make", [_cartpole, _images, _pretrained],
+                         ids=["mlp+tutor", "cnn+bf16", "mlp+pretraining"])
 def test_overlapped_run_equals_the_in_process_model_of_its_schedule(
         make: Any, monkeypatch: pytest.MonkeyPatch) -> None:
     real, model = make(), make()

@@ -205,6 +205,26 @@ def test_pretraining_runs_its_updates_once_at_the_end_of_the_warm_up() -> None:
     assert plain.updates == 1
 
 
+def test_pretraining_imitates_without_the_q_filter_and_later_updates_use_it(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # before the first update the Q-values are a random network's: a filter would step aside
+    # on whichever states it happens to rank another action first
+    import agents.learner as learner_module
+
+    seen: list[float | None] = []
+
+    def recording(q: Any, batch: Any, coef: float, margin: float, qfilter: float | None) -> Any:
+        seen.append(qfilter)
+        return imitation_term(q, batch, coef, margin, qfilter)
+
+    monkeypatch.setattr(learner_module, "imitation_term", recording)
+    cfg = SMALL.replace(pretrain_updates=30, train_freq=1, imitation=1.0, qfilter=0.0,
+                        overlap_update="off")
+    agent = DQN(gym.make("CartPole-v1"), cfg, tutor=FakeTutor(good_cartpole))
+    agent.learn(206)
+    assert seen == [None] * 30 + [0.0] * 6
+
+
 def test_the_stretch_handover_gives_the_tutor_the_first_tau_share_of_each_episode() -> None:
     cfg = SMALL.replace(handover="stretch", epsilon_start=0.0, epsilon_end=0.0)
     agent = DQN(gym.make("CartPole-v1"), cfg, tutor=FakeTutor(good_cartpole),
