@@ -51,6 +51,7 @@ class Agent(Protocol):
     step: int
     resets: int
     updates: int
+    pretrained: int
     last_tau: float
     last_epsilon: float
     tutoring: Tutoring | None
@@ -83,7 +84,7 @@ def state_dict(agent: Agent) -> dict[str, Any]:
         "optimizer": nets["optimizer"],
         "meta": {
             "step": agent.step, "resets": agent.resets, "updates": agent.updates,
-            "episode": st.episode,
+            "pretrained": agent.pretrained, "episode": st.episode,
             "rng": agent.rng.bit_generator.state,
             "replay_rng": agent.replay_rng.bit_generator.state,
             "history": agent.history.state_dict(),
@@ -128,6 +129,9 @@ def load_state_dict(agent: Agent, state: Mapping[str, Any], *, weights_only: boo
     agent.learner.optimizer.load_state_dict(state["optimizer"])
     meta = state["meta"]
     agent.step, agent.resets, agent.updates = meta["step"], meta["resets"], meta["updates"]
+    # (older checkpoints have none: it is read only at the pre-training step, which a
+    # checkpoint of theirs is before, pre-training not begun, or after)
+    agent.pretrained = int(meta.get("pretrained", 0))
     st = agent.state
     st.episode = meta["episode"]
     agent.rng.bit_generator.state = meta["rng"]

@@ -44,7 +44,7 @@ from agents.networks import (
     from_factory,
 )
 from agents.overrides import RunLengthWarning, decay_in_warm_up, of_type
-from agents.pretrain import nothing_to_imitate, pretrain
+from agents.pretrain import nothing_to_imitate, pretrain, short_warm_up
 from agents.replay import ReplayBuffer, make_replay
 from agents.schedules import AgentState, Schedule
 from agents.schedules import make as make_schedule
@@ -225,6 +225,7 @@ class DQN(model.Model):
         self.step = 0
         self.resets = 0
         self.updates = 0
+        self.pretrained = 0  # pre-training's updates done (an interrupted one goes on from here)
         self.history = LearnResult()
         self.episode = Episode()  # the one in progress (not checkpointed)
         self.read_q = QReader(obs_shape, obs_dtype, cfg.lr)  # single-state forwards
@@ -341,13 +342,14 @@ class DQN(model.Model):
                 # 0. DQfD's pre-training on the warm-up's (the tutor's) play, before acting
                 #    (at the first step the replay holds a minibatch, if the warm-up is shorter)
                 if t == pretrain_at and tut is not None:
-                    silent = nothing_to_imitate(cfg, self.replay)
-                    if silent:
-                        warnings.warn(silent, TransferWarning, stacklevel=2)
-                    if cfg.pretrain_updates > 0:
+                    for why in (nothing_to_imitate(cfg, self.replay),
+                                short_warm_up(cfg, self.replay, t)):
+                        if why and self.pretrained == 0:  # (not again after an interrupt)
+                            warnings.warn(why, TransferWarning, stacklevel=2)
+                    if cfg.pretrain_updates > self.pretrained:
                         pretrain(cfg.pretrain_updates, step=t, config=cfg, updater=updater,
                                  learner=self.learner, replay=self.replay,
-                                 rng=self.replay_rng,
+                                 rng=self.replay_rng, done=self.pretrained,
                                  margin_coef=margin_coefficient(margin, self.tau_schedule, st))
                         act = updater.acting_net
 
@@ -515,6 +517,7 @@ class DQN(model.Model):
 
     def _account(self, result: UpdateStats) -> None:
         self.updates += 1
+        self.pretrained += result.pretraining > 0.0
         self.metrics.add_update(result)
 
     def pop_metrics(self, seconds: float = 0.0) -> dict[str, float]:

@@ -34,9 +34,10 @@ is above 0, every gradient update adds to the TD loss
   them in an episode's first state), computed without gradient. Where TD learning has found
   an action clearly better than the tutor's, imitation steps aside there instead of fighting
   it; ``qfilter = None`` keeps imitating everywhere. Pre-training's updates run without the
-  filter (:mod:`agents.pretrain`): until then the Q-values are a random network's. The filter asks what the agent would
-  *do*: a forbidden action is never taken, so TD never corrects its Q, and counting it would
-  switch imitation off for good on exactly the states a constrain guards.
+  filter (:mod:`agents.pretrain`): until then the Q-values are a random network's. The
+  filter asks what the agent would *do*: a forbidden action is never taken, so TD never
+  corrects its Q, and counting it would switch imitation off for good on exactly the states
+  a constrain guards.
 
 The sum is divided by the whole minibatch size ``B``, so unlabelled transitions dilute the
 term. The hinge's max runs over every action, forbidden ones included: the labelled action is

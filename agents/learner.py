@@ -62,6 +62,9 @@ class UpdateStats(NamedTuple):
     """Share of the minibatch with a tutor label."""
     stepped_aside: float = 0.0
     """Share of the labelled transitions the Q-filter left out."""
+    pretraining: float = 0.0
+    """1.0 for one of pre-training's updates (no Q-filter: :mod:`agents.pretrain`), else 0.
+    (A float like the rest: the update process sends the stats as a tuple of floats.)"""
 
 
 class Learner:
@@ -142,15 +145,16 @@ class Learner:
     def step(self, b: Batch, margin_coef: float, env_step: int,
              next_target: torch.Tensor | None = None,
              next_online: Callable[[], torch.Tensor] | None = None, *,
-             qfilter: bool = True) -> UpdateStats:
+             pretraining: bool = False) -> UpdateStats:
         """One gradient update on minibatch ``b``. ``margin_coef``: ``λ b_t`` of the margin
         term (:func:`agents.margin.coefficient`, read when the update was submitted);
         ``env_step``: the step it belongs to (for error messages); ``next_target``:
         :meth:`next_target` of ``b`` when already computed; ``next_online``: returns Double
         DQN's online Q(s', ·) computed elsewhere (called after the forward of s, which it
-        overlaps); ``qfilter=False``: the imitation term without its Q-filter
-        (pre-training, :mod:`agents.pretrain`). Reads only its arguments, the networks, the
-        optimizer and the config, so it runs as well in a forked child."""
+        overlaps); ``pretraining``: one of pre-training's updates (:mod:`agents.pretrain`),
+        whose imitation term runs without the Q-filter and whose stats say so. Reads only
+        its arguments, the networks, the optimizer and the config, so it runs as well in a
+        forked child."""
         cfg = self.config
         if next_target is None:
             next_target = self.next_target(b)
@@ -190,7 +194,7 @@ class Learner:
             extra = margin_term(margin_coef, q_all, b, cfg.margin)
             loss = loss if extra is None else loss + extra
         imit = imitation_term(q_all, b, cfg.imitation, cfg.margin,
-                              cfg.qfilter if qfilter else None) if cfg.imitation > 0.0 else None
+                              None if pretraining else cfg.qfilter) if cfg.imitation > 0.0 else None
         if imit is not None:  # the tutor's labels on every visited state
             loss = loss + imit.loss
         loss_value = float(loss.item())
@@ -204,10 +208,11 @@ class Learner:
             clip_grad_norm(params, cfg.max_grad_norm)
         self.adam_step()
         q_mean = float(q_taken.detach().mean())
+        phase = 1.0 if pretraining else 0.0
         if imit is None:
-            return UpdateStats(loss_value, q_mean)
+            return UpdateStats(loss_value, q_mean, pretraining=phase)
         return UpdateStats(loss_value, q_mean, float(imit.loss.detach()), imit.labelled,
-                           imit.stepped_aside)
+                           imit.stepped_aside, phase)
 
     def sync_target(self, *, copy_online: bool = True) -> None:
         """The hard target update (online → target), and the target's bf16 shadow."""

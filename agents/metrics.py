@@ -55,16 +55,17 @@ class Metrics:
     """Sums since the last :meth:`pop`: loss and Q of the updates finished, the imitation
     term's part of the loss (:mod:`agents.imitation`), tutor actions and env steps taken."""
 
-    __slots__ = ("aside_w", "imitation", "labelled", "loss", "n", "n_imit", "q", "steps",
-                 "tutor")
-    _FLOATS = ("loss", "q", "imitation", "labelled", "aside_w")
+    __slots__ = ("aside_l", "aside_w", "imitation", "labelled", "loss", "n", "n_imit", "q",
+                 "steps", "tutor")
+    _FLOATS = ("loss", "q", "imitation", "labelled", "aside_w", "aside_l")
     _INTS = ("n", "n_imit", "tutor", "steps")
 
     def __init__(self) -> None:
         self.clear()
 
     def clear(self) -> None:
-        self.loss, self.q, self.imitation, self.labelled, self.aside_w = 0.0, 0.0, 0.0, 0.0, 0.0
+        self.loss, self.q, self.imitation, self.labelled = 0.0, 0.0, 0.0, 0.0
+        self.aside_w, self.aside_l = 0.0, 0.0
         self.n, self.n_imit, self.tutor, self.steps = 0, 0, 0, 0
 
     def add_update(self, stats: Any) -> None:
@@ -75,14 +76,17 @@ class Metrics:
         if stats.labelled > 0.0:
             self.imitation += stats.imitation
             self.labelled += stats.labelled
-            self.aside_w += stats.stepped_aside * stats.labelled
             self.n_imit += 1
+            if not getattr(stats, "pretraining", 0.0):  # (pre-training runs no Q-filter)
+                self.aside_w += stats.stepped_aside * stats.labelled
+                self.aside_l += stats.labelled
 
     def pop(self, *, step: int, episodes: int, epsilon: float, tau: float, updates: int,
             recent: Iterable[float], seconds: float) -> dict[str, float]:
         """The window's means (see ``DQN.pop_metrics``), and a new window. With imitation on,
         also ``imitation`` (its mean part of the loss), ``imitation_share`` (that part over
-        the loss), ``labelled`` and ``stepped_aside`` (the Q-filter's share)."""
+        the loss), ``labelled`` and ``stepped_aside`` (the Q-filter's share of the labelled
+        states, over the updates that ran it: not pre-training's; NaN where none did)."""
         recent = list(recent)
         out: dict[str, float] = {
             "step": float(step), "episodes": float(episodes),
@@ -99,7 +103,7 @@ class Metrics:
             out["imitation_share"] = self.imitation / self.loss if self.loss > 0 else 0.0
             # (over every update: a minibatch without labels counts as 0 labelled)
             out["labelled"] = self.labelled / self.n
-            out["stepped_aside"] = self.aside_w / self.labelled
+            out["stepped_aside"] = self.aside_w / self.aside_l if self.aside_l else math.nan
         self.clear()
         return out
 
@@ -121,6 +125,8 @@ class Metrics:
             if "aside" in saved and "aside_w" not in saved and self.n_imit:  # (before 2026-12-25:
                 # an unweighted sum of the shares) the same mean, weighted by the labels
                 self.aside_w = float(saved["aside"]) * self.labelled / self.n_imit
+            if "aside_l" not in saved:  # (older checkpoints: every update ran the filter)
+                self.aside_l = self.labelled
 
 
 def play(policy: Callable[[Any, Any], int], env: Any, episodes: int, *, seed: int,

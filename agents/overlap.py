@@ -148,7 +148,8 @@ class UpdateProcess:
                                  f"batch; a replay buffer must return the same fields")
 
     def submit(self, step: int, margin_coef: float,
-               early: Callable[[], torch.Tensor] | None = None, *, qfilter: bool = True) -> None:
+               early: Callable[[], torch.Tensor] | None = None, *,
+               pretraining: bool = False) -> None:
         """Start the update of ``step`` on the staged minibatch. ``early``, when given,
         computes Double DQN's online Q(s', ·) here while the child runs the forward of s;
         the child waits for it before its loss (one message, sent even if ``early`` fails,
@@ -156,7 +157,7 @@ class UpdateProcess:
         assert not self._busy, "one update in flight at most"
         self._running = self._staged
         self._send(("update", step, margin_coef, self._running, 1 - self._slot,
-                    early is not None, qfilter))
+                    early is not None, pretraining))
         self._busy = True
         if early is None:
             return
@@ -166,6 +167,11 @@ class UpdateProcess:
             ok = True
         finally:
             self._send(("online", ok))
+
+    @property
+    def busy(self) -> bool:
+        """An update was submitted whose reply has not been read."""
+        return self._busy
 
     @property
     def pid(self) -> int | None:
@@ -178,8 +184,10 @@ class UpdateProcess:
         :attr:`acting` to the weights it produced. Re-raises the child's error (a
         NonFiniteError stays one)."""
         assert self._busy, "no update in flight"
-        self._busy = False
+        # in flight until its reply is read: a Ctrl-C while waiting leaves the reply in the
+        # pipe, and close() or the next result() must read it, not take it for another
         msg = self._recv()
+        self._busy = False
         if msg[0] == "error":
             raise _rebuild(msg[1])
         self._slot = 1 - self._slot
@@ -260,12 +268,12 @@ def _serve(learner: Learner, conn: multiprocessing.connection.Connection,
             return
         try:
             if msg[0] == "update":
-                _, step, coef, batch, write, early, qfilter = msg
+                _, step, coef, batch, write, early, pretraining = msg
                 wall, cpu = time.perf_counter(), time.thread_time()
                 stats = learner.step(
                     batches[batch], float(coef), int(step), buffers[batch]["next_target"],
                     _awaiter(conn, buffers[batch]["next_online"]) if early else None,
-                    qfilter=bool(qfilter))
+                    pretraining=bool(pretraining))
                 with torch.no_grad():
                     torch._foreach_copy_(copies[write], online)
                 conn.send(("ok", tuple(stats), time.thread_time() - cpu,

@@ -5,14 +5,16 @@ With ``DQNConfig.pretrain_updates = N > 0`` and a tutor, the loop stops once, at
 starts at 1 — and runs ``N`` gradient updates on it before the agent takes its first action
 of its own: the same update as every later one (TD, n-step when on, and the imitation and
 margin terms when on), so Q already ranks the tutor's actions first where it was trusted and
-values the states its play reached — except the imitation's Q-filter, which is off here: it
-steps aside where the agent's own Q-values prefer another action, and before the first
-update those are a random network's (on CartPole with δ = 0 it switched imitation off on
-over half of the labelled states, and the greedy policy after pre-training balanced 9 steps
-instead of 125; docs/transfer.md). DQfD's pre-training has no filter either. The target network is copied every
+values the states its play reached — without the imitation's Q-filter, though: the filter
+steps aside where the agent's own Q-values prefer another action, and before the first update
+those are a random network's (on CartPole with the classic preset's δ = 0, three seeds of
+five balanced 9 steps greedily right after a filtered pre-training; docs/experiment.md).
+DQfD's pre-training has no filter either. The target network is copied every
 ``target_update_interval / train_freq`` updates (the same number of updates between copies
 as in the loop) and once at the end. DQfD pre-trains for 750k updates on human play; here N is
 a few thousand, on the run's own warm-up, which costs N update times once (docs/transfer.md).
+An interrupted pre-training (Ctrl-C in ``learn()``) goes on with the updates it had left at
+the next ``learn()`` (``DQN.pretrained`` counts the ones done; it is checkpointed).
 """
 
 from __future__ import annotations
@@ -51,17 +53,36 @@ def nothing_to_imitate(config: DQNConfig, replay: ReplayBuffer) -> str | None:
             f"({off})")
 
 
+def short_warm_up(config: DQNConfig, replay: ReplayBuffer, at: int) -> str | None:
+    """Why pre-training at step ``at`` will not see the warm-up, or None: the replay holds
+    fewer transitions than the steps before it (a run resumed from a checkpoint saved without
+    its replay, ``checkpoint_replay=False``)."""
+    n, expected = len(replay), min(at, config.buffer_size)
+    if config.pretrain_updates <= 0 or n >= expected:
+        return None
+    what = (f"its {config.pretrain_updates:,} updates are skipped (fewer than a minibatch, "
+            f"{config.batch_size})" if n < config.batch_size
+            else f"its {config.pretrain_updates:,} updates run on those {n:,} only")
+    return (f"pre-training at step {at:,}: the replay holds {n:,} transitions, not the "
+            f"warm-up's {expected:,} (a run resumed from a checkpoint saved without its "
+            f"replay, checkpoint_replay=False?): {what}. Resume from a checkpoint with the "
+            f"replay, or start the run again")
+
+
 def pretrain(updates: int, *, step: int, config: DQNConfig, updater: Updater,
              learner: Learner, replay: ReplayBuffer, rng: np.random.Generator,
-             margin_coef: float) -> int:
-    """Run up to ``updates`` updates at env step ``step`` (none while the replay holds fewer
-    than a minibatch); returns how many ran."""
-    if len(replay) < config.batch_size:
+             margin_coef: float, done: int = 0) -> int:
+    """Run pre-training's updates ``done + 1 .. updates`` at env step ``step`` (``done``:
+    those an interrupted call already ran; none while the replay holds fewer than a
+    minibatch); returns how many ran. The target copies fall on the same updates as in an
+    uninterrupted call."""
+    if len(replay) < config.batch_size or done >= updates:
         return 0
     every = max(1, config.target_update_interval // config.train_freq)
-    for i in range(1, updates + 1):
-        updater.submit(step, replay.sample(config.batch_size, rng), margin_coef, qfilter=False)
+    for i in range(done + 1, updates + 1):
+        updater.submit(step, replay.sample(config.batch_size, rng), margin_coef,
+                       pretraining=True)
         if i % every == 0 or i == updates:
             updater.finish()
             learner.sync_target()
-    return updates
+    return updates - done

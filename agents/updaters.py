@@ -43,7 +43,6 @@ import torch
 from torch import nn
 
 from agents import overlap, speed
-from agents.errors import AgentError
 from agents.learner import Learner, UpdateStats
 
 if TYPE_CHECKING:
@@ -65,9 +64,9 @@ class Updater:
         self.acting_net = acting_net
         self.account = account
 
-    def submit(self, step: int, batch: Batch, coef: float, *, qfilter: bool = True) -> None:
-        """Start (or run) the update of env step ``step``; ``qfilter=False`` switches the
-        imitation's Q-filter off for this update (pre-training: :mod:`agents.pretrain`)."""
+    def submit(self, step: int, batch: Batch, coef: float, *, pretraining: bool = False) -> None:
+        """Start (or run) the update of env step ``step``; ``pretraining``: one of
+        pre-training's updates (:mod:`agents.pretrain`: the imitation without its Q-filter)."""
         raise NotImplementedError
 
     def finish(self, *, raise_errors: bool = True) -> None:
@@ -107,15 +106,15 @@ class InProcess(Updater):
         # deferred: not yet computed
         self._deferred: tuple[int, Batch, float, bool] | None = None
 
-    def submit(self, step: int, batch: Batch, coef: float, *, qfilter: bool = True) -> None:
+    def submit(self, step: int, batch: Batch, coef: float, *, pretraining: bool = False) -> None:
         if not self.lagged:
-            self.account(self._step(step, batch, coef, qfilter))
+            self.account(self._step(step, batch, coef, pretraining))
             return
         self.finish()
         if self.deferred:  # (the replay's batch buffers alternate: this one stays intact)
-            self._deferred = (step, batch, coef, qfilter)
+            self._deferred = (step, batch, coef, pretraining)
         else:
-            self._held = self._step(step, batch, coef, qfilter)
+            self._held = self._step(step, batch, coef, pretraining)
 
     def finish(self, *, raise_errors: bool = True) -> None:
         deferred = self._deferred
@@ -136,14 +135,14 @@ class InProcess(Updater):
             torch._foreach_copy_(list(self.acting_net.state_dict().values()),
                                  list(self.learner.q_net.state_dict().values()))
 
-    def _step(self, step: int, batch: Batch, coef: float, qfilter: bool) -> UpdateStats:
+    def _step(self, step: int, batch: Batch, coef: float, pretraining: bool) -> UpdateStats:
         threads = self.plan.update_threads
         before = torch.get_num_threads()
         if threads == before:
-            return self.learner.step(batch, coef, step, qfilter=qfilter)
+            return self.learner.step(batch, coef, step, pretraining=pretraining)
         torch.set_num_threads(threads)
         try:
-            return self.learner.step(batch, coef, step, qfilter=qfilter)
+            return self.learner.step(batch, coef, step, pretraining=pretraining)
         finally:
             torch.set_num_threads(before)
 
@@ -162,7 +161,6 @@ class Forked(Updater):
         self.in_child = in_child
         """Run first in the update process (:class:`agents.overlap.UpdateProcess`)."""
         self.child: overlap.UpdateProcess | None = None
-        self._busy = False
         self._last_step = 0
         self._watch = speed.StarvationWatch()
         self._handed: InProcess | None = None
@@ -171,9 +169,9 @@ class Forked(Updater):
         self._refork_due = False
         self._warned = False
 
-    def submit(self, step: int, batch: Batch, coef: float, *, qfilter: bool = True) -> None:
+    def submit(self, step: int, batch: Batch, coef: float, *, pretraining: bool = False) -> None:
         self._last_step = step
-        if self._refork_due and self._refork(step, batch, coef, qfilter):
+        if self._refork_due and self._refork(step, batch, coef, pretraining):
             return
         if self._handed is None and self.child is None:
             next_target = self.learner.next_target(batch)
@@ -182,7 +180,7 @@ class Forked(Updater):
         else:
             next_target = None
         if self._handed is not None:
-            self._handed.submit(step, batch, coef, qfilter=qfilter)
+            self._handed.submit(step, batch, coef, pretraining=pretraining)
             self._check_cores()
             return
         child = self.child
@@ -193,24 +191,21 @@ class Forked(Updater):
                     else self.learner.next_target(batch))
         self.finish()  # (which may hand the updates over to this process)
         if self._handed is not None:
-            self._handed.submit(step, batch, coef, qfilter=qfilter)
+            self._handed.submit(step, batch, coef, pretraining=pretraining)
         else:
             # Double DQN's online forward of s' runs here too, while the update process runs
             # the forward of s: the acting copy now holds exactly the weights it starts from
             child.submit(step, coef, early=(lambda: self.learner.next_online(
                 batch, self.acting_net)) if self.config.double_dqn else None,
-                qfilter=qfilter)
-            self._busy = True
+                pretraining=pretraining)
 
     def finish(self, *, raise_errors: bool = True) -> None:
         if self._handed is not None:
             self._handed.finish(raise_errors=raise_errors)
             return
-        if not self._busy:
-            return
-        self._busy = False
         child = self.child
-        assert child is not None
+        if child is None or not child.busy:
+            return
         try:
             self.account(UpdateStats(*child.result()))
         except BaseException:
@@ -244,7 +239,7 @@ class Forked(Updater):
             self.plan.update, self.plan.update_why = "forked", f"{free:.1f} free cores again"
             self.plan.update_threads = 1
 
-    def _refork(self, step: int, batch: Batch, coef: float, qfilter: bool) -> bool:
+    def _refork(self, step: int, batch: Batch, coef: float, pretraining: bool) -> bool:
         """Fork a new update process and take the updates back from the in-process
         updater; its update in flight finishes at the usual point (before this one starts),
         so the numbers are those of either alone."""
@@ -260,8 +255,7 @@ class Forked(Updater):
         child.stage(batch, next_target)
         handed.finish()
         child.submit(step, coef, early=(lambda: self.learner.next_online(
-            batch, self.acting_net)) if self.config.double_dqn else None, qfilter=qfilter)
-        self._busy = True
+            batch, self.acting_net)) if self.config.double_dqn else None, pretraining=pretraining)
         return True
 
     def close(self, *, raise_errors: bool = True) -> None:
@@ -271,7 +265,7 @@ class Forked(Updater):
             self.finish(raise_errors=raise_errors)
             try:  # after Ctrl-C too: the agent stays consistent for the next learn()
                 self._pull_optimizer()
-            except AgentError:
+            except BaseException:  # (raise_errors=False: the error being handled goes on)
                 if raise_errors:
                     raise
         finally:
@@ -311,7 +305,7 @@ class Forked(Updater):
             self.learner.optimizer.load_state_dict(self.child.optimizer_state())
 
     def _stop(self) -> None:
-        child, self.child, self._busy = self.child, None, False
+        child, self.child = self.child, None
         if child is not None:
             child.close()
 

@@ -51,9 +51,9 @@ class Lagged(updaters.Updater):
         super().__init__(learner, acting_net, account)
         self._ahead = False
 
-    def submit(self, step: int, batch: Any, coef: float, *, qfilter: bool = True) -> None:
+    def submit(self, step: int, batch: Any, coef: float, *, pretraining: bool = False) -> None:
         self.finish()
-        self.account(self.learner.step(batch, coef, step, qfilter=qfilter))
+        self.account(self.learner.step(batch, coef, step, pretraining=pretraining))
         self._ahead = True  # q_net is one update ahead of the acting copy
 
     def finish(self, *, raise_errors: bool = True) -> None:
@@ -154,7 +154,7 @@ def test_learn_in_pieces_and_resume_equal_one_call(tmp_path: Path) -> None:
 def test_a_non_finite_loss_in_the_child_is_the_same_error_in_the_parent() -> None:
     agent = _cartpole()
 
-    def boom(batch: Any, coef: float, step: int, *rest: Any) -> tuple[float, float]:
+    def boom(batch: Any, coef: float, step: int, *rest: Any, **kw: Any) -> tuple[float, float]:
         raise NonFiniteError(f"non-finite loss at step {step}", step=step, cause="loss")
 
     agent.learner.step = boom  # type: ignore[assignment,method-assign]  # inherited by the fork
@@ -167,7 +167,7 @@ def test_a_non_finite_loss_in_the_child_is_the_same_error_in_the_parent() -> Non
 def test_other_errors_and_a_dead_child_name_the_update_process() -> None:
     agent = _cartpole()
 
-    def fail(batch: Any, coef: float, step: int, *rest: Any) -> tuple[float, float]:
+    def fail(batch: Any, coef: float, step: int, *rest: Any, **kw: Any) -> tuple[float, float]:
         raise ValueError("bad shapes in a custom network")
 
     agent.learner.step = fail  # type: ignore[assignment,method-assign]
@@ -175,7 +175,7 @@ def test_other_errors_and_a_dead_child_name_the_update_process() -> None:
         agent.learn()
     dead = _cartpole()
 
-    def die(batch: Any, coef: float, step: int, *rest: Any) -> tuple[float, float]:
+    def die(batch: Any, coef: float, step: int, *rest: Any, **kw: Any) -> tuple[float, float]:
         os._exit(3)
 
     dead.learner.step = die  # type: ignore[assignment,method-assign]
@@ -255,7 +255,7 @@ def test_the_update_process_flushes_denormals_too() -> None:
     for flush in (True, False):
         agent = _cartpole(flush_denormal=flush)
         agent.learner.step = (  # type: ignore[assignment,method-assign]
-            lambda batch, coef, step, *rest: (float(flush_denormal_is_on()), 0.0))
+            lambda batch, coef, step, *rest, **kw: (float(flush_denormal_is_on()), 0.0))
         agent.learn(300)
         assert agent.pop_metrics()["loss"] == float(flush)
 

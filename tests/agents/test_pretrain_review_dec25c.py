@@ -1,0 +1,157 @@
+"""Review of pre-training, 2026-12-25 (third): an interrupted pre-training goes on where it
+stopped; a Ctrl-C while waiting for the update process loses neither the update nor Adam's
+state; a resume without the replay says that pre-training will not see the warm-up; the
+Q-filter's share counts only the updates that ran the filter."""
+
+from __future__ import annotations
+
+import math
+import warnings
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import pytest
+import torch
+
+import agents.overlap as ov
+from agents import DQN, DQNConfig
+from agents.errors import TransferWarning
+from agents.learner import UpdateStats
+from agents.metrics import Metrics
+from agents.replay import VectorReplay
+from tests.agents.fakes import FakeTutor, good_cartpole
+
+CFG = DQNConfig(total_steps=300, learning_starts=200, batch_size=16, train_freq=2,
+                target_update_interval=100, mlp_hidden=(16,), tau_decay_steps=250,
+                epsilon_decay_steps=250, seed=3, pretrain_updates=40, imitation=1.0,
+                qfilter=0.0)
+
+fork_only = pytest.mark.skipif(not ov.available(), reason="needs the fork start method")
+
+
+def _agent(**kw: Any) -> DQN:
+    return DQN(gym.make("CartPole-v1"), CFG.replace(**kw), tutor=FakeTutor(good_cartpole))
+
+
+def _adam_steps(agent: DQN) -> set[float]:
+    return {float(s["step"]) for s in agent.optimizer.state_dict()["state"].values()}
+
+
+def _same_weights(a: DQN, b: DQN) -> bool:
+    return all(torch.equal(p, q) for p, q in zip(a.q_net.state_dict().values(),
+                                                 b.q_net.state_dict().values(), strict=True))
+
+
+@pytest.mark.parametrize("mode", ["off", pytest.param("on", marks=fork_only)])
+def test_an_interrupted_pretraining_goes_on_with_the_updates_it_had_left(
+        mode: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    whole = _agent(overlap_update=mode)
+    whole.learn(300)
+    cut = _agent(overlap_update=mode)
+    real, calls = VectorReplay.sample, [0]
+
+    def sample(self: VectorReplay, *args: Any, **kw: Any) -> Any:
+        calls[0] += 1
+        if calls[0] == 25:  # pre-training's 25th minibatch, before it is drawn
+            raise KeyboardInterrupt
+        return real(self, *args, **kw)
+
+    with monkeypatch.context() as m:
+        m.setattr(VectorReplay, "sample", sample)
+        with pytest.raises(KeyboardInterrupt):
+            cut.learn(300)
+    assert cut.step == 200 and cut.pretrained == cut.updates == 24
+    cut.learn(300 - cut.step)
+    # not 40 more: the 16 it had left, and the target copies on the same updates
+    assert cut.pretrained == whole.pretrained == 40
+    assert cut.updates == whole.updates
+    assert cut.history.episode_returns == whole.history.episode_returns
+    assert _same_weights(cut, whole)
+
+
+def test_the_pretraining_count_is_checkpointed(tmp_path: Path) -> None:
+    agent = _agent(overlap_update="off")
+    agent.learn(250)
+    agent.abandon_episode()
+    agent.save(tmp_path / "ck.pt")
+    again = _agent(overlap_update="off")
+    again.restore(tmp_path / "ck.pt")
+    assert again.pretrained == agent.pretrained == 40
+
+
+@fork_only
+def test_ctrl_c_while_waiting_for_the_update_process_keeps_the_update_and_adam(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    agent = _agent(overlap_update="on", pretrain_updates=200)
+    real, calls = ov.UpdateProcess._recv, [0]
+
+    def recv(self: ov.UpdateProcess) -> Any:
+        calls[0] += 1
+        if calls[0] == 50:  # the reply of an update stays in the pipe
+            raise KeyboardInterrupt
+        return real(self)
+
+    monkeypatch.setattr(ov.UpdateProcess, "_recv", recv)
+    with pytest.raises(KeyboardInterrupt):
+        agent.learn()
+    # the update in flight was read (not taken for the optimizer's state), Adam came home
+    assert 40 < agent.updates < 200
+    assert _adam_steps(agent) == {float(agent.updates)}
+    monkeypatch.setattr(ov.UpdateProcess, "_recv", real)
+    agent.learn(300 - agent.step)  # and the agent goes on
+    assert agent.pretrained == 200 and _adam_steps(agent) == {float(agent.updates)}
+
+
+@fork_only
+def test_ctrl_c_in_the_parents_share_of_an_update_keeps_adam(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # Double DQN's online forward of s' runs in the parent while the child computes
+    agent = _agent(overlap_update="on", pretrain_updates=200)
+    assert agent.config.double_dqn
+    real, calls = agent.learner.next_online, [0]
+
+    def next_online(*args: Any) -> Any:
+        calls[0] += 1
+        if calls[0] == 30:
+            raise KeyboardInterrupt
+        return real(*args)
+
+    agent.learner.next_online = next_online  # type: ignore[method-assign]
+    with pytest.raises(KeyboardInterrupt):  # not an AssertionError from the clean-up
+        agent.learn()
+    assert 0 < agent.updates < 200
+    assert _adam_steps(agent) == {float(agent.updates)}
+
+
+def test_a_resume_without_the_replay_says_pretraining_misses_the_warm_up(
+        tmp_path: Path) -> None:
+    agent = _agent(overlap_update="off", checkpoint_replay=False, pretrain_updates=30)
+    agent.learn(150)
+    agent.abandon_episode()
+    agent.save(tmp_path / "ck.pt")
+    again = _agent(overlap_update="off", checkpoint_replay=False, pretrain_updates=30)
+    again.restore(tmp_path / "ck.pt")
+    steps = 200 - again.step + 1  # through the pre-training step
+    with pytest.warns(TransferWarning, match=r"pre-training at step 200: the replay holds "
+                      r"\d+ transitions, not the warm-up's 200 .*checkpoint_replay=False"):
+        again.learn(steps)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", TransferWarning)
+        whole = _agent(overlap_update="off", pretrain_updates=30)
+        whole.learn(201)  # the warm-up all there: no warning
+    assert whole.pretrained == 30
+
+
+def test_the_q_filter_share_counts_only_the_updates_that_ran_it() -> None:
+    m = Metrics()
+    m.add_update(UpdateStats(1.0, 0.0, imitation=0.2, labelled=0.5, stepped_aside=0.0,
+                             pretraining=1.0))
+    m.add_update(UpdateStats(1.0, 0.0, imitation=0.1, labelled=0.5, stepped_aside=0.4))
+    out = m.pop(step=1, episodes=0, epsilon=0.0, tau=0.0, updates=2, recent=[], seconds=0.0)
+    assert out["stepped_aside"] == pytest.approx(0.4)
+    assert out["labelled"] == pytest.approx(0.5)  # (labels: over every update)
+    m.add_update(UpdateStats(1.0, 0.0, imitation=0.2, labelled=0.5, pretraining=1.0))
+    only_pre = m.pop(step=2, episodes=0, epsilon=0.0, tau=0.0, updates=3, recent=[],
+                     seconds=0.0)
+    assert math.isnan(only_pre["stepped_aside"])  # no update ran the filter: no share
