@@ -117,7 +117,7 @@ def test_ctrl_c_in_the_parents_share_of_an_update_keeps_adam(
             raise KeyboardInterrupt
         return real(*args)
 
-    agent.learner.next_online = next_online  # type: ignore[method-assign]
+    agent.learner.next_online = next_online  # type: ignore[assignment,method-assign]
     with pytest.raises(KeyboardInterrupt):  # not an AssertionError from the clean-up
         agent.learn()
     assert 0 < agent.updates < 200
