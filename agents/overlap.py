@@ -121,7 +121,7 @@ class UpdateProcess:
         self._conn, child_conn = ctx.Pipe()
         self._proc = ctx.Process(target=_serve, name="knowfn-update", daemon=True,
                                  args=(learner, child_conn, self._batches, self._acting, threads,
-                                       flush_denormal, in_child))
+                                       flush_denormal, in_child, self._conn))
         self._proc.start()
         child_conn.close()
         self._busy = False
@@ -156,17 +156,17 @@ class UpdateProcess:
         whose error then ends the update in the child and is raised here)."""
         assert not self._busy, "one update in flight at most"
         self._running = self._staged
-        self._send(("update", step, margin_coef, self._running, 1 - self._slot,
-                    early is not None, pretraining))
-        self._busy = True
-        if early is None:
-            return
+        self._busy = True  # (before the send: an interrupt after it must not lose the reply)
         ok = False
-        try:
-            self._batches[self._running]["next_online"].copy_(early())
-            ok = True
+        try:  # (the send inside: an interrupt right after it still sends "online")
+            self._send(("update", step, margin_coef, self._running, 1 - self._slot,
+                        early is not None, pretraining))
+            if early is not None:
+                self._batches[self._running]["next_online"].copy_(early())
+                ok = True
         finally:
-            self._send(("online", ok))
+            if early is not None:
+                self._send(("online", ok))
 
     @property
     def busy(self) -> bool:
@@ -178,41 +178,47 @@ class UpdateProcess:
         """The child's process id (for tests and diagnostics)."""
         return self._proc.pid
 
-    def result(self) -> tuple[float, ...]:
+    def result(self, timeout: float | None = None) -> tuple[float, ...]:
         """Wait for the update in flight: its :class:`~agents.learner.UpdateStats` as a
-        tuple, and switch
-        :attr:`acting` to the weights it produced. Re-raises the child's error (a
-        NonFiniteError stays one)."""
+        tuple, and switch :attr:`acting` to the weights it produced. Re-raises the child's
+        error (a NonFiniteError stays one). ``timeout``: seconds to wait at most (clean-up
+        after an interrupt, when the update's other half may never have been sent), then
+        AgentError."""
         assert self._busy, "no update in flight"
         # in flight until its reply is read: a Ctrl-C while waiting leaves the reply in the
         # pipe, and close() or the next result() must read it, not take it for another
-        msg = self._recv()
+        msg = self._recv(timeout)
         self._busy = False
         if msg[0] == "error":
             raise _rebuild(msg[1])
+        if msg[1] != "update":
+            raise AgentError(f"the update process answered {msg[1]!r} to an update")
         self._slot = 1 - self._slot
-        self.last_times = (float(msg[2]), float(msg[3]))
-        return tuple(float(v) for v in msg[1])
+        self.last_times = (float(msg[3]), float(msg[4]))
+        return tuple(float(v) for v in msg[2])
 
-    def optimizer_state(self) -> dict[str, Any]:
-        """The child's optimizer state dict (no update may be in flight)."""
+    def optimizer_state(self, timeout: float | None = None) -> dict[str, Any]:
+        """The child's optimizer state dict (no update may be in flight; ``timeout``: as
+        for :meth:`result`)."""
         assert not self._busy, "finish the update in flight first"
         self._send(("optimizer",))
-        msg = self._recv()
+        msg = self._recv(timeout)
         if msg[0] == "error":
             raise _rebuild(msg[1])
-        state: dict[str, Any] = torch.load(io.BytesIO(msg[1]), weights_only=True)
+        if msg[1] != "optimizer":
+            raise AgentError(f"the update process answered {msg[1]!r} to 'optimizer'")
+        state: dict[str, Any] = torch.load(io.BytesIO(msg[2]), weights_only=True)
         return state
 
     def close(self) -> None:
         """Stop the child (waits for the update in flight, discarding its result)."""
         try:
-            if self._busy:
-                self._busy = False
-                self._recv()
+            if self._busy:  # (at most STOP_WAIT: the update may wait for a message that an
+                self._busy = False  # interrupt kept the parent from sending; then: killed)
+                self._recv(STOP_WAIT)
             self._send(("stop",))
         except (AgentError, OSError):
-            pass
+            self._proc.kill()  # (no answer, or none possible: it would not stop either)
         self._proc.join(timeout=STOP_WAIT)
         if self._proc.is_alive():  # (SIGKILL: the child ignores SIGTERM, as it does SIGINT)
             self._proc.kill()
@@ -225,8 +231,10 @@ class UpdateProcess:
         except OSError:
             raise self._died() from None
 
-    def _recv(self) -> tuple[Any, ...]:
+    def _recv(self, timeout: float | None = None) -> tuple[Any, ...]:
         try:
+            if timeout is not None and not self._conn.poll(timeout):
+                raise AgentError(f"the update process did not answer within {timeout:g} s")
             msg: tuple[Any, ...] = self._conn.recv()
         except (EOFError, OSError):
             raise self._died() from None
@@ -242,8 +250,13 @@ class UpdateProcess:
 
 def _serve(learner: Learner, conn: multiprocessing.connection.Connection,
            buffers: tuple[dict[str, torch.Tensor], ...], acting: tuple[nn.Module, ...],
-           threads: int, flush_denormal: bool, in_child: Callable[[], None] | None) -> None:
-    """The child's loop: updates on the shared minibatches until told to stop."""
+           threads: int, flush_denormal: bool, in_child: Callable[[], None] | None,
+           parent_end: multiprocessing.connection.Connection | None = None) -> None:
+    """The child's loop: updates on the shared minibatches until told to stop, or until the
+    pipe closes (the parent died: the child closes its copy of the parent's end first, so
+    the parent's exit is what closes the pipe)."""
+    if parent_end is not None:
+        parent_end.close()
     # Ctrl-C and SIGTERM reach the whole process group; the parent handles them (it stops
     # this process in turn), so the child ignores both rather than die mid-update.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -276,14 +289,14 @@ def _serve(learner: Learner, conn: multiprocessing.connection.Connection,
                     pretraining=bool(pretraining))
                 with torch.no_grad():
                     torch._foreach_copy_(copies[write], online)
-                conn.send(("ok", tuple(stats), time.thread_time() - cpu,
+                conn.send(("ok", "update", tuple(stats), time.thread_time() - cpu,
                            time.perf_counter() - wall))
             elif msg[0] == "online":  # left over from an update that failed before it
                 continue
             elif msg[0] == "optimizer":
                 out = io.BytesIO()
                 torch.save(learner.optimizer.state_dict(), out)
-                conn.send(("ok", out.getvalue()))
+                conn.send(("ok", "optimizer", out.getvalue()))
             else:
                 return
         except BaseException as exc:  # noqa: BLE001 - every failure goes to the parent

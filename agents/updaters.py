@@ -206,8 +206,8 @@ class Forked(Updater):
         child = self.child
         if child is None or not child.busy:
             return
-        try:
-            self.account(UpdateStats(*child.result()))
+        try:  # (clean-up after an error or interrupt: never wait for ever)
+            self.account(UpdateStats(*child.result(None if raise_errors else overlap.STOP_WAIT)))
         except BaseException:
             if raise_errors:
                 raise
@@ -264,10 +264,15 @@ class Forked(Updater):
         try:
             self.finish(raise_errors=raise_errors)
             try:  # after Ctrl-C too: the agent stays consistent for the next learn()
-                self._pull_optimizer()
-            except BaseException:  # (raise_errors=False: the error being handled goes on)
-                if raise_errors:
+                self._pull_optimizer(None if raise_errors else overlap.STOP_WAIT)
+            except BaseException as exc:  # (raise_errors=False: the error being handled
+                if raise_errors:          # goes on, and this one is said)
                     raise
+                if self.child is not None:
+                    warnings.warn(f"the update process's optimizer state could not be "
+                                  f"brought back ({type(exc).__name__}: {exc}); Adam's "
+                                  f"moments restart from this process's copy, possibly "
+                                  f"empty", RuntimeWarning, stacklevel=3)
         finally:
             self._stop()
 
@@ -299,10 +304,10 @@ class Forked(Updater):
         self._handed = InProcess(self.learner, self.acting_net, self.account, self.plan,
                                  lagged=True)
 
-    def _pull_optimizer(self) -> None:
+    def _pull_optimizer(self, timeout: float | None = None) -> None:
         """Copy the update process's optimizer state into the learner's optimizer."""
         if self.child is not None:
-            self.learner.optimizer.load_state_dict(self.child.optimizer_state())
+            self.learner.optimizer.load_state_dict(self.child.optimizer_state(timeout))
 
     def _stop(self) -> None:
         child, self.child = self.child, None

@@ -5,7 +5,9 @@ Q-filter's share counts only the updates that ran the filter."""
 
 from __future__ import annotations
 
+import faulthandler
 import math
+import multiprocessing as mp
 import warnings
 from pathlib import Path
 from typing import Any
@@ -86,11 +88,11 @@ def test_ctrl_c_while_waiting_for_the_update_process_keeps_the_update_and_adam(
     agent = _agent(overlap_update="on", pretrain_updates=200)
     real, calls = ov.UpdateProcess._recv, [0]
 
-    def recv(self: ov.UpdateProcess) -> Any:
+    def recv(self: ov.UpdateProcess, *a: Any) -> Any:
         calls[0] += 1
         if calls[0] == 50:  # the reply of an update stays in the pipe
             raise KeyboardInterrupt
-        return real(self)
+        return real(self, *a)
 
     monkeypatch.setattr(ov.UpdateProcess, "_recv", recv)
     with pytest.raises(KeyboardInterrupt):
@@ -155,3 +157,84 @@ def test_the_q_filter_share_counts_only_the_updates_that_ran_it() -> None:
     only_pre = m.pop(step=2, episodes=0, epsilon=0.0, tau=0.0, updates=3, recent=[],
                      seconds=0.0)
     assert math.isnan(only_pre["stepped_aside"])  # no update ran the filter: no share
+
+
+# ------------------------------------------------- interrupts at the pipe's edges (a review)
+class _Watchdog:
+    """Fail (the whole worker, with every thread's traceback) rather than hang CI."""
+
+    def __enter__(self) -> None:
+        faulthandler.dump_traceback_later(120, exit=True)
+
+    def __exit__(self, *exc: Any) -> None:
+        faulthandler.cancel_dump_traceback_later()
+
+
+def _interrupt_at_update_20(monkeypatch: pytest.MonkeyPatch, where: str, **kw: Any) -> DQN:
+    """Ctrl-C at the 20th update, at ``where``: just after an update's message went out
+    ("update_sent"), just after its reply came in ("reply_read"), or just before Double
+    DQN's Q(s', ·) message ("online_unsent"). Returns the agent after ``learn()`` raised."""
+    monkeypatch.setattr(ov, "STOP_WAIT", 1.0)
+    agent = _agent(overlap_update="on", **kw)
+    recv, send, n = ov.UpdateProcess._recv, ov.UpdateProcess._send, [0, 0]
+
+    def patched_recv(self: ov.UpdateProcess, *a: Any) -> Any:
+        msg = recv(self, *a)
+        n[1] += 1
+        if where == "reply_read" and n[1] == 20:
+            raise KeyboardInterrupt
+        return msg
+
+    def patched_send(self: ov.UpdateProcess, msg: Any) -> None:
+        n[0] += msg[0] == "update"
+        if where == "online_unsent" and msg[0] == "online" and n[0] == 20:
+            raise KeyboardInterrupt
+        send(self, msg)
+        if where == "update_sent" and msg[0] == "update" and n[0] == 20:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(ov.UpdateProcess, "_recv", patched_recv)
+    monkeypatch.setattr(ov.UpdateProcess, "_send", patched_send)
+    with _Watchdog(), pytest.raises(KeyboardInterrupt):
+        agent.learn()
+    monkeypatch.setattr(ov.UpdateProcess, "_recv", recv)
+    monkeypatch.setattr(ov.UpdateProcess, "_send", send)
+    assert not mp.active_children()  # the update process is gone, one way or another
+    return agent
+
+
+@fork_only
+@pytest.mark.parametrize("double_dqn", [True, False])
+def test_ctrl_c_right_after_an_update_is_sent_keeps_its_reply_and_adam(
+        double_dqn: bool, monkeypatch: pytest.MonkeyPatch) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # nothing lost: nothing to say
+        agent = _interrupt_at_update_20(monkeypatch, "update_sent", double_dqn=double_dqn)
+    # Double DQN: the child is told Q(s', ·) is not coming and drops that update
+    done = 19 if double_dqn else 20
+    assert agent.updates == done and _adam_steps(agent) == {float(done)}
+    with _Watchdog():
+        agent.learn(300 - agent.step)
+    assert _adam_steps(agent) == {float(agent.updates)}
+
+
+@fork_only
+@pytest.mark.parametrize("where", ["reply_read", "online_unsent"])
+def test_ctrl_c_at_the_pipes_edges_never_hangs_and_says_what_it_lost(
+        where: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(ov, "STOP_WAIT", 1.0)
+    with pytest.warns(RuntimeWarning, match="optimizer state could not be brought back"):
+        _interrupt_at_update_20(monkeypatch, where)
+
+
+@fork_only
+def test_the_update_process_ends_when_its_parent_does() -> None:
+    # the child closes its copy of the parent's end, so the parent's exit (here: its end
+    # closed without a "stop") is an EOF for it
+    agent = _agent(overlap_update="on")
+    agent.learn(210)
+    child = ov.UpdateProcess(agent.learner, agent.q_net, agent.replay.sample(16, agent.rng),
+                             agent.learner.next_target(agent.replay.sample(16, agent.rng)))
+    child._conn.close()
+    child._proc.join(timeout=30)
+    assert child._proc.exitcode == 0
