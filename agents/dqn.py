@@ -226,6 +226,7 @@ class DQN(model.Model):
         self.resets = 0
         self.updates = 0
         self.pretrained = 0  # pre-training's updates done (an interrupted one goes on from here)
+        self._said: set[str] = set()  # warnings given once per agent (not checkpointed)
         self.history = LearnResult()
         self.episode = Episode()  # the one in progress (not checkpointed)
         self.read_q = QReader(obs_shape, obs_dtype, cfg.lr)  # single-state forwards
@@ -344,7 +345,8 @@ class DQN(model.Model):
                 if t == pretrain_at and tut is not None:
                     for why in (nothing_to_imitate(cfg, self.replay),
                                 short_warm_up(cfg, self.replay, t)):
-                        if why and self.pretrained == 0:  # (not again after an interrupt)
+                        if why and why not in self._said:  # (once per agent object)
+                            self._said.add(why)
                             warnings.warn(why, TransferWarning, stacklevel=2)
                     if cfg.pretrain_updates > self.pretrained:
                         pretrain(cfg.pretrain_updates, step=t, config=cfg, updater=updater,

@@ -32,6 +32,7 @@ method (Linux, macOS); elsewhere :func:`available` is False and the agent update
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import gc
 import io
@@ -125,6 +126,10 @@ class UpdateProcess:
         self._proc.start()
         child_conn.close()
         self._busy = False
+        self._online_due = False
+        self._late = False  # result() timed out: the next reply may be that update's
+        self.late_result: tuple[float, ...] | None = None
+        """Stats of an update whose reply came after result() gave up (clean-up only)."""
         self.last_times = (0.0, 0.0)
         """(CPU seconds, wall seconds) the last update took in the child: a starved child
         (another process holds its core) shows a CPU share far below 1."""
@@ -157,6 +162,7 @@ class UpdateProcess:
         assert not self._busy, "one update in flight at most"
         self._running = self._staged
         self._busy = True  # (before the send: an interrupt after it must not lose the reply)
+        self._online_due = early is not None  # (until sent: the clean-up sends it otherwise)
         ok = False
         try:  # (the send inside: an interrupt right after it still sends "online")
             self._send(("update", step, margin_coef, self._running, 1 - self._slot,
@@ -167,6 +173,7 @@ class UpdateProcess:
         finally:
             if early is not None:
                 self._send(("online", ok))
+                self._online_due = False
 
     @property
     def busy(self) -> bool:
@@ -185,10 +192,21 @@ class UpdateProcess:
         after an interrupt, when the update's other half may never have been sent), then
         AgentError."""
         assert self._busy, "no update in flight"
+        if timeout is not None and self._online_due:  # an interrupt kept it from going out:
+            self._online_due = False                  # the update waits for it; it fails
+            self._send(("online", False))
         # in flight until its reply is read: a Ctrl-C while waiting leaves the reply in the
         # pipe, and close() or the next result() must read it, not take it for another
-        msg = self._recv(timeout)
+        try:
+            msg = self._recv(timeout)
+        except AgentError:
+            if timeout is not None and self._proc.is_alive():  # its reply may still come,
+                self._busy, self._late = False, True            # told apart by its tag
+            raise
         self._busy = False
+        return self._update_reply(msg)
+
+    def _update_reply(self, msg: tuple[Any, ...]) -> tuple[float, ...]:
         if msg[0] == "error":
             raise _rebuild(msg[1])
         if msg[1] != "update":
@@ -203,6 +221,12 @@ class UpdateProcess:
         assert not self._busy, "finish the update in flight first"
         self._send(("optimizer",))
         msg = self._recv(timeout)
+        if self._late:  # the reply of an update a timed-out result() gave up on, if any
+            self._late = False
+            if msg[0] == "error" or msg[1] == "update":
+                with contextlib.suppress(AgentError):  # (it failed: nothing to account)
+                    self.late_result = self._update_reply(msg)
+                msg = self._recv(timeout)
         if msg[0] == "error":
             raise _rebuild(msg[1])
         if msg[1] != "optimizer":

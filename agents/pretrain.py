@@ -57,7 +57,7 @@ def short_warm_up(config: DQNConfig, replay: ReplayBuffer, at: int) -> str | Non
     """Why pre-training at step ``at`` will not see the warm-up, or None: the replay holds
     fewer transitions than the steps before it (a run resumed from a checkpoint saved without
     its replay, ``checkpoint_replay=False``)."""
-    n, expected = len(replay), min(at, config.buffer_size)
+    n, expected = len(replay), min(at, getattr(replay, "capacity", config.buffer_size))
     if config.pretrain_updates <= 0 or n >= expected:
         return None
     what = (f"its {config.pretrain_updates:,} updates are skipped (fewer than a minibatch, "
@@ -79,6 +79,8 @@ def pretrain(updates: int, *, step: int, config: DQNConfig, updater: Updater,
     if len(replay) < config.batch_size or done >= updates:
         return 0
     every = max(1, config.target_update_interval // config.train_freq)
+    if done and done % every == 0:  # (an interrupt may have come between its update and
+        learner.sync_target()        # its copy; copying again changes nothing otherwise)
     for i in range(done + 1, updates + 1):
         updater.submit(step, replay.sample(config.batch_size, rng), margin_coef,
                        pretraining=True)

@@ -270,9 +270,11 @@ class Forked(Updater):
                     raise
                 if self.child is not None:
                     warnings.warn(f"the update process's optimizer state could not be "
-                                  f"brought back ({type(exc).__name__}: {exc}); Adam's "
-                                  f"moments restart from this process's copy, possibly "
-                                  f"empty", RuntimeWarning, stacklevel=3)
+                                  f"brought back ({type(exc).__name__}: {exc}); a later "
+                                  f"learn() would restart Adam's moments from this "
+                                  f"process's copy, possibly empty: for the exact state, "
+                                  f"resume from the last checkpoint (knowfn train "
+                                  f"--resume, or DQN.restore)", RuntimeWarning, stacklevel=3)
         finally:
             self._stop()
 
@@ -305,9 +307,15 @@ class Forked(Updater):
                                  lagged=True)
 
     def _pull_optimizer(self, timeout: float | None = None) -> None:
-        """Copy the update process's optimizer state into the learner's optimizer."""
-        if self.child is not None:
-            self.learner.optimizer.load_state_dict(self.child.optimizer_state(timeout))
+        """Copy the update process's optimizer state into the learner's optimizer (and
+        account an update whose reply came late, so the two agree)."""
+        child = self.child
+        if child is not None:
+            self.learner.optimizer.load_state_dict(child.optimizer_state(timeout))
+            if child.late_result is not None:
+                self.account(UpdateStats(*child.late_result))
+                child.late_result = None
+                self.acting_net = child.acting
 
     def _stop(self) -> None:
         child, self.child = self.child, None

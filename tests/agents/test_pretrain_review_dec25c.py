@@ -13,12 +13,13 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 import pytest
 import torch
 
 import agents.overlap as ov
 from agents import DQN, DQNConfig
-from agents.errors import TransferWarning
+from agents.errors import AgentError, TransferWarning
 from agents.learner import UpdateStats
 from agents.metrics import Metrics
 from agents.replay import VectorReplay
@@ -48,9 +49,10 @@ def _same_weights(a: DQN, b: DQN) -> bool:
 @pytest.mark.parametrize("mode", ["off", pytest.param("on", marks=fork_only)])
 def test_an_interrupted_pretraining_goes_on_with_the_updates_it_had_left(
         mode: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    whole = _agent(overlap_update=mode)
+    # a target copy every 10 pre-training updates, so the schedule is seen
+    whole = _agent(overlap_update=mode, target_update_interval=20)
     whole.learn(300)
-    cut = _agent(overlap_update=mode)
+    cut = _agent(overlap_update=mode, target_update_interval=20)
     real, calls = VectorReplay.sample, [0]
 
     def sample(self: VectorReplay, *args: Any, **kw: Any) -> Any:
@@ -177,6 +179,7 @@ def _interrupt_at_update_20(monkeypatch: pytest.MonkeyPatch, where: str, **kw: A
     monkeypatch.setattr(ov, "STOP_WAIT", 1.0)
     agent = _agent(overlap_update="on", **kw)
     recv, send, n = ov.UpdateProcess._recv, ov.UpdateProcess._send, [0, 0]
+    fired: list[bool] = []
 
     def patched_recv(self: ov.UpdateProcess, *a: Any) -> Any:
         msg = recv(self, *a)
@@ -187,7 +190,8 @@ def _interrupt_at_update_20(monkeypatch: pytest.MonkeyPatch, where: str, **kw: A
 
     def patched_send(self: ov.UpdateProcess, msg: Any) -> None:
         n[0] += msg[0] == "update"
-        if where == "online_unsent" and msg[0] == "online" and n[0] == 20:
+        if where == "online_unsent" and msg[0] == "online" and n[0] == 20 and not fired:
+            fired.append(True)  # (once: the clean-up's own "online" goes out)
             raise KeyboardInterrupt
         send(self, msg)
         if where == "update_sent" and msg[0] == "update" and n[0] == 20:
@@ -219,12 +223,103 @@ def test_ctrl_c_right_after_an_update_is_sent_keeps_its_reply_and_adam(
 
 
 @fork_only
-@pytest.mark.parametrize("where", ["reply_read", "online_unsent"])
-def test_ctrl_c_at_the_pipes_edges_never_hangs_and_says_what_it_lost(
-        where: str, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_ctrl_c_before_the_online_message_is_sent_drops_that_update_and_keeps_adam(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # the child waits for Double DQN's Q(s', ·): the clean-up tells it it is not coming
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        agent = _interrupt_at_update_20(monkeypatch, "online_unsent")
+    assert agent.updates == 19 and _adam_steps(agent) == {19.0}
+
+
+@fork_only
+def test_ctrl_c_right_after_a_reply_is_read_keeps_adam(monkeypatch: pytest.MonkeyPatch) -> None:
+    # that reply is lost with the interrupt: its update is in the weights and in Adam's
+    # state, not in the count (the clean-up waits STOP_WAIT for it, then asks for Adam)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        agent = _interrupt_at_update_20(monkeypatch, "reply_read")
+    assert agent.updates == 19 and _adam_steps(agent) == {20.0}
+
+
+@fork_only
+def test_a_late_reply_is_accounted_when_adam_is_brought_home(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # the clean-up gave up waiting (a slow update): the reply that comes first when it asks
+    # for Adam's state is that update's, and it is counted
     monkeypatch.setattr(ov, "STOP_WAIT", 1.0)
-    with pytest.warns(RuntimeWarning, match="optimizer state could not be brought back"):
-        _interrupt_at_update_20(monkeypatch, where)
+    agent = _agent(overlap_update="on")
+    real_result, calls = ov.UpdateProcess.result, [0]
+
+    def impatient(self: ov.UpdateProcess, timeout: float | None = None) -> Any:
+        calls[0] += 1
+        if calls[0] == 20:
+            raise KeyboardInterrupt
+        if timeout is not None:  # the clean-up's wait: pretend it ran out at once
+            self._busy, self._late = False, True
+            raise AgentError("the update process did not answer within 0 s")
+        return real_result(self, timeout)
+
+    monkeypatch.setattr(ov.UpdateProcess, "result", impatient)
+    with _Watchdog(), pytest.raises(KeyboardInterrupt):
+        agent.learn()
+    assert agent.updates == 20 and _adam_steps(agent) == {20.0}
+
+
+@fork_only
+def test_adam_lost_in_the_clean_up_is_said_with_what_to_do(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    agent = _agent(overlap_update="on")
+    real, calls = ov.UpdateProcess._recv, [0]
+
+    def recv(self: ov.UpdateProcess, *a: Any) -> Any:
+        calls[0] += 1
+        if calls[0] == 20:
+            raise KeyboardInterrupt
+        return real(self, *a)
+
+    def no_answer(self: ov.UpdateProcess, timeout: float | None = None) -> Any:
+        raise AgentError("the update process did not answer within 10 s")
+
+    monkeypatch.setattr(ov.UpdateProcess, "_recv", recv)
+    monkeypatch.setattr(ov.UpdateProcess, "optimizer_state", no_answer)
+    with _Watchdog(), pytest.raises(KeyboardInterrupt), pytest.warns(
+            RuntimeWarning, match=r"optimizer state could not be brought back .*did not "
+                                  r"answer.*resume from the last checkpoint"):
+        agent.learn()
+
+
+def test_a_smaller_replay_of_the_users_own_is_not_taken_for_a_missing_warm_up() -> None:
+    small = VectorReplay(100, (4,), np.float32, 2)
+    cfg = CFG.replace(overlap_update="off", pretrain_updates=5)
+    agent = DQN(gym.make("CartPole-v1"), cfg, tutor=FakeTutor(good_cartpole), replay=small)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", TransferWarning)
+        agent.learn(201)
+    assert agent.pretrained == 5
+
+
+def test_a_resume_without_the_replay_in_the_middle_of_pretraining_says_so(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    agent = _agent(overlap_update="off", checkpoint_replay=False)
+    real, calls = VectorReplay.sample, [0]
+
+    def sample(self: VectorReplay, *args: Any, **kw: Any) -> Any:
+        calls[0] += 1
+        if calls[0] == 25:
+            raise KeyboardInterrupt
+        return real(self, *args, **kw)
+
+    with monkeypatch.context() as m:
+        m.setattr(VectorReplay, "sample", sample)
+        with pytest.raises(KeyboardInterrupt):
+            agent.learn(300)
+    agent.save(tmp_path / "ck.pt")
+    again = _agent(overlap_update="off", checkpoint_replay=False)
+    again.restore(tmp_path / "ck.pt")
+    assert again.pretrained == 24
+    with pytest.warns(TransferWarning, match="pre-training at step 200: the replay holds 0"):
+        again.learn(1)
 
 
 @fork_only
