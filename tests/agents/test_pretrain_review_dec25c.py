@@ -46,6 +46,23 @@ def _same_weights(a: DQN, b: DQN) -> bool:
                                                  b.q_net.state_dict().values(), strict=True))
 
 
+def _ctrl_c_at_pretraining_update_25(agent: DQN, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``agent.learn(300)``, interrupted at pre-training's 25th minibatch, before it is
+    drawn (so 24 updates are done and the replay's random state is theirs)."""
+    real, calls = VectorReplay.sample, [0]
+
+    def sample(self: VectorReplay, *args: Any, **kw: Any) -> Any:
+        calls[0] += 1
+        if calls[0] == 25:
+            raise KeyboardInterrupt
+        return real(self, *args, **kw)
+
+    with monkeypatch.context() as m:
+        m.setattr(VectorReplay, "sample", sample)
+        with pytest.raises(KeyboardInterrupt):
+            agent.learn(300)
+
+
 @pytest.mark.parametrize("mode", ["off", pytest.param("on", marks=fork_only)])
 def test_an_interrupted_pretraining_goes_on_with_the_updates_it_had_left(
         mode: str, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -53,18 +70,7 @@ def test_an_interrupted_pretraining_goes_on_with_the_updates_it_had_left(
     whole = _agent(overlap_update=mode, target_update_interval=20)
     whole.learn(300)
     cut = _agent(overlap_update=mode, target_update_interval=20)
-    real, calls = VectorReplay.sample, [0]
-
-    def sample(self: VectorReplay, *args: Any, **kw: Any) -> Any:
-        calls[0] += 1
-        if calls[0] == 25:  # pre-training's 25th minibatch, before it is drawn
-            raise KeyboardInterrupt
-        return real(self, *args, **kw)
-
-    with monkeypatch.context() as m:
-        m.setattr(VectorReplay, "sample", sample)
-        with pytest.raises(KeyboardInterrupt):
-            cut.learn(300)
+    _ctrl_c_at_pretraining_update_25(cut, monkeypatch)
     assert cut.step == 200 and cut.pretrained == cut.updates == 24
     cut.learn(300 - cut.step)
     # not 40 more: the 16 it had left, and the target copies on the same updates
@@ -302,18 +308,7 @@ def test_a_smaller_replay_of_the_users_own_is_not_taken_for_a_missing_warm_up() 
 def test_a_resume_without_the_replay_in_the_middle_of_pretraining_says_so(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     agent = _agent(overlap_update="off", checkpoint_replay=False)
-    real, calls = VectorReplay.sample, [0]
-
-    def sample(self: VectorReplay, *args: Any, **kw: Any) -> Any:
-        calls[0] += 1
-        if calls[0] == 25:
-            raise KeyboardInterrupt
-        return real(self, *args, **kw)
-
-    with monkeypatch.context() as m:
-        m.setattr(VectorReplay, "sample", sample)
-        with pytest.raises(KeyboardInterrupt):
-            agent.learn(300)
+    _ctrl_c_at_pretraining_update_25(agent, monkeypatch)
     agent.save(tmp_path / "ck.pt")
     again = _agent(overlap_update="off", checkpoint_replay=False)
     again.restore(tmp_path / "ck.pt")
