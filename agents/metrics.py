@@ -77,7 +77,7 @@ class Metrics:
             self.imitation += stats.imitation
             self.labelled += stats.labelled
             self.n_imit += 1
-            if not getattr(stats, "pretraining", 0.0):  # (pre-training runs no Q-filter)
+            if not stats.pretraining:  # (pre-training runs no Q-filter)
                 self.aside_w += stats.stepped_aside * stats.labelled
                 self.aside_l += stats.labelled
 

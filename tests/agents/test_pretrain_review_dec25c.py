@@ -90,19 +90,26 @@ def test_the_pretraining_count_is_checkpointed(tmp_path: Path) -> None:
     assert again.pretrained == agent.pretrained == 40
 
 
-@fork_only
-def test_ctrl_c_while_waiting_for_the_update_process_keeps_the_update_and_adam(
-        monkeypatch: pytest.MonkeyPatch) -> None:
-    agent = _agent(overlap_update="on", pretrain_updates=200)
+def _ctrl_c_before_reply(monkeypatch: pytest.MonkeyPatch, n: int) -> None:
+    """A Ctrl-C while the parent waits for its ``n``-th reply, before it is read (the reply
+    stays in the pipe)."""
     real, calls = ov.UpdateProcess._recv, [0]
 
     def recv(self: ov.UpdateProcess, *a: Any) -> Any:
         calls[0] += 1
-        if calls[0] == 50:  # the reply of an update stays in the pipe
+        if calls[0] == n:
             raise KeyboardInterrupt
         return real(self, *a)
 
     monkeypatch.setattr(ov.UpdateProcess, "_recv", recv)
+
+
+@fork_only
+def test_ctrl_c_while_waiting_for_the_update_process_keeps_the_update_and_adam(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    agent = _agent(overlap_update="on", pretrain_updates=200)
+    real = ov.UpdateProcess._recv
+    _ctrl_c_before_reply(monkeypatch, 50)
     with pytest.raises(KeyboardInterrupt):
         agent.learn()
     # the update in flight was read (not taken for the optimizer's state), Adam came home
@@ -276,18 +283,11 @@ def test_a_late_reply_is_accounted_when_adam_is_brought_home(
 def test_adam_lost_in_the_clean_up_is_said_with_what_to_do(
         monkeypatch: pytest.MonkeyPatch) -> None:
     agent = _agent(overlap_update="on")
-    real, calls = ov.UpdateProcess._recv, [0]
-
-    def recv(self: ov.UpdateProcess, *a: Any) -> Any:
-        calls[0] += 1
-        if calls[0] == 20:
-            raise KeyboardInterrupt
-        return real(self, *a)
 
     def no_answer(self: ov.UpdateProcess, timeout: float | None = None) -> Any:
         raise AgentError("the update process did not answer within 10 s")
 
-    monkeypatch.setattr(ov.UpdateProcess, "_recv", recv)
+    _ctrl_c_before_reply(monkeypatch, 20)
     monkeypatch.setattr(ov.UpdateProcess, "optimizer_state", no_answer)
     with _Watchdog(), pytest.raises(KeyboardInterrupt), pytest.warns(
             RuntimeWarning, match=r"optimizer state could not be brought back .*did not "
